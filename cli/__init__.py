@@ -1,0 +1,1 @@
+"""The Typer command-line application (installed as ``gcrl_hpo.cli``)."""
