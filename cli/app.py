@@ -1,6 +1,32 @@
-import typer
+"""The ``gcrl-hpo`` command: parse, call the library, render with rich. Nothing else lives here."""
 
-app = typer.Typer()
+from __future__ import annotations
+
+import typer
+from gcrl_hpo.cli.data import data_app
+
+from gcrl_hpo import __version__
+
+app = typer.Typer(
+    name="gcrl-hpo",
+    help="Trainability landscapes for offline goal-conditioned RL (GCIQL, GCIVL, QRL, CRL) on OGBench datasets.",
+    no_args_is_help=True,
+    pretty_exceptions_show_locals=False,
+)
+app.add_typer(data_app, name="data")
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"gcrl-hpo {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def root(
+    version: bool = typer.Option(False, "--version", callback=_version, is_eager=True, help="Print the version."),
+) -> None:
+    """Trainability landscapes for offline goal-conditioned RL on OGBench."""
 
 
 def main() -> None:

@@ -1,8 +1,8 @@
 """An OGBench dataset in compact form, with the index arrays the goal-conditioned sampler needs.
 
 OGBench's loader, called with ``compact_dataset=True``, returns ``observations``, ``actions``, ``terminals`` and
-``valids`` (no ``next_observations``): ``terminals`` is 1 on the **last two** states of every trajectory and ``valids`` is
-0 on the last one, so ``observations[i + 1]`` is the next state of every valid index ``i``.
+``valids`` (no ``next_observations``): ``terminals`` is 1 on the **last two** states of every trajectory and
+``valids`` is 0 on the last one, so ``observations[i + 1]`` is the next state of every valid index ``i``.
 """
 
 from __future__ import annotations

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+from gcrl_hpo.errors import GcrlHpoError
 
-class DatasetError(Exception):
+
+class DatasetError(GcrlHpoError):
     """Base class of every data-layer error; the CLI prints its message and exits with code 2."""
 
 

@@ -1,0 +1,39 @@
+# The two commands of the README. Each creates .venv and installs everything on first use.
+#   make demo   runs the main job on its embedded default
+#   make test   runs the test suite
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+TORCH_SPEC ?= torch==2.13.0
+DATASET_DIR ?= data
+export MUJOCO_GL ?= egl
+
+.PHONY: install demo test lint bench clean
+
+install: $(STAMP)
+
+$(STAMP): pyproject.toml constraints.txt
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip
+	# The CPU wheel first: a bare `torch` requirement would pull a multi-GB CUDA build.
+	$(BIN)/python -m pip install -q "$(TORCH_SPEC)"
+	$(BIN)/python -m pip install -q -c constraints.txt -e '.[dev]'
+	touch $(STAMP)
+
+demo: $(STAMP)
+	@test -f $(DATASET_DIR)/pointmaze-medium-navigate-v0.npz || \
+		$(BIN)/gcrl-hpo data generate pointmaze-medium-navigate-v0 --episodes 20 --seed 0 --dataset-dir $(DATASET_DIR)
+	$(BIN)/gcrl-hpo data inspect pointmaze-medium-navigate-v0 --dataset-dir $(DATASET_DIR)
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -q
+
+lint: $(STAMP)
+	$(BIN)/ruff check . && $(BIN)/ruff format --check .
+
+bench: $(STAMP)
+	for f in bench/bench_*.py; do $(BIN)/python $$f || exit 1; done
+
+clean:
+	rm -rf $(VENV) *.egg-info .pytest_cache .ruff_cache

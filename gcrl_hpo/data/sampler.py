@@ -1,0 +1,369 @@
+"""Goal-conditioned batch sampling for many members at once (OGBench's ``GCDataset`` relabelling, spec §6).
+
+Every member (one (configuration, seed) pair of the batched model) owns a NumPy ``Generator`` (PCG64) seeded from a
+``SeedSequence`` of its member seed and a fixed stream tag. Member m's batches therefore depend only on its seed and on
+how many batches it has drawn, never on which other members are drawn with it.
+
+Per call and per member, all uniforms are drawn in **one** generator call into a fixed layout of ``R = 9`` rows of
+``B`` float64 uniforms (the layout does not depend on the configuration, so two members with the same seed and
+different goal probabilities see the same transitions ``i``):
+
+====  ===============================================================================
+row   use
+====  ===============================================================================
+0     transition index ``i`` (uniform over valid indices)
+1     value goal: trajectory goal (``u < p_traj / (1 - p_cur)``) versus random goal
+2     value goal: replace by the current state ``i`` (``u < p_cur``)
+3     value goal: geometric offset ``k`` (inversion) or the uniform ``u`` of the non-geometric trajectory goal
+4     value goal: random goal index (uniform over valid indices)
+5-8   the same four rows for the actor goal
+====  ===============================================================================
+
+The index math is vectorised over ``[M, B]`` in NumPy on the host; only the small integer index array ``[4, M, B]``
+(``i``, ``i + 1``, ``j_v``, ``j_π``) crosses to the device, where one ``index_select`` on the resident observation
+table and one on the action table build the batch.
+
+Notation (spec §6): ``i`` transition index, ``f(i)`` the last valid state of ``i``'s trajectory, ``γ`` the discount,
+``j_v`` / ``j_π`` the value / actor goal indices, ``M`` members, ``B`` batch size.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, fields
+from typing import Any
+
+import numpy as np
+import torch
+
+from gcrl_hpo.data.dataset import GoalDataset
+
+__all__ = ["GoalSamplingConfig", "MemberBatchSampler", "validation_batches"]
+
+#: Spawn key that separates the sampler's streams from any other use of the same member seed.
+_STREAM_TAG = 0x5A3D_0001
+#: Uniform rows drawn per member and call (see the module docstring for the layout).
+_NUM_STREAMS = 9
+_ROW_INDEX = 0
+_VALUE_ROWS = (1, 2, 3, 4)
+_ACTOR_ROWS = (5, 6, 7, 8)
+_PROB_TOL = 1e-6
+
+
+@dataclass(frozen=True)
+class GoalSamplingConfig:
+    """Goal relabelling probabilities of OGBench's ``GCDataset`` (spec §5, §6).
+
+    Defaults are GCIVL's and GCIQL's. ``GoalSamplingConfig(**dataclasses.asdict(c))`` round-trips, also through JSON.
+
+    Attributes:
+        value_p_curgoal: ``p_cur`` of the value goal ``g_v``: probability that ``j_v = i``.
+        value_p_trajgoal: ``p_traj`` of ``g_v``: probability of a future state of ``i``'s trajectory.
+        value_p_randomgoal: ``p_rand`` of ``g_v``: probability of a uniformly random valid state.
+        value_geom_sample: trajectory goals of ``g_v`` at a geometric offset ``k ~ Geom(1 − γ)`` (else uniform).
+        actor_p_curgoal: ``p_cur`` of the actor goal ``g_π``.
+        actor_p_trajgoal: ``p_traj`` of ``g_π``.
+        actor_p_randomgoal: ``p_rand`` of ``g_π``.
+        actor_geom_sample: geometric trajectory goals for ``g_π``.
+        discount: ``γ`` in (0, 1), the geometric offset's parameter.
+        gc_negative: rewards ``r = 1[j_v = i] − 1`` ∈ {−1, 0} if true, else ``1[j_v = i]`` ∈ {0, 1}.
+    """
+
+    value_p_curgoal: float = 0.2
+    value_p_trajgoal: float = 0.5
+    value_p_randomgoal: float = 0.3
+    value_geom_sample: bool = True
+    actor_p_curgoal: float = 0.0
+    actor_p_trajgoal: float = 1.0
+    actor_p_randomgoal: float = 0.0
+    actor_geom_sample: bool = False
+    discount: float = 0.99
+    gc_negative: bool = True
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.type in ("bool", bool):
+                if not isinstance(value, (bool, np.bool_)):
+                    raise ValueError(f"GoalSamplingConfig.{f.name} = {value!r}: must be a bool (true or false)")
+                object.__setattr__(self, f.name, bool(value))
+                continue
+            if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+                raise ValueError(f"GoalSamplingConfig.{f.name} = {value!r}: must be a real number")
+            object.__setattr__(self, f.name, float(value))
+        for prefix in ("value", "actor"):
+            names = (f"{prefix}_p_curgoal", f"{prefix}_p_trajgoal", f"{prefix}_p_randomgoal")
+            probs = [getattr(self, n) for n in names]
+            for name, p in zip(names, probs):
+                if not 0.0 <= p <= 1.0:
+                    raise ValueError(f"GoalSamplingConfig.{name} = {p!r}: a probability must lie in [0, 1]")
+            total = sum(probs)
+            if abs(total - 1.0) > _PROB_TOL:
+                raise ValueError(
+                    f"GoalSamplingConfig.{names[0]} + {names[1]} + {names[2]} = {probs[0]!r} + {probs[1]!r} + "
+                    f"{probs[2]!r} = {total!r}: the three goal probabilities must sum to 1 (within {_PROB_TOL:g})"
+                )
+        if not 0.0 < self.discount < 1.0:
+            raise ValueError(f"GoalSamplingConfig.discount = {self.discount!r}: must lie in the open interval (0, 1)")
+
+    @classmethod
+    def for_agent(cls, agent: str, **overrides: Any) -> GoalSamplingConfig:
+        """OGBench's default sampling configuration of ``agent`` (``gciql``, ``gcivl``, ``qrl``, ``crl``; spec §5)."""
+        defaults: dict[str, dict[str, Any]] = {
+            "gciql": {},
+            "gcivl": {},
+            "qrl": dict(value_p_curgoal=0.0, value_p_trajgoal=0.0, value_p_randomgoal=1.0, gc_negative=False),
+            "crl": dict(value_p_curgoal=0.0, value_p_trajgoal=1.0, value_p_randomgoal=0.0, gc_negative=False),
+        }
+        key = agent.lower()
+        if key not in defaults:
+            raise ValueError(f"unknown agent {agent!r}: expected one of {', '.join(sorted(defaults))}")
+        return cls(**{**defaults[key], **overrides})
+
+
+@dataclass(frozen=True)
+class _GoalRule:
+    """One goal's mixture, pre-digested for the index math: which branches are needed and their thresholds."""
+
+    p_cur: float
+    p_traj_given_not_cur: float
+    geometric: bool
+    rows: tuple[int, int, int, int]
+
+    @classmethod
+    def make(cls, p_cur: float, p_traj: float, geometric: bool, rows: tuple[int, int, int, int]) -> _GoalRule:
+        p_t = 1.0 if p_cur >= 1.0 else min(max(p_traj / (1.0 - p_cur), 0.0), 1.0)
+        return cls(p_cur=p_cur, p_traj_given_not_cur=p_t, geometric=geometric, rows=rows)
+
+
+def _member_generator(seed: int) -> np.random.Generator:
+    """PCG64 generator of one member: ``SeedSequence(seed, spawn_key=(tag,))``."""
+    return np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed, spawn_key=(_STREAM_TAG,))))
+
+
+def _device_table(array: np.ndarray, device: torch.device) -> torch.Tensor:
+    """``array`` as a contiguous float32 tensor on ``device`` (one copy; none on CPU when already float32)."""
+    host = np.ascontiguousarray(array, dtype=np.float32)
+    if not host.flags.writeable:
+        host = host.copy()
+    return torch.from_numpy(host).to(device)
+
+
+class MemberBatchSampler:
+    """Draws goal-conditioned batches ``[M, B, ·]`` for ``M`` members, each from its own generator.
+
+    The observation and action tables are held as float32 tensors on ``device`` (copied once; on CPU they share the
+    dataset's memory when it is already float32). The trajectory index arrays stay on the host for the index math.
+
+    Args:
+        dataset: the training split.
+        config: goal relabelling probabilities (the same for every member).
+        member_seeds: one non-negative integer seed per member, ``[M]``.
+        device: where the batches (and the resident data tables) live.
+    """
+
+    def __init__(
+        self,
+        dataset: GoalDataset,
+        config: GoalSamplingConfig,
+        member_seeds: Sequence[int],
+        device: str | torch.device = "cpu",
+    ) -> None:
+        seeds = [int(s) for s in member_seeds]
+        if not seeds:
+            raise ValueError("member_seeds is empty: pass one seed per member")
+        for s, raw in zip(seeds, member_seeds):
+            if s != raw or s < 0:
+                raise ValueError(f"member seed {raw!r}: seeds must be non-negative integers")
+        if dataset.num_transitions == 0:
+            raise ValueError(f"dataset {dataset.source or '<in memory>'} has no valid transitions (valids all 0)")
+        self.dataset = dataset
+        self.config = config
+        self.member_seeds: tuple[int, ...] = tuple(seeds)
+        self.device = torch.device(device)
+        self._generators = [_member_generator(s) for s in seeds]
+        self._valid = np.ascontiguousarray(dataset.valid_indices, dtype=np.int64)
+        self._traj_end = np.ascontiguousarray(dataset.trajectory_end, dtype=np.int64)
+        self._num_valid = float(self._valid.shape[0])
+        self._inv_log_discount = 1.0 / math.log(config.discount)
+        self._value_rule = _GoalRule.make(
+            config.value_p_curgoal, config.value_p_trajgoal, config.value_geom_sample, _VALUE_ROWS
+        )
+        self._actor_rule = _GoalRule.make(
+            config.actor_p_curgoal, config.actor_p_trajgoal, config.actor_geom_sample, _ACTOR_ROWS
+        )
+        self._observations = _device_table(dataset.observations, self.device)
+        self._actions = _device_table(dataset.actions, self.device)
+
+    @property
+    def num_members(self) -> int:
+        """``M``."""
+        return len(self._generators)
+
+    # ------------------------------------------------------------------ sampling
+
+    def sample(self, batch_size: int, members: Sequence[int] | None = None) -> dict[str, torch.Tensor]:
+        """One batch per member, all on ``device``.
+
+        Args:
+            batch_size: ``B``.
+            members: positions (0-based, into ``member_seeds``) of the members to draw for, in output order; ``None``
+                means all. Only these members' generators advance (used when diverged members are frozen).
+
+        Returns:
+            ``observations`` s, ``next_observations`` s', ``value_goals`` g_v, ``actor_goals`` g_π: ``[M', B, obs_dim]``;
+            ``actions`` a: ``[M', B, act_dim]``; ``rewards`` r and ``masks`` m = 1 − 1[j_v = i]: ``[M', B]``; all
+            float32, ``M' = len(members)``. The four observation tensors are views into one buffer.
+        """
+        return self._gather(self._draw_indices(batch_size, members))
+
+    def sample_indices(
+        self, batch_size: int, members: Sequence[int] | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The index arrays behind :meth:`sample` (advances the generators exactly as :meth:`sample` does).
+
+        Returns:
+            ``(i, j_v, j_π)``, each ``[M', B]`` int64: transition, value goal and actor goal indices into the dataset.
+        """
+        idx = self._draw_indices(batch_size, members)
+        return idx[0], idx[2], idx[3]
+
+    def _draw_indices(self, batch_size: int, members: Sequence[int] | None) -> np.ndarray:
+        """``[4, M', B]`` int64 rows ``i``, ``i + 1``, ``j_v``, ``j_π`` (the generators advance by one batch)."""
+        if isinstance(batch_size, bool) or not isinstance(batch_size, (int, np.integer)) or batch_size < 1:
+            raise ValueError(f"batch_size = {batch_size!r}: must be a positive integer")
+        positions = self._positions(members)
+        b = int(batch_size)
+        m = len(positions)
+        u = np.empty((m, _NUM_STREAMS, b), dtype=np.float64)
+        for row, pos in enumerate(positions):
+            self._generators[pos].random(out=u[row])
+        out = np.empty((4, m, b), dtype=np.int64)
+        i = out[0]
+        # u ∈ [0, 1) and N_valid < 2**52, so floor(u · N_valid) ≤ N_valid − 1 exactly (no clipping needed).
+        np.take(self._valid, (u[:, _ROW_INDEX] * self._num_valid).astype(np.int64), out=i)
+        np.add(i, 1, out=out[1])
+        f_i = np.take(self._traj_end, i)
+        self._goal_indices(self._value_rule, u, i, f_i, out[2])
+        self._goal_indices(self._actor_rule, u, i, f_i, out[3])
+        return out
+
+    def _goal_indices(self, rule: _GoalRule, u: np.ndarray, i: np.ndarray, f_i: np.ndarray, out: np.ndarray) -> None:
+        """Goal indices ``j`` ``[M', B]`` of one goal kind (spec §6 mixing), written into ``out``."""
+        r_choice, r_cur, r_offset, r_random = rule.rows
+        if rule.p_cur >= 1.0:
+            out[...] = i
+            return
+        p_t = rule.p_traj_given_not_cur
+        traj = self._trajectory_goals(u[:, r_offset], i, f_i, rule.geometric) if p_t > 0.0 else None
+        rand = (
+            np.take(self._valid, (u[:, r_random] * self._num_valid).astype(np.int64)) if p_t < 1.0 else None
+        )
+        if traj is None:
+            out[...] = rand
+        elif rand is None:
+            out[...] = traj
+        else:
+            np.copyto(out, rand)
+            np.copyto(out, traj, where=u[:, r_choice] < p_t)
+        if rule.p_cur > 0.0:
+            np.copyto(out, i, where=u[:, r_cur] < rule.p_cur)
+
+    def _trajectory_goals(self, u: np.ndarray, i: np.ndarray, f_i: np.ndarray, geometric: bool) -> np.ndarray:
+        """Trajectory goals ``[M', B]`` int64 from one uniform row ``u`` ``[M', B]``.
+
+        Geometric: ``k = ⌊log(1 − u) / log γ⌋ + 1`` ~ Geom(1 − γ) on {1, 2, …} (``1 − u`` ∈ (0, 1], so ``k`` is finite
+        and ≥ 1), ``j = min(i + k, f(i))``. Uniform: ``j = round(u · min(i + 1, f(i)) + (1 − u) · f(i))``
+        (= ``round(f(i) − u · max(f(i) − i − 1, 0))``; half weight on both endpoints, ``j = i`` when ``i = f(i)``).
+        """
+        if geometric:
+            # log1p(-u) ≤ 0 and 1/log γ < 0, so the product is ≥ 0 and truncation is the floor.
+            k = np.log1p(-u)
+            k *= self._inv_log_discount
+            j = k.astype(np.int64)
+            j += i
+            j += 1
+            np.minimum(j, f_i, out=j)
+            return j
+        span = f_i - i
+        span -= 1
+        np.maximum(span, 0, out=span)
+        x = u * span
+        np.subtract(f_i, x, out=x)
+        np.rint(x, out=x)
+        return x.astype(np.int64)
+
+    def _gather(self, idx: np.ndarray) -> dict[str, torch.Tensor]:
+        """Batch tensors from ``[4, M', B]`` indices: one ``index_select`` per data table, on ``device``."""
+        _, m, b = idx.shape
+        idx_t = torch.from_numpy(idx).to(self.device, non_blocking=True)
+        obs = self._observations.index_select(0, idx_t.view(-1)).view(4, m, b, -1)
+        actions = self._actions.index_select(0, idx_t[0].view(-1)).view(m, b, -1)
+        success = (idx_t[2] == idx_t[0]).to(torch.float32)
+        masks = 1.0 - success
+        rewards = success - 1.0 if self.config.gc_negative else success
+        return {
+            "observations": obs[0],
+            "actions": actions,
+            "next_observations": obs[1],
+            "value_goals": obs[2],
+            "actor_goals": obs[3],
+            "rewards": rewards,
+            "masks": masks,
+        }
+
+    def _positions(self, members: Sequence[int] | None) -> list[int]:
+        if members is None:
+            return list(range(len(self._generators)))
+        positions = [int(p) for p in members]
+        for p in positions:
+            if not 0 <= p < len(self._generators):
+                raise ValueError(f"member position {p}: must lie in [0, {len(self._generators)})")
+        if len(set(positions)) != len(positions):
+            raise ValueError(f"members {positions}: a member may be drawn at most once per batch")
+        return positions
+
+    # ------------------------------------------------------------------ checkpointing
+
+    def get_state(self) -> list[dict[str, Any]]:
+        """JSON-serialisable generator states, one per member (``{"member_seed": int, "bit_generator": {...}}``)."""
+        return [
+            {"member_seed": seed, "bit_generator": rng.bit_generator.state}
+            for seed, rng in zip(self.member_seeds, self._generators)
+        ]
+
+    def set_state(self, states: Sequence[dict[str, Any]]) -> None:
+        """Restore states from :meth:`get_state` (possibly after a JSON round trip); seeds must match."""
+        if len(states) != len(self._generators):
+            raise ValueError(f"got {len(states)} sampler states for {len(self._generators)} members")
+        for pos, (state, seed) in enumerate(zip(states, self.member_seeds)):
+            if int(state["member_seed"]) != seed:
+                raise ValueError(
+                    f"sampler state {pos} belongs to member seed {state['member_seed']}, but this member's seed is {seed}"
+                )
+            if state["bit_generator"].get("bit_generator") != "PCG64":
+                raise ValueError(f"sampler state {pos}: expected a PCG64 state, got {state['bit_generator']!r}")
+        for rng, state in zip(self._generators, states):
+            rng.bit_generator.state = state["bit_generator"]
+
+
+def validation_batches(
+    val_dataset: GoalDataset,
+    config: GoalSamplingConfig,
+    batch_size: int = 256,
+    num_batches: int = 10,
+    seed: int = 0,
+    device: str | torch.device = "cpu",
+) -> dict[str, torch.Tensor]:
+    """Fixed validation batches ``[num_batches, B, ·]`` from the ``-val`` split.
+
+    They depend only on ``val_dataset``, ``config``, ``batch_size``, ``num_batches`` and ``seed`` (a one-member sampler
+    seeded with ``seed``, drawn ``num_batches`` times), so every member and configuration is validated on the same
+    data. Keys and dtypes as :meth:`MemberBatchSampler.sample`.
+    """
+    if isinstance(num_batches, bool) or not isinstance(num_batches, (int, np.integer)) or num_batches < 1:
+        raise ValueError(f"num_batches = {num_batches!r}: must be a positive integer")
+    sampler = MemberBatchSampler(val_dataset, config, [seed], device=device)
+    batches = [sampler.sample(batch_size) for _ in range(int(num_batches))]
+    return {key: torch.cat([b[key] for b in batches], dim=0) for key in batches[0]}
