@@ -12,6 +12,7 @@ from typing import Any
 
 import gymnasium
 import numpy as np
+import ogbench  # noqa: F401  (importing ogbench registers its gymnasium environments)
 from ogbench.manipspace.oracles.markov.button_markov import ButtonMarkovOracle
 from ogbench.manipspace.oracles.markov.cube_markov import CubeMarkovOracle
 from ogbench.manipspace.oracles.markov.drawer_markov import DrawerMarkovOracle
@@ -119,7 +120,9 @@ class ManipspaceCollector:
         agent = self._oracles[info["privileged/target_task"]]
         agent.reset(ob, info)
 
-        keys = ["observations", "actions", "terminals", "qpos", "qvel"] + (["button_states"] if self._has_buttons else [])
+        keys = ["observations", "actions", "terminals", "qpos", "qvel"]
+        if self._has_buttons:
+            keys.append("button_states")
         steps: dict[str, list[np.ndarray]] = {k: [] for k in keys}
         done = False
         while not done:

@@ -12,6 +12,7 @@ from collections import deque
 
 import gymnasium
 import numpy as np
+import ogbench  # noqa: F401  (importing ogbench registers its gymnasium environments)
 
 from gcrl_hpo.data.names import DatasetName
 
@@ -84,6 +85,7 @@ class MazeCollector:
         self._vertex_cells = vertex_cells(self._maze_map)
         self._rng = rng
         self._reset_seed: int | None = seed
+        self.goals_reached = 0  # navigate goals reached so far (each one is replaced by a new goal)
 
     def _choose(self, cells: list[Cell]) -> Cell:
         return cells[int(self._rng.integers(len(cells)))]
@@ -131,6 +133,7 @@ class MazeCollector:
             steps["qvel"].append(info["prev_qvel"])
             ob = next_ob
             if info["success"] and self._navigate:
+                self.goals_reached += 1
                 self._set_goal(self._choose(self._vertex_cells))
         return steps
 
