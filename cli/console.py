@@ -7,6 +7,7 @@ from contextlib import contextmanager
 
 import typer
 from rich.console import Console
+from rich.text import Text
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
 from gcrl_hpo.errors import GcrlHpoError
@@ -23,7 +24,7 @@ def user_errors() -> Iterator[None]:
     try:
         yield
     except GcrlHpoError as exc:
-        error_console.print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True)
+        error_console.print(Text.assemble(("error: ", "bold red"), str(exc)), highlight=False, soft_wrap=True)
         raise typer.Exit(USER_ERROR_EXIT_CODE) from None
     except KeyboardInterrupt:
         error_console.print("[yellow]interrupted[/]: nothing half-written was kept")

@@ -19,7 +19,7 @@ from gcrl_hpo.data.loading import (
 )
 from gcrl_hpo.data.names import KNOWN_DATASETS, parse_dataset_name
 from gcrl_hpo.data.summary import DatasetSummary, summarize
-from gcrl_hpo.data.writer import dataset_paths
+from gcrl_hpo.data.writer import dataset_paths, refuse_overwrite
 
 data_app = typer.Typer(help="List, generate and inspect OGBench datasets.", no_args_is_help=True)
 
@@ -62,11 +62,12 @@ def generate(
     force: bool = typer.Option(False, "--force", help="Replace existing files."),
 ) -> None:
     """Write NAME.npz and NAME-val.npz with OGBench's environments and scripted oracles."""
-    from gcrl_hpo.data.generation import generate_dataset
+    from gcrl_hpo.data.generation import check_generatable, generate_dataset
 
     with user_errors():
-        parse_dataset_name(name)
+        check_generatable(name)
         directory = resolve_dataset_dir(dataset_dir)
+        refuse_overwrite(dataset_paths(directory, name), force)
         with rate_progress("episodes") as progress:
             task = progress.add_task(f"generate {name}", total=None, rate=0.0, extra="")
             start = time.perf_counter()
@@ -102,12 +103,12 @@ def _range(low: np.ndarray, high: np.ndarray) -> str:
 
 
 def _summary_table(title: str, summaries: list[tuple[str, DatasetSummary]]) -> Table:
-    table = Table(title=title)
+    files = "\n".join(f"{split}: {summary.source}" for split, summary in summaries)
+    table = Table(title=title, caption=files)
     table.add_column("")
     for split, _ in summaries:
         table.add_column(split, justify="right")
     rows = [
-        ("file", lambda s: s.source),
         ("transitions", lambda s: f"{s.transitions:,}"),
         ("states", lambda s: f"{s.states:,}"),
         ("episodes", lambda s: f"{s.episodes:,}"),

@@ -95,7 +95,7 @@ class GoalSamplingConfig:
         for prefix in ("value", "actor"):
             names = (f"{prefix}_p_curgoal", f"{prefix}_p_trajgoal", f"{prefix}_p_randomgoal")
             probs = [getattr(self, n) for n in names]
-            for name, p in zip(names, probs):
+            for name, p in zip(names, probs, strict=True):
                 if not 0.0 <= p <= 1.0:
                     raise ValueError(f"GoalSamplingConfig.{name} = {p!r}: a probability must lie in [0, 1]")
             total = sum(probs)
@@ -173,7 +173,7 @@ class MemberBatchSampler:
         seeds = [int(s) for s in member_seeds]
         if not seeds:
             raise ValueError("member_seeds is empty: pass one seed per member")
-        for s, raw in zip(seeds, member_seeds):
+        for s, raw in zip(seeds, member_seeds, strict=True):
             if s != raw or s < 0:
                 raise ValueError(f"member seed {raw!r}: seeds must be non-negative integers")
         if dataset.num_transitions == 0:
@@ -212,9 +212,9 @@ class MemberBatchSampler:
                 means all. Only these members' generators advance (used when diverged members are frozen).
 
         Returns:
-            ``observations`` s, ``next_observations`` s', ``value_goals`` g_v, ``actor_goals`` g_π: ``[M', B, obs_dim]``;
-            ``actions`` a: ``[M', B, act_dim]``; ``rewards`` r and ``masks`` m = 1 − 1[j_v = i]: ``[M', B]``; all
-            float32, ``M' = len(members)``. The four observation tensors are views into one buffer.
+            ``observations`` s, ``next_observations`` s', ``value_goals`` g_v, ``actor_goals`` g_π:
+            ``[M', B, obs_dim]``; ``actions`` a: ``[M', B, act_dim]``; ``rewards`` r and ``masks`` m = 1 − 1[j_v = i]:
+            ``[M', B]``; all float32, ``M' = len(members)``. The four observation tensors are views into one buffer.
         """
         return self._gather(self._draw_indices(batch_size, members))
 
@@ -242,9 +242,10 @@ class MemberBatchSampler:
         out = np.empty((4, m, b), dtype=np.int64)
         i = out[0]
         # u ∈ [0, 1) and N_valid < 2**52, so floor(u · N_valid) ≤ N_valid − 1 exactly (no clipping needed).
-        np.take(self._valid, (u[:, _ROW_INDEX] * self._num_valid).astype(np.int64), out=i)
+        # mode="clip" skips bounds checks and the output buffering that mode="raise" does; every index is in range.
+        np.take(self._valid, (u[:, _ROW_INDEX] * self._num_valid).astype(np.int64), out=i, mode="clip")
         np.add(i, 1, out=out[1])
-        f_i = np.take(self._traj_end, i)
+        f_i = np.take(self._traj_end, i, mode="clip")
         self._goal_indices(self._value_rule, u, i, f_i, out[2])
         self._goal_indices(self._actor_rule, u, i, f_i, out[3])
         return out
@@ -258,7 +259,9 @@ class MemberBatchSampler:
         p_t = rule.p_traj_given_not_cur
         traj = self._trajectory_goals(u[:, r_offset], i, f_i, rule.geometric) if p_t > 0.0 else None
         rand = (
-            np.take(self._valid, (u[:, r_random] * self._num_valid).astype(np.int64)) if p_t < 1.0 else None
+            np.take(self._valid, (u[:, r_random] * self._num_valid).astype(np.int64), mode="clip")
+            if p_t < 1.0
+            else None
         )
         if traj is None:
             out[...] = rand
@@ -317,6 +320,8 @@ class MemberBatchSampler:
         if members is None:
             return list(range(len(self._generators)))
         positions = [int(p) for p in members]
+        if not positions:
+            raise ValueError("members is empty: pass at least one member position (or None for all)")
         for p in positions:
             if not 0 <= p < len(self._generators):
                 raise ValueError(f"member position {p}: must lie in [0, {len(self._generators)})")
@@ -330,21 +335,22 @@ class MemberBatchSampler:
         """JSON-serialisable generator states, one per member (``{"member_seed": int, "bit_generator": {...}}``)."""
         return [
             {"member_seed": seed, "bit_generator": rng.bit_generator.state}
-            for seed, rng in zip(self.member_seeds, self._generators)
+            for seed, rng in zip(self.member_seeds, self._generators, strict=True)
         ]
 
     def set_state(self, states: Sequence[dict[str, Any]]) -> None:
         """Restore states from :meth:`get_state` (possibly after a JSON round trip); seeds must match."""
         if len(states) != len(self._generators):
             raise ValueError(f"got {len(states)} sampler states for {len(self._generators)} members")
-        for pos, (state, seed) in enumerate(zip(states, self.member_seeds)):
+        for pos, (state, seed) in enumerate(zip(states, self.member_seeds, strict=True)):
             if int(state["member_seed"]) != seed:
                 raise ValueError(
-                    f"sampler state {pos} belongs to member seed {state['member_seed']}, but this member's seed is {seed}"
+                    f"sampler state {pos} belongs to member seed {state['member_seed']}, "
+                    f"but this member's seed is {seed}"
                 )
             if state["bit_generator"].get("bit_generator") != "PCG64":
                 raise ValueError(f"sampler state {pos}: expected a PCG64 state, got {state['bit_generator']!r}")
-        for rng, state in zip(self._generators, states):
+        for rng, state in zip(self._generators, states, strict=True):
             rng.bit_generator.state = state["bit_generator"]
 
 

@@ -1,0 +1,76 @@
+"""The shared policy extractor of all four agents: a goal-conditioned Gaussian actor trained with AWR.
+
+Actor (OGBench's GCActor with ``const_std``): MLP(actor_hidden) on ``[s, g]`` with GELU after every layer and no
+LayerNorm, then a linear mean head (Xavier bound × 0.1); σ = 1, no tanh squash. Evaluation acts with clip(μ, −1, 1).
+
+AWR loss (paper, "Policy extraction with AWR"): ``w = min(exp(α·A), w_max)`` with no gradient through ``w``, and
+``L_π = −mean_B[w · log π(a | s, g)]``, per member with its own temperature α.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import torch
+
+from gcrl_hpo.agents.nn import linear, linear_spec, mlp, mlp_specs
+from gcrl_hpo.agents.params import ParamSpec
+
+ACTOR_PREFIX = "actor/pi"
+LOG_2PI = math.log(2 * math.pi)
+
+
+def actor_specs(obs_dim: int, action_dim: int, hidden: Sequence[int]) -> list[ParamSpec]:
+    return [
+        *mlp_specs(ACTOR_PREFIX, 2 * obs_dim, hidden, layer_norm=False, activate_final=True),
+        *linear_spec(f"{ACTOR_PREFIX}/mean", hidden[-1], action_dim, gain=0.1),
+    ]
+
+
+def actor_mean(
+    params: dict[str, torch.Tensor], observations: torch.Tensor, goals: torch.Tensor, num_hidden: int
+) -> torch.Tensor:
+    """μ(s, g): ``[M, B, obs]`` × 2 → ``[M, B, act]``."""
+    features = mlp(
+        params,
+        ACTOR_PREFIX,
+        torch.cat([observations, goals], dim=-1),
+        num_hidden,
+        layer_norm=False,
+        activate_final=True,
+    )
+    return linear(params, f"{ACTOR_PREFIX}/mean", features)
+
+
+def gaussian_log_prob(mean: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+    """log N(a; μ, I) summed over action dimensions: ``[M, B, act]`` → ``[M, B]``."""
+    return -0.5 * ((actions - mean) ** 2).sum(-1) - 0.5 * actions.shape[-1] * LOG_2PI
+
+
+def awr_weights(advantages: torch.Tensor, temperature: torch.Tensor, w_max: float) -> torch.Tensor:
+    """``w = min(exp(α·A), w_max)``: advantages ``[M, B]``, temperature α ``[M]`` → ``[M, B]``."""
+    return torch.exp(advantages * temperature.unsqueeze(1)).clamp(max=w_max)
+
+
+def awr_actor_loss(
+    params: dict[str, torch.Tensor],
+    observations: torch.Tensor,
+    goals: torch.Tensor,
+    actions: torch.Tensor,
+    advantages: torch.Tensor,
+    temperature: torch.Tensor,
+    num_hidden: int,
+    w_max: float,
+) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """Per-member AWR loss ``[M]`` and logged scalars ``[M]`` (advantage mean, weight mean, log-prob mean)."""
+    weights = awr_weights(advantages.detach(), temperature, w_max)
+    mean = actor_mean(params, observations, goals, num_hidden)
+    log_prob = gaussian_log_prob(mean, actions)
+    loss = -(weights * log_prob).mean(dim=1)
+    info = {
+        "actor/adv": advantages.detach().mean(dim=1),
+        "actor/weight": weights.mean(dim=1),
+        "actor/log_prob": log_prob.detach().mean(dim=1),
+    }
+    return loss, info

@@ -1,0 +1,151 @@
+"""What every agent provides, and the configuration they share.
+
+An agent is a pure description: a :class:`~gcrl_hpo.agents.params.ParamLayout` and loss functions of
+``(params, target, batch, temperature)``. The trainer owns the tensors, the optimiser and the loop; it knows nothing
+about the algorithm (OGBench's ``impls/`` style).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+import torch
+
+from gcrl_hpo.agents.params import ParamLayout
+from gcrl_hpo.data.sampler import GoalSamplingConfig
+
+Params = dict[str, torch.Tensor]
+Batch = dict[str, torch.Tensor]
+
+
+@dataclass(frozen=True)
+class AgentConfig:
+    """Hyperparameters not swept by a landscape (OGBench's defaults, AWR actor everywhere; paper Table "defaults").
+
+    ``learning_rate`` and ``awr_temperature`` are the defaults of the swept pair (η, α); a landscape overrides them per
+    member. Fields an agent does not use are ignored by it.
+    """
+
+    actor_hidden: tuple[int, ...] = (512, 512, 512)
+    value_hidden: tuple[int, ...] = (512, 512, 512)
+    layer_norm: bool = True
+    batch_size: int = 1024
+    learning_rate: float = 3e-4
+    awr_temperature: float = 3.0
+    w_max: float = 100.0
+    discount: float = 0.99
+    tau: float = 0.005
+    expectile: float = 0.9
+    latent_dim: int = 512
+    dual_margin: float = 0.05
+    sampling: GoalSamplingConfig = field(default_factory=GoalSamplingConfig)
+
+    def __post_init__(self) -> None:
+        for name in ("actor_hidden", "value_hidden"):
+            dims = tuple(int(d) for d in getattr(self, name))
+            if not dims or min(dims) < 1:
+                raise ValueError(f"{name} must be a non-empty list of positive widths, got {getattr(self, name)!r}")
+            object.__setattr__(self, name, dims)
+        # One discount: the sampler's geometric goal offsets use the agent's γ.
+        if self.sampling.discount != self.discount:
+            object.__setattr__(self, "sampling", dataclasses.replace(self.sampling, discount=self.discount))
+        checks = {
+            "batch_size": self.batch_size >= 2,
+            "learning_rate": self.learning_rate > 0,
+            "awr_temperature": self.awr_temperature >= 0,
+            "w_max": self.w_max > 0,
+            "discount": 0 < self.discount < 1,
+            "tau": 0 < self.tau <= 1,
+            "expectile": 0 < self.expectile < 1,
+            "latent_dim": self.latent_dim >= 1,
+            "dual_margin": self.dual_margin > 0,
+        }
+        allowed = {
+            "batch_size": "an integer >= 2",
+            "learning_rate": "> 0",
+            "awr_temperature": ">= 0",
+            "w_max": "> 0",
+            "discount": "in (0, 1)",
+            "tau": "in (0, 1]",
+            "expectile": "in (0, 1)",
+            "latent_dim": ">= 1",
+            "dual_margin": "> 0",
+        }
+        for name, ok in checks.items():
+            if not ok:
+                raise ValueError(
+                    f"agent config field {name}={getattr(self, name)!r} is invalid: must be {allowed[name]}"
+                )
+
+    def to_dict(self) -> dict[str, Any]:
+        out = dataclasses.asdict(self)
+        out["actor_hidden"] = list(self.actor_hidden)
+        out["value_hidden"] = list(self.value_hidden)
+        return out
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> AgentConfig:
+        data = dict(data)
+        unknown = set(data) - {f.name for f in dataclasses.fields(cls)}
+        if unknown:
+            raise ValueError(f"unknown agent config field(s) {sorted(unknown)}")
+        if isinstance(data.get("sampling"), dict):
+            data["sampling"] = GoalSamplingConfig(**data["sampling"])
+        for name in ("actor_hidden", "value_hidden"):
+            if name in data:
+                data[name] = tuple(data[name])
+        return cls(**data)
+
+    def replace(self, **changes: Any) -> AgentConfig:
+        return dataclasses.replace(self, **changes)
+
+
+class Agent:
+    """Base class: a layout over groups (the actor is group ``actor``) and batched loss functions.
+
+    Subclasses set ``name``, ``target_group`` (the group with an EMA target network, or ``None``) and implement
+    :meth:`specs`, :meth:`losses`, :meth:`advantage` and :meth:`goal_score`.
+    """
+
+    name: ClassVar[str]
+    target_group: ClassVar[str | None] = None
+
+    def __init__(self, config: AgentConfig, obs_dim: int, action_dim: int):
+        self.config = config
+        self.obs_dim = obs_dim
+        self.action_dim = action_dim
+        self.layout = ParamLayout(self.specs())
+        self.target_layout = self.layout.sub_layout(self.target_group) if self.target_group else None
+
+    @classmethod
+    def default_config(cls) -> AgentConfig:
+        raise NotImplementedError
+
+    def specs(self) -> list:
+        raise NotImplementedError
+
+    def losses(self, params: Params, target: Params | None, batch: Batch, temperature: torch.Tensor):
+        """Total loss per member ``[M]`` and a dict of logged scalars ``[M]``."""
+        raise NotImplementedError
+
+    def advantage(
+        self,
+        params: Params,
+        observations: torch.Tensor,
+        actions: torch.Tensor,
+        next_observations: torch.Tensor,
+        goals: torch.Tensor,
+    ) -> torch.Tensor:
+        """The agent's AWR advantage A(s, a, s', g) ``[M, B]`` (no gradient)."""
+        raise NotImplementedError
+
+    def goal_score(self, params: Params, observations: torch.Tensor, goals: torch.Tensor) -> torch.Tensor:
+        """The state–goal score the agent ranks goals by (a value, or minus a distance) ``[M, B]``."""
+        raise NotImplementedError
+
+    def actor_mean(self, params: Params, observations: torch.Tensor, goals: torch.Tensor) -> torch.Tensor:
+        from gcrl_hpo.agents.awr import actor_mean
+
+        return actor_mean(params, observations, goals, len(self.config.actor_hidden))

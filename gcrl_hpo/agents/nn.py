@@ -1,0 +1,91 @@
+"""Batched networks: every weight has a leading member axis, so M members run as one ``bmm`` per layer.
+
+Shapes: ``M`` members, ``E`` ensemble copies, ``B`` batch rows. An ensemble folds into the member axis for the matrix
+products (``[M·E, B, ·]``), so a two-headed critic of M members costs one ``bmm`` of ``M·E`` per layer.
+
+The blocks follow OGBench's: Linear → GELU (tanh approximation) → LayerNorm (eps 1e-6, learnable scale and bias) on
+hidden layers, Xavier-uniform weights, zero biases.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+import torch.nn.functional as F
+
+from gcrl_hpo.agents.params import ParamSpec
+
+LAYER_NORM_EPS = 1e-6
+
+
+def mlp_specs(
+    prefix: str,
+    in_dim: int,
+    dims: Sequence[int],
+    layer_norm: bool,
+    ensemble: int = 0,
+    activate_final: bool = False,
+) -> list[ParamSpec]:
+    """Parameter specs of an MLP ``in_dim → dims[0] → … → dims[-1]``; ``ensemble > 0`` adds an ``[E]`` axis."""
+    lead = (ensemble,) if ensemble else ()
+    specs: list[ParamSpec] = []
+    width = in_dim
+    for layer, out in enumerate(dims):
+        specs.append(ParamSpec(f"{prefix}/{layer}/w", (*lead, width, out)))
+        specs.append(ParamSpec(f"{prefix}/{layer}/b", (*lead, out), init="zeros"))
+        hidden = layer < len(dims) - 1 or activate_final
+        if hidden and layer_norm:
+            specs.append(ParamSpec(f"{prefix}/{layer}/ln_scale", (*lead, out), init="ones"))
+            specs.append(ParamSpec(f"{prefix}/{layer}/ln_bias", (*lead, out), init="zeros"))
+        width = out
+    return specs
+
+
+def linear_spec(prefix: str, in_dim: int, out_dim: int, gain: float = 1.0) -> list[ParamSpec]:
+    return [ParamSpec(f"{prefix}/w", (in_dim, out_dim), gain=gain), ParamSpec(f"{prefix}/b", (out_dim,), init="zeros")]
+
+
+def _fold(tensor: torch.Tensor, ensemble: int) -> torch.Tensor:
+    """``[M, E, …]`` → ``[M·E, …]`` (copies only where the layout cannot be merged, e.g. weights of a flat row)."""
+    return tensor.reshape(tensor.shape[0] * ensemble, *tensor.shape[2:]) if ensemble else tensor
+
+
+def linear(params: dict[str, torch.Tensor], prefix: str, x: torch.Tensor, ensemble: int = 0) -> torch.Tensor:
+    """``x @ W + b`` per member: ``x`` ``[M(·E), B, in]`` → ``[M(·E), B, out]``."""
+    weight = _fold(params[f"{prefix}/w"], ensemble)
+    bias = _fold(params[f"{prefix}/b"], ensemble)
+    return torch.baddbmm(bias.unsqueeze(1), x, weight)
+
+
+def mlp(
+    params: dict[str, torch.Tensor],
+    prefix: str,
+    x: torch.Tensor,
+    num_layers: int,
+    layer_norm: bool,
+    ensemble: int = 0,
+    activate_final: bool = False,
+) -> torch.Tensor:
+    """Run an MLP of :func:`mlp_specs`.
+
+    Args:
+        x: ``[M, B, in]``; with ``ensemble = E`` the same input feeds every copy.
+    Returns:
+        ``[M, B, out]``, or ``[M, E, B, out]`` for an ensemble.
+    """
+    members = x.shape[0]
+    if ensemble:
+        x = x.unsqueeze(1).expand(members, ensemble, *x.shape[1:]).reshape(members * ensemble, *x.shape[1:])
+    for layer in range(num_layers):
+        name = f"{prefix}/{layer}"
+        x = linear(params, name, x, ensemble)
+        if layer < num_layers - 1 or activate_final:
+            x = F.gelu(x, approximate="tanh")
+            if layer_norm:
+                scale = _fold(params[f"{name}/ln_scale"], ensemble).unsqueeze(1)
+                shift = _fold(params[f"{name}/ln_bias"], ensemble).unsqueeze(1)
+                x = torch.addcmul(shift, F.layer_norm(x, x.shape[-1:], eps=LAYER_NORM_EPS), scale)
+    if ensemble:
+        x = x.view(members, ensemble, *x.shape[1:])
+    return x

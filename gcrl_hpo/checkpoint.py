@@ -1,0 +1,189 @@
+"""Member checkpoints: safetensors tensors plus JSON metadata, verified by a sha256 before anything is used.
+
+A checkpoint holds one member's full training state, so training k steps, saving, loading and training k more gives
+the same parameters as 2k steps straight:
+
+========================  ==========================================================
+tensor                    meaning
+========================  ==========================================================
+``params``                ``[P]`` online parameters (the member's row of the flat layout)
+``target``                ``[P_target]`` target network (agents with one)
+``adam/exp_avg``          ``[P]`` Adam first moment
+``adam/exp_avg_sq``       ``[P]`` Adam second moment
+``counters``              ``[3]`` int64: Adam count, gradient steps, diverged-at step (−1 if not)
+========================  ==========================================================
+
+The metadata (safetensors' string map) has one key, ``gcrl_hpo``, holding JSON: format version, agent name, observation
+and action dimensions, agent config, dataset, the member (seeds, η, α), the step, the sampler's generator state, any
+caller extras, and ``sha256``: the digest of the tensors' bytes (in name order) and of the metadata JSON without that
+field. Loading recomputes it and refuses a mismatch, a different agent or different dimensions. Nothing is pickled.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+from safetensors import SafetensorError
+from safetensors.torch import load as load_safetensors_bytes
+from safetensors.torch import save as save_safetensors_bytes
+
+from gcrl_hpo.agents.optim import AdamState
+from gcrl_hpo.errors import GcrlHpoError
+from gcrl_hpo.train import Member, MemberTrainer, TrainState
+
+FORMAT_VERSION = 1
+METADATA_KEY = "gcrl_hpo"
+
+
+class CheckpointError(GcrlHpoError):
+    """A checkpoint is unreadable, corrupt (checksum mismatch) or belongs to another agent or dataset shape."""
+
+
+@dataclass
+class MemberCheckpoint:
+    """One member's state as loaded from a checkpoint (tensors on the CPU)."""
+
+    tensors: dict[str, torch.Tensor]
+    metadata: dict[str, Any]
+
+    @property
+    def member(self) -> Member:
+        return Member(**self.metadata["member"])
+
+    @property
+    def step(self) -> int:
+        return int(self.metadata["step"])
+
+
+def _digest(tensors: dict[str, torch.Tensor], metadata: dict[str, Any]) -> str:
+    hasher = hashlib.sha256()
+    for name in sorted(tensors):
+        tensor = tensors[name].contiguous()
+        hasher.update(name.encode())
+        hasher.update(str(tensor.dtype).encode())
+        hasher.update(str(tuple(tensor.shape)).encode())
+        hasher.update(tensor.view(torch.uint8).numpy().tobytes() if tensor.numel() else b"")
+    body = {key: value for key, value in metadata.items() if key != "sha256"}
+    hasher.update(json.dumps(body, sort_keys=True).encode())
+    return hasher.hexdigest()
+
+
+def member_checkpoint_bytes(trainer: MemberTrainer, index: int, extra: dict[str, Any] | None = None) -> bytes:
+    """Serialise member ``index`` of ``trainer`` to safetensors bytes (see the module docstring)."""
+    state, agent = trainer.state, trainer.agent
+    tensors = {
+        "params": state.params[index].detach().cpu().clone(),
+        "adam/exp_avg": state.adam.exp_avg[index].cpu().clone(),
+        "adam/exp_avg_sq": state.adam.exp_avg_sq[index].cpu().clone(),
+        "counters": torch.stack(
+            [state.adam.count[index], state.steps[index], state.diverged_at[index]]
+        ).cpu().to(torch.int64),
+    }
+    if state.target is not None:
+        tensors["target"] = state.target[index].cpu().clone()
+    member = trainer.members[index]
+    metadata: dict[str, Any] = {
+        "format": FORMAT_VERSION,
+        "agent": agent.name,
+        "obs_dim": agent.obs_dim,
+        "action_dim": agent.action_dim,
+        "num_params": agent.layout.total,
+        "agent_config": agent.config.to_dict(),
+        "member": {
+            "init_seed": member.init_seed,
+            "data_seed": member.data_seed,
+            "learning_rate": member.learning_rate,
+            "awr_temperature": member.awr_temperature,
+        },
+        "step": int(state.steps[index]),
+        "diverged": bool(state.diverged_at[index] >= 0),
+        "sampler_state": trainer.sampler.get_state()[index],
+        "extra": extra or {},
+    }
+    metadata["sha256"] = _digest(tensors, metadata)
+    return save_safetensors_bytes(tensors, metadata={METADATA_KEY: json.dumps(metadata, sort_keys=True)})
+
+
+def save_member_checkpoint(
+    trainer: MemberTrainer, index: int, path: str | os.PathLike, extra: dict[str, Any] | None = None
+) -> str:
+    """Write member ``index`` to ``path`` atomically; return the file's sha256 (for the artifact record)."""
+    data = member_checkpoint_bytes(trainer, index, extra)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    partial = path.with_name(f".{path.name}.partial")
+    partial.write_bytes(data)
+    os.replace(partial, path)
+    return hashlib.sha256(data).hexdigest()
+
+
+def read_member_checkpoint(
+    data: bytes,
+    source: str = "checkpoint",
+    agent: str | None = None,
+    obs_dim: int | None = None,
+    action_dim: int | None = None,
+    num_params: int | None = None,
+) -> MemberCheckpoint:
+    """Parse and verify checkpoint bytes; refuse another agent or other dimensions with a clear error."""
+    try:
+        tensors = load_safetensors_bytes(data)
+        from safetensors import deserialize  # noqa: F401  (safetensors is the only parser used)
+        metadata_json = _read_metadata(data)
+    except (SafetensorError, ValueError, KeyError) as exc:
+        raise CheckpointError(f"{source} is not a readable gcrl-hpo safetensors checkpoint ({exc})") from exc
+    try:
+        metadata = json.loads(metadata_json)
+    except json.JSONDecodeError as exc:
+        raise CheckpointError(f"{source} has corrupt metadata ({exc})") from exc
+    if metadata.get("format") != FORMAT_VERSION:
+        raise CheckpointError(f"{source} has format {metadata.get('format')!r}; this gcrl-hpo reads {FORMAT_VERSION}")
+    if metadata.get("sha256") != _digest(tensors, metadata):
+        raise CheckpointError(f"{source} failed its sha256 check: the file is corrupt or was modified; re-train it")
+    expected = {"agent": agent, "obs_dim": obs_dim, "action_dim": action_dim, "num_params": num_params}
+    for key, value in expected.items():
+        if value is not None and metadata[key] != value:
+            raise CheckpointError(
+                f"{source} belongs to {key}={metadata[key]!r}, but {value!r} was expected "
+                f"(checkpoint of agent {metadata['agent']} with obs {metadata['obs_dim']}, "
+                f"action {metadata['action_dim']}); use a checkpoint of the same agent, dataset and network sizes"
+            )
+    return MemberCheckpoint(tensors=tensors, metadata=metadata)
+
+
+def _read_metadata(data: bytes) -> str:
+    header_size = int.from_bytes(data[:8], "little")
+    header = json.loads(data[8 : 8 + header_size])
+    return header["__metadata__"][METADATA_KEY]
+
+
+def load_member_checkpoint(path: str | os.PathLike, **expected: Any) -> MemberCheckpoint:
+    """Read and verify a checkpoint file (see :func:`read_member_checkpoint` for ``expected``)."""
+    path = Path(path)
+    if not path.exists():
+        raise CheckpointError(f"checkpoint not found: {path}")
+    return read_member_checkpoint(path.read_bytes(), source=str(path), **expected)
+
+
+def stack_checkpoints(checkpoints: list[MemberCheckpoint], device: torch.device | str = "cpu") -> TrainState:
+    """A :class:`TrainState` whose member m continues ``checkpoints[m]`` (parameters, target, moments, counters)."""
+    if not checkpoints:
+        raise CheckpointError("no checkpoints to stack")
+
+    def stack(name: str) -> torch.Tensor:
+        return torch.stack([c.tensors[name] for c in checkpoints]).to(device)
+
+    counters = stack("counters")
+    return TrainState(
+        params=stack("params"),
+        target=stack("target") if "target" in checkpoints[0].tensors else None,
+        adam=AdamState(exp_avg=stack("adam/exp_avg"), exp_avg_sq=stack("adam/exp_avg_sq"), count=counters[:, 0]),
+        steps=counters[:, 1].clone(),
+        diverged_at=counters[:, 2].clone(),
+    )

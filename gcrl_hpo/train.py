@@ -1,0 +1,139 @@
+"""The batched member trainer: M members (configuration × seed) of one agent trained as one model.
+
+Each member has its own initial parameters (``init_seed``), minibatch stream (``data_seed``), learning rate η and AWR
+temperature α. One step draws ``[M, B, ·]`` batches, computes every member's loss ``[M]``, backpropagates their sum
+(members share no parameters, so gradients never mix), updates the target network (EMA, on the parameters *before*
+the step, as OGBench does) and takes one Adam step per member. A member whose loss or gradient is non-finite is
+frozen at that step (parameters, moments and step counter stay) and marked diverged; the others go on. Nothing in the
+step synchronises with the device, so a GPU runs ahead of the Python loop.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import torch
+
+from gcrl_hpo.agents.base import Agent
+from gcrl_hpo.agents.optim import AdamState, BatchedAdam
+from gcrl_hpo.data.dataset import GoalDataset
+from gcrl_hpo.data.sampler import MemberBatchSampler
+
+
+@dataclass(frozen=True)
+class Member:
+    """One trained member: its seeds and its point (η, α) of the plane."""
+
+    init_seed: int
+    data_seed: int
+    learning_rate: float
+    awr_temperature: float
+
+
+@dataclass
+class TrainState:
+    """Everything that continues a member's training, stacked over members.
+
+    Attributes:
+        params: ``[M, P]`` online parameters.
+        target: ``[M, P_target]`` target network (EMA of the agent's ``target_group``), or ``None``.
+        adam: moments ``[M, P]`` and Adam counters ``[M]``.
+        steps: ``[M]`` int64 gradient steps taken.
+        diverged_at: ``[M]`` int64, the step at which the member diverged, −1 if it has not.
+    """
+
+    params: torch.Tensor
+    target: torch.Tensor | None
+    adam: AdamState
+    steps: torch.Tensor
+    diverged_at: torch.Tensor
+
+    @property
+    def active(self) -> torch.Tensor:
+        """``[M]`` bool: members still training."""
+        return self.diverged_at < 0
+
+    @classmethod
+    def initial(cls, agent: Agent, init_seeds: Sequence[int], device: torch.device | str) -> TrainState:
+        params = agent.layout.init(init_seeds, device)
+        target = params[:, agent.layout.group_slice(agent.target_group)].clone() if agent.target_group else None
+        members = params.shape[0]
+        return cls(
+            params=params,
+            target=target,
+            adam=AdamState.zeros_like(params),
+            steps=torch.zeros(members, dtype=torch.int64, device=params.device),
+            diverged_at=torch.full((members,), -1, dtype=torch.int64, device=params.device),
+        )
+
+
+class MemberTrainer:
+    """Trains members of one agent on one dataset; see the module docstring.
+
+    Args:
+        agent: the agent (its layout fixes P).
+        dataset: the training split.
+        members: one entry per member.
+        device: where parameters, optimiser state and batches live.
+        state: a state to continue from (e.g. loaded from checkpoints); default: fresh initialisation.
+    """
+
+    def __init__(
+        self,
+        agent: Agent,
+        dataset: GoalDataset,
+        members: Sequence[Member],
+        device: torch.device | str = "cpu",
+        state: TrainState | None = None,
+    ):
+        self.agent = agent
+        self.members = list(members)
+        self.device = torch.device(device)
+        self.sampler = MemberBatchSampler(
+            dataset, agent.config.sampling, [m.data_seed for m in self.members], device=self.device
+        )
+        self.state = state if state is not None else TrainState.initial(agent, [m.init_seed for m in members], device)
+        self.learning_rates = torch.tensor([m.learning_rate for m in members], device=self.device)
+        self.temperatures = torch.tensor([m.awr_temperature for m in members], device=self.device)
+        self.optimizer = BatchedAdam(self.learning_rates)
+        self._target_slice = agent.layout.group_slice(agent.target_group) if agent.target_group else None
+
+    @property
+    def num_members(self) -> int:
+        return len(self.members)
+
+    def step(self) -> dict[str, torch.Tensor]:
+        """One gradient step for every active member; returns logged scalars ``[M]`` (on the device)."""
+        state = self.state
+        batch = self.sampler.sample(self.agent.config.batch_size)
+        params = state.params.detach().requires_grad_(True)
+        target = self.agent.target_layout.unpack(state.target) if state.target is not None else None
+        loss, info = self.agent.losses(self.agent.layout.unpack(params), target, batch, self.temperatures)
+        active = state.active
+        torch.where(active, loss, 0.0).sum().backward()
+        grads = params.grad
+        with torch.no_grad():
+            finite = torch.isfinite(loss) & torch.isfinite(grads).all(dim=1)
+            newly_diverged = active & ~finite
+            state.diverged_at = torch.where(newly_diverged, state.steps, state.diverged_at)
+            active = active & finite
+            if state.target is not None:
+                tau = self.agent.config.tau * active.to(state.target.dtype).unsqueeze(1)
+                state.target.lerp_(state.params[:, self._target_slice], tau)
+            self.optimizer.step(state.params, grads, state.adam, active)
+            state.steps += active.to(torch.int64)
+        info["loss"] = loss.detach()
+        return info
+
+    def train(
+        self,
+        num_steps: int,
+        log_every: int = 100,
+        callback: Callable[[int, dict[str, torch.Tensor]], None] | None = None,
+    ) -> None:
+        """Run ``num_steps`` steps; every ``log_every`` steps (and at the end) call ``callback(step, info)``."""
+        for step in range(1, num_steps + 1):
+            info = self.step()
+            if callback is not None and (step % log_every == 0 or step == num_steps):
+                callback(step, info)
