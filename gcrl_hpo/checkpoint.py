@@ -33,7 +33,9 @@ from safetensors import SafetensorError
 from safetensors.torch import load as load_safetensors_bytes
 from safetensors.torch import save as save_safetensors_bytes
 
+from gcrl_hpo.agents.base import Agent
 from gcrl_hpo.agents.optim import AdamState
+from gcrl_hpo.data.dataset import GoalDataset
 from gcrl_hpo.errors import GcrlHpoError
 from gcrl_hpo.train import Member, MemberTrainer, TrainState
 
@@ -81,9 +83,9 @@ def member_checkpoint_bytes(trainer: MemberTrainer, index: int, extra: dict[str,
         "params": state.params[index].detach().cpu().clone(),
         "adam/exp_avg": state.adam.exp_avg[index].cpu().clone(),
         "adam/exp_avg_sq": state.adam.exp_avg_sq[index].cpu().clone(),
-        "counters": torch.stack(
-            [state.adam.count[index], state.steps[index], state.diverged_at[index]]
-        ).cpu().to(torch.int64),
+        "counters": torch.stack([state.adam.count[index], state.steps[index], state.diverged_at[index]])
+        .cpu()
+        .to(torch.int64),
     }
     if state.target is not None:
         tensors["target"] = state.target[index].cpu().clone()
@@ -134,9 +136,8 @@ def read_member_checkpoint(
     """Parse and verify checkpoint bytes; refuse another agent or other dimensions with a clear error."""
     try:
         tensors = load_safetensors_bytes(data)
-        from safetensors import deserialize  # noqa: F401  (safetensors is the only parser used)
         metadata_json = _read_metadata(data)
-    except (SafetensorError, ValueError, KeyError) as exc:
+    except (SafetensorError, ValueError, KeyError, TypeError) as exc:
         raise CheckpointError(f"{source} is not a readable gcrl-hpo safetensors checkpoint ({exc})") from exc
     try:
         metadata = json.loads(metadata_json)
@@ -187,3 +188,29 @@ def stack_checkpoints(checkpoints: list[MemberCheckpoint], device: torch.device 
         steps=counters[:, 1].clone(),
         diverged_at=counters[:, 2].clone(),
     )
+
+
+def restore_trainer(
+    agent: Agent,
+    dataset: GoalDataset,
+    checkpoints: list[MemberCheckpoint],
+    device: torch.device | str = "cpu",
+    members: list[Member] | None = None,
+) -> MemberTrainer:
+    """A trainer that continues ``checkpoints`` exactly (state, and the sampler's generators when ``members`` is None).
+
+    With ``members`` given (e.g. a new phase: same seeds, new η and α), the training state comes from the checkpoints
+    and the members' hyperparameters and data streams from ``members``.
+    """
+    for checkpoint in checkpoints:
+        if checkpoint.metadata["num_params"] != agent.layout.total or checkpoint.metadata["agent"] != agent.name:
+            raise CheckpointError(
+                f"checkpoint of agent {checkpoint.metadata['agent']} with {checkpoint.metadata['num_params']} "
+                f"parameters cannot continue agent {agent.name} with {agent.layout.total}"
+            )
+    continue_exactly = members is None
+    members = [c.member for c in checkpoints] if members is None else members
+    trainer = MemberTrainer(agent, dataset, members, device=device, state=stack_checkpoints(checkpoints, device))
+    if continue_exactly:
+        trainer.sampler.set_state([c.metadata["sampler_state"] for c in checkpoints])
+    return trainer
