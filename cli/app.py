@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import typer
-from gcrl_hpo.cli.data import data_app
 
 from gcrl_hpo import __version__
+from gcrl_hpo.cli.data import data_app
+from gcrl_hpo.cli.train import train
 
 app = typer.Typer(
     name="gcrl-hpo",
@@ -14,6 +15,7 @@ app = typer.Typer(
     pretty_exceptions_show_locals=False,
 )
 app.add_typer(data_app, name="data")
+app.command("train")(train)
 
 
 def _version(value: bool) -> None:

@@ -7,8 +7,8 @@ from contextlib import contextmanager
 
 import typer
 from rich.console import Console
-from rich.text import Text
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+from rich.text import Text
 
 from gcrl_hpo.errors import GcrlHpoError
 

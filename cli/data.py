@@ -7,9 +7,9 @@ from pathlib import Path
 
 import numpy as np
 import typer
-from gcrl_hpo.cli.console import console, rate_progress, user_errors
 from rich.table import Table
 
+from gcrl_hpo.cli.console import console, rate_progress, user_errors
 from gcrl_hpo.data.loading import (
     DATASET_DIR_ENV,
     ensure_dataset_files,

@@ -77,6 +77,9 @@ class MemberTrainer:
         members: one entry per member.
         device: where parameters, optimiser state and batches live.
         state: a state to continue from (e.g. loaded from checkpoints); default: fresh initialisation.
+        compile: run the loss (forward and backward) and the optimiser update through ``torch.compile``. This fuses
+            the element-wise work (GELU, LayerNorm, Adam) into few kernels — several times faster for long runs on
+            CPU and GPU — at a one-off compilation cost of tens of seconds per agent and member count.
     """
 
     def __init__(
@@ -86,6 +89,7 @@ class MemberTrainer:
         members: Sequence[Member],
         device: torch.device | str = "cpu",
         state: TrainState | None = None,
+        compile: bool = False,
     ):
         self.agent = agent
         self.members = list(members)
@@ -98,6 +102,27 @@ class MemberTrainer:
         self.temperatures = torch.tensor([m.awr_temperature for m in members], device=self.device)
         self.optimizer = BatchedAdam(self.learning_rates)
         self._target_slice = agent.layout.group_slice(agent.target_group) if agent.target_group else None
+        self._loss_fn = torch.compile(self._member_losses, dynamic=False) if compile else self._member_losses
+        self._update_fn = torch.compile(self._update, dynamic=False) if compile else self._update
+
+    def _member_losses(
+        self, params: torch.Tensor, target: torch.Tensor | None, batch: dict[str, torch.Tensor]
+    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        target_views = self.agent.target_layout.unpack(target) if target is not None else None
+        return self.agent.losses(self.agent.layout.unpack(params), target_views, batch, self.temperatures)
+
+    def _update(self, grads: torch.Tensor, loss: torch.Tensor) -> None:
+        """Divergence check, target EMA on the pre-step parameters, Adam step, step counters (all in place)."""
+        state = self.state
+        active = state.active
+        finite = torch.isfinite(loss) & torch.isfinite(grads).all(dim=1)
+        state.diverged_at.copy_(torch.where(active & ~finite, state.steps, state.diverged_at))
+        active = active & finite
+        if state.target is not None:
+            tau = self.agent.config.tau * active.to(state.target.dtype).unsqueeze(1)
+            state.target.lerp_(state.params[:, self._target_slice], tau)
+        self.optimizer.step(state.params, grads, state.adam, active)
+        state.steps.add_(active.to(torch.int64))
 
     @property
     def num_members(self) -> int:
@@ -108,21 +133,10 @@ class MemberTrainer:
         state = self.state
         batch = self.sampler.sample(self.agent.config.batch_size)
         params = state.params.detach().requires_grad_(True)
-        target = self.agent.target_layout.unpack(state.target) if state.target is not None else None
-        loss, info = self.agent.losses(self.agent.layout.unpack(params), target, batch, self.temperatures)
-        active = state.active
-        torch.where(active, loss, 0.0).sum().backward()
-        grads = params.grad
+        loss, info = self._loss_fn(params, state.target, batch)
+        torch.where(state.active, loss, 0.0).sum().backward()
         with torch.no_grad():
-            finite = torch.isfinite(loss) & torch.isfinite(grads).all(dim=1)
-            newly_diverged = active & ~finite
-            state.diverged_at = torch.where(newly_diverged, state.steps, state.diverged_at)
-            active = active & finite
-            if state.target is not None:
-                tau = self.agent.config.tau * active.to(state.target.dtype).unsqueeze(1)
-                state.target.lerp_(state.params[:, self._target_slice], tau)
-            self.optimizer.step(state.params, grads, state.adam, active)
-            state.steps += active.to(torch.int64)
+            self._update_fn(params.grad, loss.detach())
         info["loss"] = loss.detach()
         return info
 
