@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pytest
 import torch
 
 from gcrl_hpo.agents import make_agent
@@ -90,3 +91,17 @@ def test_learning_rate_zero_member_does_not_move(goal_dataset_factory):
     trainer.train(5)
     torch.testing.assert_close(trainer.state.params[0], start[0], rtol=0, atol=1e-20)
     assert (trainer.state.params[1] - start[1]).abs().max() > 1e-4
+
+
+@pytest.mark.slow
+def test_compiled_step_matches_the_eager_step(goal_dataset_factory):
+    dataset = goal_dataset_factory()
+    agent = tiny_agent(dataset)
+    members = [Member(0, 0, 1e-3, 3.0), Member(1, 1, 1e-2, 20.0)]
+    eager = MemberTrainer(agent, dataset, members)
+    compiled = MemberTrainer(agent, dataset, members, compile=True)
+    eager.train(3)
+    compiled.train(3)
+    torch.testing.assert_close(compiled.state.params, eager.state.params, rtol=1e-4, atol=1e-5)
+    torch.testing.assert_close(compiled.state.target, eager.state.target, rtol=1e-4, atol=1e-5)
+    assert compiled.state.steps.tolist() == [3, 3]
