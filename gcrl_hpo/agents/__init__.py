@@ -6,10 +6,13 @@
 from __future__ import annotations
 
 from gcrl_hpo.agents.base import Agent, AgentConfig
+from gcrl_hpo.agents.crl import CRL
+from gcrl_hpo.agents.gciql import GCIQL
 from gcrl_hpo.agents.gcivl import GCIVL
+from gcrl_hpo.agents.qrl import QRL
 from gcrl_hpo.errors import GcrlHpoError
 
-AGENTS: dict[str, type[Agent]] = {GCIVL.name: GCIVL}
+AGENTS: dict[str, type[Agent]] = {cls.name: cls for cls in (GCIQL, GCIVL, QRL, CRL)}
 
 
 class UnknownAgentError(GcrlHpoError, ValueError):

@@ -1,0 +1,169 @@
+"""CRL: contrastive RL with an AWR actor (spec §4, §9).
+
+Networks: the critic, an ensemble of two bilinear nets ``Q_e(s, a, g) = φ_e(s, a) · ψ_e(g) / √d`` (φ_e on ``[s, a]``,
+ψ_e on ``g``, each MLP(value_hidden, d) with LayerNorm on hidden layers, d = ``latent_dim``); for the AWR actor a
+separate non-ensemble bilinear ``V(s, g) = φ_V(s) · ψ_V(g) / √d``; the actor. No target networks.
+
+Contrastive loss (sigmoid BCE, in-batch negatives): logits ``L^e_ij = φ_e(s_i, a_i) · ψ_e(g_v,j) / √d`` (B × B per
+member and head), labels the identity, ``L_Q = mean_{i, j, e} [softplus(L^e_ij) − 1(i = j) · L^e_ij]``; V the same on
+``(s, g_v)``. Total ``L_Q + L_V + L_π``.
+
+Advantage (paper, AWR variant): ``A = min(Q₁, Q₂)(s, a, g) − V(s, g)``. OGBench exponentiates the bilinear outputs
+(``value_exp``) and its actor takes ``log(max(·, 1e-6))`` of them (``actor_log_q``), so both terms are the logits
+floored at ``log 1e-6``; that floor is kept here.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+
+from gcrl_hpo.agents.awr import actor_specs, awr_actor_loss
+from gcrl_hpo.agents.base import Agent, AgentConfig, Batch, Params
+from gcrl_hpo.agents.nn import mlp, mlp_specs
+from gcrl_hpo.data.sampler import GoalSamplingConfig
+
+CRITIC_PHI = "critic/phi"
+CRITIC_PSI = "critic/psi"
+VALUE_PHI = "value/phi"
+VALUE_PSI = "value/psi"
+#: OGBench's ``log(max(exp(logit), 1e-6))`` in the AWR advantage, i.e. a floor on the logits.
+LOGIT_FLOOR = math.log(1e-6)
+
+
+def contrastive_loss(phi: torch.Tensor, psi: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Sigmoid BCE of the in-batch logit matrix against identity labels.
+
+    Args:
+        phi: ``[N, B, d]`` representations of (s, a) or s; ``psi``: ``[N, B, d]`` of the goals (N = members × heads).
+    Returns:
+        the loss ``[N]`` (mean over the B × B entries) and the logits ``[N, B, B]``.
+    """
+    logits = torch.bmm(phi, psi.transpose(1, 2)) / math.sqrt(phi.shape[-1])
+    batch_size = logits.shape[-1]
+    # BCE with logits: softplus(L) − y·L, labels y = 1 on the diagonal only.
+    loss = F.softplus(logits).mean(dim=(1, 2)) - logits.diagonal(dim1=1, dim2=2).sum(dim=1) / batch_size**2
+    return loss, logits
+
+
+def _logit_stats(logits: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Mean diagonal (positive) and off-diagonal (negative) logit of ``[..., B, B]`` → ``[...]`` each."""
+    batch_size = logits.shape[-1]
+    diagonal = logits.diagonal(dim1=-2, dim2=-1).sum(-1)
+    return diagonal / batch_size, (logits.sum(dim=(-2, -1)) - diagonal) / (batch_size * (batch_size - 1))
+
+
+class CRL(Agent):
+    name = "crl"
+    target_group = None
+
+    @classmethod
+    def default_config(cls) -> AgentConfig:
+        return AgentConfig(awr_temperature=3.0, sampling=GoalSamplingConfig.for_agent("crl"))
+
+    def specs(self) -> list:
+        cfg = self.config
+        dims = (*cfg.value_hidden, cfg.latent_dim)
+        critic = [
+            *mlp_specs(CRITIC_PHI, self.obs_dim + self.action_dim, dims, cfg.layer_norm, ensemble=2),
+            *mlp_specs(CRITIC_PSI, self.obs_dim, dims, cfg.layer_norm, ensemble=2),
+        ]
+        value = [
+            *mlp_specs(VALUE_PHI, self.obs_dim, dims, cfg.layer_norm),
+            *mlp_specs(VALUE_PSI, self.obs_dim, dims, cfg.layer_norm),
+        ]
+        return [*critic, *value, *actor_specs(self.obs_dim, self.action_dim, cfg.actor_hidden)]
+
+    def _net(self, params: Params, prefix: str, x: torch.Tensor, ensemble: int = 0) -> torch.Tensor:
+        return mlp(params, prefix, x, len(self.config.value_hidden) + 1, self.config.layer_norm, ensemble=ensemble)
+
+    def critic_phi(self, params: Params, observations: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """φ_e(s, a) ``[M, 2, B, d]``."""
+        return self._net(params, CRITIC_PHI, torch.cat([observations, actions], dim=-1), ensemble=2)
+
+    def critic_psi(self, params: Params, goals: torch.Tensor) -> torch.Tensor:
+        """ψ_e(g) ``[M, 2, B, d]``."""
+        return self._net(params, CRITIC_PSI, goals, ensemble=2)
+
+    def value_phi(self, params: Params, observations: torch.Tensor) -> torch.Tensor:
+        """φ_V(s) ``[M, B, d]``."""
+        return self._net(params, VALUE_PHI, observations)
+
+    def value_psi(self, params: Params, goals: torch.Tensor) -> torch.Tensor:
+        """ψ_V(g) ``[M, B, d]``."""
+        return self._net(params, VALUE_PSI, goals)
+
+    def _advantage(
+        self, critic_phi: torch.Tensor, value_phi: torch.Tensor, params: Params, goals: torch.Tensor
+    ) -> torch.Tensor:
+        """``A = max(min_e Q_e, floor) − max(V, floor)`` ``[M, B]``.
+
+        Args:
+            critic_phi: φ_e(s, a) ``[M, 2, B, d]``; value_phi: φ_V(s) ``[M, B, d]``; goals: g ``[M, B, obs]``.
+        """
+        scale = 1.0 / math.sqrt(self.config.latent_dim)
+        q = (critic_phi * self.critic_psi(params, goals)).sum(-1).min(dim=1).values * scale
+        v = (value_phi * self.value_psi(params, goals)).sum(-1) * scale
+        return q.clamp(min=LOGIT_FLOOR) - v.clamp(min=LOGIT_FLOOR)
+
+    def losses(self, params: Params, target: Params | None, batch: Batch, temperature: torch.Tensor):
+        cfg = self.config
+        obs, actions, goals, actor_goals = (
+            batch["observations"],
+            batch["actions"],
+            batch["value_goals"],
+            batch["actor_goals"],
+        )
+        members, batch_size = obs.shape[:2]
+        d = cfg.latent_dim
+
+        critic_phi = self.critic_phi(params, obs, actions)  # [M, 2, B, d]
+        critic_psi = self.critic_psi(params, goals)
+        critic_loss, critic_logits = contrastive_loss(
+            critic_phi.reshape(2 * members, batch_size, d), critic_psi.reshape(2 * members, batch_size, d)
+        )
+        critic_loss = critic_loss.view(members, 2).mean(dim=1)
+
+        value_phi = self.value_phi(params, obs)  # [M, B, d]
+        value_loss, value_logits = contrastive_loss(value_phi, self.value_psi(params, goals))
+
+        with torch.no_grad():  # reuses φ_e(s, a) and φ_V(s) of the contrastive terms
+            advantages = self._advantage(critic_phi, value_phi, params, actor_goals)
+        actor_loss, actor_info = awr_actor_loss(
+            params,
+            obs,
+            actor_goals,
+            actions,
+            advantages,
+            temperature,
+            len(cfg.actor_hidden),
+            cfg.w_max,
+        )
+        with torch.no_grad():
+            critic_pos, critic_neg = _logit_stats(critic_logits.view(members, 2, batch_size, batch_size).mean(1))
+            value_pos, value_neg = _logit_stats(value_logits)
+        info = {
+            "critic/loss": critic_loss.detach(),
+            "critic/logits_pos": critic_pos,
+            "critic/logits_neg": critic_neg,
+            "value/loss": value_loss.detach(),
+            "value/logits_pos": value_pos,
+            "value/logits_neg": value_neg,
+            "actor/loss": actor_loss.detach(),
+        }
+        info.update(actor_info)
+        return critic_loss + value_loss + actor_loss, info
+
+    @torch.no_grad()
+    def advantage(self, params, observations, actions, next_observations, goals) -> torch.Tensor:
+        return self._advantage(
+            self.critic_phi(params, observations, actions), self.value_phi(params, observations), params, goals
+        )
+
+    @torch.no_grad()
+    def goal_score(self, params, observations, goals) -> torch.Tensor:
+        """The V logit ``φ_V(s) · ψ_V(g) / √d`` ``[M, B]``."""
+        v = (self.value_phi(params, observations) * self.value_psi(params, goals)).sum(-1)
+        return v / math.sqrt(self.config.latent_dim)

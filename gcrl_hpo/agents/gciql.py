@@ -1,0 +1,102 @@
+"""GCIQL: goal-conditioned implicit Q-learning with an AWR actor (spec §1, §9).
+
+Networks: an ensemble of two Q(s, g, a) MLPs on ``[s, g, a]`` with LayerNorm and its target copy Q̄ (EMA, τ); a single
+V(s, g) MLP on ``[s, g]`` with LayerNorm; the actor.
+
+Value (expectile κ) loss: ``Q̄ = min(Q̄₁, Q̄₂)(s, g_v, a)``, ``u = Q̄ − V(s, g_v)``,
+``L_V = mean(|κ − 1(u < 0)| · u²)``.
+Critic loss: ``y = r + γ · m · V(s', g_v)`` (online V, no gradient), ``L_Q = mean((Q₁ − y)² + (Q₂ − y)²)``.
+
+Advantage (paper, AWR variant): ``A = min(Q₁, Q₂)(s, g, a) − V(s, g)`` with the online networks.
+Total ``L_V + L_Q + L_π``; the EMA target covers the critic only.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from gcrl_hpo.agents.awr import actor_specs, awr_actor_loss
+from gcrl_hpo.agents.base import Agent, AgentConfig, Batch, Params
+from gcrl_hpo.agents.gcivl import expectile_weight
+from gcrl_hpo.agents.nn import mlp, mlp_specs
+from gcrl_hpo.data.sampler import GoalSamplingConfig
+
+CRITIC = "critic/q"
+VALUE = "value/v"
+
+
+class GCIQL(Agent):
+    name = "gciql"
+    target_group = "critic"
+
+    @classmethod
+    def default_config(cls) -> AgentConfig:
+        return AgentConfig(awr_temperature=3.0, sampling=GoalSamplingConfig.for_agent("gciql"))
+
+    def specs(self) -> list:
+        cfg = self.config
+        dims = (*cfg.value_hidden, 1)
+        critic = mlp_specs(CRITIC, 2 * self.obs_dim + self.action_dim, dims, cfg.layer_norm, ensemble=2)
+        value = mlp_specs(VALUE, 2 * self.obs_dim, dims, cfg.layer_norm)
+        return [*critic, *value, *actor_specs(self.obs_dim, self.action_dim, cfg.actor_hidden)]
+
+    def critic(
+        self, params: Params, observations: torch.Tensor, goals: torch.Tensor, actions: torch.Tensor
+    ) -> torch.Tensor:
+        """Both heads ``[M, 2, B]`` of Q(s, g, a) (``params`` may be the online or the target views)."""
+        x = torch.cat([observations, goals, actions], dim=-1)
+        return mlp(params, CRITIC, x, len(self.config.value_hidden) + 1, self.config.layer_norm, ensemble=2)[..., 0]
+
+    def value(self, params: Params, observations: torch.Tensor, goals: torch.Tensor) -> torch.Tensor:
+        """V(s, g) ``[M, B]``."""
+        x = torch.cat([observations, goals], dim=-1)
+        return mlp(params, VALUE, x, len(self.config.value_hidden) + 1, self.config.layer_norm)[..., 0]
+
+    def losses(self, params: Params, target: Params | None, batch: Batch, temperature: torch.Tensor):
+        cfg = self.config
+        obs, next_obs, actions = batch["observations"], batch["next_observations"], batch["actions"]
+        goals, actor_goals = batch["value_goals"], batch["actor_goals"]
+        batch_size = obs.shape[1]
+        with torch.no_grad():
+            target_q = self.critic(target, obs, goals, actions).min(dim=1).values  # Q̄(s, g_v, a)  [M, B]
+            v_rest = self.value(params, torch.cat([next_obs, obs], 1), torch.cat([goals, actor_goals], 1))
+            next_v, v_actor = v_rest[:, :batch_size], v_rest[:, batch_size:]  # V(s', g_v), V(s, g_π)
+            q_target = batch["rewards"] + cfg.discount * batch["masks"] * next_v  # y  [M, B]
+            q_actor = self.critic(params, obs, actor_goals, actions).min(dim=1).values  # Q(s, g_π, a)
+            advantages = q_actor - v_actor
+
+        v = self.value(params, obs, goals)
+        diff = target_q - v
+        value_loss = (expectile_weight(diff.detach(), cfg.expectile) * diff.square()).mean(dim=1)
+
+        q = self.critic(params, obs, goals, actions)  # [M, 2, B]
+        critic_loss = (q - q_target.unsqueeze(1)).square().mean(dim=2).sum(dim=1)
+
+        actor_loss, actor_info = awr_actor_loss(
+            params,
+            obs,
+            actor_goals,
+            actions,
+            advantages,
+            temperature,
+            len(cfg.actor_hidden),
+            cfg.w_max,
+        )
+        info = {
+            "value/loss": value_loss.detach(),
+            "value/v_mean": v.detach().mean(dim=1),
+            "critic/loss": critic_loss.detach(),
+            "critic/q_mean": q.detach().mean(dim=(1, 2)),
+            "actor/loss": actor_loss.detach(),
+        }
+        info.update(actor_info)
+        return value_loss + critic_loss + actor_loss, info
+
+    @torch.no_grad()
+    def advantage(self, params, observations, actions, next_observations, goals) -> torch.Tensor:
+        q = self.critic(params, observations, goals, actions).min(dim=1).values
+        return q - self.value(params, observations, goals)
+
+    @torch.no_grad()
+    def goal_score(self, params, observations, goals) -> torch.Tensor:
+        return self.value(params, observations, goals)

@@ -1,0 +1,217 @@
+"""QRL: quasimetric RL with an interval quasimetric embedding (IQE) value and an AWR actor (spec §3, §9).
+
+Networks: one encoder φ = MLP(value_hidden, latent) with LayerNorm on hidden layers, **shared by states and goals**;
+the IQE mixing logit p (α_m = sigmoid(p), init 0); the dual variable λ = exp(ℓ) (init ℓ = 0); the actor. With the
+AWR actor there is no latent dynamics model (it exists only for DDPG+BC) and no target network.
+
+IQE (spec §3): split φ(s), φ(g) ∈ R^latent into K = latent / 8 components of 8. For component k with x = φ(s)_k and
+y = φ(g)_k, ``d_k`` is the Lebesgue length of ``∪_{j: x_j < y_j} [x_j, y_j]``, and
+``d(s, g) = α_m · mean_k d_k + (1 − α_m) · max_k d_k``.
+
+Value loss with ``d⁻ = d(s, g_v)`` (random goals) and ``d⁺ = d(s, s')``:
+``L_neg = mean(100 · softplus(5 − d⁻ / 100))``, ``L_pos = mean(relu(d⁺ − 1)²)``, ``L_val = L_neg + sg(λ) · L_pos``;
+dual loss ``L_λ = λ · (ε − sg(L_pos))`` with ε = ``dual_margin``. Total ``L_val + L_λ + L_π``.
+
+Advantage (paper, AWR variant): ``A = d(s, g) − d(s', g)``, the one-step reduction of the distance to the goal.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+from gcrl_hpo.agents.awr import actor_specs, awr_actor_loss
+from gcrl_hpo.agents.base import Agent, AgentConfig, Batch, Params
+from gcrl_hpo.agents.nn import mlp, mlp_specs
+from gcrl_hpo.agents.params import ParamSpec
+from gcrl_hpo.data.sampler import GoalSamplingConfig
+
+PHI = "value/phi"
+ALPHA_LOGIT = "value/iqe/alpha_logit"
+LOG_LAMBDA = "dual/lambda/log"
+DIM_PER_COMPONENT = 8
+
+
+def _union_endpoints(x: torch.Tensor, y: torch.Tensor) -> tuple[torch.Tensor, ...]:
+    """Which endpoints bound the union of the intervals ``[x_j, y_j]`` (those with ``x_j < y_j``), in sorted order.
+
+    Sweep over the intervals sorted by their start ``x`` keeping the running maximum ``R`` of the ends seen so far:
+    an interval *starts* a connected piece of the union when it is non-empty and ``x_j ≥ R`` (no earlier interval
+    reaches it; touching pieces are counted as two, which gives the same length); it *raises* ``R`` when
+    ``y_j > R``. A piece ends at the last interval that raises ``R`` before the next start. Empty intervals need no
+    masking: their end ``y_j ≤ x_j`` is at most the start of every later interval, so they never block a start or a
+    raise.
+
+    Args:
+        x, y: ``[..., n]`` interval starts and ends.
+    Returns:
+        ``xs``, ``ys`` ``[..., n]``: the intervals in order of ``x``; ``order`` ``[..., n]`` int64, their positions
+        in the input; ``starts``, ``ends`` ``[..., n]`` (dtype of ``x``): 1 where ``xs`` is a piece's left end,
+        resp. ``ys`` its right end, so the union length is ``Σ ends · ys − Σ starts · xs``.
+    """
+    xs, order = x.sort(dim=-1)
+    ys = y.gather(-1, order)
+    n = x.shape[-1]
+    starts = torch.ones_like(xs, dtype=torch.bool)  # column 0 always passes the reach test
+    raises = torch.ones_like(starts)
+    reach = ys[..., 0]
+    for j in range(1, n):
+        torch.ge(xs[..., j], reach, out=starts[..., j])
+        torch.gt(ys[..., j], reach, out=raises[..., j])
+        reach = torch.maximum(reach, ys[..., j])
+    nonempty = xs < ys
+    starts &= nonempty
+    raises &= nonempty
+    # Right to left: ``closes`` = the next interval that raises R starts a new piece (or there is none).
+    stays = ~raises
+    ends = torch.empty_like(starts)
+    closes = torch.ones_like(starts[..., 0])
+    for j in range(n - 1, -1, -1):
+        torch.logical_and(raises[..., j], closes, out=ends[..., j])
+        closes = starts[..., j] | (closes & stays[..., j])
+    return xs, ys, order, starts.to(x.dtype), ends.to(x.dtype)
+
+
+class _IntervalUnionLength(torch.autograd.Function):
+    """Union length with its exact gradient: +1 on the ``y`` that end a piece, −1 on the ``x`` that start one."""
+
+    @staticmethod
+    def forward(ctx, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        xs, ys, order, starts, ends = _union_endpoints(x, y)
+        ctx.save_for_backward(order, starts, ends)
+        return (ends * ys).sum(-1) - (starts * xs).sum(-1)
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor) -> tuple[torch.Tensor | None, torch.Tensor | None]:
+        order, starts, ends = ctx.saved_tensors
+        grad = grad.unsqueeze(-1)
+        grad_x = grad_y = None
+        if ctx.needs_input_grad[0]:
+            grad_x = torch.zeros_like(starts).scatter_(-1, order, -grad * starts)
+        if ctx.needs_input_grad[1]:
+            grad_y = torch.zeros_like(ends).scatter_(-1, order, grad * ends)
+        return grad_x, grad_y
+
+
+def interval_union_length(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    """Lebesgue length of ``∪_{j: x_j < y_j} [x_j, y_j]`` over the last axis: ``[..., n]`` × 2 → ``[...]``.
+
+    One sort of the ``n`` starts per row and a sweep; the gradient is exact almost everywhere (∂/∂y_j = 1 where
+    ``y_j`` ends a connected piece of the union, ∂/∂x_j = −1 where ``x_j`` starts one, 0 otherwise).
+    """
+    x, y = torch.broadcast_tensors(x, y)
+    return _IntervalUnionLength.apply(x, y)
+
+
+def iqe_distance(
+    latent_x: torch.Tensor,
+    latent_y: torch.Tensor,
+    alpha_logit: torch.Tensor,
+    dim_per_component: int = DIM_PER_COMPONENT,
+) -> torch.Tensor:
+    """IQE quasimetric ``d(x → y) = α_m · mean_k d_k + (1 − α_m) · max_k d_k`` with ``α_m = sigmoid(p)``.
+
+    Args:
+        latent_x, latent_y: ``[M, N, latent]`` (φ of the sources and of the targets).
+        alpha_logit: p, ``[M, 1]`` (or ``[M]``).
+    Returns:
+        ``[M, N]``.
+    """
+    shape = (latent_x.shape[-1] // dim_per_component, dim_per_component)
+    components = interval_union_length(latent_x.unflatten(-1, shape), latent_y.unflatten(-1, shape))  # [M, N, K]
+    alpha = torch.sigmoid(alpha_logit.reshape(-1, 1))
+    return alpha * components.mean(-1) + (1 - alpha) * components.amax(-1)
+
+
+class QRL(Agent):
+    name = "qrl"
+    target_group = None
+
+    def __init__(self, config: AgentConfig, obs_dim: int, action_dim: int):
+        if config.latent_dim % DIM_PER_COMPONENT:
+            raise ValueError(
+                f"QRL latent_dim={config.latent_dim} must be a multiple of {DIM_PER_COMPONENT} (IQE component size)"
+            )
+        super().__init__(config, obs_dim, action_dim)
+
+    @classmethod
+    def default_config(cls) -> AgentConfig:
+        return AgentConfig(awr_temperature=3.0, sampling=GoalSamplingConfig.for_agent("qrl"))
+
+    def specs(self) -> list:
+        cfg = self.config
+        value = [
+            *mlp_specs(PHI, self.obs_dim, (*cfg.value_hidden, cfg.latent_dim), cfg.layer_norm),
+            ParamSpec(ALPHA_LOGIT, (1,), init="zeros"),
+        ]
+        dual = [ParamSpec(LOG_LAMBDA, (1,), init="zeros")]
+        return [*value, *dual, *actor_specs(self.obs_dim, self.action_dim, cfg.actor_hidden)]
+
+    def phi(self, params: Params, states: torch.Tensor) -> torch.Tensor:
+        """φ(s) ``[M, N, obs]`` → ``[M, N, latent]`` (states and goals share φ)."""
+        return mlp(params, PHI, states, len(self.config.value_hidden) + 1, self.config.layer_norm)
+
+    def distance(self, params: Params, observations: torch.Tensor, goals: torch.Tensor) -> torch.Tensor:
+        """d(s, g) ``[M, B]`` (one φ pass over ``[s; g]``)."""
+        batch_size = observations.shape[1]
+        z = self.phi(params, torch.cat([observations, goals], 1))
+        return iqe_distance(z[:, :batch_size], z[:, batch_size:], params[ALPHA_LOGIT])
+
+    def losses(self, params: Params, target: Params | None, batch: Batch, temperature: torch.Tensor):
+        cfg = self.config
+        obs, next_obs = batch["observations"], batch["next_observations"]
+        goals, actor_goals = batch["value_goals"], batch["actor_goals"]
+        batch_size = obs.shape[1]
+        alpha_logit = params[ALPHA_LOGIT]
+
+        z = self.phi(params, torch.cat([obs, next_obs, goals], 1))  # [M, 3B, latent]
+        z_obs, z_next, z_goal = z[:, :batch_size], z[:, batch_size : 2 * batch_size], z[:, 2 * batch_size :]
+        d = iqe_distance(torch.cat([z_obs, z_obs], 1), torch.cat([z_goal, z_next], 1), alpha_logit)
+        d_neg, d_pos = d[:, :batch_size], d[:, batch_size:]  # d(s, g_v), d(s, s')  [M, B]
+        neg_loss = (100.0 * F.softplus(5.0 - d_neg / 100.0)).mean(dim=1)
+        pos_loss = F.relu(d_pos - 1.0).square().mean(dim=1)
+        lam = params[LOG_LAMBDA][:, 0].exp()  # [M]
+        value_loss = neg_loss + lam.detach() * pos_loss
+        dual_loss = lam * (cfg.dual_margin - pos_loss.detach())
+
+        with torch.no_grad():  # A = d(s, g) − d(s', g), reusing φ(s) and φ(s') of the value pass.
+            z_actor_goal = self.phi(params, actor_goals)
+            d_actor = iqe_distance(
+                torch.cat([z_obs, z_next], 1), torch.cat([z_actor_goal, z_actor_goal], 1), alpha_logit
+            )
+            advantages = d_actor[:, :batch_size] - d_actor[:, batch_size:]
+        actor_loss, actor_info = awr_actor_loss(
+            params,
+            obs,
+            actor_goals,
+            batch["actions"],
+            advantages,
+            temperature,
+            len(cfg.actor_hidden),
+            cfg.w_max,
+        )
+        info = {
+            "value/loss": value_loss.detach(),
+            "value/d_neg_loss": neg_loss.detach(),
+            "value/d_pos_loss": pos_loss.detach(),
+            "value/d_neg_mean": d_neg.detach().mean(dim=1),
+            "value/d_pos_mean": d_pos.detach().mean(dim=1),
+            "value/alpha": torch.sigmoid(alpha_logit.detach()[:, 0]),
+            "dual/loss": dual_loss.detach(),
+            "dual/lambda": lam.detach(),
+            "actor/loss": actor_loss.detach(),
+        }
+        info.update(actor_info)
+        return value_loss + dual_loss + actor_loss, info
+
+    @torch.no_grad()
+    def advantage(self, params, observations, actions, next_observations, goals) -> torch.Tensor:
+        batch_size = observations.shape[1]
+        z = self.phi(params, torch.cat([observations, next_observations, goals], 1))
+        z_goal = z[:, 2 * batch_size :]
+        d = iqe_distance(z[:, : 2 * batch_size], torch.cat([z_goal, z_goal], 1), params[ALPHA_LOGIT])
+        return d[:, :batch_size] - d[:, batch_size:]
+
+    @torch.no_grad()
+    def goal_score(self, params, observations, goals) -> torch.Tensor:
+        return -self.distance(params, observations, goals)

@@ -1,0 +1,768 @@
+"""Landscape specs: a TOML file (or its JSON-able dict) validated into a frozen :class:`LandscapeSpec`.
+
+A spec names one landscape: one agent × one OGBench dataset × one (η, α) search space × one Sobol design, trained for
+P phases (studies ``<name>/phase-<i>``). It is stored as a study user attribute (:meth:`LandscapeSpec.to_dict`) and
+read back with :func:`spec_from_dict`, so every worker, on every machine, trains exactly what was stored.
+
+The file format (every table and key is optional except ``name``, ``agent``, ``dataset`` and ``[phases]``)::
+
+    name = "crl-cube"                    # letters, digits, '-', '_', '.'; studies are "<name>/phase-<i>"
+    agent = "crl"                        # gciql, gcivl, qrl, crl
+    dataset = "cube-single-play-v0"      # an OGBench dataset name
+    dataset_dir = "data"                 # optional; default OGBench's ~/.ogbench/data
+    seeds = 5                            # training seeds per configuration
+    device = "cuda"                      # cpu, cuda, cuda:<i>, mps, xpu
+
+    [search_space.learning_rate]         # η
+    low = 1e-6
+    high = 1e-2
+    log = true
+    [search_space.awr_temperature]       # α
+    low = 0.0
+    high = 30.0
+    log = false
+
+    [design]
+    size = 64                            # N = 2^m scrambled-Sobol points
+    sobol_seed = 0
+
+    [phases]
+    steps = [78879, 157758, 236637, 315517]   # end step t_ls(i) of each phase, or:
+    # calibrate = true, count = 4, max_steps = 1_000_000, threshold = 0.95, eval_steps = [...]
+
+    [evaluation]
+    episodes_per_task = 2                # × OGBench's 5 tasks = 10 episodes per member
+    eval_seed = 0
+
+    [agent_config]                       # AgentConfig fields over the agent's defaults
+    batch_size = 1024
+
+    [worker]
+    members_per_worker = 64              # members (configuration × seed) one worker trains as one batch
+
+    [checkpoints]
+    keep = "all"                         # all, best, none
+
+Every error is a :class:`SpecError` naming the field by its dotted path, the value, and what is allowed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+import re
+import typing
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from gcrl_hpo.agents import AGENTS, AgentConfig, agent_class
+from gcrl_hpo.data.errors import UnknownDatasetError
+from gcrl_hpo.data.names import DatasetName, parse_dataset_name
+from gcrl_hpo.data.sampler import GoalSamplingConfig
+from gcrl_hpo.errors import GcrlHpoError
+from gcrl_hpo.landscape.phases import (
+    PAPER_MAX_STEPS,
+    PAPER_PHASE_COUNT,
+    PAPER_THRESHOLD,
+    paper_eval_steps,
+)
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10
+    import tomli as tomllib
+
+__all__ = [
+    "CHECKPOINT_KEEP",
+    "OGBENCH_TASKS",
+    "PARAM_NAMES",
+    "CheckpointSpec",
+    "DesignSpec",
+    "Dimension",
+    "EvaluationSpec",
+    "LandscapeSpec",
+    "PhaseSpec",
+    "SearchSpace",
+    "SpecError",
+    "WorkerSpec",
+    "load_spec",
+    "spec_from_dict",
+]
+
+#: The swept hyperparameters, in design order (Sobol coordinate 0 → η, coordinate 1 → α); also the Optuna param names.
+PARAM_NAMES: tuple[str, str] = ("learning_rate", "awr_temperature")
+#: Checkpoint retention policies (see :class:`CheckpointSpec`).
+CHECKPOINT_KEEP: tuple[str, ...] = ("all", "best", "none")
+#: Evaluation tasks per OGBench environment.
+OGBENCH_TASKS = 5
+_DEVICE_TYPES = ("cpu", "cuda", "mps", "xpu")
+_NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
+_MAX_NAME_LENGTH = 128
+
+
+class SpecError(GcrlHpoError, ValueError):
+    """A landscape spec is invalid; the message names the field (dotted path), its value and what is allowed.
+
+    Attributes:
+        field: the dotted path of the offending field (``search_space.learning_rate.low``), or ``None`` for
+            problems with the file as a whole (unreadable, malformed TOML).
+        problem: the message without the source prefix.
+        source: the spec file the error comes from, if any.
+    """
+
+    def __init__(self, field: str | None, problem: str, *, source: str | None = None):
+        self.field = field
+        self.problem = problem
+        self.source = source
+        text = problem if field is None else f"{field}: {problem}"
+        super().__init__(f"{source}: {text}" if source else text)
+
+    def under(self, prefix: str) -> SpecError:
+        """The same error for a field nested under ``prefix`` (``design`` + ``size`` → ``design.size``)."""
+        nested = prefix if self.field is None else f"{prefix}.{self.field}"
+        return SpecError(nested, self.problem, source=self.source)
+
+    def with_source(self, source: str) -> SpecError:
+        return SpecError(self.field, self.problem, source=source)
+
+
+@contextmanager
+def _under(prefix: str) -> Iterator[None]:
+    try:
+        yield
+    except SpecError as err:
+        raise err.under(prefix) from None
+
+
+def _show(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return f'"{value}"'
+    if isinstance(value, tuple):
+        value = list(value)
+    return repr(value)
+
+
+def _invalid(name: str, value: Any, allowed: str) -> SpecError:
+    return SpecError(name, f"{_show(value)} is invalid: {allowed}")
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _check_int(name: str, value: Any, minimum: int) -> int:
+    if not _is_int(value) or value < minimum:
+        raise _invalid(name, value, f"must be an integer ≥ {minimum}")
+    return value
+
+
+def _check_bool(name: str, value: Any) -> bool:
+    if not isinstance(value, bool):
+        raise _invalid(name, value, "must be true or false")
+    return value
+
+
+def _check_float(name: str, value: Any) -> float:
+    if not _is_number(value) or not math.isfinite(value):
+        raise _invalid(name, value, "must be a finite number")
+    return float(value)
+
+
+def _check_steps(name: str, value: Any, minimum: int = 1) -> tuple[int, ...]:
+    allowed = f"must be a non-empty list of strictly increasing integers ≥ {minimum}"
+    if not isinstance(value, (list, tuple)) or not value or not all(_is_int(v) for v in value):
+        raise _invalid(name, value, allowed)
+    if value[0] < minimum or any(b <= a for a, b in zip(value, value[1:], strict=False)):
+        raise _invalid(name, value, allowed)
+    return tuple(value)
+
+
+def _unknown_key(path: str, key: str, allowed: Sequence[str]) -> SpecError:
+    close = difflib.get_close_matches(str(key), list(allowed), n=1, cutoff=0.6)
+    hint = f" Did you mean {close[0]!r}?" if close else ""
+    where = f"[{path}]" if path else "the top level"
+    return SpecError(
+        f"{path}.{key}" if path else str(key),
+        f"unknown key.{hint} Allowed keys at {where}: {', '.join(allowed)}",
+    )
+
+
+def _check_keys(table: Mapping[str, Any], path: str, allowed: Sequence[str]) -> None:
+    for key in table:
+        if key not in allowed:
+            raise _unknown_key(path, key, allowed)
+
+
+def _table(parent: Mapping[str, Any], key: str, path: str, allowed: Sequence[str]) -> dict[str, Any]:
+    """``parent[key]`` as a table whose keys are all in ``allowed`` (``{}`` when absent)."""
+    full = f"{path}.{key}" if path else key
+    value = parent.get(key, {})
+    if not isinstance(value, Mapping):
+        raise SpecError(full, f"{_show(value)} is invalid: must be a table ([{full}]) with keys {', '.join(allowed)}")
+    _check_keys(value, full, allowed)
+    return dict(value)
+
+
+@dataclass(frozen=True)
+class Dimension:
+    """One swept hyperparameter's domain [a, b] = [``low``, ``high``], sampled on a log or linear scale.
+
+    A Sobol coordinate u ∈ [0, 1] maps to x(u) = 10^(log10 a + u (log10 b − log10 a)) on a log scale and to
+    x(u) = a + u (b − a) on a linear one (:func:`gcrl_hpo.landscape.design.map_unit`).
+    """
+
+    low: float
+    high: float
+    log: bool = False
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "low", _check_float("low", self.low))
+        object.__setattr__(self, "high", _check_float("high", self.high))
+        _check_bool("log", self.log)
+        if self.log and self.low <= 0:
+            raise _invalid("low", self.low, "must be > 0 on a log scale (log = true)")
+        if self.low >= self.high:
+            raise _invalid("low", self.low, f"must be < high = {_show(self.high)}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"low": self.low, "high": self.high, "log": self.log}
+
+
+_DEFAULT_DIMENSIONS: dict[str, Dimension] = {
+    "learning_rate": Dimension(1e-6, 1e-2, log=True),
+    "awr_temperature": Dimension(0.0, 30.0, log=False),
+}
+# What a parameter's values must satisfy for AgentConfig (η > 0, α ≥ 0), whatever the bounds.
+_PARAM_FLOOR = {"learning_rate": (0.0, "> 0 (η is a learning rate)"), "awr_temperature": (0.0, "≥ 0 (α ≥ 0)")}
+
+
+@dataclass(frozen=True)
+class SearchSpace:
+    """The (η, α) plane Λ_η × Λ_α the design covers; defaults are the paper's: η ∈ [1e-6, 1e-2] log, α ∈ [0, 30]."""
+
+    learning_rate: Dimension = _DEFAULT_DIMENSIONS["learning_rate"]
+    awr_temperature: Dimension = _DEFAULT_DIMENSIONS["awr_temperature"]
+
+    def __post_init__(self) -> None:
+        for name in PARAM_NAMES:
+            dim = getattr(self, name)
+            if not isinstance(dim, Dimension):
+                raise _invalid(name, dim, "must be a Dimension (a table with low, high, log)")
+            floor, rule = _PARAM_FLOOR[name]
+            strict = name == "learning_rate"
+            if dim.low < floor or (strict and dim.low <= floor):
+                raise _invalid(f"{name}.low", dim.low, f"must be {rule}")
+
+    def dimensions(self) -> dict[str, Dimension]:
+        """``{param name: Dimension}`` in design order (η, α)."""
+        return {name: getattr(self, name) for name in PARAM_NAMES}
+
+    def distributions(self) -> dict[str, Any]:
+        """Optuna ``FloatDistribution`` per param (``learning_rate`` log, ``awr_temperature`` linear by default)."""
+        from optuna.distributions import FloatDistribution
+
+        return {name: FloatDistribution(dim.low, dim.high, log=dim.log) for name, dim in self.dimensions().items()}
+
+    def to_dict(self) -> dict[str, Any]:
+        return {name: dim.to_dict() for name, dim in self.dimensions().items()}
+
+
+@dataclass(frozen=True)
+class DesignSpec:
+    """The configuration set C: N = ``size`` = 2^m scrambled-Sobol points drawn with ``sobol_seed``."""
+
+    size: int = 64
+    sobol_seed: int = 0
+
+    def __post_init__(self) -> None:
+        if not _is_int(self.size) or self.size < 2 or self.size & (self.size - 1):
+            raise _invalid("size", self.size, "must be a power of two 2^m ≥ 2 (2, 4, 8, 16, 32, 64, 128, …)")
+        _check_int("sobol_seed", self.sobol_seed, 0)
+
+    @property
+    def m(self) -> int:
+        """log2 of the design size."""
+        return self.size.bit_length() - 1
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"size": self.size, "sobol_seed": self.sobol_seed}
+
+
+@dataclass(frozen=True)
+class PhaseSpec:
+    """How the phase end steps t_ls(1..P) are set: given (``steps``) or calibrated (``calibrate = true``).
+
+    Calibration trains the agent's default configuration for ``max_steps``, evaluates it at ``eval_steps`` (default:
+    the paper's grid scaled to ``max_steps``, :func:`~gcrl_hpo.landscape.phases.paper_eval_steps`), and splits the
+    last step reaching ``threshold`` × the final success into ``count`` equal phases
+    (:func:`~gcrl_hpo.landscape.phases.calibrated_phase_steps`). The calibration fields are unused with ``steps``.
+    """
+
+    steps: tuple[int, ...] | None = None
+    calibrate: bool = False
+    count: int = PAPER_PHASE_COUNT
+    max_steps: int = PAPER_MAX_STEPS
+    threshold: float = PAPER_THRESHOLD
+    eval_steps: tuple[int, ...] = ()
+
+    def __post_init__(self) -> None:
+        _check_bool("calibrate", self.calibrate)
+        if self.steps is not None and self.calibrate:
+            raise _invalid("calibrate", True, "give either steps = [...] or calibrate = true, not both")
+        if self.steps is None and not self.calibrate:
+            raise SpecError(
+                None,
+                "no phase end steps: give steps = [t_1, …, t_P] (e.g. the paper's table) or calibrate = true",
+            )
+        if self.steps is not None:
+            object.__setattr__(self, "steps", _check_steps("steps", self.steps))
+            return
+        _check_int("count", self.count, 1)
+        if not _is_int(self.max_steps) or self.max_steps < self.count:
+            raise _invalid("max_steps", self.max_steps, f"must be an integer ≥ count = {self.count}")
+        threshold = _check_float("threshold", self.threshold)
+        if not 0.0 < threshold <= 1.0:
+            raise _invalid("threshold", self.threshold, "must lie in (0, 1] (the paper's 0.95)")
+        object.__setattr__(self, "threshold", threshold)
+        if self.eval_steps:
+            eval_steps = list(_check_steps("eval_steps", self.eval_steps))
+        else:
+            eval_steps = paper_eval_steps(self.max_steps)
+        if eval_steps[-1] != self.max_steps:
+            raise _invalid("eval_steps", self.eval_steps, f"must end at max_steps = {self.max_steps}")
+        object.__setattr__(self, "eval_steps", tuple(eval_steps))
+
+    @property
+    def num_phases(self) -> int:
+        """P: ``len(steps)``, or ``count`` when calibrated."""
+        return len(self.steps) if self.steps is not None else self.count
+
+    def to_dict(self) -> dict[str, Any]:
+        if self.steps is not None:
+            return {"steps": list(self.steps)}
+        return {
+            "calibrate": True,
+            "count": self.count,
+            "max_steps": self.max_steps,
+            "threshold": self.threshold,
+            "eval_steps": list(self.eval_steps),
+        }
+
+
+@dataclass(frozen=True)
+class EvaluationSpec:
+    """Evaluation of each member: ``episodes_per_task`` episodes in each of OGBench's 5 tasks, seeded by ``eval_seed``.
+
+    The default 2 gives the paper's K = 10 evaluation episodes per member.
+    """
+
+    episodes_per_task: int = 2
+    eval_seed: int = 0
+
+    def __post_init__(self) -> None:
+        _check_int("episodes_per_task", self.episodes_per_task, 1)
+        _check_int("eval_seed", self.eval_seed, 0)
+
+    @property
+    def episodes_per_member(self) -> int:
+        """K, the evaluation episodes per member over OGBench's 5 tasks."""
+        return OGBENCH_TASKS * self.episodes_per_task
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"episodes_per_task": self.episodes_per_task, "eval_seed": self.eval_seed}
+
+
+@dataclass(frozen=True)
+class WorkerSpec:
+    """How much one worker trains at once: at most ``members_per_worker`` members (configuration × seed pairs).
+
+    A worker claims whole trials (all seeds of a configuration), so it claims at most
+    :meth:`LandscapeSpec.trials_per_claim` = ⌊members_per_worker / seeds⌋ trials at a time.
+    """
+
+    members_per_worker: int = 64
+
+    def __post_init__(self) -> None:
+        _check_int("members_per_worker", self.members_per_worker, 1)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"members_per_worker": self.members_per_worker}
+
+
+@dataclass(frozen=True)
+class CheckpointSpec:
+    """Which member checkpoints are kept in the artifact store once a phase is complete.
+
+    * ``"all"`` (default): every member checkpoint of every phase (any trial can be resumed or inspected later);
+    * ``"best"``: per phase, only the best trial's member checkpoints (phase i's best is phase i+1's start; the final
+      phase's best is the landscape's result); the others are deleted when the phase completes;
+    * ``"none"``: only what the next phase still needs to start (the best trial's checkpoints of the last completed
+      phase, deleted when the following phase completes); after the final phase nothing is kept.
+    """
+
+    keep: str = "all"
+
+    def __post_init__(self) -> None:
+        if self.keep not in CHECKPOINT_KEEP:
+            raise _invalid("keep", self.keep, f"must be one of {', '.join(_show(k) for k in CHECKPOINT_KEEP)}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"keep": self.keep}
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# Agent overrides: [agent_config] fields checked against AgentConfig's field types, then through AgentConfig itself.
+
+_AGENT_FIELDS: dict[str, Any] = typing.get_type_hints(AgentConfig)
+# The sampler's discount is always the agent's (AgentConfig sets it), so it is not a sampling override.
+_SAMPLING_FIELDS: dict[str, Any] = {
+    k: v for k, v in typing.get_type_hints(GoalSamplingConfig).items() if k != "discount"
+}
+
+
+def _check_typed(name: str, value: Any, kind: Any) -> Any:
+    """``value`` checked against the field type ``kind`` and converted to its JSON form (tuples → lists)."""
+    if kind is bool:
+        return _check_bool(name, value)
+    if kind is int:
+        if not _is_int(value):
+            raise _invalid(name, value, "must be an integer")
+        return value
+    if kind is float:
+        return _check_float(name, value)
+    if typing.get_origin(kind) is tuple:
+        if not isinstance(value, (list, tuple)) or not value or not all(_is_int(v) and v >= 1 for v in value):
+            raise _invalid(name, value, "must be a non-empty list of positive integer layer widths, e.g. [256, 256]")
+        return list(value)
+    raise _invalid(name, value, f"has unsupported type {kind}")  # pragma: no cover - AgentConfig has no other types
+
+
+def _sampling_overrides(value: Any, default: GoalSamplingConfig) -> dict[str, Any]:
+    path = "agent_config.sampling"
+    allowed = list(_SAMPLING_FIELDS)
+    if not isinstance(value, Mapping):
+        raise _invalid(path, value, f"must be a table ([{path}]) with keys {', '.join(allowed)}")
+    if "discount" in value:
+        raise _invalid(
+            f"{path}.discount", value["discount"], "not settable: the sampler uses the agent's γ (set discount)"
+        )
+    _check_keys(value, path, allowed)
+    out = {key: _check_typed(f"{path}.{key}", v, _SAMPLING_FIELDS[key]) for key, v in value.items()}
+    try:
+        dataclasses.replace(default, **out)
+    except ValueError as err:
+        named = [k for k in allowed if f"GoalSamplingConfig.{k}" in str(err)]
+        raise SpecError(f"{path}.{named[0]}" if named else path, f"invalid goal sampling: {err}") from None
+    return out
+
+
+def _agent_overrides(agent: str, overrides: Any) -> dict[str, Any]:
+    """Validate the ``[agent_config]`` table for ``agent``; returns it in JSON form (tuples as lists)."""
+    allowed = list(_AGENT_FIELDS)
+    if not isinstance(overrides, Mapping):
+        raise _invalid("agent_config", overrides, f"must be a table of AgentConfig fields: {', '.join(allowed)}")
+    _check_keys(overrides, "agent_config", allowed)
+    default = agent_class(agent).default_config()
+    out: dict[str, Any] = {}
+    for key, value in overrides.items():
+        if key == "sampling":
+            out[key] = _sampling_overrides(value, default.sampling)
+            continue
+        out[key] = _check_typed(f"agent_config.{key}", value, _AGENT_FIELDS[key])
+        try:
+            _apply_overrides(default, {key: out[key]})
+        except ValueError as err:
+            # AgentConfig says "agent config field <key>=<value> is invalid: must be ..."; keep the rule.
+            rule = re.split(r"(?: is invalid)?: (?=must)", str(err))[-1]
+            raise _invalid(f"agent_config.{key}", value, rule) from None
+    try:
+        _apply_overrides(default, out)
+    except ValueError as err:
+        raise SpecError("agent_config", f"the overrides together are invalid: {err}") from None
+    return out
+
+
+def _apply_overrides(config: AgentConfig, overrides: Mapping[str, Any]) -> AgentConfig:
+    changes: dict[str, Any] = {}
+    for key, value in overrides.items():
+        if key in ("actor_hidden", "value_hidden"):
+            changes[key] = tuple(value)
+        elif key == "sampling":
+            changes[key] = dataclasses.replace(config.sampling, **value)
+        else:
+            changes[key] = value
+    return config.replace(**changes)
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, kw_only=True)
+class LandscapeSpec:
+    """One landscape: agent × dataset × search space × Sobol design × phases (see the module docstring for the file).
+
+    Attributes:
+        name: the landscape's name; its phase studies are ``<name>/phase-<i>``.
+        agent: ``gciql``, ``gcivl``, ``qrl`` or ``crl`` (stored lower-case).
+        dataset: an OGBench dataset name, e.g. ``cube-single-play-v0``.
+        dataset_dir: where the dataset files are (relative paths resolve against the working directory of the process
+            that loads the data, not the spec file); ``None``: OGBench's default ``~/.ogbench/data``.
+        search_space: the (η, α) domain.
+        design: the Sobol design's size N = 2^m and seed.
+        seeds: training seeds per configuration (members per trial).
+        phases: the phase end steps t_ls(i), given or calibrated.
+        evaluation: episodes per task and the evaluation seed.
+        agent_overrides: the ``[agent_config]`` table: AgentConfig fields over the agent's defaults (JSON form).
+        device: the torch device members train on (``cpu``, ``cuda``, ``cuda:1``, ``mps``, ``xpu``).
+        worker: how many members a worker trains as one batch.
+        checkpoints: which member checkpoints are kept.
+    """
+
+    name: str
+    agent: str
+    dataset: str
+    phases: PhaseSpec
+    dataset_dir: str | None = None
+    search_space: SearchSpace = field(default_factory=SearchSpace)
+    design: DesignSpec = field(default_factory=DesignSpec)
+    seeds: int = 5
+    evaluation: EvaluationSpec = field(default_factory=EvaluationSpec)
+    agent_overrides: Mapping[str, Any] = field(default_factory=dict, hash=False)
+    device: str = "cpu"
+    worker: WorkerSpec = field(default_factory=WorkerSpec)
+    checkpoints: CheckpointSpec = field(default_factory=CheckpointSpec)
+
+    def __post_init__(self) -> None:
+        if (
+            not isinstance(self.name, str)
+            or len(self.name) > _MAX_NAME_LENGTH
+            or not _NAME_PATTERN.fullmatch(self.name)
+        ):
+            raise _invalid(
+                "name",
+                self.name,
+                f"must be 1–{_MAX_NAME_LENGTH} characters of letters, digits, '-', '_' and '.', starting with a "
+                "letter or digit (it prefixes the study names '<name>/phase-<i>')",
+            )
+        agents = ", ".join(sorted(AGENTS))
+        if not isinstance(self.agent, str) or self.agent.lower() not in AGENTS:
+            raise _invalid("agent", self.agent, f"must be one of {agents}")
+        object.__setattr__(self, "agent", self.agent.lower())
+        if not isinstance(self.dataset, str):
+            raise _invalid("dataset", self.dataset, "must be an OGBench dataset name, e.g. 'cube-single-play-v0'")
+        try:
+            parse_dataset_name(self.dataset)
+        except UnknownDatasetError as err:
+            raise SpecError("dataset", str(err)) from None
+        if self.dataset_dir is not None and (not isinstance(self.dataset_dir, str) or not self.dataset_dir):
+            raise _invalid("dataset_dir", self.dataset_dir, "must be a non-empty path string (or left out)")
+        for name, kind in (
+            ("search_space", SearchSpace),
+            ("design", DesignSpec),
+            ("phases", PhaseSpec),
+            ("evaluation", EvaluationSpec),
+            ("worker", WorkerSpec),
+            ("checkpoints", CheckpointSpec),
+        ):
+            if not isinstance(getattr(self, name), kind):
+                raise _invalid(name, getattr(self, name), f"must be a {kind.__name__}")
+        _check_int("seeds", self.seeds, 1)
+        _check_device(self.device)
+        if self.worker.members_per_worker < self.seeds:
+            raise _invalid(
+                "worker.members_per_worker",
+                self.worker.members_per_worker,
+                f"must be ≥ seeds = {self.seeds}: a worker trains all seeds of a configuration in one batch",
+            )
+        object.__setattr__(self, "agent_overrides", _agent_overrides(self.agent, self.agent_overrides))
+
+    # -- derived ------------------------------------------------------------------------------------------------------
+
+    @property
+    def dataset_name(self) -> DatasetName:
+        """The parsed OGBench dataset name (environment, family, …)."""
+        return parse_dataset_name(self.dataset)
+
+    @property
+    def num_phases(self) -> int:
+        """P, the number of phases (studies)."""
+        return self.phases.num_phases
+
+    @property
+    def trials_per_claim(self) -> int:
+        """The most trials (configurations) a worker claims at once: ⌊members_per_worker / seeds⌋ ≥ 1."""
+        return self.worker.members_per_worker // self.seeds
+
+    def agent_config(self) -> AgentConfig:
+        """The agent's default :class:`AgentConfig` with the ``[agent_config]`` overrides applied."""
+        return _apply_overrides(agent_class(self.agent).default_config(), self.agent_overrides)
+
+    def study_name(self, phase_index: int) -> str:
+        """The Optuna study of phase ``phase_index`` (1-based): ``<name>/phase-<i>``."""
+        if not _is_int(phase_index) or not 1 <= phase_index <= self.num_phases:
+            raise ValueError(f"phase index {phase_index!r}: must be an integer in 1..{self.num_phases} (1-based)")
+        return f"{self.name}/phase-{phase_index}"
+
+    # -- serialisation ------------------------------------------------------------------------------------------------
+
+    def to_dict(self) -> dict[str, Any]:
+        """The spec as a JSON-able dict in the file's layout, every default written out; :func:`spec_from_dict`
+        reads it back to an equal spec."""
+        out: dict[str, Any] = {"name": self.name, "agent": self.agent, "dataset": self.dataset}
+        if self.dataset_dir is not None:
+            out["dataset_dir"] = self.dataset_dir
+        out.update(
+            {
+                "seeds": self.seeds,
+                "device": self.device,
+                "search_space": self.search_space.to_dict(),
+                "design": self.design.to_dict(),
+                "phases": self.phases.to_dict(),
+                "evaluation": self.evaluation.to_dict(),
+                "agent_config": _json_copy(self.agent_overrides),
+                "worker": self.worker.to_dict(),
+                "checkpoints": self.checkpoints.to_dict(),
+            }
+        )
+        return out
+
+
+def _json_copy(value: Any) -> Any:
+    if isinstance(value, Mapping):
+        return {k: _json_copy(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_copy(v) for v in value]
+    return value
+
+
+def _check_device(device: Any) -> None:
+    allowed = "must be a torch device: cpu, cuda, cuda:<index>, mps or xpu"
+    if not isinstance(device, str):
+        raise _invalid("device", device, allowed)
+    kind, _, index = device.partition(":")
+    if kind not in _DEVICE_TYPES or (index and (not index.isdigit() or kind in ("cpu", "mps"))) or device.endswith(":"):
+        raise _invalid("device", device, allowed)
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# Parsing: tables and keys (unknown keys, missing required fields) here; values are checked by the dataclasses.
+
+_TOP_KEYS = (
+    "name",
+    "agent",
+    "dataset",
+    "dataset_dir",
+    "seeds",
+    "device",
+    "search_space",
+    "design",
+    "phases",
+    "evaluation",
+    "agent_config",
+    "worker",
+    "checkpoints",
+)
+_DIMENSION_KEYS = ("low", "high", "log")
+_PHASE_KEYS = ("steps", "calibrate", "count", "max_steps", "threshold", "eval_steps")
+_CALIBRATION_KEYS = ("count", "max_steps", "threshold", "eval_steps")
+
+
+def _parse_search_space(data: Mapping[str, Any]) -> SearchSpace:
+    table = _table(data, "search_space", "", PARAM_NAMES)
+    dims: dict[str, Dimension] = {}
+    for name in PARAM_NAMES:
+        entries = _table(table, name, "search_space", _DIMENSION_KEYS)
+        default = _DEFAULT_DIMENSIONS[name]
+        with _under(f"search_space.{name}"):
+            dims[name] = Dimension(**{**default.to_dict(), **entries})
+    with _under("search_space"):
+        return SearchSpace(**dims)
+
+
+def _parse_phases(data: Mapping[str, Any]) -> PhaseSpec:
+    if "phases" not in data:
+        raise SpecError(
+            "phases",
+            "missing: give a [phases] table with steps = [t_1, …, t_P] (e.g. the paper's table) or calibrate = true",
+        )
+    table = _table(data, "phases", "", _PHASE_KEYS)
+    if "steps" in table and table.get("calibrate") is not True:
+        for key in _CALIBRATION_KEYS:
+            if key in table:
+                raise _invalid(
+                    f"phases.{key}",
+                    table[key],
+                    "only used with calibrate = true (with steps, P = len(steps) and the steps are given)",
+                )
+    if "steps" in table and isinstance(table["steps"], list):
+        table["steps"] = tuple(table["steps"])
+    if "eval_steps" in table and isinstance(table["eval_steps"], list):
+        table["eval_steps"] = tuple(table["eval_steps"])
+    with _under("phases"):
+        return PhaseSpec(**table)
+
+
+def spec_from_dict(data: Mapping[str, Any], *, source: str | None = None) -> LandscapeSpec:
+    """Validate a spec dict (a parsed TOML file, or :meth:`LandscapeSpec.to_dict` read back from storage).
+
+    ``source`` (e.g. the file name) prefixes error messages. Raises :class:`SpecError`.
+    """
+    try:
+        return _parse(data)
+    except SpecError as err:
+        raise (err.with_source(source) if source else err) from None
+
+
+def _parse(data: Mapping[str, Any]) -> LandscapeSpec:
+    if not isinstance(data, Mapping):
+        raise SpecError(None, f"a landscape spec must be a table (dict), got {type(data).__name__}")
+    _check_keys(data, "", _TOP_KEYS)
+    for key in ("name", "agent", "dataset"):
+        if key not in data:
+            raise SpecError(key, f"missing: every landscape spec needs {key} = ... ({_REQUIRED_HINT[key]})")
+    sections: dict[str, Any] = {"search_space": _parse_search_space(data), "phases": _parse_phases(data)}
+    for key, kind in (
+        ("design", DesignSpec),
+        ("evaluation", EvaluationSpec),
+        ("worker", WorkerSpec),
+        ("checkpoints", CheckpointSpec),
+    ):
+        table = _table(data, key, "", [f.name for f in dataclasses.fields(kind)])
+        with _under(key):
+            sections[key] = kind(**table)
+    scalars = {k: data[k] for k in ("name", "agent", "dataset", "dataset_dir", "seeds", "device") if k in data}
+    return LandscapeSpec(**scalars, **sections, agent_overrides=data.get("agent_config", {}))
+
+
+_REQUIRED_HINT = {
+    "name": "letters, digits, '-', '_', '.'",
+    "agent": f"one of {', '.join(sorted(AGENTS))}",
+    "dataset": "an OGBench dataset name, e.g. 'cube-single-play-v0'",
+}
+
+
+def load_spec(path: str | Path) -> LandscapeSpec:
+    """Read and validate a landscape spec TOML file. Raises :class:`SpecError` naming the file (and line for TOML
+    syntax errors)."""
+    source = str(path)
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise SpecError(None, f"spec file {source} does not exist") from None
+    except (OSError, UnicodeDecodeError) as err:
+        raise SpecError(None, f"cannot read spec file {source}: {err}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise SpecError(None, f"malformed TOML: {err}", source=source) from None
+    return spec_from_dict(data, source=source)

@@ -1,0 +1,256 @@
+"""CRL (spec §4, §9): the contrastive BCE on hand-set logits, loss formulas against a plain re-implementation,
+gradient isolation, member independence, parameter counts, and a short training run."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+import torch.nn.functional as F
+
+from gcrl_hpo.agents import AGENTS, make_agent
+from gcrl_hpo.agents.crl import CRL, contrastive_loss
+from gcrl_hpo.data.dataset import GoalDataset
+from gcrl_hpo.train import Member, MemberTrainer
+
+OBS, ACT, BATCH, LATENT = 5, 3, 9, 16
+CONFIG = CRL.default_config().replace(actor_hidden=(16, 16), value_hidden=(16, 16), latent_dim=LATENT, batch_size=16)
+FLOOR = math.log(1e-6)
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_thread():
+    """Tiny tensors: one intra-op thread (two stall on thread hand-offs when the machine is busy)."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+# ---------------------------------------------------------------- independent reference
+
+
+def ref_mlp(views, prefix, x, num_layers, layer_norm=True, activate_final=False, head=None):
+    """Plain MLP of one member: Linear → GELU(tanh) → LayerNorm(eps 1e-6) on hidden layers."""
+    for layer in range(num_layers):
+        pick = (lambda t: t[head]) if head is not None else (lambda t: t)
+        x = x @ pick(views[f"{prefix}/{layer}/w"]) + pick(views[f"{prefix}/{layer}/b"])
+        if layer < num_layers - 1 or activate_final:
+            x = F.gelu(x, approximate="tanh")
+            if layer_norm:
+                scale, shift = pick(views[f"{prefix}/{layer}/ln_scale"]), pick(views[f"{prefix}/{layer}/ln_bias"])
+                x = F.layer_norm(x, (x.shape[-1],), weight=scale, bias=shift, eps=1e-6)
+    return x
+
+
+def ref_actor_loss(views, obs, goals, actions, adv, alpha, num_hidden, w_max=100.0):
+    features = ref_mlp(
+        views, "actor/pi", torch.cat([obs, goals], -1), num_hidden, layer_norm=False, activate_final=True
+    )
+    mean = features @ views["actor/pi/mean/w"] + views["actor/pi/mean/b"]
+    log_prob = torch.distributions.Normal(mean, torch.ones_like(mean)).log_prob(actions).sum(-1)
+    weight = torch.clamp(torch.exp(alpha * adv.detach()), max=w_max)
+    return -(weight * log_prob).mean()
+
+
+def ref_bce(logits):
+    """Mean sigmoid BCE of a B × B logit matrix against the identity (PyTorch's own BCE-with-logits)."""
+    return F.binary_cross_entropy_with_logits(logits, torch.eye(logits.shape[-1], dtype=logits.dtype))
+
+
+def ref_losses(agent, flat, batch, temperature):
+    """Per-member, per-head loops: L_Q, L_V, L_π (spec §4, §9)."""
+    cfg = agent.config
+    layers = len(cfg.value_hidden) + 1
+    views = agent.layout.unpack(flat)
+    out = {"critic": [], "value": [], "actor": []}
+    for m in range(flat.shape[0]):
+        v = {k: t[m] for k, t in views.items()}
+        s, a = batch["observations"][m], batch["actions"][m]
+        gv, gp = batch["value_goals"][m], batch["actor_goals"][m]
+        per_head, q_actor = [], []
+        for e in range(2):
+            phi = ref_mlp(v, "critic/phi", torch.cat([s, a], -1), layers, head=e)
+            per_head.append(ref_bce(phi @ ref_mlp(v, "critic/psi", gv, layers, head=e).T / math.sqrt(LATENT)))
+            q_actor.append((phi * ref_mlp(v, "critic/psi", gp, layers, head=e)).sum(-1) / math.sqrt(LATENT))
+        out["critic"].append(torch.stack(per_head).mean())
+        phi_v = ref_mlp(v, "value/phi", s, layers)
+        out["value"].append(ref_bce(phi_v @ ref_mlp(v, "value/psi", gv, layers).T / math.sqrt(LATENT)))
+        v_actor = (phi_v * ref_mlp(v, "value/psi", gp, layers)).sum(-1) / math.sqrt(LATENT)
+        # OGBench: log(max(exp(·), 1e-6)) of both the min-Q and the V value
+        q = torch.log(torch.clamp(torch.exp(torch.minimum(*q_actor)), min=1e-6))
+        adv = (q - torch.log(torch.clamp(torch.exp(v_actor), min=1e-6))).detach()
+        out["actor"].append(ref_actor_loss(v, s, gp, a, adv, temperature[m], len(cfg.actor_hidden)))
+    return {k: torch.stack(t) for k, t in out.items()}
+
+
+def random_batch(members, batch_size, seed, dtype=torch.float64):
+    g = torch.Generator().manual_seed(seed)
+
+    def obs():
+        return torch.randn(members, batch_size, OBS, generator=g, dtype=dtype)
+
+    return {
+        "observations": obs(),
+        "actions": torch.rand(members, batch_size, ACT, generator=g, dtype=dtype) * 2 - 1,
+        "next_observations": obs(),
+        "value_goals": obs(),
+        "actor_goals": obs(),
+        "rewards": torch.zeros(members, batch_size, dtype=dtype),
+        "masks": torch.ones(members, batch_size, dtype=dtype),
+    }
+
+
+def setup(members=3, seed=0, dtype=torch.float64):
+    agent = CRL(CONFIG, OBS, ACT)
+    flat = agent.layout.init(list(range(members))).to(dtype)
+    batch = random_batch(members, BATCH, seed, dtype)
+    temperature = torch.tensor([0.0, 3.0, 10.0][:members], dtype=dtype)
+    return agent, flat, batch, temperature
+
+
+def agent_grad(agent, flat, batch, temperature):
+    params = flat.detach().clone().requires_grad_(True)
+    loss, info = agent.losses(agent.layout.unpack(params), None, batch, temperature)
+    loss.sum().backward()
+    return loss.detach(), info, params.grad
+
+
+# ---------------------------------------------------------------- tests
+
+
+def test_contrastive_bce_of_hand_set_logits():
+    # φ = 2·e_i, ψ_j = c_j·e_j with d = 4: logits φ·ψ/√d = diag(c) (zero off the diagonal)
+    c = torch.tensor([1.5, -2.0, 0.0], dtype=torch.float64)
+    phi = 2.0 * torch.eye(3, 4, dtype=torch.float64).unsqueeze(0)
+    psi = (c.unsqueeze(1) * torch.eye(3, 4, dtype=torch.float64)).unsqueeze(0)
+    loss, logits = contrastive_loss(phi, psi)
+    torch.testing.assert_close(logits[0], torch.diag(c))
+    # diagonal: −log σ(c); off-diagonal (6 entries of logit 0): −log(1 − σ(0)) = log 2
+    expected = (F.softplus(-c).sum() + 6 * math.log(2.0)) / 9
+    torch.testing.assert_close(loss, expected.view(1))
+    # large logits stay finite and match the stable reference
+    logits = torch.tensor([[80.0, -90.0], [95.0, -70.0]], dtype=torch.float64)
+    phi = torch.cat([logits, torch.zeros(2, 2, dtype=torch.float64)], 1).unsqueeze(0)  # d = 4: φψᵀ/2 = logits
+    psi = 2.0 * torch.eye(2, 4, dtype=torch.float64).unsqueeze(0)
+    loss, _ = contrastive_loss(phi, psi)
+    torch.testing.assert_close(loss, ref_bce(logits).view(1))
+    assert loss.item() == pytest.approx((0 + 0 + 95 + 70) / 4, rel=1e-9)
+
+
+def test_registered_and_defaults():
+    assert AGENTS["crl"] is CRL
+    cfg = CRL.default_config()
+    assert cfg.awr_temperature == 3.0 and cfg.latent_dim == 512
+    s = cfg.sampling
+    assert (s.value_p_curgoal, s.value_p_trajgoal, s.value_p_randomgoal, s.value_geom_sample) == (0, 1, 0, True)
+    assert (s.actor_p_curgoal, s.actor_p_trajgoal, s.actor_p_randomgoal, s.actor_geom_sample) == (0, 1, 0, False)
+    assert not s.gc_negative
+
+
+def test_parameter_counts_match_ogbench():
+    agent = make_agent("crl", None, 29, 8)
+    assert agent.target_layout is None
+    assert agent.layout.group_sizes() == {"critic": 3_233_792, "value": 1_612_800, "actor": 559_624}
+    assert agent.layout.total == 5_406_216  # spec §4, with the AWR V net
+    assert agent.layout.total - agent.layout.group_sizes()["value"] == 3_793_416  # the DDPG+BC count
+
+
+def test_losses_match_reference():
+    agent, flat, batch, temperature = setup()
+    loss, info, grad = agent_grad(agent, flat, batch, temperature)
+    ref_params = flat.detach().clone().requires_grad_(True)
+    ref = ref_losses(agent, ref_params, batch, temperature)
+    for key, ref_key in (("critic/loss", "critic"), ("value/loss", "value"), ("actor/loss", "actor")):
+        torch.testing.assert_close(info[key], ref[ref_key].detach(), rtol=1e-10, atol=1e-12)
+    torch.testing.assert_close(loss, (ref["critic"] + ref["value"] + ref["actor"]).detach())
+    (ref["critic"] + ref["value"] + ref["actor"]).sum().backward()
+    torch.testing.assert_close(grad, ref_params.grad, rtol=1e-9, atol=1e-12)
+
+
+def test_advantage_floor_and_goal_score():
+    agent, flat, batch, _ = setup(members=2)
+    views = agent.layout.unpack(flat)
+    s, a, g = batch["observations"], batch["actions"], batch["actor_goals"]
+    v = agent.goal_score(views, s, g)
+    expected_v = (agent.value_phi(views, s) * agent.value_psi(views, g)).sum(-1) / math.sqrt(LATENT)
+    torch.testing.assert_close(v, expected_v)
+    q = (agent.critic_phi(views, s, a) * agent.critic_psi(views, g)).sum(-1).min(1).values / math.sqrt(LATENT)
+    torch.testing.assert_close(agent.advantage(views, s, a, batch["next_observations"], g), q - v)  # no floor hit
+    # Scaling ψ_V's last layer by 300 pushes V logits far below log 1e-6: the floor binds.
+    last = len(CONFIG.value_hidden)
+    with torch.no_grad():
+        views[f"value/psi/{last}/w"].mul_(300.0)
+        views[f"value/psi/{last}/b"].fill_(0.0)
+    v = agent.goal_score(views, s, g)
+    assert (v < FLOOR).any() and (v > -FLOOR).any()
+    adv = agent.advantage(views, s, a, batch["next_observations"], g)
+    torch.testing.assert_close(adv, q.clamp(min=FLOOR) - v.clamp(min=FLOOR))
+
+
+def test_gradient_isolation():
+    agent, flat, batch, temperature = setup()
+    critic, value, actor = (agent.layout.group_slice(g) for g in ("critic", "value", "actor"))
+    _, _, base = agent_grad(agent, flat, batch, temperature)
+    # The actor term reaches only the actor.
+    _, _, other = agent_grad(agent, flat, batch, temperature + 5.0)
+    assert torch.equal(other[:, critic], base[:, critic]) and torch.equal(other[:, value], base[:, value])
+    assert not torch.allclose(other[:, actor], base[:, actor])
+    # Each contrastive term reaches only its own net: perturbing V's parameters leaves the critic's gradient.
+    with torch.no_grad():
+        shifted = flat.clone()
+        shifted[:, value] *= 1.2
+    _, _, other = agent_grad(agent, shifted, batch, temperature)
+    assert torch.equal(other[:, critic], base[:, critic])
+    assert not torch.allclose(other[:, value], base[:, value])
+    with torch.no_grad():
+        shifted = flat.clone()
+        shifted[:, critic] *= 1.2
+    _, _, other = agent_grad(agent, shifted, batch, temperature)
+    assert torch.equal(other[:, value], base[:, value])
+
+
+def test_member_independence():
+    agent, flat, batch, temperature = setup(dtype=torch.float32)
+    loss, info, grad = agent_grad(agent, flat, batch, temperature)
+    for m in range(3):
+        one = {k: v[m : m + 1] for k, v in batch.items()}
+        loss_m, info_m, grad_m = agent_grad(agent, flat[m : m + 1], one, temperature[m : m + 1])
+        torch.testing.assert_close(loss_m, loss[m : m + 1], rtol=1e-5, atol=1e-6)
+        for key in info:
+            torch.testing.assert_close(info_m[key], info[key][m : m + 1], rtol=1e-5, atol=1e-6)
+        torch.testing.assert_close(grad_m, grad[m : m + 1], rtol=1e-4, atol=1e-6)
+
+
+def synthetic_dataset(episodes=8, length=40, seed=0):
+    """Compact dataset of smooth random walks (OGBench layout: last two states terminal, last one invalid)."""
+    rng = np.random.default_rng(seed)
+    n = episodes * length
+    observations = rng.normal(scale=0.1, size=(episodes, length, OBS)).cumsum(axis=1).reshape(n, OBS)
+    actions = rng.uniform(-1, 1, size=(n, ACT)).astype(np.float32)
+    last = np.arange(length - 1, n, length)
+    terminals = np.zeros(n, np.float32)
+    terminals[last] = 1.0
+    terminals[last - 1] = 1.0
+    valids = np.ones(n, np.float32)
+    valids[last] = 0.0
+    return GoalDataset(observations.astype(np.float32), actions, terminals, valids, source="synthetic")
+
+
+def test_training_smoke():
+    agent = CRL(CONFIG.replace(batch_size=32), OBS, ACT)
+    members = [Member(0, 0, 1e-3, 3.0), Member(1, 1, 3e-3, 0.5)]
+    trainer = MemberTrainer(agent, synthetic_dataset(), members)
+    history = []
+    trainer.train(30, log_every=1, callback=lambda step, info: history.append({k: v.clone() for k, v in info.items()}))
+    stacked = {k: torch.stack([h[k] for h in history]) for k in history[0]}  # [steps, M]
+    for key, values in stacked.items():
+        assert torch.isfinite(values).all(), key
+    assert trainer.state.active.all() and (trainer.state.steps == 30).all()
+    for key in ("critic/loss", "value/loss"):
+        loss = stacked[key]
+        assert (loss[-5:].mean(0) < loss[:5].mean(0)).all(), key
+    # positives are told apart from the in-batch negatives
+    assert (stacked["critic/logits_pos"][-1] > stacked["critic/logits_neg"][-1]).all()
