@@ -43,7 +43,9 @@ def matmul_peak_gflops(device: str) -> float:
     return 2 * 2048**3 / best / 1e9
 
 
-def measure(agent_name: str, members: int, batch: int, hidden: tuple[int, ...], steps: int, device: str) -> dict:
+def measure(
+    agent_name: str, members: int, batch: int, hidden: tuple[int, ...], steps: int, device: str, compile: bool
+) -> dict:
     """One configuration, in this process: steps/s, FLOPs per step, memory."""
     import numpy as np
     import torch
@@ -70,10 +72,14 @@ def measure(agent_name: str, members: int, batch: int, hidden: tuple[int, ...], 
     )
     agent = make_agent(agent_name, config, 29, 8)
     rss_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    trainer = MemberTrainer(agent, dataset, [Member(m, m, 3e-4, 3.0) for m in range(members)], device=device)
+    trainer = MemberTrainer(
+        agent, dataset, [Member(m, m, 3e-4, 3.0) for m in range(members)], device=device, compile=compile
+    )
+    counted = MemberTrainer(agent, dataset, trainer.members, device=device)  # eager: the counter sees every matmul
     with FlopCounterMode(display=False) as counter:
-        trainer.step()
+        counted.step()
     flops = counter.get_total_flops()
+    del counted
 
     def sync() -> None:
         if device.startswith("cuda"):
@@ -108,7 +114,9 @@ def measure(agent_name: str, members: int, batch: int, hidden: tuple[int, ...], 
 
 
 def run_subprocess(*args: str) -> dict:
-    result = subprocess.run([sys.executable, __file__, "--child", *args], capture_output=True, text=True, check=True)
+    result = subprocess.run([sys.executable, __file__, "--child", *args], capture_output=True, text=True)
+    if result.returncode != 0:
+        raise RuntimeError(result.stderr[-3000:])
     return json.loads(result.stdout.strip().splitlines()[-1])
 
 
@@ -118,40 +126,59 @@ def main() -> None:
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--quick", action="store_true", help="fewer timed steps and M up to 16")
     parser.add_argument("--large-members", type=int, default=1, help="M at the default size (e.g. 64 on a GPU)")
+    parser.add_argument("--compile", action="store_true", help="torch.compile the step (compilation not timed)")
+    parser.add_argument("--sizes", default=None, help="which parts to run: default,small (both by default)")
     parser.add_argument("--child", nargs=5, metavar=("AGENT", "M", "B", "HIDDEN", "STEPS"))
     args = parser.parse_args()
     if args.child:
         agent, members, batch, hidden, steps = args.child
         dims = tuple(int(d) for d in hidden.split(","))
-        print(json.dumps(measure(agent, int(members), int(batch), dims, int(steps), args.device)))
+        print(json.dumps(measure(agent, int(members), int(batch), dims, int(steps), args.device, args.compile)))
         return
 
     from gcrl_hpo.agents import AGENTS
 
     agents = [a for a in args.agents.split(",") if a in AGENTS]
+    extra = ["--device", args.device, *(["--compile"] if args.compile else [])]
+    parts = set((args.sizes or "default,small").split(","))
     peak = matmul_peak_gflops(args.device)
-    print(f"matmul peak (2048² float32 on {args.device}): {peak:.1f} GFLOP/s\n")
-    print("default size: B 1024, hidden 512×3, obs 29 / act 8")
+    mode = "compiled" if args.compile else "eager"
+    print(f"matmul peak (2048² float32 on {args.device}): {peak:.1f} GFLOP/s; mode: {mode}")
+    if "default" in parts:
+        default_size(agents, peak, args, extra)
+    if "small" in parts:
+        small_size(agents, peak, args, extra)
+
+
+def default_size(agents: list[str], peak: float, args: argparse.Namespace, extra: list[str]) -> None:
+    print("\ndefault size: B 1024, hidden 512×3, obs 29 / act 8")
     print(f"{'agent':6} {'M':>3} {'steps/s':>8} {'ref':>6} {'×ref':>6} {'goal':>6} {'GFLOP/s':>8} {'of peak':>8}")
     for agent in agents:
         m = args.large_members
-        r = run_subprocess(agent, str(m), "1024", "512,512,512", "3" if args.quick else "8", "--device", args.device)
+        r = run_subprocess(agent, str(m), "1024", "512,512,512", "3" if args.quick else "8", *extra)
         ref = REFERENCE_STEPS_PER_S[agent]
         print(
             f"{agent:6} {m:>3} {r['steps_per_s']:8.2f} {ref:6.2f} {r['steps_per_s'] / ref:6.2f} "
             f"{GOAL_VS_REFERENCE[agent]:6.1f} {r['gflops_per_s']:8.1f} {r['gflops_per_s'] / peak:8.1%}"
         )
-    print("\nsmall size: B 256, hidden 256×2; gain = member-steps/s at M ÷ member-steps/s at M = 1")
-    print(f"{'agent':6} {'M':>3} {'member-steps/s':>15} {'gain':>6} {'of peak':>8} {'state MB/m':>10} {'RSS MB/m':>9}")
+
+
+def small_size(agents: list[str], peak: float, args: argparse.Namespace, extra: list[str]) -> None:
+    print("\nsmall size: B 256, hidden 256×2; gain = member-steps/s at M ÷ member-steps/s at M = 1; ÷(M·r1) = gain / M")
+    print(
+        f"{'agent':6} {'M':>3} {'member-steps/s':>15} {'gain':>6} {'÷(M·r1)':>8} {'of peak':>8} "
+        f"{'state MB/m':>10} {'RSS MB/m':>9}"
+    )
     sizes = (1, 4, 16) if args.quick else (1, 4, 16, 64)
     for agent in agents:
         base = None
         for m in sizes:
             steps = "5" if args.quick else str(max(5, 40 // m))
-            r = run_subprocess(agent, str(m), "256", "256,256", steps, "--device", args.device)
+            r = run_subprocess(agent, str(m), "256", "256,256", steps, *extra)
             base = base or r["member_steps_per_s"]
             print(
                 f"{agent:6} {m:>3} {r['member_steps_per_s']:15.1f} {r['member_steps_per_s'] / base:6.2f} "
+                f"{r['member_steps_per_s'] / base / m:8.3f} "
                 f"{r['gflops_per_s'] / peak:8.1%} {r['state_mb_per_member']:10.2f} {r['peak_rss_mb_per_member']:9.1f}"
             )
 
