@@ -6,6 +6,7 @@ import typer
 
 from gcrl_hpo import __version__
 from gcrl_hpo.cli.data import data_app
+from gcrl_hpo.cli.landscape import dashboard, list_command, run, status, worker
 from gcrl_hpo.cli.train import train
 
 app = typer.Typer(
@@ -16,6 +17,11 @@ app = typer.Typer(
 )
 app.add_typer(data_app, name="data")
 app.command("train")(train)
+app.command("run")(run)
+app.command("worker")(worker)
+app.command("status")(status)
+app.command("list")(list_command)
+app.command("dashboard")(dashboard)
 
 
 def _version(value: bool) -> None:
@@ -32,4 +38,7 @@ def root(
 
 
 def main() -> None:
+    import optuna
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
     app()

@@ -1,0 +1,233 @@
+"""``gcrl-hpo run / worker / status / list / dashboard``: landscapes in the storage."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+import typer
+from rich.live import Live
+from rich.table import Table
+
+from gcrl_hpo.cli.console import console, user_errors
+
+StorageOption = typer.Option(
+    None,
+    "--storage",
+    envvar="GCRL_HPO_STORAGE",
+    help="Optuna storage URL (default sqlite:///storage/gcrl_hpo.db); postgresql://… for many workers.",
+    show_default=False,
+)
+ArtifactsOption = typer.Option(
+    None,
+    "--artifacts",
+    envvar="GCRL_HPO_ARTIFACTS",
+    help="Artifact store: a folder (default storage/artifacts) or s3://bucket/prefix.",
+    show_default=False,
+)
+
+
+def _eta(seconds: float | None) -> str:
+    if seconds is None:
+        return "–"
+    minutes, secs = divmod(int(seconds), 60)
+    return f"{minutes}:{secs:02d}"
+
+
+def _status_table(spec_name: str, status: Any, train: dict[str, Any]) -> Table:
+    table = Table(title=f"landscape {spec_name}")
+    for column in ("phase", "configs done", "running", "waiting", "failed", "member-steps/s", "ETA", "training"):
+        table.add_column(column, justify="right")
+    rate = f"{status.member_steps_per_s:,.0f}" if status.member_steps_per_s else "–"
+    training = f"{train['done']}/{train['total']} steps × {train['members']} members" if train else ""
+    table.add_row(
+        str(status.phase),
+        f"{status.configs_done}/{status.design_size}",
+        str(status.running),
+        str(status.waiting),
+        str(status.failed),
+        rate,
+        _eta(status.eta_seconds),
+        training,
+    )
+    return table
+
+
+def landscape_table(storage: Any, landscape: str, top: int | None = None) -> Table:
+    """Every configuration's seed-mean success (and R_dist) per phase; the best of each phase marked."""
+    import optuna
+
+    from gcrl_hpo.landscape.manager import completed_by_config, load_landscape_spec
+    from gcrl_hpo.storage.schema import StudyAttr, TrialAttr
+
+    spec = load_landscape_spec(storage, landscape)
+    rows: dict[int, dict[str, Any]] = {}
+    best: dict[int, int] = {}
+    phases = []
+    for phase in range(1, spec.num_phases + 1):
+        try:
+            study = optuna.load_study(study_name=spec.study_name(phase), storage=storage)
+        except KeyError:
+            break
+        phases.append(phase)
+        if StudyAttr.BEST in study.user_attrs:
+            best[phase] = study.user_attrs[StudyAttr.BEST]["config_index"]
+        for index, trial in completed_by_config(study).items():
+            row = rows.setdefault(index, {"params": trial.params})
+            r_dist = trial.user_attrs.get(TrialAttr.R_DIST) or [0.0]
+            row[phase] = (float(trial.value), sum(r_dist) / len(r_dist))
+    table = Table(title=f"{landscape}: {spec.agent} on {spec.dataset}, seed-mean success (R_dist)")
+    table.add_column("config", justify="right")
+    table.add_column("η", justify="right")
+    table.add_column("α", justify="right")
+    for phase in phases:
+        table.add_column(f"phase {phase}", justify="right")
+    last = phases[-1] if phases else None
+    order = sorted(rows, key=lambda i: -(rows[i].get(last, (0.0, 0.0))[0])) if last else []
+    for index in order[:top] if top else order:
+        row = rows[index]
+        cells = []
+        for phase in phases:
+            if phase not in row:
+                cells.append("")
+                continue
+            success, r_dist = row[phase]
+            mark = " ★" if best.get(phase) == index else ""
+            cells.append(f"{success:.2f} ({r_dist:.2f}){mark}")
+        table.add_row(
+            str(index), f"{row['params']['learning_rate']:.2e}", f"{row['params']['awr_temperature']:.1f}", *cells
+        )
+    return table
+
+
+def run(
+    spec_path: Path = typer.Argument(..., exists=False, help="Landscape spec (TOML), e.g. studies/quickstart.toml."),
+    storage: str | None = StorageOption,
+    artifacts: str | None = ArtifactsOption,
+    workers: int = typer.Option(1, "--workers", min=1, help="Local worker processes."),
+    compile: bool = typer.Option(False, "--compile/--no-compile", help="torch.compile each worker's step."),
+) -> None:
+    """Create or resume the landscape of SPEC and drive it to the end; print the landscape table."""
+    from gcrl_hpo.landscape.runner import run_landscape
+    from gcrl_hpo.landscape.spec import load_spec
+    from gcrl_hpo.storage.rdb import open_storage
+
+    with user_errors():
+        spec = load_spec(spec_path)
+        train: dict[str, Any] = {}
+        start = time.perf_counter()
+        with Live(console=console, refresh_per_second=2, transient=False) as live:
+            last_status = None
+
+            def on_event(event: dict[str, Any]) -> None:
+                nonlocal last_status
+                if event["event"] == "train":
+                    train.update(event)
+                elif event["event"] == "status":
+                    last_status = event["status"]
+                    train.clear()
+                if last_status is not None:
+                    live.update(_status_table(spec.name, last_status, train))
+
+            run_landscape(spec, storage, artifacts, workers=workers, on_event=on_event, compile=compile)
+        console.print()
+        console.print(landscape_table(open_storage(storage), spec.name))
+        console.print(f"landscape {spec.name} complete in {time.perf_counter() - start:.0f} s")
+
+
+def worker(
+    landscape: str = typer.Argument(..., help="The landscape's name (as in its spec)."),
+    storage: str | None = StorageOption,
+    artifacts: str | None = ArtifactsOption,
+    compile: bool = typer.Option(False, "--compile/--no-compile", help="torch.compile the step."),
+) -> None:
+    """Join a landscape from any machine: claim waiting trials, train them, until the landscape is complete."""
+    from gcrl_hpo.landscape.manager import load_landscape_spec
+    from gcrl_hpo.landscape.worker import WorkerContext, run_worker
+    from gcrl_hpo.storage.artifacts import open_artifact_store
+    from gcrl_hpo.storage.rdb import open_storage
+
+    with user_errors():
+        rdb = open_storage(storage)
+        load_landscape_spec(rdb, landscape)  # a clear error for an unknown name
+        ctx = WorkerContext(rdb, open_artifact_store(artifacts), compile=compile)
+
+        def on_event(event: dict[str, Any]) -> None:
+            if event["event"] in ("claimed", "completed"):
+                console.print(f"phase {event['phase']}: {event['event']} trials {event['trials']}")
+
+        try:
+            done = run_worker(ctx, landscape, on_event=on_event)
+        finally:
+            ctx.close()
+        console.print(f"worker done: {done} trials completed")
+
+
+def status(
+    landscape: str | None = typer.Argument(None, help="A landscape name; all landscapes when left out."),
+    storage: str | None = StorageOption,
+) -> None:
+    """Show where landscapes stand: per phase configurations done / running / waiting / failed, and the table."""
+    import optuna
+
+    from gcrl_hpo.landscape.manager import load_landscape_spec, phase_counts
+    from gcrl_hpo.storage.rdb import open_storage
+    from gcrl_hpo.storage.schema import list_landscapes
+
+    with user_errors():
+        rdb = open_storage(storage)
+        names = [landscape] if landscape else list_landscapes(rdb)
+        for name in names:
+            spec = load_landscape_spec(rdb, name)
+            table = Table(title=f"{name}: {spec.agent} on {spec.dataset}")
+            for column in ("phase", "end step", "configs done", "running", "waiting", "failed", "best"):
+                table.add_column(column, justify="right")
+            for phase in range(1, spec.num_phases + 1):
+                try:
+                    study = optuna.load_study(study_name=spec.study_name(phase), storage=rdb)
+                except KeyError:
+                    table.add_row(str(phase), str(spec.phases.steps[phase - 1]), "not started", "", "", "", "")
+                    continue
+                counts = phase_counts(study)
+                best = study.user_attrs.get("best")
+                table.add_row(
+                    str(phase),
+                    str(study.user_attrs.get("end_step", "")),
+                    f"{counts['configs_done']}/{spec.design.size}",
+                    str(counts["running"]),
+                    str(counts["waiting"]),
+                    str(counts["failed"]),
+                    f"config {best['config_index']}: {best['value']:.2f}" if best else "",
+                )
+            console.print(table)
+            if landscape:
+                console.print(landscape_table(rdb, name, top=10))
+
+
+def list_command(storage: str | None = StorageOption) -> None:
+    """List the landscapes in the storage."""
+    from gcrl_hpo.storage.rdb import open_storage
+    from gcrl_hpo.storage.schema import list_landscapes
+
+    with user_errors():
+        for name in list_landscapes(open_storage(storage)):
+            console.print(name)
+
+
+def dashboard(
+    storage: str | None = StorageOption,
+    artifacts: str | None = ArtifactsOption,
+    host: str = typer.Option("127.0.0.1", "--host"),
+    port: int = typer.Option(8080, "--port"),
+) -> None:
+    """Serve optuna-dashboard on the storage with the artifact store (phase studies, trials, params, checkpoints)."""
+    from optuna_dashboard import run_server
+
+    from gcrl_hpo.storage.artifacts import open_artifact_store
+    from gcrl_hpo.storage.rdb import open_storage
+
+    with user_errors():
+        rdb = open_storage(storage)
+        console.print(f"optuna-dashboard on http://{host}:{port} (Ctrl-C stops it)")
+        run_server(rdb, host=host, port=port, artifact_store=open_artifact_store(artifacts))

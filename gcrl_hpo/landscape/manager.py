@@ -1,0 +1,233 @@
+"""The phase manager: creates phase studies, enqueues the design, completes phases and chains them.
+
+Everything it decides is written to the storage first, so re-running it on any machine resumes where the storage says
+the work stands (DESIGN.md "Phases"):
+
+1. Phase i's study ``<landscape>/phase-<i>`` is created with its user attributes (spec, resolved agent config,
+   design, phase boundaries, lineage) and one WAITING trial per design point (params and config index set), unless it
+   already holds them; points already queued, running or complete are never queued again.
+2. Workers (local or remote) claim and complete the trials; the manager returns stale trials to the queue.
+3. When every configuration has a COMPLETE trial, the best one is chosen — highest mean success, ties broken by mean
+   R_dist, then by the lowest config index — and recorded as the phase's ``best``; phase i+1's lineage points at its
+   per-seed checkpoints.
+"""
+
+from __future__ import annotations
+
+import json
+import warnings
+from collections.abc import Callable
+from typing import Any
+
+import optuna
+from optuna.samplers import QMCSampler
+from optuna.trial import FrozenTrial, TrialState
+
+from gcrl_hpo.errors import GcrlHpoError
+from gcrl_hpo.landscape.design import DesignPoint, landscape_design
+from gcrl_hpo.landscape.spec import LandscapeSpec, spec_from_dict
+from gcrl_hpo.storage.schema import (
+    STATUS_COMPLETE,
+    STATUS_RUNNING,
+    BestTrial,
+    StudyAttr,
+    TrialAttr,
+    completed_configs,
+    enqueue_config,
+    study_name,
+    write_study_attrs,
+)
+
+ManagerEvent = Callable[[dict[str, Any]], None]
+
+
+class LandscapeConflictError(GcrlHpoError):
+    """The storage holds a landscape of this name with a different spec."""
+
+
+def phase_steps(spec: LandscapeSpec) -> list[int]:
+    if spec.phases.steps:
+        return list(spec.phases.steps)
+    raise GcrlHpoError(
+        f"landscape {spec.name!r} asks for calibrated phases; run `gcrl-hpo calibrate` first, which writes the "
+        "calibrated steps into the spec, or give [phases] steps"
+    )
+
+
+def _same_spec(stored: dict[str, Any], spec: LandscapeSpec) -> bool:
+    return json.dumps(stored, sort_keys=True) == json.dumps(spec.to_dict(), sort_keys=True)
+
+
+def ensure_phase_study(
+    storage: Any, spec: LandscapeSpec, phase: int, design: list[DesignPoint], lineage: dict[str, Any] | None
+) -> optuna.Study:
+    """Create (or find) phase ``phase``'s study with its attributes and the design enqueued; idempotent."""
+    steps = phase_steps(spec)
+    with warnings.catch_warnings():
+        # Attached for the record only (DESIGN.md): the design is enqueued, the sampler never samples.
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        sampler = QMCSampler(qmc_type="sobol", scramble=True, seed=spec.design.sobol_seed)
+    try:
+        study = optuna.load_study(study_name=spec.study_name(phase), storage=storage, sampler=sampler)
+    except KeyError:
+        study = optuna.create_study(
+            study_name=spec.study_name(phase),
+            storage=storage,
+            direction="maximize",
+            sampler=sampler,
+            load_if_exists=True,
+        )
+    attrs = study.user_attrs
+    if StudyAttr.SPEC in attrs:
+        if not _same_spec(attrs[StudyAttr.SPEC], spec):
+            raise LandscapeConflictError(
+                f"the storage already holds a landscape named {spec.name!r} with a different spec; "
+                "choose another name, or run it with the spec it was created with"
+            )
+    else:
+        write_study_attrs(
+            study,
+            landscape=spec.name,
+            phase=phase,
+            num_phases=spec.num_phases,
+            agent_config=spec.agent_config().to_dict(),
+            design=[point.to_dict() for point in design],
+            phase_steps=steps,
+            start_step=steps[phase - 2] if phase > 1 else 0,
+            end_step=steps[phase - 1],
+            lineage=lineage,
+            status=STATUS_RUNNING,
+        )
+        # The spec goes last: its presence marks a fully initialised study.
+        write_study_attrs(study, spec=spec.to_dict())
+    _enqueue_missing(study, spec, design)
+    return study
+
+
+def _enqueue_missing(study: optuna.Study, spec: LandscapeSpec, design: list[DesignPoint]) -> None:
+    """Enqueue every design point that has no WAITING, RUNNING or COMPLETE trial (idempotent)."""
+    live = (TrialState.WAITING, TrialState.RUNNING, TrialState.COMPLETE)
+    present = {
+        int(t.user_attrs[TrialAttr.CONFIG_INDEX])
+        for t in study.get_trials(deepcopy=False, states=live)
+        if TrialAttr.CONFIG_INDEX in t.user_attrs
+    }
+    distributions = spec.search_space.distributions()
+    seeds = list(range(spec.seeds))
+    for point in design:
+        if point.index not in present:
+            enqueue_config(study, point.index, point.params, distributions, seeds)
+
+
+def completed_by_config(study: optuna.Study) -> dict[int, FrozenTrial]:
+    """config index → its COMPLETE trial (the first, if the storage somehow holds two)."""
+    return completed_configs(study, strict=False)
+
+
+def pick_best(trials: list[FrozenTrial]) -> FrozenTrial:
+    """Highest mean success; ties by mean R_dist; then the lowest config index."""
+
+    def key(trial: FrozenTrial) -> tuple[float, float, int]:
+        r_dist = trial.user_attrs.get(TrialAttr.R_DIST) or [0.0]
+        return (-float(trial.value), -sum(r_dist) / len(r_dist), int(trial.user_attrs[TrialAttr.CONFIG_INDEX]))
+
+    return min(trials, key=key)
+
+
+def phase_counts(study: optuna.Study) -> dict[str, int]:
+    counts = {"complete": 0, "running": 0, "waiting": 0, "failed": 0}
+    for trial in study.get_trials(deepcopy=False):
+        name = {
+            TrialState.COMPLETE: "complete",
+            TrialState.RUNNING: "running",
+            TrialState.WAITING: "waiting",
+        }.get(trial.state, "failed")
+        counts[name] += 1
+    counts["configs_done"] = len(completed_by_config(study))
+    return counts
+
+
+def try_complete_phase(study: optuna.Study, design_size: int) -> FrozenTrial | None:
+    """If every configuration has a COMPLETE trial, record the best and mark the phase complete; return the best."""
+    if study.user_attrs.get(StudyAttr.STATUS) == STATUS_COMPLETE:
+        best_number = study.user_attrs[StudyAttr.BEST]["trial_number"]
+        return next(t for t in study.get_trials(deepcopy=False) if t.number == best_number)
+    done = completed_by_config(study)
+    if len(done) < design_size:
+        return None
+    best = pick_best(list(done.values()))
+    r_dist = best.user_attrs.get(TrialAttr.R_DIST) or [0.0]
+    best_record = BestTrial(
+        trial_number=best.number,
+        config_index=int(best.user_attrs[TrialAttr.CONFIG_INDEX]),
+        value=float(best.value),
+        r_dist=sum(r_dist) / len(r_dist),
+    )
+    write_study_attrs(study, best=best_record, status=STATUS_COMPLETE)
+    return best
+
+
+def lineage_from(best: FrozenTrial, phase: int) -> dict[str, Any]:
+    return {
+        "from_phase": phase,
+        "trial_number": best.number,
+        "config_index": int(best.user_attrs[TrialAttr.CONFIG_INDEX]),
+        "checkpoints": best.user_attrs[TrialAttr.CHECKPOINTS],
+    }
+
+
+def advance(storage: Any, spec: LandscapeSpec) -> tuple[int, bool]:
+    """Bring the storage up to date: create/enqueue the open phase, complete finished phases, chain the next.
+
+    Returns ``(open_phase, finished)``: the phase workers should work on, and whether the whole landscape is done.
+    """
+    design = landscape_design(spec)
+    lineage = None
+    for phase in range(1, spec.num_phases + 1):
+        study = ensure_phase_study(storage, spec, phase, design, lineage)
+        best = try_complete_phase(study, len(design))
+        if best is None:
+            return phase, False
+        lineage = lineage_from(best, phase)
+    return spec.num_phases, True
+
+
+def load_landscape_spec(storage: Any, landscape: str) -> LandscapeSpec:
+    """The spec stored with a landscape's first phase; a clear error if there is no such landscape."""
+    try:
+        study = optuna.load_study(study_name=f"{landscape}/phase-1", storage=storage)
+    except KeyError:
+        names = sorted({s.study_name.rsplit("/phase-", 1)[0] for s in optuna.get_all_study_summaries(storage)})
+        listed = ", ".join(names) if names else "none"
+        raise GcrlHpoError(f"no landscape named {landscape!r} in this storage (landscapes: {listed})") from None
+    return spec_from_dict(study.user_attrs[StudyAttr.SPEC])
+
+
+def open_phase(storage: Any, landscape: str) -> int | None:
+    """The first phase of ``landscape`` whose study exists and is not complete (``None``: none to work on)."""
+    phase = 1
+    while True:
+        try:
+            study = optuna.load_study(study_name=study_name(landscape, phase), storage=storage)
+        except KeyError:
+            return None
+        attrs = study.user_attrs
+        if StudyAttr.SPEC not in attrs:
+            return None  # still being initialised by the manager
+        if attrs.get(StudyAttr.STATUS) != STATUS_COMPLETE:
+            return phase
+        if phase >= int(attrs[StudyAttr.NUM_PHASES]):
+            return None
+        phase += 1
+
+
+def landscape_complete(storage: Any, landscape: str) -> bool:
+    """Whether the landscape's last phase is complete."""
+    try:
+        first = optuna.load_study(study_name=study_name(landscape, 1), storage=storage)
+        last = optuna.load_study(
+            study_name=study_name(landscape, int(first.user_attrs[StudyAttr.NUM_PHASES])), storage=storage
+        )
+    except KeyError:
+        return False
+    return last.user_attrs.get(StudyAttr.STATUS) == STATUS_COMPLETE

@@ -1,0 +1,152 @@
+"""Training one batch of a phase: a set of configurations × every seed, as one batched model.
+
+This is what a worker does with the trials it claimed, without any storage in sight: build the members, start them
+from the phase's start checkpoints (phase 1: fresh initialisation from the seed), train them to the phase's end step,
+evaluate them, and serialise their checkpoints.
+
+Member identity (so a retried trial reproduces its numbers, alone or batched with any others):
+
+- ``init_seed`` = the seed ``s`` (phase 1 initialisation; later phases start from a checkpoint);
+- ``data_seed`` = a hash of ``(s, phase)``: every configuration of a phase sees the same minibatch stream for seed
+  ``s`` (common random numbers across the design), and each phase draws fresh minibatches;
+- evaluation episodes are seeded by the spec's ``eval_seed``: the same episodes for every member and phase.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from gcrl_hpo.agents import make_agent
+from gcrl_hpo.agents.base import Agent
+from gcrl_hpo.checkpoint import MemberCheckpoint, member_checkpoint_bytes, stack_checkpoints
+from gcrl_hpo.data.loading import OfflineData
+from gcrl_hpo.evaluation import RolloutEvaluator
+from gcrl_hpo.landscape.design import DesignPoint
+from gcrl_hpo.landscape.spec import LandscapeSpec
+from gcrl_hpo.train import Member, MemberTrainer
+
+
+def member_data_seed(seed: int, phase: int) -> int:
+    """The minibatch stream of seed ``s`` in phase ``phase`` (a 32-bit hash of both)."""
+    return int(np.random.SeedSequence([int(seed), int(phase)]).generate_state(1)[0])
+
+
+@dataclass
+class ConfigResult:
+    """Results of one configuration (one trial) over its seeds, and its members' checkpoints (bytes)."""
+
+    config_index: int
+    seeds: list[int]
+    success: list[float]
+    r_dist: list[float]
+    diverged: list[bool]
+    diverged_at: list[int]
+    steps: list[int]
+    checkpoints: list[bytes]
+
+    @property
+    def mean_success(self) -> float:
+        """S̄_t(λ): the trial's value."""
+        return float(np.mean(self.success))
+
+    @property
+    def mean_r_dist(self) -> float:
+        return float(np.mean(self.r_dist))
+
+
+@dataclass
+class PhaseJobResult:
+    configs: list[ConfigResult]
+    train_seconds: float
+    eval_seconds: float
+    member_steps: int
+
+
+def build_agent(spec: LandscapeSpec, data: OfflineData) -> Agent:
+    return make_agent(spec.agent, spec.agent_config(), data.train.obs_dim, data.train.action_dim)
+
+
+def run_phase_job(
+    spec: LandscapeSpec,
+    data: OfflineData,
+    phase: int,
+    points: Sequence[DesignPoint],
+    start_step: int,
+    end_step: int,
+    start_checkpoints: dict[int, MemberCheckpoint] | None,
+    evaluator: RolloutEvaluator,
+    on_progress: Callable[[int, int], None] | None = None,
+    compile: bool = False,
+) -> PhaseJobResult:
+    """Train ``points`` × ``spec.seeds`` members from ``start_step`` to ``end_step`` and evaluate them.
+
+    Args:
+        start_checkpoints: seed → the start checkpoint of that seed (the previous phase's best configuration), or
+            ``None`` in phase 1.
+        on_progress: ``(steps_done, steps_total)`` during training.
+    """
+    agent = build_agent(spec, data)
+    seeds = list(range(spec.seeds))
+    members = [
+        Member(
+            init_seed=seed,
+            data_seed=member_data_seed(seed, phase),
+            learning_rate=point.learning_rate,
+            awr_temperature=point.awr_temperature,
+        )
+        for point in points
+        for seed in seeds
+    ]
+    state = None
+    if start_checkpoints is not None:
+        state = stack_checkpoints([start_checkpoints[m.init_seed] for m in members], spec.device)
+    trainer = MemberTrainer(agent, data.train, members, device=spec.device, state=state, compile=compile)
+    steps = end_step - start_step
+    start = time.perf_counter()
+    if steps > 0:
+        log_every = max(1, min(100, steps // 50))
+        trainer.train(
+            steps, log_every=log_every, callback=(lambda s, _: on_progress(s, steps)) if on_progress else None
+        )
+    if spec.device.startswith("cuda"):
+        torch.cuda.synchronize()
+    train_seconds = time.perf_counter() - start
+    start = time.perf_counter()
+    evaluation = evaluator.evaluate(
+        agent,
+        trainer.state.params,
+        episodes_per_task=spec.evaluation.episodes_per_task,
+        seed=spec.evaluation.eval_seed,
+        active=trainer.state.active,
+    )
+    eval_seconds = time.perf_counter() - start
+    configs = []
+    for position, point in enumerate(points):
+        rows = [position * len(seeds) + k for k in range(len(seeds))]
+        configs.append(
+            ConfigResult(
+                config_index=point.index,
+                seeds=seeds,
+                success=[float(evaluation.success[r]) for r in rows],
+                r_dist=[float(evaluation.r_dist[r]) for r in rows],
+                diverged=[bool(trainer.state.diverged_at[r] >= 0) for r in rows],
+                diverged_at=[int(trainer.state.diverged_at[r]) for r in rows],
+                steps=[int(trainer.state.steps[r]) for r in rows],
+                checkpoints=[
+                    member_checkpoint_bytes(
+                        trainer,
+                        r,
+                        extra={"landscape": spec.name, "phase": phase, "config_index": point.index, "seed": seeds[k]},
+                    )
+                    for k, r in enumerate(rows)
+                ],
+            )
+        )
+    return PhaseJobResult(
+        configs=configs, train_seconds=train_seconds, eval_seconds=eval_seconds, member_steps=steps * len(members)
+    )

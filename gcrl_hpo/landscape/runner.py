@@ -1,0 +1,146 @@
+"""``gcrl-hpo run``: create or resume a landscape and drive it to the end with N local workers.
+
+With one worker, this process alternates between working (claim, train, complete) and managing (complete phases,
+chain the next). With N > 1 it starts N worker processes and only manages: it returns stale trials to the queue,
+completes phases and enqueues the next, and reports progress. Remote workers (``gcrl-hpo worker``) can join either
+way through the same storage. Everything lives in the storage, so interrupting and re-running resumes.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import signal
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import optuna
+
+from gcrl_hpo.landscape.manager import advance, phase_counts
+from gcrl_hpo.landscape.spec import LandscapeSpec
+from gcrl_hpo.landscape.worker import WorkerContext, run_worker, work_once
+from gcrl_hpo.storage.artifacts import open_artifact_store
+from gcrl_hpo.storage.rdb import fail_stale, open_storage
+from gcrl_hpo.storage.schema import StudyAttr, TrialAttr
+from gcrl_hpo.storage.urls import resolve_artifact_uri, resolve_storage_url
+
+RunEvent = Callable[[dict[str, Any]], None]
+
+
+@dataclass
+class PhaseStatus:
+    phase: int
+    complete: int
+    running: int
+    waiting: int
+    failed: int
+    configs_done: int
+    design_size: int
+    member_steps_per_s: float | None
+    eta_seconds: float | None
+
+
+def phase_status(storage: Any, spec: LandscapeSpec, phase: int, started: float) -> PhaseStatus:
+    study = optuna.load_study(study_name=spec.study_name(phase), storage=storage)
+    counts = phase_counts(study)
+
+    done = [t for t in study.get_trials(deepcopy=False) if t.state == optuna.trial.TrialState.COMPLETE]
+    start_step = int(study.user_attrs.get(StudyAttr.START_STEP, 0))
+    member_steps = sum(sum(s - start_step for s in t.user_attrs.get(TrialAttr.STEPS, [])) for t in done)
+    elapsed = max(time.time() - started, 1e-9)
+    rate = member_steps / elapsed if member_steps else None
+    remaining = spec.design.size - counts["configs_done"]
+    eta = None
+    if counts["configs_done"] and remaining:
+        eta = elapsed / counts["configs_done"] * remaining
+    return PhaseStatus(
+        phase=phase,
+        complete=counts["complete"],
+        running=counts["running"],
+        waiting=counts["waiting"],
+        failed=counts["failed"],
+        configs_done=counts["configs_done"],
+        design_size=spec.design.size,
+        member_steps_per_s=rate,
+        eta_seconds=eta,
+    )
+
+
+def _worker_process(landscape: str, storage_url: str, artifact_uri: str, compile: bool) -> None:
+    storage = open_storage(storage_url)
+    ctx = WorkerContext(storage, open_artifact_store(artifact_uri), compile=compile)
+    try:
+        run_worker(ctx, landscape)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        ctx.close()
+
+
+def run_landscape(
+    spec: LandscapeSpec,
+    storage_url: str | None = None,
+    artifact_uri: str | None = None,
+    workers: int = 1,
+    on_event: RunEvent | None = None,
+    compile: bool = False,
+    poll_seconds: float = 1.0,
+) -> None:
+    """Drive ``spec`` to completion (resuming whatever the storage holds); see the module docstring."""
+    storage_url = resolve_storage_url(storage_url)
+    artifact_uri = resolve_artifact_uri(artifact_uri)
+    storage = open_storage(storage_url)
+    store = open_artifact_store(artifact_uri)
+    phase, finished = advance(storage, spec)
+    phase_started = {phase: time.time()}
+
+    def report() -> None:
+        if on_event is not None:
+            status = phase_status(storage, spec, phase, phase_started[phase])
+            on_event({"event": "status", "status": status, "finished": finished})
+
+    report()
+    processes: list[multiprocessing.Process] = []
+    ctx = WorkerContext(storage, store, compile=compile) if workers <= 1 else None
+    try:
+        if workers > 1:
+            mp = multiprocessing.get_context("spawn")
+            processes = [
+                mp.Process(target=_worker_process, args=(spec.name, storage_url, artifact_uri, compile), daemon=True)
+                for _ in range(workers)
+            ]
+            for process in processes:
+                process.start()
+        while not finished:
+            completed = 0
+            if ctx is not None:
+
+                def forward(event: dict[str, Any]) -> None:
+                    if on_event is not None:
+                        on_event(event)
+
+                completed = work_once(ctx, spec.name, forward)
+            else:
+                fail_stale(optuna.load_study(study_name=spec.study_name(phase), storage=storage))
+            new_phase, finished = advance(storage, spec)
+            if new_phase != phase:
+                phase = new_phase
+                phase_started[phase] = time.time()
+            report()
+            if not completed and not finished:
+                if processes and not any(p.is_alive() for p in processes):
+                    raise RuntimeError("every local worker process exited before the landscape was complete")
+                time.sleep(poll_seconds)
+    finally:
+        # Workers release their claimed trials on SIGINT (Ctrl-C reaches them too); give them time, then stop them.
+        for process in processes:
+            if process.is_alive():
+                os.kill(process.pid, signal.SIGINT)
+        for process in processes:
+            process.join(timeout=30)
+            if process.is_alive():
+                process.terminate()
+        if ctx is not None:
+            ctx.close()
