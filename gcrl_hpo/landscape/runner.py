@@ -68,8 +68,8 @@ def phase_status(storage: Any, spec: LandscapeSpec, phase: int, started: float) 
     )
 
 
-def _worker_process(landscape: str, storage_url: str, artifact_uri: str, compile: bool) -> None:
-    storage = open_storage(storage_url)
+def _worker_process(landscape: str, storage_url: str, artifact_uri: str, compile: bool, heartbeat: dict) -> None:
+    storage = open_storage(storage_url, **heartbeat)
     ctx = WorkerContext(storage, open_artifact_store(artifact_uri), compile=compile)
     try:
         run_worker(ctx, landscape)
@@ -87,11 +87,20 @@ def run_landscape(
     on_event: RunEvent | None = None,
     compile: bool = False,
     poll_seconds: float = 1.0,
+    heartbeat_interval: int | None = None,
+    grace_period: int | None = None,
 ) -> None:
-    """Drive ``spec`` to completion (resuming whatever the storage holds); see the module docstring."""
+    """Drive ``spec`` to completion (resuming whatever the storage holds); see the module docstring.
+
+    ``heartbeat_interval`` / ``grace_period`` (seconds) override the storage defaults: a RUNNING trial whose worker
+    has not beaten for ``grace_period`` is failed and its configuration queued again.
+    """
     storage_url = resolve_storage_url(storage_url)
     artifact_uri = resolve_artifact_uri(artifact_uri)
-    storage = open_storage(storage_url)
+    heartbeat = {"grace_period": grace_period}
+    if heartbeat_interval is not None:
+        heartbeat["heartbeat_interval"] = heartbeat_interval
+    storage = open_storage(storage_url, **heartbeat)
     store = open_artifact_store(artifact_uri)
     phase, finished = advance(storage, spec)
     phase_started = {phase: time.time()}
@@ -107,10 +116,8 @@ def run_landscape(
     try:
         if workers > 1:
             mp = multiprocessing.get_context("spawn")
-            processes = [
-                mp.Process(target=_worker_process, args=(spec.name, storage_url, artifact_uri, compile), daemon=True)
-                for _ in range(workers)
-            ]
+            args = (spec.name, storage_url, artifact_uri, compile, heartbeat)
+            processes = [mp.Process(target=_worker_process, args=args, daemon=True) for _ in range(workers)]
             for process in processes:
                 process.start()
         while not finished:

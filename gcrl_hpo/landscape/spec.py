@@ -363,15 +363,19 @@ class PhaseSpec:
 class EvaluationSpec:
     """Evaluation of each member: ``episodes_per_task`` episodes in each of OGBench's 5 tasks, seeded by ``eval_seed``.
 
-    The default 2 gives the paper's K = 10 evaluation episodes per member.
+    The default 2 gives the paper's K = 10 evaluation episodes per member. ``max_episode_steps`` shortens the
+    environment's time limit (OGBench's: 1000 for mazes, 200 cube-single, …); leave it out for the benchmark's own.
     """
 
     episodes_per_task: int = 2
     eval_seed: int = 0
+    max_episode_steps: int | None = None
 
     def __post_init__(self) -> None:
         _check_int("episodes_per_task", self.episodes_per_task, 1)
         _check_int("eval_seed", self.eval_seed, 0)
+        if self.max_episode_steps is not None:
+            _check_int("max_episode_steps", self.max_episode_steps, 1)
 
     @property
     def episodes_per_member(self) -> int:
@@ -379,7 +383,10 @@ class EvaluationSpec:
         return OGBENCH_TASKS * self.episodes_per_task
 
     def to_dict(self) -> dict[str, Any]:
-        return {"episodes_per_task": self.episodes_per_task, "eval_seed": self.eval_seed}
+        out: dict[str, Any] = {"episodes_per_task": self.episodes_per_task, "eval_seed": self.eval_seed}
+        if self.max_episode_steps is not None:
+            out["max_episode_steps"] = self.max_episode_steps
+        return out
 
 
 @dataclass(frozen=True)
@@ -387,16 +394,19 @@ class WorkerSpec:
     """How much one worker trains at once: at most ``members_per_worker`` members (configuration × seed pairs).
 
     A worker claims whole trials (all seeds of a configuration), so it claims at most
-    :meth:`LandscapeSpec.trials_per_claim` = ⌊members_per_worker / seeds⌋ trials at a time.
+    :meth:`LandscapeSpec.trials_per_claim` = ⌊members_per_worker / seeds⌋ trials at a time. ``compile`` runs the
+    batched step through ``torch.compile`` (worth it for long phases; tens of seconds of compilation per worker).
     """
 
     members_per_worker: int = 64
+    compile: bool = False
 
     def __post_init__(self) -> None:
         _check_int("members_per_worker", self.members_per_worker, 1)
+        _check_bool("compile", self.compile)
 
     def to_dict(self) -> dict[str, Any]:
-        return {"members_per_worker": self.members_per_worker}
+        return {"members_per_worker": self.members_per_worker, "compile": self.compile}
 
 
 @dataclass(frozen=True)

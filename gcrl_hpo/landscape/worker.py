@@ -47,9 +47,10 @@ class WorkerContext:
         return self._data[key]
 
     def evaluator(self, spec: LandscapeSpec) -> RolloutEvaluator:
-        if spec.dataset not in self._evaluators:
-            self._evaluators[spec.dataset] = RolloutEvaluator(spec.dataset)
-        return self._evaluators[spec.dataset]
+        key = f"{spec.dataset}:{spec.evaluation.max_episode_steps}"
+        if key not in self._evaluators:
+            self._evaluators[key] = RolloutEvaluator(spec.dataset, max_episode_steps=spec.evaluation.max_episode_steps)
+        return self._evaluators[key]
 
     def close(self) -> None:
         for evaluator in self._evaluators.values():
@@ -122,7 +123,7 @@ def _train_claimed(ctx, study, spec, attrs, phase, claimed, on_event) -> int:
         start_checkpoints=start_checkpoints,
         evaluator=ctx.evaluator(spec),
         on_progress=progress,
-        compile=ctx.compile,
+        compile=ctx.compile or spec.worker.compile,
     )
     me = worker_id()
     for trial, config in zip(trials, result.configs, strict=True):
