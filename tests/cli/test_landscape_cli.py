@@ -1,0 +1,119 @@
+"""Landscape commands as a user runs them: run, status, list, worker, dashboard, and their errors."""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import subprocess
+import sys
+import time
+import urllib.request
+from pathlib import Path
+
+import pytest
+
+from gcrl_hpo.data.generation import generate_dataset
+
+NAME = "pointmaze-medium-navigate-v0"
+SPEC = """
+name = "clitiny"
+agent = "gcivl"
+dataset = "pointmaze-medium-navigate-v0"
+dataset_dir = "{data}"
+seeds = 2
+[design]
+size = 4
+[phases]
+steps = [5, 10]
+[evaluation]
+episodes_per_task = 1
+max_episode_steps = 20
+[agent_config]
+actor_hidden = [8, 8]
+value_hidden = [8, 8]
+batch_size = 16
+[worker]
+members_per_worker = 8
+"""
+
+
+def cli(*args: str, cwd: Path, timeout: float = 300) -> subprocess.CompletedProcess:
+    env = {**os.environ, "MUJOCO_GL": "egl", "COLUMNS": "200"}
+    env.pop("GCRL_HPO_STORAGE", None)
+    script = Path(sys.executable).with_name("gcrl-hpo")
+    return subprocess.run([str(script), *args], capture_output=True, text=True, env=env, cwd=cwd, timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def finished_landscape(tmp_path_factory):
+    root = tmp_path_factory.mktemp("landscape")
+    generate_dataset(NAME, episodes=2, dataset_dir=root / "data", max_episode_steps=100)
+    (root / "spec.toml").write_text(SPEC.format(data=root / "data"))
+    result = cli("run", "spec.toml", cwd=root)
+    assert result.returncode == 0, result.stderr
+    return root, result
+
+
+def test_run_prints_the_landscape_table_and_uses_the_default_storage(finished_landscape):
+    root, result = finished_landscape
+    assert "phase 1" in result.stdout and "phase 2" in result.stdout and "★" in result.stdout
+    assert (root / "storage" / "gcrl_hpo.db").exists()
+    assert any((root / "storage" / "artifacts").rglob("*")), "checkpoints land in the default artifact store"
+    again = cli("run", "spec.toml", cwd=root)  # resuming a finished landscape trains nothing
+    assert again.returncode == 0 and "complete" in again.stdout
+
+
+def test_status_and_list(finished_landscape):
+    root, _ = finished_landscape
+    listed = cli("list", cwd=root)
+    assert listed.returncode == 0 and "clitiny" in listed.stdout
+    status = cli("status", "clitiny", cwd=root)
+    assert status.returncode == 0 and "4/4" in status.stdout
+    missing = cli("status", "nope", cwd=root)
+    assert missing.returncode == 2 and "no landscape named 'nope'" in missing.stderr
+
+
+def test_dashboard_serves_the_phase_studies_and_trials(finished_landscape):
+    root, _ = finished_landscape
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    env = {**os.environ, "MUJOCO_GL": "egl"}
+    script = Path(sys.executable).with_name("gcrl-hpo")
+    command = [str(script), "dashboard", "--port", str(port)]
+    server = subprocess.Popen(command, cwd=root, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        studies = None
+        for _ in range(60):
+            try:
+                with urllib.request.urlopen(f"http://127.0.0.1:{port}/api/studies", timeout=2) as response:
+                    studies = json.load(response)["study_summaries"]
+                break
+            except OSError:
+                time.sleep(0.5)
+        assert studies is not None, server.stderr.read1().decode() if server.poll() is not None else "no answer"
+        names = {s["study_name"]: s["study_id"] for s in studies}
+        assert {"clitiny/phase-1", "clitiny/phase-2"} <= set(names)
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}/api/studies/{names['clitiny/phase-1']}") as response:
+            detail = json.load(response)
+        assert len(detail["trials"]) == 4
+        params = {p["name"] for p in detail["trials"][0]["params"]}
+        assert params == {"learning_rate", "awr_temperature"}
+        artifacts = [a for t in detail["trials"] for a in t.get("artifacts", [])]
+        assert any(a["filename"].endswith(".safetensors") for a in artifacts), "checkpoints are browsable artifacts"
+    finally:
+        server.terminate()
+        server.wait(timeout=10)
+
+
+def test_unreachable_storage_and_bad_spec_give_clear_errors(tmp_path):
+    (tmp_path / "spec.toml").write_text(SPEC.format(data=tmp_path).replace("size = 4", "size = 5"))
+    bad = cli("run", "spec.toml", cwd=tmp_path)
+    assert bad.returncode == 2 and "design.size" in bad.stderr and "power of two" in bad.stderr
+    (tmp_path / "ok.toml").write_text(SPEC.format(data=tmp_path))
+    start = time.perf_counter()
+    unreachable = cli("run", "ok.toml", "--storage", "postgresql://user:secret@127.0.0.1:9/db", cwd=tmp_path)
+    assert unreachable.returncode == 2 and time.perf_counter() - start < 30
+    assert "127.0.0.1:9" in unreachable.stderr and "secret" not in unreachable.stderr
+    assert "Traceback" not in unreachable.stderr
