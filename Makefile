@@ -6,7 +6,6 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 TORCH_SPEC ?= torch==2.13.0
-DATASET_DIR ?= data
 export MUJOCO_GL ?= egl
 
 .PHONY: install demo test lint bench clean
@@ -21,10 +20,11 @@ $(STAMP): pyproject.toml constraints.txt
 	$(BIN)/python -m pip install -q -c constraints.txt -e '.[dev]'
 	touch $(STAMP)
 
+# The quickstart landscape: a small real dataset (generated once), then the landscape, resumable from storage/.
 demo: $(STAMP)
-	@test -f $(DATASET_DIR)/pointmaze-medium-navigate-v0.npz || \
-		$(BIN)/gcrl-hpo data generate pointmaze-medium-navigate-v0 --episodes 20 --seed 0 --dataset-dir $(DATASET_DIR)
-	$(BIN)/gcrl-hpo data inspect pointmaze-medium-navigate-v0 --dataset-dir $(DATASET_DIR)
+	@test -f data/pointmaze-medium-navigate-v0.npz || \
+		$(BIN)/gcrl-hpo data generate pointmaze-medium-navigate-v0 --episodes 40 --seed 0 --dataset-dir data
+	$(BIN)/gcrl-hpo run studies/quickstart.toml
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
