@@ -6,7 +6,7 @@ import typer
 
 from gcrl_hpo import __version__
 from gcrl_hpo.cli.data import data_app
-from gcrl_hpo.cli.landscape import dashboard, list_command, run, status, worker
+from gcrl_hpo.cli.landscape import calibrate_command, dashboard, list_command, run, status, worker
 from gcrl_hpo.cli.train import train
 
 app = typer.Typer(
@@ -22,6 +22,7 @@ app.command("worker")(worker)
 app.command("status")(status)
 app.command("list")(list_command)
 app.command("dashboard")(dashboard)
+app.command("calibrate")(calibrate_command)
 
 
 def _version(value: bool) -> None:

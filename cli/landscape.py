@@ -187,7 +187,8 @@ def status(
                 try:
                     study = optuna.load_study(study_name=spec.study_name(phase), storage=rdb)
                 except KeyError:
-                    table.add_row(str(phase), str(spec.phases.steps[phase - 1]), "not started", "", "", "", "")
+                    end = str(spec.phases.steps[phase - 1]) if spec.phases.steps else "calibrated"
+                    table.add_row(str(phase), end, "not started", "", "", "", "")
                     continue
                 counts = phase_counts(study)
                 best = study.user_attrs.get("best")
@@ -231,3 +232,26 @@ def dashboard(
         rdb = open_storage(storage)
         console.print(f"optuna-dashboard on http://{host}:{port} (Ctrl-C stops it)")
         run_server(rdb, host=host, port=port, artifact_store=open_artifact_store(artifacts))
+
+
+def calibrate_command(
+    spec_path: Path = typer.Argument(..., help="Landscape spec (TOML) with [phases] calibrate = true."),
+    storage: str | None = StorageOption,
+) -> None:
+    """Calibrate the phases: train the default configuration, take the last 95 %-of-final step, split it."""
+    from gcrl_hpo.errors import GcrlHpoError
+    from gcrl_hpo.landscape.calibration import calibrate
+    from gcrl_hpo.landscape.spec import load_spec
+    from gcrl_hpo.storage.rdb import open_storage
+
+    with user_errors():
+        spec = load_spec(spec_path)
+        if not spec.phases.calibrate:
+            raise GcrlHpoError(f"{spec_path} gives its phase steps; set [phases] calibrate = true to calibrate them")
+        rdb = open_storage(storage)
+
+        def progress(step: int, total: int, success: float) -> None:
+            console.print(f"step {step:>9,} / {total:,}: success {success:.3f}")
+
+        steps = calibrate(spec, rdb, progress)
+        console.print(f"phase end steps of {spec.name}: {steps} (stored in study {spec.name}/calibration)")

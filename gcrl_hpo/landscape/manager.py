@@ -45,13 +45,19 @@ class LandscapeConflictError(GcrlHpoError):
     """The storage holds a landscape of this name with a different spec."""
 
 
-def phase_steps(spec: LandscapeSpec) -> list[int]:
+def phase_steps(spec: LandscapeSpec, storage: Any) -> list[int]:
+    """The phases' end steps: the spec's, or those its calibration stored."""
     if spec.phases.steps:
         return list(spec.phases.steps)
-    raise GcrlHpoError(
-        f"landscape {spec.name!r} asks for calibrated phases; run `gcrl-hpo calibrate` first, which writes the "
-        "calibrated steps into the spec, or give [phases] steps"
-    )
+    from gcrl_hpo.landscape.calibration import stored_phase_steps
+
+    steps = stored_phase_steps(storage, spec.name)
+    if steps is None:
+        raise GcrlHpoError(
+            f"landscape {spec.name!r} asks for calibrated phases and has not been calibrated yet: run "
+            "`gcrl-hpo calibrate SPEC` (or `gcrl-hpo run SPEC`, which calibrates first), or give [phases] steps"
+        )
+    return steps
 
 
 def _same_spec(stored: dict[str, Any], spec: LandscapeSpec) -> bool:
@@ -62,7 +68,7 @@ def ensure_phase_study(
     storage: Any, spec: LandscapeSpec, phase: int, design: list[DesignPoint], lineage: dict[str, Any] | None
 ) -> optuna.Study:
     """Create (or find) phase ``phase``'s study with its attributes and the design enqueued; idempotent."""
-    steps = phase_steps(spec)
+    steps = phase_steps(spec, storage)
     with warnings.catch_warnings():
         # Attached for the record only (DESIGN.md): the design is enqueued, the sampler never samples.
         warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)

@@ -68,7 +68,13 @@ def phase_status(storage: Any, spec: LandscapeSpec, phase: int, started: float) 
     )
 
 
-def _worker_process(landscape: str, storage_url: str, artifact_uri: str, compile: bool, heartbeat: dict) -> None:
+def _worker_process(
+    landscape: str, storage_url: str, artifact_uri: str, compile: bool, heartbeat: dict, threads: int
+) -> None:
+    import torch
+
+    # N workers share the machine's cores: oversubscribed OpenMP threads spin and stall each other.
+    torch.set_num_threads(threads)
     storage = open_storage(storage_url, **heartbeat)
     ctx = WorkerContext(storage, open_artifact_store(artifact_uri), compile=compile)
     try:
@@ -102,6 +108,14 @@ def run_landscape(
         heartbeat["heartbeat_interval"] = heartbeat_interval
     storage = open_storage(storage_url, **heartbeat)
     store = open_artifact_store(artifact_uri)
+    if spec.phases.calibrate:
+        from gcrl_hpo.landscape.calibration import calibrate
+
+        def calibration_progress(step: int, total: int, success: float) -> None:
+            if on_event is not None:
+                on_event({"event": "calibrate", "step": step, "total": total, "success": success})
+
+        calibrate(spec, storage, calibration_progress)
     phase, finished = advance(storage, spec)
     phase_started = {phase: time.time()}
 
@@ -116,7 +130,8 @@ def run_landscape(
     try:
         if workers > 1:
             mp = multiprocessing.get_context("spawn")
-            args = (spec.name, storage_url, artifact_uri, compile, heartbeat)
+            threads = max(1, (os.cpu_count() or 1) // workers)
+            args = (spec.name, storage_url, artifact_uri, compile, heartbeat, threads)
             processes = [mp.Process(target=_worker_process, args=args, daemon=True) for _ in range(workers)]
             for process in processes:
                 process.start()
