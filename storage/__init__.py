@@ -1,1 +1,18 @@
-"""The storage layer (installed as ``gcrl_hpo.storage``): Optuna storage URLs, the artifact store and the schema."""
+"""The storage layer (installed as ``gcrl_hpo.storage``): Optuna storage URLs, the artifact store and the schema.
+
+Everything a later command or another machine needs lives in the storage (``storage/SCHEMA.md`` documents it):
+
+* :mod:`gcrl_hpo.storage.urls`: ``resolve_storage_url`` (``--storage`` > ``$GCRL_HPO_STORAGE`` > the SQLite file
+  ``storage/gcrl_hpo.db``), ``resolve_artifact_uri`` (``--artifacts`` > ``$GCRL_HPO_ARTIFACTS`` >
+  ``storage/artifacts``), ``mask_password``, ``storage_kind``.
+* :mod:`gcrl_hpo.storage.rdb`: ``open_storage`` (a checked, heartbeat-enabled ``optuna.storages.RDBStorage``;
+  ``StorageUnreachableError``), and the multi-worker trial queue: ``claim_waiting_trials``, ``HeartbeatThread``,
+  ``record_heartbeats``, ``fail_stale``, ``release_trials``.
+* :mod:`gcrl_hpo.storage.artifacts`: ``open_artifact_store`` (a folder or ``s3://``), ``upload_bytes`` and
+  ``download_bytes`` (sha256-verified; ``ArtifactError``).
+* :mod:`gcrl_hpo.storage.schema`: the study and trial attribute keys, typed records and writers, and the readers
+  analysis uses: ``read_landscape``, ``list_landscapes``, ``completed_configs``, ``phase_table``, ``member_table``.
+
+The submodules are imported on demand (``from gcrl_hpo.storage.rdb import open_storage``), so resolving a URL does not
+import pandas or Optuna.
+"""

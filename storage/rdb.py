@@ -123,7 +123,8 @@ _FIX_SQLITE = (
 def _unreachable(url: str, reason: str, fix: str, password: str | None = None) -> StorageUnreachableError:
     if password:
         reason = reason.replace(password, "***")
-    return StorageUnreachableError(f"cannot open the Optuna storage {mask_password(url)}: {reason}. Fix: {fix}")
+    stop = "" if reason.endswith((".", "?", "!")) else "."
+    return StorageUnreachableError(f"cannot open the Optuna storage {mask_password(url)}: {reason}{stop} Fix: {fix}")
 
 
 def _check_sqlite_file(url: str, path: Path) -> None:
@@ -432,7 +433,8 @@ def fail_stale(study: optuna.Study) -> list[int]:
     storage's :class:`RetryStaleTrial` (up to ``max_retry`` times). Safe to call from many workers at once: a trial is
     failed (and copied) by exactly one of them. Returns the numbers of the trials this call failed.
     """
-    callback = getattr(study._storage, "heartbeat_stale_trial_callback", None)
+    storage = study._storage  # an RDBStorage, or Optuna's cache wrapping one: both answer the heartbeat API
+    callback = storage.get_heartbeat_stale_trial_callback() if _heartbeat_enabled(storage) else None
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ExperimentalWarning)
         if isinstance(callback, RetryStaleTrial):

@@ -888,7 +888,10 @@ def phase_table(
 def member_table(
     storage: BaseStorage, landscape: str, phases: Iterable[int] | None = None, strict: bool = True
 ) -> pd.DataFrame:
-    """The long form of :func:`phase_table`: one row per (phase, config_index, seed) with that member's results."""
+    """The long form of :func:`phase_table`: one row per (phase, config_index, seed) with that member's results.
+
+    ``diverged_at`` is a nullable integer column (``<NA>``: the member did not diverge).
+    """
     rows = []
     for phase, trial in _phase_results(storage, landscape, phases, strict):
         for k, seed in enumerate(trial.seeds):
@@ -911,4 +914,6 @@ def member_table(
                 }
             )
     table = pd.DataFrame(rows, columns=_MEMBER_COLUMNS)
+    table["diverged_at"] = table["diverged_at"].astype("Int64")  # <NA>: did not diverge
+    table["diverged"] = table["diverged"].astype(bool)
     return table.sort_values(["phase", "config_index", "seed"], kind="stable").reset_index(drop=True)

@@ -1,0 +1,330 @@
+"""Opening the RDB and the multi-worker trial queue (claims, heartbeats, stale retries, release), on both backends."""
+
+from __future__ import annotations
+
+import collections
+import hashlib
+import multiprocessing
+import pickle
+import socket
+import sqlite3
+import time
+from pathlib import Path
+
+import optuna
+import pytest
+import sqlalchemy
+from optuna.distributions import FloatDistribution
+from optuna.trial import TrialState
+
+from gcrl_hpo.errors import GcrlHpoError
+from gcrl_hpo.storage import rdb, schema
+from gcrl_hpo.storage.rdb import (
+    RELEASED_ATTR,
+    RELEASED_FROM_ATTR,
+    HeartbeatThread,
+    StorageUnreachableError,
+    claim_waiting_trials,
+    fail_stale,
+    open_storage,
+    release_trials,
+)
+from gcrl_hpo.storage.urls import (
+    StorageUrlError,
+    mask_password,
+    resolve_artifact_uri,
+    resolve_storage_url,
+    storage_kind,
+)
+
+optuna.logging.set_verbosity(optuna.logging.WARNING)
+
+DISTRIBUTIONS = {
+    "learning_rate": FloatDistribution(1e-6, 1e-2, log=True),
+    "awr_temperature": FloatDistribution(0.0, 30.0),
+}
+
+
+def _enqueue(study: optuna.Study, count: int, seeds: tuple[int, ...] = (0, 1)) -> None:
+    for k in range(count):
+        params = {"learning_rate": 10 ** (-6 + 4 * (k + 0.5) / count), "awr_temperature": 30.0 * k / count}
+        schema.enqueue_config(study, k, params, DISTRIBUTIONS, seeds)
+
+
+def _study(storage: optuna.storages.BaseStorage, name: str = "land/phase-1") -> optuna.Study:
+    return optuna.create_study(storage=storage, study_name=name, direction="maximize")
+
+
+def _closed_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]  # closed again when the block ends: nothing listens there
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# URLs
+
+
+def test_storage_url_resolution(monkeypatch, tmp_path):
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delenv("GCRL_HPO_STORAGE", raising=False)
+    default = resolve_storage_url(None)
+    assert default == f"sqlite:///{tmp_path / 'storage' / 'gcrl_hpo.db'}"
+    assert (tmp_path / "storage").is_dir()
+    monkeypatch.setenv("GCRL_HPO_STORAGE", "postgresql://u:p@db:5432/x")
+    assert resolve_storage_url(None) == "postgresql+psycopg://u:p@db:5432/x"
+    assert resolve_storage_url("sqlite:///rel/a.db") == f"sqlite:///{tmp_path / 'rel' / 'a.db'}"  # argument wins
+    assert resolve_storage_url("sqlite:////abs/a.db") == "sqlite:////abs/a.db"
+    assert resolve_storage_url("plain.db") == f"sqlite:///{tmp_path / 'plain.db'}"
+    assert resolve_storage_url("postgres://h/db") == "postgresql+psycopg://h/db"
+    assert storage_kind("postgresql+psycopg://h/db") == "postgresql" and storage_kind("x.db") == "sqlite"
+    with pytest.raises(StorageUrlError, match="unsupported scheme 'mysql'") as info:
+        resolve_storage_url("mysql://root:hunter2@h/db")
+    assert "hunter2" not in str(info.value) and isinstance(info.value, GcrlHpoError)
+
+
+def test_artifact_uri_resolution(monkeypatch, tmp_path):
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delenv("GCRL_HPO_ARTIFACTS", raising=False)
+    assert resolve_artifact_uri(None) == str(tmp_path / "storage" / "artifacts")
+    monkeypatch.setenv("GCRL_HPO_ARTIFACTS", "s3://bucket/prefix")
+    assert resolve_artifact_uri(None) == "s3://bucket/prefix"
+    assert resolve_artifact_uri("arts") == str(tmp_path / "arts")
+    assert resolve_artifact_uri("file:///shared/arts") == "/shared/arts"
+    with pytest.raises(StorageUrlError, match="unsupported scheme"):
+        resolve_artifact_uri("gs://bucket")
+
+
+def test_mask_password():
+    assert mask_password("postgresql+psycopg://me:s3cr@t@h:5432/db") == "postgresql+psycopg://me:***@t@h:5432/db"
+    assert mask_password("postgresql://me:pw@h/db") == "postgresql://me:***@h/db"
+    assert mask_password("postgresql://me@h/db") == "postgresql://me@h/db"
+    assert mask_password("sqlite:////a/b.db") == "sqlite:////a/b.db"
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# Opening
+
+
+def test_open_storage_round_trip(storage_url):
+    storage = open_storage(storage_url)
+    assert isinstance(storage, optuna.storages.RDBStorage)
+    assert storage.heartbeat_interval == rdb.DEFAULT_HEARTBEAT_INTERVAL
+    assert storage.grace_period == rdb.DEFAULT_GRACE_FACTOR * rdb.DEFAULT_HEARTBEAT_INTERVAL
+    _study(storage).set_user_attr("k", [1, 2])
+    again = open_storage(storage_url)
+    assert optuna.load_study(study_name="land/phase-1", storage=again).user_attrs == {"k": [1, 2]}
+    assert storage_kind(storage_url) == ("sqlite" if storage_url.startswith("sqlite") else "postgresql")
+
+
+def test_open_storage_rejects_bad_heartbeat_settings(tmp_path):
+    with pytest.raises(ValueError, match="heartbeat_interval"):
+        open_storage(str(tmp_path / "a.db"), heartbeat_interval=0)
+    with pytest.raises(ValueError, match="grace_period"):
+        open_storage(str(tmp_path / "a.db"), heartbeat_interval=5, grace_period=5)
+
+
+def test_unreachable_postgres_fails_fast_with_masked_url():
+    port = _closed_port()
+    url = f"postgresql://gcrl:s3cret-pw@127.0.0.1:{port}/landscapes"
+    start = time.monotonic()
+    with pytest.raises(StorageUnreachableError) as info:
+        open_storage(url)
+    assert time.monotonic() - start < 6.5
+    message = str(info.value)
+    assert f"postgresql+psycopg://gcrl:***@127.0.0.1:{port}/landscapes" in message
+    assert "s3cret-pw" not in message
+    assert "start the PostgreSQL server" in message and "GCRL_HPO_STORAGE" in message
+    assert "\n" not in message and isinstance(info.value, GcrlHpoError)
+
+
+def test_missing_postgres_database_is_reported(postgres_url):
+    url = postgres_url.rsplit("/", 1)[0] + "/no_such_database"
+    with pytest.raises(StorageUnreachableError, match="no_such_database"):
+        open_storage(url)
+
+
+def test_sqlite_parent_is_a_file(tmp_path):
+    blocker = tmp_path / "blocker"
+    blocker.write_text("not a folder")
+    with pytest.raises(StorageUnreachableError, match="cannot create the folder") as info:
+        open_storage(f"sqlite:///{blocker / 'sub' / 'gcrl_hpo.db'}")
+    assert "--storage" in str(info.value)
+    assert blocker.read_text() == "not a folder"
+
+
+def _digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def test_failed_open_modifies_nothing(tmp_path):
+    text_file = tmp_path / "notes.db"
+    text_file.write_text("these are my notes, not a database\n")
+    before = _digest(text_file)
+    with pytest.raises(StorageUnreachableError, match="not a SQLite database"):
+        open_storage(str(text_file))
+    assert _digest(text_file) == before
+
+    foreign = tmp_path / "other-app.db"
+    connection = sqlite3.connect(foreign)
+    connection.execute("CREATE TABLE invoices (id INTEGER PRIMARY KEY, amount REAL)")
+    connection.commit()
+    connection.close()
+    before = _digest(foreign)
+    with pytest.raises(StorageUnreachableError, match="another application"):
+        open_storage(str(foreign))
+    assert _digest(foreign) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.db", "other-app.db"]  # no journal, no WAL files
+
+    folder = tmp_path / "a-folder.db"
+    folder.mkdir()
+    with pytest.raises(StorageUnreachableError, match="is a folder"):
+        open_storage(str(folder))
+
+
+def test_sqlite_storage_uses_wal_and_survives_pickling(tmp_path):
+    path = tmp_path / "gcrl_hpo.db"
+    storage = open_storage(str(path))
+    _study(storage)
+    assert sqlite3.connect(path).execute("PRAGMA journal_mode").fetchone()[0] == "wal"
+    clone = pickle.loads(pickle.dumps(storage))
+    assert sqlalchemy.event.contains(clone.engine, "begin", rdb._sqlite_on_begin)
+    assert clone.get_study_id_from_name("land/phase-1") == storage.get_study_id_from_name("land/phase-1")
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# Claiming
+
+
+def _claim_worker(url: str, barrier, results) -> None:
+    storage = open_storage(url)
+    study_id = storage.get_study_id_from_name("land/phase-1")
+    barrier.wait(timeout=60)
+    claimed: list[int] = []
+    batches = 0
+    while True:
+        batch = claim_waiting_trials(storage, study_id, 3)
+        if not batch:
+            break
+        assert len(batch) <= 3
+        claimed.extend(batch)
+        batches += 1
+    results.put((claimed, batches))
+
+
+def test_concurrent_workers_claim_each_trial_exactly_once(storage_url):
+    storage = open_storage(storage_url)
+    study = _study(storage)
+    _enqueue(study, 20)
+    context = multiprocessing.get_context("spawn")
+    barrier, results = context.Barrier(4), context.Queue()
+    workers = [context.Process(target=_claim_worker, args=(storage_url, barrier, results)) for _ in range(4)]
+    for worker in workers:
+        worker.start()
+    outcomes = [results.get(timeout=120) for _ in workers]
+    for worker in workers:
+        worker.join(timeout=60)
+        assert worker.exitcode == 0
+    claimed = [trial_id for ids, _ in outcomes for trial_id in ids]
+    counts = collections.Counter(claimed)
+    trials = study.get_trials(deepcopy=False)
+    assert len(trials) == 20  # nothing was created
+    assert sorted(counts) == sorted(t._trial_id for t in trials)
+    assert set(counts.values()) == {1}
+    assert all(t.state == TrialState.RUNNING for t in trials)
+
+
+def test_claim_never_creates_trials(storage_url):
+    storage = open_storage(storage_url)
+    study = _study(storage)
+    study_id = storage.get_study_id_from_name(study.study_name)
+    assert claim_waiting_trials(storage, study_id, 5) == []
+    _enqueue(study, 4)
+    first = claim_waiting_trials(storage, study_id, 3)
+    assert [storage.get_trial(t).number for t in first] == [0, 1, 2]
+    assert len(claim_waiting_trials(storage, study_id, 3)) == 1
+    assert claim_waiting_trials(storage, study_id, 3) == []
+    assert claim_waiting_trials(storage, study_id, 0) == []
+    assert len(study.trials) == 4
+    claimed = storage.get_trial(first[0])
+    assert claimed.params == pytest.approx(study.trials[0].params)  # the enqueued params are on the trial
+    assert claimed.user_attrs == {"config_index": 0, "seeds": [0, 1]}
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# Heartbeats, stale trials, release
+
+
+def test_stale_trial_is_failed_and_retried_while_a_beating_one_is_not(storage_url):
+    storage = open_storage(storage_url, heartbeat_interval=1, grace_period=2)
+    study = _study(storage)
+    _enqueue(study, 2)
+    study_id = storage.get_study_id_from_name(study.study_name)
+    dead, alive = claim_waiting_trials(storage, study_id, 2)
+    storage.set_trial_user_attr(dead, "worker", "host:1")  # a partial result of the dead worker
+    no_retry = open_storage(storage_url, heartbeat_interval=1, grace_period=2, max_retry=0)
+    other = _study(no_retry, "land/phase-2")
+    _enqueue(other, 1)
+    (doomed,) = claim_waiting_trials(no_retry, no_retry.get_study_id_from_name("land/phase-2"), 1)
+
+    assert fail_stale(study) == []  # fresh heartbeats
+    with HeartbeatThread(storage, [alive]) as beating:
+        assert beating.interval == 1
+        time.sleep(3.6)  # SQLite's now() has 1 s resolution: comfortably past the 2 s grace period
+        assert fail_stale(study) == [0]
+        assert fail_stale(study) == []  # a trial is failed (and retried) once
+        assert fail_stale(other) == [0]
+    assert beating.last_error is None
+
+    trials = study.get_trials(deepcopy=False)
+    assert [t.state for t in trials] == [TrialState.FAIL, TrialState.RUNNING, TrialState.WAITING]
+    original, retry = trials[0], trials[2]
+    assert retry.params == original.params and retry.distributions == original.distributions
+    assert retry.user_attrs == {"config_index": 0, "seeds": [0, 1]}  # the configuration, not the dead results
+    assert retry.system_attrs["failed_trial"] == 0  # Optuna's retry record (RetryHeartbeatStaleTrialCallback)
+    assert schema.trial_record(retry).retried_from == 0
+    other_trials = other.get_trials(deepcopy=False)
+    assert [t.state for t in other_trials] == [TrialState.FAIL]  # max_retry=0: no copy
+    assert storage.get_trial(doomed).state == TrialState.FAIL
+
+    (retried,) = claim_waiting_trials(storage, study_id, 5)
+    assert storage.get_trial(retried).number == 2
+
+
+def test_release_puts_the_configuration_back(storage_url, tmp_path):
+    storage = open_storage(storage_url)
+    study = _study(storage)
+    _enqueue(study, 3)
+    study_id = storage.get_study_id_from_name(study.study_name)
+    first, second, third = claim_waiting_trials(storage, study_id, 3)
+    storage.set_trial_user_attr(first, "worker", "host:42")
+    storage.set_trial_system_attr(first, "artifacts:abc", '{"artifact_id": "abc"}')
+    storage.set_trial_state_values(third, TrialState.COMPLETE, [0.5])
+
+    copies = release_trials(storage, study_id, [first, third], reason="Ctrl-C")
+    assert len(copies) == 1  # the COMPLETE trial stays as it is
+    released, copy = storage.get_trial(first), storage.get_trial(copies[0])
+    assert released.state == TrialState.FAIL
+    assert released.user_attrs[RELEASED_ATTR] == {"reason": "Ctrl-C"}
+    assert schema.trial_record(released).released
+    assert copy.state == TrialState.WAITING and copy.number == 3
+    assert copy.params == released.params and copy.distributions == released.distributions
+    assert copy.user_attrs == {"config_index": 0, "seeds": [0, 1]}
+    assert copy.system_attrs[RELEASED_FROM_ATTR] == 0 and "artifacts:abc" not in copy.system_attrs
+    assert schema.trial_record(copy).released_from == 0
+    assert storage.get_trial(third).state == TrialState.COMPLETE
+
+    assert release_trials(storage, study_id, [first]) == []  # already given back: not queued twice
+    assert claim_waiting_trials(storage, study_id, 5) == [copies[0]]
+    assert [t.state for t in study.get_trials(deepcopy=False)] == [
+        TrialState.FAIL,
+        TrialState.RUNNING,
+        TrialState.COMPLETE,
+        TrialState.RUNNING,
+    ]
+    assert storage.get_trial(second).state == TrialState.RUNNING
+
+
+def test_copies_drop_exactly_the_schema_result_attrs():
+    assert set(rdb._RESULT_USER_ATTRS) == set(schema.RESULT_ATTRS)
+    assert not set(schema.CONFIG_ATTRS) & set(schema.RESULT_ATTRS)
