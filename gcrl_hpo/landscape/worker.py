@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import optuna
+from optuna.exceptions import UpdateFinishedTrialError
 from optuna.trial import TrialState
 
 from gcrl_hpo.checkpoint import read_member_checkpoint
@@ -126,32 +127,44 @@ def _train_claimed(ctx, study, spec, attrs, phase, claimed, on_event) -> int:
         compile=ctx.compile or spec.worker.compile,
     )
     me = worker_id()
+    completed = 0
     for trial, config in zip(trials, result.configs, strict=True):
-        records = []
-        for seed, blob in zip(config.seeds, config.checkpoints, strict=True):
-            filename = checkpoint_filename(spec.name, phase, config.config_index, seed)
-            artifact_id, digest = upload_bytes(trial, ctx.store, blob, filename, ctx.storage)
-            records.append({"seed": seed, "artifact_id": artifact_id, "sha256": digest})
-        seeds = len(config.seeds)
-        write_trial_attrs(
-            ctx.storage,
-            trial._trial_id,
-            seeds=config.seeds,
-            success=config.success,
-            r_dist=config.r_dist,
-            diverged=config.diverged,
-            diverged_at=config.diverged_at,
-            steps=config.steps,
-            # Members of one batch train and evaluate together: each seed records the batch's wall time.
-            train_seconds=[result.train_seconds] * seeds,
-            eval_seconds=[result.eval_seconds] * seeds,
-            checkpoints=records,
-            worker=me,
-        )
-        ctx.storage.set_trial_state_values(trial._trial_id, TrialState.COMPLETE, values=[config.mean_success])
+        if ctx.storage.get_trial(trial._trial_id).state != TrialState.RUNNING:
+            continue  # failed as stale meanwhile (e.g. a long pause): its retry copy becomes the result
+        try:
+            completed += _store_result(ctx, spec, phase, trial, config, result, me)
+        except UpdateFinishedTrialError:
+            continue
     if on_event:
         on_event({"event": "completed", "phase": phase, "trials": [t.number for t in trials]})
-    return len(trials)
+    return completed
+
+
+def _store_result(ctx, spec, phase, trial, config, result, me) -> int:
+    """Upload one configuration's checkpoints, write its results, complete its trial."""
+    records = []
+    for seed, blob in zip(config.seeds, config.checkpoints, strict=True):
+        filename = checkpoint_filename(spec.name, phase, config.config_index, seed)
+        artifact_id, digest = upload_bytes(trial, ctx.store, blob, filename, ctx.storage)
+        records.append({"seed": seed, "artifact_id": artifact_id, "sha256": digest})
+    seeds = len(config.seeds)
+    write_trial_attrs(
+        ctx.storage,
+        trial._trial_id,
+        seeds=config.seeds,
+        success=config.success,
+        r_dist=config.r_dist,
+        diverged=config.diverged,
+        diverged_at=config.diverged_at,
+        steps=config.steps,
+        # Members of one batch train and evaluate together: each seed records the batch's wall time.
+        train_seconds=[result.train_seconds] * seeds,
+        eval_seconds=[result.eval_seconds] * seeds,
+        checkpoints=records,
+        worker=me,
+    )
+    ctx.storage.set_trial_state_values(trial._trial_id, TrialState.COMPLETE, values=[config.mean_success])
+    return 1
 
 
 def run_worker(
