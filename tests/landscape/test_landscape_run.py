@@ -217,3 +217,39 @@ def test_a_worker_killed_mid_trial_has_its_trials_retried(tmp_path, dataset_dir,
     assert_each_config_once(storage, spec, allow_failed=True)
     failed = {t.number for t in phase_trials(storage, spec, 1) if t.state == TrialState.FAIL}
     assert killed <= failed, (killed, failed)
+
+
+@pytest.mark.slow
+def test_ctrl_c_gives_the_claimed_trials_back_at_once(tmp_path, dataset_dir):
+    spec = tiny_spec(dataset_dir, steps=(3000, 3010), members=4)
+    storage_url, artifacts = sqlite_urls(tmp_path)
+    storage = open_storage(storage_url)
+    advance(storage, spec)
+    env = {**os.environ, "MUJOCO_GL": "egl"}
+    script = Path(sys.executable).with_name("gcrl-hpo")
+    worker = subprocess.Popen(
+        [str(script), "worker", spec.name, "--storage", storage_url, "--artifacts", artifacts],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
+    try:
+        deadline = time.time() + 120
+        running = []
+        while time.time() < deadline and not running:
+            running = [t for t in phase_trials(storage, spec, 1) if t.state == TrialState.RUNNING]
+            time.sleep(0.3)
+        assert running, "the worker never claimed a trial"
+        worker.send_signal(signal.SIGINT)
+        _, stderr = worker.communicate(timeout=60)
+    finally:
+        if worker.poll() is None:
+            worker.kill()
+    assert worker.returncode == 130, stderr.decode()[-2000:]
+    trials = phase_trials(storage, spec, 1)
+    claimed = {t.number for t in running}
+    released = {t.number for t in trials if t.state == TrialState.FAIL and "released" in t.user_attrs}
+    assert claimed == released
+    waiting = [t for t in trials if t.state == TrialState.WAITING]
+    assert sorted(int(t.user_attrs[TrialAttr.CONFIG_INDEX]) for t in waiting) == list(range(spec.design.size))
+    assert not [t for t in trials if t.state in (TrialState.RUNNING, TrialState.COMPLETE)]
