@@ -69,7 +69,7 @@ def run(root: Path, workers: int) -> tuple[float, float, float]:
 def main() -> None:
     from gcrl_hpo.data.generation import generate_dataset
 
-    steps = (300, 600) if "--quick" not in sys.argv else (100, 200)
+    steps = (600, 1200) if "--quick" not in sys.argv else (100, 200)
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
         generate_dataset("pointmaze-medium-navigate-v0", episodes=5, dataset_dir=root / "data")
