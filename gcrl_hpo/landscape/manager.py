@@ -153,8 +153,42 @@ def phase_counts(study: optuna.Study) -> dict[str, int]:
     return counts
 
 
-def try_complete_phase(study: optuna.Study, design_size: int) -> FrozenTrial | None:
-    """If every configuration has a COMPLETE trial, record the best and mark the phase complete; return the best."""
+def _remove_checkpoints(store: Any, records: list[dict[str, Any]] | None) -> None:
+    for record in records or []:
+        try:
+            store.remove(record["artifact_id"])
+        except (FileNotFoundError, KeyError, OSError):
+            pass  # already removed (a manager re-running the same transition)
+
+
+def apply_retention(study: optuna.Study, spec: LandscapeSpec, store: Any, best: FrozenTrial) -> None:
+    """Delete the checkpoints that ``[checkpoints] keep`` does not keep once this phase is complete.
+
+    ``best``: every trial's but the best's; ``none``: also the start checkpoints this phase used (the previous phase's
+    best), and after the final phase the best's too. Records stay in the trial attributes; a download of a removed
+    checkpoint is a clear "missing artifact" error. Diagnostics artifacts are never removed.
+    """
+    keep = spec.checkpoints.keep
+    if keep == "all":
+        return
+    for trial in completed_by_config(study).values():
+        if trial.number != best.number:
+            _remove_checkpoints(store, trial.user_attrs.get(TrialAttr.CHECKPOINTS))
+    if keep == "none":
+        lineage = study.user_attrs.get(StudyAttr.LINEAGE)
+        if lineage:
+            _remove_checkpoints(store, lineage.get("checkpoints"))
+        if int(study.user_attrs[StudyAttr.PHASE]) == spec.num_phases:
+            _remove_checkpoints(store, best.user_attrs.get(TrialAttr.CHECKPOINTS))
+
+
+def try_complete_phase(
+    study: optuna.Study, design_size: int, spec: LandscapeSpec | None = None, store: Any = None
+) -> FrozenTrial | None:
+    """If every configuration has a COMPLETE trial, record the best and mark the phase complete; return the best.
+
+    With ``store``, checkpoint retention is applied first (so a crash in between only keeps more, never less).
+    """
     if study.user_attrs.get(StudyAttr.STATUS) == STATUS_COMPLETE:
         best_number = study.user_attrs[StudyAttr.BEST]["trial_number"]
         return next(t for t in study.get_trials(deepcopy=False) if t.number == best_number)
@@ -162,6 +196,8 @@ def try_complete_phase(study: optuna.Study, design_size: int) -> FrozenTrial | N
     if len(done) < design_size:
         return None
     best = pick_best(list(done.values()))
+    if store is not None and spec is not None:
+        apply_retention(study, spec, store, best)
     r_dist = best.user_attrs.get(TrialAttr.R_DIST) or [0.0]
     best_record = BestTrial(
         trial_number=best.number,
@@ -182,8 +218,10 @@ def lineage_from(best: FrozenTrial, phase: int) -> dict[str, Any]:
     }
 
 
-def advance(storage: Any, spec: LandscapeSpec) -> tuple[int, bool]:
+def advance(storage: Any, spec: LandscapeSpec, store: Any = None) -> tuple[int, bool]:
     """Bring the storage up to date: create/enqueue the open phase, complete finished phases, chain the next.
+
+    ``store`` (the artifact store) lets phase completion apply the spec's checkpoint retention.
 
     Returns ``(open_phase, finished)``: the phase workers should work on, and whether the whole landscape is done.
     """
@@ -191,7 +229,7 @@ def advance(storage: Any, spec: LandscapeSpec) -> tuple[int, bool]:
     lineage = None
     for phase in range(1, spec.num_phases + 1):
         study = ensure_phase_study(storage, spec, phase, design, lineage)
-        best = try_complete_phase(study, len(design))
+        best = try_complete_phase(study, len(design), spec, store)
         if best is None:
             return phase, False
         lineage = lineage_from(best, phase)

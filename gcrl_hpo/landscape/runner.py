@@ -116,7 +116,7 @@ def run_landscape(
                 on_event({"event": "calibrate", "step": step, "total": total, "success": success})
 
         calibrate(spec, storage, calibration_progress)
-    phase, finished = advance(storage, spec)
+    phase, finished = advance(storage, spec, store)
     phase_started = {phase: time.time()}
 
     def report() -> None:
@@ -146,7 +146,7 @@ def run_landscape(
                 completed = work_once(ctx, spec.name, forward)
             else:
                 fail_stale(optuna.load_study(study_name=spec.study_name(phase), storage=storage))
-            new_phase, finished = advance(storage, spec)
+            new_phase, finished = advance(storage, spec, store)
             if new_phase != phase:
                 phase = new_phase
                 phase_started[phase] = time.time()

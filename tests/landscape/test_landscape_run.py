@@ -25,7 +25,7 @@ from gcrl_hpo.landscape.phase_job import run_phase_job
 from gcrl_hpo.landscape.runner import run_landscape
 from gcrl_hpo.landscape.spec import spec_from_dict
 from gcrl_hpo.landscape.worker import WorkerContext, work_once
-from gcrl_hpo.storage.artifacts import download_bytes, open_artifact_store
+from gcrl_hpo.storage.artifacts import ArtifactError, download_bytes, open_artifact_store
 from gcrl_hpo.storage.rdb import open_storage
 from gcrl_hpo.storage.schema import StudyAttr, TrialAttr
 
@@ -253,3 +253,25 @@ def test_ctrl_c_gives_the_claimed_trials_back_at_once(tmp_path, dataset_dir):
     waiting = [t for t in trials if t.state == TrialState.WAITING]
     assert sorted(int(t.user_attrs[TrialAttr.CONFIG_INDEX]) for t in waiting) == list(range(spec.design.size))
     assert not [t for t in trials if t.state in (TrialState.RUNNING, TrialState.COMPLETE)]
+
+
+@pytest.mark.parametrize(("keep", "expected"), [("best", 4), ("none", 0)])
+def test_checkpoint_retention(tmp_path, dataset_dir, keep, expected):
+    base = tiny_spec(dataset_dir).to_dict()
+    spec = spec_from_dict({**base, "checkpoints": {"keep": keep}})
+    storage_url, artifacts = sqlite_urls(tmp_path)
+    run_landscape(spec, storage_url, artifacts, workers=1)
+    storage, store = open_storage(storage_url), open_artifact_store(artifacts)
+    present = []
+    for phase in (1, 2):
+        study = optuna.load_study(study_name=spec.study_name(phase), storage=storage)
+        best = study.user_attrs[StudyAttr.BEST]["trial_number"]
+        for trial in study.get_trials():
+            for ref in trial.user_attrs[TrialAttr.CHECKPOINTS]:
+                try:
+                    download_bytes(store, ref["artifact_id"], ref["sha256"])
+                    present.append((phase, trial.number == best))
+                except ArtifactError as err:  # a removed checkpoint: a clear error naming the artifact
+                    assert ref["artifact_id"] in str(err)
+    assert len(present) == expected  # best: 2 phases × 2 seeds of the best trial; none: nothing after the last phase
+    assert all(is_best for _, is_best in present)
