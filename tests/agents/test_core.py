@@ -6,7 +6,7 @@ import math
 
 import pytest
 import torch
-import torch.nn.functional as F
+from agent_reference import ref_mlp
 
 from gcrl_hpo.agents.awr import awr_weights, gaussian_log_prob
 from gcrl_hpo.agents.nn import mlp, mlp_specs
@@ -40,14 +40,9 @@ def test_batched_mlp_matches_a_plain_torch_mlp_per_member_and_ensemble_copy():
     out = mlp(params, "v", x, num_layers=3, layer_norm=True, ensemble=2)
     assert out.shape == (3, 2, 4, 1)
     for m in range(3):
+        member = {k: v[m] for k, v in params.items()}
         for e in range(2):
-            h = x[m]
-            for layer in range(3):
-                h = h @ params[f"v/{layer}/w"][m, e] + params[f"v/{layer}/b"][m, e]
-                if layer < 2:
-                    h = F.gelu(h, approximate="tanh")
-                    scale, bias = params[f"v/{layer}/ln_scale"][m, e], params[f"v/{layer}/ln_bias"][m, e]
-                    h = F.layer_norm(h, (h.shape[-1],), scale, bias, eps=1e-6)
+            h = ref_mlp(member, "v", x[m], num_layers=3, layer_norm=True, head=e)  # plain Linear → GELU → LN loop
             torch.testing.assert_close(out[m, e], h, rtol=1e-5, atol=1e-6)
 
 

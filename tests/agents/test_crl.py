@@ -5,54 +5,20 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 import pytest
 import torch
 import torch.nn.functional as F
+from agent_reference import agent_grad, assert_member_independence, random_batch, ref_actor_loss, ref_mlp, train_smoke
 
 from gcrl_hpo.agents import AGENTS, make_agent
 from gcrl_hpo.agents.crl import CRL, contrastive_loss
-from gcrl_hpo.data.dataset import GoalDataset
-from gcrl_hpo.train import Member, MemberTrainer
 
 OBS, ACT, BATCH, LATENT = 5, 3, 9, 16
 CONFIG = CRL.default_config().replace(actor_hidden=(16, 16), value_hidden=(16, 16), latent_dim=LATENT, batch_size=16)
 FLOOR = math.log(1e-6)
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    """Tiny tensors: one intra-op thread (two stall on thread hand-offs when the machine is busy)."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
 # ---------------------------------------------------------------- independent reference
-
-
-def ref_mlp(views, prefix, x, num_layers, layer_norm=True, activate_final=False, head=None):
-    """Plain MLP of one member: Linear → GELU(tanh) → LayerNorm(eps 1e-6) on hidden layers."""
-    for layer in range(num_layers):
-        pick = (lambda t: t[head]) if head is not None else (lambda t: t)
-        x = x @ pick(views[f"{prefix}/{layer}/w"]) + pick(views[f"{prefix}/{layer}/b"])
-        if layer < num_layers - 1 or activate_final:
-            x = F.gelu(x, approximate="tanh")
-            if layer_norm:
-                scale, shift = pick(views[f"{prefix}/{layer}/ln_scale"]), pick(views[f"{prefix}/{layer}/ln_bias"])
-                x = F.layer_norm(x, (x.shape[-1],), weight=scale, bias=shift, eps=1e-6)
-    return x
-
-
-def ref_actor_loss(views, obs, goals, actions, adv, alpha, num_hidden, w_max=100.0):
-    features = ref_mlp(
-        views, "actor/pi", torch.cat([obs, goals], -1), num_hidden, layer_norm=False, activate_final=True
-    )
-    mean = features @ views["actor/pi/mean/w"] + views["actor/pi/mean/b"]
-    log_prob = torch.distributions.Normal(mean, torch.ones_like(mean)).log_prob(actions).sum(-1)
-    weight = torch.clamp(torch.exp(alpha * adv.detach()), max=w_max)
-    return -(weight * log_prob).mean()
 
 
 def ref_bce(logits):
@@ -86,36 +52,12 @@ def ref_losses(agent, flat, batch, temperature):
     return {k: torch.stack(t) for k, t in out.items()}
 
 
-def random_batch(members, batch_size, seed, dtype=torch.float64):
-    g = torch.Generator().manual_seed(seed)
-
-    def obs():
-        return torch.randn(members, batch_size, OBS, generator=g, dtype=dtype)
-
-    return {
-        "observations": obs(),
-        "actions": torch.rand(members, batch_size, ACT, generator=g, dtype=dtype) * 2 - 1,
-        "next_observations": obs(),
-        "value_goals": obs(),
-        "actor_goals": obs(),
-        "rewards": torch.zeros(members, batch_size, dtype=dtype),
-        "masks": torch.ones(members, batch_size, dtype=dtype),
-    }
-
-
 def setup(members=3, seed=0, dtype=torch.float64):
     agent = CRL(CONFIG, OBS, ACT)
     flat = agent.layout.init(list(range(members))).to(dtype)
-    batch = random_batch(members, BATCH, seed, dtype)
+    batch = random_batch(members, BATCH, OBS, ACT, torch.Generator().manual_seed(seed), dtype)
     temperature = torch.tensor([0.0, 3.0, 10.0][:members], dtype=dtype)
     return agent, flat, batch, temperature
-
-
-def agent_grad(agent, flat, batch, temperature):
-    params = flat.detach().clone().requires_grad_(True)
-    loss, info = agent.losses(agent.layout.unpack(params), None, batch, temperature)
-    loss.sum().backward()
-    return loss.detach(), info, params.grad
 
 
 # ---------------------------------------------------------------- tests
@@ -214,43 +156,11 @@ def test_gradient_isolation():
 
 def test_member_independence():
     agent, flat, batch, temperature = setup(dtype=torch.float32)
-    loss, info, grad = agent_grad(agent, flat, batch, temperature)
-    for m in range(3):
-        one = {k: v[m : m + 1] for k, v in batch.items()}
-        loss_m, info_m, grad_m = agent_grad(agent, flat[m : m + 1], one, temperature[m : m + 1])
-        torch.testing.assert_close(loss_m, loss[m : m + 1], rtol=1e-5, atol=1e-6)
-        for key in info:
-            torch.testing.assert_close(info_m[key], info[key][m : m + 1], rtol=1e-5, atol=1e-6)
-        torch.testing.assert_close(grad_m, grad[m : m + 1], rtol=1e-4, atol=1e-6)
+    assert_member_independence(agent, flat, batch, temperature, atol=1e-6)
 
 
-def synthetic_dataset(episodes=8, length=40, seed=0):
-    """Compact dataset of smooth random walks (OGBench layout: last two states terminal, last one invalid)."""
-    rng = np.random.default_rng(seed)
-    n = episodes * length
-    observations = rng.normal(scale=0.1, size=(episodes, length, OBS)).cumsum(axis=1).reshape(n, OBS)
-    actions = rng.uniform(-1, 1, size=(n, ACT)).astype(np.float32)
-    last = np.arange(length - 1, n, length)
-    terminals = np.zeros(n, np.float32)
-    terminals[last] = 1.0
-    terminals[last - 1] = 1.0
-    valids = np.ones(n, np.float32)
-    valids[last] = 0.0
-    return GoalDataset(observations.astype(np.float32), actions, terminals, valids, source="synthetic")
-
-
-def test_training_smoke():
+def test_training_smoke(walk_dataset_factory):
     agent = CRL(CONFIG.replace(batch_size=32), OBS, ACT)
-    members = [Member(0, 0, 1e-3, 3.0), Member(1, 1, 3e-3, 0.5)]
-    trainer = MemberTrainer(agent, synthetic_dataset(), members)
-    history = []
-    trainer.train(30, log_every=1, callback=lambda step, info: history.append({k: v.clone() for k, v in info.items()}))
-    stacked = {k: torch.stack([h[k] for h in history]) for k in history[0]}  # [steps, M]
-    for key, values in stacked.items():
-        assert torch.isfinite(values).all(), key
-    assert trainer.state.active.all() and (trainer.state.steps == 30).all()
-    for key in ("critic/loss", "value/loss"):
-        loss = stacked[key]
-        assert (loss[-5:].mean(0) < loss[:5].mean(0)).all(), key
+    _, stacked = train_smoke(agent, walk_dataset_factory(OBS, ACT), steps=30, falls=("critic/loss", "value/loss"))
     # positives are told apart from the in-batch negatives
     assert (stacked["critic/logits_pos"][-1] > stacked["critic/logits_neg"][-1]).all()

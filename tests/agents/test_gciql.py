@@ -5,53 +5,18 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-import pytest
 import torch
-import torch.nn.functional as F
+from agent_reference import agent_grad, assert_member_independence, ref_actor_loss, ref_mlp, train_smoke
+from agent_reference import random_batch as shared_random_batch
 
 from gcrl_hpo.agents import AGENTS, make_agent
 from gcrl_hpo.agents.gciql import GCIQL
-from gcrl_hpo.data.dataset import GoalDataset
-from gcrl_hpo.train import Member, MemberTrainer
 
 OBS, ACT, BATCH = 5, 3, 12
 CONFIG = GCIQL.default_config().replace(actor_hidden=(16, 16), value_hidden=(16, 16), batch_size=16)
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    """Tiny tensors: one intra-op thread (two stall on thread hand-offs when the machine is busy)."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
 # ---------------------------------------------------------------- independent reference
-
-
-def ref_mlp(views, prefix, x, num_layers, layer_norm=True, activate_final=False, head=None):
-    """Plain MLP of one member: Linear → GELU(tanh) → LayerNorm(eps 1e-6) on hidden layers."""
-    for layer in range(num_layers):
-        pick = (lambda t: t[head]) if head is not None else (lambda t: t)
-        x = x @ pick(views[f"{prefix}/{layer}/w"]) + pick(views[f"{prefix}/{layer}/b"])
-        if layer < num_layers - 1 or activate_final:
-            x = F.gelu(x, approximate="tanh")
-            if layer_norm:
-                scale, shift = pick(views[f"{prefix}/{layer}/ln_scale"]), pick(views[f"{prefix}/{layer}/ln_bias"])
-                x = F.layer_norm(x, (x.shape[-1],), weight=scale, bias=shift, eps=1e-6)
-    return x
-
-
-def ref_actor_loss(views, obs, goals, actions, adv, alpha, num_hidden, w_max=100.0):
-    features = ref_mlp(
-        views, "actor/pi", torch.cat([obs, goals], -1), num_hidden, layer_norm=False, activate_final=True
-    )
-    mean = features @ views["actor/pi/mean/w"] + views["actor/pi/mean/b"]
-    log_prob = torch.distributions.Normal(mean, torch.ones_like(mean)).log_prob(actions).sum(-1)
-    weight = torch.clamp(torch.exp(alpha * adv.detach()), max=w_max)
-    return -(weight * log_prob).mean()
 
 
 def ref_q_heads(views, s, g, a, layers):
@@ -91,21 +56,11 @@ def ref_losses(agent, flat, target_flat, batch, temperature):
 
 
 def random_batch(members, batch_size, seed, dtype=torch.float64):
+    """Sparse rewards ``success − 1`` and masks ``1 − success`` (the success draw comes first in the seeded stream)."""
     g = torch.Generator().manual_seed(seed)
-
-    def obs():
-        return torch.randn(members, batch_size, OBS, generator=g, dtype=dtype)
-
     success = (torch.rand(members, batch_size, generator=g) < 0.3).to(dtype)
-    return {
-        "observations": obs(),
-        "actions": torch.rand(members, batch_size, ACT, generator=g, dtype=dtype) * 2 - 1,
-        "next_observations": obs(),
-        "value_goals": obs(),
-        "actor_goals": obs(),
-        "rewards": success - 1.0,
-        "masks": 1.0 - success,
-    }
+    batch = shared_random_batch(members, batch_size, OBS, ACT, g, dtype)
+    return dict(batch, rewards=success - 1.0, masks=1.0 - success)
 
 
 def setup(members=3, seed=0, dtype=torch.float64):
@@ -117,13 +72,6 @@ def setup(members=3, seed=0, dtype=torch.float64):
     batch = random_batch(members, BATCH, seed, dtype)
     temperature = torch.tensor([0.0, 3.0, 10.0][:members], dtype=dtype)
     return agent, flat, target, batch, temperature
-
-
-def agent_grad(agent, flat, target, batch, temperature):
-    params = flat.detach().clone().requires_grad_(True)
-    loss, info = agent.losses(agent.layout.unpack(params), agent.target_layout.unpack(target), batch, temperature)
-    loss.sum().backward()
-    return loss.detach(), info, params.grad
 
 
 # ---------------------------------------------------------------- tests
@@ -149,7 +97,7 @@ def test_parameter_counts_match_ogbench():
 
 def test_losses_match_reference():
     agent, flat, target, batch, temperature = setup()
-    loss, info, grad = agent_grad(agent, flat, target, batch, temperature)
+    loss, info, grad = agent_grad(agent, flat, batch, temperature, target)
     ref_params = flat.detach().clone().requires_grad_(True)
     ref = ref_losses(agent, ref_params, target, batch, temperature)
     torch.testing.assert_close(info["value/loss"], ref["value"].detach(), rtol=1e-10, atol=1e-12)
@@ -174,7 +122,7 @@ def test_expectile_value_critic_and_advantage_on_constant_networks():
             v[f"critic/q/{last}/b"][:, 1] = 3.0  # Q₂ = Q̄₂ = 3
         views[f"value/v/{last}/w"].zero_()
         views[f"value/v/{last}/b"].copy_(torch.tensor([[1.0], [3.0]]))  # V = 1 (u = +1), V = 3 (u = −1)
-    loss, info, _ = agent_grad(agent, flat, target, batch, temperature)
+    loss, info, _ = agent_grad(agent, flat, batch, temperature, target)
     torch.testing.assert_close(info["value/loss"], torch.tensor([0.9 * 1.0, 0.1 * 1.0], dtype=flat.dtype))
     v = torch.tensor([1.0, 3.0], dtype=flat.dtype).unsqueeze(1)
     y = batch["rewards"] + 0.99 * batch["masks"] * v
@@ -196,66 +144,33 @@ def test_expectile_value_critic_and_advantage_on_constant_networks():
 def test_gradient_isolation():
     agent, flat, target, batch, temperature = setup()
     critic, value, actor = (agent.layout.group_slice(g) for g in ("critic", "value", "actor"))
-    _, _, base = agent_grad(agent, flat, target, batch, temperature)
+    _, _, base = agent_grad(agent, flat, batch, temperature, target)
 
     # The actor term reaches only the actor: changing α changes L_π alone.
-    _, _, other = agent_grad(agent, flat, target, batch, temperature + 5.0)
+    _, _, other = agent_grad(agent, flat, batch, temperature + 5.0, target)
     assert torch.equal(other[:, critic], base[:, critic]) and torch.equal(other[:, value], base[:, value])
     assert not torch.allclose(other[:, actor], base[:, actor])
 
     # L_Q does not reach V (V(s') is frozen): changing r changes L_Q alone.
     shifted = dict(batch, rewards=batch["rewards"] + 0.5)
-    _, _, other = agent_grad(agent, flat, target, shifted, temperature)
+    _, _, other = agent_grad(agent, flat, shifted, temperature, target)
     assert torch.equal(other[:, value], base[:, value]) and torch.equal(other[:, actor], base[:, actor])
     assert not torch.allclose(other[:, critic], base[:, critic])
 
     # L_V does not reach the online critic (it reads the target): changing Q̄ changes L_V alone.
-    _, _, other = agent_grad(agent, flat, target * 1.1, batch, temperature)
+    _, _, other = agent_grad(agent, flat, batch, temperature, target * 1.1)
     assert torch.equal(other[:, critic], base[:, critic]) and torch.equal(other[:, actor], base[:, actor])
     assert not torch.allclose(other[:, value], base[:, value])
 
 
 def test_member_independence():
     agent, flat, target, batch, temperature = setup(dtype=torch.float32)
-    loss, info, grad = agent_grad(agent, flat, target, batch, temperature)
-    for m in range(3):
-        one = {k: v[m : m + 1] for k, v in batch.items()}
-        loss_m, info_m, grad_m = agent_grad(agent, flat[m : m + 1], target[m : m + 1], one, temperature[m : m + 1])
-        torch.testing.assert_close(loss_m, loss[m : m + 1], rtol=1e-5, atol=1e-6)
-        for key in info:
-            torch.testing.assert_close(info_m[key], info[key][m : m + 1], rtol=1e-5, atol=1e-6)
-        torch.testing.assert_close(grad_m, grad[m : m + 1], rtol=1e-4, atol=1e-6)
+    assert_member_independence(agent, flat, batch, temperature, target, atol=1e-6)
 
 
-def synthetic_dataset(episodes=8, length=40, seed=0):
-    """Compact dataset of smooth random walks (OGBench layout: last two states terminal, last one invalid)."""
-    rng = np.random.default_rng(seed)
-    n = episodes * length
-    steps = rng.normal(scale=0.1, size=(episodes, length, OBS)).cumsum(axis=1)
-    observations = steps.reshape(n, OBS).astype(np.float32)
-    actions = rng.uniform(-1, 1, size=(n, ACT)).astype(np.float32)
-    last = np.arange(length - 1, n, length)
-    terminals = np.zeros(n, np.float32)
-    terminals[last] = 1.0
-    terminals[last - 1] = 1.0
-    valids = np.ones(n, np.float32)
-    valids[last] = 0.0
-    return GoalDataset(observations, actions, terminals, valids, source="synthetic")
-
-
-def test_training_smoke():
+def test_training_smoke(walk_dataset_factory):
     agent = GCIQL(CONFIG.replace(batch_size=32), OBS, ACT)
-    members = [Member(0, 0, 1e-3, 3.0), Member(1, 1, 3e-3, 0.5)]
-    trainer = MemberTrainer(agent, synthetic_dataset(), members)
-    history = []
-    trainer.train(30, log_every=1, callback=lambda step, info: history.append({k: v.clone() for k, v in info.items()}))
-    stacked = {k: torch.stack([h[k] for h in history]) for k in history[0]}  # [steps, M]
-    for key, values in stacked.items():
-        assert torch.isfinite(values).all(), key
-    assert trainer.state.active.all()
-    assert (trainer.state.steps == 30).all()
-    critic = stacked["critic/loss"]
-    assert (critic[-5:].mean(0) < critic[:5].mean(0)).all()
+    trainer, _ = train_smoke(agent, walk_dataset_factory(OBS, ACT), steps=30, falls=("critic/loss",))
     # The target critic moved towards the online one (EMA) but is not equal to it.
     online = trainer.state.params[:, agent.layout.group_slice("critic")]
     assert not torch.equal(trainer.state.target, online)
