@@ -93,6 +93,7 @@ _RESULT_USER_ATTRS = (
     "eval_seconds",
     "checkpoints",
     "diagnostics",
+    "diagnostics_artifact",
     "worker",
     RELEASED_ATTR,
 )

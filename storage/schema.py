@@ -54,6 +54,7 @@ __all__ = [
     "TrialRecord",
     "checkpoint_filename",
     "completed_configs",
+    "diagnostics_filename",
     "enqueue_config",
     "list_landscapes",
     "member_table",
@@ -130,6 +131,7 @@ class TrialAttr:
     EVAL_SECONDS = "eval_seconds"
     CHECKPOINTS = "checkpoints"
     DIAGNOSTICS = "diagnostics"
+    DIAGNOSTICS_ARTIFACT = "diagnostics_artifact"
     WORKER = "worker"
     RELEASED = RELEASED_ATTR
 
@@ -153,6 +155,7 @@ RESULT_ATTRS: tuple[str, ...] = (
     *PER_SEED_ATTRS,
     TrialAttr.CHECKPOINTS,
     TrialAttr.DIAGNOSTICS,
+    TrialAttr.DIAGNOSTICS_ARTIFACT,
     TrialAttr.WORKER,
     TrialAttr.RELEASED,
 )
@@ -186,6 +189,11 @@ def parse_study_name(name: str) -> tuple[str, int] | None:
 def checkpoint_filename(landscape: str, phase: int, config_index: int, seed: int) -> str:
     """The file name a member checkpoint artifact is uploaded under (what the dashboard lists)."""
     return f"{landscape}_phase-{phase}_config-{config_index}_seed-{seed}.safetensors"
+
+
+def diagnostics_filename(landscape: str, phase: int, config_index: int) -> str:
+    """The file name a trial's raw diagnostic arrays are uploaded under (one ``.npz`` per trial, all its seeds)."""
+    return f"{landscape}_phase-{phase}_config-{config_index}_diagnostics.npz"
 
 
 def worker_id() -> str:
@@ -408,6 +416,12 @@ def _check_trial_attrs(values: Mapping[str, Any], seeds: Sequence[int] | None) -
             not isinstance(value, Mapping) or not all(isinstance(v, list) for v in value.values())
         ):
             raise SchemaError(f"{where}: must be a dict of per-seed lists ({{name: [value per seed]}})")
+        if key == TrialAttr.DIAGNOSTICS_ARTIFACT and (
+            not isinstance(value, Mapping)
+            or set(value) != {"artifact_id", "sha256"}
+            or not all(isinstance(v, str) and v for v in value.values())
+        ):
+            raise SchemaError(f"{where}: must be {{artifact_id, sha256}} (two non-empty strings)")
         if key == TrialAttr.WORKER and not isinstance(value, str):
             raise SchemaError(f"{where}: must be a string <host>:<pid>")
         _check_json(f"trial attribute {key}", value)
@@ -644,6 +658,7 @@ class TrialRecord:
     eval_seconds: tuple[float, ...] = ()
     checkpoints: tuple[CheckpointRef, ...] = ()
     diagnostics: dict[str, tuple[float, ...]] = field(default_factory=dict)
+    diagnostics_artifact: dict[str, str] | None = None
     worker: str | None = None
     retried_from: int | None = None
     released_from: int | None = None
@@ -671,6 +686,14 @@ def _diverged_at(value: Any) -> int | None:
         return None
     step = int(value)
     return None if step < 0 else step
+
+
+def _diagnostics_artifact(value: Any, where: str) -> dict[str, str] | None:
+    if value is None:
+        return None
+    if not isinstance(value, Mapping) or not {"artifact_id", "sha256"} <= set(value):
+        raise SchemaError(f"{where}: diagnostics_artifact={value!r} must be {{artifact_id, sha256}}")
+    return {"artifact_id": str(value["artifact_id"]), "sha256": str(value["sha256"])}
 
 
 def trial_record(trial: FrozenTrial) -> TrialRecord:
@@ -735,6 +758,7 @@ def trial_record(trial: FrozenTrial) -> TrialRecord:
         seeds=tuple(seeds or ()),
         checkpoints=_checkpoints(attrs.get(TrialAttr.CHECKPOINTS), where),
         diagnostics=diagnostics,
+        diagnostics_artifact=_diagnostics_artifact(attrs.get(TrialAttr.DIAGNOSTICS_ARTIFACT), where),
         worker=attrs.get(TrialAttr.WORKER),
         retried_from=trial.system_attrs.get("failed_trial"),
         released_from=None if released_from is None else int(released_from),

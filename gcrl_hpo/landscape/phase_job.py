@@ -9,14 +9,15 @@ Member identity (so a retried trial reproduces its numbers, alone or batched wit
 - ``init_seed`` = the seed ``s`` (phase 1 initialisation; later phases start from a checkpoint);
 - ``data_seed`` = a hash of ``(s, phase)``: every configuration of a phase sees the same minibatch stream for seed
   ``s`` (common random numbers across the design), and each phase draws fresh minibatches;
-- evaluation episodes are seeded by the spec's ``eval_seed``: the same episodes for every member and phase.
+- evaluation episodes are seeded by the spec's ``eval_seed``: the same episodes for every member and phase;
+- extraction diagnostics (:mod:`gcrl_hpo.diagnostics`) probe every member on the same fixed ``-val`` data.
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
@@ -25,6 +26,7 @@ from gcrl_hpo.agents import make_agent
 from gcrl_hpo.agents.base import Agent
 from gcrl_hpo.checkpoint import MemberCheckpoint, member_checkpoint_bytes, stack_checkpoints
 from gcrl_hpo.data.loading import OfflineData
+from gcrl_hpo.diagnostics import DiagnosticBatches, compute_diagnostics, maze_xy_dims
 from gcrl_hpo.evaluation import RolloutEvaluator
 from gcrl_hpo.landscape.design import DesignPoint
 from gcrl_hpo.landscape.spec import LandscapeSpec
@@ -38,7 +40,11 @@ def member_data_seed(seed: int, phase: int) -> int:
 
 @dataclass
 class ConfigResult:
-    """Results of one configuration (one trial) over its seeds, and its members' checkpoints (bytes)."""
+    """Results of one configuration (one trial) over its seeds, and its members' checkpoints (bytes).
+
+    ``diagnostics`` is ``{name: [value per seed]}`` of :data:`gcrl_hpo.diagnostics.DIAGNOSTIC_NAMES` (NaN for a
+    diverged seed) and ``diagnostic_arrays`` the raw per-seed arrays (:meth:`MemberDiagnostics.arrays`).
+    """
 
     config_index: int
     seeds: list[int]
@@ -48,6 +54,8 @@ class ConfigResult:
     diverged_at: list[int]
     steps: list[int]
     checkpoints: list[bytes]
+    diagnostics: dict[str, list[float]] = field(default_factory=dict)
+    diagnostic_arrays: dict[str, np.ndarray] = field(default_factory=dict)
 
     @property
     def mean_success(self) -> float:
@@ -65,6 +73,7 @@ class PhaseJobResult:
     train_seconds: float
     eval_seconds: float
     member_steps: int
+    diagnostics_seconds: float = 0.0
 
 
 def build_agent(spec: LandscapeSpec, data: OfflineData) -> Agent:
@@ -125,9 +134,31 @@ def run_phase_job(
         active=trainer.state.active,
     )
     eval_seconds = time.perf_counter() - start
+    # --- extraction diagnostics: all members at once, on one probe built from the -val split for this job.
+    start = time.perf_counter()
+    probe = DiagnosticBatches.build(
+        data.val,
+        agent.config.sampling,
+        batch_size=spec.diagnostics.batch_size,
+        num_batches=spec.diagnostics.batches,
+        num_negatives=spec.diagnostics.negatives,
+        xy_dims=maze_xy_dims(data.name),
+        device=spec.device,
+    )
+    diagnostics = compute_diagnostics(
+        agent,
+        trainer.state.params,
+        probe,
+        trainer.temperatures,
+        w_max=agent.config.w_max,
+        active=trainer.state.active,
+    )
+    diagnostics_seconds = time.perf_counter() - start
+    # --- end of extraction diagnostics
     configs = []
     for position, point in enumerate(points):
         rows = [position * len(seeds) + k for k in range(len(seeds))]
+        config_diagnostics = diagnostics.select(rows)
         configs.append(
             ConfigResult(
                 config_index=point.index,
@@ -145,8 +176,14 @@ def run_phase_job(
                     )
                     for k, r in enumerate(rows)
                 ],
+                diagnostics=config_diagnostics.per_member(),
+                diagnostic_arrays=config_diagnostics.arrays(seeds),
             )
         )
     return PhaseJobResult(
-        configs=configs, train_seconds=train_seconds, eval_seconds=eval_seconds, member_steps=steps * len(members)
+        configs=configs,
+        train_seconds=train_seconds,
+        eval_seconds=eval_seconds,
+        member_steps=steps * len(members),
+        diagnostics_seconds=diagnostics_seconds,
     )

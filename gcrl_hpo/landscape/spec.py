@@ -410,6 +410,25 @@ class WorkerSpec:
 
 
 @dataclass(frozen=True)
+class DiagnosticsSpec:
+    """The probe of the extraction diagnostics (paper: ``batches`` = 10 validation batches of ``batch_size`` = 256
+    anchors, each anchor ranked against ``negatives`` = K = 255 random goals). Smaller probes cost proportionally less
+    (the cost is M × batches × batch_size × (negatives + 1) advantage evaluations)."""
+
+    batches: int = 10
+    batch_size: int = 256
+    negatives: int = 255
+
+    def __post_init__(self) -> None:
+        _check_int("batches", self.batches, 1)
+        _check_int("batch_size", self.batch_size, 2)
+        _check_int("negatives", self.negatives, 1)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"batches": self.batches, "batch_size": self.batch_size, "negatives": self.negatives}
+
+
+@dataclass(frozen=True)
 class CheckpointSpec:
     """Which member checkpoints are kept in the artifact store once a phase is complete.
 
@@ -551,6 +570,7 @@ class LandscapeSpec:
     device: str = "cpu"
     worker: WorkerSpec = field(default_factory=WorkerSpec)
     checkpoints: CheckpointSpec = field(default_factory=CheckpointSpec)
+    diagnostics: DiagnosticsSpec = field(default_factory=DiagnosticsSpec)
 
     def __post_init__(self) -> None:
         if (
@@ -583,6 +603,7 @@ class LandscapeSpec:
             ("evaluation", EvaluationSpec),
             ("worker", WorkerSpec),
             ("checkpoints", CheckpointSpec),
+            ("diagnostics", DiagnosticsSpec),
         ):
             if not isinstance(getattr(self, name), kind):
                 raise _invalid(name, getattr(self, name), f"must be a {kind.__name__}")
@@ -642,6 +663,7 @@ class LandscapeSpec:
                 "agent_config": _json_copy(self.agent_overrides),
                 "worker": self.worker.to_dict(),
                 "checkpoints": self.checkpoints.to_dict(),
+                "diagnostics": self.diagnostics.to_dict(),
             }
         )
         return out
@@ -681,6 +703,7 @@ _TOP_KEYS = (
     "agent_config",
     "worker",
     "checkpoints",
+    "diagnostics",
 )
 _DIMENSION_KEYS = ("low", "high", "log")
 _PHASE_KEYS = ("steps", "calibrate", "count", "max_steps", "threshold", "eval_steps")
@@ -746,6 +769,7 @@ def _parse(data: Mapping[str, Any]) -> LandscapeSpec:
         ("evaluation", EvaluationSpec),
         ("worker", WorkerSpec),
         ("checkpoints", CheckpointSpec),
+        ("diagnostics", DiagnosticsSpec),
     ):
         table = _table(data, key, "", [f.name for f in dataclasses.fields(kind)])
         with _under(key):

@@ -20,13 +20,22 @@ from optuna.trial import TrialState
 
 from gcrl_hpo.checkpoint import read_member_checkpoint
 from gcrl_hpo.data.loading import OfflineData, load_offline_data
+from gcrl_hpo.diagnostics import diagnostics_npz_bytes, json_diagnostics
 from gcrl_hpo.evaluation import RolloutEvaluator
 from gcrl_hpo.landscape.design import design_from_dicts
 from gcrl_hpo.landscape.phase_job import run_phase_job
 from gcrl_hpo.landscape.spec import LandscapeSpec, spec_from_dict
 from gcrl_hpo.storage.artifacts import download_bytes, upload_bytes
 from gcrl_hpo.storage.rdb import HeartbeatThread, claim_waiting_trials, fail_stale, release_trials
-from gcrl_hpo.storage.schema import StudyAttr, TrialAttr, checkpoint_filename, study_name, worker_id, write_trial_attrs
+from gcrl_hpo.storage.schema import (
+    StudyAttr,
+    TrialAttr,
+    checkpoint_filename,
+    diagnostics_filename,
+    study_name,
+    worker_id,
+    write_trial_attrs,
+)
 
 WorkerEvent = Callable[[dict[str, Any]], None]
 
@@ -141,12 +150,22 @@ def _train_claimed(ctx, study, spec, attrs, phase, claimed, on_event) -> int:
 
 
 def _store_result(ctx, spec, phase, trial, config, result, me) -> int:
-    """Upload one configuration's checkpoints, write its results, complete its trial."""
+    """Upload one configuration's checkpoints and diagnostic arrays, write its results, complete its trial."""
     records = []
     for seed, blob in zip(config.seeds, config.checkpoints, strict=True):
         filename = checkpoint_filename(spec.name, phase, config.config_index, seed)
         artifact_id, digest = upload_bytes(trial, ctx.store, blob, filename, ctx.storage)
         records.append({"seed": seed, "artifact_id": artifact_id, "sha256": digest})
+    # --- extraction diagnostics: the per-seed scalars as a trial attribute, the raw arrays as one .npz artifact.
+    diagnostics: dict[str, Any] = {}
+    if config.diagnostics:
+        diagnostics[TrialAttr.DIAGNOSTICS] = json_diagnostics(config.diagnostics)
+    if config.diagnostic_arrays:
+        blob = diagnostics_npz_bytes(config.diagnostic_arrays)
+        filename = diagnostics_filename(spec.name, phase, config.config_index)
+        artifact_id, digest = upload_bytes(trial, ctx.store, blob, filename, ctx.storage)
+        diagnostics[TrialAttr.DIAGNOSTICS_ARTIFACT] = {"artifact_id": artifact_id, "sha256": digest}
+    # --- end of extraction diagnostics
     seeds = len(config.seeds)
     write_trial_attrs(
         ctx.storage,
@@ -162,6 +181,7 @@ def _store_result(ctx, spec, phase, trial, config, result, me) -> int:
         eval_seconds=[result.eval_seconds] * seeds,
         checkpoints=records,
         worker=me,
+        **diagnostics,
     )
     ctx.storage.set_trial_state_values(trial._trial_id, TrialState.COMPLETE, values=[config.mean_success])
     return 1

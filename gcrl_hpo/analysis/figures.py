@@ -1,0 +1,269 @@
+"""The paper's figures as matplotlib :class:`~matplotlib.figure.Figure` objects (Agg canvas; nothing is shown).
+
+* :func:`landscape_figure` — one landscape's response surfaces, a row of phases (the row shows mobility): a Gaussian
+  process regressor over (log₁₀ η, α) fitted to the seed-mean R_dist of the evaluated configurations, drawn as a
+  filled contour, with the configurations on top, the best one starred, and the regions reaching 80 %, 90 % and 95 %
+  of the best observed R_dist (top-20/10/5 %) outlined. The surface is for the eye only: every number in the tables
+  comes from the raw evaluations.
+* :func:`diagnostic_scatter_figure` — per environment, one panel per diagnostic: the per-configuration diagnostic
+  D̃(λ) (seed mean) against the seed-mean success S̄_T(λ), coloured by algorithm, with the pooled linear trend and the
+  pooled Pearson r.
+
+Figures are built on :class:`~matplotlib.backends.backend_agg.FigureCanvasAgg` directly (no pyplot, no global
+backend switch); ``figure.savefig(path)`` writes PNG or PDF by the file's extension.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+
+from gcrl_hpo.analysis.robustness import pearson
+from gcrl_hpo.analysis.tables import DIAGNOSTIC_LABELS, LandscapeData, best_config, diagnostic_matrix
+
+__all__ = [
+    "REGION_LEVELS",
+    "SCATTER_DIAGNOSTICS",
+    "FigureResult",
+    "GPSurface",
+    "diagnostic_scatter_figure",
+    "fit_gp_surface",
+    "landscape_figure",
+]
+
+#: Fractions of the best observed R_dist outlined on the surfaces (top-20 %, top-10 %, top-5 %) and their styles.
+REGION_LEVELS: tuple[tuple[float, str, str, float], ...] = (
+    (0.80, "top-20 %", "deepskyblue", 1.0),
+    (0.90, "top-10 %", "orange", 1.4),
+    (0.95, "top-5 %", "red", 1.8),
+)
+#: The diagnostics of the scatter figure (the five columns of the compact diagnostic table).
+SCATTER_DIAGNOSTICS: tuple[str, ...] = ("fr_auc", "gap", "mrr", "ess", "top5")
+
+
+@dataclass
+class FigureResult:
+    """A figure (``None`` if there was nothing to draw), the notes about what was left out, and pooled statistics."""
+
+    figure: Figure | None
+    missing: list[str] = field(default_factory=list)
+    stats: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class GPSurface:
+    """A fitted surface on a grid: ``x [g]`` (log₁₀ η), ``y [g]`` (α), ``z [g, g]`` the GP mean (rows follow y)."""
+
+    x: np.ndarray
+    y: np.ndarray
+    z: np.ndarray
+
+
+def _new_figure(width: float, height: float) -> Figure:
+    figure = Figure(figsize=(width, height), layout="constrained")
+    FigureCanvasAgg(figure)
+    return figure
+
+
+#: L-BFGS-B iterations of the GP's marginal-likelihood fit (a visual surface needs no tighter optimum).
+GP_MAX_ITER = 60
+
+
+def _capped_lbfgs(objective: Any, theta: np.ndarray, bounds: np.ndarray) -> tuple[np.ndarray, float]:
+    """sklearn's default optimiser (L-BFGS-B on the log-marginal likelihood) with at most :data:`GP_MAX_ITER` steps."""
+    from scipy.optimize import minimize
+
+    result = minimize(objective, theta, method="L-BFGS-B", jac=True, bounds=bounds, options={"maxiter": GP_MAX_ITER})
+    return result.x, float(result.fun)
+
+
+def fit_gp_surface(
+    log_eta: np.ndarray,
+    alpha: np.ndarray,
+    values: np.ndarray,
+    bounds: tuple[tuple[float, float], tuple[float, float]] | None = None,
+    grid: int = 60,
+    seed: int = 0,
+) -> GPSurface:
+    """A GP regressor (constant × Matérn-5/2 + white noise, ``normalize_y``, hyperparameters by L-BFGS-B capped at
+    :data:`GP_MAX_ITER` steps) over min–max scaled (log₁₀ η, α).
+
+    Args:
+        log_eta, alpha, values: ``[N]`` the configurations and their values. bounds: the plotted ranges
+            ``((x_lo, x_hi), (y_lo, y_hi))`` (default: the data's). grid: points per axis. seed: optimiser restarts.
+    """
+    from sklearn.exceptions import ConvergenceWarning
+    from sklearn.gaussian_process import GaussianProcessRegressor
+    from sklearn.gaussian_process.kernels import ConstantKernel, Matern, WhiteKernel
+    from threadpoolctl import threadpool_limits
+
+    points = np.column_stack([log_eta, alpha]).astype(float)
+    if bounds is None:
+        bounds = ((points[:, 0].min(), points[:, 0].max()), (points[:, 1].min(), points[:, 1].max()))
+    lo = np.array([bounds[0][0], bounds[1][0]])
+    span = np.array([bounds[0][1] - bounds[0][0], bounds[1][1] - bounds[1][0]])
+    span[span == 0] = 1.0
+    kernel = ConstantKernel(1.0, (1e-3, 1e3)) * Matern(
+        length_scale=[0.3, 0.3], length_scale_bounds=(0.05, 10.0), nu=2.5
+    ) + WhiteKernel(1e-2, (1e-6, 1.0))
+    model = GaussianProcessRegressor(
+        kernel=kernel, normalize_y=True, optimizer=_capped_lbfgs, n_restarts_optimizer=0, random_state=seed
+    )
+    xs = np.linspace(bounds[0][0], bounds[0][1], grid)
+    ys = np.linspace(bounds[1][0], bounds[1][1], grid)
+    mesh_x, mesh_y = np.meshgrid(xs, ys)
+    probe = (np.column_stack([mesh_x.ravel(), mesh_y.ravel()]) - lo) / span
+    # One BLAS thread: the matrices are N × N with N ≈ 64, where threads only contend (10× slower on a busy CPU).
+    with threadpool_limits(1), warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        model.fit((points - lo) / span, np.asarray(values, dtype=float))
+        z = model.predict(probe).reshape(grid, grid)
+    return GPSurface(x=xs, y=ys, z=z)
+
+
+def landscape_figure(
+    landscape: LandscapeData,
+    phases: Sequence[int] | None = None,
+    value: str = "r_dist_mean",
+    grid: int = 60,
+    seed: int = 0,
+) -> FigureResult:
+    """One landscape's surfaces, one panel per phase (see the module docstring).
+
+    Args:
+        landscape: the landscape read by :func:`~gcrl_hpo.analysis.tables.load_landscape`.
+        phases: the phases to draw (default: every phase with results).
+        value: the per-configuration column fitted (``r_dist_mean``, or ``value`` for the seed-mean success).
+        grid: GP grid points per axis. seed: the GP optimiser's seed.
+    """
+    phases = list(phases) if phases is not None else landscape.phases_with_results()
+    missing = [status.describe() for status in landscape.phases if status.phase in phases and not status.complete]
+    drawable = [p for p in phases if len(landscape.phase_results(p)) >= 3]
+    for p in phases:
+        if p not in drawable:
+            missing.append(f"phase {p}: fewer than 3 configurations, no surface")
+    if not drawable:
+        return FigureResult(None, missing)
+    results = landscape.results
+    x_all = np.log10(results["learning_rate"].to_numpy(float))
+    y_all = results["awr_temperature"].to_numpy(float)
+    bounds = ((float(x_all.min()), float(x_all.max())), (float(y_all.min()), float(y_all.max())))
+    figure = _new_figure(3.2 * len(drawable) + 0.9, 3.2)
+    axes = figure.subplots(1, len(drawable), squeeze=False, sharey=True)[0]
+    all_values = results[value].to_numpy(float)
+    finite = all_values[np.isfinite(all_values)]
+    vmin, vmax = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
+    if vmax <= vmin:
+        vmax = vmin + 1e-6
+    levels = np.linspace(vmin, vmax, 21)
+    contour = None
+    for ax, phase in zip(axes, drawable, strict=True):
+        rows = landscape.phase_results(phase)
+        rows = rows[np.isfinite(rows[value].to_numpy(float))]
+        x = np.log10(rows["learning_rate"].to_numpy(float))
+        y = rows["awr_temperature"].to_numpy(float)
+        z = rows[value].to_numpy(float)
+        surface = fit_gp_surface(x, y, z, bounds=bounds, grid=grid, seed=seed)
+        contour = ax.contourf(surface.x, surface.y, np.clip(surface.z, vmin, vmax), levels=levels, cmap="viridis")
+        best_observed = float(z.max())
+        for fraction, _label, color, width in REGION_LEVELS:
+            level = fraction * best_observed
+            if surface.z.min() < level < surface.z.max():
+                ax.contour(surface.x, surface.y, surface.z, levels=[level], colors=[color], linewidths=width)
+        inside = z >= REGION_LEVELS[0][0] * best_observed
+        ax.scatter(x[~inside], y[~inside], s=10, c="black", alpha=0.6, linewidths=0)
+        ax.scatter(x[inside], y[inside], s=16, facecolors="white", edgecolors="black", linewidths=0.6)
+        best = best_config(landscape, phase, rows)
+        if best is not None:
+            ax.scatter(
+                [math.log10(best["learning_rate"])],
+                [best["awr_temperature"]],
+                marker="*",
+                s=140,
+                c="red",
+                edgecolors="black",
+                linewidths=0.6,
+                zorder=5,
+            )
+        status = landscape.status(phase)
+        done = "" if status.complete else f" ({status.configs_done}/{status.design_size})"
+        ax.set_title(f"phase {phase}{done}", fontsize=10)
+        ax.set_xlabel("log₁₀ η")
+        ax.set_xlim(*bounds[0])
+        ax.set_ylim(*bounds[1])
+    axes[0].set_ylabel("α (AWR temperature)")
+    label = "R_dist" if value == "r_dist_mean" else "success"
+    figure.colorbar(contour, ax=list(axes), label=f"GP mean of {label} (visualisation only)", shrink=0.9, format="%.2f")
+    handles = [
+        Line2D([], [], color=c, linewidth=w, label=f"{lab} (≥ {f:.0%} of best)") for f, lab, c, w in REGION_LEVELS
+    ]
+    handles.append(Line2D([], [], marker="*", color="red", linestyle="", markersize=10, label="best configuration"))
+    figure.legend(handles=handles, loc="outside lower center", ncol=len(handles), fontsize=8, frameon=False)
+    figure.suptitle(f"{landscape.name}: {landscape.algorithm} on {landscape.environment}", fontsize=11)
+    return FigureResult(figure, missing)
+
+
+def diagnostic_scatter_figure(
+    members: Sequence[tuple[LandscapeData, int]], diagnostics: Sequence[str] = SCATTER_DIAGNOSTICS
+) -> FigureResult:
+    """Success against each diagnostic per configuration, pooled over the landscapes of ``members``.
+
+    Args:
+        members: ``(landscape, phase T)`` pairs, normally every algorithm of one environment.
+        diagnostics: the per-seed diagnostics to plot (default the compact table's five).
+
+    Returns:
+        :class:`FigureResult` with ``stats = {f"r_{name}": pooled Pearson r, f"p_{name}": its p}``.
+    """
+    missing: list[str] = []
+    points: dict[str, list[tuple[str, np.ndarray, np.ndarray]]] = {name: [] for name in diagnostics}
+    for land, phase in members:
+        rows = land.phase_results(phase)
+        for name in diagnostics:
+            values, has = diagnostic_matrix(rows, name)
+            if not has.any():
+                missing.append(f"{land.name} phase {phase}: no per-seed diagnostic {name!r}")
+                continue
+            per_config = np.nanmean(values[has], axis=1)  # D̃(λ): mean over the evaluated seeds
+            points[name].append((land.algorithm, per_config, rows["value"].to_numpy(float)[has]))
+    drawable = [name for name in diagnostics if points[name]]
+    if not drawable:
+        return FigureResult(None, missing)
+    figure = _new_figure(2.8 * len(drawable), 3.0)
+    axes = figure.subplots(1, len(drawable), squeeze=False, sharey=True)[0]
+    colors = {}
+    palette = ["tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink", "tab:gray"]
+    stats: dict[str, float] = {}
+    for ax, name in zip(axes, drawable, strict=True):
+        xs, ys = [], []
+        for label, x, y in points[name]:
+            color = colors.setdefault(label, palette[len(colors) % len(palette)])
+            ax.scatter(x, y, s=12, c=color, alpha=0.75, linewidths=0, label=label)
+            xs.append(x)
+            ys.append(y)
+        x_all, y_all = np.concatenate(xs), np.concatenate(ys)
+        r, p = pearson(x_all, y_all)
+        stats[f"r_{name}"], stats[f"p_{name}"] = r, p
+        if math.isfinite(r):
+            slope, intercept = np.polyfit(x_all, y_all, 1)
+            grid = np.linspace(x_all.min(), x_all.max(), 20)
+            ax.plot(grid, slope * grid + intercept, linestyle="--", color="black", linewidth=1)
+        ax.set_title(
+            f"{DIAGNOSTIC_LABELS[name]} (pooled r = {r:.2f})" if math.isfinite(r) else DIAGNOSTIC_LABELS[name],
+            fontsize=9,
+        )
+        ax.set_xlabel(DIAGNOSTIC_LABELS[name])
+    axes[0].set_ylabel("seed-mean success S̄_T(λ)")
+    handles = [Line2D([], [], marker="o", color=c, linestyle="", label=label) for label, c in colors.items()]
+    figure.legend(handles=handles, loc="outside lower center", ncol=max(1, len(handles)), fontsize=8, frameon=False)
+    environments = sorted({land.environment for land, _ in members})
+    figure.suptitle(f"{', '.join(environments)}: success vs. diagnostics per configuration", fontsize=10)
+    return FigureResult(figure, missing, stats)

@@ -1,0 +1,413 @@
+"""Writing an :class:`~gcrl_hpo.analysis.tables.Analysis` as a report folder: Markdown, LaTeX, CSV and figures.
+
+Layout of ``write_report(analysis, out)``::
+
+    out/
+      index.md                      what was analysed, what is missing, every table inline, every figure linked
+      analysis.json                 Analysis.to_dict(): all tables' numbers, missing items and notes
+      tables/NN_<key>.md            the table in the paper's layout (Markdown pipe table, caption, missing, notes)
+      tables/NN_<key>.tex           the same as a booktabs LaTeX table (needs \\usepackage{booktabs})
+      tables/NN_<key>.csv           the table's numbers (machine form, one column per quantity)
+      tables/NN_<key>_summary.csv   per-environment summary, where the table has one (5, 6, 11)
+      tables/all_tables.tex         every table, to \\input{} in a paper
+      figures/landscape_<name>.png|pdf     response surfaces per phase (one figure per landscape)
+      figures/scatter_<environment>.png|pdf  diagnostics vs. success per configuration (one per environment)
+
+A table with no rows is still written (its missing items say why); a figure with nothing to draw is not, and the
+index says why. Nothing is printed.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from gcrl_hpo.analysis.tables import Analysis, LandscapeData, Table
+from gcrl_hpo.errors import GcrlHpoError
+
+__all__ = [
+    "FIGURE_FORMATS",
+    "Report",
+    "ReportError",
+    "latex_table",
+    "latex_text",
+    "markdown_table",
+    "table_markdown",
+    "write_report",
+    "write_table",
+]
+
+#: The formats every figure is written in.
+FIGURE_FORMATS: tuple[str, ...] = ("png", "pdf")
+
+
+class ReportError(GcrlHpoError):
+    """The report folder cannot be written."""
+
+
+@dataclass
+class Report:
+    """What :func:`write_report` wrote: the folder, every file (relative to it), the figures' missing items, and the
+    seconds each step took."""
+
+    out: Path
+    files: list[Path] = field(default_factory=list)
+    missing: list[str] = field(default_factory=list)
+    timings: dict[str, float] = field(default_factory=dict)
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# Markdown
+
+
+def _md_cell(value: Any) -> str:
+    text = "" if value is None or (isinstance(value, float) and math.isnan(value)) else str(value)
+    return text.replace("|", "\\|").replace("\n", " ")
+
+
+def markdown_table(display: pd.DataFrame) -> str:
+    """A GitHub-flavoured Markdown pipe table of ``display`` (text columns left-aligned, the others right-aligned)."""
+    if display.empty:
+        return "_(no rows)_\n"
+    columns = [str(c) for c in display.columns]
+    left = {"Environment", "Algorithm", "Landscape", "Close pair"}
+    header = "| " + " | ".join(_md_cell(c) for c in columns) + " |"
+    rule = "|" + "|".join(":---" if c in left else "---:" for c in columns) + "|"
+    lines = [header, rule]
+    for _, row in display.iterrows():
+        lines.append("| " + " | ".join(_md_cell(row[c]) for c in display.columns) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def table_markdown(table: Table, heading_level: int = 2) -> str:
+    """A table's Markdown section: heading, caption, the table, its summary, missing items and notes."""
+    heading = f"{'#' * heading_level} Table {table.number}: {table.title}\n"
+    parts = [heading, f"{table.caption}\n", markdown_table(table.display)]
+    if table.summary_display is not None and not table.summary_display.empty:
+        parts.append("Summary:\n")
+        parts.append(markdown_table(table.summary_display))
+    if table.missing:
+        parts.append("Missing:\n\n" + "".join(f"- {line}\n" for line in table.missing))
+    if table.notes:
+        parts.append("Notes:\n\n" + "".join(f"- {line}\n" for line in table.notes))
+    return "\n".join(parts)
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# LaTeX
+
+_LATEX_SPECIAL = {
+    "\\": r"\textbackslash{}",
+    "&": r"\&",
+    "%": r"\%",
+    "$": r"\$",
+    "#": r"\#",
+    "_": r"\_",
+    "{": r"\{",
+    "}": r"\}",
+    "~": r"\textasciitilde{}",
+    "^": r"\textasciicircum{}",
+}
+_LATEX_MATH = {
+    "ρ": r"\rho",
+    "η": r"\eta",
+    "α": r"\alpha",
+    "ν": r"\nu",
+    "σ": r"\sigma",
+    "λ": r"\lambda",
+    "μ": r"\mu",
+    "±": r"\pm",
+    "→": r"\to",
+    "≥": r"\geq",
+    "≤": r"\leq",
+    "≈": r"\approx",
+    "²": r"^2",
+    "⁺": r"^+",
+    "⁻": r"^-",
+    "·": r"\cdot",
+    "×": r"\times",
+    "⌈": r"\lceil",
+    "⌉": r"\rceil",
+    "φ": r"\phi",
+    "ε": r"\varepsilon",
+    "Σ": r"\Sigma",
+    "Δ": r"\Delta",
+    "≠": r"\neq",
+    "∈": r"\in",
+    "′": r"'",
+}
+_TEXT = {"–": "--", "—": "---", "’": "'", "‘": "`", "“": "``", "”": "''", "…": "..."}
+_SUBSCRIPTS = str.maketrans("₀₁₂₃₄₅₆₇₈₉", "0123456789")
+_GREEK = "ρηανσλμ"
+_PATTERNS: list[tuple[re.Pattern[str], Any]] = [
+    (
+        re.compile(r"R²_(\w+)"),
+        lambda m: (
+            rf"$R^2_{{\mathrm{{{m.group(1)}}}}}$"
+            if m.group(1) not in _GREEK
+            else rf"$R^2_{{{_LATEX_MATH[m.group(1)]}}}$"
+        ),
+    ),
+    (re.compile(r"ρ(\d+(?:\.\d+)?)"), lambda m: rf"$\rho_{{{m.group(1)}}}$"),
+    (re.compile(r"w_max"), lambda m: r"$w_{\max}$"),
+    (re.compile(r"<0\.01"), lambda m: r"$<0.01$"),
+    (re.compile(r"(\d+(?:\.\d+)?)%"), lambda m: rf"{m.group(1)}\%"),
+    (re.compile("(\\w)\u0304"), lambda m: rf"$\bar{{{m.group(1)}}}$"),
+    (re.compile("(\\w)\u0303"), lambda m: rf"$\tilde{{{m.group(1)}}}$"),
+    (re.compile("[₀₁₂₃₄₅₆₇₈₉]+"), lambda m: f"$_{{{m.group(0).translate(_SUBSCRIPTS)}}}$"),
+]
+
+
+def _fallback(char: str) -> str:
+    """An ASCII stand-in for a character the maps do not cover (its Unicode name, or ``?``)."""
+    import unicodedata
+
+    name = unicodedata.name(char, "")
+    return f"[{name.lower()}]" if name else "?"
+
+
+def latex_text(text: Any) -> str:
+    """``text`` as ASCII LaTeX: special characters escaped, Greek letters and ±, →, ², ⌈, … in math mode,
+    S̄ → $\\bar{S}$, subscript digits, and the tables' symbols (R²_η → $R^2_{\\eta}$, ρ0.9 → $\\rho_{0.9}$,
+    w_max → $w_{\\max}$, – → --). Anything else non-ASCII becomes its bracketed Unicode name, so it compiles."""
+    raw = "" if text is None else str(text)
+    protected: list[str] = []
+
+    def protect(value: str) -> str:
+        protected.append(value)
+        return f"\x00{len(protected) - 1}\x00"
+
+    for pattern, replace in _PATTERNS:
+        raw = pattern.sub(lambda m, r=replace: protect(r(m)), raw)
+    out = []
+    for char in raw:
+        if char in _LATEX_SPECIAL:
+            out.append(_LATEX_SPECIAL[char])
+        elif char in _LATEX_MATH:
+            out.append(f"${_LATEX_MATH[char]}$")
+        elif char in _TEXT:
+            out.append(_TEXT[char])
+        elif char.isascii():
+            out.append(char)
+        else:
+            out.append(_fallback(char))
+    joined = "".join(out).replace("$$", "")
+    return re.sub("\x00(\\d+)\x00", lambda m: protected[int(m.group(1))], joined)
+
+
+def latex_table(
+    display: pd.DataFrame, caption: str = "", label: str = "", resize: bool = True, raw_caption: bool = False
+) -> str:
+    """A booktabs ``table`` environment of ``display`` (``\\toprule``, a ``\\midrule`` between environments,
+    ``\\bottomrule``); ``resize`` wraps wide tables in ``\\resizebox{\\textwidth}{!}{…}``. The caption is escaped
+    with :func:`latex_text` unless ``raw_caption`` (it is LaTeX already)."""
+    columns = [str(c) for c in display.columns]
+    left = {"Environment", "Algorithm", "Landscape", "Close pair"}
+    spec = "".join("l" if c in left else "r" for c in columns) or "l"
+    lines = [r"\begin{table}[t]", r"\centering", r"\small"]
+    wide = resize and len(columns) > 7
+    if wide:
+        lines.append(r"\resizebox{\textwidth}{!}{%")
+    lines += [
+        rf"\begin{{tabular}}{{{spec}}}",
+        r"\toprule",
+        " & ".join(latex_text(c) for c in columns) + r" \\",
+        r"\midrule",
+    ]
+    previous = None
+    for _, row in display.iterrows():
+        environment = row.get("Environment") if "Environment" in display.columns else None
+        if previous is not None and environment is not None and environment != previous:
+            lines.append(r"\midrule")
+        previous = environment
+        lines.append(" & ".join(latex_text(row[c]) for c in display.columns) + r" \\")
+    if display.empty:
+        lines.append(r"\multicolumn{" + str(max(1, len(columns))) + r"}{l}{(no rows)} \\")
+    lines += [r"\bottomrule", r"\end{tabular}" + ("%" if wide else "")]
+    if wide:
+        lines.append("}")
+    if caption:
+        lines.append(rf"\caption{{{caption if raw_caption else latex_text(caption)}}}")
+    if label:
+        lines.append(rf"\label{{{label}}}")
+    lines.append(r"\end{table}")
+    return "\n".join(lines) + "\n"
+
+
+def _table_latex(table: Table) -> str:
+    caption = f"\\textbf{{{latex_text(table.title)}.}} {latex_text(table.caption)}"
+    text = latex_table(table.display, caption=caption, label=f"tab:{table.key}", raw_caption=True)
+    if table.summary_display is not None and not table.summary_display.empty:
+        text += "\n" + latex_table(
+            table.summary_display, caption=f"{table.title}: per-environment summary", label=f"tab:{table.key}_summary"
+        )
+    comments = [f"% missing: {latex_text(line)}" for line in table.missing]
+    comments += [f"% note: {latex_text(line)}" for line in table.notes]
+    return ("\n".join(comments) + "\n" if comments else "") + text
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# Files
+
+
+def _stem(table: Table) -> str:
+    return f"{table.number:02d}_{table.key}"
+
+
+def _safe(name: str) -> str:
+    return re.sub(r"[^A-Za-z0-9._-]+", "_", name)
+
+
+def write_table(table: Table, folder: Path) -> list[Path]:
+    """Write ``NN_<key>.md``, ``.tex``, ``.csv`` (and ``_summary.csv``) into ``folder``; returns the paths."""
+    folder.mkdir(parents=True, exist_ok=True)
+    stem = _stem(table)
+    paths = [folder / f"{stem}.md", folder / f"{stem}.tex", folder / f"{stem}.csv"]
+    paths[0].write_text(table_markdown(table, heading_level=1), encoding="utf-8")
+    paths[1].write_text(_table_latex(table), encoding="utf-8")
+    table.frame.to_csv(paths[2], index=False)
+    if table.summary is not None:
+        path = folder / f"{stem}_summary.csv"
+        table.summary.to_csv(path, index=False)
+        paths.append(path)
+    return paths
+
+
+def _json_safe(value: Any) -> Any:
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(v) for v in value]
+    return value
+
+
+def _figures(analysis: Analysis, folder: Path, report: Report, formats: Sequence[str]) -> list[tuple[str, str, Path]]:
+    from gcrl_hpo.analysis.figures import diagnostic_scatter_figure, landscape_figure
+
+    drawn: list[tuple[str, str, Path]] = []
+    for land in analysis.landscapes:
+        start = time.perf_counter()
+        result = landscape_figure(land, seed=analysis.options.seed)
+        stem = folder / f"landscape_{_safe(land.name)}"
+        if result.figure is not None:
+            for fmt in formats:
+                result.figure.savefig(stem.with_suffix(f".{fmt}"), dpi=150)
+                report.files.append(stem.with_suffix(f".{fmt}"))
+            drawn.append((f"Landscape surfaces: {land.name} ({land.algorithm}, {land.environment})", "", stem))
+        else:
+            report.missing.append(f"figure landscape_{land.name}: nothing to draw")
+        report.missing.extend(f"figure landscape_{land.name}: {line}" for line in result.missing)
+        report.timings[f"figure landscape {land.name}"] = time.perf_counter() - start
+    by_env: dict[str, list[tuple[LandscapeData, int]]] = {}
+    for land in analysis.landscapes:
+        target = analysis.targets.get(land.name)
+        if target is not None:
+            by_env.setdefault(land.environment, []).append((land, target))
+    for env, members in sorted(by_env.items()):
+        start = time.perf_counter()
+        result = diagnostic_scatter_figure(members)
+        stem = folder / f"scatter_{_safe(env)}"
+        if result.figure is not None:
+            for fmt in formats:
+                result.figure.savefig(stem.with_suffix(f".{fmt}"), dpi=150)
+                report.files.append(stem.with_suffix(f".{fmt}"))
+            pooled = ", ".join(
+                f"{key[2:]} r = {value:.2f}" for key, value in result.stats.items() if key.startswith("r_")
+            )
+            drawn.append((f"Diagnostics vs. success per configuration: {env}", f"Pooled Pearson {pooled}.", stem))
+        else:
+            report.missing.append(f"figure scatter_{env}: nothing to draw (no per-seed diagnostics)")
+        report.missing.extend(f"figure scatter_{env}: {line}" for line in result.missing)
+        report.timings[f"figure scatter {env}"] = time.perf_counter() - start
+    return drawn
+
+
+def _index(analysis: Analysis, report: Report, figures: list[tuple[str, str, Path]], out: Path) -> str:
+    names = ", ".join(land.name for land in analysis.landscapes)
+    lines = [f"# gcrl-hpo report: {names}\n"]
+    lines.append(
+        "Generated from the storage alone. All numbers come from the raw configuration evaluations; the "
+        "landscape surfaces are Gaussian-process fits for visualisation only.\n"
+    )
+    status = pd.DataFrame(
+        [
+            {
+                "Landscape": land.name,
+                "Algorithm": land.algorithm,
+                "Environment": land.environment,
+                "Phases": " ".join(
+                    f"{p.phase}:{p.configs_done}/{p.design_size}" if p.exists else f"{p.phase}:–" for p in land.phases
+                ),
+                "Complete": "yes" if land.complete else "no",
+                "T (analysed)": "–" if analysis.targets.get(land.name) is None else str(analysis.targets[land.name]),
+            }
+            for land in analysis.landscapes
+        ]
+    )
+    lines += ["## Landscapes\n", markdown_table(status)]
+    missing = analysis.missing + report.missing
+    lines.append("## Missing\n")
+    lines.append("".join(f"- {line}\n" for line in missing) if missing else "Nothing: every table is complete.\n")
+    if analysis.notes:
+        lines += ["## Notes\n", "".join(f"- {line}\n" for line in analysis.notes)]
+    lines.append("## Tables\n")
+    for table in analysis.tables.values():
+        stem = _stem(table)
+        links = f"[CSV](tables/{stem}.csv) · [LaTeX](tables/{stem}.tex) · [Markdown](tables/{stem}.md)"
+        lines.append(table_markdown(table, heading_level=3) + f"\n{links}\n")
+    lines.append("## Figures\n")
+    if not figures:
+        lines.append("No figures.\n")
+    for title, caption, stem in figures:
+        rel = stem.relative_to(out).as_posix()
+        lines.append(f"### {title}\n\n![{title}]({rel}.png)\n\n{caption} [PDF]({rel}.pdf)\n")
+    return "\n".join(lines)
+
+
+def write_report(
+    analysis: Analysis, out: str | Path, figures: bool = True, formats: Sequence[str] = FIGURE_FORMATS
+) -> Report:
+    """Write the report folder ``out`` (created; existing files of the same names are replaced). See the layout in
+    the module docstring. Raises :class:`ReportError` when the folder cannot be written."""
+    out = Path(out)
+    report = Report(out=out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        tables_dir, figures_dir = out / "tables", out / "figures"
+        start = time.perf_counter()
+        for table in analysis.tables.values():
+            report.files.extend(write_table(table, tables_dir))
+        combined = tables_dir / "all_tables.tex"
+        combined.write_text(
+            "% gcrl-hpo tables (\\usepackage{booktabs, graphicx})\n"
+            + "\n".join(f"\\input{{tables/{_stem(t)}.tex}}" for t in analysis.tables.values())
+            + "\n",
+            encoding="utf-8",
+        )
+        report.files.append(combined)
+        report.timings["write tables"] = time.perf_counter() - start
+        drawn: list[tuple[str, str, Path]] = []
+        if figures:
+            figures_dir.mkdir(parents=True, exist_ok=True)
+            drawn = _figures(analysis, figures_dir, report, formats)
+        start = time.perf_counter()
+        (out / "analysis.json").write_text(
+            json.dumps(_json_safe(analysis.to_dict()), indent=2, ensure_ascii=False), encoding="utf-8"
+        )
+        (out / "index.md").write_text(_index(analysis, report, drawn, out), encoding="utf-8")
+        report.files += [out / "analysis.json", out / "index.md"]
+        report.timings["write index"] = time.perf_counter() - start
+    except OSError as err:
+        raise ReportError(f"cannot write the report into {out}: {err}. Fix: pass a writable --out folder") from None
+    report.files = [path.relative_to(out) for path in report.files]
+    return report

@@ -1,0 +1,344 @@
+"""Synthetic stored landscapes: a fixture builder for the analysis tests and benchmark (no training involved).
+
+:func:`build_synthetic_landscape` writes a landscape into a real Optuna storage exactly as the phase manager and the
+workers would leave it (``storage/SCHEMA.md``): one study ``<name>/phase-<i>`` per phase with every study attribute
+(spec, agent config, Sobol design, phase steps, lineage, best, status), one COMPLETE trial per finished configuration
+with the per-seed result attributes (``success``, ``r_dist``, ``diverged``, …) and, optionally, the per-seed scalar
+extraction diagnostics (``diagnostics``) and a raw-array artifact per trial (the matched-goal advantages A⁺ per seed
+and an oracle advantage, see :mod:`gcrl_hpo.analysis.tables`). Configurations that are not finished stay WAITING, so an
+incomplete landscape looks like one whose workers are still at it.
+
+The numbers are made up but plausible: the seed-mean success is a bump in the unit (u_η, u_α) plane whose centre
+drifts from phase to phase, per-seed successes are multiples of 1/10 (ten evaluation episodes), R_dist follows the
+success, and the diagnostics are noisy functions of it. Callers can also give the success and R_dist arrays
+themselves (hand-computed tests). This module is not used by the analysis itself.
+"""
+
+from __future__ import annotations
+
+import zlib
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import optuna
+from optuna.storages import BaseStorage
+from optuna.trial import TrialState
+
+from gcrl_hpo.analysis.tables import RawArrays, encode_raw_arrays, raw_arrays_filename
+from gcrl_hpo.storage.artifacts import ArtifactStore, upload_bytes
+from gcrl_hpo.storage.rdb import open_storage
+from gcrl_hpo.storage.schema import (
+    STATUS_COMPLETE,
+    STATUS_RUNNING,
+    BestTrial,
+    TrialAttr,
+    enqueue_config,
+    param_distributions,
+    study_name,
+    trial_value,
+    write_study_attrs,
+)
+
+__all__ = ["SyntheticLandscape", "build_synthetic_landscape", "synthetic_results"]
+
+#: Names of the per-seed scalar diagnostics written when ``diagnostics=True``.
+SYNTHETIC_DIAGNOSTICS: tuple[str, ...] = ("fr_auc", "gap", "mrr", "ess", "top5", "saturation")
+
+
+@dataclass(frozen=True)
+class SyntheticLandscape:
+    """What :func:`build_synthetic_landscape` wrote.
+
+    Attributes:
+        name: the landscape name. url: the storage URL (``None`` when a storage object was passed).
+        success, r_dist: ``[P, N, K]`` per-phase, per-configuration, per-seed values (also those never stored because
+            the configuration was left WAITING).
+        diagnostics: ``{name: [P, N, K]}`` (empty without diagnostics).
+        learning_rate, awr_temperature: ``[N]`` the design's η and α.
+        completed: configurations stored as COMPLETE per created phase (the first ``completed[i]`` indices).
+        seeds: the training seeds.
+        raw_arrays: whether a raw-array artifact was uploaded per COMPLETE trial.
+    """
+
+    name: str
+    url: str | None
+    success: np.ndarray
+    r_dist: np.ndarray
+    diagnostics: dict[str, np.ndarray]
+    learning_rate: np.ndarray
+    awr_temperature: np.ndarray
+    completed: tuple[int, ...]
+    seeds: tuple[int, ...]
+    raw_arrays: bool = False
+    design: list[dict[str, Any]] = field(default_factory=list, repr=False)
+
+
+def _bump(units: np.ndarray, centre: tuple[float, float], height: float) -> np.ndarray:
+    d_eta = (units[:, 0] - centre[0]) / 0.2
+    d_alpha = (units[:, 1] - centre[1]) / 0.45
+    return height * np.exp(-0.5 * (d_eta**2 + d_alpha**2))
+
+
+def synthetic_results(
+    units: np.ndarray, n_phases: int, n_seeds: int, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+    """Plausible ``success``, ``r_dist`` ``[P, N, K]`` and diagnostics ``{name: [P, N, K]}`` for ``units [N, 2]``.
+
+    Per phase t the seed-mean success is a bump (height rising over the phases) whose centre drifts in the
+    (u_η, u_α) plane from a landscape-specific start; each seed adds noise and rounds to tenths (ten episodes). The
+    diagnostics follow the success with landscape-specific slopes (possibly negative) plus configuration-level and
+    seed-level noise, so that no diagnostic predicts success exactly.
+    """
+    n = units.shape[0]
+    success = np.zeros((n_phases, n, n_seeds))
+    r_dist = np.zeros_like(success)
+    diagnostics = {name: np.zeros_like(success) for name in SYNTHETIC_DIAGNOSTICS}
+    start = (rng.uniform(0.35, 0.75), rng.uniform(0.25, 0.75))
+    peak = rng.uniform(0.55, 1.0)
+    slopes = {
+        "fr_auc": rng.uniform(-0.05, 0.15),
+        "gap": rng.uniform(-0.2, 0.5),
+        "mrr": rng.uniform(0.0, 0.08),
+        "ess": rng.uniform(-0.4, 0.2),
+    }
+    ess_level = rng.uniform(0.15, 0.6)
+    for t in range(n_phases):
+        frac = t / max(1, n_phases - 1)
+        centre = (start[0] + 0.1 * np.sin(1.7 * t), start[1] + 0.15 * np.cos(1.3 * t) - 0.15)
+        base = _bump(units, centre, peak * (0.55 + 0.45 * frac))
+
+        def noisy(scale: float) -> np.ndarray:
+            return rng.normal(0.0, scale, size=(n, 1)) + rng.normal(0.0, scale / 2, size=(n, n_seeds))
+
+        success[t] = np.clip(np.round((base[:, None] + rng.normal(0.0, 0.05, (n, n_seeds))) * 10.0) / 10.0, 0, 1)
+        r_dist[t] = np.clip(0.2 + 0.75 * base[:, None] + rng.normal(0.0, 0.03, size=(n, n_seeds)), 0.0, 1.0)
+        ess = ess_level + slopes["ess"] * base[:, None] - 0.1 * units[:, 1:2] + noisy(0.06)
+        ess = np.clip(ess, 0.02, 1.0)
+        diagnostics["ess"][t] = ess
+        diagnostics["top5"][t] = np.clip(0.05 + 0.6 * (1.0 - ess) ** 2 + noisy(0.01), 0.05, 1.0)
+        diagnostics["saturation"][t] = np.clip((1.0 - ess) * units[:, 1:2] * 0.3 + noisy(0.01), 0.0, 1.0)
+        diagnostics["fr_auc"][t] = np.clip(0.5 + slopes["fr_auc"] * base[:, None] + noisy(0.02), 0.0, 1.0)
+        diagnostics["gap"][t] = slopes["gap"] * base[:, None] + noisy(0.06)
+        diagnostics["mrr"][t] = np.clip(0.024 + slopes["mrr"] * base[:, None] + noisy(0.01), 0.004, 1.0)
+    return success, r_dist, diagnostics
+
+
+def _raw_arrays_bytes(
+    success_mean: float, alpha: float, n_seeds: int, batch: int, oracle: np.ndarray, rng: np.random.Generator
+) -> bytes:
+    shared = rng.normal(size=batch)
+    weight = 0.3 + 0.6 * success_mean
+    scale = 0.2 / (1.0 + 0.02 * alpha)
+    adv = np.stack([scale * (weight * oracle + 0.5 * shared + 0.4 * rng.normal(size=batch)) for _ in range(n_seeds)])
+    return encode_raw_arrays(RawArrays(seeds=tuple(range(n_seeds)), adv_matched=adv, oracle_adv=oracle))
+
+
+def build_synthetic_landscape(
+    storage: str | BaseStorage,
+    name: str = "synthetic",
+    *,
+    agent: str = "gcivl",
+    dataset: str = "antmaze-medium-navigate-v0",
+    n_configs: int = 64,
+    n_phases: int = 4,
+    n_seeds: int = 5,
+    seed: int | None = None,
+    success: object | None = None,
+    r_dist: object | None = None,
+    diagnostics: bool | Mapping[str, object] = True,
+    completed: Sequence[int] | None = None,
+    artifact_store: ArtifactStore | None = None,
+    raw_batch: int = 256,
+    phase_length: int = 250_000,
+    reference_artifact: bool = True,
+) -> SyntheticLandscape:
+    """Write a synthetic landscape into ``storage`` (a URL or an opened storage); see the module docstring.
+
+    Args:
+        storage: the Optuna storage (URL, SQLite path or storage object).
+        name, agent, dataset: the landscape; ``agent`` and ``dataset`` must be valid spec values.
+        n_configs: N, a power of two (the Sobol design's size). n_phases: P. n_seeds: K.
+        seed: the random seed of the made-up values (default: derived from ``name`` and ``agent``).
+        success, r_dist: ``[P, N, K]`` values to store instead of the made-up ones (``r_dist`` defaults to
+            ``0.2 + 0.7 · success``).
+        diagnostics: store per-seed diagnostics: ``True`` (made up), ``False``, or ``{name: [P, N, K]}``.
+        completed: per phase, how many configurations (the lowest indices) are COMPLETE; the rest stay WAITING. A
+            shorter list creates fewer phase studies (the later phases "not started"). Default: every phase complete.
+        artifact_store: when given, every COMPLETE trial gets a raw-array artifact (``raw_batch`` transitions).
+        phase_length: steps per phase (t_ls(i) = i · phase_length).
+        reference_artifact: record the raw-array artifact in the trial attribute ``diagnostics_artifact`` (when the
+            schema has it); ``False`` leaves only Optuna's artifact record (an older store).
+
+    Returns:
+        :class:`SyntheticLandscape` with everything written (and the values of configurations left WAITING).
+    """
+    rdb = open_storage(storage) if isinstance(storage, str) else storage
+    verbosity = optuna.logging.get_verbosity()
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    try:
+        return _build(
+            rdb,
+            storage if isinstance(storage, str) else None,
+            name,
+            agent,
+            dataset,
+            n_configs,
+            n_phases,
+            n_seeds,
+            seed,
+            success,
+            r_dist,
+            diagnostics,
+            completed,
+            artifact_store,
+            raw_batch,
+            phase_length,
+            reference_artifact,
+        )
+    finally:
+        optuna.logging.set_verbosity(verbosity)
+
+
+def _build(
+    rdb: BaseStorage,
+    url: str | None,
+    name: str,
+    agent: str,
+    dataset: str,
+    n_configs: int,
+    n_phases: int,
+    n_seeds: int,
+    seed: int | None,
+    success: object | None,
+    r_dist: object | None,
+    diagnostics: bool | Mapping[str, object],
+    completed: Sequence[int] | None,
+    artifact_store: ArtifactStore | None,
+    raw_batch: int,
+    phase_length: int,
+    reference_artifact: bool,
+) -> SyntheticLandscape:
+    from gcrl_hpo.landscape.design import landscape_design
+    from gcrl_hpo.landscape.manager import pick_best
+    from gcrl_hpo.landscape.spec import DesignSpec, LandscapeSpec, PhaseSpec
+
+    steps = [phase_length * (i + 1) for i in range(n_phases)]
+    spec = LandscapeSpec(
+        name=name,
+        agent=agent,
+        dataset=dataset,
+        phases=PhaseSpec(steps=tuple(steps)),
+        design=DesignSpec(size=n_configs),
+        seeds=n_seeds,
+    )
+    design = landscape_design(spec)
+    units = np.array([point.unit for point in design], dtype=float)
+    eta = np.array([point.learning_rate for point in design])
+    alpha = np.array([point.awr_temperature for point in design])
+    rng = np.random.default_rng(seed if seed is not None else zlib.crc32(f"{name}/{agent}".encode()))
+    made_success, made_r_dist, made_diagnostics = synthetic_results(units, n_phases, n_seeds, rng)
+    success_array = made_success if success is None else np.asarray(success, dtype=float)
+    if r_dist is None:
+        r_dist_array = made_r_dist if success is None else 0.2 + 0.7 * success_array
+    else:
+        r_dist_array = np.asarray(r_dist, dtype=float)
+    if isinstance(diagnostics, Mapping):
+        diagnostic_arrays = {key: np.asarray(value, dtype=float) for key, value in diagnostics.items()}
+    else:
+        diagnostic_arrays = made_diagnostics if diagnostics else {}
+    shape = (n_phases, n_configs, n_seeds)
+    for label, array in [("success", success_array), ("r_dist", r_dist_array), *diagnostic_arrays.items()]:
+        if array.shape != shape:
+            raise ValueError(f"{label} must have shape [P, N, K] = {shape}, got {array.shape}")
+    done = tuple(int(c) for c in (completed if completed is not None else [n_configs] * n_phases))
+    if len(done) > n_phases or any(not 0 <= c <= n_configs for c in done):
+        raise ValueError(f"completed={list(done)}: at most {n_phases} counts in 0..{n_configs}")
+
+    distributions = param_distributions(spec.search_space.to_dict())
+    seeds = list(range(n_seeds))
+    oracle = rng.normal(size=raw_batch)
+    diagnostics_key = getattr(TrialAttr, "DIAGNOSTICS_ARTIFACT", None) if reference_artifact else None
+    lineage: dict[str, Any] | None = None
+    for phase_index in range(len(done)):
+        phase = phase_index + 1
+        study = optuna.create_study(storage=rdb, study_name=study_name(name, phase), direction="maximize")
+        write_study_attrs(
+            study,
+            landscape=name,
+            phase=phase,
+            num_phases=n_phases,
+            agent_config=spec.agent_config().to_dict(),
+            design=[point.to_dict() for point in design],
+            phase_steps=steps,
+            start_step=steps[phase - 2] if phase > 1 else 0,
+            end_step=steps[phase - 1],
+            lineage=lineage,
+            status=STATUS_RUNNING,
+        )
+        write_study_attrs(study, spec=spec.to_dict())
+        for point in design:
+            k = point.index
+            if k >= done[phase_index]:
+                enqueue_config(study, k, point.params, distributions, seeds)
+                continue
+            values = [float(v) for v in success_array[phase_index, k]]
+            attrs: dict[str, Any] = {
+                TrialAttr.CONFIG_INDEX: k,
+                TrialAttr.SEEDS: seeds,
+                TrialAttr.SUCCESS: values,
+                TrialAttr.R_DIST: [float(v) for v in r_dist_array[phase_index, k]],
+                TrialAttr.DIVERGED: [False] * n_seeds,
+                TrialAttr.DIVERGED_AT: [None] * n_seeds,
+                TrialAttr.STEPS: [steps[phase - 1]] * n_seeds,
+                TrialAttr.TRAIN_SECONDS: [12.5] * n_seeds,
+                TrialAttr.EVAL_SECONDS: [3.0] * n_seeds,
+                TrialAttr.CHECKPOINTS: [],
+                TrialAttr.WORKER: "synthetic:0",
+            }
+            if diagnostic_arrays:
+                attrs[TrialAttr.DIAGNOSTICS] = {  # NaN (a member not evaluated) is stored as null
+                    key: [float(v) if np.isfinite(v) else None for v in array[phase_index, k]]
+                    for key, array in diagnostic_arrays.items()
+                }
+            state = TrialState.RUNNING if artifact_store is not None else TrialState.COMPLETE
+            template = optuna.trial.create_trial(
+                state=state,
+                params=point.params,
+                distributions=distributions,
+                value=trial_value(values) if state == TrialState.COMPLETE else None,
+                user_attrs=attrs,
+            )
+            study.add_trial(template)
+            if artifact_store is not None:
+                trial = study.get_trials(deepcopy=False)[-1]
+                data = _raw_arrays_bytes(float(np.mean(values)), point.awr_temperature, n_seeds, raw_batch, oracle, rng)
+                filename = raw_arrays_filename(name, phase, k)
+                artifact_id, digest = upload_bytes(trial, artifact_store, data, filename, storage=rdb)
+                if diagnostics_key is not None:
+                    ref = {"artifact_id": artifact_id, "sha256": digest}
+                    rdb.set_trial_user_attr(trial._trial_id, diagnostics_key, ref)
+                rdb.set_trial_state_values(trial._trial_id, TrialState.COMPLETE, [trial_value(values)])
+        if done[phase_index] == n_configs:
+            trials = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
+            best = pick_best(trials)
+            r_mean = float(np.mean(best.user_attrs[TrialAttr.R_DIST]))
+            record = BestTrial(best.number, int(best.user_attrs[TrialAttr.CONFIG_INDEX]), float(best.value), r_mean)
+            write_study_attrs(study, best=record, status=STATUS_COMPLETE)
+            lineage = {"from_phase": phase, "trial_number": best.number, "config_index": record.config_index}
+        elif phase_index + 1 < len(done):
+            raise ValueError(f"phase {phase} is incomplete ({done[phase_index]}/{n_configs}): no later phase can exist")
+    return SyntheticLandscape(
+        name=name,
+        url=url,
+        success=success_array,
+        r_dist=r_dist_array,
+        diagnostics=diagnostic_arrays,
+        learning_rate=eta,
+        awr_temperature=alpha,
+        completed=done,
+        seeds=tuple(seeds),
+        raw_arrays=artifact_store is not None,
+        design=[point.to_dict() for point in design],
+    )

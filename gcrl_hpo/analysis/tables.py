@@ -1,0 +1,1348 @@
+"""The paper's tables, built from the storage alone (one landscape, or a suite of several analysed together).
+
+:func:`analyze` reads each landscape through the schema readers (:func:`~gcrl_hpo.storage.schema.read_landscape`,
+:func:`~gcrl_hpo.storage.schema.phase_table`), computes the metrics with the pure functions of
+:mod:`gcrl_hpo.analysis` and returns an :class:`Analysis`: one :class:`Table` per table of the paper, each with a
+numeric ``frame`` (CSV/JSON), a formatted ``display`` in the paper's layout (Markdown/LaTeX/console), an optional
+per-environment ``summary``, and the lists ``missing`` (what the table needs and the storage does not hold yet) and
+``notes`` (choices made, e.g. which phase stood in for an unfinished final phase).
+
+A suite row is one landscape, i.e. one agent × environment (dataset); rows are sorted by environment, then algorithm.
+
+Which phase is "the final phase T": ``phase`` if given (analysed as far as it goes, even if unfinished); otherwise
+the landscape's last phase P if it is complete, else its last complete phase, else its last phase with any result —
+each substitution is named in the notes. Phase-resolved tables (3, 6, 11) use every phase with results; mobility uses
+only complete phases (a top-10 % set of a partial phase is not the phase's top set).
+
+Tables (``TABLE_KEYS``, numbered as in the issue):
+
+1. ``final_landscape`` — max and mean success, ρ_0.9, ρ_0.8 (and the best configuration).
+2. ``compact_diagnostics`` — FR-AUC, Gap, MRR, ESS, Top-5, Sat and max success at the best-success configuration.
+3. ``phase_ess`` — per phase ESS mean ± std over configurations × seeds, Pearson r with R̃_t and its p.
+4. ``advantage_rank`` — seed Spearman r and oracle Spearman r (raw arrays of the best configuration).
+5. ``seed_variance`` — ν = mean unbiased seed variance; per environment min / max / mean over algorithms.
+6. ``phase_mobility`` — Jaccard of adjacent top-10 % sets and centroid drift; per environment means.
+7. ``subsampling`` — agreement of close algorithm pairs on q ∈ {32, 48} subsamples (1000, seed 42).
+8. ``wmax`` — ESS and Top-5 for w_max ∈ {20, 50, 100, 200} (raw arrays of every configuration).
+9. ``normalization`` — ESS under raw, z-score, clipped-std and rank advantages (raw arrays).
+10. ``sampled_space`` — R² of the log-linear fits with bootstrap margins, random-forest PD ranges.
+11. ``fanova`` — fANOVA importances per phase, interaction mass, cosine distance to the previous phase.
+
+Per-seed scalar diagnostics come from the trial attribute ``diagnostics`` (:data:`TrialAttr.DIAGNOSTICS`, keys
+:data:`DIAGNOSTIC_NAMES`); the raw arrays (tables 4, 8, 9) from a per-trial artifact read through
+:class:`StoredRawArrays`, the one place that knows how that artifact is found and decoded.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import time
+import warnings
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from optuna.storages import BaseStorage
+
+from gcrl_hpo.analysis.breadth import landscape_breadth, seed_variance
+from gcrl_hpo.analysis.extraction import (
+    NORMALIZATIONS,
+    PAPER_W_MAX,
+    PAPER_W_MAX_GRID,
+    normalization_sensitivity,
+    oracle_rank_alignment,
+    seed_rank_stability,
+    wmax_sensitivity,
+)
+from gcrl_hpo.analysis.robustness import (
+    PAPER_SUBSAMPLE_SIZES,
+    centroid_drift,
+    cosine_distance,
+    fanova_importances,
+    jaccard,
+    log_linear_r2,
+    partial_dependence_ranges,
+    phase_resolved_correlation,
+    subsampling_stability,
+    top_set,
+    unit_coordinates,
+)
+from gcrl_hpo.errors import GcrlHpoError
+from gcrl_hpo.storage.schema import (
+    PARAM_NAMES,
+    LandscapeRecord,
+    SchemaError,
+    TrialAttr,
+    phase_table,
+    read_landscape,
+)
+
+__all__ = [
+    "AGENT_LABELS",
+    "DIAGNOSTIC_LABELS",
+    "DIAGNOSTIC_NAMES",
+    "TABLE_KEYS",
+    "TABLE_TITLES",
+    "Analysis",
+    "AnalysisOptions",
+    "LandscapeData",
+    "PhaseStatus",
+    "RawArrays",
+    "RAW_ARRAYS_FORMAT",
+    "RawArraysError",
+    "RawArraySource",
+    "StoredRawArrays",
+    "Table",
+    "analyze",
+    "best_config",
+    "build_table",
+    "decode_raw_arrays",
+    "diagnostic_matrix",
+    "encode_raw_arrays",
+    "load_landscape",
+    "raw_arrays_filename",
+    "resolve_table_keys",
+]
+
+#: Keys of the per-seed scalar diagnostics in the trial attribute ``diagnostics`` (``{name: [value per seed]}``).
+DIAGNOSTIC_NAMES: tuple[str, ...] = ("fr_auc", "gap", "mrr", "ess", "top5", "saturation")
+#: How the diagnostics are labelled in the tables and figures.
+DIAGNOSTIC_LABELS: dict[str, str] = {
+    "fr_auc": "FR-AUC",
+    "gap": "Gap",
+    "mrr": "MRR",
+    "ess": "ESS",
+    "top5": "Top-5",
+    "saturation": "Sat",
+}
+#: Display names of the agents.
+AGENT_LABELS: dict[str, str] = {"gciql": "GCIQL", "gcivl": "GCIVL", "qrl": "QRL", "crl": "CRL"}
+
+#: The tables, in the issue's order (table number = position + 1).
+TABLE_KEYS: tuple[str, ...] = (
+    "final_landscape",
+    "compact_diagnostics",
+    "phase_ess",
+    "advantage_rank",
+    "seed_variance",
+    "phase_mobility",
+    "subsampling",
+    "wmax",
+    "normalization",
+    "sampled_space",
+    "fanova",
+)
+TABLE_TITLES: dict[str, str] = {
+    "final_landscape": "Final-phase success and landscape breadth",
+    "compact_diagnostics": "Compact diagnostic suite at the best-success checkpoint",
+    "phase_ess": "Phase-resolved AWR concentration (ESS) and its correlation with return",
+    "advantage_rank": "Advantage-rank stability and oracle alignment",
+    "seed_variance": "Final-phase seed variance",
+    "phase_mobility": "Phase mobility of the top-10 % configurations",
+    "subsampling": "Subsampling stability for close method pairs",
+    "wmax": "Sensitivity of AWR concentration to the clipping ceiling w_max",
+    "normalization": "Advantage-normalisation sensitivity (diagnostic only)",
+    "sampled_space": "Sensitivity within the sampled search space",
+    "fanova": "fANOVA importances per phase",
+}
+_CAPTIONS: dict[str, str] = {
+    "final_landscape": "ρ_0.9 and ρ_0.8 are relative to each method's best sampled configuration; mean and maximum "
+    "success (over configurations of the seed-mean success) give the absolute scale.",
+    "compact_diagnostics": "Seed means of the stored per-seed diagnostics of the best configuration of the phase "
+    "(highest mean success). Random MRR over 256 candidates ≈ 0.024.",
+    "phase_ess": "Mean ± std of ESS_t(λ, k) over configurations × seeds; Pearson r with R̃_t(λ, k) = "
+    "R_t(λ, k)/max_λ' R_t(λ', k) (R = R_dist) and its two-sided p.",
+    "advantage_rank": "Seed r: mean pairwise Spearman r of the seeds' matched-goal advantages on shared transitions. "
+    "Oracle r: Spearman r with the stored oracle (Euclidean progress) advantage. Best configuration of the phase.",
+    "seed_variance": "ν = mean over configurations of the unbiased seed variance σ²(λ) of the single-seed success; "
+    "the summary gives min, max and mean of ν over the algorithms of each environment.",
+    "phase_mobility": "J_t: Jaccard overlap of the top-10 % sets (q = ⌈0.1·|C|⌉) of phases t and t+1; d_t: distance "
+    "of their centroids in min–max scaled (log η, α). Means over the transitions; the summary averages algorithms.",
+    "subsampling": "Agreement (%) of the full-grid ordering μ(a₁) > μ(a₂) on 1000 configuration subsamples of size q "
+    "(without replacement, common indices, np.random.default_rng(42)); only pairs below 100 % at some q.",
+    "wmax": "ESS and Top-5 of w = min{exp(α A⁺), w_max} over the concatenated matched-goal advantages A⁺(λ) of each "
+    "configuration, averaged over configurations.",
+    "normalization": "ESS of min{exp(α_eff φ(A⁺)), 100}, α_eff = α(λ) for raw and 1 otherwise, averaged over "
+    "configurations. Rank normalisation collapses ESS to ≈ 0.924 by construction.",
+    "sampled_space": "R² of OLS fits of S̄_T on z(log η), z(log α), both, and with their product, ± half-width of "
+    "the 2000-bootstrap 95 % interval; partial-dependence ranges of a 500-tree random forest on (log η, log α).",
+    "fanova": "Unnormalised fANOVA main-effect importances of log η and α for the seed-mean success (interaction = "
+    "1 − their sum), and the cosine distance of the (η, α) importance vector to the previous phase's.",
+}
+
+
+class RawArraysError(GcrlHpoError):
+    """A raw-array artifact is unreadable or not in the expected layout."""
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# Options
+
+
+@dataclass(frozen=True)
+class AnalysisOptions:
+    """Knobs of the analysis; the defaults are the paper's.
+
+    Attributes:
+        phase: analyse this phase as "the final phase T" (``None``: see the module docstring).
+        epsilons: the ε of ρ_ε. top_fraction: the top-set fraction of mobility (10 %).
+        subsample_sizes, subsample_boot, subsample_seed: subsampling stability (q ∈ {32, 48}, 1000, 42).
+        r2_boot: bootstrap resamples of the R² margins (2000). n_trees: random-forest trees (500).
+        pd_grid: partial-dependence grid points (40). seed: seed of the bootstrap, forest and fANOVA.
+        w_max_grid: the clipping ceilings of table 8. n_jobs: random-forest parallelism.
+    """
+
+    phase: int | None = None
+    epsilons: tuple[float, ...] = (0.9, 0.8)
+    top_fraction: float = 0.10
+    subsample_sizes: tuple[int, ...] = PAPER_SUBSAMPLE_SIZES
+    subsample_boot: int = 1000
+    subsample_seed: int = 42
+    r2_boot: int = 2000
+    n_trees: int = 500
+    pd_grid: int = 40
+    seed: int = 0
+    w_max_grid: tuple[float, ...] = PAPER_W_MAX_GRID
+    n_jobs: int = 1
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# Reading a landscape
+
+
+@dataclass(frozen=True)
+class PhaseStatus:
+    """Where one phase of a landscape stands in the storage."""
+
+    phase: int
+    exists: bool
+    status: str | None
+    configs_done: int
+    design_size: int
+    start_step: int | None = None
+    end_step: int | None = None
+
+    @property
+    def complete(self) -> bool:
+        """Every configuration of the design has its COMPLETE trial."""
+        return self.exists and self.design_size > 0 and self.configs_done >= self.design_size
+
+    def describe(self) -> str:
+        if not self.exists:
+            return f"phase {self.phase}: not started"
+        state = "complete" if self.complete else "incomplete"
+        return f"phase {self.phase}: {self.configs_done}/{self.design_size} configurations ({state})"
+
+
+@dataclass
+class LandscapeData:
+    """One landscape as read from the storage: its record, its per-configuration results and where it stands.
+
+    Attributes:
+        name, agent, dataset: the landscape (agent and dataset from the stored spec).
+        num_phases: P. design_size: |C|. seeds: K (from the spec).
+        record: the typed study attributes (:class:`~gcrl_hpo.storage.schema.LandscapeRecord`).
+        results: :func:`~gcrl_hpo.storage.schema.phase_table` (one row per phase × COMPLETE configuration).
+        phases: the status of phases 1..P (those not started included).
+        warnings: what the readers warned about (e.g. duplicate COMPLETE trials of a configuration).
+    """
+
+    name: str
+    agent: str
+    dataset: str
+    num_phases: int
+    design_size: int
+    seeds: int
+    record: LandscapeRecord
+    results: pd.DataFrame
+    phases: list[PhaseStatus]
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def environment(self) -> str:
+        return self.dataset
+
+    @property
+    def algorithm(self) -> str:
+        return AGENT_LABELS.get(self.agent, self.agent.upper())
+
+    @property
+    def complete(self) -> bool:
+        return all(p.complete for p in self.phases)
+
+    def status(self, phase: int) -> PhaseStatus:
+        for status in self.phases:
+            if status.phase == phase:
+                return status
+        return PhaseStatus(phase=phase, exists=False, status=None, configs_done=0, design_size=self.design_size)
+
+    def phase_results(self, phase: int) -> pd.DataFrame:
+        """The rows of ``phase`` sorted by configuration, only those with finite success on every seed."""
+        rows = self.results[self.results["phase"] == phase]
+        keep = [bool(s) and all(math.isfinite(v) for v in s) for s in rows["success"]]
+        return rows[keep].sort_values("config_index").reset_index(drop=True)
+
+    def phases_with_results(self) -> list[int]:
+        return sorted(int(p) for p in self.results["phase"].unique())
+
+    def missing(self) -> list[str]:
+        """What is not in the storage yet, one line per unfinished phase."""
+        return [status.describe() for status in self.phases if not status.complete]
+
+    def target_phase(self, requested: int | None) -> tuple[int | None, list[str]]:
+        """The phase analysed as "T" and the notes explaining a substitution (see the module docstring)."""
+        usable = {p for p in self.phases_with_results() if not self.phase_results(p).empty}
+        if requested is not None:
+            status = self.status(requested)
+            if requested not in usable:
+                return None, [f"{self.name}: phase {requested} has no results ({status.describe()})"]
+            notes = [] if status.complete else [f"{self.name}: {status.describe()}; analysed as far as it goes"]
+            return requested, notes
+        final = self.status(self.num_phases)
+        if final.complete and self.num_phases in usable:
+            return self.num_phases, []
+        complete = [p.phase for p in self.phases if p.complete and p.phase in usable]
+        if complete:
+            return complete[-1], [f"{self.name}: final {final.describe()}; using phase {complete[-1]} as T"]
+        with_results = sorted(usable)
+        if with_results:
+            phase = with_results[-1]
+            return phase, [f"{self.name}: no phase complete yet; using {self.status(phase).describe()} as T (partial)"]
+        return None, [f"{self.name}: no configuration has a result yet"]
+
+
+def load_landscape(storage: BaseStorage, name: str) -> LandscapeData:
+    """Read landscape ``name`` from the storage (:class:`LandscapeNotFoundError` if there is none)."""
+    record = read_landscape(storage, name)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        results = phase_table(storage, name, strict=False)
+    spec = record.spec or {}
+    num_phases = record.num_phases or max(p.phase for p in record.phases)
+    design_size = _design_size(record, spec)
+    seeds = int(spec.get("seeds") or 0)
+    counts = results.groupby("phase")["config_index"].nunique().to_dict() if not results.empty else {}
+    phases = []
+    for index in range(1, num_phases + 1):
+        found = next((p for p in record.phases if p.phase == index), None)
+        phases.append(
+            PhaseStatus(
+                phase=index,
+                exists=found is not None,
+                status=found.status if found is not None else None,
+                configs_done=int(counts.get(index, 0)),
+                design_size=design_size,
+                start_step=found.start_step if found is not None else None,
+                end_step=found.end_step if found is not None else None,
+            )
+        )
+    return LandscapeData(
+        name=name,
+        agent=str(spec.get("agent", "unknown")),
+        dataset=str(spec.get("dataset", "unknown")),
+        num_phases=num_phases,
+        design_size=design_size,
+        seeds=seeds,
+        record=record,
+        results=results,
+        phases=phases,
+        warnings=[str(w.message) for w in caught],
+    )
+
+
+def _design_size(record: LandscapeRecord, spec: Mapping[str, Any]) -> int:
+    for phase in record.phases:
+        if phase.design:
+            return len(phase.design)
+    design = spec.get("design") or {}
+    return int(design.get("size") or 0)
+
+
+def best_config(landscape: LandscapeData, phase: int, rows: pd.DataFrame | None = None) -> pd.Series | None:
+    """The best configuration's row of ``phase``: the stored ``best`` of a complete phase, else the same rule
+    (highest mean success; ties by mean R_dist, then the lower configuration index) on the results so far."""
+    rows = landscape.phase_results(phase) if rows is None else rows
+    if rows.empty:
+        return None
+    try:
+        stored = landscape.record.phase(phase).best
+    except GcrlHpoError:
+        stored = None
+    if stored is not None:
+        match = rows[rows["config_index"] == stored.config_index]
+        if not match.empty:
+            return match.iloc[0]
+    order = rows.assign(_v=-rows["value"], _r=-rows["r_dist_mean"].fillna(0.0))
+    return order.sort_values(["_v", "_r", "config_index"], kind="stable").iloc[0].drop(["_v", "_r"])
+
+
+def _matrix(column: Iterable[Sequence[float]], what: str) -> np.ndarray:
+    """``[N, K]`` from per-configuration per-seed tuples (one seed count for all)."""
+    values = [tuple(v) for v in column]
+    lengths = {len(v) for v in values}
+    if len(lengths) > 1:
+        raise SchemaError(f"{what}: configurations have different numbers of seeds ({sorted(lengths)})")
+    return np.array(values, dtype=float).reshape(len(values), -1)
+
+
+def diagnostic_matrix(rows: pd.DataFrame, name: str) -> tuple[np.ndarray, np.ndarray]:
+    """``(values [N, K], has [N])``: the per-seed diagnostic ``name`` of each result row (a row of
+    :meth:`LandscapeData.phase_results`). A row without it is NaN with ``has`` False; a seed that was not evaluated
+    (a diverged member, stored as ``null``) is NaN in a row that still counts."""
+    k = max((len(s) for s in rows["seeds"]), default=0)
+    values = np.full((len(rows), k), np.nan)
+    has = np.zeros(len(rows), dtype=bool)
+    for i, (diag, seeds) in enumerate(zip(rows["diagnostics"], rows["seeds"], strict=True)):
+        series = (diag or {}).get(name)
+        if series is not None and len(series) == len(seeds) == k:
+            values[i] = series
+            has[i] = bool(np.any(np.isfinite(series)))
+    return values, has
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# Raw arrays (the per-trial diagnostic artifact)
+
+
+@dataclass(frozen=True)
+class RawArrays:
+    """A trial's raw diagnostic arrays.
+
+    Attributes:
+        seeds: the seeds, in row order.
+        adv_matched: ``[K, n]`` matched-goal advantages A⁺ per seed, on the same n transitions for every seed (the
+            diagonals of the M cross-goal matrices of the fixed validation batches, concatenated; n = B·M).
+        oracle_adv: ``[n]`` the oracle (Euclidean progress) advantage of the same transitions, or ``None``.
+    """
+
+    seeds: tuple[int, ...]
+    adv_matched: np.ndarray
+    oracle_adv: np.ndarray | None = None
+
+
+def raw_arrays_filename(landscape: str, phase: int, config_index: int) -> str:
+    """The file name a trial's raw-array artifact is uploaded under (and found by, when no attribute points at it)."""
+    return f"{landscape}_phase-{phase}_config-{config_index}_diagnostics.npz"
+
+
+#: The ``format`` tag of the per-trial diagnostics artifact this module reads (``gcrl_hpo.diagnostics``' layout).
+RAW_ARRAYS_FORMAT = "gcrl_hpo.diagnostics/1"
+
+
+def encode_raw_arrays(raw: RawArrays) -> bytes:
+    """:class:`RawArrays` as ``.npz`` bytes in the diagnostics artifact's layout: ``format``, ``seeds``,
+    ``adv_matched [K, n]``, ``evaluated [K]`` and, when there is one, ``oracle_advantage [n]``."""
+    arrays: dict[str, np.ndarray] = {
+        "format": np.array(RAW_ARRAYS_FORMAT),
+        "seeds": np.asarray(raw.seeds, dtype=np.int64),
+        "adv_matched": np.asarray(raw.adv_matched, dtype=np.float32),
+        "evaluated": np.ones(len(raw.seeds), dtype=bool),
+    }
+    if raw.oracle_adv is not None:
+        arrays["oracle_advantage"] = np.asarray(raw.oracle_adv, dtype=np.float32)
+    buffer = io.BytesIO()
+    np.savez_compressed(buffer, **arrays)
+    return buffer.getvalue()
+
+
+def decode_raw_arrays(data: bytes, where: str = "raw arrays") -> RawArrays:
+    """Read a per-trial diagnostics artifact (``.npz``, no pickles) into :class:`RawArrays`.
+
+    Reads ``adv_matched`` (``[K, n]``, or ``[K, M, B]`` flattened per seed), ``seeds`` (default 0..K−1) and the
+    oracle ``oracle_advantage`` (or ``oracle_adv``); seeds that were not evaluated (``evaluated`` False, or a row with
+    a non-finite advantage: a diverged member) are dropped. A ``format`` other than :data:`RAW_ARRAYS_FORMAT` is
+    refused. This and :class:`StoredRawArrays` are the only code that knows the artifact: adapt them if it changes.
+    """
+    try:
+        with np.load(io.BytesIO(data), allow_pickle=False) as npz:
+            files = set(npz.files)
+            fmt = str(npz["format"]) if "format" in files else RAW_ARRAYS_FORMAT
+            adv = np.asarray(npz["adv_matched"], dtype=float)
+            seeds = [int(s) for s in npz["seeds"]] if "seeds" in files else list(range(adv.shape[0]))
+            evaluated = np.asarray(npz["evaluated"], dtype=bool) if "evaluated" in files else None
+            key = "oracle_advantage" if "oracle_advantage" in files else "oracle_adv"
+            oracle = np.asarray(npz[key], dtype=float).reshape(-1) if key in files else None
+    except (OSError, KeyError, ValueError, EOFError) as err:
+        raise RawArraysError(f"{where}: not a raw-array .npz with 'adv_matched' ({err})") from None
+    if fmt != RAW_ARRAYS_FORMAT:
+        raise RawArraysError(f"{where}: artifact format {fmt!r}, this analysis reads {RAW_ARRAYS_FORMAT!r}")
+    if adv.ndim < 2 or adv.shape[0] != len(seeds):
+        raise RawArraysError(f"{where}: adv_matched must be [K = {len(seeds)}, n] (or [K, M, B]), got {adv.shape}")
+    adv = adv.reshape(adv.shape[0], -1)
+    keep = np.all(np.isfinite(adv), axis=1)
+    if evaluated is not None and evaluated.shape == keep.shape:
+        keep &= evaluated
+    if oracle is not None and (oracle.size != adv.shape[1] or not np.all(np.isfinite(oracle))):
+        raise RawArraysError(f"{where}: oracle advantage has {oracle.size} values for {adv.shape[1]} transitions")
+    return RawArrays(
+        seeds=tuple(s for s, k in zip(seeds, keep, strict=True) if k), adv_matched=adv[keep], oracle_adv=oracle
+    )
+
+
+#: What the analysis calls to get a trial's raw arrays: ``(landscape, phase, result row) -> RawArrays | None``.
+RawArraySource = Callable[[LandscapeData, int, pd.Series], "RawArrays | None"]
+
+
+class StoredRawArrays:
+    """Finds a trial's raw-array artifact in the storage and artifact store, and decodes it.
+
+    The artifact is located by (1) the trial attribute ``TrialAttr.DIAGNOSTICS_ARTIFACT`` = ``{artifact_id,
+    sha256}`` when the schema defines it and the trial has it (downloaded and sha256-checked), else (2) the trial's
+    Optuna artifact record named :func:`raw_arrays_filename` or, failing that, any ``*diagnostic*.npz`` of the trial
+    (read without a digest to check). ``problems`` collects what went wrong (an unreadable or malformed artifact).
+    """
+
+    def __init__(self, storage: BaseStorage, artifact_store: Any | None) -> None:
+        self.storage = storage
+        self.artifact_store = artifact_store
+        self.problems: list[str] = []
+        self._study_ids: dict[str, int] = {}
+
+    def __call__(self, landscape: LandscapeData, phase: int, row: pd.Series) -> RawArrays | None:
+        if self.artifact_store is None:
+            return None
+        from optuna.artifacts import get_all_artifact_meta
+
+        from gcrl_hpo.storage.artifacts import ArtifactError, download_bytes
+
+        name = str(row["study_name"])
+        where = f"{landscape.name} phase {phase} config {int(row['config_index'])}"
+        try:
+            if name not in self._study_ids:
+                self._study_ids[name] = self.storage.get_study_id_from_name(name)
+            trial_id = self.storage.get_trial_id_from_study_id_trial_number(
+                self._study_ids[name], int(row["trial_number"])
+            )
+            trial = self.storage.get_trial(trial_id)
+            key = getattr(TrialAttr, "DIAGNOSTICS_ARTIFACT", None)  # absent from schemas before the diagnostics
+            ref = trial.user_attrs.get(key) if key else None
+            if isinstance(ref, Mapping) and "artifact_id" in ref and "sha256" in ref:
+                data = download_bytes(self.artifact_store, str(ref["artifact_id"]), str(ref["sha256"]))
+                return decode_raw_arrays(data, where)
+            filename = raw_arrays_filename(landscape.name, phase, int(row["config_index"]))
+            metas = get_all_artifact_meta(trial, storage=self.storage)
+            exact = [m for m in metas if m.filename == filename]
+            loose = [m for m in metas if m.filename.endswith(".npz") and "diagnostic" in m.filename]
+            metas = exact or loose
+            if not metas:
+                return None
+            with self.artifact_store.open_reader(metas[-1].artifact_id) as reader:
+                data = reader.read()
+            return decode_raw_arrays(data, where)
+        except (ArtifactError, RawArraysError, OSError, KeyError) as err:
+            self.problems.append(f"{where}: {err}")
+            return None
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# Tables
+
+
+@dataclass
+class Table:
+    """One table: numeric ``frame`` (CSV/JSON), formatted ``display`` (paper layout), optional per-environment
+    ``summary`` (numeric) and ``summary_display``, and what is ``missing`` or worth a ``note``."""
+
+    key: str
+    number: int
+    title: str
+    caption: str
+    frame: pd.DataFrame
+    display: pd.DataFrame
+    summary: pd.DataFrame | None = None
+    summary_display: pd.DataFrame | None = None
+    missing: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def empty(self) -> bool:
+        return self.frame.empty
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able: ``{key, number, title, caption, columns, rows, summary, missing, notes}`` (NaN → null)."""
+        return {
+            "key": self.key,
+            "number": self.number,
+            "title": self.title,
+            "caption": self.caption,
+            "columns": [str(c) for c in self.frame.columns],
+            "rows": _records(self.frame),
+            "summary": None if self.summary is None else _records(self.summary),
+            "missing": list(self.missing),
+            "notes": list(self.notes),
+        }
+
+
+def _records(frame: pd.DataFrame) -> list[dict[str, Any]]:
+    return json.loads(frame.to_json(orient="records", double_precision=15)) if not frame.empty else []
+
+
+@dataclass
+class Analysis:
+    """The result of :func:`analyze`: the landscapes read, the phase analysed as T for each, and the tables."""
+
+    landscapes: list[LandscapeData]
+    targets: dict[str, int | None]
+    tables: dict[str, Table]
+    options: AnalysisOptions
+    notes: list[str] = field(default_factory=list)
+    timings: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def missing(self) -> list[str]:
+        """Every missing item: the landscapes' unfinished phases and each table's missing inputs."""
+        out = [f"{land.name}: {line}" for land in self.landscapes for line in land.missing()]
+        for table in self.tables.values():
+            out.extend(f"table {table.number} ({table.key}): {line}" for line in table.missing)
+        return out
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able summary: landscapes (status per phase), the T per landscape, every table."""
+        return {
+            "landscapes": [
+                {
+                    "name": land.name,
+                    "agent": land.agent,
+                    "dataset": land.dataset,
+                    "num_phases": land.num_phases,
+                    "design_size": land.design_size,
+                    "complete": land.complete,
+                    "target_phase": self.targets.get(land.name),
+                    "phases": [
+                        {
+                            "phase": p.phase,
+                            "exists": p.exists,
+                            "status": p.status,
+                            "configs_done": p.configs_done,
+                            "design_size": p.design_size,
+                            "complete": p.complete,
+                        }
+                        for p in land.phases
+                    ],
+                    "missing": land.missing(),
+                    "warnings": land.warnings,
+                }
+                for land in self.landscapes
+            ],
+            "phase": self.options.phase,
+            "main_table": TABLE_KEYS[0],
+            "tables": {key: table.to_dict() for key, table in self.tables.items()},
+            "notes": list(self.notes),
+            "missing": self.missing,
+        }
+
+
+@dataclass
+class _Context:
+    landscapes: list[LandscapeData]
+    targets: dict[str, int | None]
+    options: AnalysisOptions
+    raw: RawArraySource | None
+    raw_cache: dict[tuple[str, int, int], RawArrays | None] = field(default_factory=dict)
+
+    def raw_arrays(self, landscape: LandscapeData, phase: int, row: pd.Series) -> RawArrays | None:
+        key = (landscape.name, phase, int(row["config_index"]))
+        if key not in self.raw_cache:
+            self.raw_cache[key] = None if self.raw is None else self.raw(landscape, phase, row)
+        return self.raw_cache[key]
+
+    def with_target(self) -> list[tuple[LandscapeData, int]]:
+        return [(land, t) for land in self.landscapes if (t := self.targets.get(land.name)) is not None]
+
+
+# -- formatting -------------------------------------------------------------------------------------------------------
+
+
+def _f(value: Any, digits: int = 2) -> str:
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        return str(value)
+    return "–" if not math.isfinite(number) else f"{number:.{digits}f}"
+
+
+def _pm(mean: float, spread: float, digits: int = 2) -> str:
+    if not math.isfinite(mean):
+        return "–"
+    return f"{mean:.{digits}f} ± {spread:.{digits}f}" if math.isfinite(spread) else f"{mean:.{digits}f}"
+
+
+def _p(value: float) -> str:
+    if not math.isfinite(value):
+        return "–"
+    return "<0.01" if value < 0.01 else f"{value:.2f}"
+
+
+def _sorted(landscapes: Iterable[tuple[LandscapeData, int]]) -> list[tuple[LandscapeData, int]]:
+    return sorted(landscapes, key=lambda item: (item[0].environment, item[0].algorithm, item[0].name))
+
+
+def _ident(land: LandscapeData, phase: int | None = None) -> dict[str, Any]:
+    out: dict[str, Any] = {"environment": land.environment, "algorithm": land.algorithm, "landscape": land.name}
+    if phase is not None:
+        out["phase"] = int(phase)
+    return out
+
+
+def _ident_display(land: LandscapeData, phase: int | None = None) -> dict[str, Any]:
+    out: dict[str, Any] = {"Environment": land.environment, "Algorithm": land.algorithm, "Landscape": land.name}
+    if phase is not None:
+        out["Phase"] = str(phase)
+    return out
+
+
+def _table(key: str, rows: list[dict], display: list[dict], **extra: Any) -> Table:
+    columns = extra.pop("columns", None)
+    frame = pd.DataFrame(rows, columns=columns)
+    return Table(
+        key=key,
+        number=TABLE_KEYS.index(key) + 1,
+        title=TABLE_TITLES[key],
+        caption=_CAPTIONS[key],
+        frame=frame,
+        display=pd.DataFrame(display).fillna("–"),
+        **extra,
+    )
+
+
+def _no_target(ctx: _Context) -> list[str]:
+    return [
+        f"{land.name}: no phase with results to analyse" for land in ctx.landscapes if ctx.targets[land.name] is None
+    ]
+
+
+def _partial_note(land: LandscapeData, phase: int, n: int) -> list[str]:
+    status = land.status(phase)
+    if n < status.design_size:
+        return [f"{land.name}: phase {phase} analysed on {n}/{status.design_size} configurations"]
+    return []
+
+
+# -- 1 -----------------------------------------------------------------------------------------------------------------
+
+
+def _final_landscape(ctx: _Context) -> Table:
+    rows, display, notes = [], [], []
+    eps = ctx.options.epsilons
+    for land, phase in _sorted(ctx.with_target()):
+        results = land.phase_results(phase)
+        breadth = landscape_breadth(results["value"].to_numpy(float), eps)
+        best = best_config(land, phase, results)
+        if best is None:  # no finite result (target_phase rules this out)
+            continue
+        row = {
+            **_ident(land, phase),
+            "n_configs": int(len(results)),
+            "design_size": land.design_size,
+            "max_success": breadth.max_success,
+            "mean_success": breadth.mean_success,
+            **{f"rho_{e:g}": breadth.rho[float(e)] for e in eps},
+            "best_config": int(best["config_index"]),
+            "best_learning_rate": float(best["learning_rate"]),
+            "best_awr_temperature": float(best["awr_temperature"]),
+            "best_r_dist": float(best["r_dist_mean"]),
+        }
+        rows.append(row)
+        display.append(
+            {
+                **_ident_display(land, phase),
+                "Configs": f"{len(results)}/{land.design_size}",
+                "Max succ.": _f(breadth.max_success),
+                "Mean succ.": _f(breadth.mean_success),
+                **{f"ρ{e:g}": _f(breadth.rho[float(e)]) for e in eps},
+                "Best config (η, α)": f"{int(best['config_index'])} ({best['learning_rate']:.2e}, "
+                f"{best['awr_temperature']:.1f})",
+            }
+        )
+        notes.extend(_partial_note(land, phase, len(results)))
+    return _table("final_landscape", rows, display, missing=_no_target(ctx), notes=notes)
+
+
+# -- 2 -----------------------------------------------------------------------------------------------------------------
+
+
+def _compact_diagnostics(ctx: _Context) -> Table:
+    rows, display, missing = [], [], _no_target(ctx)
+    for land, phase in _sorted(ctx.with_target()):
+        results = land.phase_results(phase)
+        best = best_config(land, phase, results)
+        if best is None:  # no finite result (target_phase rules this out)
+            continue
+        diag = best["diagnostics"] or {}
+        values = {}
+        absent = []
+        for name in DIAGNOSTIC_NAMES:
+            series = diag.get(name)
+            finite = [v for v in (series or ()) if math.isfinite(v)]
+            values[name] = float(np.mean(finite)) if finite else math.nan
+            if not finite:
+                absent.append(name)
+        if absent:
+            missing.append(
+                f"{land.name}: diagnostics {', '.join(absent)} of trial {int(best['trial_number'])} (config "
+                f"{int(best['config_index'])}, phase {phase}) are not stored (trial attribute "
+                f"{TrialAttr.DIAGNOSTICS!r})"
+            )
+        rows.append(
+            {
+                **_ident(land, phase),
+                "best_config": int(best["config_index"]),
+                **values,
+                "max_success": float(best["value"]),
+            }
+        )
+        display.append(
+            {
+                **_ident_display(land, phase),
+                **{DIAGNOSTIC_LABELS[n]: _f(values[n], 3) for n in DIAGNOSTIC_NAMES},
+                "Max success": _f(best["value"]),
+            }
+        )
+    return _table("compact_diagnostics", rows, display, missing=missing)
+
+
+# -- 3 -----------------------------------------------------------------------------------------------------------------
+
+
+def _phase_ess(ctx: _Context) -> Table:
+    rows, missing, partial = [], [], []
+    wide: dict[str, dict[str, Any]] = {}
+    for land in sorted(ctx.landscapes, key=lambda x: (x.environment, x.algorithm, x.name)):
+        entry = wide.setdefault(land.name, {"Environment": land.environment, "Algorithm": land.algorithm})
+        entry["Landscape"] = land.name
+        for phase in land.phases_with_results():
+            results = land.phase_results(phase)
+            ess, has = diagnostic_matrix(results, "ess")
+            if not has.any():
+                missing.append(f"{land.name} phase {phase}: no configuration has the per-seed diagnostic 'ess'")
+                continue
+            unevaluated = int(np.sum(~np.isfinite(ess[has])))
+            if unevaluated:
+                partial.append(
+                    f"{land.name} phase {phase}: {unevaluated} (configuration, seed) cells without ESS "
+                    "(not evaluated) left out"
+                )
+            if not has.all():
+                missing.append(
+                    f"{land.name} phase {phase}: 'ess' missing for {int((~has).sum())}/{len(has)} configurations "
+                    "(left out)"
+                )
+            r_dist = _matrix(results["r_dist"], f"{land.name} phase {phase} r_dist")
+            corr = phase_resolved_correlation(ess[has], r_dist[has])
+            rows.append(
+                {
+                    **_ident(land, phase),
+                    "ess_mean": corr.mean,
+                    "ess_std": corr.std,
+                    "r": corr.r,
+                    "p": corr.p,
+                    "n": corr.n,
+                }
+            )
+            partial.extend(_partial_note(land, phase, len(results)))
+            entry[f"P{phase} ESS"] = _pm(corr.mean, corr.std)
+            entry[f"P{phase} r"] = _f(corr.r)
+            entry[f"P{phase} p"] = _p(corr.p)
+    display = [entry for entry in wide.values() if len(entry) > 3]
+    columns = ["environment", "algorithm", "landscape", "phase", "ess_mean", "ess_std", "r", "p", "n"]
+    notes = (["std over (configuration, seed) pairs with ddof = 0"] if rows else []) + partial
+    return _table("phase_ess", rows, display, missing=missing, notes=notes, columns=columns)
+
+
+# -- 4 -----------------------------------------------------------------------------------------------------------------
+
+
+def _advantage_rank(ctx: _Context) -> Table:
+    rows, display, missing = [], [], _no_target(ctx)
+    for land, phase in _sorted(ctx.with_target()):
+        best = best_config(land, phase)
+        if best is None:  # no finite result (target_phase rules this out)
+            continue
+        raw = ctx.raw_arrays(land, phase, best)
+        if raw is None:
+            missing.append(
+                f"{land.name}: raw arrays (matched-goal advantages per seed) of config {int(best['config_index'])} "
+                f"phase {phase} are not available"
+            )
+            continue
+        seed_r = seed_rank_stability(raw.adv_matched) if raw.adv_matched.shape[0] >= 2 else math.nan
+        if raw.adv_matched.shape[0] < 2:
+            missing.append(f"{land.name}: seed r needs ≥ 2 seeds in the raw arrays")
+        oracle_r = math.nan
+        if raw.oracle_adv is None:
+            missing.append(f"{land.name}: the raw arrays hold no oracle advantage (oracle r)")
+        else:
+            oracle_r = oracle_rank_alignment(raw.adv_matched, raw.oracle_adv)
+        rows.append(
+            {
+                **_ident(land, phase),
+                "config": int(best["config_index"]),
+                "seed_spearman": seed_r,
+                "oracle_spearman": oracle_r,
+                "n_transitions": int(raw.adv_matched.shape[1]),
+            }
+        )
+        display.append({**_ident_display(land, phase), "Seed r": _f(seed_r, 3), "Oracle r": _f(oracle_r, 3)})
+    return _table("advantage_rank", rows, display, missing=missing)
+
+
+# -- 5 -----------------------------------------------------------------------------------------------------------------
+
+
+def _seed_variance(ctx: _Context) -> Table:
+    rows, display, missing, notes = [], [], _no_target(ctx), []
+    for land, phase in _sorted(ctx.with_target()):
+        results = land.phase_results(phase)
+        success = _matrix(results["success"], f"{land.name} phase {phase} success")
+        if success.shape[1] < 2:
+            missing.append(f"{land.name}: seed variance needs ≥ 2 seeds (has {success.shape[1]})")
+            continue
+        var = seed_variance(success)
+        rows.append(
+            {
+                **_ident(land, phase),
+                "n_configs": int(len(results)),
+                "n_seeds": int(success.shape[1]),
+                "mean_seed_variance": float(var.mean()),
+                "max_seed_variance": float(var.max()),
+            }
+        )
+        display.append(
+            {
+                **_ident_display(land, phase),
+                "Mean seed var. ν": _f(var.mean(), 4),
+                "Max σ²(λ)": _f(var.max(), 4),
+            }
+        )
+        notes.extend(_partial_note(land, phase, len(results)))
+    frame_rows = pd.DataFrame(rows)
+    summary = summary_display = None
+    if rows:
+        grouped = frame_rows.groupby("environment")["mean_seed_variance"]
+        summary = pd.DataFrame(
+            {
+                "n_algorithms": grouped.size(),
+                "min_mean_seed_variance": grouped.min(),
+                "max_mean_seed_variance": grouped.max(),
+                "mean_mean_seed_variance": grouped.mean(),
+            }
+        ).reset_index()
+        summary_display = pd.DataFrame(
+            {
+                "Environment": summary["environment"],
+                "Algorithms": summary["n_algorithms"].astype(str),
+                "Min mean seed var.": summary["min_mean_seed_variance"].map(lambda v: _f(v, 4)),
+                "Max mean seed var.": summary["max_mean_seed_variance"].map(lambda v: _f(v, 4)),
+                "Mean seed var.": summary["mean_mean_seed_variance"].map(lambda v: _f(v, 4)),
+            }
+        )
+    return _table(
+        "seed_variance",
+        rows,
+        display,
+        summary=summary,
+        summary_display=summary_display,
+        missing=missing,
+        notes=notes,
+    )
+
+
+# -- 6 -----------------------------------------------------------------------------------------------------------------
+
+
+def _phase_mobility(ctx: _Context) -> Table:
+    rows, display, missing = [], [], []
+    fraction = ctx.options.top_fraction
+    for land in sorted(ctx.landscapes, key=lambda x: (x.environment, x.algorithm, x.name)):
+        complete = [p.phase for p in land.phases if p.complete]
+        pairs = [(t, t + 1) for t in complete if t + 1 in complete]
+        absent = [f"{t}→{t + 1}" for t in range(1, land.num_phases) if (t, t + 1) not in pairs]
+        if absent:
+            missing.append(f"{land.name}: transitions {', '.join(absent)} need both phases complete")
+        if not pairs:
+            continue
+        row: dict[str, Any] = {**_ident(land), "top_q": 0}
+        shown: dict[str, Any] = _ident_display(land)
+        js, ds = [], []
+        for a, b in pairs:
+            ra, rb = land.phase_results(a), land.phase_results(b)
+            common = sorted(set(ra["config_index"]) & set(rb["config_index"]))
+            ra = ra.set_index("config_index").loc[common]
+            rb = rb.set_index("config_index").loc[common]
+            coords = unit_coordinates(ra["learning_rate"].to_numpy(float), ra["awr_temperature"].to_numpy(float))
+            top_a = top_set(ra["value"].to_numpy(float), fraction)
+            top_b = top_set(rb["value"].to_numpy(float), fraction)
+            j = jaccard(top_a, top_b)
+            d = centroid_drift(coords, top_a, top_b)
+            row["top_q"] = int(len(top_a))
+            row[f"jaccard_{a}_{b}"] = j
+            row[f"drift_{a}_{b}"] = d
+            shown[f"J {a}→{b}"] = _f(j, 3)
+            shown[f"d {a}→{b}"] = _f(d, 3)
+            js.append(j)
+            ds.append(d)
+        row["mean_jaccard"] = float(np.mean(js))
+        row["mean_drift"] = float(np.mean(ds))
+        shown["Mean Jaccard"] = _f(row["mean_jaccard"], 3)
+        shown["Mean drift"] = _f(row["mean_drift"], 3)
+        rows.append(row)
+        display.append(shown)
+    summary = summary_display = None
+    if rows:
+        frame = pd.DataFrame(rows)
+        grouped = frame.groupby("environment")
+        summary = pd.DataFrame(
+            {
+                "n_algorithms": grouped.size(),
+                "mean_jaccard": grouped["mean_jaccard"].mean(),
+                "mean_drift": grouped["mean_drift"].mean(),
+            }
+        ).reset_index()
+        summary_display = pd.DataFrame(
+            {
+                "Environment": summary["environment"],
+                "Algorithms": summary["n_algorithms"].astype(str),
+                "Mean Jaccard overlap": summary["mean_jaccard"].map(lambda v: _f(v, 3)),
+                "Mean centroid drift": summary["mean_drift"].map(lambda v: _f(v, 3)),
+            }
+        )
+    return _table("phase_mobility", rows, display, summary=summary, summary_display=summary_display, missing=missing)
+
+
+# -- 7 -----------------------------------------------------------------------------------------------------------------
+
+
+def _subsampling(ctx: _Context) -> Table:
+    rows, display, missing, notes = [], [], _no_target(ctx), []
+    by_env: dict[str, list[tuple[LandscapeData, int]]] = {}
+    for land, phase in _sorted(ctx.with_target()):
+        by_env.setdefault(land.environment, []).append((land, phase))
+    if not by_env:
+        return _table("subsampling", rows, display, missing=missing)
+    for env, members in by_env.items():
+        if len(members) < 2:
+            missing.append(f"{env}: subsampling stability compares ≥ 2 algorithms on one environment (has 1)")
+            continue
+        series = {}
+        for land, phase in members:
+            label = land.algorithm if sum(m[0].algorithm == land.algorithm for m in members) == 1 else land.name
+            series[label] = land.phase_results(phase).set_index("config_index")["value"]
+        common = sorted(set.intersection(*(set(s.index) for s in series.values())))
+        phases = {phase for _, phase in members}
+        if len(phases) > 1:
+            notes.append(f"{env}: the algorithms are compared at different phases {sorted(phases)}")
+        sizes = [q for q in ctx.options.subsample_sizes if q <= len(common)]
+        skipped = [q for q in ctx.options.subsample_sizes if q > len(common)]
+        if skipped:
+            missing.append(f"{env}: subsample sizes {skipped} exceed the {len(common)} shared configurations")
+        if not sizes or len(common) < 2:
+            continue
+        matched = {name: s.loc[common].to_numpy(float) for name, s in series.items()}
+        result = subsampling_stability(
+            matched, sizes=sizes, n_boot=ctx.options.subsample_boot, seed=ctx.options.subsample_seed, close_only=True
+        )
+        if result.empty:
+            notes.append(f"{env}: every pair agrees in 100 % of subsamples at every q (no close pair)")
+            continue
+        for (better, worse), group in result.groupby(["better", "worse"], sort=False):
+            agreement = dict(zip(group["q"], group["agreement"], strict=True))
+            row = {
+                "environment": env,
+                "better": better,
+                "worse": worse,
+                "full_gap": float(group["full_gap"].iloc[0]),
+                "n_configs": len(common),
+                **{f"agreement_q{q}": agreement.get(q, math.nan) for q in sizes},
+            }
+            rows.append(row)
+            display.append(
+                {
+                    "Environment": env,
+                    "Close pair": f"{better} > {worse}",
+                    **{f"Agreement at {q} configs": f"{agreement[q]:.1f}%" for q in sizes},
+                }
+            )
+    return _table("subsampling", rows, display, missing=missing, notes=notes)
+
+
+# -- 8, 9 --------------------------------------------------------------------------------------------------------------
+
+
+def _raw_by_config(ctx: _Context, land: LandscapeData, phase: int) -> tuple[list[np.ndarray], np.ndarray, int]:
+    results = land.phase_results(phase)
+    vectors, alphas = [], []
+    for _, row in results.iterrows():
+        raw = ctx.raw_arrays(land, phase, row)
+        if raw is not None:
+            vectors.append(raw.adv_matched.reshape(-1))
+            alphas.append(float(row["awr_temperature"]))
+    return vectors, np.asarray(alphas), len(results)
+
+
+def _wmax(ctx: _Context) -> Table:
+    rows, display, missing = [], [], _no_target(ctx)
+    grid = ctx.options.w_max_grid
+    for land, phase in _sorted(ctx.with_target()):
+        vectors, alphas, n = _raw_by_config(ctx, land, phase)
+        if not vectors:
+            missing.append(f"{land.name}: no raw arrays (A⁺ per configuration) for phase {phase}")
+            continue
+        if len(vectors) < n:
+            missing.append(f"{land.name}: raw arrays of {n - len(vectors)}/{n} configurations missing (left out)")
+        result = wmax_sensitivity(vectors, alphas, w_max_values=grid)
+        row = {**_ident(land, phase), "n_configs": len(vectors)}
+        shown = _ident_display(land, phase)
+        for column, label in (("ess", "ESS"), ("top5", "Top-5"), ("saturation", "Sat")):
+            for w in grid:
+                value = float(result.loc[float(w), column])
+                row[f"{column}_w{w:g}"] = value
+                if column != "saturation":
+                    shown[f"{label} w_max={w:g}"] = _f(value, 3)
+        rows.append(row)
+        display.append(shown)
+    return _table("wmax", rows, display, missing=missing)
+
+
+def _normalization(ctx: _Context) -> Table:
+    rows, display, missing = [], [], _no_target(ctx)
+    labels = {"raw": "Raw ESS", "zscore": "Z-score ESS", "clipped_std": "Clipped-std ESS", "rank": "Rank ESS"}
+    methods = ("raw", "zscore", "clipped_std", "rank")
+    assert set(methods) == set(NORMALIZATIONS)
+    for land, phase in _sorted(ctx.with_target()):
+        vectors, alphas, n = _raw_by_config(ctx, land, phase)
+        if not vectors:
+            missing.append(f"{land.name}: no raw arrays (A⁺ per configuration) for phase {phase}")
+            continue
+        if len(vectors) < n:
+            missing.append(f"{land.name}: raw arrays of {n - len(vectors)}/{n} configurations missing (left out)")
+        result = normalization_sensitivity(vectors, alphas, methods=methods, w_max=PAPER_W_MAX)
+        row = {**_ident(land, phase), "n_configs": len(vectors)}
+        row.update({f"ess_{m}": float(result.loc[m, "ess"]) for m in methods})
+        rows.append(row)
+        display.append({**_ident_display(land, phase), **{labels[m]: _f(result.loc[m, "ess"], 3) for m in methods}})
+    return _table("normalization", rows, display, missing=missing)
+
+
+# -- 10 ----------------------------------------------------------------------------------------------------------------
+
+
+def _sampled_space(ctx: _Context) -> Table:
+    rows, display, missing, notes = [], [], _no_target(ctx), []
+    opts = ctx.options
+    for land, phase in _sorted(ctx.with_target()):
+        results = land.phase_results(phase)
+        positive = results[(results["awr_temperature"] > 0) & (results["learning_rate"] > 0)]
+        if len(positive) < len(results):
+            notes.append(f"{land.name}: {len(results) - len(positive)} configurations with α = 0 left out (log α)")
+        if len(positive) < 4:
+            missing.append(f"{land.name}: the R² and PD fits need ≥ 4 configurations (has {len(positive)})")
+            continue
+        eta = positive["learning_rate"].to_numpy(float)
+        alpha = positive["awr_temperature"].to_numpy(float)
+        success = positive["value"].to_numpy(float)
+        r2 = log_linear_r2(eta, alpha, success, n_boot=opts.r2_boot, seed=opts.seed)
+        pd_result = partial_dependence_ranges(
+            eta, alpha, success, n_trees=opts.n_trees, grid_points=opts.pd_grid, seed=opts.seed, n_jobs=opts.n_jobs
+        )
+        row = {**_ident(land, phase), "n_configs": len(positive)}
+        for model in ("eta", "alpha", "main", "full"):
+            row[f"r2_{model}"] = r2[model].r2
+            row[f"r2_{model}_margin"] = r2[model].margin
+        row["pd_range_eta"] = pd_result.eta_range
+        row["pd_range_alpha"] = pd_result.alpha_range
+        rows.append(row)
+        display.append(
+            {
+                **_ident_display(land, phase),
+                "R²_η": _pm(r2["eta"].r2, r2["eta"].margin),
+                "R²_α": _pm(r2["alpha"].r2, r2["alpha"].margin),
+                "R²_main": _pm(r2["main"].r2, r2["main"].margin),
+                "R²_full": _pm(r2["full"].r2, r2["full"].margin),
+                "PD range η": _f(pd_result.eta_range, 3),
+                "PD range α": _f(pd_result.alpha_range, 3),
+            }
+        )
+        notes.extend(_partial_note(land, phase, len(results)))
+    return _table("sampled_space", rows, display, missing=missing, notes=notes)
+
+
+# -- 11 ----------------------------------------------------------------------------------------------------------------
+
+
+def _fanova(ctx: _Context) -> Table:
+    rows, display, missing, partial = [], [], [], []
+    summary_rows, summary_display = [], []
+    for land in sorted(ctx.landscapes, key=lambda x: (x.environment, x.algorithm, x.name)):
+        previous: dict[str, float] | None = None
+        distances = []
+        for phase in land.phases_with_results():
+            results = land.phase_results(phase)
+            values = results["value"].to_numpy(float)
+            if len(results) < 2 or np.ptp(values) == 0:
+                missing.append(f"{land.name} phase {phase}: fANOVA needs ≥ 2 configurations with differing success")
+                previous = None
+                continue
+            params = results[list(PARAM_NAMES)].reset_index(drop=True)
+            try:
+                importances = fanova_importances(params, values, seed=ctx.options.seed, normalize=False)
+            except (ValueError, RuntimeError, ZeroDivisionError) as err:
+                missing.append(f"{land.name} phase {phase}: fANOVA failed ({err})")
+                previous = None
+                continue
+            distance = math.nan if previous is None else cosine_distance(previous, importances)
+            if math.isfinite(distance):
+                distances.append(distance)
+            interaction = max(0.0, 1.0 - sum(importances.values()))
+            partial.extend(_partial_note(land, phase, len(results)))
+            rows.append(
+                {
+                    **_ident(land, phase),
+                    "n_configs": len(results),
+                    **{f"importance_{name}": importances[name] for name in PARAM_NAMES},
+                    "interaction": interaction,
+                    "cosine_to_previous": distance,
+                }
+            )
+            display.append(
+                {
+                    **_ident_display(land, phase),
+                    "Importance η": _f(importances["learning_rate"], 3),
+                    "Importance α": _f(importances["awr_temperature"], 3),
+                    "Interaction": _f(interaction, 3),
+                    "Cos. dist. to previous": _f(distance, 3),
+                }
+            )
+            previous = importances
+        if distances:
+            summary_rows.append(
+                {
+                    **_ident(land),
+                    "mean_adjacent_cosine": float(np.mean(distances)),
+                    "max_adjacent_cosine": max(distances),
+                }
+            )
+            summary_display.append(
+                {
+                    **_ident_display(land),
+                    "Mean adjacent cos. dist.": _f(np.mean(distances), 3),
+                    "Max adjacent cos. dist.": _f(max(distances), 3),
+                }
+            )
+    return _table(
+        "fanova",
+        rows,
+        display,
+        summary=pd.DataFrame(summary_rows) if summary_rows else None,
+        summary_display=pd.DataFrame(summary_display) if summary_display else None,
+        missing=missing,
+        notes=(["importance vectors are (log η, α) main effects; the design samples η on a log scale"] if rows else [])
+        + partial,
+    )
+
+
+_BUILDERS: dict[str, Callable[[_Context], Table]] = {
+    "final_landscape": _final_landscape,
+    "compact_diagnostics": _compact_diagnostics,
+    "phase_ess": _phase_ess,
+    "advantage_rank": _advantage_rank,
+    "seed_variance": _seed_variance,
+    "phase_mobility": _phase_mobility,
+    "subsampling": _subsampling,
+    "wmax": _wmax,
+    "normalization": _normalization,
+    "sampled_space": _sampled_space,
+    "fanova": _fanova,
+}
+
+
+def resolve_table_keys(selection: Iterable[str] | None) -> list[str]:
+    """Table keys from names or numbers (``["1", "fanova"]``); all tables for ``None``/empty. Unknown → error."""
+    if not selection:
+        return list(TABLE_KEYS)
+    out = []
+    for item in selection:
+        text = str(item).strip()
+        if text.isdigit() and 1 <= int(text) <= len(TABLE_KEYS):
+            key = TABLE_KEYS[int(text) - 1]
+        elif text in TABLE_KEYS:
+            key = text
+        else:
+            raise GcrlHpoError(
+                f"unknown table {text!r}: use a number 1–{len(TABLE_KEYS)} or one of {', '.join(TABLE_KEYS)}"
+            )
+        if key not in out:
+            out.append(key)
+    return [key for key in TABLE_KEYS if key in out]
+
+
+def build_table(
+    key: str, landscapes: list[LandscapeData], options: AnalysisOptions | None = None, raw: RawArraySource | None = None
+) -> Table:
+    """One table for already-loaded landscapes (see :func:`analyze`)."""
+    options = options or AnalysisOptions()
+    targets = {land.name: land.target_phase(options.phase)[0] for land in landscapes}
+    return _BUILDERS[key](_Context(landscapes, targets, options, raw))
+
+
+def analyze(
+    storage: BaseStorage,
+    names: Sequence[str],
+    options: AnalysisOptions | None = None,
+    *,
+    artifact_store: Any | None = None,
+    raw_arrays: RawArraySource | None = None,
+    tables: Iterable[str] | None = None,
+) -> Analysis:
+    """Build the paper's tables for the landscapes ``names`` (one, or a suite) from the storage.
+
+    Args:
+        storage: the Optuna storage holding the phase studies.
+        names: landscape names; duplicates are read once. Unknown names raise
+            :class:`~gcrl_hpo.storage.schema.LandscapeNotFoundError` (a :class:`GcrlHpoError`).
+        options: :class:`AnalysisOptions` (``phase`` picks T).
+        artifact_store: the artifact store the raw arrays are read from (tables 4, 8, 9); ``None``: those tables
+            say the raw arrays are missing.
+        raw_arrays: a :data:`RawArraySource` to use instead of :class:`StoredRawArrays` (e.g. arrays in memory).
+        tables: the table keys (or numbers) to build; all by default.
+
+    Returns:
+        :class:`Analysis` (nothing is printed or written).
+    """
+    options = options or AnalysisOptions()
+    if options.phase is not None and options.phase < 1:
+        raise GcrlHpoError(f"--phase {options.phase}: phases are numbered from 1")
+    keys = resolve_table_keys(tables)
+    unique = list(dict.fromkeys(names))
+    if not unique:
+        raise GcrlHpoError("name at least one landscape to analyse")
+    timings: dict[str, float] = {}
+    start = time.perf_counter()
+    landscapes = [load_landscape(storage, name) for name in unique]
+    timings["load"] = time.perf_counter() - start
+    targets, notes = {}, []
+    for land in landscapes:
+        targets[land.name], why = land.target_phase(options.phase)
+        notes.extend(why)
+        notes.extend(f"{land.name}: {w}" for w in land.warnings)
+    stored = StoredRawArrays(storage, artifact_store) if raw_arrays is None else None
+    ctx = _Context(landscapes, targets, options, raw_arrays if raw_arrays is not None else stored)
+    from threadpoolctl import threadpool_limits  # a scikit-learn dependency
+
+    built = {}
+    # One BLAS thread: every matrix here is tiny (|C| ≈ 64), where BLAS threads only contend with each other.
+    with threadpool_limits(1):
+        for key in keys:
+            start = time.perf_counter()
+            built[key] = _BUILDERS[key](ctx)
+            timings[f"table {TABLE_KEYS.index(key) + 1} {key}"] = time.perf_counter() - start
+    if artifact_store is None and raw_arrays is None:
+        for key in ("advantage_rank", "wmax", "normalization"):
+            if key in built and built[key].empty:
+                built[key].missing.append("no artifact store given (--artifacts): the raw arrays cannot be read")
+    if stored is not None and stored.problems:
+        notes.extend(f"raw arrays: {problem}" for problem in stored.problems)
+    return Analysis(landscapes=landscapes, targets=targets, tables=built, options=options, notes=notes, timings=timings)
