@@ -124,6 +124,9 @@ def report_command(
     out: Path = typer.Option(..., "--out", "-o", help="Report folder (created); index.md is its entry point."),
     phase: int | None = PhaseOption,
     figures: bool = typer.Option(True, "--figures/--no-figures", help="Draw the PNG and PDF figures."),
+    publish: bool = typer.Option(
+        True, "--publish/--no-publish", help="Also write the metrics and figures into the studies (optuna-dashboard)."
+    ),
     storage: str | None = StorageOption,
     artifacts: str | None = ArtifactsOption,
 ) -> None:
@@ -133,6 +136,15 @@ def report_command(
     with user_errors():
         analysis = _run_analysis(landscapes, phase, None, storage, artifacts)
         report = write_report(analysis, out, figures=figures)
+        if publish:
+            from gcrl_hpo.analysis.publish import publish_landscape
+            from gcrl_hpo.storage.artifacts import open_artifact_store
+            from gcrl_hpo.storage.rdb import open_storage
+
+            rdb, store = open_storage(storage), open_artifact_store(artifacts)
+            for name in landscapes:
+                pngs = sorted(Path(out, "figures").glob(f"*{name}*.png")) if figures else []
+                publish_landscape(rdb, store, name, pngs)
         tables = sum(1 for f in report.files if f.parts[0] == "tables")
         drawn = sum(1 for f in report.files if f.parts[0] == "figures")
         console.print(f"report written to {out}: {tables} table files, {drawn} figure files; open {out / 'index.md'}")

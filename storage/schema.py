@@ -115,6 +115,7 @@ class StudyAttr:
     LINEAGE = "lineage"
     BEST = "best"
     STATUS = "status"
+    LANDSCAPE_METRICS = "landscape_metrics"
 
 
 class TrialAttr:

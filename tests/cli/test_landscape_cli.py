@@ -74,8 +74,11 @@ def test_status_and_list(finished_landscape):
     assert missing.returncode == 2 and "no landscape named 'nope'" in missing.stderr
 
 
-def test_dashboard_serves_the_phase_studies_and_trials(finished_landscape):
+def test_dashboard_serves_the_phase_studies_trials_metrics_and_figures(finished_landscape):
     root, _ = finished_landscape
+    report = cli("report", "clitiny", "--out", "report", cwd=root)
+    assert report.returncode == 0, report.stderr
+    assert (root / "report" / "index.md").exists() and (root / "report" / "figures" / "landscape_clitiny.png").exists()
     with socket.socket() as sock:
         sock.bind(("127.0.0.1", 0))
         port = sock.getsockname()[1]
@@ -102,6 +105,9 @@ def test_dashboard_serves_the_phase_studies_and_trials(finished_landscape):
         assert params == {"learning_rate", "awr_temperature"}
         artifacts = [a for t in detail["trials"] for a in t.get("artifacts", [])]
         assert any(a["filename"].endswith(".safetensors") for a in artifacts), "checkpoints are browsable artifacts"
+        attrs = {a["key"]: a["value"] for a in detail["user_attrs"]}
+        assert "max_success" in attrs["landscape_metrics"] and "rho_0.9" in attrs["landscape_metrics"]
+        assert any(a["filename"] == "landscape_clitiny.png" for a in detail["artifacts"]), "figures are study artifacts"
     finally:
         server.terminate()
         server.wait(timeout=10)
