@@ -145,6 +145,9 @@ def report_command(
             for name in landscapes:
                 pngs = sorted(Path(out, "figures").glob(f"*{name}*.png")) if figures else []
                 publish_landscape(rdb, store, name, pngs)
+        main = next(iter(analysis.tables.values()), None)
+        if main is not None and not main.empty:
+            console.print(_rich(main.display, f"Table {main.number}: {main.title}"))
         tables = sum(1 for f in report.files if f.parts[0] == "tables")
         drawn = sum(1 for f in report.files if f.parts[0] == "figures")
         console.print(f"report written to {out}: {tables} table files, {drawn} figure files; open {out / 'index.md'}")
