@@ -72,7 +72,6 @@ class PhaseJobResult:
     configs: list[ConfigResult]
     train_seconds: float
     eval_seconds: float
-    member_steps: int
     diagnostics_seconds: float = 0.0
 
 
@@ -184,6 +183,5 @@ def run_phase_job(
         configs=configs,
         train_seconds=train_seconds,
         eval_seconds=eval_seconds,
-        member_steps=steps * len(members),
         diagnostics_seconds=diagnostics_seconds,
     )
