@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import math
 import os
 from pathlib import Path
 from typing import Any
@@ -60,16 +59,6 @@ def _run_analysis(
     )
 
 
-def _json_safe(value: Any) -> Any:
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {k: _json_safe(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_json_safe(v) for v in value]
-    return value
-
-
 def _rich(display: Any, title: str) -> RichTable:
     table = RichTable(title=title, title_justify="left")
     text_columns = {"Environment", "Algorithm", "Landscape", "Close pair"}
@@ -89,10 +78,12 @@ def analyze_command(
     artifacts: str | None = ArtifactsOption,
 ) -> None:
     """Print the paper's tables for LANDSCAPE… (analysed as far as the storage goes; what is missing is named)."""
+    from gcrl_hpo.analysis.report import json_safe
+
     with user_errors():
         analysis = _run_analysis(landscapes, phase, tables, storage, artifacts)
         if json_output:
-            typer.echo(json.dumps(_json_safe(analysis.to_dict()), ensure_ascii=False))
+            typer.echo(json.dumps(json_safe(analysis.to_dict()), ensure_ascii=False))
             return
         for land in analysis.landscapes:
             target = analysis.targets.get(land.name)

@@ -281,13 +281,14 @@ def write_table(table: Table, folder: Path) -> list[Path]:
     return paths
 
 
-def _json_safe(value: Any) -> Any:
+def json_safe(value: Any) -> Any:
+    """``value`` with NaN/inf floats as ``None`` (JSON has no NaN), recursively through dicts, lists and tuples."""
     if isinstance(value, float) and not math.isfinite(value):
         return None
     if isinstance(value, dict):
-        return {k: _json_safe(v) for k, v in value.items()}
+        return {k: json_safe(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [_json_safe(v) for v in value]
+        return [json_safe(v) for v in value]
     return value
 
 
@@ -402,7 +403,7 @@ def write_report(
             drawn = _figures(analysis, figures_dir, report, formats)
         start = time.perf_counter()
         (out / "analysis.json").write_text(
-            json.dumps(_json_safe(analysis.to_dict()), indent=2, ensure_ascii=False), encoding="utf-8"
+            json.dumps(json_safe(analysis.to_dict()), indent=2, ensure_ascii=False), encoding="utf-8"
         )
         (out / "index.md").write_text(_index(analysis, report, drawn, out), encoding="utf-8")
         report.files += [out / "analysis.json", out / "index.md"]
