@@ -173,7 +173,7 @@ def status(
 
     from gcrl_hpo.landscape.manager import load_landscape_spec, phase_counts
     from gcrl_hpo.storage.rdb import open_storage
-    from gcrl_hpo.storage.schema import list_landscapes
+    from gcrl_hpo.storage.schema import StudyAttr, list_landscapes
 
     with user_errors():
         rdb = open_storage(storage)
@@ -191,10 +191,10 @@ def status(
                     table.add_row(str(phase), end, "not started", "", "", "", "")
                     continue
                 counts = phase_counts(study)
-                best = study.user_attrs.get("best")
+                best = study.user_attrs.get(StudyAttr.BEST)
                 table.add_row(
                     str(phase),
-                    str(study.user_attrs.get("end_step", "")),
+                    str(study.user_attrs.get(StudyAttr.END_STEP, "")),
                     f"{counts['configs_done']}/{spec.design.size}",
                     str(counts["running"]),
                     str(counts["waiting"]),
