@@ -23,6 +23,7 @@ from gcrl_hpo.data.loading import OfflineData, load_offline_data
 from gcrl_hpo.diagnostics import diagnostics_npz_bytes, json_diagnostics
 from gcrl_hpo.evaluation import RolloutEvaluator
 from gcrl_hpo.landscape.design import design_from_dicts
+from gcrl_hpo.landscape.manager import landscape_complete, open_phase
 from gcrl_hpo.landscape.phase_job import run_phase_job
 from gcrl_hpo.landscape.spec import LandscapeSpec, spec_from_dict
 from gcrl_hpo.storage.artifacts import download_bytes, upload_bytes
@@ -87,8 +88,6 @@ def work_once(ctx: WorkerContext, landscape: str, on_event: WorkerEvent | None =
 
     Returns the number of trials completed (0 when nothing was waiting).
     """
-    from gcrl_hpo.landscape.manager import open_phase
-
     found = open_phase(ctx.storage, landscape)
     if found is None:
         return 0
@@ -195,8 +194,6 @@ def run_worker(
     is_finished: Callable[[], bool] | None = None,
 ) -> int:
     """Work until the landscape is complete (or ``is_finished()``); return the number of trials completed."""
-    from gcrl_hpo.landscape.manager import landscape_complete
-
     done = 0
     while True:
         completed = work_once(ctx, landscape, on_event)
