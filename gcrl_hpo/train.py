@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import torch
 
+from gcrl_hpo.agents.awr import ADVANTAGES_KEY
 from gcrl_hpo.agents.base import Agent
 from gcrl_hpo.agents.optim import AdamState, BatchedAdam
 from gcrl_hpo.data.dataset import GoalDataset
@@ -104,6 +105,8 @@ class MemberTrainer:
         self._target_slice = agent.layout.group_slice(agent.target_group) if agent.target_group else None
         self._loss_fn = torch.compile(self._member_losses, dynamic=False) if compile else self._member_losses
         self._update_fn = torch.compile(self._update, dynamic=False) if compile else self._update
+        #: ``[M, B]`` the AWR advantages of the last step's actor minibatch (``None`` before the first step).
+        self.last_actor_advantages: torch.Tensor | None = None
 
     def _member_losses(
         self, params: torch.Tensor, target: torch.Tensor | None, batch: dict[str, torch.Tensor]
@@ -129,7 +132,9 @@ class MemberTrainer:
         return len(self.members)
 
     def step(self) -> dict[str, torch.Tensor]:
-        """One gradient step for every active member; returns logged scalars ``[M]`` (on the device)."""
+        """One gradient step for every active member; returns logged scalars ``[M]`` (on the device).
+
+        The step's actor advantages ``[M, B]`` are kept as :attr:`last_actor_advantages`."""
         state = self.state
         batch = self.sampler.sample(self.agent.config.batch_size)
         params = state.params.detach().requires_grad_(True)
@@ -138,6 +143,7 @@ class MemberTrainer:
         with torch.no_grad():
             self._update_fn(params.grad, loss.detach())
         info["loss"] = loss.detach()
+        self.last_actor_advantages = info.pop(ADVANTAGES_KEY, None)
         return info
 
     def train(

@@ -302,7 +302,7 @@ def test_a_tiny_landscape_stores_per_seed_diagnostics_and_a_verified_raw_array_a
     assert len(trials) == 2 and all(t.state == TrialState.COMPLETE for t in trials)
     for trial in trials:
         diagnostics = trial.user_attrs[TrialAttr.DIAGNOSTICS]
-        assert set(diagnostics) == set(DIAGNOSTIC_NAMES)
+        assert set(diagnostics) == {*DIAGNOSTIC_NAMES, "train_ess"}
         assert all(len(values) == spec.seeds and all(v is not None for v in values) for values in diagnostics.values())
         ref = trial.user_attrs[TrialAttr.DIAGNOSTICS_ARTIFACT]
         blob = download_bytes(store, ref["artifact_id"], ref["sha256"])  # refuses a wrong sha256
@@ -312,6 +312,12 @@ def test_a_tiny_landscape_stores_per_seed_diagnostics_and_a_verified_raw_array_a
         assert arrays["adv_matched"].shape == (spec.seeds, 2560) and arrays["oracle_advantage"].shape == (2560,)
         np.testing.assert_allclose(arrays["ess"], diagnostics["ess"])
         np.testing.assert_allclose(arrays["awr_temperature"], [trial.params["awr_temperature"]] * spec.seeds)
+        # training-time ESS: of the last training minibatch's advantages (B = 16), with the member's α
+        assert arrays["train_advantage"].shape == (spec.seeds, 16)
+        alpha = trial.params["awr_temperature"]
+        expected = [awr_concentration(row, alpha).ess for row in arrays["train_advantage"].astype(np.float64)]
+        np.testing.assert_allclose(diagnostics["train_ess"], expected, rtol=1e-6)
+        assert 1 / 16 <= min(expected) and max(expected) <= 1
         record = trial_record(trial)
         assert record.diagnostics_artifact == ref and record.diagnostics["mrr"] == tuple(diagnostics["mrr"])
         names = [meta.filename for meta in optuna.artifacts.get_all_artifact_meta(trial, storage=storage)]

@@ -19,6 +19,8 @@ from gcrl_hpo.agents.params import ParamSpec
 
 ACTOR_PREFIX = "actor/pi"
 LOG_2PI = math.log(2 * math.pi)
+#: The logged ``[M, B]`` advantage vector of a step (not a scalar: the trainer takes it out of the logged values).
+ADVANTAGES_KEY = "actor/advantages"
 
 
 def actor_specs(obs_dim: int, action_dim: int, hidden: Sequence[int]) -> list[ParamSpec]:
@@ -63,7 +65,9 @@ def awr_actor_loss(
     num_hidden: int,
     w_max: float,
 ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-    """Per-member AWR loss ``[M]`` and logged scalars ``[M]`` (advantage mean, weight mean, log-prob mean)."""
+    """Per-member AWR loss ``[M]`` and logged values: scalars ``[M]`` (advantage mean, weight mean, log-prob mean)
+    and ``actor/advantages`` ``[M, B]``, the step's advantage vector (the trainer keeps the last one, for the
+    training-time ESS of the phase-resolved concentration table)."""
     weights = awr_weights(advantages.detach(), temperature, w_max)
     mean = actor_mean(params, observations, goals, num_hidden)
     log_prob = gaussian_log_prob(mean, actions)
@@ -72,5 +76,6 @@ def awr_actor_loss(
         "actor/adv": advantages.detach().mean(dim=1),
         "actor/weight": weights.mean(dim=1),
         "actor/log_prob": log_prob.detach().mean(dim=1),
+        ADVANTAGES_KEY: advantages.detach(),
     }
     return loss, info

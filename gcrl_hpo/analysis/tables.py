@@ -110,12 +110,15 @@ __all__ = [
 
 #: Keys of the per-seed scalar diagnostics in the trial attribute ``diagnostics`` (``{name: [value per seed]}``).
 DIAGNOSTIC_NAMES: tuple[str, ...] = ("fr_auc", "gap", "mrr", "ess", "top5", "saturation")
+#: The per-seed training-time ESS: of the AWR weights of the last training minibatch of the phase (table 3).
+TRAIN_ESS = "train_ess"
 #: How the diagnostics are labelled in the tables and figures.
 DIAGNOSTIC_LABELS: dict[str, str] = {
     "fr_auc": "FR-AUC",
     "gap": "Gap",
     "mrr": "MRR",
     "ess": "ESS",
+    TRAIN_ESS: "ESS (training)",
     "top5": "Top-5",
     "saturation": "Sat",
 }
@@ -154,7 +157,8 @@ _CAPTIONS: dict[str, str] = {
     "success (over configurations of the seed-mean success) give the absolute scale.",
     "compact_diagnostics": "Seed means of the stored per-seed diagnostics of the best configuration of the phase "
     "(highest mean success). Random MRR over 256 candidates ≈ 0.024.",
-    "phase_ess": "Mean ± std of ESS_t(λ, k) over configurations × seeds; Pearson r with R̃_t(λ, k) = "
+    "phase_ess": "Mean ± std of ESS_t(λ, k) (AWR weights of the actor minibatch of the phase's last training step) "
+    "over configurations × seeds; Pearson r with R̃_t(λ, k) = "
     "R_t(λ, k)/max_λ' R_t(λ', k) (R = R_dist) and its two-sided p.",
     "advantage_rank": "Seed r: mean pairwise Spearman r of the seeds' matched-goal advantages on shared transitions. "
     "Oracle r: Spearman r with the stored oracle (Euclidean progress) advantage. Best configuration of the phase.",
@@ -816,7 +820,17 @@ def _phase_ess(ctx: _Context) -> Table:
         entry["Landscape"] = land.name
         for phase in land.phases_with_results():
             results = land.phase_results(phase)
-            ess, has = diagnostic_matrix(results, "ess")
+            # The paper's table reads the training-time advantages (the actor minibatch of the phase's last step);
+            # landscapes trained before they were recorded fall back to the validation probe's ESS.
+            source = TRAIN_ESS
+            ess, has = diagnostic_matrix(results, TRAIN_ESS)
+            if not has.any():
+                source = "ess"
+                ess, has = diagnostic_matrix(results, "ess")
+                if has.any():
+                    partial.append(
+                        f"{land.name} phase {phase}: no training-time ESS stored; ESS of the validation probe used"
+                    )
             if not has.any():
                 missing.append(f"{land.name} phase {phase}: no configuration has the per-seed diagnostic 'ess'")
                 continue
@@ -841,15 +855,18 @@ def _phase_ess(ctx: _Context) -> Table:
                     "r": corr.r,
                     "p": corr.p,
                     "n": corr.n,
+                    "source": "training" if source == TRAIN_ESS else "probe",
                 }
             )
             partial.extend(_partial_note(land, phase, len(results)))
-            entry[f"P{phase} ESS"] = _pm(corr.mean, corr.std)
+            entry[f"P{phase} ESS"] = _pm(corr.mean, corr.std) + ("" if source == TRAIN_ESS else " †")
             entry[f"P{phase} r"] = _f(corr.r)
             entry[f"P{phase} p"] = _p(corr.p)
     display = [entry for entry in wide.values() if len(entry) > 3]
-    columns = ["environment", "algorithm", "landscape", "phase", "ess_mean", "ess_std", "r", "p", "n"]
+    columns = ["environment", "algorithm", "landscape", "phase", "ess_mean", "ess_std", "r", "p", "n", "source"]
     notes = (["std over (configuration, seed) pairs with ddof = 0"] if rows else []) + partial
+    if any(row["source"] == "probe" for row in rows):
+        notes.append("† ESS of the validation probe's matched-goal advantages (no training-time ESS stored)")
     return _table("phase_ess", rows, display, missing=missing, notes=notes, columns=columns)
 
 

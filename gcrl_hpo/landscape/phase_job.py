@@ -11,6 +11,11 @@ Member identity (so a retried trial reproduces its numbers, alone or batched wit
   ``s`` (common random numbers across the design), and each phase draws fresh minibatches;
 - evaluation episodes are seeded by the spec's ``eval_seed``: the same episodes for every member and phase;
 - extraction diagnostics (:mod:`gcrl_hpo.diagnostics`) probe every member on the same fixed ``-val`` data.
+
+Besides the probe's diagnostics, every member records its **training-time ESS** (``train_ess``): the ESS of
+w = min(exp(α A), w_max) over the AWR advantages of its last training minibatch of the phase (the paper's
+phase-resolved concentration table reads this "advantage/actor" vector of the phase's final step), and the vector
+itself as ``train_advantage`` in the raw-array artifact. Its length is the training batch size.
 """
 
 from __future__ import annotations
@@ -24,6 +29,7 @@ import torch
 
 from gcrl_hpo.agents import make_agent
 from gcrl_hpo.agents.base import Agent
+from gcrl_hpo.analysis.extraction import awr_concentration
 from gcrl_hpo.checkpoint import MemberCheckpoint, member_checkpoint_bytes, stack_checkpoints
 from gcrl_hpo.data.loading import OfflineData
 from gcrl_hpo.diagnostics import DiagnosticBatches, compute_diagnostics, maze_xy_dims
@@ -77,6 +83,22 @@ class PhaseJobResult:
 
 def build_agent(spec: LandscapeSpec, data: OfflineData) -> Agent:
     return make_agent(spec.agent, spec.agent_config(), data.train.obs_dim, data.train.action_dim)
+
+
+def _training_time_ess(trainer: MemberTrainer, w_max: float) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """The last training step's actor advantages ``[M, B]`` and each member's ESS of them (NaN if diverged)."""
+    if trainer.last_actor_advantages is None:
+        return None, None
+    adv = trainer.last_actor_advantages.detach().to(torch.float64).cpu().numpy()
+    active = trainer.state.active.cpu().numpy()
+    alpha = trainer.temperatures.detach().cpu().numpy()
+    ess = np.full(adv.shape[0], np.nan)
+    for m in range(adv.shape[0]):
+        if active[m] and np.isfinite(adv[m]).all():
+            ess[m] = awr_concentration(adv[m], float(alpha[m]), w_max).ess
+        else:
+            adv[m] = np.nan
+    return adv, ess
 
 
 def run_phase_job(
@@ -153,11 +175,17 @@ def run_phase_job(
         active=trainer.state.active,
     )
     diagnostics_seconds = time.perf_counter() - start
+    train_adv, train_ess = _training_time_ess(trainer, agent.config.w_max)
     # --- end of extraction diagnostics
     configs = []
     for position, point in enumerate(points):
         rows = [position * len(seeds) + k for k in range(len(seeds))]
         config_diagnostics = diagnostics.select(rows)
+        per_seed = config_diagnostics.per_member()
+        arrays = config_diagnostics.arrays(seeds)
+        if train_adv is not None:
+            per_seed["train_ess"] = [float(train_ess[r]) for r in rows]
+            arrays["train_advantage"] = train_adv[rows].astype(np.float32)
         configs.append(
             ConfigResult(
                 config_index=point.index,
@@ -175,8 +203,8 @@ def run_phase_job(
                     )
                     for k, r in enumerate(rows)
                 ],
-                diagnostics=config_diagnostics.per_member(),
-                diagnostic_arrays=config_diagnostics.arrays(seeds),
+                diagnostics=per_seed,
+                diagnostic_arrays=arrays,
             )
         )
     return PhaseJobResult(

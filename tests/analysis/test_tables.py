@@ -134,6 +134,26 @@ def test_a_seed_without_diagnostics_leaves_only_its_cell_out(tmp_path):
     assert any("1 (configuration, seed) cells" in note for note in analysis.tables["phase_ess"].notes)
 
 
+def test_phase_ess_prefers_the_training_time_ess_and_says_when_it_falls_back(tmp_path):
+    url = f"sqlite:///{tmp_path / 'train.db'}"
+    diagnostics = _diagnostics()
+    diagnostics["train_ess"] = 1.0 - ESS  # differs from the probe's ESS everywhere
+    build_synthetic_landscape(url, "trained", n_configs=4, n_phases=2, n_seeds=2, success=SUCCESS, diagnostics=diagnostics)
+    build_synthetic_landscape(url, "older", n_configs=4, n_phases=2, n_seeds=2, success=SUCCESS, diagnostics=_diagnostics())
+    analysis = analyze(open_storage(url), ["trained", "older"], tables=["3"])
+    rows = {(row["landscape"], row["phase"]): row for row in _rows(analysis, "phase_ess")}
+    trained, older = rows[("trained", 2)], rows[("older", 2)]
+    assert trained["source"] == "training" and older["source"] == "probe"
+    assert trained["ess_mean"] == pytest.approx(1.0 - 0.5125) and older["ess_mean"] == pytest.approx(0.5125)
+    # r is a correlation: ESS → 1 − ESS flips its sign
+    assert trained["r"] == pytest.approx(-older["r"])
+    notes = analysis.tables["phase_ess"].notes
+    assert any("older phase 2: no training-time ESS stored" in note for note in notes)
+    assert not any(note.startswith("trained") for note in notes)
+    display = analysis.tables["phase_ess"].display.set_index("Landscape")
+    assert display.loc["older", "P2 ESS"].endswith("†") and not display.loc["trained", "P2 ESS"].endswith("†")
+
+
 def test_an_incomplete_landscape_is_analysed_as_far_as_it_goes(tiny):
     url, _ = tiny
     analysis = analyze(open_storage(url), ["partial"], tables=["1", "6", "2", "3"])
