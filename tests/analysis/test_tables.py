@@ -138,8 +138,12 @@ def test_phase_ess_prefers_the_training_time_ess_and_says_when_it_falls_back(tmp
     url = f"sqlite:///{tmp_path / 'train.db'}"
     diagnostics = _diagnostics()
     diagnostics["train_ess"] = 1.0 - ESS  # differs from the probe's ESS everywhere
-    build_synthetic_landscape(url, "trained", n_configs=4, n_phases=2, n_seeds=2, success=SUCCESS, diagnostics=diagnostics)
-    build_synthetic_landscape(url, "older", n_configs=4, n_phases=2, n_seeds=2, success=SUCCESS, diagnostics=_diagnostics())
+    build_synthetic_landscape(
+        url, "trained", n_configs=4, n_phases=2, n_seeds=2, success=SUCCESS, diagnostics=diagnostics
+    )
+    build_synthetic_landscape(
+        url, "older", n_configs=4, n_phases=2, n_seeds=2, success=SUCCESS, diagnostics=_diagnostics()
+    )
     analysis = analyze(open_storage(url), ["trained", "older"], tables=["3"])
     rows = {(row["landscape"], row["phase"]): row for row in _rows(analysis, "phase_ess")}
     trained, older = rows[("trained", 2)], rows[("older", 2)]
