@@ -32,6 +32,12 @@ TablesOption = typer.Option(
     help="Only these tables (number 1–11 or key, e.g. -t 1 -t fanova); all by default.",
     show_default=False,
 )
+DiagnosticsOption = typer.Option(
+    "auto",
+    "--diagnostics",
+    help="Which diagnostics: auto (recomputed by gcrl-hpo diagnose where present, else the trial-time ones), "
+    "trial, or recomputed.",
+)
 
 
 def _artifact_store(uri: str | None) -> Any | None:
@@ -48,15 +54,22 @@ def _artifact_store(uri: str | None) -> Any | None:
 
 
 def _run_analysis(
-    landscapes: list[str], phase: int | None, tables: list[str] | None, storage: str | None, artifacts: str | None
+    landscapes: list[str],
+    phase: int | None,
+    tables: list[str] | None,
+    storage: str | None,
+    artifacts: str | None,
+    diagnostics: str = "auto",
 ) -> Any:
-    from gcrl_hpo.analysis.tables import AnalysisOptions, analyze
+    from gcrl_hpo.analysis.tables import DIAGNOSTIC_SOURCES, AnalysisOptions, analyze
+    from gcrl_hpo.errors import GcrlHpoError
     from gcrl_hpo.storage.rdb import open_storage
 
+    if diagnostics not in DIAGNOSTIC_SOURCES:
+        raise GcrlHpoError(f"--diagnostics {diagnostics!r}: use one of {', '.join(DIAGNOSTIC_SOURCES)}")
     rdb = open_storage(storage)
-    return analyze(
-        rdb, landscapes, AnalysisOptions(phase=phase), artifact_store=_artifact_store(artifacts), tables=tables
-    )
+    options = AnalysisOptions(phase=phase, diagnostics=diagnostics)
+    return analyze(rdb, landscapes, options, artifact_store=_artifact_store(artifacts), tables=tables)
 
 
 def _rich(display: Any, title: str) -> RichTable:
@@ -74,6 +87,7 @@ def analyze_command(
     phase: int | None = PhaseOption,
     json_output: bool = typer.Option(False, "--json", help="Print every table as one JSON document instead."),
     tables: list[str] | None = TablesOption,
+    diagnostics: str = DiagnosticsOption,
     storage: str | None = StorageOption,
     artifacts: str | None = ArtifactsOption,
 ) -> None:
@@ -81,7 +95,7 @@ def analyze_command(
     from gcrl_hpo.analysis.report import json_safe
 
     with user_errors():
-        analysis = _run_analysis(landscapes, phase, tables, storage, artifacts)
+        analysis = _run_analysis(landscapes, phase, tables, storage, artifacts, diagnostics)
         if json_output:
             typer.echo(json.dumps(json_safe(analysis.to_dict()), ensure_ascii=False))
             return
@@ -118,6 +132,7 @@ def report_command(
     publish: bool = typer.Option(
         True, "--publish/--no-publish", help="Also write the metrics and figures into the studies (optuna-dashboard)."
     ),
+    diagnostics: str = DiagnosticsOption,
     storage: str | None = StorageOption,
     artifacts: str | None = ArtifactsOption,
 ) -> None:
@@ -125,8 +140,8 @@ def report_command(
     from gcrl_hpo.analysis.report import write_report
 
     with user_errors():
-        analysis = _run_analysis(landscapes, phase, None, storage, artifacts)
-        report = write_report(analysis, out, figures=figures)
+        analysis = _run_analysis(landscapes, phase, None, storage, artifacts, diagnostics)
+        report = write_report(analysis, out, figures=figures, artifact_store=_artifact_store(artifacts))
         if publish:
             from gcrl_hpo.analysis.publish import publish_landscape
             from gcrl_hpo.storage.artifacts import open_artifact_store
@@ -147,3 +162,140 @@ def report_command(
             console.print(f"[yellow]{len(missing)} missing item(s)[/] (listed in index.md), e.g.:", highlight=False)
             for line in missing[:5]:
                 console.print(f"  - {line}", highlight=False)
+
+
+def diagnose_command(
+    landscape: str = typer.Argument(..., metavar="LANDSCAPE", help="The landscape whose checkpoints to diagnose."),
+    phases: list[int] | None = typer.Option(
+        None, "--phase", min=1, help="Only these phases (repeatable); all phases by default.", show_default=False
+    ),
+    batches: int | None = typer.Option(
+        None, "--batches", min=1, help="Validation batches M_b (default: the spec's, paper 10).", show_default=False
+    ),
+    batch_size: int | None = typer.Option(
+        None, "--batch-size", min=1, help="Anchors per batch B (default: the spec's, paper 256).", show_default=False
+    ),
+    negatives: int | None = typer.Option(
+        None,
+        "--negatives",
+        min=1,
+        help="Random negatives K per anchor (default: the spec's, paper 255).",
+        show_default=False,
+    ),
+    negative_kind: str = typer.Option(
+        "random", "--negative-kind", help="'random' valid states, or 'cross': the other anchors' goals (K = B − 1)."
+    ),
+    probe_seed: int = typer.Option(0, "--probe-seed", help="Seed of the validation batches and negatives."),
+    geometry_size: int = typer.Option(
+        256, "--geometry-size", min=2, help="n of the n × n state–goal cross-product of the score geometry."
+    ),
+    device: str = typer.Option("cpu", "--device", help="Where the members are evaluated: cpu, cuda, cuda:1, …"),
+    members: int = typer.Option(64, "--members", min=1, help="Members evaluated together (bounds the memory)."),
+    dataset_dir: Path | None = typer.Option(
+        None,
+        "--dataset-dir",
+        envvar="GCRL_HPO_DATASET_DIR",
+        help="Where the dataset lies on this machine.",
+        show_default=False,
+    ),
+    out: Path | None = typer.Option(
+        None,
+        "--out",
+        "-o",
+        help="Folder for the score-geometry figure (default reports/<landscape>/diagnose).",
+        show_default=False,
+    ),
+    force: bool = typer.Option(False, "--force", help="Recompute configurations already done with these settings."),
+    storage: str | None = StorageOption,
+    artifacts: str | None = ArtifactsOption,
+) -> None:
+    """Recompute LANDSCAPE's extraction diagnostics from its stored checkpoints and draw the score geometry.
+
+    The results go into the phase studies (attribute diagnostics_recomputed, raw arrays as study artifacts), where
+    analyze and report read them in place of the trial-time diagnostics; the hexbin figure goes into --out and into
+    the studies' artifacts (optuna-dashboard).
+    """
+    import time
+
+    from rich.table import Table as Rich
+
+    from gcrl_hpo.analysis.publish import publish_landscape
+    from gcrl_hpo.cli.console import rate_progress
+    from gcrl_hpo.landscape.diagnose import DiagnoseSettings, diagnose_landscape, score_geometry_plot
+    from gcrl_hpo.landscape.spec import spec_from_dict
+    from gcrl_hpo.storage.artifacts import open_artifact_store
+    from gcrl_hpo.storage.rdb import open_storage
+    from gcrl_hpo.storage.schema import read_landscape
+
+    with user_errors():
+        rdb, store = open_storage(storage), open_artifact_store(artifacts)
+        record = read_landscape(rdb, landscape)
+        if record.spec is None:
+            from gcrl_hpo.errors import GcrlHpoError
+
+            raise GcrlHpoError(f"landscape {landscape!r} carries no spec; nothing to diagnose")
+        settings = DiagnoseSettings.from_spec(
+            spec_from_dict(record.spec),
+            num_batches=batches,
+            batch_size=batch_size,
+            num_negatives=negatives,
+            negatives=negative_kind,
+            seed=probe_seed,
+            geometry_size=geometry_size,
+        )
+        start = time.perf_counter()
+        with rate_progress("members") as progress:
+            task = progress.add_task("diagnostics", total=None, rate=0.0, extra="")
+
+            def on_progress(done: int, total: int, label: str) -> None:
+                elapsed = max(time.perf_counter() - start, 1e-9)
+                progress.update(task, completed=done, total=total, rate=done / elapsed, extra=label)
+
+            summary = diagnose_landscape(
+                rdb,
+                store,
+                landscape,
+                settings,
+                phases=phases or None,
+                device=device,
+                dataset_dir=str(dataset_dir) if dataset_dir else None,
+                members_per_call=members,
+                force=force,
+                on_progress=on_progress,
+            )
+        table = Rich(title=f"{landscape}: diagnostics recomputed from checkpoints", title_justify="left")
+        for column in ("phase", "recomputed", "kept", "skipped", "score vs distance r", "seconds"):
+            table.add_column(column, justify="right")
+        for phase in summary.phases:
+            geometry = phase.geometry or {}
+            r = geometry.get("pearson_r")
+            table.add_row(
+                str(phase.phase),
+                str(phase.recomputed),
+                str(phase.reused),
+                str(len(phase.skipped)),
+                f"{r:.2f} (config {geometry['config_index']})" if r is not None else "–",
+                f"{phase.seconds:.1f}",
+            )
+        console.print(table)
+        s = summary.settings
+        console.print(
+            f"probe: {s['num_batches']} × {s['batch_size']} anchors, K = {s['num_negatives']} {s['negatives']} "
+            f"negatives, seed {s['seed']}, w_max {s['w_max']:g}",
+            highlight=False,
+        )
+        for phase in summary.phases:
+            for index, why in sorted(phase.skipped.items())[:3]:
+                console.print(f"[yellow]skipped[/] phase {phase.phase} config {index}: {why}", highlight=False)
+            if len(phase.skipped) > 3:
+                console.print(f"[yellow]skipped[/] phase {phase.phase}: {len(phase.skipped) - 3} more", highlight=False)
+        if summary.geometries:
+            folder = out or Path("reports") / landscape / "diagnose"
+            folder.mkdir(parents=True, exist_ok=True)
+            result = score_geometry_plot(landscape, summary.agent, summary.dataset, summary.geometries)
+            if result.figure is not None:
+                paths = [folder / f"score_geometry_{landscape}.{ext}" for ext in ("png", "pdf")]
+                for path in paths:
+                    result.figure.savefig(path, dpi=150)
+                publish_landscape(rdb, store, landscape, [paths[0]])
+                console.print(f"score geometry drawn to {paths[0]} (and .pdf); attached to the phase studies")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import typer
 
 from gcrl_hpo import __version__
-from gcrl_hpo.cli.analysis import analyze_command, report_command
+from gcrl_hpo.cli.analysis import analyze_command, diagnose_command, report_command
 from gcrl_hpo.cli.data import data_app
 from gcrl_hpo.cli.landscape import calibrate_command, dashboard, list_command, run, status, worker
 from gcrl_hpo.cli.train import train
@@ -26,6 +26,7 @@ app.command("dashboard")(dashboard)
 app.command("calibrate")(calibrate_command)
 app.command("analyze")(analyze_command)
 app.command("report")(report_command)
+app.command("diagnose")(diagnose_command)
 
 
 def _version(value: bool) -> None:

@@ -116,6 +116,7 @@ class StudyAttr:
     BEST = "best"
     STATUS = "status"
     LANDSCAPE_METRICS = "landscape_metrics"
+    RECOMPUTED_DIAGNOSTICS = "diagnostics_recomputed"
 
 
 class TrialAttr:
@@ -370,6 +371,36 @@ def _check_study_attr(key: str, value: Any) -> None:
     elif key == StudyAttr.STATUS:
         if value not in STATUSES:
             raise fail(f"must be one of {', '.join(STATUSES)}")
+    elif key == StudyAttr.RECOMPUTED_DIAGNOSTICS:
+        if value is not None:
+            recomputed_diagnostics(value)
+
+
+def recomputed_diagnostics(value: Any) -> dict[int, dict[str, Any]]:
+    """``{config_index: {trial_number, diagnostics, artifact}}`` of a ``diagnostics_recomputed`` attribute (written
+    by ``gcrl-hpo diagnose``); :class:`SchemaError` if it is malformed."""
+    where = f"study attribute {StudyAttr.RECOMPUTED_DIAGNOSTICS}"
+    if not isinstance(value, Mapping) or not isinstance(value.get("settings"), Mapping):
+        raise SchemaError(f"{where}: must be a dict with 'settings' and 'configs'")
+    configs = value.get("configs")
+    if not isinstance(configs, Mapping):
+        raise SchemaError(f"{where}: 'configs' must be a dict {{config_index: entry}}")
+    out = {}
+    for key, entry in configs.items():
+        if not str(key).isdigit() or not isinstance(entry, Mapping):
+            raise SchemaError(f"{where}: configs[{key!r}] must be an entry of a configuration index")
+        number, diagnostics = entry.get("trial_number"), entry.get("diagnostics")
+        artifact = entry.get("artifact")
+        if not _is_int(number) or not isinstance(diagnostics, Mapping):
+            raise SchemaError(f"{where}: configs[{key!r}] needs an integer trial_number and a diagnostics dict")
+        if not all(isinstance(v, list) for v in diagnostics.values()):
+            raise SchemaError(f"{where}: configs[{key!r}].diagnostics must be per-seed lists")
+        if artifact is not None and (
+            not isinstance(artifact, Mapping) or not {"artifact_id", "sha256"} <= set(artifact)
+        ):
+            raise SchemaError(f"{where}: configs[{key!r}].artifact must be {{artifact_id, sha256}}")
+        out[int(key)] = dict(entry)
+    return out
 
 
 def _check_json(where: str, value: Any) -> None:

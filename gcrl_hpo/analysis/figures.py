@@ -5,6 +5,8 @@
   filled contour, with the configurations on top, the best one starred, and the regions reaching 80 %, 90 % and 95 %
   of the best observed R_dist (top-20/10/5 %) outlined. The surface is for the eye only: every number in the tables
   comes from the raw evaluations.
+* :func:`score_geometry_figure` — hexbin density of the state–goal score against the goal distance over the
+  n × n state–goal cross-product of a validation batch, one panel per phase (``gcrl-hpo diagnose`` computes it).
 * :func:`diagnostic_scatter_figure` — per environment, one panel per diagnostic: the per-configuration diagnostic
   D̃(λ) (seed mean) against the seed-mean success S̄_T(λ), coloured by algorithm, with the pooled linear trend and the
   pooled Pearson r.
@@ -37,6 +39,7 @@ __all__ = [
     "diagnostic_scatter_figure",
     "fit_gp_surface",
     "landscape_figure",
+    "score_geometry_figure",
 ]
 
 #: Fractions of the best observed R_dist outlined on the surfaces (top-20 %, top-10 %, top-5 %) and their styles.
@@ -266,4 +269,37 @@ def diagnostic_scatter_figure(
     figure.legend(handles=handles, loc="outside lower center", ncol=max(1, len(handles)), fontsize=8, frameon=False)
     environments = sorted({land.environment for land, _ in members})
     figure.suptitle(f"{', '.join(environments)}: success vs. diagnostics per configuration", fontsize=10)
+    return FigureResult(figure, missing, stats)
+
+
+def score_geometry_figure(
+    panels: Sequence[tuple[str, np.ndarray, np.ndarray]], distance_label: str, title: str, gridsize: int = 40
+) -> FigureResult:
+    """Hexbin density of score against distance, one panel per ``(label, distance [n], score [S, n])``.
+
+    The seeds' scores are pooled (each seed against the shared distances); the panel title gives the pooled Pearson r
+    (a distance-aligned score has r < 0). Non-finite scores (diverged seeds) are left out.
+    """
+    drawable, missing, stats = [], [], {}
+    for label, distance, score in panels:
+        x = np.tile(np.asarray(distance, dtype=float), np.atleast_2d(score).shape[0])
+        y = np.asarray(score, dtype=float).reshape(-1)
+        keep = np.isfinite(x) & np.isfinite(y)
+        if keep.sum() < 2:
+            missing.append(f"{label}: no finite scores to draw")
+            continue
+        drawable.append((label, x[keep], y[keep]))
+    if not drawable:
+        return FigureResult(None, missing)
+    figure = _new_figure(3.2 * len(drawable), 3.2)
+    axes = figure.subplots(1, len(drawable), squeeze=False)[0]
+    for ax, (label, x, y) in zip(axes, drawable, strict=True):
+        image = ax.hexbin(x, y, gridsize=gridsize, bins="log", cmap="viridis", mincnt=1, linewidths=0)
+        r, p = pearson(x, y)
+        stats[f"r_{label}"], stats[f"p_{label}"] = r, p
+        ax.set_title(f"{label} (r = {r:.2f})" if math.isfinite(r) else label, fontsize=9)
+        ax.set_xlabel(distance_label)
+        figure.colorbar(image, ax=ax, label="count (log)")
+    axes[0].set_ylabel("state–goal score")
+    figure.suptitle(title, fontsize=10)
     return FigureResult(figure, missing, stats)

@@ -12,6 +12,7 @@ Layout of ``write_report(analysis, out)``::
       tables/all_tables.tex         every table, to \\input{} in a paper
       figures/landscape_<name>.png|pdf     response surfaces per phase (one figure per landscape)
       figures/scatter_<environment>.png|pdf  diagnostics vs. success per configuration (one per environment)
+      figures/score_geometry_<name>.png|pdf  score vs. goal distance hexbins (after ``gcrl-hpo diagnose``)
 
 A table with no rows is still written (its missing items say why); a figure with nothing to draw is not, and the
 index says why. Nothing is printed.
@@ -292,7 +293,9 @@ def json_safe(value: Any) -> Any:
     return value
 
 
-def _figures(analysis: Analysis, folder: Path, report: Report, formats: Sequence[str]) -> list[tuple[str, str, Path]]:
+def _figures(
+    analysis: Analysis, folder: Path, report: Report, formats: Sequence[str], store: Any | None = None
+) -> list[tuple[str, str, Path]]:
     from gcrl_hpo.analysis.figures import diagnostic_scatter_figure, landscape_figure
 
     drawn: list[tuple[str, str, Path]] = []
@@ -330,7 +333,41 @@ def _figures(analysis: Analysis, folder: Path, report: Report, formats: Sequence
             report.missing.append(f"figure scatter_{env}: nothing to draw (no per-seed diagnostics)")
         report.missing.extend(f"figure scatter_{env}: {line}" for line in result.missing)
         report.timings[f"figure scatter {env}"] = time.perf_counter() - start
+    for land in analysis.landscapes:
+        drawn.extend(_score_geometry(land, folder, report, formats, store))
     return drawn
+
+
+def _score_geometry(
+    land: LandscapeData, folder: Path, report: Report, formats: Sequence[str], store: Any | None
+) -> list[tuple[str, str, Path]]:
+    """The hexbin of the score geometry ``gcrl-hpo diagnose`` stored for ``land`` (none: say how to get it)."""
+    from gcrl_hpo.landscape.diagnose import score_geometry_plot, stored_score_geometries
+
+    key = f"figure score_geometry_{land.name}"
+    if store is None:
+        report.missing.append(f"{key}: no artifact store given (--artifacts)")
+        return []
+    start = time.perf_counter()
+    geometries, problems = stored_score_geometries(land.record, store)
+    report.missing.extend(f"{key}: {line}" for line in problems)
+    if not geometries:
+        report.missing.append(f"{key}: not computed yet; run `gcrl-hpo diagnose {land.name}`")
+        return []
+    result = score_geometry_plot(land.name, land.agent, land.environment, geometries)
+    report.timings[key] = time.perf_counter() - start
+    if result.figure is None:
+        report.missing.extend(f"{key}: {line}" for line in result.missing)
+        return []
+    stem = folder / f"score_geometry_{_safe(land.name)}"
+    for fmt in formats:
+        result.figure.savefig(stem.with_suffix(f".{fmt}"), dpi=150)
+        report.files.append(stem.with_suffix(f".{fmt}"))
+    caption = (
+        "Hexbin density of the state–goal score over the cross-product of a validation batch's states and goals "
+        "against their distance, for each phase's best configuration (seeds pooled); a distance-aligned score falls."
+    )
+    return [(f"Score geometry across goal distance: {land.name} ({land.algorithm}, {land.environment})", caption, stem)]
 
 
 def _index(analysis: Analysis, report: Report, figures: list[tuple[str, str, Path]], out: Path) -> str:
@@ -376,10 +413,15 @@ def _index(analysis: Analysis, report: Report, figures: list[tuple[str, str, Pat
 
 
 def write_report(
-    analysis: Analysis, out: str | Path, figures: bool = True, formats: Sequence[str] = FIGURE_FORMATS
+    analysis: Analysis,
+    out: str | Path,
+    figures: bool = True,
+    formats: Sequence[str] = FIGURE_FORMATS,
+    artifact_store: Any | None = None,
 ) -> Report:
     """Write the report folder ``out`` (created; existing files of the same names are replaced). See the layout in
-    the module docstring. Raises :class:`ReportError` when the folder cannot be written."""
+    the module docstring. ``artifact_store`` is where the stored score geometry (``gcrl-hpo diagnose``) is read from.
+    Raises :class:`ReportError` when the folder cannot be written."""
     out = Path(out)
     report = Report(out=out)
     try:
@@ -400,7 +442,7 @@ def write_report(
         drawn: list[tuple[str, str, Path]] = []
         if figures:
             figures_dir.mkdir(parents=True, exist_ok=True)
-            drawn = _figures(analysis, figures_dir, report, formats)
+            drawn = _figures(analysis, figures_dir, report, formats, artifact_store)
         start = time.perf_counter()
         (out / "analysis.json").write_text(
             json.dumps(json_safe(analysis.to_dict()), indent=2, ensure_ascii=False), encoding="utf-8"

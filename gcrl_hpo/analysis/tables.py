@@ -76,9 +76,11 @@ from gcrl_hpo.storage.schema import (
     PARAM_NAMES,
     LandscapeRecord,
     SchemaError,
+    StudyAttr,
     TrialAttr,
     phase_table,
     read_landscape,
+    recomputed_diagnostics,
 )
 
 __all__ = [
@@ -198,6 +200,9 @@ class AnalysisOptions:
         r2_boot: bootstrap resamples of the R² margins (2000). n_trees: random-forest trees (500).
         pd_grid: partial-dependence grid points (40). seed: seed of the bootstrap, forest and fANOVA.
         w_max_grid: the clipping ceilings of table 8. n_jobs: random-forest parallelism.
+        diagnostics: which extraction diagnostics are read: ``"auto"`` (those recomputed by ``gcrl-hpo diagnose``
+            where a configuration has them, else the trial-time ones), ``"trial"`` (trial-time only) or
+            ``"recomputed"`` (recomputed only).
     """
 
     phase: int | None = None
@@ -212,6 +217,7 @@ class AnalysisOptions:
     seed: int = 0
     w_max_grid: tuple[float, ...] = PAPER_W_MAX_GRID
     n_jobs: int = 1
+    diagnostics: str = "auto"
 
 
 # ---------------------------------------------------------------------------------------------------------------------
@@ -319,12 +325,71 @@ class LandscapeData:
         return None, [f"{self.name}: no configuration has a result yet"]
 
 
-def load_landscape(storage: BaseStorage, name: str) -> LandscapeData:
-    """Read landscape ``name`` from the storage (:class:`LandscapeNotFoundError` if there is none)."""
+DIAGNOSTIC_SOURCES = ("auto", "trial", "recomputed")
+
+
+def _overlay_recomputed(results: pd.DataFrame, record: LandscapeRecord, source: str) -> tuple[pd.DataFrame, list[str]]:
+    """Put the diagnostics recomputed by ``gcrl-hpo diagnose`` (phase attribute ``diagnostics_recomputed``) in the
+    ``diagnostics`` column where ``source`` asks for them; add ``diagnostics_source`` and ``diagnostics_artifact``.
+
+    A recomputed entry counts only for the trial it was computed from (same trial number). Recomputed values replace
+    the trial's of the same name; the trial-time-only ``train_ess`` is kept.
+    """
+    if source not in DIAGNOSTIC_SOURCES:
+        raise GcrlHpoError(f"diagnostics source {source!r}: use one of {', '.join(DIAGNOSTIC_SOURCES)}")
+    results = results.copy()
+    sources, artifacts, diagnostics, notes = [], [], [], []
+    recomputed = {}
+    for phase in record.phases:
+        value = phase.user_attrs.get(StudyAttr.RECOMPUTED_DIAGNOSTICS)
+        if value and source != "trial":
+            recomputed[phase.phase] = (recomputed_diagnostics(value), value.get("settings", {}))
+    used: dict[int, int] = {}
+    for _, row in results.iterrows():
+        entries, _settings = recomputed.get(int(row["phase"]), ({}, {}))
+        entry = entries.get(int(row["config_index"]))
+        if entry is not None and int(entry["trial_number"]) == int(row["trial_number"]):
+            values = {
+                k: tuple(math.nan if v is None else float(v) for v in vs) for k, vs in entry["diagnostics"].items()
+            }
+            trial_only = {k: v for k, v in (row["diagnostics"] or {}).items() if k == TRAIN_ESS}
+            diagnostics.append({**trial_only, **values})
+            sources.append("recomputed")
+            artifacts.append(entry.get("artifact"))
+            used[int(row["phase"])] = used.get(int(row["phase"]), 0) + 1
+        elif source == "recomputed":
+            trial_only = {k: v for k, v in (row["diagnostics"] or {}).items() if k == TRAIN_ESS}
+            diagnostics.append(trial_only)
+            sources.append("none")  # --diagnostics recomputed, and this configuration has none
+            artifacts.append(None)
+        else:
+            diagnostics.append(row["diagnostics"])
+            sources.append("trial" if row["diagnostics"] else None)
+            artifacts.append(None)
+    results["diagnostics"] = diagnostics
+    results["diagnostics_source"] = sources
+    results["diagnostics_artifact"] = artifacts
+    for phase, count in sorted(used.items()):
+        s = recomputed[phase][1]
+        total = int((results["phase"] == phase).sum())
+        notes.append(
+            f"phase {phase}: diagnostics of {count}/{total} configurations recomputed by gcrl-hpo diagnose "
+            f"({s.get('num_batches')} × {s.get('batch_size')} anchors, K = {s.get('num_negatives')} "
+            f"{s.get('negatives')} negatives)"
+        )
+    return results, notes
+
+
+def load_landscape(storage: BaseStorage, name: str, diagnostics: str = "auto") -> LandscapeData:
+    """Read landscape ``name`` from the storage (:class:`LandscapeNotFoundError` if there is none).
+
+    ``diagnostics`` is :attr:`AnalysisOptions.diagnostics`.
+    """
     record = read_landscape(storage, name)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         results = phase_table(storage, name, strict=False)
+    results, overlay_notes = _overlay_recomputed(results, record, diagnostics)
     spec = record.spec or {}
     num_phases = record.num_phases or max(p.phase for p in record.phases)
     design_size = _design_size(record, spec)
@@ -354,7 +419,7 @@ def load_landscape(storage: BaseStorage, name: str) -> LandscapeData:
         record=record,
         results=results,
         phases=phases,
-        warnings=[str(w.message) for w in caught],
+        warnings=[str(w.message) for w in caught] + overlay_notes,
     )
 
 
@@ -524,6 +589,11 @@ class StoredRawArrays:
             trial = self.storage.get_trial(trial_id)
             key = getattr(TrialAttr, "DIAGNOSTICS_ARTIFACT", None)  # absent from schemas before the diagnostics
             ref = trial.user_attrs.get(key) if key else None
+            recomputed = row.get("diagnostics_artifact")
+            if row.get("diagnostics_source") == "recomputed" and isinstance(recomputed, Mapping):
+                ref = recomputed  # a study artifact written by gcrl-hpo diagnose
+            elif row.get("diagnostics_source") == "none":
+                return None
             if isinstance(ref, Mapping) and "artifact_id" in ref and "sha256" in ref:
                 data = download_bytes(self.artifact_store, str(ref["artifact_id"]), str(ref["sha256"]))
                 return decode_raw_arrays(data, where)
@@ -1338,7 +1408,7 @@ def analyze(
         raise GcrlHpoError("name at least one landscape to analyse")
     timings: dict[str, float] = {}
     start = time.perf_counter()
-    landscapes = [load_landscape(storage, name) for name in unique]
+    landscapes = [load_landscape(storage, name, options.diagnostics) for name in unique]
     timings["load"] = time.perf_counter() - start
     targets, notes = {}, []
     for land in landscapes:

@@ -1,0 +1,499 @@
+"""``gcrl-hpo diagnose``: recompute a stored landscape's extraction diagnostics from its checkpoints.
+
+Workers compute the diagnostics at the end of every trial (:mod:`gcrl_hpo.diagnostics`). This recomputes them
+afterwards, from the checkpoints in the artifact store, for landscapes trained before the diagnostics existed or
+with other probe settings (batches, batch size, K, the negatives' kind, the probe seed), and draws the state–goal
+**score geometry** of each phase's best configuration: the agent's state–goal score (:meth:`Agent.goal_score`) over
+the ``n × n`` cross-product of the states and goals of one validation batch (the paper: 256 × 256), against their
+distance — the agent's xy distance for mazes, ``‖s − g‖₂`` of the full observation otherwise (the paper's appendix
+figures). A distance-aligned score gives a falling trend.
+
+Where the results go (a COMPLETE trial's attributes cannot change in Optuna, so nothing is written into trials):
+
+* per phase study, the user attribute ``diagnostics_recomputed`` (:data:`StudyAttr.RECOMPUTED_DIAGNOSTICS`):
+  ``{"settings", "fingerprint", "updated", "configs": {config_index: {"trial_number", "diagnostics",
+  "artifact"}}, "skipped": {config_index: why}, "score_geometry": {...}}``;
+* per configuration, the raw arrays as a study artifact in the trial-time layout
+  (:func:`recomputed_diagnostics_filename`), and per phase the score-geometry arrays (:func:`score_geometry_filename`).
+
+The analysis (``gcrl-hpo analyze/report``) reads recomputed diagnostics in place of the trial-time ones wherever they
+exist (``--diagnostics auto``, the default). A run that stops part-way keeps what it wrote; running again with the
+same settings continues, with other settings starts that phase's set afresh. Configurations whose checkpoints were not
+retained (``[checkpoints] keep = "best"`` or ``"none"``) are listed as skipped.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import io
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import optuna
+import torch
+
+from gcrl_hpo.agents.base import Agent
+from gcrl_hpo.analysis.extraction import PAPER_K
+from gcrl_hpo.checkpoint import CheckpointError, MemberCheckpoint, read_member_checkpoint, stack_checkpoints
+from gcrl_hpo.data.loading import OfflineData, load_offline_data
+from gcrl_hpo.diagnostics import (
+    DiagnosticBatches,
+    compute_diagnostics,
+    diagnostics_npz_bytes,
+    json_diagnostics,
+    maze_xy_dims,
+)
+from gcrl_hpo.errors import GcrlHpoError
+from gcrl_hpo.landscape.manager import pick_best
+from gcrl_hpo.landscape.phase_job import build_agent
+from gcrl_hpo.landscape.spec import LandscapeSpec, spec_from_dict
+from gcrl_hpo.storage.artifacts import ArtifactError, download_bytes, upload_bytes
+from gcrl_hpo.storage.schema import (
+    StudyAttr,
+    completed_configs,
+    read_landscape,
+    trial_record,
+    write_study_attrs,
+)
+
+__all__ = [
+    "DiagnoseSettings",
+    "DiagnoseSummary",
+    "PhaseDiagnoseSummary",
+    "ScoreGeometry",
+    "diagnose_landscape",
+    "read_score_geometry",
+    "recomputed_diagnostics_filename",
+    "score_geometry",
+    "score_geometry_filename",
+]
+
+#: Format tag of the score-geometry artifact.
+SCORE_GEOMETRY_FORMAT = "gcrl_hpo.score_geometry/1"
+
+
+def recomputed_diagnostics_filename(landscape: str, phase: int, config_index: int) -> str:
+    return f"{landscape}_phase-{phase}_config-{config_index}_diagnostics-recomputed.npz"
+
+
+def score_geometry_filename(landscape: str, phase: int) -> str:
+    return f"{landscape}_phase-{phase}_score-geometry.npz"
+
+
+@dataclass(frozen=True)
+class DiagnoseSettings:
+    """The probe of a recomputation (defaults: the paper's M_b = 10 batches of B = 256, K = 255 random negatives).
+
+    ``geometry_size`` is n of the n × n score-geometry cross-product (256 in the paper; at most ``batch_size``).
+    """
+
+    num_batches: int = 10
+    batch_size: int = 256
+    num_negatives: int = PAPER_K
+    negatives: str = "random"
+    seed: int = 0
+    geometry_size: int = 256
+
+    @classmethod
+    def from_spec(cls, spec: LandscapeSpec, **overrides: Any) -> DiagnoseSettings:
+        """The landscape's own ``[diagnostics]`` settings, with ``overrides`` (``None`` values ignored)."""
+        base = {
+            "num_batches": spec.diagnostics.batches,
+            "batch_size": spec.diagnostics.batch_size,
+            "num_negatives": spec.diagnostics.negatives,
+        }
+        base.update({k: v for k, v in overrides.items() if v is not None})
+        settings = cls(**base)
+        settings.validate()
+        return settings
+
+    def validate(self) -> None:
+        for name in ("num_batches", "batch_size", "num_negatives", "geometry_size"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise GcrlHpoError(f"diagnose: {name} = {value!r} must be a positive integer")
+        if self.negatives not in ("random", "cross"):
+            raise GcrlHpoError(f"diagnose: negatives = {self.negatives!r} must be 'random' or 'cross'")
+        if self.negatives == "cross" and self.batch_size < 2:
+            raise GcrlHpoError("diagnose: 'cross' negatives need a batch size of at least 2")
+
+    def to_dict(self, w_max: float) -> dict[str, Any]:
+        return {
+            "num_batches": self.num_batches,
+            "batch_size": self.batch_size,
+            "num_negatives": self.batch_size - 1 if self.negatives == "cross" else self.num_negatives,
+            "negatives": self.negatives,
+            "seed": self.seed,
+            "w_max": float(w_max),
+        }
+
+
+@dataclass
+class ScoreGeometry:
+    """The score geometry of one trial's seeds: ``distance [n·n]`` (shared) and ``score [S, n·n]``."""
+
+    trial_number: int
+    config_index: int
+    seeds: tuple[int, ...]
+    distance: np.ndarray
+    score: np.ndarray
+    distance_kind: str  # "xy" or "l2"
+
+    def correlations(self) -> dict[str, float]:
+        """Pearson and Spearman r of score vs. distance, pooled over the seeds (finite pairs only)."""
+        from scipy import stats
+
+        x = np.tile(self.distance, self.score.shape[0])
+        y = self.score.reshape(-1)
+        keep = np.isfinite(x) & np.isfinite(y)
+        if keep.sum() < 3 or np.ptp(y[keep]) == 0 or np.ptp(x[keep]) == 0:
+            return {"pearson_r": math.nan, "spearman_r": math.nan}
+        return {
+            "pearson_r": float(stats.pearsonr(x[keep], y[keep])[0]),
+            "spearman_r": float(stats.spearmanr(x[keep], y[keep])[0]),
+        }
+
+    def npz_bytes(self) -> bytes:
+        buffer = io.BytesIO()
+        np.savez_compressed(
+            buffer,
+            format=np.array(SCORE_GEOMETRY_FORMAT),
+            trial_number=np.array(self.trial_number),
+            config_index=np.array(self.config_index),
+            seeds=np.asarray(self.seeds, dtype=np.int64),
+            distance=self.distance.astype(np.float32),
+            score=self.score.astype(np.float32),
+            distance_kind=np.array(self.distance_kind),
+        )
+        return buffer.getvalue()
+
+
+def read_score_geometry(data: bytes) -> ScoreGeometry:
+    """Decode a score-geometry artifact (no pickles)."""
+    with np.load(io.BytesIO(data), allow_pickle=False) as npz:
+        arrays = {name: npz[name] for name in npz.files}
+    if str(arrays.get("format", "")) != SCORE_GEOMETRY_FORMAT:
+        raise GcrlHpoError(f"not a score-geometry artifact of format {SCORE_GEOMETRY_FORMAT!r}")
+    return ScoreGeometry(
+        trial_number=int(arrays["trial_number"]),
+        config_index=int(arrays["config_index"]),
+        seeds=tuple(int(s) for s in arrays["seeds"]),
+        distance=arrays["distance"],
+        score=arrays["score"],
+        distance_kind=str(arrays["distance_kind"]),
+    )
+
+
+@torch.no_grad()
+def score_geometry(
+    agent: Agent, params: torch.Tensor, probe: DiagnosticBatches, size: int, xy_dims: int | None
+) -> tuple[np.ndarray, np.ndarray, str]:
+    """Scores of the ``size × size`` cross-product of the first validation batch's states and matched goals.
+
+    Returns ``(distance [size²], score [M, size²], kind)``: pair ``(i, j)`` at ``i · size + j`` is state s_i with goal
+    g_j; the distance is that of the xy positions for mazes (``kind = "xy"``), else of the full observations (``"l2"``).
+    """
+    n = min(int(size), probe.num_anchors)
+    states = probe.observations[:n]
+    goals = probe.matched_goals[:n]
+    members = int(params.shape[0])
+    view = agent.layout.unpack(params)
+    s = states.repeat_interleave(n, dim=0)  # s_i repeated for every goal
+    g = goals.repeat(n, 1)
+    scores = []
+    step = max(1, (1 << 22) // max(1, members * 512))
+    for lo in range(0, n * n, step):
+        hi = min(lo + step, n * n)
+        block = agent.goal_score(
+            view,
+            s[lo:hi].unsqueeze(0).expand(members, -1, -1),
+            g[lo:hi].unsqueeze(0).expand(members, -1, -1),
+        )
+        scores.append(block.float())
+    score = torch.cat(scores, dim=1).cpu().numpy()
+    dims = slice(0, xy_dims) if xy_dims is not None else slice(None)
+    distance = torch.linalg.vector_norm(s[:, dims] - g[:, dims], dim=-1).cpu().numpy()
+    return distance, score, "xy" if xy_dims is not None else "l2"
+
+
+@dataclass
+class PhaseDiagnoseSummary:
+    phase: int
+    recomputed: int = 0
+    reused: int = 0
+    skipped: dict[int, str] = field(default_factory=dict)
+    geometry: dict[str, Any] | None = None
+    seconds: float = 0.0
+
+
+@dataclass
+class DiagnoseSummary:
+    landscape: str
+    settings: dict[str, Any]
+    fingerprint: str
+    phases: list[PhaseDiagnoseSummary]
+    geometries: dict[int, ScoreGeometry]
+    agent: str = ""
+    dataset: str = ""
+
+
+def _now() -> str:
+    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+
+
+def _load_checkpoints(store: Any, trial: optuna.trial.FrozenTrial, agent: Agent) -> tuple[list[MemberCheckpoint], str]:
+    """The trial's checkpoints in seed order, or ``([], why)`` when they cannot be read."""
+    record = trial_record(trial)
+    if not record.checkpoints:
+        return [], "no checkpoints recorded"
+    out = []
+    for seed in record.seeds:
+        try:
+            ref = record.checkpoint(seed)
+            data = download_bytes(store, ref.artifact_id, ref.sha256)
+            out.append(
+                read_member_checkpoint(
+                    data,
+                    source=f"checkpoint of trial {trial.number} seed {seed}",
+                    agent=agent.name,
+                    obs_dim=agent.obs_dim,
+                    action_dim=agent.action_dim,
+                    num_params=agent.layout.total,
+                )
+            )
+        except ArtifactError as err:
+            return [], f"checkpoint of seed {seed} not in the artifact store (not retained?): {err}"
+        except (CheckpointError, GcrlHpoError) as err:
+            return [], str(err)
+    return out, ""
+
+
+def diagnose_landscape(
+    storage: Any,
+    store: Any,
+    landscape: str,
+    settings: DiagnoseSettings | None = None,
+    phases: Sequence[int] | None = None,
+    device: str = "cpu",
+    dataset_dir: str | None = None,
+    members_per_call: int = 64,
+    force: bool = False,
+    data: OfflineData | None = None,
+    on_progress: Callable[[int, int, str], None] | None = None,
+) -> DiagnoseSummary:
+    """Recompute the diagnostics of ``landscape``'s stored checkpoints and its phases' score geometry.
+
+    Args:
+        storage, store: the Optuna storage and the artifact store of the landscape.
+        settings: the probe (default: the landscape spec's ``[diagnostics]``).
+        phases: only these phases (default: every phase in the storage).
+        device: where the members are evaluated (``cpu``, ``cuda``).
+        dataset_dir: where the dataset lies on this machine (default: the spec's, then the usual lookup).
+        members_per_call: members evaluated together (bounds the memory; the probe is shared).
+        force: recompute configurations already recomputed with the same settings.
+        data: the loaded dataset (skips loading).
+        on_progress: ``(members done, members total, phase label)``.
+    """
+    record = read_landscape(storage, landscape)
+    if record.spec is None:
+        raise GcrlHpoError(f"landscape {landscape!r} carries no spec in its phase studies; nothing to diagnose")
+    spec = spec_from_dict(record.spec)
+    settings = settings or DiagnoseSettings.from_spec(spec)
+    settings.validate()
+    if isinstance(members_per_call, bool) or int(members_per_call) < 1:
+        raise GcrlHpoError(f"members_per_call = {members_per_call!r} must be a positive integer")
+    available = [p.phase for p in record.phases]
+    wanted = list(available) if phases is None else list(dict.fromkeys(int(p) for p in phases))
+    absent = [p for p in wanted if p not in available]
+    if absent:
+        raise GcrlHpoError(f"landscape {landscape!r} has no phase {absent} in the storage (phases: {available})")
+    if data is None:
+        data = load_offline_data(spec.dataset, dataset_dir or spec.dataset_dir, download=False)
+    agent = build_agent(spec, data)
+    xy_dims = maze_xy_dims(data.name)
+    probe = DiagnosticBatches.build(
+        data.val,
+        agent.config.sampling,
+        batch_size=settings.batch_size,
+        num_batches=settings.num_batches,
+        num_negatives=settings.num_negatives,
+        seed=settings.seed,
+        negatives=settings.negatives,  # type: ignore[arg-type]
+        xy_dims=xy_dims,
+        device=device,
+    )
+    settings_dict = settings.to_dict(agent.config.w_max)
+    summary = DiagnoseSummary(
+        landscape, settings_dict, probe.fingerprint, [], {}, agent=spec.agent, dataset=spec.dataset
+    )
+    studies = {p.phase: optuna.load_study(study_name=p.study_name, storage=storage) for p in record.phases}
+    todo: dict[int, list[optuna.trial.FrozenTrial]] = {}
+    states: dict[int, dict[str, Any]] = {}
+    for phase in wanted:
+        study = studies[phase]
+        previous = study.user_attrs.get(StudyAttr.RECOMPUTED_DIAGNOSTICS) or {}
+        same = previous.get("settings") == settings_dict and previous.get("fingerprint") == probe.fingerprint
+        state = dict(previous) if same and not force else {}
+        state.update(settings=settings_dict, fingerprint=probe.fingerprint)
+        state.setdefault("configs", {})
+        state["skipped"] = {}
+        states[phase] = state
+        trials = completed_configs(study, strict=False)
+        todo[phase] = [
+            trial
+            for index, trial in sorted(trials.items())
+            if (state["configs"].get(str(index)) or {}).get("trial_number") != trial.number
+        ]
+        summary.phases.append(PhaseDiagnoseSummary(phase, reused=len(trials) - len(todo[phase])))
+    total = sum(len(trial_record(t).seeds) for trials in todo.values() for t in trials)
+    progress = _Progress(total, on_progress)
+    for phase_summary in summary.phases:
+        phase = phase_summary.phase
+        study, state = studies[phase], states[phase]
+        start = time.perf_counter()
+        writer = _PhaseWriter(storage, store, study, landscape, phase, agent, probe, device, state, phase_summary)
+        for trial in todo[phase]:
+            checkpoints, why = _load_checkpoints(store, trial, agent)
+            if not checkpoints:
+                index = int(trial_record(trial).config_index)
+                phase_summary.skipped[index] = why
+                state["skipped"][str(index)] = why
+                progress.add(len(trial_record(trial).seeds), phase)
+                continue
+            if writer.members and writer.members + len(checkpoints) > members_per_call:
+                progress.add(writer.flush(), phase)
+            writer.add(trial, checkpoints)
+        progress.add(writer.flush(), phase)
+        phase_summary.geometry = _phase_geometry(
+            storage, store, study, landscape, phase, agent, probe, settings, xy_dims, device, summary
+        )
+        if phase_summary.geometry is not None:
+            state["score_geometry"] = phase_summary.geometry
+        state["updated"] = _now()
+        write_study_attrs(study, **{StudyAttr.RECOMPUTED_DIAGNOSTICS: state})
+        phase_summary.seconds = time.perf_counter() - start
+    return summary
+
+
+class _Progress:
+    def __init__(self, total: int, callback: Callable[[int, int, str], None] | None) -> None:
+        self.total, self.done, self.callback = total, 0, callback
+
+    def add(self, members: int, phase: int) -> None:
+        self.done += members
+        if self.callback and members:
+            self.callback(self.done, self.total, f"phase {phase}")
+
+
+class _PhaseWriter:
+    """Collects trials' checkpoints up to a member budget, diagnoses them together and writes the results."""
+
+    def __init__(self, storage, store, study, landscape, phase, agent, probe, device, state, summary) -> None:
+        self.storage, self.store, self.study = storage, store, study
+        self.landscape, self.phase, self.agent, self.probe, self.device = landscape, phase, agent, probe, device
+        self.state, self.summary = state, summary
+        self.batch: list[tuple[optuna.trial.FrozenTrial, list[MemberCheckpoint]]] = []
+
+    @property
+    def members(self) -> int:
+        return sum(len(checkpoints) for _, checkpoints in self.batch)
+
+    def add(self, trial: optuna.trial.FrozenTrial, checkpoints: list[MemberCheckpoint]) -> None:
+        self.batch.append((trial, checkpoints))
+
+    def flush(self) -> int:
+        """Diagnose the collected members, upload and record their results; return how many members that was."""
+        if not self.batch:
+            return 0
+        members = self.members
+        stacked = stack_checkpoints([c for _, cs in self.batch for c in cs], self.device)
+        alphas = [float(trial_record(t).awr_temperature) for t, cs in self.batch for _ in cs]
+        result = compute_diagnostics(
+            self.agent,
+            stacked.params,
+            self.probe,
+            alphas,
+            w_max=self.agent.config.w_max,
+            active=stacked.diverged_at < 0,
+        )
+        row = 0
+        for trial, checkpoints in self.batch:
+            rec = trial_record(trial)
+            part = result.select(range(row, row + len(checkpoints)))
+            row += len(checkpoints)
+            blob = diagnostics_npz_bytes(part.arrays(list(rec.seeds)))
+            filename = recomputed_diagnostics_filename(self.landscape, self.phase, int(rec.config_index))
+            artifact_id, digest = upload_bytes(self.study, self.store, blob, filename, self.storage)
+            self.state["configs"][str(rec.config_index)] = {
+                "trial_number": trial.number,
+                "diagnostics": json_diagnostics(part.per_member()),
+                "artifact": {"artifact_id": artifact_id, "sha256": digest},
+            }
+            self.summary.recomputed += 1
+        self.state["updated"] = _now()
+        write_study_attrs(self.study, **{StudyAttr.RECOMPUTED_DIAGNOSTICS: self.state})  # per batch: a stop keeps it
+        self.batch.clear()
+        return members
+
+
+def _phase_geometry(storage, store, study, landscape, phase, agent, probe, settings, xy_dims, device, summary):
+    """The score geometry of the phase's best configuration whose checkpoints are still stored (or ``None``)."""
+    trials = list(completed_configs(study, strict=False).values())
+    while trials:
+        best = pick_best(trials)
+        checkpoints, _ = _load_checkpoints(store, best, agent)
+        if checkpoints:
+            break
+        trials.remove(best)
+    else:
+        return None
+    stacked = stack_checkpoints(checkpoints, device)
+    distance, score, kind = score_geometry(agent, stacked.params, probe, settings.geometry_size, xy_dims)
+    score[(stacked.diverged_at >= 0).cpu().numpy()] = np.nan
+    rec = trial_record(best)
+    geometry = ScoreGeometry(best.number, int(rec.config_index), tuple(rec.seeds), distance, score, kind)
+    summary.geometries[phase] = geometry
+    artifact_id, digest = upload_bytes(
+        study, store, geometry.npz_bytes(), score_geometry_filename(landscape, phase), storage
+    )
+    return {
+        "trial_number": best.number,
+        "config_index": int(rec.config_index),
+        "size": int(math.isqrt(distance.shape[0])),
+        "distance": kind,
+        **{k: (v if math.isfinite(v) else None) for k, v in geometry.correlations().items()},
+        "artifact": {"artifact_id": artifact_id, "sha256": digest},
+    }
+
+
+def stored_score_geometries(record: Any, store: Any) -> tuple[dict[int, ScoreGeometry], list[str]]:
+    """The score geometries ``gcrl-hpo diagnose`` stored for a landscape (``record``: its
+    :class:`~gcrl_hpo.storage.schema.LandscapeRecord`), by phase, and the problems met reading them."""
+    out, problems = {}, []
+    for phase in record.phases:
+        entry = (phase.user_attrs.get(StudyAttr.RECOMPUTED_DIAGNOSTICS) or {}).get("score_geometry")
+        ref = (entry or {}).get("artifact")
+        if not ref:
+            continue
+        try:
+            out[phase.phase] = read_score_geometry(download_bytes(store, ref["artifact_id"], ref["sha256"]))
+        except (ArtifactError, GcrlHpoError, OSError, KeyError, ValueError) as err:
+            problems.append(f"phase {phase.phase}: score geometry unreadable ({err})")
+    return out, problems
+
+
+def score_geometry_plot(landscape: str, agent: str, dataset: str, geometries: dict[int, ScoreGeometry]) -> Any:
+    """The hexbin figure (:func:`~gcrl_hpo.analysis.figures.score_geometry_figure`) of ``geometries``, one panel per
+    phase."""
+    from gcrl_hpo.analysis.figures import score_geometry_figure
+
+    kinds = {g.distance_kind for g in geometries.values()}
+    label = "xy distance ‖p(s) − p(g)‖" if kinds == {"xy"} else "‖s − g‖₂"
+    panels = [(f"phase {p}: config {g.config_index}", g.distance, g.score) for p, g in sorted(geometries.items())]
+    n = max(int(math.isqrt(g.distance.shape[0])) for g in geometries.values())
+    title = f"{landscape}: {agent.upper()} on {dataset}\nbest configuration per phase, {n} × {n} states × goals"
+    return score_geometry_figure(panels, label, title)
