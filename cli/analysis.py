@@ -206,6 +206,9 @@ def diagnose_command(
         show_default=False,
     ),
     force: bool = typer.Option(False, "--force", help="Recompute configurations already done with these settings."),
+    geometry_only: bool = typer.Option(
+        False, "--geometry-only", help="Only compute the score geometry (hexbin); leave the diagnostics as they are."
+    ),
     storage: str | None = StorageOption,
     artifacts: str | None = ArtifactsOption,
 ) -> None:
@@ -261,6 +264,7 @@ def diagnose_command(
                 dataset_dir=str(dataset_dir) if dataset_dir else None,
                 members_per_call=members,
                 force=force,
+                geometry_only=geometry_only,
                 on_progress=on_progress,
             )
         table = Rich(title=f"{landscape}: diagnostics recomputed from checkpoints", title_justify="left")

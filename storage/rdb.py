@@ -97,7 +97,6 @@ _RESULT_USER_ATTRS = (
     "worker",
     RELEASED_ATTR,
 )
-_SQLITE_MAGIC = b"SQLite format 3\x00"
 
 
 class StorageUnreachableError(StorageError):
@@ -142,22 +141,27 @@ def _check_sqlite_file(url: str, path: Path) -> None:
     if not path.exists():
         return
     try:
-        with path.open("rb") as handle:
-            header = handle.read(len(_SQLITE_MAGIC))
+        if path.stat().st_size == 0:  # an empty file: SQLite makes it a database
+            return
     except OSError as err:
         raise _unreachable(url, f"cannot read {path} ({_one_line(err)})", _FIX_SQLITE) from None
-    if not header:  # an empty file: SQLite makes it a database
-        return
-    if header != _SQLITE_MAGIC:
-        raise _unreachable(
-            url, f"{path} exists but is not a SQLite database", "point --storage at another file, or move it away"
-        )
+    # Only SQLite itself touches the file. Opening and closing it with plain file I/O (e.g. to read the magic header)
+    # would drop this process's POSIX locks on it while its own SQLite connections are open: another process could
+    # then take itself for the last user of the WAL and delete it under those connections, and the next connection
+    # here would see "database disk image is malformed". A plain connection that only reads (not ``mode=ro``, which
+    # may read the WAL without the shared wal-index) writes nothing.
     try:
-        connection = sqlite3.connect(f"{path.as_uri()}?mode=ro", uri=True, timeout=5)
+        connection = sqlite3.connect(path, timeout=5)
         try:
             tables = {row[0] for row in connection.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
         finally:
             connection.close()
+    except sqlite3.DatabaseError as err:
+        if "not a database" in str(err):
+            raise _unreachable(
+                url, f"{path} exists but is not a SQLite database", "point --storage at another file, or move it away"
+            ) from None
+        raise _unreachable(url, f"{path} is not a readable SQLite database ({_one_line(err)})", _FIX_SQLITE) from None
     except sqlite3.Error as err:
         raise _unreachable(url, f"{path} is not a readable SQLite database ({_one_line(err)})", _FIX_SQLITE) from None
     if tables and not {"studies", "version_info"} & tables:

@@ -107,6 +107,12 @@ def test_recomputing_with_the_trial_settings_gives_the_stored_diagnostics(landsc
         )
         decoded = read_score_geometry(_download(store, geometry["artifact"]))
         assert decoded.score.shape == (2, 64) and decoded.distance.shape == (64,)
+    # the geometry alone: the diagnostics stay as they were
+    before = _study(spec, storage, 1).user_attrs[StudyAttr.RECOMPUTED_DIAGNOSTICS]
+    only = diagnose_landscape(storage, store, spec.name, DiagnoseSettings(batch_size=8), geometry_only=True)
+    assert [(p.recomputed, p.geometry["size"]) for p in only.phases] == [(0, 8), (0, 8)]
+    after = _study(spec, storage, 1).user_attrs[StudyAttr.RECOMPUTED_DIAGNOSTICS]
+    assert after["configs"] == before["configs"] and after["settings"] == before["settings"]
     # again with the same settings: nothing is recomputed
     again = diagnose_landscape(storage, store, spec.name, DiagnoseSettings.from_spec(spec, geometry_size=8))
     assert [(p.recomputed, p.reused) for p in again.phases] == [(0, 1), (0, 1)]

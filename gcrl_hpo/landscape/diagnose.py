@@ -197,7 +197,7 @@ def score_geometry(
     Returns ``(distance [size²], score [M, size²], kind)``: pair ``(i, j)`` at ``i · size + j`` is state s_i with goal
     g_j; the distance is that of the xy positions for mazes (``kind = "xy"``), else of the full observations (``"l2"``).
     """
-    n = min(int(size), probe.num_anchors)
+    n = min(int(size), probe.batch_size)  # one validation batch
     states = probe.observations[:n]
     goals = probe.matched_goals[:n]
     members = int(params.shape[0])
@@ -282,6 +282,7 @@ def diagnose_landscape(
     dataset_dir: str | None = None,
     members_per_call: int = 64,
     force: bool = False,
+    geometry_only: bool = False,
     data: OfflineData | None = None,
     on_progress: Callable[[int, int, str], None] | None = None,
 ) -> DiagnoseSummary:
@@ -295,6 +296,7 @@ def diagnose_landscape(
         dataset_dir: where the dataset lies on this machine (default: the spec's, then the usual lookup).
         members_per_call: members evaluated together (bounds the memory; the probe is shared).
         force: recompute configurations already recomputed with the same settings.
+        geometry_only: only draw the score geometry (the diagnostics are left as they are).
         data: the loaded dataset (skips loading).
         on_progress: ``(members done, members total, phase label)``.
     """
@@ -337,17 +339,25 @@ def diagnose_landscape(
         study = studies[phase]
         previous = study.user_attrs.get(StudyAttr.RECOMPUTED_DIAGNOSTICS) or {}
         same = previous.get("settings") == settings_dict and previous.get("fingerprint") == probe.fingerprint
-        state = dict(previous) if same and not force else {}
-        state.update(settings=settings_dict, fingerprint=probe.fingerprint)
-        state.setdefault("configs", {})
-        state["skipped"] = {}
-        states[phase] = state
         trials = completed_configs(study, strict=False)
-        todo[phase] = [
-            trial
-            for index, trial in sorted(trials.items())
-            if (state["configs"].get(str(index)) or {}).get("trial_number") != trial.number
-        ]
+        if geometry_only:  # the recomputed set (if any) stays as it is
+            state = dict(previous)
+            state.setdefault("settings", settings_dict)
+            state.setdefault("fingerprint", probe.fingerprint)
+            state.setdefault("configs", {})
+            state.setdefault("skipped", {})
+            todo[phase] = []
+        else:
+            state = dict(previous) if same and not force else {}
+            state.update(settings=settings_dict, fingerprint=probe.fingerprint)
+            state.setdefault("configs", {})
+            state["skipped"] = {}
+            todo[phase] = [
+                trial
+                for index, trial in sorted(trials.items())
+                if (state["configs"].get(str(index)) or {}).get("trial_number") != trial.number
+            ]
+        states[phase] = state
         summary.phases.append(PhaseDiagnoseSummary(phase, reused=len(trials) - len(todo[phase])))
     total = sum(len(trial_record(t).seeds) for trials in todo.values() for t in trials)
     progress = _Progress(total, on_progress)

@@ -192,6 +192,35 @@ def test_sqlite_storage_uses_wal_and_survives_pickling(tmp_path):
     assert clone.get_study_id_from_name("land/phase-1") == storage.get_study_id_from_name("land/phase-1")
 
 
+_WRITER = """
+import sys
+import optuna
+from gcrl_hpo.storage.rdb import open_storage
+study = optuna.load_study(study_name="land/phase-1", storage=open_storage(sys.argv[1]))
+for i in range(60):
+    study.set_user_attr(f"attr-{i}", "x" * 4000)
+"""
+
+
+def test_reopening_a_sqlite_storage_in_use_keeps_it_readable(tmp_path):
+    """A process that opens the storage again while its own connections are open must not drop its SQLite locks:
+    otherwise another process that writes and exits deletes the WAL under them ("database disk image is malformed")."""
+    import subprocess
+    import sys
+
+    url = f"sqlite:///{tmp_path / 'gcrl_hpo.db'}"
+    storage = open_storage(url)
+    _study(storage)
+    assert optuna.load_study(study_name="land/phase-1", storage=storage).user_attrs == {}  # a pooled connection
+    for _ in range(2):
+        open_storage(url)  # checks the file again while the connections above are open
+        subprocess.run([sys.executable, "-c", _WRITER, url], check=True, timeout=120)
+        again = open_storage(url)
+        attrs = optuna.load_study(study_name="land/phase-1", storage=again).user_attrs
+        assert attrs["attr-59"] == "x" * 4000
+    assert sqlite3.connect(tmp_path / "gcrl_hpo.db").execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+
+
 # ---------------------------------------------------------------------------------------------------------------------
 # Claiming
 
