@@ -25,6 +25,7 @@ demo: $(STAMP)
 	@test -f data/pointmaze-medium-navigate-v0.npz || \
 		$(BIN)/gcrl-hpo data generate pointmaze-medium-navigate-v0 --episodes 40 --seed 0 --dataset-dir data
 	$(BIN)/gcrl-hpo run studies/quickstart.toml
+	$(BIN)/gcrl-hpo diagnose quickstart --geometry-only --out reports/quickstart/figures
 	$(BIN)/gcrl-hpo report quickstart --out reports/quickstart
 
 test: $(STAMP)
