@@ -9,6 +9,7 @@ hidden layers, Xavier-uniform weights, zero biases.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import torch
@@ -17,6 +18,20 @@ import torch.nn.functional as F
 from gcrl_hpo.agents.params import ParamSpec
 
 LAYER_NORM_EPS = 1e-6
+_GELU_C = 2.0 * math.sqrt(2.0 / math.pi)
+
+
+def gelu_tanh(x: torch.Tensor) -> torch.Tensor:
+    """The tanh approximation of GELU, 0.5·x·(1 + tanh(√(2/π)(x + 0.044715x³))) (jax.nn.gelu's default).
+
+    Eager, this is PyTorch's own kernel. Under ``torch.compile`` it is written as the identical
+    x·σ(2√(2/π)(x + 0.044715x³)) (0.5(1 + tanh z) = σ(2z); the two differ by float rounding, ≤ 5e-7 here): the
+    fused CPU kernel evaluates an exponential much faster than a tanh, which halves the cost of a fused
+    GELU + LayerNorm block (forward and backward) on this machine's CPU.
+    """
+    if torch.compiler.is_compiling():
+        return x * torch.sigmoid(_GELU_C * (x + 0.044715 * x * x * x))
+    return F.gelu(x, approximate="tanh")
 
 
 def mlp_specs(
@@ -81,7 +96,7 @@ def mlp(
         name = f"{prefix}/{layer}"
         x = linear(params, name, x, ensemble)
         if layer < num_layers - 1 or activate_final:
-            x = F.gelu(x, approximate="tanh")
+            x = gelu_tanh(x)
             if layer_norm:
                 scale = _fold(params[f"{name}/ln_scale"], ensemble).unsqueeze(1)
                 shift = _fold(params[f"{name}/ln_bias"], ensemble).unsqueeze(1)
