@@ -70,7 +70,11 @@ def calibrate(
     trial.set_user_attr("awr_temperature", config.awr_temperature)
     success: list[float] = []
     done = 0
-    with RolloutEvaluator(spec.dataset, max_episode_steps=spec.evaluation.max_episode_steps) as evaluator:
+    with RolloutEvaluator(
+        spec.dataset,
+        max_episode_steps=spec.evaluation.max_episode_steps,
+        policy_dtype=spec.evaluation.torch_policy_dtype,
+    ) as evaluator:
         for step in eval_steps:
             trainer.train(step - done)
             done = step

@@ -359,23 +359,39 @@ class PhaseSpec:
         }
 
 
+POLICY_DTYPES = ("float64", "float32")
+
+
 @dataclass(frozen=True)
 class EvaluationSpec:
     """Evaluation of each member: ``episodes_per_task`` episodes in each of OGBench's 5 tasks, seeded by ``eval_seed``.
 
     The default 2 gives the paper's K = 10 evaluation episodes per member. ``max_episode_steps`` shortens the
     environment's time limit (OGBench's: 1000 for mazes, 200 cube-single, …); leave it out for the benchmark's own.
+    ``policy_dtype`` is the precision of policy inference: ``"float64"`` (default) makes every episode independent of
+    which members share the batch and of the machine's matrix kernels (:mod:`gcrl_hpo.evaluation`); ``"float32"`` is
+    about twice as fast for large actors on a CPU (the calls read every member's weights) but a retried or
+    differently batched trial may then differ in the last bit of an action.
     """
 
     episodes_per_task: int = 2
     eval_seed: int = 0
     max_episode_steps: int | None = None
+    policy_dtype: str = "float64"
 
     def __post_init__(self) -> None:
         _check_int("episodes_per_task", self.episodes_per_task, 1)
         _check_int("eval_seed", self.eval_seed, 0)
         if self.max_episode_steps is not None:
             _check_int("max_episode_steps", self.max_episode_steps, 1)
+        if self.policy_dtype not in POLICY_DTYPES:
+            raise _invalid("policy_dtype", self.policy_dtype, f"must be one of {', '.join(map(_show, POLICY_DTYPES))}")
+
+    @property
+    def torch_policy_dtype(self) -> Any:
+        import torch
+
+        return getattr(torch, self.policy_dtype)
 
     @property
     def episodes_per_member(self) -> int:
@@ -386,6 +402,8 @@ class EvaluationSpec:
         out: dict[str, Any] = {"episodes_per_task": self.episodes_per_task, "eval_seed": self.eval_seed}
         if self.max_episode_steps is not None:
             out["max_episode_steps"] = self.max_episode_steps
+        if self.policy_dtype != "float64":
+            out["policy_dtype"] = self.policy_dtype
         return out
 
 

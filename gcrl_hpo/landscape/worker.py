@@ -58,9 +58,13 @@ class WorkerContext:
         return self._data[key]
 
     def evaluator(self, spec: LandscapeSpec) -> RolloutEvaluator:
-        key = f"{spec.dataset}:{spec.evaluation.max_episode_steps}"
+        key = f"{spec.dataset}:{spec.evaluation.max_episode_steps}:{spec.evaluation.policy_dtype}"
         if key not in self._evaluators:
-            self._evaluators[key] = RolloutEvaluator(spec.dataset, max_episode_steps=spec.evaluation.max_episode_steps)
+            self._evaluators[key] = RolloutEvaluator(
+                spec.dataset,
+                max_episode_steps=spec.evaluation.max_episode_steps,
+                policy_dtype=spec.evaluation.torch_policy_dtype,
+            )
         return self._evaluators[key]
 
     def close(self) -> None:

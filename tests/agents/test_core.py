@@ -84,3 +84,19 @@ def test_gaussian_log_prob_by_hand():
     mean = torch.tensor([[[0.0, 1.0]]])
     actions = torch.tensor([[[1.0, 1.0]]])
     torch.testing.assert_close(gaussian_log_prob(mean, actions), torch.tensor([[-0.5 - math.log(2 * math.pi)]]))
+
+
+@pytest.mark.slow
+def test_the_compiled_gelu_is_the_tanh_gelu_forward_and_backward():
+    from gcrl_hpo.agents.nn import gelu_tanh
+
+    x = torch.linspace(-8, 8, 4001, dtype=torch.float32).requires_grad_(True)
+    compiled = torch.compile(gelu_tanh)
+    y = compiled(x)
+    (grad,) = torch.autograd.grad(y.sum(), x)
+    x_ref = x.detach().double().requires_grad_(True)
+    y_ref = torch.nn.functional.gelu(x_ref, approximate="tanh")
+    (grad_ref,) = torch.autograd.grad(y_ref.sum(), x_ref)
+    torch.testing.assert_close(y.double(), y_ref, rtol=1e-6, atol=2e-6)
+    torch.testing.assert_close(grad.double(), grad_ref, rtol=1e-5, atol=2e-6)
+    assert torch.equal(gelu_tanh(x.detach()), torch.nn.functional.gelu(x.detach(), approximate="tanh"))  # eager

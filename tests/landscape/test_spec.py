@@ -69,6 +69,15 @@ def test_round_trip_through_json_is_exact():
     assert hash(spec) == hash(spec_from_dict(stored))
 
 
+def test_the_policy_dtype_reaches_the_evaluator_and_round_trips():
+    import torch
+
+    assert spec_from_dict(MINIMAL).evaluation.torch_policy_dtype == torch.float64
+    spec = spec_from_dict(with_changes("evaluation.policy_dtype", "float32"))
+    assert spec.evaluation.torch_policy_dtype == torch.float32
+    assert spec_from_dict(json.loads(json.dumps(spec.to_dict()))) == spec
+
+
 def test_spec_is_frozen():
     spec = spec_from_dict(MINIMAL)
     with pytest.raises(dataclasses.FrozenInstanceError):
@@ -183,6 +192,7 @@ BAD_FIELDS = [
     (with_changes("evaluation.episodes_per_task", 0), "evaluation.episodes_per_task", "integer ≥ 1"),
     (with_changes("evaluation.eval_seed", -3), "evaluation.eval_seed", "integer ≥ 0"),
     (with_changes("evaluation.episodes", 10), "evaluation.episodes", "episodes_per_task, eval_seed"),
+    (with_changes("evaluation.policy_dtype", "float16"), "evaluation.policy_dtype", '"float64", "float32"'),
     (with_changes("worker.members_per_worker", 0), "worker.members_per_worker", "integer ≥ 1"),
     (with_changes("worker.members_per_worker", 3), "worker.members_per_worker", "≥ seeds = 5"),
     (with_changes("checkpoints.keep", "some"), "checkpoints.keep", '"all", "best", "none"'),
