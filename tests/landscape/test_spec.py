@@ -316,3 +316,4 @@ def test_paper_study_files_match_the_papers_settings(agent, dataset):
     assert spec.design.size == 64 and spec.seeds == 5 and spec.evaluation.episodes_per_member == 10
     assert spec.search_space == SearchSpace() and spec.device == "cuda" and spec.dataset_dir is None
     assert spec.agent_overrides == {} and spec.agent_config() == AGENTS[agent].default_config()
+    assert spec.trials_per_claim == spec.design.size and spec.worker.compile  # a phase is one batched, compiled job
