@@ -4,15 +4,18 @@ Run as ``MUJOCO_GL=egl .venv/bin/python bench/bench_evaluation.py``. For each en
 cube-single, with short time limits) and actor size ((256, 256) and OGBench's (512, 512, 512)), M = 8 randomly
 initialised GCIVL members each run 5 tasks × ``--episodes`` episodes:
 
-- ``batched f64``: :class:`gcrl_hpo.evaluation.RolloutEvaluator` (default float64 policy, batch-invariant), in-process;
-- ``batched f32``: the same with a float32 policy;
+- ``batched f64``: :class:`gcrl_hpo.evaluation.RolloutEvaluator` (default float64 policy, batch-invariant), in-process,
+  policy and env stepping one after the other (``overlap=False``);
+- ``f64 overlap``: the same with the policy of one half of the episodes computed in a background thread while the
+  other half's envs step (``overlap=True``, the default on machines with ≥ 2 CPUs);
+- ``batched f32`` / ``f32 overlap``: the same with a float32 policy;
 - ``plain``: one env, one episode after another, the float32 actor called with M = 1, B = 1 at every step.
 
 Torch runs with ``--threads`` threads (default 1: the batches are small, and on a shared 2-core machine a 2-thread
 call can wait milliseconds for a descheduled OpenMP thread). ``--workers N`` adds a batched run with N env worker
 processes. Env building is excluded (a warm-up evaluation builds the lanes first; its setup time is printed).
-Printed per row: env steps, seconds, env steps/s, the ratio to the plain loop, and the fraction of rollout time in
-policy inference (goal < 20 %).
+Printed per row: env steps, seconds, env steps/s, the ratio to the plain loop, and the fraction of rollout time spent
+waiting for policy inference (goal < 20 %); overlapped rows also give the policy's compute time as a fraction.
 """
 
 from __future__ import annotations
@@ -34,6 +37,7 @@ from gcrl_hpo.evaluation import RolloutEvaluator, episode_seeds  # noqa: E402
 ENVS = {
     "pointmaze-medium-navigate-v0": dict(steps=500, max_envs=None),
     "cube-single-play-v0": dict(steps=100, max_envs=10),
+    "antmaze-medium-navigate-v0": dict(steps=100, max_envs=40),
 }
 SIZES = ((256, 256), (512, 512, 512))
 
@@ -77,9 +81,11 @@ def batched(evaluator: RolloutEvaluator, agent, params: torch.Tensor, episodes: 
     return dict(
         steps=result.env_steps,
         seconds=result.total_seconds,
-        policy=result.policy_seconds,
+        policy=result.policy_wait_seconds,
+        compute=result.policy_seconds,
         env=result.env_seconds,
         calls=result.policy_calls,
+        overlapped=result.overlapped,
     )
 
 
@@ -87,16 +93,19 @@ def row(label: str, stats: dict, plain_rate: float | None) -> str:
     rate = stats["steps"] / stats["seconds"]
     ratio = f"{rate / plain_rate:6.2f}x" if plain_rate else "   1.00x"
     fraction = stats["policy"] / max(stats["policy"] + stats["env"], 1e-12)
-    return (
+    text = (
         f"  {label:<12} {stats['steps']:>7d} steps {stats['seconds']:7.2f} s {rate:9.0f} steps/s {ratio}"
         f"   policy {100 * fraction:5.1f} %"
     )
+    if stats.get("overlapped"):
+        text += f" (computing {100 * stats['compute'] / max(stats['seconds'], 1e-12):5.1f} % of the time, hidden)"
+    return text
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--members", type=int, default=8)
-    parser.add_argument("--episodes", type=int, default=1, help="episodes per task and member")
+    parser.add_argument("--episodes", type=int, default=2, help="episodes per task and member (2: the paper's 10)")
     parser.add_argument("--workers", type=int, default=0, help="also time the batched f64 run with N workers")
     parser.add_argument("--envs", nargs="*", default=list(ENVS))
     parser.add_argument(
@@ -113,17 +122,23 @@ def main() -> None:
         obs_dim = int(np.prod(probe.observation_space.shape))
         act_dim = int(np.prod(probe.action_space.shape))
         probe.close()
-        variants = [("batched f64", torch.float64, 0), ("batched f32", torch.float32, 0)]
+        variants = [
+            ("batched f64", torch.float64, 0, False),
+            ("f64 overlap", torch.float64, 0, True),
+            ("batched f32", torch.float32, 0, False),
+            ("f32 overlap", torch.float32, 0, True),
+        ]
         if args.workers:
-            variants.append((f"f64 {args.workers} wkrs", torch.float64, args.workers))
+            variants.append((f"f64 {args.workers} wkrs", torch.float64, args.workers, None))
         evaluators = {}
-        for label, dtype, workers in variants:
+        for label, dtype, workers, overlap in variants:
             evaluators[label] = RolloutEvaluator(
                 dataset,
                 num_workers=workers,
                 max_envs=spec["max_envs"],
                 max_episode_steps=spec["steps"],
                 policy_dtype=dtype,
+                overlap=overlap,
             )
         print(
             f"\n{dataset}: M={args.members} x 5 tasks x {args.episodes} episode(s), time limit {spec['steps']}, "

@@ -56,8 +56,10 @@ members share the batch, on the lane that runs it, on ``max_envs`` or on ``num_w
 
 from __future__ import annotations
 
+import concurrent.futures
 import contextlib
 import multiprocessing
+import os
 import time
 import traceback
 from collections import deque
@@ -405,6 +407,9 @@ class EvaluationResult:
         env_seconds: time stepping and resetting envs (with workers: the round trips, IPC included).
         setup_seconds: time building envs / starting workers during this call (0 when the pool was already built).
         total_seconds: wall time of the call.
+        policy_wait_seconds: time the rollout waited for policy inference (equal to ``policy_seconds`` without
+            overlap; with it, only the part of the policy calls that env stepping did not hide).
+        overlapped: whether policy inference ran alongside env stepping (:class:`RolloutEvaluator` ``overlap``).
     """
 
     success: np.ndarray
@@ -426,6 +431,8 @@ class EvaluationResult:
     env_seconds: float
     setup_seconds: float
     total_seconds: float
+    policy_wait_seconds: float = 0.0
+    overlapped: bool = False
 
     @property
     def num_members(self) -> int:
@@ -468,6 +475,12 @@ class RolloutEvaluator:
             Policy batches are small, and on a busy machine a multi-threaded call waits for descheduled OpenMP
             threads (measured here: 20 ms instead of 0.2 ms per call with 2 threads on a loaded 2-core VM), so 1 is
             often fastest in-process.
+        overlap: run the policy alongside env stepping: the episodes are split into two halves (by member, or by
+            episode for a single member) on two halves of the lanes, and while one half's envs step in this thread,
+            the other half's actions are computed in a background thread (PyTorch releases the GIL), so the policy
+            costs little wall time. ``None`` (default): overlap when the machine has ≥ 2 CPUs and there are ≥ 2 lanes.
+            Results do not change (an episode's outcome never depends on its batch; see the module docstring). The
+            background thread uses ``policy_threads`` threads, default one fewer than the caller's (at least 1).
     """
 
     def __init__(
@@ -481,6 +494,7 @@ class RolloutEvaluator:
         policy_dtype: torch.dtype = torch.float64,
         mp_context: str = "spawn",
         policy_threads: int | None = None,
+        overlap: bool | None = None,
     ):
         if num_workers < 0:
             raise ValueError(f"num_workers must be >= 0, got {num_workers}")
@@ -497,6 +511,7 @@ class RolloutEvaluator:
         self.policy_dtype = policy_dtype
         self.mp_context = mp_context
         self.policy_threads = policy_threads
+        self.overlap = overlap
         self._group: _LaneGroup | None = None
         self._pool: _WorkerPool | None = None
         self._num_lanes = 0
@@ -570,6 +585,16 @@ class RolloutEvaluator:
         with contextlib.suppress(Exception):
             self.close()
 
+    def _overlaps(self, episodes: int, lanes: int) -> bool:
+        if self.overlap is not None:
+            return bool(self.overlap) and episodes >= 2 and lanes >= 2
+        return (os.cpu_count() or 1) >= 2 and episodes >= 2 and lanes >= 2
+
+    def _background_threads(self) -> int:
+        if self.policy_threads is not None:
+            return self.policy_threads
+        return max(1, torch.get_num_threads() - 1)
+
     # -- evaluation --------------------------------------------------------------------------------------------------
 
     def evaluate(
@@ -629,70 +654,32 @@ class RolloutEvaluator:
         ep_d0 = np.full(shape, np.nan)
         ep_dT = np.full(shape, np.nan)
 
-        policy = _BatchedPolicy(agent, params, member_ids, self.policy_dtype)
         seeds = {(ti, e): episode_seeds(seed, tasks[ti], e) for ti in range(num_tasks) for e in range(num_eps)}
-        pending = deque(range(total))
-        unfinished = np.zeros(members, np.int64)
-        np.add.at(unfinished, member_ids, num_tasks * num_eps)
-        lane_episode = np.full(num_lanes, -1)  # episode index the lane runs, -1 when free
-        lane_ready = np.zeros(num_lanes, bool)  # observation of the running episode is available
-        lane_member = np.zeros(num_lanes, np.int64)
-        lane_obs = np.zeros((num_lanes, self._obs_dim))
-        lane_goal = np.zeros((num_lanes, self._obs_dim))
-        done = env_steps = policy_calls = 0
-        policy_seconds = env_seconds = 0.0
-
+        run = _Rollout(
+            evaluator=self,
+            episodes=episodes,
+            tasks=tasks,
+            seeds=seeds,
+            num_lanes=num_lanes,
+            obs_dim=self._obs_dim,
+            results=(ep_success, ep_r_dist, ep_length, ep_d0, ep_dT),
+            progress=progress,
+        )
+        np.add.at(run.unfinished, member_ids, num_tasks * num_eps)
+        groups = run.split(agent, params, member_ids, self.policy_dtype, self._overlaps(total, num_lanes))
         rng_guard = _preserved_global_rng() if self._pool is None else contextlib.nullcontext()
         try:
-            with rng_guard, _torch_threads(self.policy_threads):
-                while done < total:
-                    starts: Starts = []
-                    for lane in np.flatnonzero(lane_episode < 0):
-                        if not pending:
-                            break
-                        index = pending.popleft()
-                        m, ti, e = episodes[index]
-                        lane_episode[lane], lane_member[lane] = index, m
-                        starts.append((int(lane), tasks[ti], seeds[(ti, e)]))
-
-                    step_lanes = np.flatnonzero(lane_ready)
-                    actions = None
-                    if step_lanes.size:
-                        t0 = time.perf_counter()
-                        actions = policy(
-                            lane_member[step_lanes], lane_obs[step_lanes], lane_goal[step_lanes], unfinished > 0
-                        )
-                        policy_seconds += time.perf_counter() - t0
-                        policy_calls += 1
-
-                    t0 = time.perf_counter()
-                    started, stepped = self._advance(starts, step_lanes, actions)
-                    env_seconds += time.perf_counter() - t0
-                    env_steps += len(stepped)
-
-                    for lane, obs, goal in started:
-                        lane_obs[lane], lane_goal[lane], lane_ready[lane] = obs, goal, True
-                    finished = 0
-                    for lane, obs, outcome in stepped:
-                        lane_obs[lane] = obs
-                        if outcome is None:
-                            continue
-                        m, ti, e = episodes[lane_episode[lane]]
-                        ep_success[m, ti, e] = outcome.success
-                        ep_r_dist[m, ti, e] = outcome.r_dist
-                        ep_length[m, ti, e] = outcome.length
-                        ep_d0[m, ti, e] = outcome.initial_distance
-                        ep_dT[m, ti, e] = outcome.final_distance
-                        unfinished[m] -= 1
-                        lane_episode[lane], lane_ready[lane] = -1, False
-                        finished += 1
-                    done += finished
-                    if progress is not None and finished:
-                        progress(done, total)
+            with rng_guard, _torch_threads(self.policy_threads if len(groups) == 1 else torch.get_num_threads()):
+                if len(groups) == 1:
+                    run.serial(groups[0])
+                else:
+                    run.pipelined(groups, self._background_threads())
         except BaseException:
             if self._pool is not None:  # an interrupted round may leave replies in the pipes
                 self.close()
             raise
+        env_steps, policy_calls = run.env_steps, run.policy_calls
+        policy_seconds, env_seconds, policy_wait = run.policy_seconds, run.env_seconds, run.policy_wait_seconds
 
         task_success = ep_success.mean(axis=2)
         task_r_dist = ep_r_dist.mean(axis=2)
@@ -716,7 +703,166 @@ class RolloutEvaluator:
             env_seconds=env_seconds,
             setup_seconds=setup_seconds,
             total_seconds=time.perf_counter() - wall_start,
+            policy_wait_seconds=policy_wait,
+            overlapped=len(groups) > 1,
         )
+
+
+class _EpisodeGroup:
+    """Some members' episodes on some lanes, with their own pending queue and batched policy."""
+
+    def __init__(self, lanes: np.ndarray, episode_ids: list[int], member_mask: np.ndarray, policy: _BatchedPolicy):
+        self.lanes = lanes
+        self.pending = deque(episode_ids)
+        self.total = len(episode_ids)
+        self.done = 0
+        self.member_mask = member_mask
+        self.policy = policy
+
+    @property
+    def finished(self) -> bool:
+        return self.done >= self.total
+
+
+class _Rollout:
+    """The lane bookkeeping of one :meth:`RolloutEvaluator.evaluate` call, run serially or pipelined.
+
+    Per round a group (1) assigns pending episodes to its free lanes, (2) computes the actions of its ready lanes
+    (:meth:`act`, the only step that may run in a background thread: it reads only the group's own lanes and members)
+    and (3) resets and steps its lanes (:meth:`step`, in this thread). Groups touch disjoint lanes and members.
+    """
+
+    def __init__(self, evaluator, episodes, tasks, seeds, num_lanes, obs_dim, results, progress) -> None:
+        self.evaluator = evaluator
+        self.episodes, self.tasks, self.seeds = episodes, tasks, seeds
+        self.results, self.progress = results, progress
+        self.num_lanes = num_lanes
+        self.total = len(episodes)
+        self.unfinished = np.zeros(results[0].shape[0], np.int64)
+        self.lane_episode = np.full(num_lanes, -1)  # episode index the lane runs, -1 when free
+        self.lane_ready = np.zeros(num_lanes, bool)  # observation of the running episode is available
+        self.lane_member = np.zeros(num_lanes, np.int64)
+        self.lane_obs = np.zeros((num_lanes, obs_dim))
+        self.lane_goal = np.zeros((num_lanes, obs_dim))
+        self.done = self.env_steps = self.policy_calls = 0
+        self.policy_seconds = self.env_seconds = self.policy_wait_seconds = 0.0
+
+    def split(self, agent, params, member_ids: np.ndarray, dtype: torch.dtype, overlap: bool) -> list[_EpisodeGroup]:
+        """One group with everything, or two halves (by member when there are ≥ 2, else by episode)."""
+        members = params.shape[0]
+
+        def group(lanes: np.ndarray, ids: list[int]) -> _EpisodeGroup:
+            mask = np.zeros(members, bool)
+            mask[sorted({self.episodes[i][0] for i in ids})] = True
+            return _EpisodeGroup(lanes, ids, mask, _BatchedPolicy(agent, params, np.flatnonzero(mask), dtype))
+
+        all_lanes = np.arange(self.num_lanes)
+        if not overlap:
+            return [group(all_lanes, list(range(self.total)))]
+        if member_ids.size >= 2:
+            first = set(member_ids[0::2].tolist())
+            halves = [
+                [i for i, (m, _, _) in enumerate(self.episodes) if m in first],
+                [i for i, (m, _, _) in enumerate(self.episodes) if m not in first],
+            ]
+        else:
+            halves = [list(range(0, self.total, 2)), list(range(1, self.total, 2))]
+        # Contiguous halves of the lanes (with worker processes, each half spans every worker).
+        cut = max(1, min(self.num_lanes - 1, round(self.num_lanes * len(halves[0]) / self.total)))
+        return [group(all_lanes[:cut], halves[0]), group(all_lanes[cut:], halves[1])]
+
+    def prepare(self, g: _EpisodeGroup) -> Starts:
+        starts: Starts = []
+        for lane in g.lanes[self.lane_episode[g.lanes] < 0]:
+            if not g.pending:
+                break
+            index = g.pending.popleft()
+            m, ti, e = self.episodes[index]
+            self.lane_episode[lane], self.lane_member[lane] = index, m
+            starts.append((int(lane), self.tasks[ti], self.seeds[(ti, e)]))
+        return starts
+
+    def act(self, g: _EpisodeGroup) -> tuple[np.ndarray, np.ndarray | None, float]:
+        start = time.perf_counter()
+        step_lanes = g.lanes[self.lane_ready[g.lanes]]
+        actions = None
+        if step_lanes.size:
+            actions = g.policy(
+                self.lane_member[step_lanes],
+                self.lane_obs[step_lanes],
+                self.lane_goal[step_lanes],
+                (self.unfinished > 0) & g.member_mask,
+            )
+        return step_lanes, actions, time.perf_counter() - start
+
+    def _count(self, acted: tuple[np.ndarray, np.ndarray | None, float]) -> None:
+        if acted[1] is not None:
+            self.policy_calls += 1
+        self.policy_seconds += acted[2]
+
+    def step(self, g: _EpisodeGroup, starts: Starts, step_lanes: np.ndarray, actions: np.ndarray | None) -> None:
+        start = time.perf_counter()
+        started, stepped = self.evaluator._advance(starts, step_lanes, actions)
+        self.env_seconds += time.perf_counter() - start
+        self.env_steps += len(stepped)
+        for lane, obs, goal in started:
+            self.lane_obs[lane], self.lane_goal[lane], self.lane_ready[lane] = obs, goal, True
+        ep_success, ep_r_dist, ep_length, ep_d0, ep_dT = self.results
+        finished = 0
+        for lane, obs, outcome in stepped:
+            self.lane_obs[lane] = obs
+            if outcome is None:
+                continue
+            m, ti, e = self.episodes[self.lane_episode[lane]]
+            ep_success[m, ti, e] = outcome.success
+            ep_r_dist[m, ti, e] = outcome.r_dist
+            ep_length[m, ti, e] = outcome.length
+            ep_d0[m, ti, e] = outcome.initial_distance
+            ep_dT[m, ti, e] = outcome.final_distance
+            self.unfinished[m] -= 1
+            self.lane_episode[lane], self.lane_ready[lane] = -1, False
+            finished += 1
+        g.done += finished
+        self.done += finished
+        if self.progress is not None and finished:
+            self.progress(self.done, self.total)
+
+    def serial(self, g: _EpisodeGroup) -> None:
+        while not g.finished:
+            starts = self.prepare(g)
+            acted = self.act(g)
+            self._count(acted)
+            self.policy_wait_seconds += acted[2]
+            self.step(g, starts, acted[0], acted[1])
+
+    def pipelined(self, groups: list[_EpisodeGroup], threads: int) -> None:
+        """Alternate the two groups: while one steps its envs here, the other's actions are computed meanwhile."""
+        with concurrent.futures.ThreadPoolExecutor(
+            max_workers=1, thread_name_prefix="gcrl-hpo-policy", initializer=torch.set_num_threads, initargs=(threads,)
+        ) as executor:
+            acted = {0: self.act(groups[0]), 1: None}
+            self._count(acted[0])
+            self.policy_wait_seconds += acted[0][2]
+            turn = 0
+            while not all(g.finished for g in groups):
+                g, other = groups[turn], groups[1 - turn]
+                if g.finished:  # one half is left: run it serially
+                    self.serial(other)
+                    break
+                future = executor.submit(self.act, other) if not other.finished else None
+                if acted[turn] is None:
+                    acted[turn] = self.act(g)
+                    self._count(acted[turn])
+                    self.policy_wait_seconds += acted[turn][2]
+                step_lanes, actions, _ = acted[turn]
+                self.step(g, self.prepare(g), step_lanes, actions)
+                acted[turn] = None
+                if future is not None:
+                    start = time.perf_counter()
+                    acted[1 - turn] = future.result()
+                    self.policy_wait_seconds += time.perf_counter() - start
+                    self._count(acted[1 - turn])
+                turn = 1 - turn
 
 
 class _BatchedPolicy:
@@ -793,6 +939,7 @@ def evaluate_members(
     task_ids: Sequence[int] | None = None,
     env_kwargs: dict[str, Any] | None = None,
     policy_threads: int | None = None,
+    overlap: bool | None = None,
 ) -> EvaluationResult:
     """Evaluate M members of ``agent`` on the dataset's OGBench evaluation tasks (one-shot; builds and closes envs).
 
@@ -814,6 +961,7 @@ def evaluate_members(
         task_ids: a subset of task ids (default: all, 1..5).
         env_kwargs: further env keyword arguments.
         policy_threads: torch threads during the evaluation (see :class:`RolloutEvaluator`).
+        overlap: policy inference alongside env stepping (see :class:`RolloutEvaluator`; identical results).
 
     Returns:
         An :class:`EvaluationResult` (per-member means, ``[M, K]`` per task, ``[M, K, E]`` per episode, timings).
@@ -825,6 +973,7 @@ def evaluate_members(
         max_episode_steps=max_episode_steps,
         env_kwargs=env_kwargs,
         policy_threads=policy_threads,
+        overlap=overlap,
     ) as evaluator:
         return evaluator.evaluate(agent, params, episodes_per_task, seed, active, progress, task_ids)
 

@@ -128,6 +128,18 @@ def test_deterministic_and_independent_of_batch(maze_setup):
     # Member 1 alone (and with a small lane pool that runs its episodes one after another) = member 1 of the batch.
     alone = evaluate_members(agent, params[1:2], MAZE, 1, seed=7, max_episode_steps=STEPS, max_envs=2)
     assert_same_episodes(result, alone, a_members=[1], b_members=[0])
+    # Policy alongside env stepping (by member halves, and by episode halves for one member) changes nothing.
+    serial = evaluate_members(agent, params, MAZE, 1, seed=7, max_episode_steps=STEPS, overlap=False)
+    assert_same_episodes(result, serial)
+    for max_envs in (2, 3, None):
+        piped = evaluate_members(
+            agent, params, MAZE, 1, seed=7, max_episode_steps=STEPS, max_envs=max_envs, overlap=True
+        )
+        assert piped.overlapped
+        assert_same_episodes(result, piped)
+    one = evaluate_members(agent, params[1:2], MAZE, 1, seed=7, max_episode_steps=STEPS, max_envs=3, overlap=True)
+    assert one.overlapped
+    assert_same_episodes(result, one, a_members=[1], b_members=[0])
     other_seed = evaluate_members(agent, params[:1], MAZE, 1, seed=8, max_episode_steps=STEPS)
     assert not np.array_equal(other_seed.initial_distance[0], result.initial_distance[0])
 
@@ -170,7 +182,7 @@ def test_progress_and_batched_policy_calls():
     agent = FakeAgent(MAZE_OBS, MAZE_ACT, stay)
     params = torch.zeros(4, 1)
     result = evaluate_members(
-        agent, params, MAZE, 2, seed=3, max_episode_steps=10, progress=lambda d, t: calls.append((d, t))
+        agent, params, MAZE, 2, seed=3, max_episode_steps=10, progress=lambda d, t: calls.append((d, t)), overlap=False
     )
     # Zero actions: the point never moves, so d_t = d_0 and R_dist is exactly 0; every episode hits the time limit.
     assert np.all(result.episode_r_dist == 0.0) and np.all(result.episode_length == 10)
@@ -178,6 +190,17 @@ def test_progress_and_batched_policy_calls():
     assert calls[-1] == (40, 40) and all(t == 40 for _, t in calls)
     # One policy call per round for all 40 episodes in flight: [4 members, 10 episodes each].
     assert result.policy_calls == 10 and agent.calls == [(4, 10)] * 10
+    assert not result.overlapped and result.policy_wait_seconds == pytest.approx(result.policy_seconds)
+
+    # Overlapped: two halves (members 0, 2 and 1, 3), each with its own call per round, the same episodes.
+    agent.calls.clear()
+    calls.clear()
+    overlapped = evaluate_members(
+        agent, params, MAZE, 2, seed=3, max_episode_steps=10, progress=lambda d, t: calls.append((d, t)), overlap=True
+    )
+    assert overlapped.overlapped and overlapped.policy_calls == 20 and agent.calls == [(2, 10)] * 20
+    assert calls[-1] == (40, 40)
+    assert_same_episodes(result, overlapped)
 
 
 def test_oracle_policy_reaches_goals():
