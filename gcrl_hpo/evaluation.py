@@ -33,7 +33,10 @@ an episode takes the next pending one (of any member). Every round, one batched 
 all live episodes as ``[U, B, obs]`` (U members with unfinished episodes, B the largest live count of one member, zero
 padding), then every live lane steps once (in-process, or in ``num_workers`` worker processes that each own a slice of
 the lanes and talk to the main process through pipes, one round trip per round). The policy runs in the main process
-on the parameters' device.
+on the parameters' device. With ``overlap`` (the default on machines with ≥ 2 CPUs) the episodes are split into two
+halves (by member) on two halves of the lanes that take turns: while one half's envs step, a background thread
+computes the other half's actions (PyTorch releases the GIL), which hides most of the policy's cost when it is large
+(512-wide actors: the calls are bound by reading every member's weights) at no cost when it is small.
 
 Determinism
 -----------
