@@ -148,6 +148,9 @@ def main() -> None:
         default_size(agents, peak, args, extra)
     if "small" in parts:
         small_size(agents, peak, args, extra)
+    # A shared machine's speed drifts: the peak again at the end, so a fraction above can be read against both.
+    after = matmul_peak_gflops(args.device)
+    print(f"matmul peak again at the end: {after:.1f} GFLOP/s (fractions above use {peak:.1f}; × {peak / after:.2f})")
 
 
 def default_size(agents: list[str], peak: float, args: argparse.Namespace, extra: list[str]) -> None:
