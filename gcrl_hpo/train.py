@@ -13,6 +13,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 
 from gcrl_hpo.agents.awr import ADVANTAGES_KEY
@@ -20,6 +21,20 @@ from gcrl_hpo.agents.base import Agent
 from gcrl_hpo.agents.optim import AdamState, BatchedAdam
 from gcrl_hpo.data.dataset import GoalDataset
 from gcrl_hpo.data.sampler import MemberBatchSampler
+
+#: Members per forward/backward chunk on a CPU (``member_chunk="auto"``): measured on a 2-core VM with 256-wide
+#: networks, 16 members run at the M = 1 rate per member while 64 at once lose 25–50 % (bench/bench_agents.py).
+CPU_MEMBER_CHUNK = 16
+
+
+def _member_chunk(value: int | str | None, members: int, device: torch.device) -> int:
+    if value is None:
+        return max(1, members)
+    if value == "auto":
+        return CPU_MEMBER_CHUNK if device.type == "cpu" else max(1, members)
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ValueError(f"member_chunk = {value!r}: a positive number of members, 'auto' or None")
+    return value
 
 
 @dataclass(frozen=True)
@@ -81,6 +96,10 @@ class MemberTrainer:
         compile: run the loss (forward and backward) and the optimiser update through ``torch.compile``. This fuses
             the element-wise work (GELU, LayerNorm, Adam) into few kernels — several times faster for long runs on
             CPU and GPU — at a one-off compilation cost of tens of seconds per agent and member count.
+        member_chunk: run the forward and backward passes over at most this many members at a time (one update for
+            all): on a CPU, the activations of many members spill out of the caches and every element-wise pass slows
+            down, while a chunk's stay close. ``"auto"``: :data:`CPU_MEMBER_CHUNK` on a CPU, no chunking on a GPU;
+            ``None``: no chunking. A member's result does not depend on it (up to float rounding).
     """
 
     def __init__(
@@ -91,6 +110,7 @@ class MemberTrainer:
         device: torch.device | str = "cpu",
         state: TrainState | None = None,
         compile: bool = False,
+        member_chunk: int | str | None = "auto",
     ):
         self.agent = agent
         self.members = list(members)
@@ -105,14 +125,22 @@ class MemberTrainer:
         self._target_slice = agent.layout.group_slice(agent.target_group) if agent.target_group else None
         self._loss_fn = torch.compile(self._member_losses, dynamic=False) if compile else self._member_losses
         self._update_fn = torch.compile(self._update, dynamic=False) if compile else self._update
+        self.member_chunk = _member_chunk(member_chunk, len(self.members), self.device)
+        count = -(-len(self.members) // self.member_chunk)
+        bounds = np.linspace(0, len(self.members), count + 1).round().astype(int)  # near-equal chunks
+        self._chunks = [slice(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
         #: ``[M, B]`` the AWR advantages of the last step's actor minibatch (``None`` before the first step).
         self.last_actor_advantages: torch.Tensor | None = None
 
     def _member_losses(
-        self, params: torch.Tensor, target: torch.Tensor | None, batch: dict[str, torch.Tensor]
+        self,
+        params: torch.Tensor,
+        target: torch.Tensor | None,
+        batch: dict[str, torch.Tensor],
+        temperatures: torch.Tensor,
     ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         target_views = self.agent.target_layout.unpack(target) if target is not None else None
-        return self.agent.losses(self.agent.layout.unpack(params), target_views, batch, self.temperatures)
+        return self.agent.losses(self.agent.layout.unpack(params), target_views, batch, temperatures)
 
     def _update(self, grads: torch.Tensor, loss: torch.Tensor) -> None:
         """Divergence check, target EMA on the pre-step parameters, Adam step, step counters (all in place)."""
@@ -134,15 +162,32 @@ class MemberTrainer:
     def step(self) -> dict[str, torch.Tensor]:
         """One gradient step for every active member; returns logged scalars ``[M]`` (on the device).
 
-        The step's actor advantages ``[M, B]`` are kept as :attr:`last_actor_advantages`."""
+        The step's actor advantages ``[M, B]`` are kept as :attr:`last_actor_advantages`. With member chunks, the
+        forward and backward passes run chunk by chunk (their activations never coexist) and one update follows."""
         state = self.state
         batch = self.sampler.sample(self.agent.config.batch_size)
-        params = state.params.detach().requires_grad_(True)
-        loss, info = self._loss_fn(params, state.target, batch)
-        torch.where(state.active, loss, 0.0).sum().backward()
+        if len(self._chunks) == 1:
+            params = state.params.detach().requires_grad_(True)
+            loss, info = self._loss_fn(params, state.target, batch, self.temperatures)
+            torch.where(state.active, loss, 0.0).sum().backward()
+            grads, loss = params.grad, loss.detach()
+        else:
+            grads = torch.empty_like(state.params)
+            losses, infos = [], []
+            for chunk in self._chunks:
+                params = state.params[chunk].detach().requires_grad_(True)
+                target = state.target[chunk] if state.target is not None else None
+                part = {key: value[chunk] for key, value in batch.items()}
+                loss_c, info_c = self._loss_fn(params, target, part, self.temperatures[chunk])
+                torch.where(state.active[chunk], loss_c, 0.0).sum().backward()
+                grads[chunk] = params.grad
+                losses.append(loss_c.detach())
+                infos.append(info_c)
+            loss = torch.cat(losses)
+            info = {key: torch.cat([i[key] for i in infos]) for key in infos[0]}
         with torch.no_grad():
-            self._update_fn(params.grad, loss.detach())
-        info["loss"] = loss.detach()
+            self._update_fn(grads, loss)
+        info["loss"] = loss
         self.last_actor_advantages = info.pop(ADVANTAGES_KEY, None)
         return info
 

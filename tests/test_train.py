@@ -30,6 +30,26 @@ def test_a_member_trains_the_same_alone_and_inside_a_batch(goal_dataset_factory)
     assert not torch.allclose(batched.state.params[0], batched.state.params[1])
 
 
+def test_member_chunks_give_the_same_training_as_one_pass(goal_dataset_factory):
+    dataset = goal_dataset_factory()
+    agent = tiny_agent(dataset)
+    members = [Member(i, 50 + i, lr, alpha) for i, (lr, alpha) in enumerate([(1e-2, 0.0), (3e-4, 3.0), (1e-3, 30.0)])]
+    members += [Member(9, 9, 1e6, 30.0), Member(4, 4, 3e-3, 10.0)]  # one diverges
+    whole = MemberTrainer(agent, dataset, members, member_chunk=None)
+    chunked = MemberTrainer(agent, dataset, members, member_chunk=2)
+    assert [c.stop - c.start for c in chunked._chunks] == [2, 1, 2] and len(whole._chunks) == 1
+    logged = []
+    whole.train(12)
+    chunked.train(12, log_every=12, callback=lambda _, info: logged.append(info))
+    assert chunked.state.diverged_at.tolist() == whole.state.diverged_at.tolist() and chunked.state.diverged_at[3] > 0
+    torch.testing.assert_close(chunked.state.params, whole.state.params, rtol=1e-4, atol=1e-5)
+    torch.testing.assert_close(chunked.state.target, whole.state.target, rtol=1e-4, atol=1e-5)
+    assert logged[0]["loss"].shape == (5,) and chunked.last_actor_advantages.shape == (5, TINY.batch_size)
+    assert MemberTrainer(agent, dataset, members).member_chunk == 16  # "auto" on a CPU
+    with pytest.raises(ValueError, match="member_chunk"):
+        MemberTrainer(agent, dataset, members, member_chunk=0)
+
+
 def test_non_finite_member_is_frozen_and_the_others_go_on(goal_dataset_factory):
     dataset = goal_dataset_factory()
     agent = tiny_agent(dataset)
