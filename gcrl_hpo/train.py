@@ -22,16 +22,21 @@ from gcrl_hpo.agents.optim import AdamState, BatchedAdam
 from gcrl_hpo.data.dataset import GoalDataset
 from gcrl_hpo.data.sampler import MemberBatchSampler
 
-#: Members per forward/backward chunk on a CPU (``member_chunk="auto"``): measured on a 2-core VM with 256-wide
-#: networks, 16 members run at the M = 1 rate per member while 64 at once lose 25–50 % (bench/bench_agents.py).
-CPU_MEMBER_CHUNK = 16
+#: Activation elements (members × batch rows × widest layer) per forward/backward chunk on a CPU
+#: (``member_chunk="auto"``). Measured on a 2-core VM: 16 members at B 256 and width 256 (2^20) run at the M = 1 rate
+#: per member while 64 at once lose 25–50 %; at B 1024 and width 512, chunks of 2 members beat 4 at once by 13 %;
+#: at width 64 chunking makes no difference (bench/bench_agents.py).
+CPU_CHUNK_ELEMENTS = 1 << 20
 
 
-def _member_chunk(value: int | str | None, members: int, device: torch.device) -> int:
+def _member_chunk(value: int | str | None, members: int, device: torch.device, agent: Agent) -> int:
     if value is None:
         return max(1, members)
     if value == "auto":
-        return CPU_MEMBER_CHUNK if device.type == "cpu" else max(1, members)
+        if device.type != "cpu":
+            return max(1, members)
+        width = max(spec.shape[-1] for spec in agent.layout.specs if spec.shape)
+        return max(1, CPU_CHUNK_ELEMENTS // (agent.config.batch_size * width))
     if isinstance(value, bool) or not isinstance(value, int) or value < 1:
         raise ValueError(f"member_chunk = {value!r}: a positive number of members, 'auto' or None")
     return value
@@ -98,7 +103,8 @@ class MemberTrainer:
             CPU and GPU — at a one-off compilation cost of tens of seconds per agent and member count.
         member_chunk: run the forward and backward passes over at most this many members at a time (one update for
             all): on a CPU, the activations of many members spill out of the caches and every element-wise pass slows
-            down, while a chunk's stay close. ``"auto"``: :data:`CPU_MEMBER_CHUNK` on a CPU, no chunking on a GPU;
+            down, while a chunk's stay close. ``"auto"``: :data:`CPU_CHUNK_ELEMENTS` activation elements on a CPU,
+            no chunking on a GPU;
             ``None``: no chunking. A member's result does not depend on it (up to float rounding).
     """
 
@@ -125,7 +131,7 @@ class MemberTrainer:
         self._target_slice = agent.layout.group_slice(agent.target_group) if agent.target_group else None
         self._loss_fn = torch.compile(self._member_losses, dynamic=False) if compile else self._member_losses
         self._update_fn = torch.compile(self._update, dynamic=False) if compile else self._update
-        self.member_chunk = _member_chunk(member_chunk, len(self.members), self.device)
+        self.member_chunk = _member_chunk(member_chunk, len(self.members), self.device, agent)
         count = -(-len(self.members) // self.member_chunk)
         bounds = np.linspace(0, len(self.members), count + 1).round().astype(int)  # near-equal chunks
         self._chunks = [slice(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]

@@ -45,7 +45,9 @@ def test_member_chunks_give_the_same_training_as_one_pass(goal_dataset_factory):
     torch.testing.assert_close(chunked.state.params, whole.state.params, rtol=1e-4, atol=1e-5)
     torch.testing.assert_close(chunked.state.target, whole.state.target, rtol=1e-4, atol=1e-5)
     assert logged[0]["loss"].shape == (5,) and chunked.last_actor_advantages.shape == (5, TINY.batch_size)
-    assert MemberTrainer(agent, dataset, members).member_chunk == 16  # "auto" on a CPU
+    # "auto" on a CPU: 2^20 activation elements (batch 32 × widest layer) per chunk
+    width = max(spec.shape[-1] for spec in agent.layout.specs if spec.shape)
+    assert MemberTrainer(agent, dataset, members).member_chunk == (1 << 20) // (32 * width)
     with pytest.raises(ValueError, match="member_chunk"):
         MemberTrainer(agent, dataset, members, member_chunk=0)
 
