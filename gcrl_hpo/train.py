@@ -172,24 +172,20 @@ class MemberTrainer:
         forward and backward passes run chunk by chunk (their activations never coexist) and one update follows."""
         state = self.state
         batch = self.sampler.sample(self.agent.config.batch_size)
+        grads, losses, infos = [], [], []
+        for chunk in self._chunks:
+            params = state.params[chunk].detach().requires_grad_(True)
+            target = state.target[chunk] if state.target is not None else None
+            part = {key: value[chunk] for key, value in batch.items()}
+            loss, info = self._loss_fn(params, target, part, self.temperatures[chunk])
+            torch.where(state.active[chunk], loss, 0.0).sum().backward()
+            grads.append(params.grad)
+            losses.append(loss.detach())
+            infos.append(info)
         if len(self._chunks) == 1:
-            params = state.params.detach().requires_grad_(True)
-            loss, info = self._loss_fn(params, state.target, batch, self.temperatures)
-            torch.where(state.active, loss, 0.0).sum().backward()
-            grads, loss = params.grad, loss.detach()
+            grads, loss, info = grads[0], losses[0], infos[0]
         else:
-            grads = torch.empty_like(state.params)
-            losses, infos = [], []
-            for chunk in self._chunks:
-                params = state.params[chunk].detach().requires_grad_(True)
-                target = state.target[chunk] if state.target is not None else None
-                part = {key: value[chunk] for key, value in batch.items()}
-                loss_c, info_c = self._loss_fn(params, target, part, self.temperatures[chunk])
-                torch.where(state.active[chunk], loss_c, 0.0).sum().backward()
-                grads[chunk] = params.grad
-                losses.append(loss_c.detach())
-                infos.append(info_c)
-            loss = torch.cat(losses)
+            grads, loss = torch.cat(grads), torch.cat(losses)
             info = {key: torch.cat([i[key] for i in infos]) for key in infos[0]}
         with torch.no_grad():
             self._update_fn(grads, loss)
