@@ -225,20 +225,14 @@ def diagnose_command(
     from gcrl_hpo.analysis.publish import publish_landscape
     from gcrl_hpo.cli.console import rate_progress
     from gcrl_hpo.landscape.diagnose import DiagnoseSettings, diagnose_landscape, score_geometry_plot
-    from gcrl_hpo.landscape.spec import spec_from_dict
+    from gcrl_hpo.landscape.manager import load_landscape_spec
     from gcrl_hpo.storage.artifacts import open_artifact_store
     from gcrl_hpo.storage.rdb import open_storage
-    from gcrl_hpo.storage.schema import read_landscape
 
     with user_errors():
         rdb, store = open_storage(storage), open_artifact_store(artifacts)
-        record = read_landscape(rdb, landscape)
-        if record.spec is None:
-            from gcrl_hpo.errors import GcrlHpoError
-
-            raise GcrlHpoError(f"landscape {landscape!r} carries no spec; nothing to diagnose")
         settings = DiagnoseSettings.from_spec(
-            spec_from_dict(record.spec),
+            load_landscape_spec(rdb, landscape),
             num_batches=batches,
             batch_size=batch_size,
             num_negatives=negatives,

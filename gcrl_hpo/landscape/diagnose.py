@@ -334,12 +334,14 @@ def diagnose_landscape(
     )
     studies = {p.phase: optuna.load_study(study_name=p.study_name, storage=storage) for p in record.phases}
     todo: dict[int, list[optuna.trial.FrozenTrial]] = {}
+    completed: dict[int, list[optuna.trial.FrozenTrial]] = {}
     states: dict[int, dict[str, Any]] = {}
     for phase in wanted:
         study = studies[phase]
         previous = study.user_attrs.get(StudyAttr.RECOMPUTED_DIAGNOSTICS) or {}
         same = previous.get("settings") == settings_dict and previous.get("fingerprint") == probe.fingerprint
         trials = completed_configs(study, strict=False)
+        completed[phase] = list(trials.values())
         if geometry_only:  # the recomputed set (if any) stays as it is
             state = dict(previous)
             state.setdefault("settings", settings_dict)
@@ -366,8 +368,12 @@ def diagnose_landscape(
         study, state = studies[phase], states[phase]
         start = time.perf_counter()
         writer = _PhaseWriter(storage, store, study, landscape, phase, agent, probe, device, state, phase_summary)
+        best = pick_best(completed[phase]).number if completed[phase] else None
+        loaded: dict[int, list[MemberCheckpoint]] = {}  # the best trial's checkpoints, also for the geometry
         for trial in todo[phase]:
             checkpoints, why = _load_checkpoints(store, trial, agent)
+            if trial.number == best:
+                loaded[best] = checkpoints
             if not checkpoints:
                 index = int(trial_record(trial).config_index)
                 phase_summary.skipped[index] = why
@@ -379,7 +385,19 @@ def diagnose_landscape(
             writer.add(trial, checkpoints)
         progress.add(writer.flush(), phase)
         phase_summary.geometry = _phase_geometry(
-            storage, store, study, landscape, phase, agent, probe, settings, xy_dims, device, summary
+            storage,
+            store,
+            study,
+            landscape,
+            phase,
+            agent,
+            probe,
+            settings,
+            xy_dims,
+            device,
+            summary,
+            completed[phase],
+            loaded,
         )
         if phase_summary.geometry is not None:
             state["score_geometry"] = phase_summary.geometry
@@ -450,12 +468,16 @@ class _PhaseWriter:
         return members
 
 
-def _phase_geometry(storage, store, study, landscape, phase, agent, probe, settings, xy_dims, device, summary):
-    """The score geometry of the phase's best configuration whose checkpoints are still stored (or ``None``)."""
-    trials = list(completed_configs(study, strict=False).values())
+def _phase_geometry(
+    storage, store, study, landscape, phase, agent, probe, settings, xy_dims, device, summary, trials, loaded
+):
+    """The score geometry of the phase's best configuration whose checkpoints are still stored (or ``None``).
+
+    ``trials``: the phase's COMPLETE trials; ``loaded``: checkpoints already read, by trial number."""
+    trials = list(trials)
     while trials:
         best = pick_best(trials)
-        checkpoints, _ = _load_checkpoints(store, best, agent)
+        checkpoints = loaded[best.number] if best.number in loaded else _load_checkpoints(store, best, agent)[0]
         if checkpoints:
             break
         trials.remove(best)
