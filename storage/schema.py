@@ -378,7 +378,8 @@ def _check_study_attr(key: str, value: Any) -> None:
 
 def recomputed_diagnostics(value: Any) -> dict[int, dict[str, Any]]:
     """``{config_index: {trial_number, diagnostics, artifact}}`` of a ``diagnostics_recomputed`` attribute (written
-    by ``gcrl-hpo diagnose``); :class:`SchemaError` if it is malformed."""
+    by ``gcrl-hpo diagnose``), the diagnostics as per-seed float tuples (``null`` → NaN, as in :func:`trial_record`);
+    :class:`SchemaError` if it is malformed."""
     where = f"study attribute {StudyAttr.RECOMPUTED_DIAGNOSTICS}"
     if not isinstance(value, Mapping) or not isinstance(value.get("settings"), Mapping):
         raise SchemaError(f"{where}: must be a dict with 'settings' and 'configs'")
@@ -399,7 +400,11 @@ def recomputed_diagnostics(value: Any) -> dict[int, dict[str, Any]]:
             not isinstance(artifact, Mapping) or not {"artifact_id", "sha256"} <= set(artifact)
         ):
             raise SchemaError(f"{where}: configs[{key!r}].artifact must be {{artifact_id, sha256}}")
-        out[int(key)] = dict(entry)
+        try:
+            values = {str(k): tuple(_float(v) for v in vs) for k, vs in diagnostics.items()}
+        except (TypeError, ValueError) as err:
+            raise SchemaError(f"{where}: configs[{key!r}].diagnostics: {err}") from None
+        out[int(key)] = {**entry, "diagnostics": values}
     return out
 
 

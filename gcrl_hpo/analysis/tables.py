@@ -339,38 +339,31 @@ def _overlay_recomputed(results: pd.DataFrame, record: LandscapeRecord, source: 
         raise GcrlHpoError(f"diagnostics source {source!r}: use one of {', '.join(DIAGNOSTIC_SOURCES)}")
     results = results.copy()
     sources, artifacts, diagnostics, notes = [], [], [], []
-    recomputed = {}
+    recomputed, settings = {}, {}
     for phase in record.phases:
         value = phase.user_attrs.get(StudyAttr.RECOMPUTED_DIAGNOSTICS)
         if value and source != "trial":
-            recomputed[phase.phase] = (recomputed_diagnostics(value), value.get("settings", {}))
+            recomputed[phase.phase], settings[phase.phase] = recomputed_diagnostics(value), value.get("settings", {})
     used: dict[int, int] = {}
     for _, row in results.iterrows():
-        entries, _settings = recomputed.get(int(row["phase"]), ({}, {}))
-        entry = entries.get(int(row["config_index"]))
+        own = row["diagnostics"] or {}
+        trial_only = {k: v for k, v in own.items() if k == TRAIN_ESS}
+        entry = recomputed.get(int(row["phase"]), {}).get(int(row["config_index"]))
         if entry is not None and int(entry["trial_number"]) == int(row["trial_number"]):
-            values = {
-                k: tuple(math.nan if v is None else float(v) for v in vs) for k, vs in entry["diagnostics"].items()
-            }
-            trial_only = {k: v for k, v in (row["diagnostics"] or {}).items() if k == TRAIN_ESS}
-            diagnostics.append({**trial_only, **values})
+            diagnostics.append({**trial_only, **entry["diagnostics"]})
             sources.append("recomputed")
             artifacts.append(entry.get("artifact"))
             used[int(row["phase"])] = used.get(int(row["phase"]), 0) + 1
-        elif source == "recomputed":
-            trial_only = {k: v for k, v in (row["diagnostics"] or {}).items() if k == TRAIN_ESS}
-            diagnostics.append(trial_only)
-            sources.append("none")  # --diagnostics recomputed, and this configuration has none
-            artifacts.append(None)
         else:
-            diagnostics.append(row["diagnostics"])
-            sources.append("trial" if row["diagnostics"] else None)
+            # --diagnostics recomputed and this configuration has none: only the trial-time-only values remain
+            diagnostics.append(trial_only if source == "recomputed" else row["diagnostics"])
+            sources.append("none" if source == "recomputed" else ("trial" if own else None))
             artifacts.append(None)
     results["diagnostics"] = diagnostics
     results["diagnostics_source"] = sources
     results["diagnostics_artifact"] = artifacts
     for phase, count in sorted(used.items()):
-        s = recomputed[phase][1]
+        s = settings[phase]
         total = int((results["phase"] == phase).sum())
         notes.append(
             f"phase {phase}: diagnostics of {count}/{total} configurations recomputed by gcrl-hpo diagnose "
