@@ -830,22 +830,25 @@ class _Rollout:
         if self.progress is not None and finished:
             self.progress(self.done, self.total)
 
+    def _act_here(self, g: _EpisodeGroup) -> tuple[np.ndarray, np.ndarray | None, float]:
+        """:meth:`act` in this thread: the rollout waits for all of it."""
+        acted = self.act(g)
+        self._count(acted)
+        self.policy_wait_seconds += acted[2]
+        return acted
+
     def serial(self, g: _EpisodeGroup) -> None:
         while not g.finished:
             starts = self.prepare(g)
-            acted = self.act(g)
-            self._count(acted)
-            self.policy_wait_seconds += acted[2]
-            self.step(g, starts, acted[0], acted[1])
+            step_lanes, actions, _ = self._act_here(g)
+            self.step(g, starts, step_lanes, actions)
 
     def pipelined(self, groups: list[_EpisodeGroup], threads: int) -> None:
         """Alternate the two groups: while one steps its envs here, the other's actions are computed meanwhile."""
         with concurrent.futures.ThreadPoolExecutor(
             max_workers=1, thread_name_prefix="gcrl-hpo-policy", initializer=torch.set_num_threads, initargs=(threads,)
         ) as executor:
-            acted = {0: self.act(groups[0]), 1: None}
-            self._count(acted[0])
-            self.policy_wait_seconds += acted[0][2]
+            acted: list[tuple[np.ndarray, np.ndarray | None, float] | None] = [None, None]
             turn = 0
             while not all(g.finished for g in groups):
                 g, other = groups[turn], groups[1 - turn]
@@ -853,13 +856,9 @@ class _Rollout:
                     self.serial(other)
                     break
                 future = executor.submit(self.act, other) if not other.finished else None
-                if acted[turn] is None:
-                    acted[turn] = self.act(g)
-                    self._count(acted[turn])
-                    self.policy_wait_seconds += acted[turn][2]
-                step_lanes, actions, _ = acted[turn]
-                self.step(g, self.prepare(g), step_lanes, actions)
+                step_lanes, actions, _ = acted[turn] or self._act_here(g)
                 acted[turn] = None
+                self.step(g, self.prepare(g), step_lanes, actions)
                 if future is not None:
                     start = time.perf_counter()
                     acted[1 - turn] = future.result()
