@@ -61,6 +61,7 @@ import torch
 
 from gcrl_hpo.agents.base import Agent
 from gcrl_hpo.analysis.extraction import (
+    DIAGNOSTIC_NAMES,
     PAPER_K,
     PAPER_W_MAX,
     awr_concentration,
@@ -85,8 +86,6 @@ __all__ = [
     "read_diagnostics_npz",
 ]
 
-#: The per-member scalar diagnostics, in the order of the paper's table (the keys of the trial attribute).
-DIAGNOSTIC_NAMES: tuple[str, ...] = ("fr_auc", "gap", "mrr", "ess", "top5", "saturation")
 #: Version tag stored in every raw-array artifact.
 ARTIFACT_FORMAT = "gcrl_hpo.diagnostics/1"
 #: Spawn key of the random-negative generator (separate from the sampler's streams of the same seed).

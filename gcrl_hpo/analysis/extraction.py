@@ -34,6 +34,7 @@ import pandas as pd
 from scipy import stats
 
 __all__ = [
+    "DIAGNOSTIC_NAMES",
     "NORMALIZATIONS",
     "PAPER_K",
     "PAPER_W_MAX",
@@ -61,6 +62,9 @@ __all__ = [
     "wmax_sensitivity",
 ]
 
+#: The per-member scalar diagnostics, in the order of the paper's table: the keys of the trial attribute
+#: ``diagnostics`` (``{name: [value per seed]}``) that the workers write and the analysis reads.
+DIAGNOSTIC_NAMES: tuple[str, ...] = ("fr_auc", "gap", "mrr", "ess", "top5", "saturation")
 #: Number of random goals per anchor in the paper's cross-goal ranking (256 candidates).
 PAPER_K = 255
 #: The trained AWR weight ceiling.

@@ -26,7 +26,7 @@ import optuna
 from optuna.storages import BaseStorage
 from optuna.trial import TrialState
 
-from gcrl_hpo.analysis.tables import RawArrays, encode_raw_arrays, raw_arrays_filename
+from gcrl_hpo.analysis.tables import DIAGNOSTIC_NAMES, RawArrays, encode_raw_arrays, raw_arrays_filename
 from gcrl_hpo.storage.artifacts import ArtifactStore, upload_bytes
 from gcrl_hpo.storage.rdb import open_storage
 from gcrl_hpo.storage.schema import (
@@ -42,9 +42,6 @@ from gcrl_hpo.storage.schema import (
 )
 
 __all__ = ["SyntheticLandscape", "build_synthetic_landscape", "synthetic_results"]
-
-#: Names of the per-seed scalar diagnostics written when ``diagnostics=True``.
-SYNTHETIC_DIAGNOSTICS: tuple[str, ...] = ("fr_auc", "gap", "mrr", "ess", "top5", "saturation")
 
 
 @dataclass(frozen=True)
@@ -94,7 +91,7 @@ def synthetic_results(
     n = units.shape[0]
     success = np.zeros((n_phases, n, n_seeds))
     r_dist = np.zeros_like(success)
-    diagnostics = {name: np.zeros_like(success) for name in SYNTHETIC_DIAGNOSTICS}
+    diagnostics = {name: np.zeros_like(success) for name in DIAGNOSTIC_NAMES}
     start = (rng.uniform(0.35, 0.75), rng.uniform(0.25, 0.75))
     peak = rng.uniform(0.55, 1.0)
     slopes = {

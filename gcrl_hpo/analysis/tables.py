@@ -50,6 +50,7 @@ from optuna.storages import BaseStorage
 
 from gcrl_hpo.analysis.breadth import landscape_breadth, seed_variance
 from gcrl_hpo.analysis.extraction import (
+    DIAGNOSTIC_NAMES,
     NORMALIZATIONS,
     PAPER_W_MAX,
     PAPER_W_MAX_GRID,
@@ -110,8 +111,6 @@ __all__ = [
     "resolve_table_keys",
 ]
 
-#: Keys of the per-seed scalar diagnostics in the trial attribute ``diagnostics`` (``{name: [value per seed]}``).
-DIAGNOSTIC_NAMES: tuple[str, ...] = ("fr_auc", "gap", "mrr", "ess", "top5", "saturation")
 #: The per-seed training-time ESS: of the AWR weights of the last training minibatch of the phase (table 3).
 TRAIN_ESS = "train_ess"
 #: How the diagnostics are labelled in the tables and figures.
