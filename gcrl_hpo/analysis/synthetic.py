@@ -31,7 +31,6 @@ from gcrl_hpo.storage.artifacts import ArtifactStore, upload_bytes
 from gcrl_hpo.storage.rdb import open_storage
 from gcrl_hpo.storage.schema import (
     STATUS_COMPLETE,
-    STATUS_RUNNING,
     BestTrial,
     TrialAttr,
     enqueue_config,
@@ -218,7 +217,7 @@ def _build(
     reference_artifact: bool,
 ) -> SyntheticLandscape:
     from gcrl_hpo.landscape.design import landscape_design
-    from gcrl_hpo.landscape.manager import pick_best
+    from gcrl_hpo.landscape.manager import pick_best, write_phase_attrs
     from gcrl_hpo.landscape.spec import DesignSpec, LandscapeSpec, PhaseSpec
 
     steps = [phase_length * (i + 1) for i in range(n_phases)]
@@ -261,20 +260,7 @@ def _build(
     for phase_index in range(len(done)):
         phase = phase_index + 1
         study = optuna.create_study(storage=rdb, study_name=study_name(name, phase), direction="maximize")
-        write_study_attrs(
-            study,
-            landscape=name,
-            phase=phase,
-            num_phases=n_phases,
-            agent_config=spec.agent_config().to_dict(),
-            design=[point.to_dict() for point in design],
-            phase_steps=steps,
-            start_step=steps[phase - 2] if phase > 1 else 0,
-            end_step=steps[phase - 1],
-            lineage=lineage,
-            status=STATUS_RUNNING,
-        )
-        write_study_attrs(study, spec=spec.to_dict())
+        write_phase_attrs(study, spec, phase, steps, design, lineage)
         for point in design:
             k = point.index
             if k >= done[phase_index]:

@@ -91,23 +91,34 @@ def ensure_phase_study(
                 "choose another name, or run it with the spec it was created with"
             )
     else:
-        write_study_attrs(
-            study,
-            landscape=spec.name,
-            phase=phase,
-            num_phases=spec.num_phases,
-            agent_config=spec.agent_config().to_dict(),
-            design=[point.to_dict() for point in design],
-            phase_steps=steps,
-            start_step=steps[phase - 2] if phase > 1 else 0,
-            end_step=steps[phase - 1],
-            lineage=lineage,
-            status=STATUS_RUNNING,
-        )
-        # The spec goes last: its presence marks a fully initialised study.
-        write_study_attrs(study, spec=spec.to_dict())
+        write_phase_attrs(study, spec, phase, steps, design, lineage)
     _enqueue_missing(study, spec, design)
     return study
+
+
+def write_phase_attrs(
+    study: optuna.Study,
+    spec: LandscapeSpec,
+    phase: int,
+    steps: list[int],
+    design: list[DesignPoint],
+    lineage: dict[str, Any] | None,
+) -> None:
+    """A new phase study's attributes (status running), the spec last: its presence marks a fully initialised study."""
+    write_study_attrs(
+        study,
+        landscape=spec.name,
+        phase=phase,
+        num_phases=spec.num_phases,
+        agent_config=spec.agent_config().to_dict(),
+        design=[point.to_dict() for point in design],
+        phase_steps=steps,
+        start_step=steps[phase - 2] if phase > 1 else 0,
+        end_step=steps[phase - 1],
+        lineage=lineage,
+        status=STATUS_RUNNING,
+    )
+    write_study_attrs(study, spec=spec.to_dict())
 
 
 def _enqueue_missing(study: optuna.Study, spec: LandscapeSpec, design: list[DesignPoint]) -> None:
