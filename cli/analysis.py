@@ -67,7 +67,7 @@ def _run_analysis(
 
     if diagnostics not in DIAGNOSTIC_SOURCES:
         raise GcrlHpoError(f"--diagnostics {diagnostics!r}: use one of {', '.join(DIAGNOSTIC_SOURCES)}")
-    rdb = open_storage(storage)
+    rdb = open_storage(storage, create=False)
     options = AnalysisOptions(phase=phase, diagnostics=diagnostics)
     return analyze(rdb, landscapes, options, artifact_store=_artifact_store(artifacts), tables=tables)
 
@@ -147,7 +147,7 @@ def report_command(
             from gcrl_hpo.storage.artifacts import open_artifact_store
             from gcrl_hpo.storage.rdb import open_storage
 
-            rdb, store = open_storage(storage), open_artifact_store(artifacts)
+            rdb, store = open_storage(storage, create=False), open_artifact_store(artifacts)
             for name in landscapes:
                 pngs = sorted(Path(out, "figures").glob(f"*{name}*.png")) if figures else []
                 publish_landscape(rdb, store, name, pngs)
@@ -230,7 +230,7 @@ def diagnose_command(
     from gcrl_hpo.storage.rdb import open_storage
 
     with user_errors():
-        rdb, store = open_storage(storage), open_artifact_store(artifacts)
+        rdb, store = open_storage(storage, create=False), open_artifact_store(artifacts)
         settings = DiagnoseSettings.from_spec(
             load_landscape_spec(rdb, landscape),
             num_batches=batches,

@@ -28,6 +28,36 @@ ArtifactsOption = typer.Option(
 )
 
 
+DatasetDirOption = typer.Option(
+    None,
+    "--dataset-dir",
+    envvar="GCRL_HPO_DATASET_DIR",
+    help="This machine's dataset folder (default: the spec's dataset_dir). Execution only: never part of the identity.",
+    show_default=False,
+)
+DeviceOption = typer.Option(
+    None,
+    "--device",
+    envvar="GCRL_HPO_DEVICE",
+    help="Torch device here: cpu, cuda, cuda:<i>, mps, xpu (default: the spec's device).",
+    show_default=False,
+)
+MembersOption = typer.Option(
+    None,
+    "--members-per-worker",
+    envvar="GCRL_HPO_MEMBERS_PER_WORKER",
+    min=1,
+    help="Members one worker trains as one batch here (default: the spec's [worker] members_per_worker).",
+    show_default=False,
+)
+
+
+def _execution(dataset_dir: str | None, device: str | None, members: int | None, compile: bool | None):
+    from gcrl_hpo.landscape.execution import Execution
+
+    return Execution(dataset_dir=dataset_dir, device=device, members_per_worker=members, compile=compile or None)
+
+
 def _eta(seconds: float | None) -> str:
     if seconds is None:
         return "–"
@@ -107,8 +137,15 @@ def run(
     artifacts: str | None = ArtifactsOption,
     workers: int = typer.Option(1, "--workers", min=1, help="Local worker processes."),
     compile: bool = typer.Option(False, "--compile/--no-compile", help="torch.compile each worker's step."),
+    dataset_dir: str | None = DatasetDirOption,
+    device: str | None = DeviceOption,
+    members_per_worker: int | None = MembersOption,
 ) -> None:
-    """Create or resume the landscape of SPEC and drive it to the end; print the landscape table."""
+    """Create or resume the landscape of SPEC and drive it to the end; print the landscape table.
+
+    Everything is checked before the storage is touched: the spec, the device, the dataset files (present, valid,
+    and the same data as the stored landscape's), and, when the landscape exists, that SPEC has its identity
+    (dataset_dir, device and [worker] settings may differ per machine; the refusal names every other field)."""
     from gcrl_hpo.landscape.runner import run_landscape
     from gcrl_hpo.landscape.spec import load_spec
     from gcrl_hpo.storage.rdb import open_storage
@@ -130,9 +167,10 @@ def run(
                 if last_status is not None:
                     live.update(_status_table(spec.name, last_status, train))
 
-            run_landscape(spec, storage, artifacts, workers=workers, on_event=on_event, compile=compile)
+            execution = _execution(dataset_dir, device, members_per_worker, compile)
+            run_landscape(spec, storage, artifacts, workers=workers, on_event=on_event, execution=execution)
         console.print()
-        console.print(landscape_table(open_storage(storage), spec.name))
+        console.print(landscape_table(open_storage(storage, create=False), spec.name))
         console.print(f"landscape {spec.name} complete in {time.perf_counter() - start:.0f} s")
 
 
@@ -141,17 +179,24 @@ def worker(
     storage: str | None = StorageOption,
     artifacts: str | None = ArtifactsOption,
     compile: bool = typer.Option(False, "--compile/--no-compile", help="torch.compile the step."),
+    dataset_dir: str | None = DatasetDirOption,
+    device: str | None = DeviceOption,
+    members_per_worker: int | None = MembersOption,
 ) -> None:
-    """Join a landscape from any machine: claim waiting trials, train them, until the landscape is complete."""
+    """Join a landscape from any machine: claim waiting trials, train them, until the landscape is complete.
+
+    The stored spec says what to train; --dataset-dir, --device and --members-per-worker say how on this machine.
+    The dataset files are checked against the landscape's fingerprint before anything is claimed."""
     from gcrl_hpo.landscape.manager import load_landscape_spec
     from gcrl_hpo.landscape.worker import WorkerContext, run_worker
     from gcrl_hpo.storage.artifacts import open_artifact_store
     from gcrl_hpo.storage.rdb import open_storage
 
     with user_errors():
-        rdb = open_storage(storage)
+        rdb = open_storage(storage, create=False)
         load_landscape_spec(rdb, landscape)  # a clear error for an unknown name
-        ctx = WorkerContext(rdb, open_artifact_store(artifacts), compile=compile)
+        execution = _execution(dataset_dir, device, members_per_worker, compile)
+        ctx = WorkerContext(rdb, open_artifact_store(artifacts), execution=execution)
 
         def on_event(event: dict[str, Any]) -> None:
             if event["event"] in ("claimed", "completed"):
@@ -176,11 +221,20 @@ def status(
     from gcrl_hpo.storage.schema import StudyAttr, list_landscapes
 
     with user_errors():
-        rdb = open_storage(storage)
+        rdb = open_storage(storage, create=False)
         names = [landscape] if landscape else list_landscapes(rdb)
+        if not names:
+            console.print("no landscapes in this storage yet (`gcrl-hpo run SPEC` creates one)")
         for name in names:
             spec = load_landscape_spec(rdb, name)
+            first = optuna.load_study(study_name=spec.study_name(1), storage=rdb)
+            fingerprint = first.user_attrs.get(StudyAttr.DATASET_FINGERPRINT)
             table = Table(title=f"{name}: {spec.agent} on {spec.dataset}")
+            table.caption = (
+                f"data: {fingerprint['train']['file']} sha256 {fingerprint['train']['sha256'][:12]}…"
+                if fingerprint
+                else "data: no fingerprint stored (created before fingerprints; workers do not check their files)"
+            )
             for column in ("phase", "end step", "configs done", "running", "waiting", "failed", "best"):
                 table.add_column(column, justify="right")
             for phase in range(1, spec.num_phases + 1):
@@ -212,7 +266,7 @@ def list_command(storage: str | None = StorageOption) -> None:
     from gcrl_hpo.storage.schema import list_landscapes
 
     with user_errors():
-        for name in list_landscapes(open_storage(storage)):
+        for name in list_landscapes(open_storage(storage, create=False)):
             console.print(name)
 
 
@@ -229,7 +283,7 @@ def dashboard(
     from gcrl_hpo.storage.rdb import open_storage
 
     with user_errors():
-        rdb = open_storage(storage)
+        rdb = open_storage(storage, create=False)
         console.print(f"optuna-dashboard on http://{host}:{port} (Ctrl-C stops it)")
         run_server(rdb, host=host, port=port, artifact_store=open_artifact_store(artifacts))
 

@@ -127,9 +127,19 @@ def _unreachable(url: str, reason: str, fix: str, password: str | None = None) -
     return StorageUnreachableError(f"cannot open the Optuna storage {mask_password(url)}: {reason}{stop} Fix: {fix}")
 
 
-def _check_sqlite_file(url: str, path: Path) -> None:
-    """Refuse, without touching anything, a SQLite path that cannot become or is not an Optuna SQLite storage."""
+_FIX_MISSING = (
+    "check the path (or the URL) for a typo; read-only commands never create a storage: a landscape's storage is "
+    "created by `gcrl-hpo run SPEC --storage URL`"
+)
+
+
+def _check_sqlite_file(url: str, path: Path, create: bool = True) -> None:
+    """Refuse, without touching anything, a SQLite path that cannot become or is not an Optuna SQLite storage
+    (``create=False``: that is not already one)."""
     parent = path.parent
+    if not create and not path.exists():
+        where = f"the folder {parent} does not exist" if not parent.is_dir() else f"{path} does not exist"
+        raise _unreachable(url, f"there is no storage there ({where})", _FIX_MISSING)
     try:
         parent.mkdir(parents=True, exist_ok=True)
     except OSError as err:
@@ -142,6 +152,8 @@ def _check_sqlite_file(url: str, path: Path) -> None:
         return
     try:
         if path.stat().st_size == 0:  # an empty file: SQLite makes it a database
+            if not create:
+                raise _unreachable(url, f"{path} is an empty file, not an Optuna storage", _FIX_MISSING)
             return
     except OSError as err:
         raise _unreachable(url, f"cannot read {path} ({_one_line(err)})", _FIX_SQLITE) from None
@@ -170,6 +182,15 @@ def _check_sqlite_file(url: str, path: Path) -> None:
             f"{path} is a SQLite database of another application (tables: {', '.join(sorted(tables)[:5])})",
             "point --storage at a new file or an Optuna storage",
         )
+    if not tables and not create:
+        raise _unreachable(url, f"{path} is an empty SQLite database, not an Optuna storage", _FIX_MISSING)
+
+
+def _check_postgres_tables(url: str, storage: RDBStorage, password: str | None) -> None:
+    """Refuse (for a read-only open) a PostgreSQL database that holds no Optuna tables."""
+    if not sqlalchemy.inspect(storage.engine).has_table("studies"):
+        storage.engine.dispose()
+        raise _unreachable(url, "the database holds no Optuna storage (no 'studies' table)", _FIX_MISSING, password)
 
 
 def _sqlite_on_connect(dbapi_connection: Any, connection_record: Any) -> None:
@@ -263,11 +284,15 @@ def open_storage(
     heartbeat_interval: int = DEFAULT_HEARTBEAT_INTERVAL,
     grace_period: int | None = None,
     max_retry: int = DEFAULT_MAX_RETRY,
+    create: bool = True,
 ) -> RDBStorage:
     """Open the Optuna RDB at ``url`` (resolved by :func:`~gcrl_hpo.storage.urls.resolve_storage_url`).
 
     Args:
         url: a storage URL or SQLite path; ``None``: ``$GCRL_HPO_STORAGE`` or the default SQLite file.
+        create: make the storage (SQLite file, Optuna's tables) if it is not there. Read-only commands (status,
+            list, analyze, report, diagnose, worker, dashboard) pass ``False``: a storage that does not exist yet is
+            then an error naming it, never a new empty one.
         heartbeat_interval: seconds between heartbeats of claimed trials (a positive integer).
         grace_period: seconds without a heartbeat after which a RUNNING trial is stale; default
             ``DEFAULT_GRACE_FACTOR × heartbeat_interval``. Must exceed ``heartbeat_interval``.
@@ -298,7 +323,7 @@ def open_storage(
     if kind == "sqlite":
         path = sqlite_path(resolved)
         if path is not None:
-            _check_sqlite_file(resolved, path)
+            _check_sqlite_file(resolved, path, create)
         # isolation_level=None: the driver opens no transactions of its own; _sqlite_on_begin opens them.
         engine_kwargs: dict[str, Any] = {"connect_args": {"timeout": SQLITE_BUSY_TIMEOUT, "isolation_level": None}}
         fix = _FIX_SQLITE
@@ -319,7 +344,10 @@ def open_storage(
                 heartbeat_interval=heartbeat_interval,
                 grace_period=grace_period,
                 heartbeat_stale_trial_callback=RetryStaleTrial(max_retry=max_retry),
+                skip_table_creation=not create,
             )
+            if not create and kind != "sqlite":
+                _check_postgres_tables(resolved, storage, password)
     except RuntimeError as err:  # Optuna's table-schema version check
         raise StorageError(f"the Optuna storage {mask_password(resolved)} cannot be used: {_one_line(err)}") from None
     except ImportError as err:

@@ -117,6 +117,7 @@ class StudyAttr:
     STATUS = "status"
     LANDSCAPE_METRICS = "landscape_metrics"
     RECOMPUTED_DIAGNOSTICS = "diagnostics_recomputed"
+    DATASET_FINGERPRINT = "dataset_fingerprint"
 
 
 class TrialAttr:
@@ -362,6 +363,13 @@ def _check_study_attr(key: str, value: Any) -> None:
             raise fail("must be a non-empty list of positive integers")
         if any(b <= a for a, b in zip(value, value[1:], strict=False)):
             raise fail("must be strictly increasing")
+    elif key == StudyAttr.DATASET_FINGERPRINT:
+        splits_ok = isinstance(value, Mapping) and all(
+            isinstance(value.get(split), Mapping) and {"file", "sha256"} <= set(value[split])
+            for split in ("train", "val")
+        )
+        if not splits_ok or not isinstance(value.get("algorithm"), str):
+            raise fail("must be {algorithm, train: {file, sha256}, val: {file, sha256}}")
     elif key == StudyAttr.LINEAGE:
         if value is not None:
             Lineage.from_dict(value)

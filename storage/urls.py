@@ -54,6 +54,8 @@ DEFAULT_ARTIFACT_DIR = Path("storage") / "artifacts"
 
 _POSTGRES_SCHEMES = ("postgresql", "postgres", "postgresql+psycopg")
 _SCHEME = re.compile(r"^(?P<scheme>[A-Za-z][A-Za-z0-9+.-]*)://")
+# A path that starts like a storage URL with its "://" mistyped ("postgresql//host/db", "sqlite:/x.db").
+_URL_TYPO = re.compile(r"^(?P<scheme>sqlite|postgres(?:ql)?(?:\+psycopg)?|mysql)(?::|//|:/)", re.IGNORECASE)
 _PASSWORD = re.compile(r"^(?P<head>[A-Za-z][A-Za-z0-9+.-]*://[^:/@]*):(?P<password>[^@]*)@")
 
 
@@ -81,7 +83,14 @@ def _normalise_storage_url(url: str) -> str:
     if not url:
         raise StorageUrlError("the storage URL is empty: pass --storage URL or set GCRL_HPO_STORAGE (or unset it)")
     match = _SCHEME.match(url)
-    if match is None:  # a plain path: a SQLite file
+    if match is None:  # a plain path: a SQLite file, unless it is a URL with a typo
+        typo = _URL_TYPO.match(url)
+        if typo:
+            raise StorageUrlError(
+                f"storage URL {mask_password(url)!r} does not parse: it starts like a {typo.group('scheme')} URL but "
+                "lacks '://'. Write postgresql://user:password@host:5432/database or sqlite:///path/to/file.db (a "
+                "plain path is read as a SQLite file)"
+            )
         return _sqlite_url(url)
     scheme = match.group("scheme").lower()
     rest = url[match.end() :]
@@ -107,19 +116,13 @@ def resolve_storage_url(url: str | None = None) -> str:
     """The Optuna RDB URL to use: ``url`` if given, else ``$GCRL_HPO_STORAGE``, else the default SQLite file.
 
     The result is normalised: SQLite URLs carry an absolute path, PostgreSQL URLs use the ``postgresql+psycopg``
-    driver. For the default, the ``storage/`` folder under the working directory is created (errors creating it are
-    left to :func:`gcrl_hpo.storage.rdb.open_storage`, which reports them). Raises :class:`StorageUrlError` for an
-    unsupported URL.
+    driver. Nothing is created here (:func:`gcrl_hpo.storage.rdb.open_storage` creates a new storage's folder, and
+    only when asked to). Raises :class:`StorageUrlError` for an unsupported URL or one that does not parse.
     """
     if url is None:
         url = os.environ.get(STORAGE_ENV) or None
     if url is None:
-        path = Path.cwd() / DEFAULT_SQLITE_FILE
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-        except OSError:
-            pass
-        return f"sqlite:///{path}"
+        return f"sqlite:///{Path.cwd() / DEFAULT_SQLITE_FILE}"
     return _normalise_storage_url(url)
 
 

@@ -25,6 +25,7 @@ from optuna.trial import FrozenTrial, TrialState
 
 from gcrl_hpo.errors import GcrlHpoError
 from gcrl_hpo.landscape.design import DesignPoint, landscape_design
+from gcrl_hpo.landscape.execution import identity_differences
 from gcrl_hpo.landscape.spec import LandscapeSpec, spec_from_dict
 from gcrl_hpo.storage.schema import (
     STATUS_COMPLETE,
@@ -45,6 +46,10 @@ class LandscapeConflictError(GcrlHpoError):
     """The storage holds a landscape of this name with a different spec."""
 
 
+class DatasetMismatchError(GcrlHpoError):
+    """The dataset files this machine loaded are not the ones the landscape was created with."""
+
+
 def phase_steps(spec: LandscapeSpec, storage: Any) -> list[int]:
     """The phases' end steps: the spec's, or those its calibration stored."""
     if spec.phases.steps:
@@ -60,14 +65,62 @@ def phase_steps(spec: LandscapeSpec, storage: Any) -> list[int]:
     return steps
 
 
-def _same_spec(stored: dict[str, Any], spec: LandscapeSpec) -> bool:
-    return json.dumps(stored, sort_keys=True) == json.dumps(spec.to_dict(), sort_keys=True)
+def check_same_landscape(stored: dict[str, Any], spec: LandscapeSpec) -> None:
+    """Refuse ``spec`` when its identity differs from the stored spec's, naming every differing field with both
+    values (execution fields, :data:`~gcrl_hpo.landscape.execution.EXECUTION_FIELDS`, never count)."""
+    differences = identity_differences(stored, spec)
+    if differences:
+        listed = "; ".join(f"{key}: stored {_show(old)}, given {_show(new)}" for key, old, new in differences)
+        raise LandscapeConflictError(
+            f"the storage already holds a landscape named {spec.name!r} whose identity differs from this spec in "
+            f"{len(differences)} field(s): {listed}. Fix: run it with the spec it was created with (only dataset_dir, "
+            "device and [worker] settings may differ per machine), or choose another name"
+        )
+
+
+def _show(value: Any) -> str:
+    return "(absent)" if value is None else json.dumps(value)
+
+
+def check_fingerprint(stored: dict[str, Any] | None, found: dict[str, Any], where: str) -> None:
+    """Refuse data whose fingerprint differs from the landscape's (``stored`` ``None``: an old landscape, accepted)."""
+    if stored is None:
+        return
+    for split in ("train", "val"):
+        old, new = stored.get(split, {}), found.get(split, {})
+        if stored.get("algorithm") != found.get("algorithm") or old.get("sha256") != new.get("sha256"):
+            raise DatasetMismatchError(
+                f"the dataset file {where}/{new.get('file')} is not the data this landscape was created with: its "
+                f"fingerprint is {new.get('sha256')} ({found.get('algorithm')}), the landscape's {split} split has "
+                f"{old.get('sha256')} ({stored.get('algorithm')}, file {old.get('file')}). Training on it would mix "
+                "results of different data in one landscape. Fix: point --dataset-dir at a copy of the landscape's "
+                "files (copy them from the machine that created it), or start a new landscape under another name"
+            )
+
+
+def stored_fingerprint(storage: Any, landscape: str) -> tuple[bool, dict[str, Any] | None]:
+    """``(exists, fingerprint)`` of the landscape's phase 1 (``(True, None)``: created before fingerprints)."""
+    try:
+        study = optuna.load_study(study_name=study_name(landscape, 1), storage=storage)
+    except KeyError:
+        return False, None
+    attrs = study.user_attrs
+    if StudyAttr.SPEC not in attrs:
+        return False, None
+    return True, attrs.get(StudyAttr.DATASET_FINGERPRINT)
 
 
 def ensure_phase_study(
-    storage: Any, spec: LandscapeSpec, phase: int, design: list[DesignPoint], lineage: dict[str, Any] | None
+    storage: Any,
+    spec: LandscapeSpec,
+    phase: int,
+    design: list[DesignPoint],
+    lineage: dict[str, Any] | None,
+    fingerprint: dict[str, Any] | None = None,
 ) -> optuna.Study:
-    """Create (or find) phase ``phase``'s study with its attributes and the design enqueued; idempotent."""
+    """Create (or find) phase ``phase``'s study with its attributes and the design enqueued; idempotent.
+
+    ``fingerprint`` (:func:`gcrl_hpo.data.fingerprint.dataset_fingerprint`) is written on a new study."""
     steps = phase_steps(spec, storage)
     with warnings.catch_warnings():
         # Attached for the record only (DESIGN.md): the design is enqueued, the sampler never samples.
@@ -85,13 +138,9 @@ def ensure_phase_study(
         )
     attrs = study.user_attrs
     if StudyAttr.SPEC in attrs:
-        if not _same_spec(attrs[StudyAttr.SPEC], spec):
-            raise LandscapeConflictError(
-                f"the storage already holds a landscape named {spec.name!r} with a different spec; "
-                "choose another name, or run it with the spec it was created with"
-            )
+        check_same_landscape(attrs[StudyAttr.SPEC], spec)
     else:
-        write_phase_attrs(study, spec, phase, steps, design, lineage)
+        write_phase_attrs(study, spec, phase, steps, design, lineage, fingerprint)
     _enqueue_missing(study, spec, design)
     return study
 
@@ -103,8 +152,11 @@ def write_phase_attrs(
     steps: list[int],
     design: list[DesignPoint],
     lineage: dict[str, Any] | None,
+    fingerprint: dict[str, Any] | None = None,
 ) -> None:
     """A new phase study's attributes (status running), the spec last: its presence marks a fully initialised study."""
+    if fingerprint is not None:
+        write_study_attrs(study, dataset_fingerprint=fingerprint)
     write_study_attrs(
         study,
         landscape=spec.name,
@@ -229,17 +281,24 @@ def lineage_from(best: FrozenTrial, phase: int) -> dict[str, Any]:
     }
 
 
-def advance(storage: Any, spec: LandscapeSpec, store: Any = None) -> tuple[int, bool]:
+def advance(
+    storage: Any, spec: LandscapeSpec, store: Any = None, fingerprint: dict[str, Any] | None = None
+) -> tuple[int, bool]:
     """Bring the storage up to date: create/enqueue the open phase, complete finished phases, chain the next.
 
-    ``store`` (the artifact store) lets phase completion apply the spec's checkpoint retention.
+    ``store`` (the artifact store) lets phase completion apply the spec's checkpoint retention. ``fingerprint``, the
+    fingerprint of the data this machine loaded, is stored when the landscape is created; later phases carry phase
+    1's (a landscape created before fingerprints has none and keeps none).
 
     Returns ``(open_phase, finished)``: the phase workers should work on, and whether the whole landscape is done.
     """
     design = landscape_design(spec)
+    exists, stored = stored_fingerprint(storage, spec.name)
+    if exists:
+        fingerprint = stored
     lineage = None
     for phase in range(1, spec.num_phases + 1):
-        study = ensure_phase_study(storage, spec, phase, design, lineage)
+        study = ensure_phase_study(storage, spec, phase, design, lineage, fingerprint)
         best = try_complete_phase(study, len(design), spec, store)
         if best is None:
             return phase, False

@@ -11,6 +11,7 @@ from __future__ import annotations
 import multiprocessing
 import os
 import signal
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -18,7 +19,15 @@ from typing import Any
 
 import optuna
 
-from gcrl_hpo.landscape.manager import advance, phase_counts
+from gcrl_hpo.landscape.execution import Execution, check_device_available
+from gcrl_hpo.landscape.manager import (
+    advance,
+    check_fingerprint,
+    check_same_landscape,
+    load_landscape_spec,
+    phase_counts,
+    stored_fingerprint,
+)
 from gcrl_hpo.landscape.spec import LandscapeSpec
 from gcrl_hpo.landscape.worker import WorkerContext, run_worker, work_once
 from gcrl_hpo.storage.artifacts import open_artifact_store
@@ -68,21 +77,77 @@ def phase_status(storage: Any, spec: LandscapeSpec, phase: int, started: float) 
     )
 
 
+def _die_with_parent() -> None:
+    """Ask Linux to send this process SIGTERM when its parent dies (``prctl(PR_SET_PDEATHSIG)``); a no-op elsewhere.
+
+    A ``gcrl-hpo run --workers N`` killed with SIGKILL then takes its worker processes with it (each releases its
+    trials on SIGTERM); :func:`run_worker` also stops when it sees its parent gone, for systems without prctl."""
+    if not sys.platform.startswith("linux"):
+        return
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGTERM, 0, 0, 0)  # PR_SET_PDEATHSIG = 1
+    except (OSError, AttributeError):
+        pass
+
+
 def _worker_process(
-    landscape: str, storage_url: str, artifact_uri: str, compile: bool, heartbeat: dict, threads: int
+    landscape: str,
+    storage_url: str,
+    artifact_uri: str,
+    execution: Execution,
+    heartbeat: dict,
+    threads: int,
+    parent: int,
 ) -> None:
+    _die_with_parent()
+    if os.getppid() != parent:  # the parent died before prctl took effect
+        return
     import torch
 
     # N workers share the machine's cores: oversubscribed OpenMP threads spin and stall each other.
     torch.set_num_threads(threads)
-    storage = open_storage(storage_url, **heartbeat)
-    ctx = WorkerContext(storage, open_artifact_store(artifact_uri), compile=compile)
+    storage = open_storage(storage_url, create=False, **heartbeat)
+    ctx = WorkerContext(storage, open_artifact_store(artifact_uri), execution=execution)
     try:
-        run_worker(ctx, landscape)
+        run_worker(ctx, landscape, is_finished=lambda: os.getppid() != parent)
     except KeyboardInterrupt:
         pass
     finally:
         ctx.close()
+
+
+def prepare_landscape(
+    spec: LandscapeSpec,
+    storage_url: str | None,
+    execution: Execution | None = None,
+    grace_period: int | None = None,
+    heartbeat_interval: int | None = None,
+) -> tuple[Any, LandscapeSpec, dict[str, Any]]:
+    """Validate everything ``run`` needs before anything is written: this machine's execution settings, its device,
+    the dataset files (present, valid, fingerprinted) and, when the storage already holds the landscape, that its
+    identity and data fingerprint match. Returns ``(storage, spec with this machine's execution, fingerprint)``.
+
+    Nothing is written to the storage (a new SQLite file is created only after every other check passed).
+    """
+    from gcrl_hpo.data.fingerprint import dataset_fingerprint
+    from gcrl_hpo.data.loading import load_offline_data
+
+    local = (execution or Execution()).over(Execution.of(spec)).apply(spec)
+    check_device_available(local.device)
+    data = load_offline_data(local.dataset, local.dataset_dir)
+    fingerprint = dataset_fingerprint(data.train_path, data.val_path)
+    heartbeat: dict[str, Any] = {"grace_period": grace_period}
+    if heartbeat_interval is not None:
+        heartbeat["heartbeat_interval"] = heartbeat_interval
+    storage = open_storage(resolve_storage_url(storage_url), **heartbeat)
+    exists, stored = stored_fingerprint(storage, spec.name)
+    if exists:
+        check_same_landscape(load_landscape_spec(storage, spec.name).to_dict(), spec)
+        check_fingerprint(stored, fingerprint, str(data.train_path.parent))
+    return storage, local, fingerprint
 
 
 def run_landscape(
@@ -91,22 +156,25 @@ def run_landscape(
     artifact_uri: str | None = None,
     workers: int = 1,
     on_event: RunEvent | None = None,
-    compile: bool = False,
+    execution: Execution | None = None,
     poll_seconds: float = 1.0,
     heartbeat_interval: int | None = None,
     grace_period: int | None = None,
 ) -> None:
     """Drive ``spec`` to completion (resuming whatever the storage holds); see the module docstring.
 
+    ``execution`` overrides the spec's execution settings on this machine (dataset folder, device, members per
+    worker, compile). Everything is validated first (:func:`prepare_landscape`).
     ``heartbeat_interval`` / ``grace_period`` (seconds) override the storage defaults: a RUNNING trial whose worker
     has not beaten for ``grace_period`` is failed and its configuration queued again.
     """
     storage_url = resolve_storage_url(storage_url)
     artifact_uri = resolve_artifact_uri(artifact_uri)
+    storage, local, fingerprint = prepare_landscape(spec, storage_url, execution, grace_period, heartbeat_interval)
+    execution = Execution.of(local)
     heartbeat = {"grace_period": grace_period}
     if heartbeat_interval is not None:
         heartbeat["heartbeat_interval"] = heartbeat_interval
-    storage = open_storage(storage_url, **heartbeat)
     store = open_artifact_store(artifact_uri)
     if spec.phases.calibrate:
         from gcrl_hpo.landscape.calibration import calibrate
@@ -115,8 +183,8 @@ def run_landscape(
             if on_event is not None:
                 on_event({"event": "calibrate", "step": step, "total": total, "success": success})
 
-        calibrate(spec, storage, calibration_progress)
-    phase, finished = advance(storage, spec, store)
+        calibrate(local, storage, calibration_progress)
+    phase, finished = advance(storage, spec, store, fingerprint)
     phase_started = {phase: time.time()}
 
     def report() -> None:
@@ -126,12 +194,12 @@ def run_landscape(
 
     report()
     processes: list[multiprocessing.Process] = []
-    ctx = WorkerContext(storage, store, compile=compile) if workers <= 1 else None
+    ctx = WorkerContext(storage, store, execution=execution) if workers <= 1 else None
     try:
         if workers > 1:
             mp = multiprocessing.get_context("spawn")
             threads = max(1, (os.cpu_count() or 1) // workers)
-            args = (spec.name, storage_url, artifact_uri, compile, heartbeat, threads)
+            args = (spec.name, storage_url, artifact_uri, execution, heartbeat, threads, os.getpid())
             processes = [mp.Process(target=_worker_process, args=args, daemon=True) for _ in range(workers)]
             for process in processes:
                 process.start()

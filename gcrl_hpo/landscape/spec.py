@@ -39,6 +39,8 @@ The file format (every table and key is optional except ``name``, ``agent``, ``d
 
     [worker]
     members_per_worker = 64              # members (configuration × seed) one worker trains as one batch
+    compile = false                      # torch.compile the batched step
+    snapshot_seconds = 600               # upload the training state every 10 minutes (0: off)
 
     [checkpoints]
     keep = "all"                         # all, best, none
@@ -78,6 +80,7 @@ except ModuleNotFoundError:  # Python 3.10
 
 __all__ = [
     "CHECKPOINT_KEEP",
+    "MAX_DESIGN_SIZE",
     "OGBENCH_TASKS",
     "PARAM_NAMES",
     "CheckpointSpec",
@@ -99,6 +102,8 @@ PARAM_NAMES: tuple[str, str] = ("learning_rate", "awr_temperature")
 CHECKPOINT_KEEP: tuple[str, ...] = ("all", "best", "none")
 #: Evaluation tasks per OGBench environment.
 OGBENCH_TASKS = 5
+#: The largest design (2^16 configurations): beyond it the storage and the analysis stop being practical.
+MAX_DESIGN_SIZE = 1 << 16
 _DEVICE_TYPES = ("cpu", "cuda", "mps", "xpu")
 _NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
 _MAX_NAME_LENGTH = 128
@@ -287,6 +292,13 @@ class DesignSpec:
     def __post_init__(self) -> None:
         if not _is_int(self.size) or self.size < 2 or self.size & (self.size - 1):
             raise _invalid("size", self.size, "must be a power of two 2^m ≥ 2 (2, 4, 8, 16, 32, 64, 128, …)")
+        if self.size > MAX_DESIGN_SIZE:
+            raise _invalid(
+                "size",
+                self.size,
+                f"must be at most 2^16 = {MAX_DESIGN_SIZE} configurations (the paper uses 64; every configuration is "
+                "one trial per phase)",
+            )
         _check_int("sobol_seed", self.sobol_seed, 0)
 
     @property
@@ -414,17 +426,29 @@ class WorkerSpec:
     A worker claims whole trials (all seeds of a configuration), so it claims at most
     :meth:`LandscapeSpec.trials_per_claim` = ⌊members_per_worker / seeds⌋ trials at a time. ``compile`` runs the
     batched step through ``torch.compile`` (worth it for long phases; tens of seconds of compilation per worker).
+    ``snapshot_seconds``: every this many seconds a worker uploads its whole batched training state as a snapshot
+    artifact of the trials it trains, so a preempted or released trial resumes from there (0: no snapshots).
+    All three are execution settings (:mod:`gcrl_hpo.landscape.execution`): each machine may choose its own.
     """
 
     members_per_worker: int = 64
     compile: bool = False
+    snapshot_seconds: float = 600.0
 
     def __post_init__(self) -> None:
         _check_int("members_per_worker", self.members_per_worker, 1)
         _check_bool("compile", self.compile)
+        seconds = _check_float("snapshot_seconds", self.snapshot_seconds)
+        if seconds < 0:
+            raise _invalid("snapshot_seconds", self.snapshot_seconds, "must be ≥ 0 (seconds; 0 turns snapshots off)")
+        object.__setattr__(self, "snapshot_seconds", seconds)
 
     def to_dict(self) -> dict[str, Any]:
-        return {"members_per_worker": self.members_per_worker, "compile": self.compile}
+        return {
+            "members_per_worker": self.members_per_worker,
+            "compile": self.compile,
+            "snapshot_seconds": self.snapshot_seconds,
+        }
 
 
 @dataclass(frozen=True)

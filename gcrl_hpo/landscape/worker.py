@@ -19,11 +19,13 @@ from optuna.exceptions import UpdateFinishedTrialError
 from optuna.trial import TrialState
 
 from gcrl_hpo.checkpoint import read_member_checkpoint
+from gcrl_hpo.data.fingerprint import dataset_fingerprint
 from gcrl_hpo.data.loading import OfflineData, load_offline_data
 from gcrl_hpo.diagnostics import diagnostics_npz_bytes, json_diagnostics
 from gcrl_hpo.evaluation import RolloutEvaluator
 from gcrl_hpo.landscape.design import design_from_dicts
-from gcrl_hpo.landscape.manager import landscape_complete, open_phase
+from gcrl_hpo.landscape.execution import Execution, check_device_available
+from gcrl_hpo.landscape.manager import check_fingerprint, landscape_complete, open_phase
 from gcrl_hpo.landscape.phase_job import run_phase_job
 from gcrl_hpo.landscape.spec import LandscapeSpec, spec_from_dict
 from gcrl_hpo.storage.artifacts import download_bytes, upload_bytes
@@ -43,18 +45,35 @@ WorkerEvent = Callable[[dict[str, Any]], None]
 
 @dataclass
 class WorkerContext:
-    """What a worker keeps between claims: the storage handles and per-landscape caches (data, environments)."""
+    """What a worker keeps between claims: the storage handles, this machine's execution settings
+    (:class:`~gcrl_hpo.landscape.execution.Execution`: dataset folder, device, members per worker, compile; unset
+    fields keep the stored spec's) and per-landscape caches (data, environments)."""
 
     storage: Any
     store: Any
-    compile: bool = False
+    execution: Execution = field(default_factory=Execution)
     _data: dict[str, OfflineData] = field(default_factory=dict)
     _evaluators: dict[str, RolloutEvaluator] = field(default_factory=dict)
+    _checked_devices: set[str] = field(default_factory=set)
 
-    def data(self, spec: LandscapeSpec) -> OfflineData:
+    def spec(self, stored: dict[str, Any]) -> LandscapeSpec:
+        """The stored spec with this machine's execution settings applied (its device checked once)."""
+        spec = self.execution.apply(spec_from_dict(stored))
+        if spec.device not in self._checked_devices:
+            check_device_available(spec.device)
+            self._checked_devices.add(spec.device)
+        return spec
+
+    def data(self, spec: LandscapeSpec, fingerprint: dict[str, Any] | None = None) -> OfflineData:
+        """The landscape's data from this machine's dataset folder, checked against the stored ``fingerprint``
+        (:class:`~gcrl_hpo.landscape.manager.DatasetMismatchError` when it differs; ``None``: an old landscape)."""
         key = f"{spec.dataset}:{spec.dataset_dir}"
         if key not in self._data:
-            self._data[key] = load_offline_data(spec.dataset, spec.dataset_dir)
+            data = load_offline_data(spec.dataset, spec.dataset_dir)
+            if fingerprint is not None:
+                found = dataset_fingerprint(data.train_path, data.val_path)
+                check_fingerprint(fingerprint, found, str(data.train_path.parent))
+            self._data[key] = data
         return self._data[key]
 
     def evaluator(self, spec: LandscapeSpec) -> RolloutEvaluator:
@@ -98,7 +117,9 @@ def work_once(ctx: WorkerContext, landscape: str, on_event: WorkerEvent | None =
     study = optuna.load_study(study_name=study_name(landscape, found), storage=ctx.storage)
     fail_stale(study)
     attrs = study.user_attrs
-    spec = spec_from_dict(attrs[StudyAttr.SPEC])
+    spec = ctx.spec(attrs[StudyAttr.SPEC])
+    # Load (and fingerprint-check) the data before claiming: a machine with the wrong data trains nothing.
+    ctx.data(spec, attrs.get(StudyAttr.DATASET_FINGERPRINT))
     study_id = study._study_id
     claimed = claim_waiting_trials(ctx.storage, study_id, spec.trials_per_claim)
     if not claimed:
@@ -115,7 +136,7 @@ def _train_claimed(ctx, study, spec, attrs, phase, claimed, on_event) -> int:
     design = {point.index: point for point in design_from_dicts(attrs[StudyAttr.DESIGN])}
     trials = [ctx.storage.get_trial(trial_id) for trial_id in claimed]
     points = [design[int(trial.user_attrs[TrialAttr.CONFIG_INDEX])] for trial in trials]
-    data = ctx.data(spec)
+    data = ctx.data(spec, attrs.get(StudyAttr.DATASET_FINGERPRINT))
     start_checkpoints = _start_checkpoints(ctx, spec, attrs)
     if on_event:
         on_event({"event": "claimed", "phase": phase, "trials": [t.number for t in trials]})
@@ -136,7 +157,7 @@ def _train_claimed(ctx, study, spec, attrs, phase, claimed, on_event) -> int:
         start_checkpoints=start_checkpoints,
         evaluator=ctx.evaluator(spec),
         on_progress=progress,
-        compile=ctx.compile or spec.worker.compile,
+        compile=spec.worker.compile,
     )
     me = worker_id()
     completed = 0

@@ -70,7 +70,9 @@ def test_storage_url_resolution(monkeypatch, tmp_path):
     monkeypatch.delenv("GCRL_HPO_STORAGE", raising=False)
     default = resolve_storage_url(None)
     assert default == f"sqlite:///{tmp_path / 'storage' / 'gcrl_hpo.db'}"
-    assert (tmp_path / "storage").is_dir()
+    assert not (tmp_path / "storage").exists()  # resolving creates nothing; opening a storage to write does
+    open_storage(None)
+    assert (tmp_path / "storage" / "gcrl_hpo.db").is_file()
     monkeypatch.setenv("GCRL_HPO_STORAGE", "postgresql://u:p@db:5432/x")
     assert resolve_storage_url(None) == "postgresql+psycopg://u:p@db:5432/x"
     assert resolve_storage_url("sqlite:///rel/a.db") == f"sqlite:///{tmp_path / 'rel' / 'a.db'}"  # argument wins
