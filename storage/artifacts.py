@@ -1,13 +1,15 @@
 """The artifact store: member checkpoints, diagnostic arrays and report figures, attached to their trial or study.
 
 ``open_artifact_store(uri)`` gives an Optuna artifact store for a folder
-(:class:`optuna.artifacts.FileSystemArtifactStore`; a shared filesystem across machines) or for
-``s3://bucket[/prefix]`` (:class:`optuna.artifacts.Boto3ArtifactStore`, any S3-compatible service; needs ``boto3``,
-``pip install 'gcrl-hpo[s3]'``; endpoint and credentials come from boto3's usual environment and config, e.g.
-``AWS_ENDPOINT_URL``). Bytes go in through :func:`optuna.artifacts.upload_artifact`, which records the artifact on
-the trial or study (system attribute ``artifacts:<id>``, listed by :func:`optuna.artifacts.get_all_artifact_meta`),
-and come out through :func:`download_bytes`, which refuses anything whose sha256 is not the one recorded next to the
-artifact id (see ``storage/SCHEMA.md``).
+(:class:`optuna.artifacts.FileSystemArtifactStore`; a shared filesystem across machines) or for ``s3://bucket[/prefix]``
+(:class:`optuna.artifacts.Boto3ArtifactStore`, any S3-compatible service; needs ``boto3``, ``pip install
+'gcrl-hpo[s3]'``; endpoint and credentials come from boto3's usual environment and config, e.g. ``AWS_ENDPOINT_URL``,
+``AWS_ACCESS_KEY_ID``, ``AWS_SECRET_ACCESS_KEY`` and ``AWS_DEFAULT_REGION`` for MinIO or Ceph: nothing beyond them is
+needed; messages name the bucket and the endpoint that was asked). Bytes go in through
+:func:`optuna.artifacts.upload_artifact`, which records the artifact on the trial or study (system attribute
+``artifacts:<id>``, listed by :func:`optuna.artifacts.get_all_artifact_meta`), and come out through
+:func:`download_bytes`, which refuses anything whose sha256 is not the one recorded next to the artifact id (see
+``storage/SCHEMA.md``).
 """
 
 from __future__ import annotations
@@ -123,7 +125,8 @@ def upload_bytes(
 
     ``filename`` is the name the artifact is listed under (its extension sets the MIME type); ``storage`` is required
     for a :class:`~optuna.trial.FrozenTrial`. The caller records ``{artifact_id, sha256}`` where the schema says
-    (e.g. the trial's ``checkpoints`` attribute), so a download can be verified.
+    (e.g. the trial's ``checkpoints`` attribute), so a download can be verified. Raises :class:`ArtifactError` when
+    the store cannot take the bytes (an unwritable folder, a missing bucket, refused credentials, no endpoint).
     """
     if not filename or os.sep in filename or (os.altsep and os.altsep in filename):
         raise ValueError(f"filename={filename!r}: must be a plain file name (no folders)")
@@ -133,9 +136,18 @@ def upload_bytes(
         file_path = os.path.join(folder, filename)
         with open(file_path, "wb") as handle:
             handle.write(data)
-        artifact_id = upload_artifact(
-            artifact_store=store, file_path=file_path, study_or_trial=study_or_trial, storage=storage
-        )
+        try:
+            artifact_id = upload_artifact(
+                artifact_store=store, file_path=file_path, study_or_trial=study_or_trial, storage=storage
+            )
+        except Exception as err:
+            if not _is_store_error(err):
+                raise  # e.g. the RDB's own errors, reported by the storage layer
+            reason = " ".join(str(err).split()) or type(err).__name__
+            raise ArtifactError(
+                f"{filename} cannot be written to the artifact store {_describe(store)}: {reason}. Fix: check that "
+                "the folder is writable, or that the bucket exists and the credentials may write to it"
+            ) from None
     finally:
         shutil.rmtree(folder, ignore_errors=True)
     return artifact_id, digest
@@ -152,7 +164,13 @@ def download_bytes(store: ArtifactStore, artifact_id: str, expected_sha256: str)
         file_path = os.path.join(folder, "artifact")
         try:
             download_artifact(artifact_store=store, file_path=file_path, artifact_id=artifact_id)
-        except ArtifactNotFound:
+        except ArtifactNotFound as err:
+            if _s3_error_code(err.__cause__) == "NoSuchBucket":  # Optuna reports any S3 404 as ArtifactNotFound
+                raise ArtifactError(
+                    f"artifact {artifact_id} cannot be read from {_describe(store)}: the bucket does not exist "
+                    "there. Fix: pass the --artifacts store the landscape was trained with and point boto3 at its "
+                    "endpoint (AWS_ENDPOINT_URL or the profile's endpoint_url)"
+                ) from None
             raise ArtifactError(
                 f"artifact {artifact_id} is not in the artifact store {_describe(store)}. Fix: pass the "
                 "--artifacts store the landscape was trained with (or set GCRL_HPO_ARTIFACTS); if it was deleted, "
@@ -175,10 +193,30 @@ def download_bytes(store: ArtifactStore, artifact_id: str, expected_sha256: str)
 
 
 def _describe(store: Any) -> str:
+    """Where ``store`` is, for messages: a folder, or ``s3://bucket[/prefix] at <endpoint>``."""
     if isinstance(store, FileSystemArtifactStore):
         return str(getattr(store, "_base_path", "the filesystem artifact store"))
     if isinstance(store, PrefixedArtifactStore):
+        if isinstance(store.store, Boto3ArtifactStore):
+            return f"s3://{store.store.bucket}/{store.prefix}{_endpoint(store.store)}"
         return f"{_describe(store.store)}/{store.prefix}"
     if isinstance(store, Boto3ArtifactStore):
-        return f"s3://{store.bucket}"
+        return f"s3://{store.bucket}{_endpoint(store)}"
     return type(store).__name__
+
+
+def _endpoint(store: Boto3ArtifactStore) -> str:
+    """`` at <endpoint URL>`` of the store's boto3 client (which server was asked), or nothing if unknown."""
+    url = getattr(getattr(getattr(store, "client", None), "meta", None), "endpoint_url", None)
+    return f" at {url}" if url else ""
+
+
+def _s3_error_code(err: BaseException | None) -> str | None:
+    """The S3 error code (``NoSuchKey``, ``NoSuchBucket``, …) of a botocore ``ClientError``, else ``None``."""
+    response = getattr(err, "response", None)
+    return response.get("Error", {}).get("Code") if isinstance(response, dict) else None
+
+
+def _is_store_error(err: BaseException) -> bool:
+    """Whether ``err`` came from the artifact store itself: a filesystem error, or boto3's / botocore's."""
+    return isinstance(err, OSError) or type(err).__module__.split(".")[0] in ("boto3", "botocore")
