@@ -186,11 +186,17 @@ def _check_sqlite_file(url: str, path: Path, create: bool = True) -> None:
         raise _unreachable(url, f"{path} is an empty SQLite database, not an Optuna storage", _FIX_MISSING)
 
 
-def _check_postgres_tables(url: str, storage: RDBStorage, password: str | None) -> None:
-    """Refuse (for a read-only open) a PostgreSQL database that holds no Optuna tables."""
-    if not sqlalchemy.inspect(storage.engine).has_table("studies"):
-        storage.engine.dispose()
-        raise _unreachable(url, "the database holds no Optuna storage (no 'studies' table)", _FIX_MISSING, password)
+def _check_postgres_tables(url: str, engine_kwargs: dict[str, Any], password: str | None) -> None:
+    """Refuse (for a read-only open) a PostgreSQL database that holds no Optuna tables, creating nothing."""
+    engine = sqlalchemy.create_engine(url, **engine_kwargs)
+    try:
+        found = sqlalchemy.inspect(engine).has_table("version_info")
+    except sqlalchemy.exc.SQLAlchemyError as err:
+        raise _unreachable(url, _one_line(err), _FIX_POSTGRES, password) from None
+    finally:
+        engine.dispose()
+    if not found:
+        raise _unreachable(url, "the database holds no Optuna storage (no Optuna tables)", _FIX_MISSING, password)
 
 
 def _sqlite_on_connect(dbapi_connection: Any, connection_record: Any) -> None:
@@ -336,6 +342,8 @@ def open_storage(
         }
         fix = _FIX_POSTGRES
     try:
+        if not create and kind != "sqlite":
+            _check_postgres_tables(resolved, engine_kwargs, password)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ExperimentalWarning)
             storage = _Storage(
@@ -346,8 +354,6 @@ def open_storage(
                 heartbeat_stale_trial_callback=RetryStaleTrial(max_retry=max_retry),
                 skip_table_creation=not create,
             )
-            if not create and kind != "sqlite":
-                _check_postgres_tables(resolved, storage, password)
     except RuntimeError as err:  # Optuna's table-schema version check
         raise StorageError(f"the Optuna storage {mask_password(resolved)} cannot be used: {_one_line(err)}") from None
     except ImportError as err:

@@ -118,6 +118,7 @@ def test_unreachable_storage_and_bad_spec_give_clear_errors(tmp_path):
     bad = cli("run", "spec.toml", cwd=tmp_path)
     assert bad.returncode == 2 and "design.size" in bad.stderr and "power of two" in bad.stderr
     (tmp_path / "ok.toml").write_text(SPEC.format(data=tmp_path))
+    generate_dataset(NAME, episodes=2, dataset_dir=tmp_path, max_episode_steps=20)  # the data is checked first
     start = time.perf_counter()
     unreachable = cli("run", "ok.toml", "--storage", "postgresql://user:secret@127.0.0.1:9/db", cwd=tmp_path)
     assert unreachable.returncode == 2 and time.perf_counter() - start < 30
