@@ -39,6 +39,7 @@ import torch
 from gcrl_hpo.agents.base import Agent
 from gcrl_hpo.analysis.extraction import PAPER_K
 from gcrl_hpo.checkpoint import CheckpointError, MemberCheckpoint, read_member_checkpoint, stack_checkpoints
+from gcrl_hpo.data.fingerprint import dataset_fingerprint
 from gcrl_hpo.data.loading import OfflineData, load_offline_data
 from gcrl_hpo.diagnostics import (
     DiagnosticBatches,
@@ -48,7 +49,7 @@ from gcrl_hpo.diagnostics import (
     maze_xy_dims,
 )
 from gcrl_hpo.errors import GcrlHpoError
-from gcrl_hpo.landscape.manager import pick_best
+from gcrl_hpo.landscape.manager import check_fingerprint, pick_best, stored_fingerprint
 from gcrl_hpo.landscape.phase_job import build_agent
 from gcrl_hpo.landscape.spec import LandscapeSpec, spec_from_dict
 from gcrl_hpo.storage.artifacts import ArtifactError, download_bytes, upload_bytes
@@ -315,6 +316,10 @@ def diagnose_landscape(
         raise GcrlHpoError(f"landscape {landscape!r} has no phase {absent} in the storage (phases: {available})")
     if data is None:
         data = load_offline_data(spec.dataset, dataset_dir or spec.dataset_dir, download=False)
+        _, fingerprint = stored_fingerprint(storage, landscape)
+        if fingerprint is not None:  # the probe must come from the landscape's own validation data
+            found = dataset_fingerprint(data.train_path, data.val_path)
+            check_fingerprint(fingerprint, found, str(data.train_path.parent))
     agent = build_agent(spec, data)
     xy_dims = maze_xy_dims(data.name)
     probe = DiagnosticBatches.build(

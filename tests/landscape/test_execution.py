@@ -193,6 +193,12 @@ def test_a_landscape_continues_from_another_dataset_folder_and_refuses_different
     done = [t for t in phase2.get_trials() if t.state == TrialState.COMPLETE]
     assert sorted(t.user_attrs[TrialAttr.CONFIG_INDEX] for t in done) == [0, 1]
 
+    # Diagnostics recomputed elsewhere must probe the landscape's own validation data.
+    from gcrl_hpo.landscape.diagnose import diagnose_landscape
+
+    with pytest.raises(DatasetMismatchError):
+        diagnose_landscape(storage, open_artifact_store(artifacts), spec.name, dataset_dir=str(datasets / "other"))
+
     # A spec whose identity differs is refused, naming each field with both values, and nothing is written.
     before = len(trial_states(storage_url, spec))
     changed = spec_from_dict(spec_dict(datasets / "a", seeds=3, evaluation={"episodes_per_task": 2}))
