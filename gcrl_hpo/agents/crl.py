@@ -8,9 +8,10 @@ Contrastive loss (sigmoid BCE, in-batch negatives): logits ``L^e_ij = φ_e(s_i, 
 member and head), labels the identity, ``L_Q = mean_{i, j, e} [softplus(L^e_ij) − 1(i = j) · L^e_ij]``; V the same on
 ``(s, g_v)``. Total ``L_Q + L_V + L_π``.
 
-Advantage (paper, AWR variant): ``A = min(Q₁, Q₂)(s, a, g) − V(s, g)``. OGBench exponentiates the bilinear outputs
-(``value_exp``) and its actor takes ``log(max(·, 1e-6))`` of them (``actor_log_q``), so both terms are the logits
-floored at ``log 1e-6``; that floor is kept here.
+Advantage (paper, AWR variant; spec §4): ``A = min(Q₁, Q₂)(s, a, g) − V(s, g)`` on the raw logits. OGBench versions
+before its commit "Improve the stability of CRL" (2025-06) exponentiated the bilinear outputs and took
+``log(max(·, 1e-6))`` of them in the actor, i.e. floored both logits at ``log 1e-6 ≈ −13.8``; current OGBench uses
+the logits as they are, and so does this module.
 """
 
 from __future__ import annotations
@@ -29,8 +30,6 @@ CRITIC_PHI = "critic/phi"
 CRITIC_PSI = "critic/psi"
 VALUE_PHI = "value/phi"
 VALUE_PSI = "value/psi"
-#: OGBench's ``log(max(exp(logit), 1e-6))`` in the AWR advantage, i.e. a floor on the logits.
-LOGIT_FLOOR = math.log(1e-6)
 
 
 def contrastive_loss(phi: torch.Tensor, psi: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -98,7 +97,7 @@ class CRL(Agent):
     def _advantage(
         self, critic_phi: torch.Tensor, value_phi: torch.Tensor, params: Params, goals: torch.Tensor
     ) -> torch.Tensor:
-        """``A = max(min_e Q_e, floor) − max(V, floor)`` ``[M, B]``.
+        """``A = min_e Q_e − V`` ``[M, B]`` on the raw logits (no floor).
 
         Args:
             critic_phi: φ_e(s, a) ``[M, 2, B, d]``; value_phi: φ_V(s) ``[M, B, d]``; goals: g ``[M, B, obs]``.
@@ -106,7 +105,7 @@ class CRL(Agent):
         scale = 1.0 / math.sqrt(self.config.latent_dim)
         q = (critic_phi * self.critic_psi(params, goals)).sum(-1).min(dim=1).values * scale
         v = (value_phi * self.value_psi(params, goals)).sum(-1) * scale
-        return q.clamp(min=LOGIT_FLOOR) - v.clamp(min=LOGIT_FLOOR)
+        return q - v
 
     def losses(self, params: Params, target: Params | None, batch: Batch, temperature: torch.Tensor):
         cfg = self.config

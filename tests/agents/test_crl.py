@@ -15,7 +15,8 @@ from gcrl_hpo.agents.crl import CRL, contrastive_loss
 
 OBS, ACT, BATCH, LATENT = 5, 3, 9, 16
 CONFIG = CRL.default_config().replace(actor_hidden=(16, 16), value_hidden=(16, 16), latent_dim=LATENT, batch_size=16)
-FLOOR = math.log(1e-6)
+#: log 1e-6 ≈ −13.8: the floor older OGBench versions put on both logits (before "Improve the stability of CRL").
+OLD_FLOOR = math.log(1e-6)
 
 
 # ---------------------------------------------------------------- independent reference
@@ -45,9 +46,8 @@ def ref_losses(agent, flat, batch, temperature):
         phi_v = ref_mlp(v, "value/phi", s, layers)
         out["value"].append(ref_bce(phi_v @ ref_mlp(v, "value/psi", gv, layers).T / math.sqrt(LATENT)))
         v_actor = (phi_v * ref_mlp(v, "value/psi", gp, layers)).sum(-1) / math.sqrt(LATENT)
-        # OGBench: log(max(exp(·), 1e-6)) of both the min-Q and the V value
-        q = torch.log(torch.clamp(torch.exp(torch.minimum(*q_actor)), min=1e-6))
-        adv = (q - torch.log(torch.clamp(torch.exp(v_actor), min=1e-6))).detach()
+        # current OGBench and spec §4: min-Q minus V on the raw logits
+        adv = (torch.minimum(*q_actor) - v_actor).detach()
         out["actor"].append(ref_actor_loss(v, s, gp, a, adv, temperature[m], len(cfg.actor_hidden)))
     return {k: torch.stack(t) for k, t in out.items()}
 
@@ -112,7 +112,7 @@ def test_losses_match_reference():
     torch.testing.assert_close(grad, ref_params.grad, rtol=1e-9, atol=1e-12)
 
 
-def test_advantage_floor_and_goal_score():
+def test_advantage_is_min_q_minus_v_on_raw_logits_and_goal_score():
     agent, flat, batch, _ = setup(members=2)
     views = agent.layout.unpack(flat)
     s, a, g = batch["observations"], batch["actions"], batch["actor_goals"]
@@ -120,16 +120,36 @@ def test_advantage_floor_and_goal_score():
     expected_v = (agent.value_phi(views, s) * agent.value_psi(views, g)).sum(-1) / math.sqrt(LATENT)
     torch.testing.assert_close(v, expected_v)
     q = (agent.critic_phi(views, s, a) * agent.critic_psi(views, g)).sum(-1).min(1).values / math.sqrt(LATENT)
-    torch.testing.assert_close(agent.advantage(views, s, a, batch["next_observations"], g), q - v)  # no floor hit
-    # Scaling ψ_V's last layer by 300 pushes V logits far below log 1e-6: the floor binds.
+    torch.testing.assert_close(agent.advantage(views, s, a, batch["next_observations"], g), q - v)
+    # Scaling ψ_V's last layer by 300 pushes V logits far below log 1e-6 ≈ −13.8, where the old OGBench floor bound:
+    # the advantage must stay min Q − V of the raw logits there.
     last = len(CONFIG.value_hidden)
     with torch.no_grad():
         views[f"value/psi/{last}/w"].mul_(300.0)
         views[f"value/psi/{last}/b"].fill_(0.0)
     v = agent.goal_score(views, s, g)
-    assert (v < FLOOR).any() and (v > -FLOOR).any()
+    low = v < OLD_FLOOR
+    assert low.any() and (v > -OLD_FLOOR).any()
     adv = agent.advantage(views, s, a, batch["next_observations"], g)
-    torch.testing.assert_close(adv, q.clamp(min=FLOOR) - v.clamp(min=FLOOR))
+    torch.testing.assert_close(adv, q - v)
+    floored = q.clamp(min=OLD_FLOOR) - v.clamp(min=OLD_FLOOR)
+    # where V < −13.8 the floored advantage is off by −13.8 − V (> 0): the raw one is larger by exactly that
+    torch.testing.assert_close(adv[low] - floored[low], (OLD_FLOOR - v[low]) - (OLD_FLOOR - q[low]).clamp(min=0))
+    assert (adv[low] - floored[low]).abs().max() > 1.0
+
+
+def test_advantage_of_a_hand_set_sample_below_the_old_floor():
+    # ψ_e(g) = ψ_V(g) = e₀ and d = 16 (√d = 4): φ₁ = −80 e₀, φ₂ = −100 e₀ give Q logits −20 and −25, φ_V = −160 e₀
+    # a V logit of −40, all below log 1e-6 ≈ −13.8. A = min(−20, −25) − (−40) = 15; the old floor gave 0.
+    agent = CRL(CONFIG, OBS, ACT)
+    unit = torch.zeros(LATENT, dtype=torch.float64)
+    unit[0] = 1.0
+    agent.critic_psi = lambda params, goals: unit.expand(1, 2, 1, LATENT)
+    agent.value_psi = lambda params, goals: unit.expand(1, 1, LATENT)
+    critic_phi = torch.stack([-80.0 * unit, -100.0 * unit]).view(1, 2, 1, LATENT)
+    value_phi = (-160.0 * unit).view(1, 1, LATENT)
+    adv = agent._advantage(critic_phi, value_phi, {}, torch.zeros(1, 1, OBS, dtype=torch.float64))
+    assert adv.shape == (1, 1) and float(adv) == pytest.approx(15.0, abs=1e-12)
 
 
 def test_gradient_isolation():
