@@ -61,7 +61,8 @@ def _run_analysis(
     artifacts: str | None,
     diagnostics: str = "auto",
 ) -> Any:
-    from gcrl_hpo.analysis.tables import DIAGNOSTIC_SOURCES, AnalysisOptions, analyze
+    from gcrl_hpo.analysis.loading import DIAGNOSTIC_SOURCES
+    from gcrl_hpo.analysis.tables import AnalysisOptions, analyze
     from gcrl_hpo.errors import GcrlHpoError
     from gcrl_hpo.storage.rdb import open_storage
 

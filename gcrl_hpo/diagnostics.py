@@ -50,9 +50,8 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
-import io
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -73,6 +72,12 @@ from gcrl_hpo.analysis.extraction import (
 from gcrl_hpo.data.dataset import GoalDataset
 from gcrl_hpo.data.names import DatasetName, parse_dataset_name
 from gcrl_hpo.data.sampler import GoalSamplingConfig, MemberBatchSampler
+from gcrl_hpo.diagnostics_artifact import (
+    ARTIFACT_FORMAT,
+    diagnostics_npz_bytes,
+    json_diagnostics,
+    read_diagnostics_npz,
+)
 
 __all__ = [
     "ARTIFACT_FORMAT",
@@ -86,8 +91,6 @@ __all__ = [
     "read_diagnostics_npz",
 ]
 
-#: Version tag stored in every raw-array artifact.
-ARTIFACT_FORMAT = "gcrl_hpo.diagnostics/1"
 #: Spawn key of the random-negative generator (separate from the sampler's streams of the same seed).
 _NEGATIVE_STREAM_TAG = 0x5A3D_0D1A
 #: Families whose observation starts with the agent's xy position (the Euclidean oracle's p(s)).
@@ -512,27 +515,3 @@ def compute_diagnostics(
             "fingerprint": batches.fingerprint,
         },
     )
-
-
-def json_diagnostics(values: Mapping[str, Sequence[float]]) -> dict[str, list[float | None]]:
-    """``{name: [value per seed]}`` with non-finite values as ``None`` (JSON ``null``; the schema reads it as NaN)."""
-    return {name: [float(v) if math.isfinite(float(v)) else None for v in seq] for name, seq in values.items()}
-
-
-def diagnostics_npz_bytes(arrays: Mapping[str, np.ndarray]) -> bytes:
-    """The raw-array artifact: a compressed ``.npz`` (no pickled objects) of :meth:`MemberDiagnostics.arrays`."""
-    for name, array in arrays.items():
-        if np.asarray(array).dtype == object:
-            raise ValueError(f"array {name!r} has dtype object: the artifact holds plain arrays only")
-    buffer = io.BytesIO()
-    np.savez_compressed(buffer, **{name: np.asarray(array) for name, array in arrays.items()})
-    return buffer.getvalue()
-
-
-def read_diagnostics_npz(data: bytes) -> dict[str, np.ndarray]:
-    """Read a raw-array artifact back (``allow_pickle=False``); ``0-d`` entries stay 0-d arrays."""
-    with np.load(io.BytesIO(data), allow_pickle=False) as npz:
-        arrays = {name: npz[name] for name in npz.files}
-    if str(arrays.get("format", "")) != ARTIFACT_FORMAT:
-        raise ValueError(f"not a diagnostics artifact of format {ARTIFACT_FORMAT!r} (format {arrays.get('format')!r})")
-    return arrays

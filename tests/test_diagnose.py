@@ -14,7 +14,8 @@ import pytest
 import torch
 from optuna.artifacts import get_all_artifact_meta
 
-from gcrl_hpo.analysis.tables import AnalysisOptions, StoredRawArrays, analyze, load_landscape
+from gcrl_hpo.analysis.loading import StoredRawArrays, load_landscape
+from gcrl_hpo.analysis.tables import AnalysisOptions, analyze
 from gcrl_hpo.checkpoint import read_member_checkpoint
 from gcrl_hpo.data.generation import generate_dataset
 from gcrl_hpo.data.loading import load_offline_data

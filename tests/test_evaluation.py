@@ -17,11 +17,11 @@ from gcrl_hpo.data.names import parse_dataset_name
 from gcrl_hpo.evaluation import (
     EvaluationResult,
     RolloutEvaluator,
-    _Lane,
     episode_seeds,
     evaluate_members,
     normalized_distance_return,
 )
+from gcrl_hpo.evaluation.lanes import Lane
 
 MAZE = "pointmaze-medium-navigate-v0"
 CUBE = "cube-single-play-v0"
@@ -258,4 +258,4 @@ def test_cube_episode_distance_and_determinism():
     assert 0.0 <= first.episode_r_dist[0, 0, 0] <= 1.0
     assert_same_episodes(first, second)
     np.testing.assert_array_equal(goals[0], goals[1])
-    assert isinstance(lane, _Lane)
+    assert isinstance(lane, Lane)

@@ -1,10 +1,23 @@
-"""The paper's analysis metrics as pure functions of numpy arrays and pandas frames (no storage, no plotting).
+"""The paper's analysis: metrics as pure functions, the storage reader, the tables, the figures and the report.
+
+Pure functions of numpy arrays and pandas frames (no storage, no plotting), exported here:
 
 * :mod:`gcrl_hpo.analysis.breadth` — landscape breadth ρ_ε, mean/maximum success, seed variance;
 * :mod:`gcrl_hpo.analysis.extraction` — extraction diagnostics (FR-AUC, Gap, MRR, ESS, Top-5 mass, saturation mass),
   w_max and advantage-normalisation sensitivity, advantage-rank stability;
 * :mod:`gcrl_hpo.analysis.robustness` — phase-resolved correlation, phase mobility, subsampling stability,
   sampled-space sensitivity (R², partial dependence), fANOVA importances and their cosine distances.
+
+Built on them (imported by name, not from here):
+
+* :mod:`gcrl_hpo.analysis.loading` — reading a landscape out of the storage (the only module here that reads it);
+* :mod:`gcrl_hpo.analysis.tables` — the eleven tables of the paper from loaded landscapes (:func:`analyze`);
+* :mod:`gcrl_hpo.analysis.figures`, :mod:`gcrl_hpo.analysis.report` — matplotlib figures, the report folder;
+* :mod:`gcrl_hpo.analysis.publish` — metrics, notes and figures into the phase studies for optuna-dashboard;
+* :mod:`gcrl_hpo.analysis.synthetic` — synthetic stored landscapes for tests and benchmarks.
+
+The per-trial raw-array artifact's codec lives beside the diagnostics that write it, in
+:mod:`gcrl_hpo.diagnostics_artifact`.
 """
 
 from __future__ import annotations

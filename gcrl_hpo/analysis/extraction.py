@@ -35,6 +35,9 @@ from scipy import stats
 
 __all__ = [
     "DIAGNOSTIC_NAMES",
+    "TRAINING_DIAGNOSTIC_NAMES",
+    "TRAIN_ESS",
+    "TRAIN_ESS_256",
     "NORMALIZATIONS",
     "PAPER_K",
     "PAPER_W_MAX",
@@ -65,6 +68,13 @@ __all__ = [
 #: The per-member scalar diagnostics, in the order of the paper's table: the keys of the trial attribute
 #: ``diagnostics`` (``{name: [value per seed]}``) that the workers write and the analysis reads.
 DIAGNOSTIC_NAMES: tuple[str, ...] = ("fr_auc", "gap", "mrr", "ess", "top5", "saturation")
+#: The per-seed training-time ESS: of the AWR weights of the member's last training minibatch of the phase, at its full
+#: size (table 3 of landscapes stored before :data:`TRAIN_ESS_256`).
+TRAIN_ESS = "train_ess"
+#: The same ESS on a fixed subset of the minibatch's first 256 samples (all of it when smaller): the paper's B = 256.
+TRAIN_ESS_256 = "train_ess_256"
+#: The diagnostics only a training run can give (``gcrl-hpo diagnose`` recomputes the others from checkpoints).
+TRAINING_DIAGNOSTIC_NAMES: tuple[str, ...] = (TRAIN_ESS, TRAIN_ESS_256)
 #: Number of random goals per anchor in the paper's cross-goal ranking (256 candidates).
 PAPER_K = 255
 #: The trained AWR weight ceiling.

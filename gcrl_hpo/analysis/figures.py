@@ -28,8 +28,9 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
+from gcrl_hpo.analysis.loading import LandscapeData, best_config, diagnostic_matrix
 from gcrl_hpo.analysis.robustness import pearson
-from gcrl_hpo.analysis.tables import DIAGNOSTIC_LABELS, LandscapeData, best_config, diagnostic_matrix
+from gcrl_hpo.analysis.tables import DIAGNOSTIC_LABELS
 
 __all__ = [
     "REGION_LEVELS",
@@ -142,7 +143,7 @@ def landscape_figure(
     """One landscape's surfaces, one panel per phase (see the module docstring).
 
     Args:
-        landscape: the landscape read by :func:`~gcrl_hpo.analysis.tables.load_landscape`.
+        landscape: the landscape read by :func:`~gcrl_hpo.analysis.loading.load_landscape`.
         phases: the phases to draw (default: every phase with results).
         value: the per-configuration column fitted (``r_dist_mean``, or ``value`` for the seed-mean success).
         grid: GP grid points per axis. seed: the GP optimiser's seed.

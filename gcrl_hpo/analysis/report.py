@@ -31,7 +31,8 @@ from typing import Any
 
 import pandas as pd
 
-from gcrl_hpo.analysis.tables import Analysis, LandscapeData, Table
+from gcrl_hpo.analysis.loading import LandscapeData
+from gcrl_hpo.analysis.tables import Analysis, Table
 from gcrl_hpo.errors import GcrlHpoError
 
 __all__ = [

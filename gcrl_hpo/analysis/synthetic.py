@@ -5,8 +5,8 @@ workers would leave it (``storage/SCHEMA.md``): one study ``<name>/phase-<i>`` p
 (spec, agent config, Sobol design, phase steps, lineage, best, status), one COMPLETE trial per finished configuration
 with the per-seed result attributes (``success``, ``r_dist``, ``diverged``, …) and, optionally, the per-seed scalar
 extraction diagnostics (``diagnostics``) and a raw-array artifact per trial (the matched-goal advantages A⁺ per seed
-and an oracle advantage, see :mod:`gcrl_hpo.analysis.tables`). Configurations that are not finished stay WAITING, so an
-incomplete landscape looks like one whose workers are still at it.
+and an oracle advantage, see :mod:`gcrl_hpo.diagnostics_artifact`). Configurations that are not finished stay
+WAITING, so an incomplete landscape looks like one whose workers are still at it.
 
 The numbers are made up but plausible: the seed-mean success is a bump in the unit (u_η, u_α) plane whose centre
 drifts from phase to phase, per-seed successes are multiples of 1/10 (ten evaluation episodes), R_dist follows the
@@ -26,13 +26,15 @@ import optuna
 from optuna.storages import BaseStorage
 from optuna.trial import TrialState
 
-from gcrl_hpo.analysis.tables import DIAGNOSTIC_NAMES, RawArrays, encode_raw_arrays, raw_arrays_filename
+from gcrl_hpo.analysis.extraction import DIAGNOSTIC_NAMES
+from gcrl_hpo.diagnostics_artifact import RawArrays, encode_raw_arrays
 from gcrl_hpo.storage.artifacts import ArtifactStore, upload_bytes
 from gcrl_hpo.storage.rdb import open_storage
 from gcrl_hpo.storage.schema import (
     STATUS_COMPLETE,
     BestTrial,
     TrialAttr,
+    diagnostics_filename,
     enqueue_config,
     param_distributions,
     study_name,
@@ -297,7 +299,7 @@ def _build(
             if artifact_store is not None:
                 trial = study.get_trials(deepcopy=False)[-1]
                 data = _raw_arrays_bytes(float(np.mean(values)), point.awr_temperature, n_seeds, raw_batch, oracle, rng)
-                filename = raw_arrays_filename(name, phase, k)
+                filename = diagnostics_filename(name, phase, k)
                 artifact_id, digest = upload_bytes(trial, artifact_store, data, filename, storage=rdb)
                 if diagnostics_key is not None:
                     ref = {"artifact_id": artifact_id, "sha256": digest}

@@ -1,11 +1,11 @@
 """The paper's tables, built from the storage alone (one landscape, or a suite of several analysed together).
 
-:func:`analyze` reads each landscape through the schema readers (:func:`~gcrl_hpo.storage.schema.read_landscape`,
-:func:`~gcrl_hpo.storage.schema.phase_table`), computes the metrics with the pure functions of
-:mod:`gcrl_hpo.analysis` and returns an :class:`Analysis`: one :class:`Table` per table of the paper, each with a
-numeric ``frame`` (CSV/JSON), a formatted ``display`` in the paper's layout (Markdown/LaTeX/console), an optional
-per-environment ``summary``, and the lists ``missing`` (what the table needs and the storage does not hold yet) and
-``notes`` (choices made, e.g. which phase stood in for an unfinished final phase).
+:func:`analyze` reads each landscape with :func:`~gcrl_hpo.analysis.loading.load_landscape` (the storage reader),
+computes the metrics with the pure functions of :mod:`gcrl_hpo.analysis` and returns an :class:`Analysis`: one
+:class:`Table` per table of the paper, each with a numeric ``frame`` (CSV/JSON), a formatted ``display`` in the
+paper's layout (Markdown/LaTeX/console), an optional per-environment ``summary``, and the lists ``missing`` (what the
+table needs and the storage does not hold yet) and ``notes`` (choices made, e.g. which phase stood in for an
+unfinished final phase).
 
 A suite row is one landscape, i.e. one agent × environment (dataset); rows are sorted by environment, then algorithm.
 
@@ -29,18 +29,17 @@ Tables (``TABLE_KEYS``, numbered as in the issue):
 11. ``fanova`` — fANOVA importances per phase, interaction mass, cosine distance to the previous phase.
 
 Per-seed scalar diagnostics come from the trial attribute ``diagnostics`` (:data:`TrialAttr.DIAGNOSTICS`, keys
-:data:`DIAGNOSTIC_NAMES`); the raw arrays (tables 4, 8, 9) from a per-trial artifact read through
-:class:`StoredRawArrays`, the one place that knows how that artifact is found and decoded.
+:data:`~gcrl_hpo.analysis.extraction.DIAGNOSTIC_NAMES`); the raw arrays (tables 4, 8, 9) from a per-trial artifact
+found by :class:`~gcrl_hpo.analysis.loading.StoredRawArrays` and decoded by :mod:`gcrl_hpo.diagnostics_artifact`
+(or any :data:`~gcrl_hpo.analysis.loading.RawArraySource`).
 """
 
 from __future__ import annotations
 
-import io
 import json
 import math
 import time
-import warnings
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -54,10 +53,20 @@ from gcrl_hpo.analysis.extraction import (
     NORMALIZATIONS,
     PAPER_W_MAX,
     PAPER_W_MAX_GRID,
+    TRAIN_ESS,
     normalization_sensitivity,
     oracle_rank_alignment,
     seed_rank_stability,
     wmax_sensitivity,
+)
+from gcrl_hpo.analysis.loading import (
+    LandscapeData,
+    RawArraySource,
+    StoredRawArrays,
+    best_config,
+    diagnostic_matrix,
+    load_landscape,
+    per_seed_matrix,
 )
 from gcrl_hpo.analysis.robustness import (
     PAPER_SUBSAMPLE_SIZES,
@@ -72,47 +81,22 @@ from gcrl_hpo.analysis.robustness import (
     top_set,
     unit_coordinates,
 )
+from gcrl_hpo.diagnostics_artifact import RawArrays
 from gcrl_hpo.errors import GcrlHpoError
-from gcrl_hpo.storage.schema import (
-    PARAM_NAMES,
-    LandscapeRecord,
-    SchemaError,
-    StudyAttr,
-    TrialAttr,
-    phase_table,
-    read_landscape,
-    recomputed_diagnostics,
-)
+from gcrl_hpo.storage.schema import PARAM_NAMES, TrialAttr
 
 __all__ = [
-    "AGENT_LABELS",
     "DIAGNOSTIC_LABELS",
-    "DIAGNOSTIC_NAMES",
     "TABLE_KEYS",
     "TABLE_TITLES",
     "Analysis",
     "AnalysisOptions",
-    "LandscapeData",
-    "PhaseStatus",
-    "RawArrays",
-    "RAW_ARRAYS_FORMAT",
-    "RawArraysError",
-    "RawArraySource",
-    "StoredRawArrays",
     "Table",
     "analyze",
-    "best_config",
     "build_table",
-    "decode_raw_arrays",
-    "diagnostic_matrix",
-    "encode_raw_arrays",
-    "load_landscape",
-    "raw_arrays_filename",
     "resolve_table_keys",
 ]
 
-#: The per-seed training-time ESS: of the AWR weights of the last training minibatch of the phase (table 3).
-TRAIN_ESS = "train_ess"
 #: How the diagnostics are labelled in the tables and figures.
 DIAGNOSTIC_LABELS: dict[str, str] = {
     "fr_auc": "FR-AUC",
@@ -123,9 +107,6 @@ DIAGNOSTIC_LABELS: dict[str, str] = {
     "top5": "Top-5",
     "saturation": "Sat",
 }
-#: Display names of the agents.
-AGENT_LABELS: dict[str, str] = {"gciql": "GCIQL", "gcivl": "GCIVL", "qrl": "QRL", "crl": "CRL"}
-
 #: The tables, in the issue's order (table number = position + 1).
 TABLE_KEYS: tuple[str, ...] = (
     "final_landscape",
@@ -180,10 +161,6 @@ _CAPTIONS: dict[str, str] = {
 }
 
 
-class RawArraysError(GcrlHpoError):
-    """A raw-array artifact is unreadable or not in the expected layout."""
-
-
 # ---------------------------------------------------------------------------------------------------------------------
 # Options
 
@@ -217,391 +194,6 @@ class AnalysisOptions:
     w_max_grid: tuple[float, ...] = PAPER_W_MAX_GRID
     n_jobs: int = 1
     diagnostics: str = "auto"
-
-
-# ---------------------------------------------------------------------------------------------------------------------
-# Reading a landscape
-
-
-@dataclass(frozen=True)
-class PhaseStatus:
-    """Where one phase of a landscape stands in the storage."""
-
-    phase: int
-    exists: bool
-    status: str | None
-    configs_done: int
-    design_size: int
-    start_step: int | None = None
-    end_step: int | None = None
-
-    @property
-    def complete(self) -> bool:
-        """Every configuration of the design has its COMPLETE trial."""
-        return self.exists and self.design_size > 0 and self.configs_done >= self.design_size
-
-    def describe(self) -> str:
-        if not self.exists:
-            return f"phase {self.phase}: not started"
-        state = "complete" if self.complete else "incomplete"
-        return f"phase {self.phase}: {self.configs_done}/{self.design_size} configurations ({state})"
-
-
-@dataclass
-class LandscapeData:
-    """One landscape as read from the storage: its record, its per-configuration results and where it stands.
-
-    Attributes:
-        name, agent, dataset: the landscape (agent and dataset from the stored spec).
-        num_phases: P. design_size: |C|. seeds: K (from the spec).
-        record: the typed study attributes (:class:`~gcrl_hpo.storage.schema.LandscapeRecord`).
-        results: :func:`~gcrl_hpo.storage.schema.phase_table` (one row per phase × COMPLETE configuration).
-        phases: the status of phases 1..P (those not started included).
-        warnings: what the readers warned about (e.g. duplicate COMPLETE trials of a configuration).
-    """
-
-    name: str
-    agent: str
-    dataset: str
-    num_phases: int
-    design_size: int
-    seeds: int
-    record: LandscapeRecord
-    results: pd.DataFrame
-    phases: list[PhaseStatus]
-    warnings: list[str] = field(default_factory=list)
-
-    @property
-    def environment(self) -> str:
-        return self.dataset
-
-    @property
-    def algorithm(self) -> str:
-        return AGENT_LABELS.get(self.agent, self.agent.upper())
-
-    @property
-    def complete(self) -> bool:
-        return all(p.complete for p in self.phases)
-
-    def status(self, phase: int) -> PhaseStatus:
-        for status in self.phases:
-            if status.phase == phase:
-                return status
-        return PhaseStatus(phase=phase, exists=False, status=None, configs_done=0, design_size=self.design_size)
-
-    def phase_results(self, phase: int) -> pd.DataFrame:
-        """The rows of ``phase`` sorted by configuration, only those with finite success on every seed."""
-        rows = self.results[self.results["phase"] == phase]
-        keep = [bool(s) and all(math.isfinite(v) for v in s) for s in rows["success"]]
-        return rows[keep].sort_values("config_index").reset_index(drop=True)
-
-    def phases_with_results(self) -> list[int]:
-        return sorted(int(p) for p in self.results["phase"].unique())
-
-    def missing(self) -> list[str]:
-        """What is not in the storage yet, one line per unfinished phase."""
-        return [status.describe() for status in self.phases if not status.complete]
-
-    def target_phase(self, requested: int | None) -> tuple[int | None, list[str]]:
-        """The phase analysed as "T" and the notes explaining a substitution (see the module docstring)."""
-        usable = {p for p in self.phases_with_results() if not self.phase_results(p).empty}
-        if requested is not None:
-            status = self.status(requested)
-            if requested not in usable:
-                return None, [f"{self.name}: phase {requested} has no results ({status.describe()})"]
-            notes = [] if status.complete else [f"{self.name}: {status.describe()}; analysed as far as it goes"]
-            return requested, notes
-        final = self.status(self.num_phases)
-        if final.complete and self.num_phases in usable:
-            return self.num_phases, []
-        complete = [p.phase for p in self.phases if p.complete and p.phase in usable]
-        if complete:
-            return complete[-1], [f"{self.name}: final {final.describe()}; using phase {complete[-1]} as T"]
-        with_results = sorted(usable)
-        if with_results:
-            phase = with_results[-1]
-            return phase, [f"{self.name}: no phase complete yet; using {self.status(phase).describe()} as T (partial)"]
-        return None, [f"{self.name}: no configuration has a result yet"]
-
-
-DIAGNOSTIC_SOURCES = ("auto", "trial", "recomputed")
-
-
-def _overlay_recomputed(results: pd.DataFrame, record: LandscapeRecord, source: str) -> tuple[pd.DataFrame, list[str]]:
-    """Put the diagnostics recomputed by ``gcrl-hpo diagnose`` (phase attribute ``diagnostics_recomputed``) in the
-    ``diagnostics`` column where ``source`` asks for them; add ``diagnostics_source`` and ``diagnostics_artifact``.
-
-    A recomputed entry counts only for the trial it was computed from (same trial number). Recomputed values replace
-    the trial's of the same name; the trial-time-only ``train_ess`` is kept.
-    """
-    if source not in DIAGNOSTIC_SOURCES:
-        raise GcrlHpoError(f"diagnostics source {source!r}: use one of {', '.join(DIAGNOSTIC_SOURCES)}")
-    results = results.copy()
-    sources, artifacts, diagnostics, notes = [], [], [], []
-    recomputed, settings = {}, {}
-    for phase in record.phases:
-        value = phase.user_attrs.get(StudyAttr.RECOMPUTED_DIAGNOSTICS)
-        if value and source != "trial":
-            recomputed[phase.phase], settings[phase.phase] = recomputed_diagnostics(value), value.get("settings", {})
-    used: dict[int, int] = {}
-    for _, row in results.iterrows():
-        own = row["diagnostics"] or {}
-        trial_only = {k: v for k, v in own.items() if k == TRAIN_ESS}
-        entry = recomputed.get(int(row["phase"]), {}).get(int(row["config_index"]))
-        if entry is not None and int(entry["trial_number"]) == int(row["trial_number"]):
-            diagnostics.append({**trial_only, **entry["diagnostics"]})
-            sources.append("recomputed")
-            artifacts.append(entry.get("artifact"))
-            used[int(row["phase"])] = used.get(int(row["phase"]), 0) + 1
-        else:
-            # --diagnostics recomputed and this configuration has none: only the trial-time-only values remain
-            diagnostics.append(trial_only if source == "recomputed" else row["diagnostics"])
-            sources.append("none" if source == "recomputed" else ("trial" if own else None))
-            artifacts.append(None)
-    results["diagnostics"] = diagnostics
-    results["diagnostics_source"] = sources
-    results["diagnostics_artifact"] = artifacts
-    for phase, count in sorted(used.items()):
-        s = settings[phase]
-        total = int((results["phase"] == phase).sum())
-        notes.append(
-            f"phase {phase}: diagnostics of {count}/{total} configurations recomputed by gcrl-hpo diagnose "
-            f"({s.get('num_batches')} × {s.get('batch_size')} anchors, K = {s.get('num_negatives')} "
-            f"{s.get('negatives')} negatives)"
-        )
-    return results, notes
-
-
-def load_landscape(storage: BaseStorage, name: str, diagnostics: str = "auto") -> LandscapeData:
-    """Read landscape ``name`` from the storage (:class:`LandscapeNotFoundError` if there is none).
-
-    ``diagnostics`` is :attr:`AnalysisOptions.diagnostics`.
-    """
-    record = read_landscape(storage, name)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        results = phase_table(storage, name, strict=False)
-    results, overlay_notes = _overlay_recomputed(results, record, diagnostics)
-    spec = record.spec or {}
-    num_phases = record.num_phases or max(p.phase for p in record.phases)
-    design_size = _design_size(record, spec)
-    seeds = int(spec.get("seeds") or 0)
-    counts = results.groupby("phase")["config_index"].nunique().to_dict() if not results.empty else {}
-    phases = []
-    for index in range(1, num_phases + 1):
-        found = next((p for p in record.phases if p.phase == index), None)
-        phases.append(
-            PhaseStatus(
-                phase=index,
-                exists=found is not None,
-                status=found.status if found is not None else None,
-                configs_done=int(counts.get(index, 0)),
-                design_size=design_size,
-                start_step=found.start_step if found is not None else None,
-                end_step=found.end_step if found is not None else None,
-            )
-        )
-    return LandscapeData(
-        name=name,
-        agent=str(spec.get("agent", "unknown")),
-        dataset=str(spec.get("dataset", "unknown")),
-        num_phases=num_phases,
-        design_size=design_size,
-        seeds=seeds,
-        record=record,
-        results=results,
-        phases=phases,
-        warnings=[str(w.message) for w in caught] + overlay_notes,
-    )
-
-
-def _design_size(record: LandscapeRecord, spec: Mapping[str, Any]) -> int:
-    for phase in record.phases:
-        if phase.design:
-            return len(phase.design)
-    design = spec.get("design") or {}
-    return int(design.get("size") or 0)
-
-
-def best_config(landscape: LandscapeData, phase: int, rows: pd.DataFrame | None = None) -> pd.Series | None:
-    """The best configuration's row of ``phase``: the stored ``best`` of a complete phase, else the same rule
-    (highest mean success; ties by mean R_dist, then the lower configuration index) on the results so far."""
-    rows = landscape.phase_results(phase) if rows is None else rows
-    if rows.empty:
-        return None
-    try:
-        stored = landscape.record.phase(phase).best
-    except GcrlHpoError:
-        stored = None
-    if stored is not None:
-        match = rows[rows["config_index"] == stored.config_index]
-        if not match.empty:
-            return match.iloc[0]
-    order = rows.assign(_v=-rows["value"], _r=-rows["r_dist_mean"].fillna(0.0))
-    return order.sort_values(["_v", "_r", "config_index"], kind="stable").iloc[0].drop(["_v", "_r"])
-
-
-def _matrix(column: Iterable[Sequence[float]], what: str) -> np.ndarray:
-    """``[N, K]`` from per-configuration per-seed tuples (one seed count for all)."""
-    values = [tuple(v) for v in column]
-    lengths = {len(v) for v in values}
-    if len(lengths) > 1:
-        raise SchemaError(f"{what}: configurations have different numbers of seeds ({sorted(lengths)})")
-    return np.array(values, dtype=float).reshape(len(values), -1)
-
-
-def diagnostic_matrix(rows: pd.DataFrame, name: str) -> tuple[np.ndarray, np.ndarray]:
-    """``(values [N, K], has [N])``: the per-seed diagnostic ``name`` of each result row (a row of
-    :meth:`LandscapeData.phase_results`). A row without it is NaN with ``has`` False; a seed that was not evaluated
-    (a diverged member, stored as ``null``) is NaN in a row that still counts."""
-    k = max((len(s) for s in rows["seeds"]), default=0)
-    values = np.full((len(rows), k), np.nan)
-    has = np.zeros(len(rows), dtype=bool)
-    for i, (diag, seeds) in enumerate(zip(rows["diagnostics"], rows["seeds"], strict=True)):
-        series = (diag or {}).get(name)
-        if series is not None and len(series) == len(seeds) == k:
-            values[i] = series
-            has[i] = bool(np.any(np.isfinite(series)))
-    return values, has
-
-
-# ---------------------------------------------------------------------------------------------------------------------
-# Raw arrays (the per-trial diagnostic artifact)
-
-
-@dataclass(frozen=True)
-class RawArrays:
-    """A trial's raw diagnostic arrays.
-
-    Attributes:
-        seeds: the seeds, in row order.
-        adv_matched: ``[K, n]`` matched-goal advantages A⁺ per seed, on the same n transitions for every seed (the
-            diagonals of the M cross-goal matrices of the fixed validation batches, concatenated; n = B·M).
-        oracle_adv: ``[n]`` the oracle (Euclidean progress) advantage of the same transitions, or ``None``.
-    """
-
-    seeds: tuple[int, ...]
-    adv_matched: np.ndarray
-    oracle_adv: np.ndarray | None = None
-
-
-def raw_arrays_filename(landscape: str, phase: int, config_index: int) -> str:
-    """The file name a trial's raw-array artifact is uploaded under (and found by, when no attribute points at it)."""
-    return f"{landscape}_phase-{phase}_config-{config_index}_diagnostics.npz"
-
-
-#: The ``format`` tag of the per-trial diagnostics artifact this module reads (``gcrl_hpo.diagnostics``' layout).
-RAW_ARRAYS_FORMAT = "gcrl_hpo.diagnostics/1"
-
-
-def encode_raw_arrays(raw: RawArrays) -> bytes:
-    """:class:`RawArrays` as ``.npz`` bytes in the diagnostics artifact's layout: ``format``, ``seeds``,
-    ``adv_matched [K, n]``, ``evaluated [K]`` and, when there is one, ``oracle_advantage [n]``."""
-    arrays: dict[str, np.ndarray] = {
-        "format": np.array(RAW_ARRAYS_FORMAT),
-        "seeds": np.asarray(raw.seeds, dtype=np.int64),
-        "adv_matched": np.asarray(raw.adv_matched, dtype=np.float32),
-        "evaluated": np.ones(len(raw.seeds), dtype=bool),
-    }
-    if raw.oracle_adv is not None:
-        arrays["oracle_advantage"] = np.asarray(raw.oracle_adv, dtype=np.float32)
-    buffer = io.BytesIO()
-    np.savez_compressed(buffer, **arrays)
-    return buffer.getvalue()
-
-
-def decode_raw_arrays(data: bytes, where: str = "raw arrays") -> RawArrays:
-    """Read a per-trial diagnostics artifact (``.npz``, no pickles) into :class:`RawArrays`.
-
-    Reads ``adv_matched`` (``[K, n]``, or ``[K, M, B]`` flattened per seed), ``seeds`` (default 0..K−1) and the
-    oracle ``oracle_advantage`` (or ``oracle_adv``); seeds that were not evaluated (``evaluated`` False, or a row with
-    a non-finite advantage: a diverged member) are dropped. A ``format`` other than :data:`RAW_ARRAYS_FORMAT` is
-    refused. This and :class:`StoredRawArrays` are the only code that knows the artifact: adapt them if it changes.
-    """
-    try:
-        with np.load(io.BytesIO(data), allow_pickle=False) as npz:
-            files = set(npz.files)
-            fmt = str(npz["format"]) if "format" in files else RAW_ARRAYS_FORMAT
-            adv = np.asarray(npz["adv_matched"], dtype=float)
-            seeds = [int(s) for s in npz["seeds"]] if "seeds" in files else list(range(adv.shape[0]))
-            evaluated = np.asarray(npz["evaluated"], dtype=bool) if "evaluated" in files else None
-            key = "oracle_advantage" if "oracle_advantage" in files else "oracle_adv"
-            oracle = np.asarray(npz[key], dtype=float).reshape(-1) if key in files else None
-    except (OSError, KeyError, ValueError, EOFError) as err:
-        raise RawArraysError(f"{where}: not a raw-array .npz with 'adv_matched' ({err})") from None
-    if fmt != RAW_ARRAYS_FORMAT:
-        raise RawArraysError(f"{where}: artifact format {fmt!r}, this analysis reads {RAW_ARRAYS_FORMAT!r}")
-    if adv.ndim < 2 or adv.shape[0] != len(seeds):
-        raise RawArraysError(f"{where}: adv_matched must be [K = {len(seeds)}, n] (or [K, M, B]), got {adv.shape}")
-    adv = adv.reshape(adv.shape[0], -1)
-    keep = np.all(np.isfinite(adv), axis=1)
-    if evaluated is not None and evaluated.shape == keep.shape:
-        keep &= evaluated
-    if oracle is not None and (oracle.size != adv.shape[1] or not np.all(np.isfinite(oracle))):
-        raise RawArraysError(f"{where}: oracle advantage has {oracle.size} values for {adv.shape[1]} transitions")
-    return RawArrays(
-        seeds=tuple(s for s, k in zip(seeds, keep, strict=True) if k), adv_matched=adv[keep], oracle_adv=oracle
-    )
-
-
-#: What the analysis calls to get a trial's raw arrays: ``(landscape, phase, result row) -> RawArrays | None``.
-RawArraySource = Callable[[LandscapeData, int, pd.Series], "RawArrays | None"]
-
-
-class StoredRawArrays:
-    """Finds a trial's raw-array artifact in the storage and artifact store, and decodes it.
-
-    The artifact is located by (1) the trial attribute ``TrialAttr.DIAGNOSTICS_ARTIFACT`` = ``{artifact_id,
-    sha256}`` when the schema defines it and the trial has it (downloaded and sha256-checked), else (2) the trial's
-    Optuna artifact record named :func:`raw_arrays_filename` or, failing that, any ``*diagnostic*.npz`` of the trial
-    (read without a digest to check). ``problems`` collects what went wrong (an unreadable or malformed artifact).
-    """
-
-    def __init__(self, storage: BaseStorage, artifact_store: Any | None) -> None:
-        self.storage = storage
-        self.artifact_store = artifact_store
-        self.problems: list[str] = []
-        self._study_ids: dict[str, int] = {}
-
-    def __call__(self, landscape: LandscapeData, phase: int, row: pd.Series) -> RawArrays | None:
-        if self.artifact_store is None:
-            return None
-        from optuna.artifacts import get_all_artifact_meta
-
-        from gcrl_hpo.storage.artifacts import ArtifactError, download_bytes
-
-        name = str(row["study_name"])
-        where = f"{landscape.name} phase {phase} config {int(row['config_index'])}"
-        try:
-            if name not in self._study_ids:
-                self._study_ids[name] = self.storage.get_study_id_from_name(name)
-            trial_id = self.storage.get_trial_id_from_study_id_trial_number(
-                self._study_ids[name], int(row["trial_number"])
-            )
-            trial = self.storage.get_trial(trial_id)
-            key = getattr(TrialAttr, "DIAGNOSTICS_ARTIFACT", None)  # absent from schemas before the diagnostics
-            ref = trial.user_attrs.get(key) if key else None
-            recomputed = row.get("diagnostics_artifact")
-            if row.get("diagnostics_source") == "recomputed" and isinstance(recomputed, Mapping):
-                ref = recomputed  # a study artifact written by gcrl-hpo diagnose
-            elif row.get("diagnostics_source") == "none":
-                return None
-            if isinstance(ref, Mapping) and "artifact_id" in ref and "sha256" in ref:
-                data = download_bytes(self.artifact_store, str(ref["artifact_id"]), str(ref["sha256"]))
-                return decode_raw_arrays(data, where)
-            filename = raw_arrays_filename(landscape.name, phase, int(row["config_index"]))
-            metas = get_all_artifact_meta(trial, storage=self.storage)
-            exact = [m for m in metas if m.filename == filename]
-            loose = [m for m in metas if m.filename.endswith(".npz") and "diagnostic" in m.filename]
-            metas = exact or loose
-            if not metas:
-                return None
-            with self.artifact_store.open_reader(metas[-1].artifact_id) as reader:
-                data = reader.read()
-            return decode_raw_arrays(data, where)
-        except (ArtifactError, RawArraysError, OSError, KeyError) as err:
-            self.problems.append(f"{where}: {err}")
-            return None
 
 
 # ---------------------------------------------------------------------------------------------------------------------
@@ -907,7 +499,7 @@ def _phase_ess(ctx: _Context) -> Table:
                     f"{land.name} phase {phase}: 'ess' missing for {int((~has).sum())}/{len(has)} configurations "
                     "(left out)"
                 )
-            r_dist = _matrix(results["r_dist"], f"{land.name} phase {phase} r_dist")
+            r_dist = per_seed_matrix(results["r_dist"], f"{land.name} phase {phase} r_dist")
             corr = phase_resolved_correlation(ess[has], r_dist[has])
             rows.append(
                 {
@@ -976,7 +568,7 @@ def _seed_variance(ctx: _Context) -> Table:
     rows, display, missing, notes = [], [], _no_target(ctx), []
     for land, phase in _sorted(ctx.with_target()):
         results = land.phase_results(phase)
-        success = _matrix(results["success"], f"{land.name} phase {phase} success")
+        success = per_seed_matrix(results["success"], f"{land.name} phase {phase} success")
         if success.shape[1] < 2:
             missing.append(f"{land.name}: seed variance needs ≥ 2 seeds (has {success.shape[1]})")
             continue

@@ -13,9 +13,10 @@ import pandas as pd
 import pytest
 
 from gcrl_hpo.analysis.figures import diagnostic_scatter_figure, fit_gp_surface, landscape_figure
+from gcrl_hpo.analysis.loading import load_landscape
 from gcrl_hpo.analysis.report import latex_table, latex_text, markdown_table, write_report
 from gcrl_hpo.analysis.synthetic import build_synthetic_landscape
-from gcrl_hpo.analysis.tables import TABLE_KEYS, AnalysisOptions, analyze, load_landscape
+from gcrl_hpo.analysis.tables import TABLE_KEYS, AnalysisOptions, analyze
 from gcrl_hpo.storage.rdb import open_storage
 
 FAST = AnalysisOptions(r2_boot=100, n_trees=20, pd_grid=8)

@@ -15,16 +15,8 @@ import pytest
 
 from gcrl_hpo.analysis import phase_resolved_correlation, subsampling_stability
 from gcrl_hpo.analysis.synthetic import build_synthetic_landscape
-from gcrl_hpo.analysis.tables import (
-    TABLE_KEYS,
-    AnalysisOptions,
-    RawArrays,
-    RawArraysError,
-    analyze,
-    decode_raw_arrays,
-    encode_raw_arrays,
-    resolve_table_keys,
-)
+from gcrl_hpo.analysis.tables import TABLE_KEYS, AnalysisOptions, analyze, resolve_table_keys
+from gcrl_hpo.diagnostics_artifact import RawArrays, RawArraysError, decode_raw_arrays, encode_raw_arrays
 from gcrl_hpo.errors import GcrlHpoError
 from gcrl_hpo.storage.artifacts import open_artifact_store
 from gcrl_hpo.storage.rdb import open_storage

@@ -1,70 +1,12 @@
-"""Rollout evaluation of M members on OGBench's evaluation tasks, every member's episodes advancing together.
-
-Protocol (spec §8, DESIGN "Evaluation")
----------------------------------------
-For each member and each of the environment's evaluation tasks (``env.unwrapped.task_infos``, task ids 1..5), run
-``episodes_per_task`` episodes: ``env.reset(seed=…, options=dict(task_id=k))``, goal = ``info['goal']`` (a full
-observation at the goal), action = ``clip(μ(s, g), −1, 1)`` from ``agent.actor_mean`` (evaluation temperature 0, no
-noise). An episode ends on success (OGBench's default ``terminate_at_goal=True``) or at the environment's time limit
-(``max_episode_steps``; OGBench's per-environment default unless overridden). Episode success is ``info['success']``
-of its last step. A member's total episode count is ``num_tasks × episodes_per_task`` (5 × E; the paper's "10 episodes
-per member" is ``episodes_per_task=2``; OGBench's ``eval_episodes`` flag counts per task).
-
-R_dist, the normalised goal-distance return
--------------------------------------------
-With ``d_0`` the task's goal distance right after reset and ``d_t`` the distance after the agent's t-th step,
-``R_dist = (1/T) Σ_{t=1..T} clip(1 − d_t / d_0, 0, 1)`` over the T steps the episode actually took (an episode that
-ends early on success is not padded: the mean runs over the steps that happened). ``R_dist = 1`` when ``d_0 == 0``.
-It is 0 for an agent that never gets closer than it started and approaches 1 for one that reaches the goal at once.
-The goal distance d per environment family (read from the OGBench 1.2.2 simulator state, see :func:`goal_distance_fn`):
-
-- maze (pointmaze, antmaze, humanoidmaze): ``‖agent xy − goal xy‖`` (``get_xy()`` and ``cur_goal_xy``, the quantity
-  OGBench's success test thresholds); antsoccer: the ball's xy to the goal xy.
-- cube: the mean over cubes of ``‖cube position − its target position‖`` (target = the cube's target mocap body).
-- scene: ``Σ_cubes ‖cube − target‖ + |drawer − target drawer| + |window − target window|
-  + BUTTON_DISTANCE · (number of buttons not in their target state)`` — positions in metres, each wrong button counted
-  as ``BUTTON_DISTANCE`` = 0.1 m (about half a drawer stroke).
-- puzzle: the number of buttons (lights) not in their target state.
-
-Batching and cost
------------------
-A pool of environment instances ("lanes", at most ``max_envs``) runs the evaluation's episodes; a lane that finishes
-an episode takes the next pending one (of any member). Every round, one batched policy call computes the actions of
-all live episodes as ``[U, B, obs]`` (U members with unfinished episodes, B the largest live count of one member, zero
-padding), then every live lane steps once (in-process, or in ``num_workers`` worker processes that each own a slice of
-the lanes and talk to the main process through pipes, one round trip per round). The policy runs in the main process
-on the parameters' device. With ``overlap`` (the default on machines with ≥ 2 CPUs) the episodes are split into two
-halves (by member) on two halves of the lanes that take turns: while one half's envs step, a background thread
-computes the other half's actions (PyTorch releases the GIL), which hides most of the policy's cost when it is large
-(512-wide actors: the calls are bound by reading every member's weights) at no cost when it is small.
-
-Determinism
------------
-An episode's outcome depends only on (``seed``, the member's parameters, task, episode index) — not on M, on which
-members share the batch, on the lane that runs it, on ``max_envs`` or on ``num_workers``:
-
-- Every episode draws its own seeds from ``SeedSequence([seed, task_id, episode])``: the env's reset seed, a seed for
-  the *global* ``np.random`` (OGBench's maze start/goal jitter uses it), and a seed for gymnasium action-space
-  sampling (the few random actions OGBench takes inside ``reset``; manipulation envs sample them from a fresh,
-  unseeded ``Box`` on every reset, which made their goal observations nondeterministic, so during a reset an unseeded
-  space is seeded from the episode's seed through a temporary replacement of ``gymnasium.utils.seeding.np_random``).
-  All members see the same start and goal for a given (task, episode): common random numbers.
-- Teleport mazes draw from the global ``np.random`` inside ``step``; their lanes keep a private global-RNG state that
-  is swapped in around each step. In-process evaluation saves and restores the caller's global ``np.random`` state.
-- Batched matrix products are not row-invariant on CPU (a row's float32 result can change in the last bit with the
-  batch size or member count), so by default (``policy_dtype=torch.float64``) the actor runs in float64 and its
-  clipped mean is rounded to float32. Rounding absorbs the ~1e-16 batch-dependent error except with probability
-  ~1e-8 per action component (a one-ulp float32 difference); in practice results are bitwise identical.
-"""
+"""The rollout pipeline: :class:`RolloutEvaluator` runs every member's episodes on a pool of lanes with one batched
+policy call per round (optionally two halves overlapping policy and env steps), and :class:`EvaluationResult`."""
 
 from __future__ import annotations
 
 import concurrent.futures
 import contextlib
-import multiprocessing
 import os
 import time
-import traceback
 from collections import deque
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
@@ -74,112 +16,24 @@ import numpy as np
 import torch
 
 from gcrl_hpo.agents.params import ParamLayout
-from gcrl_hpo.data.loading import make_env
-from gcrl_hpo.data.names import DatasetName, parse_dataset_name
+from gcrl_hpo.data.names import parse_dataset_name
+from gcrl_hpo.evaluation.lanes import LaneGroup, Reply, Starts, episode_seeds
+from gcrl_hpo.evaluation.pool import WorkerPool
 
-BUTTON_DISTANCE = 0.1
-"""Metres of scene goal distance counted for each button not in its target state."""
+__all__ = [
+    "DEFAULT_MAX_ENVS_MANIPULATION",
+    "DEFAULT_MAX_ENVS_MAZE",
+    "EvaluationResult",
+    "RolloutEvaluator",
+    "evaluate_members",
+]
 
-MAZE_FAMILIES = ("pointmaze", "antmaze", "humanoidmaze")
 DEFAULT_MAX_ENVS_MAZE = 256
 """Default lane cap for locomotion envs (~2–5 MB and ~10 ms to build each)."""
 DEFAULT_MAX_ENVS_MANIPULATION = 32
 """Default lane cap for manipulation envs (~155 MB resident and ~0.7 s to build each in OGBench 1.2.2)."""
 
 ProgressFn = Callable[[int, int], None]
-EpisodeSeeds = tuple[int, int, int]
-
-
-# --------------------------------------------------------------------------------------------------------------------
-# R_dist and goal distances
-
-
-def normalized_distance_return(distances: Sequence[float] | np.ndarray) -> float:
-    """R_dist of one episode from its goal distances ``[d_0, d_1, …, d_T]`` (``d_0`` at reset, then one per step).
-
-    Returns ``mean_{t=1..T} clip(1 − d_t / d_0, 0, 1)``, or 1.0 when ``d_0 == 0``.
-
-    Raises:
-        ValueError: fewer than two distances (an episode has at least one step).
-    """
-    d = np.asarray(distances, dtype=np.float64)
-    if d.ndim != 1 or d.shape[0] < 2:
-        raise ValueError(f"need [d_0, d_1, ..., d_T] with T >= 1, got shape {d.shape}")
-    d0 = d[0]
-    if d0 <= 0.0:
-        return 1.0
-    return float(np.clip(1.0 - d[1:] / d0, 0.0, 1.0).mean())
-
-
-def goal_distance_fn(family: str, env: Any) -> Callable[[], float]:
-    """A function returning the current goal distance d of ``env`` (the *unwrapped* OGBench env) for ``family``.
-
-    See the module docstring for the definitions. Reads OGBench 1.2.2 internals (``_data``, ``_model``, target mocap
-    ids, target button states); the simulator model must exist (it does once the env has been reset).
-    """
-    if family == "antsoccer":
-        return lambda: float(np.linalg.norm(np.asarray(env.get_agent_ball_xy()[1]) - np.asarray(env.cur_goal_xy)))
-    if family in MAZE_FAMILIES:
-        return lambda: float(np.linalg.norm(np.asarray(env.get_xy())[:2] - np.asarray(env.cur_goal_xy)))
-    if family in ("cube", "scene"):
-
-        def cube_distances() -> np.ndarray:
-            data, model = env._data, env._model
-            out = np.empty(env._num_cubes)
-            for i in range(env._num_cubes):
-                adr = model.joint(f"object_joint_{i}").qposadr[0]
-                out[i] = np.linalg.norm(data.qpos[adr : adr + 3] - data.mocap_pos[env._cube_target_mocap_ids[i]])
-            return out
-
-        if family == "cube":
-            return lambda: float(cube_distances().mean())
-
-        def scene_distance() -> float:
-            data, model = env._data, env._model
-            drawer = data.qpos[model.joint("drawer_slide").qposadr[0]]
-            window = data.qpos[model.joint("window_slide").qposadr[0]]
-            wrong_buttons = int(np.sum(np.asarray(env._cur_button_states) != np.asarray(env._target_button_states)))
-            return float(
-                cube_distances().sum()
-                + abs(drawer - env._target_drawer_pos)
-                + abs(window - env._target_window_pos)
-                + BUTTON_DISTANCE * wrong_buttons
-            )
-
-        return scene_distance
-    if family == "puzzle":
-        return lambda: float(np.sum(np.asarray(env._cur_button_states) != np.asarray(env._target_button_states)))
-    raise ValueError(f"no goal distance defined for environment family {family!r}")
-
-
-# --------------------------------------------------------------------------------------------------------------------
-# Seeding
-
-
-def episode_seeds(seed: int, task_id: int, episode: int) -> EpisodeSeeds:
-    """(env reset seed, global ``np.random`` seed, action-space seed) of one episode; independent of the member."""
-    state = np.random.SeedSequence([int(seed), int(task_id), int(episode)]).generate_state(3, dtype=np.uint32)
-    return int(state[0]), int(state[1]), int(state[2])
-
-
-@contextlib.contextmanager
-def _seeded_unseeded_spaces(rng: np.random.Generator) -> Iterator[None]:
-    """Inside the block, a gymnasium space seeded with ``None`` draws its seed from ``rng`` (OGBench samples random
-    actions from fresh, unseeded action spaces during manipulation resets)."""
-    from gymnasium.utils import seeding
-
-    original = seeding.np_random
-
-    def np_random(seed: int | None = None):
-        if seed is None:
-            seed = int(rng.integers(2**63))
-        return original(seed)
-
-    seeding.np_random = np_random
-    try:
-        yield
-    finally:
-        seeding.np_random = original
 
 
 @contextlib.contextmanager
@@ -202,186 +56,6 @@ def _preserved_global_rng() -> Iterator[None]:
         yield
     finally:
         np.random.set_state(state)
-
-
-# --------------------------------------------------------------------------------------------------------------------
-# Lanes: one env instance each; the same code runs in-process and in worker processes
-
-
-@dataclass
-class EpisodeOutcome:
-    """What a finished episode reports (all plain floats, picklable)."""
-
-    success: float
-    r_dist: float
-    length: int
-    initial_distance: float
-    final_distance: float
-
-
-class _Lane:
-    """One environment instance running one episode at a time."""
-
-    def __init__(self, dataset: DatasetName, env_kwargs: dict[str, Any]):
-        self.env = make_env(dataset, **env_kwargs)
-        self.unwrapped = self.env.unwrapped
-        self.distance = goal_distance_fn(dataset.family, self.unwrapped)
-        self.swap_global_rng = getattr(self.unwrapped, "_teleport_info", None) is not None
-        self._rng_state: Any = None
-        self._distances: list[float] = []
-
-    def start(self, task_id: int, seeds: EpisodeSeeds) -> tuple[np.ndarray, np.ndarray]:
-        """Reset into task ``task_id``; returns (observation, goal), flattened float64."""
-        env_seed, global_seed, space_seed = seeds
-        np.random.seed(global_seed)
-        self.env.action_space.seed(space_seed)  # the persistent Box of locomotion envs
-        with _seeded_unseeded_spaces(np.random.default_rng(space_seed)):
-            obs, info = self.env.reset(seed=env_seed, options=dict(task_id=int(task_id)))
-        if self.swap_global_rng:
-            self._rng_state = np.random.get_state()
-        self._distances = [self.distance()]
-        return _flat(obs), _flat(info["goal"])
-
-    def step(self, action: np.ndarray) -> tuple[np.ndarray, EpisodeOutcome | None]:
-        """One env step; returns the next observation and, if the episode ended, its outcome."""
-        if self.swap_global_rng:
-            caller_state = np.random.get_state()
-            np.random.set_state(self._rng_state)
-        obs, _, terminated, truncated, info = self.env.step(action)
-        if self.swap_global_rng:
-            self._rng_state = np.random.get_state()
-            np.random.set_state(caller_state)
-        self._distances.append(self.distance())
-        if not (terminated or truncated):
-            return _flat(obs), None
-        outcome = EpisodeOutcome(
-            success=float(info["success"]),
-            r_dist=normalized_distance_return(self._distances),
-            length=len(self._distances) - 1,
-            initial_distance=self._distances[0],
-            final_distance=self._distances[-1],
-        )
-        return _flat(obs), outcome
-
-    def close(self) -> None:
-        self.env.close()
-
-
-def _flat(x: Any) -> np.ndarray:
-    return np.asarray(x, dtype=np.float64).reshape(-1)
-
-
-Starts = list[tuple[int, int, EpisodeSeeds]]  # (lane, task_id, seeds)
-Reply = tuple[list[tuple[int, np.ndarray, np.ndarray]], list[tuple[int, np.ndarray, EpisodeOutcome | None]]]
-
-
-class _LaneGroup:
-    """The lanes one process owns, advanced one round at a time."""
-
-    def __init__(self, dataset: DatasetName, env_kwargs: dict[str, Any]):
-        self.dataset = dataset
-        self.env_kwargs = env_kwargs
-        self.lanes: dict[int, _Lane] = {}
-
-    def build(self, lane_ids: Sequence[int]) -> tuple[int, int]:
-        """Create the missing lanes; returns (observation size, action size)."""
-        for lane_id in lane_ids:
-            if lane_id not in self.lanes:
-                self.lanes[lane_id] = _Lane(self.dataset, self.env_kwargs)
-        env = next(iter(self.lanes.values())).env
-        return int(np.prod(env.observation_space.shape)), int(np.prod(env.action_space.shape))
-
-    def task_names(self) -> list[str]:
-        lane = next(iter(self.lanes.values()))
-        return [str(info.get("task_name", f"task{i + 1}")) for i, info in enumerate(lane.unwrapped.task_infos)]
-
-    def advance(self, starts: Starts, step_lanes: Sequence[int], actions: np.ndarray | None) -> Reply:
-        """Start the given episodes, then step ``step_lanes`` with ``actions`` ``[len(step_lanes), act]``."""
-        started = [(lane, *self.lanes[lane].start(task_id, seeds)) for lane, task_id, seeds in starts]
-        stepped = []
-        for i, lane in enumerate(step_lanes):
-            stepped.append((lane, *self.lanes[lane].step(actions[i])))
-        return started, stepped
-
-    def close(self) -> None:
-        for lane in self.lanes.values():
-            lane.close()
-        self.lanes.clear()
-
-
-def _worker_main(conn: Any, dataset_name: str, env_kwargs: dict[str, Any]) -> None:
-    """Worker process loop: serve ``build`` / ``advance`` / ``task_names`` / ``close`` requests over ``conn``."""
-    group = _LaneGroup(parse_dataset_name(dataset_name), env_kwargs)
-    try:
-        while True:
-            try:
-                request = conn.recv()
-            except EOFError:
-                return
-            command, args = request
-            if command == "close":
-                return
-            try:
-                conn.send(("ok", getattr(group, command)(*args)))
-            except BaseException:  # noqa: BLE001 - forwarded to the main process
-                conn.send(("error", traceback.format_exc()))
-    finally:
-        group.close()
-
-
-class WorkerError(RuntimeError):
-    """An environment worker process failed; the message carries its traceback."""
-
-
-class _WorkerPool:
-    """``n`` spawned worker processes, each with its own :class:`_LaneGroup`; lane ``i`` lives in worker ``i % n``."""
-
-    def __init__(self, num_workers: int, dataset_name: str, env_kwargs: dict[str, Any], context: str):
-        ctx = multiprocessing.get_context(context)
-        self.conns = []
-        self.processes = []
-        for _ in range(num_workers):
-            parent, child = ctx.Pipe()
-            process = ctx.Process(target=_worker_main, args=(child, dataset_name, env_kwargs), daemon=True)
-            process.start()
-            child.close()
-            self.conns.append(parent)
-            self.processes.append(process)
-
-    def __len__(self) -> int:
-        return len(self.conns)
-
-    def request(self, requests: dict[int, tuple[str, tuple]]) -> dict[int, Any]:
-        """Send each worker its request, then collect the replies (workers run concurrently)."""
-        try:
-            for worker, request in requests.items():
-                self.conns[worker].send(request)
-            answers = {worker: self.conns[worker].recv() for worker in requests}
-        except (EOFError, OSError) as exc:
-            raise WorkerError(f"an environment worker died ({exc!r}); see its output above") from exc
-        replies = {}
-        for worker, (status, payload) in answers.items():
-            if status != "ok":
-                raise WorkerError(f"environment worker {worker} failed:\n{payload}")
-            replies[worker] = payload
-        return replies
-
-    def close(self) -> None:
-        for conn in self.conns:
-            with contextlib.suppress(OSError, BrokenPipeError):
-                conn.send(("close", ()))
-        for process in self.processes:
-            process.join(timeout=10)
-            if process.is_alive():
-                process.terminate()
-                process.join(timeout=5)
-        for conn in self.conns:
-            conn.close()
-        self.conns, self.processes = [], []
-
-
-# --------------------------------------------------------------------------------------------------------------------
-# Results
 
 
 @dataclass
@@ -457,10 +131,6 @@ class EvaluationResult:
         return out
 
 
-# --------------------------------------------------------------------------------------------------------------------
-# The evaluator
-
-
 class RolloutEvaluator:
     """A reusable pool of evaluation environments for one dataset (build once, evaluate at every checkpoint).
 
@@ -515,8 +185,8 @@ class RolloutEvaluator:
         self.mp_context = mp_context
         self.policy_threads = policy_threads
         self.overlap = overlap
-        self._group: _LaneGroup | None = None
-        self._pool: _WorkerPool | None = None
+        self._group: LaneGroup | None = None
+        self._pool: WorkerPool | None = None
         self._num_lanes = 0
         self._obs_dim = 0
         self._action_dim = 0
@@ -533,12 +203,12 @@ class RolloutEvaluator:
         new = list(range(self._num_lanes, count))
         if self.num_workers == 0:
             if self._group is None:
-                self._group = _LaneGroup(self.dataset, self.env_kwargs)
+                self._group = LaneGroup(self.dataset, self.env_kwargs)
             dims = self._group.build(new)
             names = self._group.task_names()
         else:
             if self._pool is None:
-                self._pool = _WorkerPool(self.num_workers, self.dataset.name, self.env_kwargs, self.mp_context)
+                self._pool = WorkerPool(self.num_workers, self.dataset.name, self.env_kwargs, self.mp_context)
             per_worker = {w: [lane for lane in new if lane % self.num_workers == w] for w in range(self.num_workers)}
             requests = {w: ("build", (lanes,)) for w, lanes in per_worker.items() if lanes}
             replies = self._pool.request(requests)
@@ -978,16 +648,3 @@ def evaluate_members(
         overlap=overlap,
     ) as evaluator:
         return evaluator.evaluate(agent, params, episodes_per_task, seed, active, progress, task_ids)
-
-
-__all__ = [
-    "BUTTON_DISTANCE",
-    "EpisodeOutcome",
-    "EvaluationResult",
-    "RolloutEvaluator",
-    "WorkerError",
-    "episode_seeds",
-    "evaluate_members",
-    "goal_distance_fn",
-    "normalized_distance_return",
-]

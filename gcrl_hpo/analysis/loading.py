@@ -1,0 +1,355 @@
+"""Reading a landscape out of the storage for the analysis: the one module of :mod:`gcrl_hpo.analysis` that touches it.
+
+:func:`load_landscape` reads a landscape through the schema readers (:func:`~gcrl_hpo.storage.schema.read_landscape`,
+:func:`~gcrl_hpo.storage.schema.phase_table`) into a :class:`LandscapeData`: its record, one row per (phase,
+COMPLETE configuration) with the per-seed results and diagnostics (those recomputed by ``gcrl-hpo diagnose`` in
+place of the trial-time ones where asked), where each phase stands, and which probe produced the diagnostics.
+:class:`StoredRawArrays` finds a trial's raw-array artifact and decodes it with
+:func:`~gcrl_hpo.diagnostics_artifact.decode_raw_arrays`. The tables (:mod:`gcrl_hpo.analysis.tables`) and figures
+are computed from these objects alone.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from optuna.storages import BaseStorage
+
+from gcrl_hpo.analysis.extraction import TRAINING_DIAGNOSTIC_NAMES
+from gcrl_hpo.diagnostics_artifact import RawArrays, RawArraysError, decode_raw_arrays
+from gcrl_hpo.errors import GcrlHpoError
+from gcrl_hpo.storage.schema import (
+    LandscapeRecord,
+    SchemaError,
+    StudyAttr,
+    TrialAttr,
+    diagnostics_filename,
+    phase_table,
+    read_landscape,
+    recomputed_diagnostics,
+)
+
+__all__ = [
+    "AGENT_LABELS",
+    "DIAGNOSTIC_SOURCES",
+    "LandscapeData",
+    "PhaseStatus",
+    "RawArraySource",
+    "StoredRawArrays",
+    "best_config",
+    "diagnostic_matrix",
+    "load_landscape",
+    "per_seed_matrix",
+]
+
+#: Display names of the agents.
+AGENT_LABELS: dict[str, str] = {"gciql": "GCIQL", "gcivl": "GCIVL", "qrl": "QRL", "crl": "CRL"}
+
+
+@dataclass(frozen=True)
+class PhaseStatus:
+    """Where one phase of a landscape stands in the storage."""
+
+    phase: int
+    exists: bool
+    status: str | None
+    configs_done: int
+    design_size: int
+    start_step: int | None = None
+    end_step: int | None = None
+
+    @property
+    def complete(self) -> bool:
+        """Every configuration of the design has its COMPLETE trial."""
+        return self.exists and self.design_size > 0 and self.configs_done >= self.design_size
+
+    def describe(self) -> str:
+        if not self.exists:
+            return f"phase {self.phase}: not started"
+        state = "complete" if self.complete else "incomplete"
+        return f"phase {self.phase}: {self.configs_done}/{self.design_size} configurations ({state})"
+
+
+@dataclass
+class LandscapeData:
+    """One landscape as read from the storage: its record, its per-configuration results and where it stands.
+
+    Attributes:
+        name, agent, dataset: the landscape (agent and dataset from the stored spec).
+        num_phases: P. design_size: |C|. seeds: K (from the spec).
+        record: the typed study attributes (:class:`~gcrl_hpo.storage.schema.LandscapeRecord`).
+        results: :func:`~gcrl_hpo.storage.schema.phase_table` (one row per phase × COMPLETE configuration).
+        phases: the status of phases 1..P (those not started included).
+        warnings: what the readers warned about (e.g. duplicate COMPLETE trials of a configuration).
+    """
+
+    name: str
+    agent: str
+    dataset: str
+    num_phases: int
+    design_size: int
+    seeds: int
+    record: LandscapeRecord
+    results: pd.DataFrame
+    phases: list[PhaseStatus]
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def environment(self) -> str:
+        return self.dataset
+
+    @property
+    def algorithm(self) -> str:
+        return AGENT_LABELS.get(self.agent, self.agent.upper())
+
+    @property
+    def complete(self) -> bool:
+        return all(p.complete for p in self.phases)
+
+    def status(self, phase: int) -> PhaseStatus:
+        for status in self.phases:
+            if status.phase == phase:
+                return status
+        return PhaseStatus(phase=phase, exists=False, status=None, configs_done=0, design_size=self.design_size)
+
+    def phase_results(self, phase: int) -> pd.DataFrame:
+        """The rows of ``phase`` sorted by configuration, only those with finite success on every seed."""
+        rows = self.results[self.results["phase"] == phase]
+        keep = [bool(s) and all(math.isfinite(v) for v in s) for s in rows["success"]]
+        return rows[keep].sort_values("config_index").reset_index(drop=True)
+
+    def phases_with_results(self) -> list[int]:
+        return sorted(int(p) for p in self.results["phase"].unique())
+
+    def missing(self) -> list[str]:
+        """What is not in the storage yet, one line per unfinished phase."""
+        return [status.describe() for status in self.phases if not status.complete]
+
+    def target_phase(self, requested: int | None) -> tuple[int | None, list[str]]:
+        """The phase analysed as "T" and the notes explaining a substitution (see the module docstring)."""
+        usable = {p for p in self.phases_with_results() if not self.phase_results(p).empty}
+        if requested is not None:
+            status = self.status(requested)
+            if requested not in usable:
+                return None, [f"{self.name}: phase {requested} has no results ({status.describe()})"]
+            notes = [] if status.complete else [f"{self.name}: {status.describe()}; analysed as far as it goes"]
+            return requested, notes
+        final = self.status(self.num_phases)
+        if final.complete and self.num_phases in usable:
+            return self.num_phases, []
+        complete = [p.phase for p in self.phases if p.complete and p.phase in usable]
+        if complete:
+            return complete[-1], [f"{self.name}: final {final.describe()}; using phase {complete[-1]} as T"]
+        with_results = sorted(usable)
+        if with_results:
+            phase = with_results[-1]
+            return phase, [f"{self.name}: no phase complete yet; using {self.status(phase).describe()} as T (partial)"]
+        return None, [f"{self.name}: no configuration has a result yet"]
+
+
+DIAGNOSTIC_SOURCES = ("auto", "trial", "recomputed")
+
+
+def _overlay_recomputed(results: pd.DataFrame, record: LandscapeRecord, source: str) -> tuple[pd.DataFrame, list[str]]:
+    """Put the diagnostics recomputed by ``gcrl-hpo diagnose`` (phase attribute ``diagnostics_recomputed``) in the
+    ``diagnostics`` column where ``source`` asks for them; add ``diagnostics_source`` and ``diagnostics_artifact``.
+
+    A recomputed entry counts only for the trial it was computed from (same trial number). Recomputed values replace
+    the trial's of the same name; the trial-time-only ``train_ess`` is kept.
+    """
+    if source not in DIAGNOSTIC_SOURCES:
+        raise GcrlHpoError(f"diagnostics source {source!r}: use one of {', '.join(DIAGNOSTIC_SOURCES)}")
+    results = results.copy()
+    sources, artifacts, diagnostics, notes = [], [], [], []
+    recomputed, settings = {}, {}
+    for phase in record.phases:
+        value = phase.user_attrs.get(StudyAttr.RECOMPUTED_DIAGNOSTICS)
+        if value and source != "trial":
+            recomputed[phase.phase], settings[phase.phase] = recomputed_diagnostics(value), value.get("settings", {})
+    used: dict[int, int] = {}
+    for _, row in results.iterrows():
+        own = row["diagnostics"] or {}
+        trial_only = {k: v for k, v in own.items() if k in TRAINING_DIAGNOSTIC_NAMES}
+        entry = recomputed.get(int(row["phase"]), {}).get(int(row["config_index"]))
+        if entry is not None and int(entry["trial_number"]) == int(row["trial_number"]):
+            diagnostics.append({**trial_only, **entry["diagnostics"]})
+            sources.append("recomputed")
+            artifacts.append(entry.get("artifact"))
+            used[int(row["phase"])] = used.get(int(row["phase"]), 0) + 1
+        else:
+            # --diagnostics recomputed and this configuration has none: only the trial-time-only values remain
+            diagnostics.append(trial_only if source == "recomputed" else row["diagnostics"])
+            sources.append("none" if source == "recomputed" else ("trial" if own else None))
+            artifacts.append(None)
+    results["diagnostics"] = diagnostics
+    results["diagnostics_source"] = sources
+    results["diagnostics_artifact"] = artifacts
+    for phase, count in sorted(used.items()):
+        s = settings[phase]
+        total = int((results["phase"] == phase).sum())
+        notes.append(
+            f"phase {phase}: diagnostics of {count}/{total} configurations recomputed by gcrl-hpo diagnose "
+            f"({s.get('num_batches')} × {s.get('batch_size')} anchors, K = {s.get('num_negatives')} "
+            f"{s.get('negatives')} negatives)"
+        )
+    return results, notes
+
+
+def load_landscape(storage: BaseStorage, name: str, diagnostics: str = "auto") -> LandscapeData:
+    """Read landscape ``name`` from the storage (:class:`LandscapeNotFoundError` if there is none).
+
+    ``diagnostics`` is :attr:`AnalysisOptions.diagnostics`.
+    """
+    record = read_landscape(storage, name)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        results = phase_table(storage, name, strict=False)
+    results, overlay_notes = _overlay_recomputed(results, record, diagnostics)
+    spec = record.spec or {}
+    num_phases = record.num_phases or max(p.phase for p in record.phases)
+    design_size = _design_size(record, spec)
+    seeds = int(spec.get("seeds") or 0)
+    counts = results.groupby("phase")["config_index"].nunique().to_dict() if not results.empty else {}
+    phases = []
+    for index in range(1, num_phases + 1):
+        found = next((p for p in record.phases if p.phase == index), None)
+        phases.append(
+            PhaseStatus(
+                phase=index,
+                exists=found is not None,
+                status=found.status if found is not None else None,
+                configs_done=int(counts.get(index, 0)),
+                design_size=design_size,
+                start_step=found.start_step if found is not None else None,
+                end_step=found.end_step if found is not None else None,
+            )
+        )
+    return LandscapeData(
+        name=name,
+        agent=str(spec.get("agent", "unknown")),
+        dataset=str(spec.get("dataset", "unknown")),
+        num_phases=num_phases,
+        design_size=design_size,
+        seeds=seeds,
+        record=record,
+        results=results,
+        phases=phases,
+        warnings=[str(w.message) for w in caught] + overlay_notes,
+    )
+
+
+def _design_size(record: LandscapeRecord, spec: Mapping[str, Any]) -> int:
+    for phase in record.phases:
+        if phase.design:
+            return len(phase.design)
+    design = spec.get("design") or {}
+    return int(design.get("size") or 0)
+
+
+def best_config(landscape: LandscapeData, phase: int, rows: pd.DataFrame | None = None) -> pd.Series | None:
+    """The best configuration's row of ``phase``: the stored ``best`` of a complete phase, else the same rule
+    (highest mean success; ties by mean R_dist, then the lower configuration index) on the results so far."""
+    rows = landscape.phase_results(phase) if rows is None else rows
+    if rows.empty:
+        return None
+    try:
+        stored = landscape.record.phase(phase).best
+    except GcrlHpoError:
+        stored = None
+    if stored is not None:
+        match = rows[rows["config_index"] == stored.config_index]
+        if not match.empty:
+            return match.iloc[0]
+    order = rows.assign(_v=-rows["value"], _r=-rows["r_dist_mean"].fillna(0.0))
+    return order.sort_values(["_v", "_r", "config_index"], kind="stable").iloc[0].drop(["_v", "_r"])
+
+
+def per_seed_matrix(column: Iterable[Sequence[float]], what: str) -> np.ndarray:
+    """``[N, K]`` from per-configuration per-seed tuples (one seed count for all)."""
+    values = [tuple(v) for v in column]
+    lengths = {len(v) for v in values}
+    if len(lengths) > 1:
+        raise SchemaError(f"{what}: configurations have different numbers of seeds ({sorted(lengths)})")
+    return np.array(values, dtype=float).reshape(len(values), -1)
+
+
+def diagnostic_matrix(rows: pd.DataFrame, name: str) -> tuple[np.ndarray, np.ndarray]:
+    """``(values [N, K], has [N])``: the per-seed diagnostic ``name`` of each result row (a row of
+    :meth:`LandscapeData.phase_results`). A row without it is NaN with ``has`` False; a seed that was not evaluated
+    (a diverged member, stored as ``null``) is NaN in a row that still counts."""
+    k = max((len(s) for s in rows["seeds"]), default=0)
+    values = np.full((len(rows), k), np.nan)
+    has = np.zeros(len(rows), dtype=bool)
+    for i, (diag, seeds) in enumerate(zip(rows["diagnostics"], rows["seeds"], strict=True)):
+        series = (diag or {}).get(name)
+        if series is not None and len(series) == len(seeds) == k:
+            values[i] = series
+            has[i] = bool(np.any(np.isfinite(series)))
+    return values, has
+
+
+#: What the analysis calls to get a trial's raw arrays: ``(landscape, phase, result row) -> RawArrays | None``.
+RawArraySource = Callable[[LandscapeData, int, pd.Series], "RawArrays | None"]
+
+
+class StoredRawArrays:
+    """Finds a trial's raw-array artifact in the storage and artifact store, and decodes it.
+
+    The artifact is located by (1) the trial attribute ``TrialAttr.DIAGNOSTICS_ARTIFACT`` = ``{artifact_id,
+    sha256}`` when the schema defines it and the trial has it (downloaded and sha256-checked), else (2) the trial's
+    Optuna artifact record named :func:`~gcrl_hpo.storage.schema.diagnostics_filename` or, failing that, any
+    ``*diagnostic*.npz`` of the trial (read without a digest to check). ``problems`` collects what went wrong (an
+    unreadable or malformed artifact).
+    """
+
+    def __init__(self, storage: BaseStorage, artifact_store: Any | None) -> None:
+        self.storage = storage
+        self.artifact_store = artifact_store
+        self.problems: list[str] = []
+        self._study_ids: dict[str, int] = {}
+
+    def __call__(self, landscape: LandscapeData, phase: int, row: pd.Series) -> RawArrays | None:
+        if self.artifact_store is None:
+            return None
+        from optuna.artifacts import get_all_artifact_meta
+
+        from gcrl_hpo.storage.artifacts import ArtifactError, download_bytes
+
+        name = str(row["study_name"])
+        where = f"{landscape.name} phase {phase} config {int(row['config_index'])}"
+        try:
+            if name not in self._study_ids:
+                self._study_ids[name] = self.storage.get_study_id_from_name(name)
+            trial_id = self.storage.get_trial_id_from_study_id_trial_number(
+                self._study_ids[name], int(row["trial_number"])
+            )
+            trial = self.storage.get_trial(trial_id)
+            key = getattr(TrialAttr, "DIAGNOSTICS_ARTIFACT", None)  # absent from schemas before the diagnostics
+            ref = trial.user_attrs.get(key) if key else None
+            recomputed = row.get("diagnostics_artifact")
+            if row.get("diagnostics_source") == "recomputed" and isinstance(recomputed, Mapping):
+                ref = recomputed  # a study artifact written by gcrl-hpo diagnose
+            elif row.get("diagnostics_source") == "none":
+                return None
+            if isinstance(ref, Mapping) and "artifact_id" in ref and "sha256" in ref:
+                data = download_bytes(self.artifact_store, str(ref["artifact_id"]), str(ref["sha256"]))
+                return decode_raw_arrays(data, where)
+            filename = diagnostics_filename(landscape.name, phase, int(row["config_index"]))
+            metas = get_all_artifact_meta(trial, storage=self.storage)
+            exact = [m for m in metas if m.filename == filename]
+            loose = [m for m in metas if m.filename.endswith(".npz") and "diagnostic" in m.filename]
+            metas = exact or loose
+            if not metas:
+                return None
+            with self.artifact_store.open_reader(metas[-1].artifact_id) as reader:
+                data = reader.read()
+            return decode_raw_arrays(data, where)
+        except (ArtifactError, RawArraysError, OSError, KeyError) as err:
+            self.problems.append(f"{where}: {err}")
+            return None
