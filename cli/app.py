@@ -8,6 +8,7 @@ from gcrl_hpo import __version__
 from gcrl_hpo.cli.analysis import analyze_command, diagnose_command, report_command
 from gcrl_hpo.cli.data import data_app
 from gcrl_hpo.cli.landscape import calibrate_command, dashboard, list_command, run, status, worker
+from gcrl_hpo.cli.submit import submit_command
 from gcrl_hpo.cli.train import train
 
 app = typer.Typer(
@@ -20,6 +21,7 @@ app.add_typer(data_app, name="data")
 app.command("train")(train)
 app.command("run")(run)
 app.command("worker")(worker)
+app.command("submit")(submit_command)
 app.command("status")(status)
 app.command("list")(list_command)
 app.command("dashboard")(dashboard)

@@ -1,0 +1,195 @@
+"""``gcrl-hpo submit``: a landscape on SLURM (or local processes) through submitit: a manager and N workers."""
+
+from __future__ import annotations
+
+import time
+from enum import Enum
+from pathlib import Path
+from typing import Any
+
+import typer
+
+from gcrl_hpo.cli.console import console, user_errors
+from gcrl_hpo.cli.landscape import DatasetDirOption, DeviceOption, MembersOption, _execution, landscape_table
+
+StorageOption = typer.Option(
+    None,
+    "--storage",
+    envvar="GCRL_HPO_STORAGE",
+    help="Optuna storage URL every job reaches (required): postgresql://user:password@host:5432/database.",
+    show_default=False,
+)
+ArtifactsOption = typer.Option(
+    None,
+    "--artifacts",
+    envvar="GCRL_HPO_ARTIFACTS",
+    help="Artifact store every job reaches (required): a folder on a shared filesystem, or s3://bucket/prefix.",
+    show_default=False,
+)
+
+
+class ExecutorKind(str, Enum):
+    slurm = "slurm"
+    local = "local"
+
+
+def job_log(event: dict[str, Any]) -> None:
+    """Render a job's events as plain lines in its log (runs inside the submitted jobs; pickled by reference)."""
+    kind = event["event"]
+    stamp = time.strftime("%Y-%m-%d %H:%M:%S")
+    if kind == "start":
+        line = f"gcrl-hpo {event['role']} of landscape {event['landscape']} started (pid {event['pid']})"
+    elif kind == "status":
+        status = event["status"]
+        line = (
+            f"phase {status.phase}: {status.configs_done}/{status.design_size} configurations done, "
+            f"{status.running} running, {status.waiting} waiting, {status.failed} failed"
+            + (" — landscape complete" if event["finished"] else "")
+        )
+    elif kind in ("claimed", "completed"):
+        line = f"phase {event['phase']}: {kind} trials {event['trials']}"
+    elif kind == "released":
+        line = f"phase {event['phase']}: released trials {event['trials']} ({event.get('reason') or 'worker stopped'})"
+    elif kind == "snapshot":
+        line = f"phase {event['phase']}: snapshot of trials {event['trials']} at step {event['step']:,}"
+    elif kind == "resumed":
+        line = f"phase {event['phase']}: trial {event['trial']} resumes from step {event.get('step')}"
+    elif kind == "snapshot_refused":
+        line = f"phase {event['phase']}: snapshot refused, trial {event['trial']} starts over: {event['reason']}"
+    elif kind == "stopped":
+        line = f"stopped ({event['reason']}): claimed trials released; not requeued"
+    elif kind == "requeue":
+        line = f"stopping ({event['reason']}): its claimed trials go back to the queue; submitit requeues this job"
+    elif kind == "calibrate":
+        line = f"calibration step {event['step']:,} / {event['total']:,}: success {event['success']:.3f}"
+    else:
+        return
+    print(f"[{stamp}] {line}", flush=True)
+
+
+def submit_command(
+    spec_path: Path = typer.Argument(..., help="Landscape spec (TOML), e.g. studies/paper/<dataset>/<agent>.toml."),
+    workers: int = typer.Option(..., "--workers", min=1, help="Worker jobs (one SLURM job array of this size)."),
+    slurm_partition: str | None = typer.Option(None, "--slurm-partition", help="SLURM partition (sbatch -p)."),
+    time_minutes: int = typer.Option(
+        240, "--time", min=1, help="Time limit of each job in minutes; a worker reaching it is requeued."
+    ),
+    gpus_per_worker: int = typer.Option(0, "--gpus-per-worker", min=0, help="GPUs per worker job."),
+    cpus_per_worker: int | None = typer.Option(
+        None, "--cpus-per-worker", min=1, help="CPUs per worker job (also its torch threads).", show_default=False
+    ),
+    mem_gb: float | None = typer.Option(
+        None, "--mem-gb", min=0.1, help="Memory per worker job (GB).", show_default=False
+    ),
+    account: str | None = typer.Option(None, "--account", help="SLURM account.", show_default=False),
+    qos: str | None = typer.Option(None, "--qos", help="SLURM quality of service.", show_default=False),
+    storage: str | None = StorageOption,
+    artifacts: str | None = ArtifactsOption,
+    dataset_dir: str | None = DatasetDirOption,
+    device: str | None = DeviceOption,
+    members_per_worker: int | None = MembersOption,
+    compile: bool = typer.Option(False, "--compile/--no-compile", help="torch.compile each worker's step."),
+    folder: Path = typer.Option(Path("logs"), "--folder", help="submitit's folder: job scripts, pickles, logs."),
+    executor: ExecutorKind = typer.Option(
+        ExecutorKind.slurm, "--executor", help="slurm: sbatch; local: processes on this machine (SQLite allowed)."
+    ),
+    max_requeues: int = typer.Option(10, "--max-requeues", min=0, help="Requeues per job after its time limit."),
+    signal_delay: int = typer.Option(
+        120, "--signal-delay", min=1, help="Seconds before the time limit at which a job is told to stop (USR2)."
+    ),
+    dry_run: bool = typer.Option(
+        False, "--dry-run", help="Check everything, print the sbatch scripts, submit nothing."
+    ),
+    wait: bool = typer.Option(False, "--wait/--no-wait", help="Stay until the landscape is complete."),
+) -> None:
+    """Submit a landscape as one manager job and a job array of N workers (submitit), after checking everything.
+
+    The storage (PostgreSQL) and the artifact store (a shared folder or s3://) are required and checked reachable,
+    and the spec, the dataset files and the execution settings are validated here before anything is written or
+    submitted. Workers reaching their time limit snapshot, give their trials back and are requeued."""
+    from gcrl_hpo.landscape.slurm import Resources, submit_landscape, wait_for_submission
+    from gcrl_hpo.landscape.spec import load_spec
+    from gcrl_hpo.storage.rdb import open_storage
+    from gcrl_hpo.storage.urls import mask_password
+
+    with user_errors():
+        spec = load_spec(spec_path)
+        resources = Resources(
+            partition=slurm_partition,
+            time_minutes=time_minutes,
+            gpus_per_worker=gpus_per_worker,
+            cpus_per_worker=cpus_per_worker,
+            mem_gb=mem_gb,
+            account=account,
+            qos=qos,
+            signal_delay_s=signal_delay,
+            max_requeues=max_requeues,
+        )
+        submission = submit_landscape(
+            spec,
+            workers,
+            resources,
+            storage,
+            artifacts,
+            execution=_execution(dataset_dir, device, members_per_worker, compile),
+            folder=folder,
+            executor=executor.value,
+            dry_run=dry_run,
+            on_event=job_log,
+        )
+        where = mask_password(submission.storage_url)
+        if dry_run:
+            _line(f"dry run: landscape {spec.name} checked (spec, data, storage {where}, artifacts); nothing submitted")
+            for role, script in submission.scripts.items():
+                _line(f"\n# ---- {role} sbatch script ----")
+                _line(script)
+            return
+        if submission.finished:
+            _line(f"landscape {spec.name} is already complete in {where}: nothing submitted")
+            console.print(landscape_table(open_storage(submission.storage_url, create=False), spec.name))
+            return
+        _print_submission(submission, where)
+        if wait:
+
+            def on_status(event: dict[str, Any]) -> None:
+                status = event["status"]
+                console.print(
+                    f"phase {status.phase}: {status.configs_done}/{status.design_size} done, {status.running} running,"
+                    f" {status.waiting} waiting, {status.failed} failed"
+                )
+
+            complete = wait_for_submission(submission, poll_seconds=2.0, on_event=on_status)
+            if not complete:
+                from gcrl_hpo.errors import GcrlHpoError
+
+                raise GcrlHpoError(
+                    f"every job of landscape {spec.name} ended before it was complete: read the logs in "
+                    f"{submission.folder}; submitting again resumes it"
+                )
+            console.print(landscape_table(open_storage(submission.storage_url, create=False), spec.name))
+            console.print(f"landscape {spec.name} complete")
+
+
+def _line(text: str) -> None:
+    console.print(text, highlight=False, markup=False, soft_wrap=True)
+
+
+def _print_submission(submission: Any, where: str) -> None:
+    name = submission.landscape
+    ids = submission.worker_ids
+    _line(f"submitted landscape {name} with submitit's {submission.executor} executor")
+    _line(f"  manager job   {submission.manager_id}")
+    if submission.array_id is not None:
+        _line(f"  worker array  {submission.array_id} ({ids[0]} … {ids[-1]}: {len(ids)} workers)")
+    else:
+        _line(f"  worker jobs   {', '.join(ids)}")
+    _line(f"  log folder    {submission.folder}")
+    _line("follow it:")
+    _line(f"  gcrl-hpo status {name} --storage '{where}'")
+    _line(f"  tail -f {submission.manager.paths.stdout}")
+    if submission.workers:
+        _line(f"  tail -f {submission.workers[0].paths.stdout}")
+    if submission.executor == "slurm":
+        array = submission.array_id or ids[0].split("_")[0]
+        _line(f"  squeue -j {submission.manager_id},{array}")
+        _line(f"stop the workers, their trials going back to the queue at once: scancel --signal=INT {array}")
