@@ -1,7 +1,9 @@
-"""``gcrl-hpo data …``: list, generate and inspect OGBench datasets."""
+"""``gcrl-hpo data …``: list, generate and inspect OGBench datasets; train the expert that antmaze data needs."""
 
 from __future__ import annotations
 
+import shlex
+import sys
 import time
 from pathlib import Path
 
@@ -20,8 +22,13 @@ from gcrl_hpo.data.loading import (
 from gcrl_hpo.data.names import KNOWN_DATASETS, parse_dataset_name
 from gcrl_hpo.data.summary import DatasetSummary, summarize
 from gcrl_hpo.data.writer import dataset_paths, refuse_overwrite
+from gcrl_hpo.expert.policy import default_expert_path
 
 data_app = typer.Typer(help="List, generate and inspect OGBench datasets.", no_args_is_help=True)
+expert_app = typer.Typer(
+    help="Train the expert locomotion policies that collect OGBench's antmaze datasets.", no_args_is_help=True
+)
+data_app.add_typer(expert_app, name="expert")
 
 DatasetDirOption = typer.Option(
     None,
@@ -41,11 +48,15 @@ def list_datasets(dataset_dir: Path | None = DatasetDirOption) -> None:
     table.add_column("environment")
     table.add_column("generate offline")
     table.add_column("present", justify="center")
+    ant_expert = default_expert_path("ant").is_file()
     for name in KNOWN_DATASETS.values():
         if name.visual:
             continue
         present = all(p.exists() for p in dataset_paths(directory, name.name))
-        how = "yes (OGBench oracle)" if name.generatable else "no (needs OGBench's expert policy)"
+        if name.family == "antmaze":
+            how = "yes (ant expert)" if ant_expert else "after `data expert train ant` (or --expert)"
+        else:
+            how = "yes (OGBench oracle)" if name.generatable else "no (needs OGBench's expert policy)"
         table.add_row(name.name, name.env_name, how, "✓" if present else "")
     console.print(table)
 
@@ -60,12 +71,22 @@ def generate(
         None, "--max-episode-steps", min=2, help="States per episode (default OGBench's: 1001, stitch 201)."
     ),
     force: bool = typer.Option(False, "--force", help="Replace existing files."),
+    expert: Path | None = typer.Option(
+        None,
+        "--expert",
+        help="antmaze: the ant expert (.safetensors) to collect with (default: the shipped one, written by "
+        "`gcrl-hpo data expert train ant`).",
+        show_default=False,
+    ),
+    processes: int = typer.Option(
+        1, "--processes", min=1, help="antmaze: collect in this many processes (the same seed writes the same file)."
+    ),
 ) -> None:
-    """Write NAME.npz and NAME-val.npz with OGBench's environments and scripted oracles."""
+    """Write NAME.npz and NAME-val.npz with OGBench's environments and scripted oracles (antmaze: the ant expert)."""
     from gcrl_hpo.data.generation import check_generatable, generate_dataset
 
     with user_errors():
-        check_generatable(name)
+        check_generatable(name, expert)
         directory = resolve_dataset_dir(dataset_dir)
         refuse_overwrite(dataset_paths(directory, name), force)
         with rate_progress("episodes") as progress:
@@ -90,6 +111,8 @@ def generate(
                 force=force,
                 max_episode_steps=max_episode_steps,
                 progress=report,
+                expert=expert,
+                processes=processes,
             )
         console.print(
             f"wrote [bold]{result.train_path}[/] ({result.train_episodes} episodes, {result.train_states:,} states) "
@@ -161,3 +184,111 @@ def inspect(
         console.print(_summary_table(title, summaries))
         if dims:
             console.print(_dims_table(summaries[0][1]))
+
+
+def _widths(text: str) -> tuple[int, ...]:
+    try:
+        widths = tuple(int(part) for part in text.split(","))
+    except ValueError:
+        raise typer.BadParameter(f"{text!r} is not a comma-separated list of widths, e.g. 256,256") from None
+    if not widths or min(widths) < 1:
+        raise typer.BadParameter(f"{text!r}: widths must be positive")
+    return widths
+
+
+@expert_app.command("train")
+def train_expert(
+    robot: str = typer.Argument("ant", help="The robot: ant (humanoid and antball are not supported yet)."),
+    steps: int = typer.Option(400_000, "--steps", min=1, help="Env steps per seed (OGBench: 400,000)."),
+    seeds: int = typer.Option(1, "--seeds", min=1, help="Experts trained at once (batched members); the best is kept."),
+    seed: int = typer.Option(0, "--seed", min=0, help="First seed; member k uses seed + k."),
+    out: Path | None = typer.Option(
+        None,
+        "--out",
+        help="Folder for ant.safetensors and ant.json (default: the shipped gcrl_hpo/expert/assets, which "
+        "`data generate antmaze-…` uses).",
+        show_default=False,
+    ),
+    device: str = typer.Option("cpu", "--device", help="Torch device of the networks and replay (cpu, cuda, cuda:1)."),
+    force: bool = typer.Option(False, "--force", help="Replace an existing expert."),
+    seed_steps: int = typer.Option(10_000, "--seed-steps", min=1, help="Random-action steps before the first update."),
+    eval_every: int = typer.Option(100_000, "--eval-every", min=1, help="Env steps between evaluations."),
+    eval_episodes: int = typer.Option(50, "--eval-episodes", min=1, help="Evaluation episodes per seed."),
+    hidden: str = typer.Option("256,256", "--hidden", help="Actor and critic hidden widths."),
+    threads: int | None = typer.Option(
+        None, "--threads", min=1, help="Torch CPU threads (default torch's; on a busy machine 1 can be faster)."
+    ),
+) -> None:
+    """Train the SAC ant expert on OGBench's directional ant task and write it (safetensors + JSON + sha256).
+
+    The seeds train together (own env, replay slice, random streams); the best final evaluation return is written.
+    """
+    import torch
+
+    from gcrl_hpo.agents.sac import SACConfig
+    from gcrl_hpo.expert.policy import ExpertError
+    from gcrl_hpo.expert.train_online import OnlineConfig, OnlineProgress, train_ant_experts
+    from gcrl_hpo.landscape.execution import check_device_available
+
+    with user_errors():
+        if robot != "ant":
+            reasons = {
+                "humanoid": "OGBench's humanoid expert takes 40M env steps with another reward and critic",
+                "antball": "OGBench's ant-ball expert (antsoccer) takes 12M env steps on online-antball-v0",
+            }
+            raise ExpertError(
+                f"robot {robot!r} is not supported: only ant can be trained here"
+                + (f" ({reasons[robot]})" if robot in reasons else "")
+            )
+        check_device_available(device)
+        widths = _widths(hidden)
+        config = OnlineConfig(
+            total_steps=steps,
+            seed_steps=min(seed_steps, steps),
+            eval_every=eval_every,
+            eval_episodes=eval_episodes,
+        )
+        sac_config = SACConfig(actor_hidden=widths, critic_hidden=widths)
+        if threads is not None:
+            torch.set_num_threads(threads)
+        member_seeds = list(range(seed, seed + seeds))
+        console.print(
+            f"training {seeds} ant expert(s) (seeds {member_seeds[0]}–{member_seeds[-1]}) for {steps:,} env steps "
+            f"on {device}"
+        )
+        with rate_progress("env steps") as progress:
+            task = progress.add_task("SAC ant", total=steps, rate=0.0, extra="")
+
+            def report(status: OnlineProgress) -> None:
+                recent = "–" if status.recent_return is None else f"{status.recent_return:+.2f}"
+                extra = f"{status.updates_per_second:,.0f} updates/s  return {recent}"
+                if status.eval_returns is not None:
+                    extra += f"  eval best {max(status.eval_returns):+.2f}"
+                progress.update(task, completed=status.env_steps, rate=status.env_steps_per_second, extra=extra)
+
+            result, written = train_ant_experts(
+                member_seeds,
+                config,
+                sac_config,
+                out_dir=out,
+                device=device,
+                force=force,
+                command=shlex.join(["gcrl-hpo", *sys.argv[1:]]),
+                progress=report,
+            )
+        table = Table(title="final evaluation (temperature 0)")
+        table.add_column("seed", justify="right")
+        table.add_column("return mean", justify="right")
+        table.add_column("return std", justify="right")
+        table.add_column("diverged", justify="center")
+        best = result.best_index
+        for m, member_seed in enumerate(result.seeds):
+            returns = result.final_eval_returns[m]
+            mark = " ★" if m == best else ""
+            diverged = "✗" if result.diverged[m] else ""
+            table.add_row(f"{member_seed}{mark}", f"{returns.mean():.2f}", f"{returns.std():.2f}", diverged)
+        console.print(table)
+        console.print(
+            f"wrote [bold]{written}[/] and [bold]{written.with_suffix('.json')}[/] (seed {result.seeds[best]}, "
+            f"{result.updates:,} updates, {result.seconds / 60:.1f} min)"
+        )

@@ -2,7 +2,10 @@
 
 This reimplements the collection procedure of OGBench's data-generation scripts for the families whose data comes from
 oracles shipped in the ``ogbench`` package: pointmaze (``navigate``, ``stitch``) and manipspace (cube, scene, puzzle;
-``play``, ``noisy``). The files have OGBench's format, so ``ogbench.load_dataset`` reads them:
+``play``, ``noisy``), and for antmaze (``navigate``, ``stitch``, ``explore``), whose oracle steers a SAC ant expert
+that OGBench does not ship: ``gcrl-hpo data expert train ant`` trains it (:mod:`gcrl_hpo.expert`) and
+:mod:`gcrl_hpo.data.generation.antmaze` collects with it. The files have OGBench's format, so
+``ogbench.load_dataset`` reads them:
 
 - ``observations`` ``[S, obs_dim]`` float32, ``actions`` ``[S, act_dim]`` float32, ``terminals`` ``[S]`` bool (True on
   the last stored state of every episode), ``qpos`` ``[S, nq]`` / ``qvel`` ``[S, nv]`` float32 (the simulator state of
@@ -12,10 +15,11 @@ oracles shipped in the ``ogbench`` package: pointmaze (``navigate``, ``stitch``)
 The validation file holds ``max(1, episodes // 10)`` further episodes of the same stream (OGBench uses
 ``episodes // 10``; we keep at least one so that ``-val.npz`` is never empty).
 
-Determinism: the same ``(name, episodes, seed, max_episode_steps)`` gives identical arrays. OGBench's environments and
-oracles draw from ``env.np_random`` (seeded by the first ``reset``) and from the *global* ``np.random``; generation
-seeds the latter with ``seed`` and restores its previous state afterwards. Our own choices use a separate generator
-derived from ``seed``.
+Determinism: the same ``(name, episodes, seed, max_episode_steps)`` (and, for antmaze, the same expert) gives identical
+arrays. OGBench's environments and oracles draw from ``env.np_random`` (seeded by the first ``reset``) and from the
+*global* ``np.random``; generation seeds the latter with ``seed`` and restores its previous state afterwards. Our own
+choices use a separate generator derived from ``seed``. Antmaze episodes are seeded one by one from ``(seed, episode)``
+instead, so that several processes (``processes``) write the same arrays as one.
 """
 
 from __future__ import annotations
@@ -34,6 +38,7 @@ import numpy as np
 from gcrl_hpo.data.errors import GenerationUnsupportedError
 from gcrl_hpo.data.names import EXPERT_POLICY_FAMILIES, ORACLE_FAMILIES, DatasetName, parse_dataset_name
 from gcrl_hpo.data.writer import dataset_paths, refuse_overwrite, write_dataset_pair
+from gcrl_hpo.expert.policy import TRAIN_COMMAND, default_expert_path
 
 if TYPE_CHECKING:
     from gcrl_hpo.data.generation.manipspace import ManipspaceCollector
@@ -44,6 +49,7 @@ __all__ = [
     "ProgressCallback",
     "check_generatable",
     "default_episode_steps",
+    "expert_path",
     "generate_dataset",
     "validation_episode_count",
 ]
@@ -52,7 +58,9 @@ ProgressCallback = Callable[[int, int, int], None]
 """``progress(done_episodes, total_episodes, total_steps)``, called after every collected episode (train and val)."""
 
 # OGBench's default episode length per dataset type (states stored per episode).
-DEFAULT_EPISODE_STEPS = {"navigate": 1001, "stitch": 201, "play": 1001, "noisy": 1001}
+DEFAULT_EPISODE_STEPS = {"navigate": 1001, "stitch": 201, "play": 1001, "noisy": 1001, "explore": 501}
+# OGBench's antmaze-giant-navigate has 2001-step episodes (data_gen_scripts/commands.sh).
+ANTMAZE_GIANT_NAVIGATE_STEPS = 2001
 # Array dtypes of OGBench's dataset files.
 ARRAY_DTYPES = {
     "observations": np.float32,
@@ -95,16 +103,38 @@ def validation_episode_count(train_episodes: int) -> int:
     return max(1, train_episodes // 10)
 
 
-def check_generatable(name: str) -> DatasetName:
-    """Parse ``name``; raise :class:`GenerationUnsupportedError`, saying why and what to do, if not generatable."""
+def expert_path(expert: str | os.PathLike | None = None) -> Path:
+    """The ant expert of antmaze generation: ``expert``, else the shipped ``gcrl_hpo/expert/assets/ant.safetensors``."""
+    return default_expert_path("ant") if expert is None else Path(expert).expanduser()
+
+
+def _refuse_other_experts(dataset: DatasetName) -> None:
+    needs = {
+        "humanoidmaze": (
+            "a humanoid expert (OGBench: SAC on online-humanoid-xy-v0 for 40M env steps, one update every 4 steps, "
+            "1024-wide LayerNorm critics with mean-Q), which `gcrl-hpo data expert train` does not train yet"
+        ),
+        "antsoccer": (
+            "the ant expert plus an ant-ball dribbling expert (OGBench: SAC on online-antball-v0 for 12M env steps, "
+            "LayerNorm critics) and OGBench's antsoccer collection script, which `gcrl-hpo data expert train` does not "
+            "provide yet"
+        ),
+    }
+    raise GenerationUnsupportedError(
+        f"{dataset.name} cannot be generated offline: OGBench collects {dataset.family} datasets with a trained expert "
+        f"locomotion policy that the ogbench package does not ship; it needs {needs[dataset.family]}. Get the "
+        f"official files instead: with network access OGBench downloads {dataset.name}.npz and "
+        f"{dataset.name}-val.npz into the dataset directory automatically, or copy them there yourself."
+    )
+
+
+def check_generatable(name: str, expert: str | os.PathLike | None = None) -> DatasetName:
+    """Parse ``name``; raise :class:`GenerationUnsupportedError`, saying why and what to do, if not generatable.
+
+    An antmaze dataset needs the ant expert file: ``expert``, else the shipped default (:func:`expert_path`); only
+    its presence is checked here, its checksum when generation loads it.
+    """
     dataset = parse_dataset_name(name)
-    if dataset.family in EXPERT_POLICY_FAMILIES:
-        raise GenerationUnsupportedError(
-            f"{name} cannot be generated offline: OGBench collects {dataset.family} datasets with a trained expert "
-            f"locomotion policy (SAC) that the ogbench package does not ship. Get the official files instead: with "
-            f"network access OGBench downloads {name}.npz and {name}-val.npz into the dataset directory automatically, "
-            f"or copy them there yourself."
-        )
     if dataset.visual:
         raise GenerationUnsupportedError(
             f"{name} cannot be generated here: visual datasets need a 64x64 camera image rendered for every state, "
@@ -112,17 +142,41 @@ def check_generatable(name: str) -> DatasetName:
             f"{name.removeprefix('visual-')} instead, or download the official files (OGBench does it automatically "
             f"with network access)."
         )
+    if dataset.family == "antmaze":
+        path = expert_path(expert)
+        if not path.is_file():
+            given = "the expert given with --expert" if expert is not None else "the shipped ant expert"
+            raise GenerationUnsupportedError(
+                f"{name} needs an ant expert locomotion policy (OGBench collects antmaze data with a SAC ant expert "
+                f"that the ogbench package does not ship), and {given} is not there: {path}. Train it with "
+                f"`{TRAIN_COMMAND}` (it writes {default_expert_path('ant')}), or pass `--expert PATH` to a trained "
+                f"expert; or download the official files (with network access OGBench downloads {name}.npz and "
+                f"{name}-val.npz automatically)."
+            )
+        return dataset
+    if dataset.family in EXPERT_POLICY_FAMILIES:
+        _refuse_other_experts(dataset)
     if dataset.family not in ORACLE_FAMILIES or dataset.dataset_type not in DEFAULT_EPISODE_STEPS:
         raise GenerationUnsupportedError(
-            f"{name} cannot be generated offline: only pointmaze navigate/stitch and cube/scene/puzzle play/noisy "
-            f"datasets come from oracles shipped in the ogbench package. Download the official files instead."
+            f"{name} cannot be generated offline: only pointmaze navigate/stitch, antmaze (with the ant expert) and "
+            f"cube/scene/puzzle play/noisy datasets can. Download the official files instead."
         )
     return dataset
 
 
+def _episode_steps(dataset: DatasetName) -> int:
+    if dataset.family == "antmaze" and dataset.size == "giant" and dataset.dataset_type == "navigate":
+        return ANTMAZE_GIANT_NAVIGATE_STEPS
+    return DEFAULT_EPISODE_STEPS[dataset.dataset_type]
+
+
 def default_episode_steps(name: str) -> int:
-    """OGBench's episode length for ``name``: 1001 (navigate, play, noisy) or 201 (stitch)."""
-    return DEFAULT_EPISODE_STEPS[check_generatable(name).dataset_type]
+    """OGBench's episode length for ``name``: 1001 (navigate, play, noisy), 201 (stitch), 501 (explore), 2001
+    (antmaze-giant-navigate). Raises for datasets that cannot be generated at all (not for a missing ant expert)."""
+    dataset = parse_dataset_name(name)
+    if dataset.family != "antmaze" or dataset.visual:
+        check_generatable(name)
+    return _episode_steps(dataset)
 
 
 def _checked_int(what: str, value: object, minimum: int, maximum: int | None = None) -> int:
@@ -197,45 +251,15 @@ def _make_collector(
     return ManipspaceCollector(dataset, episode_steps, seed, rng)
 
 
-def generate_dataset(
+def _collect_with_oracle(
     name: str,
-    episodes: int,
-    dataset_dir: str | os.PathLike,
-    seed: int = 0,
-    force: bool = False,
-    max_episode_steps: int | None = None,
-    progress: ProgressCallback | None = None,
-) -> GenerationResult:
-    """Collect ``episodes`` training and ``max(1, episodes // 10)`` validation episodes of ``name`` and write them.
-
-    Args:
-        name: an OGBench dataset name, e.g. ``pointmaze-medium-navigate-v0`` or ``cube-single-play-v0``.
-        episodes: training episodes (>= 1).
-        dataset_dir: folder for ``<name>.npz`` and ``<name>-val.npz`` (created if missing).
-        seed: seeds everything random (0 <= seed < 2**32).
-        force: replace existing files instead of raising :class:`DatasetExistsError`.
-        max_episode_steps: states per episode (>= 2); default OGBench's (:func:`default_episode_steps`).
-        progress: called as ``progress(done_episodes, total_episodes, total_steps)`` after every episode.
-
-    Raises:
-        UnknownDatasetError: ``name`` is not an OGBench dataset.
-        GenerationUnsupportedError: the dataset needs an expert policy or rendering (:func:`check_generatable`).
-        DatasetExistsError: a file exists and ``force`` is not set (checked before anything is collected).
-
-    Nothing is ever left under the final file names if generation is interrupted (exceptions, KeyboardInterrupt).
-    """
-    started = time.perf_counter()
-    dataset = check_generatable(name)
-    episodes = _checked_int("episodes", episodes, 1)
-    seed = _checked_int("seed", seed, 0, 2**32 - 1)
-    if max_episode_steps is None:
-        episode_steps = DEFAULT_EPISODE_STEPS[dataset.dataset_type]
-    else:
-        episode_steps = _checked_int("max_episode_steps", max_episode_steps, 2)
-    refuse_overwrite(dataset_paths(dataset_dir, name), force)
-
-    val_episodes = validation_episode_count(episodes)
-    total_episodes = episodes + val_episodes
+    dataset: DatasetName,
+    total_episodes: int,
+    episode_steps: int,
+    seed: int,
+    progress: ProgressCallback | None,
+) -> list[dict[str, np.ndarray]]:
+    """Pointmaze and manipspace: one collector, one random stream, episodes one after another."""
     collected: list[dict[str, np.ndarray]] = []
     total_steps = 0
     rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(_OWN_STREAM,)))
@@ -261,6 +285,68 @@ def generate_dataset(
                     progress(len(collected), total_episodes, total_steps)
         finally:
             collector.close()
+    return collected
+
+
+def generate_dataset(
+    name: str,
+    episodes: int,
+    dataset_dir: str | os.PathLike,
+    seed: int = 0,
+    force: bool = False,
+    max_episode_steps: int | None = None,
+    progress: ProgressCallback | None = None,
+    expert: str | os.PathLike | None = None,
+    processes: int = 1,
+) -> GenerationResult:
+    """Collect ``episodes`` training and ``max(1, episodes // 10)`` validation episodes of ``name`` and write them.
+
+    Args:
+        name: an OGBench dataset name, e.g. ``pointmaze-medium-navigate-v0`` or ``cube-single-play-v0``.
+        episodes: training episodes (>= 1).
+        dataset_dir: folder for ``<name>.npz`` and ``<name>-val.npz`` (created if missing).
+        seed: seeds everything random (0 <= seed < 2**32).
+        force: replace existing files instead of raising :class:`DatasetExistsError`.
+        max_episode_steps: states per episode (>= 2); default OGBench's (:func:`default_episode_steps`).
+        progress: called as ``progress(done_episodes, total_episodes, total_steps)`` after every episode.
+        expert: antmaze only: the ant expert file (default: the shipped one, :func:`expert_path`).
+        processes: antmaze only: collect in this many processes (the arrays do not depend on it).
+
+    Raises:
+        UnknownDatasetError: ``name`` is not an OGBench dataset.
+        GenerationUnsupportedError: the dataset needs an expert policy that is not here, or rendering
+            (:func:`check_generatable`); ``processes > 1`` for a dataset other than antmaze.
+        ExpertError: the ant expert file is corrupt or not an ant expert.
+        DatasetExistsError: a file exists and ``force`` is not set (checked before anything is collected).
+
+    Nothing is ever left under the final file names if generation is interrupted (exceptions, KeyboardInterrupt).
+    """
+    started = time.perf_counter()
+    dataset = check_generatable(name, expert)
+    episodes = _checked_int("episodes", episodes, 1)
+    seed = _checked_int("seed", seed, 0, 2**32 - 1)
+    processes = _checked_int("processes", processes, 1)
+    if processes > 1 and dataset.family != "antmaze":
+        raise GenerationUnsupportedError(
+            f"{name}: several processes (--processes {processes}) are supported for antmaze datasets only; other "
+            f"datasets are one random stream and are collected in one process."
+        )
+    if max_episode_steps is None:
+        episode_steps = _episode_steps(dataset)
+    else:
+        episode_steps = _checked_int("max_episode_steps", max_episode_steps, 2)
+    refuse_overwrite(dataset_paths(dataset_dir, name), force)
+
+    val_episodes = validation_episode_count(episodes)
+    total_episodes = episodes + val_episodes
+    if dataset.family == "antmaze":
+        from gcrl_hpo.data.generation.antmaze import collect_antmaze_episodes
+
+        collected = collect_antmaze_episodes(
+            dataset, total_episodes, episode_steps, seed, expert_path(expert), processes, progress
+        )
+    else:
+        collected = _collect_with_oracle(name, dataset, total_episodes, episode_steps, seed, progress)
 
     train, val = _concatenate(collected[:episodes]), _concatenate(collected[episodes:])
     train_path, val_path = _write_pair_or_nothing(dataset_dir, name, train, val, force)
