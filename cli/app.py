@@ -8,6 +8,7 @@ from gcrl_hpo import __version__
 from gcrl_hpo.cli.analysis import analyze_command, diagnose_command, report_command
 from gcrl_hpo.cli.data import data_app
 from gcrl_hpo.cli.landscape import calibrate_command, dashboard, list_command, run, status, worker
+from gcrl_hpo.cli.plan import plan_command
 from gcrl_hpo.cli.submit import submit_command
 from gcrl_hpo.cli.train import train
 
@@ -29,6 +30,7 @@ app.command("calibrate")(calibrate_command)
 app.command("analyze")(analyze_command)
 app.command("report")(report_command)
 app.command("diagnose")(diagnose_command)
+app.command("plan")(plan_command)
 
 
 def _version(value: bool) -> None:

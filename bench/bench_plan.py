@@ -1,0 +1,189 @@
+"""``gcrl-hpo plan`` against reality, and the paper's 16 landscapes projected on this machine, in one run.
+
+1. A small real landscape: a pointmaze-medium-navigate dataset generated into a temporary folder with OGBench's
+   environment and oracle, GCIVL with 64×64 networks, 8 configurations × 2 seeds × 2 phases of a few hundred steps,
+   8 members per worker batch. :func:`~gcrl_hpo.landscape.plan.plan_landscape` measures and projects it; then
+   :func:`~gcrl_hpo.landscape.runner.run_landscape` runs it for real on a temporary SQLite storage. Printed: projected
+   vs measured training (the batches' stored ``train_seconds``), evaluation (``eval_seconds``) and total wall time,
+   and projected ÷ measured. Aim: within 25 %.
+2. The 16 paper specs (``studies/paper/*/*.toml``: 4 agents × 4 datasets, 64 configs × 5 seeds × 4 phases, 320
+   members per worker) planned for **this CPU** (there is no GPU here), with one worker. The OGBench datasets are not
+   on this machine, so the update steps run on synthetic data of each env's observation/action sizes
+   (``synthetic_data=True``); the specs' ``compile = true`` is not measured (compiling the 512-wide nets costs
+   minutes per agent on this CPU), so these are eager rates; 4 members are timed for 2 steps per agent and size,
+   measurements shared across specs with the same agent and sizes (:class:`MeasurementCache`).
+
+Both parts use one torch thread by default (``--threads``): on a small machine shared with other work, OpenMP threads
+that wait for a descheduled sibling make every step several times slower at random moments, which no short
+measurement can predict; the plan and the run always use the same setting.
+
+Run: ``.venv/bin/python bench/bench_plan.py [--steps 300,600] [--threads 1] [--skip-paper] [--skip-real]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+ROOT = Path(__file__).resolve().parent.parent
+
+SPEC = {
+    "name": "benchplan",
+    "agent": "gcivl",
+    "dataset": "pointmaze-medium-navigate-v0",
+    "seeds": 2,
+    "design": {"size": 8},
+    "evaluation": {"episodes_per_task": 1, "max_episode_steps": 200},
+    "agent_config": {"actor_hidden": [64, 64], "value_hidden": [64, 64], "batch_size": 256},
+    "worker": {"members_per_worker": 8},
+    "diagnostics": {"batches": 2, "batch_size": 128, "negatives": 63},
+}
+
+
+def measured_times(storage_url: str, spec) -> tuple[float, float]:
+    """(Σ training seconds, Σ evaluation seconds) over the worker batches, from the storage (a batch's trials share
+    its timings)."""
+    import optuna
+
+    from gcrl_hpo.storage.rdb import open_storage
+    from gcrl_hpo.storage.schema import TrialAttr
+
+    storage = open_storage(storage_url)
+    batches = {}
+    for phase in range(1, spec.num_phases + 1):
+        for trial in optuna.load_study(study_name=spec.study_name(phase), storage=storage).get_trials():
+            if trial.state == optuna.trial.TrialState.COMPLETE:
+                attrs = trial.user_attrs
+                train, evaluation = attrs[TrialAttr.TRAIN_SECONDS][0], attrs[TrialAttr.EVAL_SECONDS][0]
+                batches[(phase, attrs[TrialAttr.WORKER], train, evaluation)] = (train, evaluation)
+    return sum(t for t, _ in batches.values()), sum(e for _, e in batches.values())
+
+
+def real_landscape(steps: tuple[int, ...], episodes: int) -> None:
+    from gcrl_hpo.data.generation import generate_dataset
+    from gcrl_hpo.landscape.plan import format_seconds, plan_landscape
+    from gcrl_hpo.landscape.runner import run_landscape
+    from gcrl_hpo.landscape.spec import spec_from_dict
+
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(tmp)
+        start = time.perf_counter()
+        generate_dataset(SPEC["dataset"], episodes=episodes, dataset_dir=root / "data")
+        print(f"generated {SPEC['dataset']} ({episodes} episodes) in {time.perf_counter() - start:.0f} s")
+        spec = spec_from_dict({**SPEC, "dataset_dir": str(root / "data"), "phases": {"steps": list(steps)}})
+        print(
+            f"small landscape: {spec.agent}, 64×64, batch 256, {spec.design.size} configs × {spec.seeds} seeds, "
+            f"phases {list(steps)}, {spec.worker.members_per_worker} members per worker, episodes of "
+            f"{spec.evaluation.max_episode_steps} steps"
+        )
+        plan = plan_landscape(spec, workers=1, measure_seconds=2.0)
+        print(
+            f"plan measured in {plan.measure_seconds:.1f} s: {plan.training.member_steps_per_s:,.0f} member-steps/s at "
+            f"M = {plan.training.members}, {plan.evaluation.env_steps_per_s(plan.batch_members):,.0f} env steps/s "
+            f"for a batch of {plan.batch_members}"
+        )
+        url = f"sqlite:///{root / 'storage' / 'gcrl_hpo.db'}"
+        start = time.perf_counter()
+        run_landscape(spec, url, str(root / "storage" / "artifacts"))
+        wall = time.perf_counter() - start
+        train, evaluation = measured_times(url, spec)
+        other_projected = plan.diagnostics_seconds + plan.checkpoint_seconds
+        print(f"\n{'':30} {'projected':>10} {'measured':>10} {'proj÷meas':>10}")
+        for label, projected, measured in (
+            ("training (Σ batches)", plan.train_seconds, train),
+            ("evaluation (Σ batches)", plan.eval_seconds, evaluation),
+            ("diagnostics, checkpoints, rest", other_projected, wall - train - evaluation),
+            ("total (run_landscape wall)", plan.total_seconds, wall),
+        ):
+            ratio = projected / measured
+            print(f"{label:30} {format_seconds(projected):>10} {format_seconds(measured):>10} {ratio:10.2f}")
+        print(
+            "(the rest, measured, also holds what the plan does not project: storage, artifacts, the manager, "
+            "process start-up)"
+        )
+
+
+def paper_landscapes() -> None:
+    from gcrl_hpo.landscape.plan import MeasurementCache, format_bytes, plan_landscape
+    from gcrl_hpo.landscape.spec import load_spec
+
+    paths = sorted((ROOT / "studies" / "paper").glob("*/*.toml"))
+    print(
+        f"\nthe paper's {len(paths)} landscapes, projected for ONE worker on THIS CPU (no GPU here; the specs say "
+        "cuda): synthetic data of each env's sizes (the OGBench files are not here), eager steps (the specs' "
+        "compile = true not measured), 4 members timed for 2 steps per agent and size, scaled per member"
+    )
+    cache = MeasurementCache()
+    header = (
+        f"{'agent':6} {'dataset':28} {'member-steps':>14} {'m-steps/s':>9} {'env st/s':>8} {'training':>10} "
+        f"{'evaluation':>10} {'diagnost.':>10} {'total h':>11} {'worker mem':>10}"
+    )
+    print(header)
+    totals = [0.0, 0.0, 0.0, 0.0]
+    member_steps = 0
+    start = time.perf_counter()
+    for path in paths:
+        spec = load_spec(path)
+        plan = plan_landscape(
+            spec,
+            device="cpu",
+            workers=1,
+            compile=False,
+            synthetic_data=True,
+            measure_steps=2,
+            measure_seconds=0.0,
+            measure_members=4,
+            cache=cache,
+        )
+        hours = [plan.train_seconds / 3600, plan.eval_seconds / 3600, plan.diagnostics_seconds / 3600]
+        total = plan.total_seconds / 3600
+        totals = [a + b for a, b in zip(totals, [*hours, total], strict=True)]
+        member_steps += plan.member_steps
+        print(
+            f"{plan.agent:6} {plan.dataset:28} {plan.member_steps:14,} {plan.training.member_steps_per_s:9.2f} "
+            f"{plan.evaluation.env_steps_per_s(plan.batch_members):8,.0f} {hours[0]:10,.0f} {hours[1]:10,.0f} "
+            f"{hours[2]:10,.0f} {total:11,.0f} {format_bytes(plan.memory.worker_bytes):>10}"
+        )
+        sys.stdout.flush()
+    print(
+        f"{'total':35} {member_steps:14,} {'':9} {'':8} {totals[0]:10,.0f} {totals[1]:10,.0f} {totals[2]:10,.0f} "
+        f"{totals[3]:11,.0f}"
+    )
+    print(
+        f"= {totals[3]:,.0f} CPU-hours ≈ {totals[3] / 24 / 365:,.1f} years of this {os.cpu_count()}-CPU machine for "
+        f"all 16 (a CPU projection: the specs are meant for a GPU); planned in {time.perf_counter() - start:.0f} s"
+    )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", default="300,600", help="phase end steps of the small landscape")
+    parser.add_argument("--episodes", type=int, default=10, help="generated training episodes")
+    parser.add_argument("--skip-real", action="store_true")
+    parser.add_argument("--skip-paper", action="store_true")
+    parser.add_argument(
+        "--threads", type=int, default=1, help="torch threads for the plan and the run (0: torch's default)"
+    )
+    args = parser.parse_args()
+    import torch
+
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    print(
+        f"torch threads: {torch.get_num_threads()} of {os.cpu_count()} CPUs (on a shared, busy machine more threads "
+        "stall each other: the plan and the run use the same setting)"
+    )
+    if not args.skip_real:
+        real_landscape(tuple(int(s) for s in args.steps.split(",")), args.episodes)
+    if not args.skip_paper:
+        paper_landscapes()
+
+
+if __name__ == "__main__":
+    main()
