@@ -10,7 +10,7 @@ import typer
 from rich.live import Live
 from rich.table import Table
 
-from gcrl_hpo.cli.console import console, user_errors
+from gcrl_hpo.cli.console import console, error_console, user_errors
 
 StorageOption = typer.Option(
     None,
@@ -148,30 +148,46 @@ def run(
     (dataset_dir, device and [worker] settings may differ per machine; the refusal names every other field)."""
     from gcrl_hpo.landscape.runner import run_landscape
     from gcrl_hpo.landscape.spec import load_spec
+    from gcrl_hpo.landscape.stopping import WorkerStopped, stop_on_signals
     from gcrl_hpo.storage.rdb import open_storage
 
     with user_errors():
         spec = load_spec(spec_path)
         train: dict[str, Any] = {}
         start = time.perf_counter()
-        with Live(console=console, refresh_per_second=2, transient=False) as live:
-            last_status = None
+        try:
+            # SIGTERM / SIGHUP (a scheduler's stop): the claimed trials are snapshotted and released, then exit 143/129.
+            with stop_on_signals(), Live(console=console, refresh_per_second=2, transient=False) as live:
+                last_status = None
 
-            def on_event(event: dict[str, Any]) -> None:
-                nonlocal last_status
-                if event["event"] == "train":
-                    train.update(event)
-                elif event["event"] == "status":
-                    last_status = event["status"]
-                    train.clear()
-                if last_status is not None:
-                    live.update(_status_table(spec.name, last_status, train))
+                def on_event(event: dict[str, Any]) -> None:
+                    nonlocal last_status
+                    if event["event"] == "train":
+                        train.update(event)
+                    elif event["event"] == "status":
+                        last_status = event["status"]
+                        train.clear()
+                    if last_status is not None:
+                        live.update(_status_table(spec.name, last_status, train))
 
-            execution = _execution(dataset_dir, device, members_per_worker, compile)
-            run_landscape(spec, storage, artifacts, workers=workers, on_event=on_event, execution=execution)
+                execution = _execution(dataset_dir, device, members_per_worker, compile)
+                run_landscape(spec, storage, artifacts, workers=workers, on_event=on_event, execution=execution)
+        except WorkerStopped as stopped:
+            _report_stopped(stopped)
+            raise typer.Exit(stopped.exit_code) from None
         console.print()
         console.print(landscape_table(open_storage(storage, create=False), spec.name))
         console.print(f"landscape {spec.name} complete in {time.perf_counter() - start:.0f} s")
+
+
+def _report_stopped(stopped: Any) -> None:
+    released = ", ".join(str(n) for n in stopped.released) or "none held"
+    error_console.print(
+        f"[yellow]stopped[/] by {stopped.reason}: released trials {released}; {stopped.completed} completed before "
+        "(a released trial resumes from its latest snapshot)",
+        highlight=False,
+        soft_wrap=True,
+    )
 
 
 def worker(
@@ -188,6 +204,7 @@ def worker(
     The stored spec says what to train; --dataset-dir, --device and --members-per-worker say how on this machine.
     The dataset files are checked against the landscape's fingerprint before anything is claimed."""
     from gcrl_hpo.landscape.manager import load_landscape_spec
+    from gcrl_hpo.landscape.stopping import WorkerStopped, stop_on_signals
     from gcrl_hpo.landscape.worker import WorkerContext, run_worker
     from gcrl_hpo.storage.artifacts import open_artifact_store
     from gcrl_hpo.storage.rdb import open_storage
@@ -199,13 +216,38 @@ def worker(
         ctx = WorkerContext(rdb, open_artifact_store(artifacts), execution=execution)
 
         def on_event(event: dict[str, Any]) -> None:
-            if event["event"] in ("claimed", "completed"):
-                console.print(f"phase {event['phase']}: {event['event']} trials {event['trials']}")
+            kind = event["event"]
+            if kind in ("claimed", "completed"):
+                console.print(f"phase {event['phase']}: {kind} trials {event['trials']}")
+            elif kind == "resumed":
+                console.print(
+                    f"phase {event['phase']}: trial {event['trial']} resumes from step {event['step']} "
+                    f"(snapshot of trial {event['trial_number']})",
+                    soft_wrap=True,
+                )
+            elif kind == "snapshot_refused":
+                error_console.print(
+                    f"[yellow]snapshot refused[/] (trial {event['trial']} trains from the phase start): "
+                    f"{event['reason']}",
+                    highlight=False,
+                    soft_wrap=True,
+                )
+            elif kind == "released":
+                console.print(
+                    f"phase {event['phase']}: released trials {event['trials']} ({event['reason']})", soft_wrap=True
+                )
 
+        # SIGTERM / SIGHUP (SLURM's preemption or time limit, a closed terminal): the claimed trials are snapshotted
+        # and released, and the worker exits with 128 + the signal (143 / 129), so a scheduler sees it was stopped.
         try:
-            done = run_worker(ctx, landscape, on_event=on_event)
-        finally:
-            ctx.close()
+            with stop_on_signals():
+                try:
+                    done = run_worker(ctx, landscape, on_event=on_event)
+                finally:
+                    ctx.close()
+        except WorkerStopped as stopped:
+            _report_stopped(stopped)
+            raise typer.Exit(stopped.exit_code) from None
         console.print(f"worker done: {done} trials completed")
 
 

@@ -81,8 +81,10 @@ RELEASED_FROM_ATTR = "gcrl_hpo.released_from"
 # System attributes of a trial that belong to that trial only and are never copied to its retry or release copy:
 # Optuna's artifact records (``artifacts:<id>``, see optuna.artifacts.upload_artifact).
 _TRIAL_ONLY_SYSTEM_PREFIXES = ("artifacts:",)
-# User attributes a trial gains while it runs (results, the worker); a copy starts without them. Kept in step with
-# gcrl_hpo.storage.schema.RESULT_ATTRS (checked by the tests) without importing the schema here.
+# User attributes a trial gains while it runs (results, the worker, where it resumed from); a copy starts without
+# them. Kept in step with gcrl_hpo.storage.schema.RESULT_ATTRS (checked by the tests) without importing the schema
+# here. Everything else is carried over: the configuration (config_index, seeds) and the latest training snapshot
+# (``snapshot``, schema.CARRIED_ATTRS), which the copy resumes from.
 _RESULT_USER_ATTRS = (
     "success",
     "r_dist",
@@ -96,6 +98,7 @@ _RESULT_USER_ATTRS = (
     "diagnostics_artifact",
     "worker",
     RELEASED_ATTR,
+    "resumed_from",
 )
 
 
@@ -239,7 +242,8 @@ class RetryStaleTrial(RetryHeartbeatStaleTrialCallback):
     When :func:`fail_stale` fails a trial whose heartbeats stopped, a WAITING copy with the same params, distributions
     and configuration attributes (``config_index``, ``seeds``) is enqueued, up to ``max_retry`` times per original
     trial (Optuna's ``failed_trial`` / ``retry_history`` system attributes count them). Unlike Optuna's callback, the
-    copy does not inherit the dead trial's partial results, worker, artifact records or intermediate values.
+    copy does not inherit the dead trial's partial results, worker, artifact records or intermediate values; it does
+    inherit its latest training snapshot (user attribute ``snapshot``), which its next worker resumes from.
     """
 
     def __init__(self, max_retry: int | None = DEFAULT_MAX_RETRY) -> None:
@@ -535,8 +539,9 @@ def release_trials(
     """Give claimed RUNNING trials back to the queue (e.g. on Ctrl-C); return the trial ids of the WAITING copies.
 
     Optuna has no RUNNING → WAITING transition, so each trial is marked (user attribute ``released`` =
-    ``{"reason": ...}``), set to FAIL, and a WAITING copy is enqueued with the same params, distributions and
-    configuration attributes and the system attribute ``gcrl_hpo.released_from`` = the released trial's number
+    ``{"reason": ...}``), set to FAIL, and a WAITING copy is enqueued with the same params, distributions,
+    configuration attributes and latest training snapshot (``snapshot``, read after the worker wrote its last one),
+    and the system attribute ``gcrl_hpo.released_from`` = the released trial's number
     (Optuna's retry history is carried over, a release does not count as a retry). A trial that is no longer RUNNING
     (it completed, or another worker already failed it as stale and enqueued its copy) is left alone, so a
     configuration is never queued twice.

@@ -31,6 +31,7 @@ from gcrl_hpo.storage.rdb import RELEASED_ATTR, RELEASED_FROM_ATTR
 from gcrl_hpo.storage.urls import StorageError
 
 __all__ = [
+    "CARRIED_ATTRS",
     "CONFIG_ATTRS",
     "PARAM_NAMES",
     "PER_SEED_ATTRS",
@@ -64,6 +65,7 @@ __all__ = [
     "phase_table",
     "read_landscape",
     "read_phase",
+    "snapshot_filename",
     "study_name",
     "trial_record",
     "trial_value",
@@ -137,6 +139,8 @@ class TrialAttr:
     DIAGNOSTICS_ARTIFACT = "diagnostics_artifact"
     WORKER = "worker"
     RELEASED = RELEASED_ATTR
+    SNAPSHOT = "snapshot"
+    RESUMED_FROM = "resumed_from"
 
 
 #: Every study user attribute of the schema.
@@ -153,6 +157,9 @@ PER_SEED_ATTRS: tuple[str, ...] = (
     TrialAttr.TRAIN_SECONDS,
     TrialAttr.EVAL_SECONDS,
 )
+#: Trial attributes a trial gains while it runs that are carried to its retry or release copy: the latest training
+#: snapshot, which the copy resumes from.
+CARRIED_ATTRS: tuple[str, ...] = (TrialAttr.SNAPSHOT,)
 #: Trial attributes a trial gains while it runs (never carried to a retry or release copy).
 RESULT_ATTRS: tuple[str, ...] = (
     *PER_SEED_ATTRS,
@@ -161,9 +168,10 @@ RESULT_ATTRS: tuple[str, ...] = (
     TrialAttr.DIAGNOSTICS_ARTIFACT,
     TrialAttr.WORKER,
     TrialAttr.RELEASED,
+    TrialAttr.RESUMED_FROM,
 )
 #: Every trial user attribute of the schema.
-TRIAL_ATTRS: tuple[str, ...] = (*CONFIG_ATTRS, *RESULT_ATTRS)
+TRIAL_ATTRS: tuple[str, ...] = (*CONFIG_ATTRS, *CARRIED_ATTRS, *RESULT_ATTRS)
 
 
 # ---------------------------------------------------------------------------------------------------------------------
@@ -197,6 +205,11 @@ def checkpoint_filename(landscape: str, phase: int, config_index: int, seed: int
 def diagnostics_filename(landscape: str, phase: int, config_index: int) -> str:
     """The file name a trial's raw diagnostic arrays are uploaded under (one ``.npz`` per trial, all its seeds)."""
     return f"{landscape}_phase-{phase}_config-{config_index}_diagnostics.npz"
+
+
+def snapshot_filename(landscape: str, phase: int, config_index: int, step: int) -> str:
+    """The file name a trial's training snapshot at phase step ``step`` is uploaded under."""
+    return f"{landscape}_phase-{phase}_config-{config_index}_snapshot-step-{step}.safetensors"
 
 
 def worker_id() -> str:
@@ -469,6 +482,17 @@ def _check_trial_attrs(values: Mapping[str, Any], seeds: Sequence[int] | None) -
             raise SchemaError(f"{where}: must be {{artifact_id, sha256}} (two non-empty strings)")
         if key == TrialAttr.WORKER and not isinstance(value, str):
             raise SchemaError(f"{where}: must be a string <host>:<pid>")
+        if key == TrialAttr.SNAPSHOT and not (
+            isinstance(value, Mapping)
+            and all(isinstance(value.get(k), str) and value[k] for k in ("artifact_id", "sha256"))
+            and all(_is_int(value.get(k)) and value[k] >= 0 for k in ("step", "trial_number"))
+        ):
+            raise SchemaError(f"{where}: must be {{artifact_id, sha256, step, trial_number, ...}}")
+        if key == TrialAttr.RESUMED_FROM and not (
+            isinstance(value, Mapping)
+            and all(_is_int(value.get(k)) and value[k] >= 0 for k in ("trial_number", "step"))
+        ):
+            raise SchemaError(f"{where}: must be {{trial_number, step, ...}}")
         _check_json(f"trial attribute {key}", value)
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 import torch
 
@@ -11,9 +12,16 @@ from gcrl_hpo.agents import make_agent
 from gcrl_hpo.agents.gcivl import GCIVL
 from gcrl_hpo.checkpoint import (
     CheckpointError,
+    SnapshotError,
     load_member_checkpoint,
+    member_checkpoint_bytes,
+    read_member_checkpoint,
+    read_snapshot,
     restore_trainer,
+    resume_from_snapshots,
     save_member_checkpoint,
+    snapshot_bytes,
+    snapshot_state,
 )
 from gcrl_hpo.train import Member, MemberTrainer
 
@@ -94,3 +102,59 @@ def test_metadata_is_plain_json(tmp_path, goal_dataset_factory):
     metadata = json.loads(header["__metadata__"]["gcrl_hpo"])
     assert metadata["agent"] == "gcivl" and metadata["agent_config"]["value_hidden"] == [16, 16]
     assert set(header) - {"__metadata__"} == {"params", "target", "adam/exp_avg", "adam/exp_avg_sq", "counters"}
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# Training snapshots
+
+SNAPSHOT_MEMBERS = [*MEMBERS, Member(2, 12, 1e6, 10.0), Member(3, 13, 3e-3, 0.0)]  # member 2 diverges
+
+
+def test_continuing_from_snapshots_is_exactly_the_uninterrupted_run(goal_dataset_factory):
+    dataset = goal_dataset_factory()
+    agent = make(dataset)
+    straight = MemberTrainer(agent, dataset, SNAPSHOT_MEMBERS)
+    straight.train(9)
+
+    first = MemberTrainer(agent, dataset, SNAPSHOT_MEMBERS)
+    first.train(5)
+    blobs = [snapshot_bytes(first, [0, 1], 5, extra={"config_index": 0}), snapshot_bytes(first, [2, 3], 5)]
+    snapshots = [read_snapshot(blobs[0], expected={"config_index": 0}, agent=agent), read_snapshot(blobs[1])]
+    assert [s.step for s in snapshots] == [5, 5] and snapshots[0].members == SNAPSHOT_MEMBERS[:2]
+    assert int(first.state.diverged_at[2]) >= 0 and snapshots[1].checkpoints[0].metadata["diverged"]
+    resumed = MemberTrainer(agent, dataset, SNAPSHOT_MEMBERS, state=snapshot_state(snapshots))
+    resume_from_snapshots(resumed, snapshots)
+    assert torch.equal(resumed.last_actor_advantages, first.last_actor_advantages)
+    del first
+    resumed.train(4)
+    for name in ("params", "target", "steps", "diverged_at"):
+        assert torch.equal(getattr(resumed.state, name), getattr(straight.state, name)), name
+    for name in ("exp_avg", "exp_avg_sq", "count"):
+        assert torch.equal(getattr(resumed.state.adam, name), getattr(straight.state.adam, name)), name
+    assert torch.equal(resumed.last_actor_advantages, straight.last_actor_advantages)
+    # The minibatch streams go on identically.
+    for a, b in zip(resumed.sampler.sample_indices(32), straight.sampler.sample_indices(32), strict=True):
+        assert np.array_equal(a, b)
+
+
+def test_a_snapshot_of_another_trial_or_a_tampered_one_is_refused(goal_dataset_factory):
+    dataset = goal_dataset_factory()
+    agent = make(dataset)
+    trainer = MemberTrainer(agent, dataset, MEMBERS)
+    trainer.train(2)
+    blob = snapshot_bytes(trainer, [0, 1], 2, extra={"landscape": "a", "phase": 1, "config_index": 3})
+    with pytest.raises(SnapshotError, match="phase=1, but 2 was expected"):
+        read_snapshot(blob, expected={"landscape": "a", "phase": 2})
+    with pytest.raises(SnapshotError, match="members"):
+        read_snapshot(blob, members=MEMBERS[::-1])
+    with pytest.raises(SnapshotError, match="agent_config"):
+        read_snapshot(blob, agent=make(dataset, TINY.replace(batch_size=64)))
+    tampered = bytearray(blob)
+    tampered[-7] ^= 0x01
+    with pytest.raises(SnapshotError, match="sha256"):
+        read_snapshot(bytes(tampered))
+    # A snapshot is no member checkpoint, and a member checkpoint no snapshot.
+    with pytest.raises(CheckpointError, match="not a member checkpoint"):
+        read_member_checkpoint(blob)
+    with pytest.raises(SnapshotError, match="not a training snapshot"):
+        read_snapshot(member_checkpoint_bytes(trainer, 0))

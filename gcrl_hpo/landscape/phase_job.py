@@ -16,10 +16,21 @@ Besides the probe's diagnostics, every member records its **training-time ESS** 
 w = min(exp(α A), w_max) over the AWR advantages of its last training minibatch of the phase (the paper's
 phase-resolved concentration table reads this "advantage/actor" vector of the phase's final step), and the vector
 itself as ``train_advantage`` in the raw-array artifact. Its length is the training batch size.
+
+**Snapshots and stopping.** With ``on_snapshot`` and ``snapshot_seconds > 0``, the training loop hands the trainer to
+``on_snapshot(trainer, step)`` every ``snapshot_seconds`` of wall time, at step boundaries only (so a snapshot is
+always a consistent state; the step after the last one counts too). ``resume`` continues training from snapshots
+(:class:`~gcrl_hpo.checkpoint.TrainingSnapshot`, one per point, all of one step) instead of the phase start: the
+parameters, targets, Adam moments and counters, step counters, divergence steps, every member's minibatch generator
+and the last step's actor advantages are restored, so the job's result is the one of an uninterrupted run with the
+same batch composition, bit for bit on a CPU. With a ``stop`` request (:mod:`gcrl_hpo.landscape.stopping`), a signal
+during training is noticed at the next step boundary: a last snapshot is written when there is time for it (the last
+one's duration fits in what is left of :attr:`StopRequest.release_within`) and :class:`WorkerStopped` is raised.
 """
 
 from __future__ import annotations
 
+import contextlib
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -30,18 +41,107 @@ import torch
 from gcrl_hpo.agents import make_agent
 from gcrl_hpo.agents.base import Agent
 from gcrl_hpo.analysis.extraction import awr_concentration
-from gcrl_hpo.checkpoint import MemberCheckpoint, member_checkpoint_bytes, stack_checkpoints
+from gcrl_hpo.checkpoint import (
+    MemberCheckpoint,
+    TrainingSnapshot,
+    member_checkpoint_bytes,
+    resume_from_snapshots,
+    snapshot_state,
+    stack_checkpoints,
+)
 from gcrl_hpo.data.loading import OfflineData
 from gcrl_hpo.diagnostics import DiagnosticBatches, compute_diagnostics, maze_xy_dims
 from gcrl_hpo.evaluation import RolloutEvaluator
 from gcrl_hpo.landscape.design import DesignPoint
 from gcrl_hpo.landscape.spec import LandscapeSpec
+from gcrl_hpo.landscape.stopping import StopRequest
 from gcrl_hpo.train import Member, MemberTrainer
 
 
 def member_data_seed(seed: int, phase: int) -> int:
     """The minibatch stream of seed ``s`` in phase ``phase`` (a 32-bit hash of both)."""
     return int(np.random.SeedSequence([int(seed), int(phase)]).generate_state(1)[0])
+
+
+def phase_members(spec: LandscapeSpec, phase: int, points: Sequence[DesignPoint]) -> list[Member]:
+    """The members of ``points`` in ``phase``: every point × every seed, in that order."""
+    return [
+        Member(
+            init_seed=seed,
+            data_seed=member_data_seed(seed, phase),
+            learning_rate=point.learning_rate,
+            awr_temperature=point.awr_temperature,
+        )
+        for point in points
+        for seed in range(spec.seeds)
+    ]
+
+
+def config_rows(position: int, seeds: int) -> list[int]:
+    """The member rows of the ``position``-th point of a job (its seeds, in order)."""
+    return [position * seeds + k for k in range(seeds)]
+
+
+#: Seconds kept free for the release itself when deciding whether a last snapshot fits after a stop request.
+RELEASE_MARGIN_SECONDS = 1.5
+
+
+@dataclass
+class _SnapshotClock:
+    """When the training loop snapshots: every ``seconds`` of wall time, and once more on a stop if there is time."""
+
+    write: Callable[[MemberTrainer, int], None]
+    seconds: float
+    last_time: float = field(default_factory=time.monotonic)
+    last_step: int | None = None
+    duration: float | None = None
+
+    def due(self) -> bool:
+        return time.monotonic() - self.last_time >= self.seconds
+
+    def fits(self, stop: StopRequest) -> bool:
+        return self.duration is None or self.duration <= stop.seconds_left - RELEASE_MARGIN_SECONDS
+
+    def take(self, trainer: MemberTrainer, step: int) -> None:
+        if step == self.last_step:
+            return
+        start = time.monotonic()
+        self.write(trainer, step)
+        self.last_time = time.monotonic()
+        self.duration = self.last_time - start
+        self.last_step = step
+
+
+def _train(
+    trainer: MemberTrainer,
+    first_step: int,
+    end_step: int,
+    start_step: int,
+    on_progress: Callable[[int, int], None] | None,
+    clock: _SnapshotClock | None,
+    stop: StopRequest | None,
+) -> None:
+    """Steps ``first_step`` + 1 … ``end_step``, with progress, snapshots and stop checks at step boundaries."""
+    total = end_step - start_step
+    steps = end_step - first_step
+    if steps <= 0:
+        return
+    log_every = max(1, min(100, total // 50))
+    with stop.deferred() if stop is not None else contextlib.nullcontext():
+        if stop is not None:
+            stop.check()
+        for k in range(1, steps + 1):
+            trainer.step()
+            step = first_step + k
+            done = step - start_step
+            if on_progress is not None and (done % log_every == 0 or step == end_step):
+                on_progress(done, total)
+            if stop is not None and stop.requested:
+                if clock is not None and clock.fits(stop):
+                    clock.take(trainer, step)
+                raise stop.error()
+            if clock is not None and clock.due():
+                clock.take(trainer, step)
 
 
 @dataclass
@@ -112,6 +212,10 @@ def run_phase_job(
     evaluator: RolloutEvaluator,
     on_progress: Callable[[int, int], None] | None = None,
     compile: bool = False,
+    resume: Sequence[TrainingSnapshot] | None = None,
+    on_snapshot: Callable[[MemberTrainer, int], None] | None = None,
+    snapshot_seconds: float = 0.0,
+    stop: StopRequest | None = None,
 ) -> PhaseJobResult:
     """Train ``points`` × ``spec.seeds`` members from ``start_step`` to ``end_step`` and evaluate them.
 
@@ -119,30 +223,31 @@ def run_phase_job(
         start_checkpoints: seed → the start checkpoint of that seed (the previous phase's best configuration), or
             ``None`` in phase 1.
         on_progress: ``(steps_done, steps_total)`` during training.
+        resume: continue from these snapshots (one per point, in order, all of one step) instead of the phase start.
+        on_snapshot: ``(trainer, step)``: store a snapshot of the trainer's state at phase step ``step``.
+        snapshot_seconds: wall seconds between snapshots (0: none).
+        stop: the worker's stop request (checked at every step boundary during training).
     """
     agent = build_agent(spec, data)
     seeds = list(range(spec.seeds))
-    members = [
-        Member(
-            init_seed=seed,
-            data_seed=member_data_seed(seed, phase),
-            learning_rate=point.learning_rate,
-            awr_temperature=point.awr_temperature,
-        )
-        for point in points
-        for seed in seeds
-    ]
+    members = phase_members(spec, phase, points)
     state = None
-    if start_checkpoints is not None:
+    first_step = start_step
+    if resume:
+        if len(resume) != len(points):
+            raise ValueError(f"{len(resume)} snapshots for {len(points)} points: pass one per point")
+        state = snapshot_state(list(resume), spec.device)
+        first_step = resume[0].step
+        if not start_step <= first_step <= end_step:
+            raise ValueError(f"snapshot step {first_step} lies outside the phase's steps {start_step} … {end_step}")
+    elif start_checkpoints is not None:
         state = stack_checkpoints([start_checkpoints[m.init_seed] for m in members], spec.device)
     trainer = MemberTrainer(agent, data.train, members, device=spec.device, state=state, compile=compile)
-    steps = end_step - start_step
+    if resume:
+        resume_from_snapshots(trainer, list(resume))
+    clock = _SnapshotClock(on_snapshot, snapshot_seconds) if on_snapshot is not None and snapshot_seconds > 0 else None
     start = time.perf_counter()
-    if steps > 0:
-        log_every = max(1, min(100, steps // 50))
-        trainer.train(
-            steps, log_every=log_every, callback=(lambda s, _: on_progress(s, steps)) if on_progress else None
-        )
+    _train(trainer, first_step, end_step, start_step, on_progress, clock, stop)
     if spec.device.startswith("cuda"):
         torch.cuda.synchronize()
     train_seconds = time.perf_counter() - start
@@ -179,7 +284,7 @@ def run_phase_job(
     # --- end of extraction diagnostics
     configs = []
     for position, point in enumerate(points):
-        rows = [position * len(seeds) + k for k in range(len(seeds))]
+        rows = config_rows(position, len(seeds))
         config_diagnostics = diagnostics.select(rows)
         per_seed = config_diagnostics.per_member()
         arrays = config_diagnostics.arrays(seeds)

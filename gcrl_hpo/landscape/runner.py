@@ -29,6 +29,7 @@ from gcrl_hpo.landscape.manager import (
     stored_fingerprint,
 )
 from gcrl_hpo.landscape.spec import LandscapeSpec
+from gcrl_hpo.landscape.stopping import STOP, WorkerStopped, stop_on_signals
 from gcrl_hpo.landscape.worker import WorkerContext, run_worker, work_once
 from gcrl_hpo.storage.artifacts import open_artifact_store
 from gcrl_hpo.storage.rdb import fail_stale, open_storage
@@ -111,9 +112,11 @@ def _worker_process(
     torch.set_num_threads(threads)
     storage = open_storage(storage_url, create=False, **heartbeat)
     ctx = WorkerContext(storage, open_artifact_store(artifact_uri), execution=execution)
+    # SIGTERM (the parent stopping us, or dying: PR_SET_PDEATHSIG) and SIGHUP snapshot and release the claimed trials.
     try:
-        run_worker(ctx, landscape, is_finished=lambda: os.getppid() != parent)
-    except KeyboardInterrupt:
+        with stop_on_signals(stop=ctx.stop):
+            run_worker(ctx, landscape, is_finished=lambda: os.getppid() != parent)
+    except (KeyboardInterrupt, WorkerStopped):
         pass
     finally:
         ctx.close()
@@ -195,6 +198,7 @@ def run_landscape(
     report()
     processes: list[multiprocessing.Process] = []
     ctx = WorkerContext(storage, store, execution=execution) if workers <= 1 else None
+    stop = ctx.stop if ctx is not None else STOP
     try:
         if workers > 1:
             mp = multiprocessing.get_context("spawn")
@@ -212,9 +216,12 @@ def run_landscape(
                         on_event(event)
 
                 completed = work_once(ctx, spec.name, forward)
-            else:
-                fail_stale(optuna.load_study(study_name=spec.study_name(phase), storage=storage))
-            new_phase, finished = advance(storage, spec, store)
+            # A stop (SIGTERM / SIGHUP within stop_on_signals) waits for the manager's writes, then ends the loop.
+            with stop.deferred():
+                if ctx is None:
+                    fail_stale(optuna.load_study(study_name=spec.study_name(phase), storage=storage))
+                new_phase, finished = advance(storage, spec, store)
+            stop.check()
             if new_phase != phase:
                 phase = new_phase
                 phase_started[phase] = time.time()
@@ -222,12 +229,14 @@ def run_landscape(
             if not completed and not finished:
                 if processes and not any(p.is_alive() for p in processes):
                     raise RuntimeError("every local worker process exited before the landscape was complete")
-                time.sleep(poll_seconds)
+                if stop.wait(poll_seconds):
+                    raise stop.error()
     finally:
-        # Workers release their claimed trials on SIGINT (Ctrl-C reaches them too); give them time, then stop them.
+        # Workers snapshot and release their claimed trials on SIGTERM (and on SIGINT: Ctrl-C reaches them too);
+        # give them time, then stop them.
         for process in processes:
             if process.is_alive():
-                os.kill(process.pid, signal.SIGINT)
+                os.kill(process.pid, signal.SIGTERM)
         for process in processes:
             process.join(timeout=30)
             if process.is_alive():

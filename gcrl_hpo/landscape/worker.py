@@ -5,10 +5,26 @@ boundaries and the start checkpoints are all read from the storage. While it tra
 trials alive; a worker that dies stops beating and :func:`~gcrl_hpo.storage.rdb.fail_stale` (called by every worker
 and the manager) returns its trials to the queue. Ctrl-C releases the claimed trials at once; nothing half-written is
 ever COMPLETE, because a trial is completed only after its checkpoints are uploaded and its results written.
+
+**Snapshots.** Every ``[worker] snapshot_seconds`` of training (0: never) the worker uploads a training snapshot of
+each trial it trains (:func:`~gcrl_hpo.checkpoint.snapshot_bytes`: that trial's members' whole training state at one
+step), records it as the trial's ``snapshot`` attribute and removes the trial's previous one. Release and retry
+copies carry ``snapshot`` over, so whoever claims the copy resumes from that step (``resumed_from`` records where)
+with the result an uninterrupted run would have given. Claimed trials whose snapshots are at different steps (or
+that have none) train as separate batches, one per step. A snapshot that fails its checks (checksum, or another
+landscape, phase, configuration or agent) is refused with a warning and an event naming why, and the trial trains
+from its phase start. A completed trial's snapshots are removed from the artifact store.
+
+**Stopping.** ``WorkerContext.stop`` (default the process's :data:`~gcrl_hpo.landscape.stopping.STOP`) is checked at
+every training step boundary and between polls; SIGTERM / SIGHUP request it within
+:func:`~gcrl_hpo.landscape.stopping.stop_on_signals`. A stopped worker writes a last snapshot when there is time,
+releases its claimed trials and raises :class:`~gcrl_hpo.landscape.stopping.WorkerStopped` (its ``released`` lists
+the trials given back).
 """
 
 from __future__ import annotations
 
+import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -18,7 +34,7 @@ import optuna
 from optuna.exceptions import UpdateFinishedTrialError
 from optuna.trial import TrialState
 
-from gcrl_hpo.checkpoint import read_member_checkpoint
+from gcrl_hpo.checkpoint import CheckpointError, TrainingSnapshot, read_member_checkpoint, read_snapshot, snapshot_bytes
 from gcrl_hpo.data.fingerprint import dataset_fingerprint
 from gcrl_hpo.data.loading import OfflineData, load_offline_data
 from gcrl_hpo.diagnostics import diagnostics_npz_bytes, json_diagnostics
@@ -26,15 +42,17 @@ from gcrl_hpo.evaluation import RolloutEvaluator
 from gcrl_hpo.landscape.design import design_from_dicts
 from gcrl_hpo.landscape.execution import Execution, check_device_available
 from gcrl_hpo.landscape.manager import check_fingerprint, landscape_complete, open_phase
-from gcrl_hpo.landscape.phase_job import run_phase_job
+from gcrl_hpo.landscape.phase_job import build_agent, config_rows, phase_members, run_phase_job
 from gcrl_hpo.landscape.spec import LandscapeSpec, spec_from_dict
-from gcrl_hpo.storage.artifacts import download_bytes, upload_bytes
+from gcrl_hpo.landscape.stopping import STOP, StopRequest, WorkerStopped
+from gcrl_hpo.storage.artifacts import ArtifactError, download_bytes, upload_bytes
 from gcrl_hpo.storage.rdb import HeartbeatThread, claim_waiting_trials, fail_stale, release_trials
 from gcrl_hpo.storage.schema import (
     StudyAttr,
     TrialAttr,
     checkpoint_filename,
     diagnostics_filename,
+    snapshot_filename,
     study_name,
     worker_id,
     write_trial_attrs,
@@ -42,16 +60,20 @@ from gcrl_hpo.storage.schema import (
 
 WorkerEvent = Callable[[dict[str, Any]], None]
 
+_logger = logging.getLogger(__name__)
+
 
 @dataclass
 class WorkerContext:
     """What a worker keeps between claims: the storage handles, this machine's execution settings
     (:class:`~gcrl_hpo.landscape.execution.Execution`: dataset folder, device, members per worker, compile; unset
-    fields keep the stored spec's) and per-landscape caches (data, environments)."""
+    fields keep the stored spec's), its stop request (default the process's
+    :data:`~gcrl_hpo.landscape.stopping.STOP`) and per-landscape caches (data, environments)."""
 
     storage: Any
     store: Any
     execution: Execution = field(default_factory=Execution)
+    stop: StopRequest = field(default_factory=lambda: STOP)
     _data: dict[str, OfflineData] = field(default_factory=dict)
     _evaluators: dict[str, RolloutEvaluator] = field(default_factory=dict)
     _checked_devices: set[str] = field(default_factory=set)
@@ -109,8 +131,10 @@ def _start_checkpoints(ctx: WorkerContext, spec: LandscapeSpec, attrs: dict[str,
 def work_once(ctx: WorkerContext, landscape: str, on_event: WorkerEvent | None = None) -> int:
     """Claim up to one batch of waiting trials of ``landscape``'s open phase, train and complete them.
 
-    Returns the number of trials completed (0 when nothing was waiting).
+    Returns the number of trials completed (0 when nothing was waiting). Whatever stops it (a stop request, Ctrl-C,
+    an error) releases the trials it still holds first (:func:`~gcrl_hpo.storage.rdb.release_trials`).
     """
+    ctx.stop.check()
     found = open_phase(ctx.storage, landscape)
     if found is None:
         return 0
@@ -121,25 +145,205 @@ def work_once(ctx: WorkerContext, landscape: str, on_event: WorkerEvent | None =
     # Load (and fingerprint-check) the data before claiming: a machine with the wrong data trains nothing.
     ctx.data(spec, attrs.get(StudyAttr.DATASET_FINGERPRINT))
     study_id = study._study_id
-    claimed = claim_waiting_trials(ctx.storage, study_id, spec.trials_per_claim)
-    if not claimed:
-        return 0
-    with HeartbeatThread(ctx.storage, claimed):
+    # A signal while claiming only records the stop (the claim finishes, then the trials are released below): no
+    # trial is ever claimed without being released or trained.
+    with ctx.stop.deferred():
+        claimed = claim_waiting_trials(ctx.storage, study_id, spec.trials_per_claim)
+        if not claimed:
+            return 0
+        heartbeat = HeartbeatThread(ctx.storage, claimed)
+        heartbeat.start()
+    try:
+        ctx.stop.check()
+        return _train_claimed(ctx, study, spec, attrs, found, claimed, on_event)
+    except BaseException as err:
+        with ctx.stop.deferred():  # a signal now must not cut the release short
+            reason = f"worker stopped ({err.reason})" if isinstance(err, WorkerStopped) else None
+            released = _release(ctx, study_id, claimed, reason or "worker stopped or failed")
+            if isinstance(err, WorkerStopped):
+                err.released.extend(released)
+            if on_event and released:
+                on_event({"event": "released", "phase": found, "trials": released, "reason": reason})
+        raise
+    finally:
+        heartbeat.stop()
+
+
+def _release(ctx: WorkerContext, study_id: int, claimed: list[int], reason: str) -> list[int]:
+    """Release the claimed trials still RUNNING; return the numbers of those given back."""
+    release_trials(ctx.storage, study_id, claimed, reason=reason)
+    released = []
+    for trial_id in claimed:
         try:
-            return _train_claimed(ctx, study, spec, attrs, found, claimed, on_event)
-        except BaseException:
-            release_trials(ctx.storage, study_id, claimed, reason="worker stopped or failed")
-            raise
+            trial = ctx.storage.get_trial(trial_id)
+        except Exception:  # noqa: BLE001 - only for the report; the release itself is done
+            continue
+        if trial.state == TrialState.FAIL and TrialAttr.RELEASED in trial.user_attrs:
+            released.append(trial.number)
+    return released
+
+
+def _snapshot_identity(spec: LandscapeSpec, attrs: dict[str, Any], phase: int, config_index: int) -> dict[str, Any]:
+    """What a trial's snapshot must match to continue it (stored in the snapshot's ``extra``)."""
+    lineage = attrs.get(StudyAttr.LINEAGE)
+    return {
+        "landscape": spec.name,
+        "phase": phase,
+        "config_index": config_index,
+        "seeds": list(range(spec.seeds)),
+        "start_step": int(attrs[StudyAttr.START_STEP]),
+        "end_step": int(attrs[StudyAttr.END_STEP]),
+        "lineage_trial": None if not lineage else int(lineage["trial_number"]),
+    }
+
+
+def _load_snapshot(ctx, spec, attrs, phase, trial, point, agent, on_event) -> TrainingSnapshot | None:
+    """The verified snapshot a claimed trial resumes from, or ``None`` (none, or refused: trained from the start)."""
+    record = trial.user_attrs.get(TrialAttr.SNAPSHOT)
+    if not record:
+        return None
+    source = f"snapshot {record.get('artifact_id')} of trial {trial.number}"
+    try:
+        data = download_bytes(ctx.store, str(record["artifact_id"]), str(record["sha256"]))
+        snapshot = read_snapshot(
+            data,
+            source=source,
+            expected=_snapshot_identity(spec, attrs, phase, point.index),
+            members=phase_members(spec, phase, [point]),
+            agent=agent,
+        )
+        if snapshot.step != int(record["step"]):
+            raise CheckpointError(f"{source} holds step {snapshot.step}, but its record says {record['step']}")
+    except (ArtifactError, CheckpointError, KeyError, TypeError, ValueError) as err:
+        _logger.warning("refused %s; it trains from the phase start: %s", source, err)
+        if on_event:
+            on_event({"event": "snapshot_refused", "phase": phase, "trial": trial.number, "reason": str(err)})
+        return None
+    return snapshot
+
+
+class _SnapshotWriter:
+    """Uploads one snapshot per trial of a training batch, records it, and removes the trial's previous one."""
+
+    def __init__(self, ctx, spec, attrs, phase, trials, points, resumed, on_event) -> None:
+        self.ctx, self.spec, self.attrs, self.phase = ctx, spec, attrs, phase
+        self.trials, self.points, self.on_event = trials, points, on_event
+        # The snapshot each trial holds now (the one it resumed from, if any), and every snapshot artifact it owns.
+        self.records = {t.number: resumed.get(t.number) for t in trials}
+        self.owned = {t.number: [r["artifact_id"]] if (r := resumed.get(t.number)) else [] for t in trials}
+        self.lost: set[int] = set()  # trials that finished elsewhere (failed as stale meanwhile)
+
+    def __call__(self, trainer, step: int) -> None:
+        start = time.perf_counter()
+        size = 0
+        written = []
+        for position, (trial, point) in enumerate(zip(self.trials, self.points, strict=True)):
+            if trial.number in self.lost:
+                continue
+            extra = {**_snapshot_identity(self.spec, self.attrs, self.phase, point.index), "trial": trial.number}
+            blob = snapshot_bytes(trainer, config_rows(position, self.spec.seeds), step, extra=extra)
+            filename = snapshot_filename(self.spec.name, self.phase, point.index, step)
+            artifact_id = None
+            try:
+                artifact_id, digest = upload_bytes(trial, self.ctx.store, blob, filename, self.ctx.storage)
+                record = {
+                    "artifact_id": artifact_id,
+                    "sha256": digest,
+                    "step": int(step),
+                    "trial_number": trial.number,
+                    "bytes": len(blob),
+                }
+                write_trial_attrs(self.ctx.storage, trial._trial_id, snapshot=record)
+            except UpdateFinishedTrialError:
+                self.lost.add(trial.number)
+                if artifact_id is not None:
+                    _remove_artifact(self.ctx.store, artifact_id)
+                continue
+            except Exception as err:  # noqa: BLE001 - a snapshot saves time; failing one must not stop training
+                _logger.warning("snapshot of trial %d at step %d failed: %s", trial.number, step, err)
+                if artifact_id is not None:
+                    _remove_artifact(self.ctx.store, artifact_id)
+                continue
+            previous = self.records[trial.number]
+            self.records[trial.number] = record
+            self.owned[trial.number].append(artifact_id)
+            if previous is not None:
+                _remove_artifact(self.ctx.store, previous["artifact_id"])
+                self.owned[trial.number].remove(previous["artifact_id"])
+            size += len(blob)
+            written.append(trial.number)
+        if self.on_event and written:
+            self.on_event(
+                {
+                    "event": "snapshot",
+                    "phase": self.phase,
+                    "step": int(step),
+                    "trials": written,
+                    "bytes": size,
+                    "seconds": time.perf_counter() - start,
+                }
+            )
+
+    def discard(self, trial) -> None:
+        """Remove every snapshot artifact of ``trial`` (it is complete)."""
+        for artifact_id in self.owned.get(trial.number, []):
+            _remove_artifact(self.ctx.store, artifact_id)
+        self.owned[trial.number] = []
+
+
+def _remove_artifact(store: Any, artifact_id: str) -> None:
+    try:
+        store.remove(artifact_id)
+    except Exception as err:  # noqa: BLE001 - already gone, or the store is unreachable: only space is lost
+        _logger.debug("could not remove artifact %s: %s", artifact_id, err)
 
 
 def _train_claimed(ctx, study, spec, attrs, phase, claimed, on_event) -> int:
     design = {point.index: point for point in design_from_dicts(attrs[StudyAttr.DESIGN])}
     trials = [ctx.storage.get_trial(trial_id) for trial_id in claimed]
-    points = [design[int(trial.user_attrs[TrialAttr.CONFIG_INDEX])] for trial in trials]
     data = ctx.data(spec, attrs.get(StudyAttr.DATASET_FINGERPRINT))
+    start_step = int(attrs[StudyAttr.START_STEP])
     start_checkpoints = _start_checkpoints(ctx, spec, attrs)
+    agent = build_agent(spec, data)
     if on_event:
         on_event({"event": "claimed", "phase": phase, "trials": [t.number for t in trials]})
+    # Trials resume from their snapshots; one training batch per step to resume from (the phase start included).
+    snapshots: dict[int, TrainingSnapshot] = {}
+    groups: dict[int, list[Any]] = {}
+    for trial in trials:
+        point = design[int(trial.user_attrs[TrialAttr.CONFIG_INDEX])]
+        snapshot = _load_snapshot(ctx, spec, attrs, phase, trial, point, agent, on_event)
+        if snapshot is not None:
+            snapshots[trial.number] = snapshot
+            record = trial.user_attrs[TrialAttr.SNAPSHOT]
+            resumed_from = {
+                "trial_number": int(record["trial_number"]),
+                "step": snapshot.step,
+                "artifact_id": record["artifact_id"],
+            }
+            write_trial_attrs(ctx.storage, trial._trial_id, resumed_from=resumed_from)
+            if on_event:
+                on_event({"event": "resumed", "phase": phase, "trial": trial.number, **resumed_from})
+        groups.setdefault(snapshot.step if snapshot is not None else start_step, []).append(trial)
+    me = worker_id()
+    completed = 0
+    for resume_step in sorted(groups, reverse=True):  # the furthest along first
+        group = groups[resume_step]
+        completed += _train_group(
+            ctx, spec, attrs, phase, group, design, data, start_checkpoints, snapshots, on_event, me, resume_step
+        )
+    if on_event:
+        on_event({"event": "completed", "phase": phase, "trials": [t.number for t in trials]})
+    return completed
+
+
+def _train_group(ctx, spec, attrs, phase, trials, design, data, start_checkpoints, snapshots, on_event, me, step):
+    """Train, evaluate and store one batch of claimed trials that all continue from phase step ``step``."""
+    points = [design[int(trial.user_attrs[TrialAttr.CONFIG_INDEX])] for trial in trials]
+    start_step, end_step = int(attrs[StudyAttr.START_STEP]), int(attrs[StudyAttr.END_STEP])
+    resume = [snapshots[t.number] for t in trials] if step != start_step else None
+    resumed = {t.number: t.user_attrs[TrialAttr.SNAPSHOT] for t in trials if t.number in snapshots}
+    writer = _SnapshotWriter(ctx, spec, attrs, phase, trials, points, resumed, on_event)
 
     def progress(done: int, total: int) -> None:
         if on_event:
@@ -152,24 +356,27 @@ def _train_claimed(ctx, study, spec, attrs, phase, claimed, on_event) -> int:
         data,
         phase,
         points,
-        start_step=int(attrs[StudyAttr.START_STEP]),
-        end_step=int(attrs[StudyAttr.END_STEP]),
+        start_step=start_step,
+        end_step=end_step,
         start_checkpoints=start_checkpoints,
         evaluator=ctx.evaluator(spec),
         on_progress=progress,
         compile=spec.worker.compile,
+        resume=resume,
+        on_snapshot=writer,
+        snapshot_seconds=spec.worker.snapshot_seconds,
+        stop=ctx.stop,
     )
-    me = worker_id()
     completed = 0
     for trial, config in zip(trials, result.configs, strict=True):
         if ctx.storage.get_trial(trial._trial_id).state != TrialState.RUNNING:
             continue  # failed as stale meanwhile (e.g. a long pause): its retry copy becomes the result
         try:
-            completed += _store_result(ctx, spec, phase, trial, config, result, me)
+            done = _store_result(ctx, spec, phase, trial, config, result, me)
         except UpdateFinishedTrialError:
             continue
-    if on_event:
-        on_event({"event": "completed", "phase": phase, "trials": [t.number for t in trials]})
+        completed += done
+        writer.discard(trial)
     return completed
 
 
@@ -218,13 +425,22 @@ def run_worker(
     on_event: WorkerEvent | None = None,
     is_finished: Callable[[], bool] | None = None,
 ) -> int:
-    """Work until the landscape is complete (or ``is_finished()``); return the number of trials completed."""
+    """Work until the landscape is complete (or ``is_finished()``); return the number of trials completed.
+
+    A stop request (``ctx.stop``: a signal within :func:`~gcrl_hpo.landscape.stopping.stop_on_signals`, or a
+    programmatic ``request``) ends it with :class:`~gcrl_hpo.landscape.stopping.WorkerStopped` after the claimed
+    trials were released (``released`` lists them; ``completed`` is the number completed before)."""
     done = 0
-    while True:
-        completed = work_once(ctx, landscape, on_event)
-        done += completed
-        if completed:
-            continue
-        if landscape_complete(ctx.storage, landscape) or (is_finished is not None and is_finished()):
-            return done
-        time.sleep(poll_seconds)
+    try:
+        while True:
+            completed = work_once(ctx, landscape, on_event)
+            done += completed
+            if completed:
+                continue
+            if landscape_complete(ctx.storage, landscape) or (is_finished is not None and is_finished()):
+                return done
+            if ctx.stop.wait(poll_seconds):
+                raise ctx.stop.error()
+    except WorkerStopped as stopped:
+        stopped.completed = done
+        raise
