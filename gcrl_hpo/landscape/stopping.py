@@ -24,6 +24,7 @@ SIGHUP; 143 for a request without a signal), what a shell reports for a process 
 from __future__ import annotations
 
 import _thread
+import os
 import signal
 import threading
 import time
@@ -33,6 +34,7 @@ from typing import Any
 
 __all__ = [
     "DEFAULT_SIGNALS",
+    "RELEASE_WITHIN_ENV",
     "RELEASE_WITHIN_SECONDS",
     "STOP",
     "StopRequest",
@@ -45,6 +47,9 @@ DEFAULT_SIGNALS: tuple[signal.Signals, ...] = (signal.SIGTERM, signal.SIGHUP)
 #: Seconds after a stop request within which a worker has given its trials back (a snapshot written on the way out
 #: must fit in what is left of them).
 RELEASE_WITHIN_SECONDS = 5.0
+#: Environment variable overriding :data:`RELEASE_WITHIN_SECONDS` for :data:`STOP` (e.g. 90 under SLURM's
+#: ``--signal=TERM@120``, so that a large batch still writes its last snapshot before it lets go of its trials).
+RELEASE_WITHIN_ENV = "GCRL_HPO_RELEASE_WITHIN"
 
 
 class WorkerStopped(BaseException):  # noqa: N818 - an exit request like KeyboardInterrupt, not an error
@@ -178,8 +183,17 @@ class StopRequest:
         raise self.error()
 
 
+def _release_within_from_env() -> float:
+    text = os.environ.get(RELEASE_WITHIN_ENV, "").strip()
+    try:
+        value = float(text) if text else RELEASE_WITHIN_SECONDS
+    except ValueError:
+        return RELEASE_WITHIN_SECONDS
+    return value if value > 0 else RELEASE_WITHIN_SECONDS
+
+
 #: The process's stop request (what :func:`stop_on_signals` sets and every :class:`WorkerContext` reads by default).
-STOP = StopRequest()
+STOP = StopRequest(_release_within_from_env())
 
 
 @contextmanager
