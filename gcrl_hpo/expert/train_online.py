@@ -109,7 +109,12 @@ ProgressCallback = Callable[[OnlineProgress], None]
 
 @dataclass
 class OnlineResult:
-    """A finished run: final evaluation returns ``[M, eval_episodes]``, curves, the selected member."""
+    """A finished run: final evaluation returns ``[M, eval_episodes]`` and a training curve per member.
+
+    A curve is ``{"seed", "log": [point every log_every steps], "eval": [{"env_steps", "return_mean",
+    "return_std"}]}``; a point holds ``env_steps``, ``updates``, ``recent_return`` (``None`` before any episode ended)
+    and, once updates have started, the last update's logged values (``critic/loss``, ``alpha/value``, …).
+    """
 
     seeds: list[int]
     final_eval_returns: np.ndarray
@@ -262,10 +267,7 @@ class OnlineSACTrainer:
         """Run ``config.total_steps`` env steps per member; call ``progress`` every ``report_every`` steps."""
         cfg, members = self.config, self.num_members
         started = time.perf_counter()
-        curves: list[dict[str, Any]] = [
-            {"seed": seed, "env_steps": [], "updates": [], "recent_return": [], "losses": {}, "eval": []}
-            for seed in self.seeds
-        ]
+        curves: list[dict[str, Any]] = [{"seed": seed, "log": [], "eval": []} for seed in self.seeds]
         recent = [deque(maxlen=RECENT_EPISODES) for _ in range(members)]
         episode_returns = np.zeros(members)
         obs = np.stack([env.reset() for env in self.envs])
@@ -313,11 +315,13 @@ class OnlineSACTrainer:
             if step % cfg.log_every == 0 or final:
                 logged = {k: v.detach().cpu().numpy() for k, v in info.items()} if info is not None else {}
                 for m, curve in enumerate(curves):
-                    curve["env_steps"].append(step)
-                    curve["updates"].append(int(self.updates[m]))
-                    curve["recent_return"].append(float(np.mean(recent[m])) if recent[m] else None)
-                    for key, values in logged.items():
-                        curve["losses"].setdefault(key, []).append(float(values[m]))
+                    point = {
+                        "env_steps": step,
+                        "updates": int(self.updates[m]),
+                        "recent_return": float(np.mean(recent[m])) if recent[m] else None,
+                    }
+                    point.update({key: float(values[m]) for key, values in logged.items()})
+                    curve["log"].append(point)
             if progress is not None and (step % report_every == 0 or final):
                 now = time.perf_counter()
                 seconds = max(now - last_report[0], 1e-9)
@@ -353,9 +357,10 @@ class OnlineSACTrainer:
 
 def software_versions() -> dict[str, str]:
     """Versions of what produced an expert (written into its metadata)."""
+    from importlib.metadata import version
+
     import gymnasium
     import mujoco
-    import ogbench
 
     import gcrl_hpo
 
@@ -363,7 +368,7 @@ def software_versions() -> dict[str, str]:
         "gcrl_hpo": gcrl_hpo.__version__,
         "torch": torch.__version__,
         "numpy": np.__version__,
-        "ogbench": getattr(ogbench, "__version__", "unknown"),
+        "ogbench": version("ogbench"),
         "mujoco": mujoco.__version__,
         "gymnasium": gymnasium.__version__,
         "python": platform.python_version(),

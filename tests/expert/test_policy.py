@@ -111,6 +111,7 @@ def test_expert_train_command_writes_a_verified_expert_with_its_record(tmp_path)
     assert [m["seed"] for m in document["members"]] == [3, 4]
     assert document["members"][document["selected_member"]]["seed"] == training["seed"]
     assert document["members"][0]["curve"]["eval"][-1]["env_steps"] == 120
+    assert document["members"][0]["curve"]["log"][-1]["updates"] == 21
 
     # Refusals, in-process (they stop before anything is trained).
     again = CliRunner().invoke(app, [*args, "--out", str(tmp_path)])

@@ -88,8 +88,9 @@ def test_the_loop_seeds_updates_logs_evaluates_and_resets():
     assert reports[-1].recent_return is not None and reports[-1].eval_returns is not None
     assert all(r.env_steps_per_second > 0 for r in reports)
     curve = result.curves[0]
-    assert curve["env_steps"] == [100, 200, 300] and [e["env_steps"] for e in curve["eval"]] == [150, 300]
-    assert set(curve["losses"]) >= {"critic/loss", "actor/loss", "alpha/value", "actor/entropy"}
+    assert [(p["env_steps"], p["updates"]) for p in curve["log"]] == [(100, 1), (200, 101), (300, 201)]
+    assert [e["env_steps"] for e in curve["eval"]] == [150, 300]
+    assert set(curve["log"][-1]) >= {"recent_return", "critic/loss", "actor/loss", "alpha/value", "actor/entropy"}
     assert result.final_eval_returns.shape == (2, 1) and result.best_index in (0, 1)
     assert np.array_equal(np.random.get_state()[1], numpy_state[1]), "the wrapper's draws must stay private"
 
@@ -157,5 +158,5 @@ def test_a_short_run_walks_along_the_direction_better_than_a_random_policy():
     trainer.params[:, trainer.agent.layout.group_slice("alpha")] = math.log(0.01)
     result = trainer.train()
     random = random_policy_returns(AntDirectionEnv(np.random.SeedSequence(99), 200, 200), 10, seed=0)
-    recent = result.curves[0]["recent_return"]  # mean of the last 10 training episodes, every 1,000 steps
+    recent = [point["recent_return"] for point in result.curves[0]["log"]]  # last 10 training episodes' mean
     assert recent[-1] > random.mean() + 0.5, (recent, random)
