@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 import subprocess
 import sys
@@ -219,3 +220,14 @@ def test_the_expert_sees_the_ant_state_without_xy_and_the_direction_and_its_acti
     central = np.abs(outputs) < 0.5  # where clipping to [-1, 1] (2.5 σ away) hardly truncates the noise
     assert central.sum() > 300 and np.abs(outputs).max() > 0.5
     assert abs(residual[central].std() - 0.2) < 0.02 and abs(residual[central].mean()) < 0.02
+
+
+def test_an_interrupt_stops_every_process_and_writes_nothing(expert, tmp_path):
+    def interrupt(done: int, total: int, steps: int) -> None:
+        raise KeyboardInterrupt
+
+    saved = np.random.get_state()
+    with pytest.raises(KeyboardInterrupt):
+        generate_dataset(NAVIGATE, 4, tmp_path, max_episode_steps=40, expert=expert, processes=2, progress=interrupt)
+    assert list(tmp_path.iterdir()) == [] and multiprocessing.active_children() == []
+    assert np.array_equal(np.random.get_state()[1], saved[1])
