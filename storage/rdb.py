@@ -49,6 +49,7 @@ __all__ = [
     "SQLITE_BUSY_TIMEOUT",
     "HeartbeatThread",
     "RetryStaleTrial",
+    "StorageMissingError",
     "StorageUnreachableError",
     "claim_waiting_trials",
     "fail_stale",
@@ -106,6 +107,10 @@ class StorageUnreachableError(StorageError):
     """The Optuna storage cannot be opened; the message names the (masked) URL, the reason and the fix."""
 
 
+class StorageMissingError(StorageUnreachableError):
+    """``open_storage(create=False)`` found no storage at the URL (no SQLite file, no Optuna tables)."""
+
+
 def _one_line(error: BaseException) -> str:
     cause: BaseException = error
     if isinstance(error, sqlalchemy.exc.DBAPIError) and error.orig is not None:
@@ -127,7 +132,8 @@ def _unreachable(url: str, reason: str, fix: str, password: str | None = None) -
     if password:
         reason = reason.replace(password, "***")
     stop = "" if reason.endswith((".", "?", "!")) else "."
-    return StorageUnreachableError(f"cannot open the Optuna storage {mask_password(url)}: {reason}{stop} Fix: {fix}")
+    kind = StorageMissingError if fix == _FIX_MISSING else StorageUnreachableError
+    return kind(f"cannot open the Optuna storage {mask_password(url)}: {reason}{stop} Fix: {fix}")
 
 
 _FIX_MISSING = (

@@ -32,7 +32,7 @@ from gcrl_hpo.landscape.spec import LandscapeSpec
 from gcrl_hpo.landscape.stopping import STOP, WorkerStopped, stop_on_signals
 from gcrl_hpo.landscape.worker import WorkerContext, run_worker, work_once
 from gcrl_hpo.storage.artifacts import open_artifact_store
-from gcrl_hpo.storage.rdb import fail_stale, open_storage
+from gcrl_hpo.storage.rdb import StorageMissingError, fail_stale, open_storage
 from gcrl_hpo.storage.schema import StudyAttr, TrialAttr
 from gcrl_hpo.storage.urls import resolve_artifact_uri, resolve_storage_url
 
@@ -113,13 +113,20 @@ def _worker_process(
     storage = open_storage(storage_url, create=False, **heartbeat)
     ctx = WorkerContext(storage, open_artifact_store(artifact_uri), execution=execution)
     # SIGTERM (the parent stopping us, or dying: PR_SET_PDEATHSIG) and SIGHUP snapshot and release the claimed trials.
+    stopped = False
     try:
         with stop_on_signals(stop=ctx.stop):
             run_worker(ctx, landscape, is_finished=lambda: os.getppid() != parent)
     except (KeyboardInterrupt, WorkerStopped):
-        pass
+        stopped = True
     finally:
         ctx.close()
+    if stopped:
+        # Everything is released and written; skip the interpreter's teardown (seconds of garbage collection with
+        # torch loaded), so a stopped worker is gone at once.
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(0)
 
 
 def prepare_landscape(
@@ -128,12 +135,15 @@ def prepare_landscape(
     execution: Execution | None = None,
     grace_period: int | None = None,
     heartbeat_interval: int | None = None,
+    create: bool = True,
 ) -> tuple[Any, LandscapeSpec, dict[str, Any]]:
     """Validate everything ``run`` needs before anything is written: this machine's execution settings, its device,
     the dataset files (present, valid, fingerprinted) and, when the storage already holds the landscape, that its
     identity and data fingerprint match. Returns ``(storage, spec with this machine's execution, fingerprint)``.
 
-    Nothing is written to the storage (a new SQLite file is created only after every other check passed).
+    Nothing is written to the storage: an existing one is opened read-only first, and a new one (SQLite file,
+    Optuna's tables) is created only after every other check passed, and only with ``create`` (otherwise the storage
+    returned is ``None`` when there is none yet, e.g. for a dry run).
     """
     from gcrl_hpo.data.fingerprint import dataset_fingerprint
     from gcrl_hpo.data.loading import load_offline_data
@@ -145,7 +155,11 @@ def prepare_landscape(
     heartbeat: dict[str, Any] = {"grace_period": grace_period}
     if heartbeat_interval is not None:
         heartbeat["heartbeat_interval"] = heartbeat_interval
-    storage = open_storage(resolve_storage_url(storage_url), **heartbeat)
+    url = resolve_storage_url(storage_url)
+    try:
+        storage = open_storage(url, create=False, **heartbeat)
+    except StorageMissingError:
+        return (open_storage(url, **heartbeat) if create else None), local, fingerprint
     exists, stored = stored_fingerprint(storage, spec.name)
     if exists:
         check_same_landscape(load_landscape_spec(storage, spec.name).to_dict(), spec)

@@ -672,7 +672,9 @@ def submit_landscape(
     _check_device_name(str(wanted.device), resources.gpus_per_worker, executor)
     # The submitting machine (a login node) need not have the workers' device: its device is checked by each worker.
     here = execution if executor == "local" else dataclasses.replace(execution, device="cpu")
-    storage, _, fingerprint = prepare_landscape(spec, storage_url, here, grace_period, heartbeat_interval)
+    storage, _, fingerprint = prepare_landscape(
+        spec, storage_url, here, grace_period, heartbeat_interval, create=not dry_run
+    )
     store = _check_artifact_store(artifact_uri)
 
     folder = Path(folder).expanduser().absolute()
@@ -681,7 +683,7 @@ def submit_landscape(
         heartbeat["heartbeat_interval"] = heartbeat_interval
     from gcrl_hpo.landscape.calibration import stored_phase_steps
 
-    calibrates = spec.phases.calibrate and stored_phase_steps(storage, spec.name) is None
+    calibrates = spec.phases.calibrate and (storage is None or stored_phase_steps(storage, spec.name) is None)
     manager_params = manager_parameters(resources, spec.name, calibrates)
     worker_params = worker_parameters(resources, spec.name)
     submission = Submission(

@@ -33,7 +33,13 @@ from gcrl_hpo.landscape.slurm import (
     worker_parameters,
 )
 from gcrl_hpo.landscape.spec import spec_from_dict
-from gcrl_hpo.storage.rdb import RELEASED_ATTR, RELEASED_FROM_ATTR, StorageUnreachableError, open_storage
+from gcrl_hpo.storage.rdb import (
+    RELEASED_ATTR,
+    RELEASED_FROM_ATTR,
+    StorageMissingError,
+    StorageUnreachableError,
+    open_storage,
+)
 from gcrl_hpo.storage.schema import TrialAttr
 
 NAME = "pointmaze-medium-navigate-v0"
@@ -261,8 +267,9 @@ def test_dry_run_checks_everything_prints_the_scripts_and_submits_nothing(
     assert result.exit_code == 0, result.output
     assert "nothing submitted" in result.output and "#SBATCH --array=0-2%3" in result.output
     assert "#SBATCH --partition=cpu" in result.output and "#SBATCH --time=30" in result.output
-    storage = open_storage(fresh_postgres_url, create=False)
-    assert not optuna.get_all_study_summaries(storage), "a dry run writes no landscape"
+    # A dry run on an empty database creates nothing there, not even Optuna's tables.
+    with pytest.raises(StorageMissingError, match="holds no Optuna storage"):
+        open_storage(fresh_postgres_url, create=False)
 
 
 def _children(pid: int) -> list[int]:
