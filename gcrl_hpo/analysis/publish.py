@@ -1,13 +1,25 @@
-"""Put a landscape's headline metrics and the report's figures where optuna-dashboard shows them.
+"""Put a landscape's headline metrics, a readable note and the report's figures where optuna-dashboard shows them.
 
-Each phase study gets the user attribute ``landscape_metrics`` (max and mean of the seed-mean success S̄_t, ρ_0.9,
-ρ_0.8, configurations done), next to Optuna's own contour and importance plots; every PNG figure of the report is
-uploaded as an artifact of each phase study; ``landscape_metrics["figures"]`` records each figure's sha256, so
-re-publishing the same figure uploads nothing and a changed figure is attached anew.
+Each phase study gets
+
+* its objective named ``success`` (:data:`OBJECTIVE_NAMES`; optuna-dashboard otherwise says "Objective 0");
+* the user attribute ``landscape_metrics`` (max and mean of the seed-mean success S̄_t, ρ_0.9, ρ_0.8, configurations
+  done), next to Optuna's own contour and importance plots;
+* a study note (optuna-dashboard's :func:`optuna_dashboard.save_note`, Markdown): the phase's landscape table (every
+  configuration's η, α, seed-mean success and R_dist, the best starred ★), ρ_0.9 / ρ_0.8 / max / mean success, the
+  lineage (which trial of which phase it continues) and the names of the figures attached to the study;
+* every PNG figure of the report as an artifact; ``landscape_metrics["figures"]`` records each figure's sha256, so
+  re-publishing the same figure uploads nothing and a changed figure is attached anew.
+
+The manager writes the note when a phase completes (:func:`write_phase_note`, after ``best`` and ``status``: the
+storage is the record, the note a view of it); ``gcrl-hpo report`` refreshes it with the figures
+(:func:`publish_landscape`).
 """
 
 from __future__ import annotations
 
+import math
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -16,7 +28,20 @@ from optuna.artifacts import get_all_artifact_meta
 
 from gcrl_hpo.analysis.breadth import landscape_breadth
 from gcrl_hpo.storage.artifacts import sha256_hex, upload_bytes
-from gcrl_hpo.storage.schema import StudyAttr, completed_configs, study_name
+from gcrl_hpo.storage.schema import PhaseRecord, StudyAttr, completed_configs, study_name, trial_record
+
+__all__ = ["OBJECTIVE_NAMES", "name_objective", "phase_metrics", "phase_note", "publish_landscape", "write_phase_note"]
+
+#: The name of the phase studies' one objective (the seed-mean success S̄_t(λ)).
+OBJECTIVE_NAMES: list[str] = ["success"]
+
+
+def name_objective(study: optuna.Study) -> None:
+    """Name the study's objective ``success`` (Optuna's metric names, shown by optuna-dashboard)."""
+    if study.metric_names != OBJECTIVE_NAMES:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+            study.set_metric_names(OBJECTIVE_NAMES)
 
 
 def phase_metrics(study: optuna.Study) -> dict[str, Any] | None:
@@ -34,8 +59,85 @@ def phase_metrics(study: optuna.Study) -> dict[str, Any] | None:
     }
 
 
+def _cell(value: float | None, digits: int = 2) -> str:
+    return "–" if value is None or not math.isfinite(value) else f"{value:.{digits}f}"
+
+
+def phase_note(study: optuna.Study, figures: list[str] | None = None) -> str:
+    """The Markdown note of one phase study (see the module docstring).
+
+    ``figures``: the figure file names to list (default: the PNG/PDF artifacts attached to the study).
+    """
+    record = PhaseRecord.from_study(study.study_name, study.user_attrs)
+    spec = record.spec or {}
+    trials = [trial_record(t) for t in completed_configs(study, strict=False).values()]
+    design_size = len(record.design or []) or len(trials)
+    phases = f" of {record.num_phases}" if record.num_phases else ""
+    lines = [f"## {record.landscape}: phase {record.phase}{phases}", ""]
+    lines.append(
+        f"{str(spec.get('agent', '?')).upper()} on {spec.get('dataset', '?')}; steps {record.start_step} → "
+        f"{record.end_step}; {len(trials)}/{design_size} configurations complete"
+        + (" (phase complete)." if record.complete else " (phase running).")
+    )
+    lines.append("")
+    if record.lineage is None:
+        lines.append("Lineage: every configuration trains from scratch (the first phase).")
+    else:
+        lineage = record.lineage
+        lines.append(
+            f"Lineage: every configuration continues, seed by seed, trial {lineage.trial_number} (configuration "
+            f"{lineage.config_index}) of phase {lineage.from_phase}, the best of that phase."
+        )
+    lines.append("")
+    metrics = phase_metrics(study)
+    if metrics is not None:
+        lines.append(
+            f"ρ0.9 = {_cell(metrics['rho_0.9'], 3)}, ρ0.8 = {_cell(metrics['rho_0.8'], 3)}, max success = "
+            f"{_cell(metrics['max_success'], 3)}, mean success = {_cell(metrics['mean_success'], 3)} (over the "
+            f"{metrics['configs_done']} configurations' seed-mean success)."
+        )
+        lines.append("")
+    best = record.best.config_index if record.best is not None else None
+    if trials:
+        lines += ["| config | η | α | success | R_dist | trial | |", "|---:|---:|---:|---:|---:|---:|:---|"]
+        for trial in sorted(trials, key=lambda t: t.config_index or 0):
+            star = "★ best" if trial.config_index == best else ""
+            lines.append(
+                f"| {trial.config_index} | {trial.learning_rate:.2e} | {trial.awr_temperature:.2f} | "
+                f"{_cell(trial.value)} | {_cell(trial.mean_r_dist)} | {trial.number} | {star} |"
+            )
+        lines.append("")
+    if figures is None:
+        metas = get_all_artifact_meta(study)
+        figures = sorted({m.filename for m in metas if m.filename.endswith((".png", ".pdf"))})
+    if figures:
+        lines.append("Figures attached to this study (Artifacts): " + ", ".join(f"`{name}`" for name in figures) + ".")
+    else:
+        lines.append(f"No figures attached yet: `gcrl-hpo report {record.landscape} --out DIR` draws and attaches.")
+    return "\n".join(lines) + "\n"
+
+
+def write_phase_note(study: optuna.Study, figures: list[str] | None = None) -> bool:
+    """Name the objective and (re)write the study's optuna-dashboard note; ``False`` (with a warning) when the
+    dashboard package is missing or the note cannot be written. The storage's attributes are the record and are
+    written first by the callers, so a failure here never loses or blocks anything."""
+    try:
+        from optuna_dashboard import save_note
+    except ImportError as err:
+        warnings.warn(f"no optuna-dashboard note for {study.study_name}: {err}", stacklevel=2)
+        return False
+    try:
+        name_objective(study)
+        save_note(study, phase_note(study, figures))
+    except Exception as err:  # noqa: BLE001 - a view of the storage, never a reason to stop the manager
+        warnings.warn(f"no optuna-dashboard note for {study.study_name}: {err}", stacklevel=2)
+        return False
+    return True
+
+
 def publish_landscape(storage: Any, store: Any, landscape: str, figures: list[Path]) -> list[str]:
-    """Write ``landscape_metrics`` into every phase study of ``landscape`` and attach ``figures`` (PNG paths).
+    """Write ``landscape_metrics`` and the note into every phase study of ``landscape`` and attach ``figures`` (PNG
+    paths).
 
     Returns the names of the studies updated.
     """
@@ -57,6 +159,7 @@ def publish_landscape(storage: Any, store: Any, landscape: str, figures: list[Pa
             upload_bytes(study, store, data, figure.name, storage)
             published[figure.name] = digest
         study.set_user_attr(StudyAttr.LANDSCAPE_METRICS, {**metrics, "figures": published})
+        write_phase_note(study)
         updated.append(study.study_name)
         phase += 1
     return updated

@@ -23,6 +23,7 @@ import optuna
 from optuna.samplers import QMCSampler
 from optuna.trial import FrozenTrial, TrialState
 
+from gcrl_hpo.analysis.publish import name_objective, write_phase_note
 from gcrl_hpo.errors import GcrlHpoError
 from gcrl_hpo.landscape.design import DesignPoint, landscape_design
 from gcrl_hpo.landscape.execution import identity_differences
@@ -170,6 +171,7 @@ def write_phase_attrs(
         lineage=lineage,
         status=STATUS_RUNNING,
     )
+    name_objective(study)
     write_study_attrs(study, spec=spec.to_dict())
 
 
@@ -269,6 +271,7 @@ def try_complete_phase(
         r_dist=sum(r_dist) / len(r_dist),
     )
     write_study_attrs(study, best=best_record, status=STATUS_COMPLETE)
+    write_phase_note(study)  # optuna-dashboard's note: after the record, never blocking completion
     return best
 
 
