@@ -7,6 +7,7 @@ import typer
 from gcrl_hpo import __version__
 from gcrl_hpo.cli.analysis import analyze_command, diagnose_command, report_command
 from gcrl_hpo.cli.data import data_app
+from gcrl_hpo.cli.export import export_command
 from gcrl_hpo.cli.landscape import calibrate_command, dashboard, list_command, run, status, worker
 from gcrl_hpo.cli.plan import plan_command
 from gcrl_hpo.cli.submit import submit_command
@@ -30,6 +31,7 @@ app.command("calibrate")(calibrate_command)
 app.command("analyze")(analyze_command)
 app.command("report")(report_command)
 app.command("diagnose")(diagnose_command)
+app.command("export")(export_command)
 app.command("plan")(plan_command)
 
 

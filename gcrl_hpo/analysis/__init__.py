@@ -14,6 +14,7 @@ Built on them (imported by name, not from here):
 * :mod:`gcrl_hpo.analysis.tables` — the eleven tables of the paper from loaded landscapes (:func:`analyze`);
 * :mod:`gcrl_hpo.analysis.figures`, :mod:`gcrl_hpo.analysis.report` — matplotlib figures, the report folder;
 * :mod:`gcrl_hpo.analysis.publish` — metrics, notes and figures into the phase studies for optuna-dashboard;
+* :mod:`gcrl_hpo.analysis.export` — the tidy per-member results frame (``gcrl_hpo.load_results``, ``gcrl-hpo export``);
 * :mod:`gcrl_hpo.analysis.synthetic` — synthetic stored landscapes for tests and benchmarks.
 
 The per-trial raw-array artifact's codec lives beside the diagnostics that write it, in
