@@ -20,7 +20,7 @@ $(STAMP): pyproject.toml constraints.txt
 	$(BIN)/python -m pip install -q -c constraints.txt -e '.[dev]'
 	touch $(STAMP)
 
-# The quickstart landscape: a small real dataset (generated once), then the landscape, resumable from storage/.
+# The quickstart landscape: a small real dataset (generated once), then the landscape, resumable from gcrl-hpo-data/.
 demo: $(STAMP)
 	@test -f data/pointmaze-medium-navigate-v0.npz || \
 		$(BIN)/gcrl-hpo data generate pointmaze-medium-navigate-v0 --episodes 40 --seed 0 --dataset-dir data

@@ -2,12 +2,19 @@
 
 Resolution order (first that is set wins):
 
-============  ==========================  ============================  =======================================
+============  ==========================  ============================  ===============================================
 what          argument                    environment                   default
-============  ==========================  ============================  =======================================
-RDB           ``--storage URL``           ``GCRL_HPO_STORAGE``          ``sqlite:///<cwd>/storage/gcrl_hpo.db``
-artifacts     ``--artifacts URI``         ``GCRL_HPO_ARTIFACTS``        ``<cwd>/storage/artifacts``
-============  ==========================  ============================  =======================================
+============  ==========================  ============================  ===============================================
+RDB           ``--storage URL``           ``GCRL_HPO_STORAGE``          ``sqlite:///<cwd>/gcrl-hpo-data/gcrl_hpo.db``
+artifacts     ``--artifacts URI``         ``GCRL_HPO_ARTIFACTS``        ``<cwd>/gcrl-hpo-data/artifacts``
+============  ==========================  ============================  ===============================================
+
+The default data folder ``gcrl-hpo-data/`` of the working directory is a data folder, never a source folder: the
+earlier default ``storage/`` is, inside the repository, the storage layer's own package (``storage/schema.py``). A
+landscape lives with the project it was run from (``gcrl-hpo run`` again in the same folder resumes it), which a
+per-user folder such as ``$XDG_DATA_HOME`` would not give. Where the earlier default exists and the new one does not
+(``storage/gcrl_hpo.db``, ``storage/artifacts``), it is still used, each path on its own, so existing landscapes keep
+resuming and reading as before (:data:`LEGACY_SQLITE_FILE`, :data:`LEGACY_ARTIFACT_DIR`).
 
 Accepted RDB URLs:
 
@@ -32,7 +39,10 @@ from gcrl_hpo.errors import GcrlHpoError
 __all__ = [
     "ARTIFACTS_ENV",
     "DEFAULT_ARTIFACT_DIR",
+    "DEFAULT_DATA_DIR",
     "DEFAULT_SQLITE_FILE",
+    "LEGACY_ARTIFACT_DIR",
+    "LEGACY_SQLITE_FILE",
     "STORAGE_ENV",
     "StorageError",
     "StorageUrlError",
@@ -47,10 +57,22 @@ __all__ = [
 STORAGE_ENV = "GCRL_HPO_STORAGE"
 #: Environment variable naming the artifact store when ``--artifacts`` is not given.
 ARTIFACTS_ENV = "GCRL_HPO_ARTIFACTS"
+#: The default data folder, relative to the working directory.
+DEFAULT_DATA_DIR = Path("gcrl-hpo-data")
 #: The default SQLite file, relative to the working directory.
-DEFAULT_SQLITE_FILE = Path("storage") / "gcrl_hpo.db"
+DEFAULT_SQLITE_FILE = DEFAULT_DATA_DIR / "gcrl_hpo.db"
 #: The default artifact folder, relative to the working directory.
-DEFAULT_ARTIFACT_DIR = Path("storage") / "artifacts"
+DEFAULT_ARTIFACT_DIR = DEFAULT_DATA_DIR / "artifacts"
+#: The defaults before ``gcrl-hpo-data/``: still used where they exist and the new ones do not.
+LEGACY_SQLITE_FILE = Path("storage") / "gcrl_hpo.db"
+LEGACY_ARTIFACT_DIR = Path("storage") / "artifacts"
+
+
+def _default(new: Path, legacy: Path) -> Path:
+    """``<cwd>/new``, unless only the legacy default exists there (then ``<cwd>/legacy``)."""
+    here = Path.cwd()
+    return here / legacy if not (here / new).exists() and (here / legacy).exists() else here / new
+
 
 _POSTGRES_SCHEMES = ("postgresql", "postgres", "postgresql+psycopg")
 _SCHEME = re.compile(r"^(?P<scheme>[A-Za-z][A-Za-z0-9+.-]*)://")
@@ -113,7 +135,8 @@ def _normalise_storage_url(url: str) -> str:
 
 
 def resolve_storage_url(url: str | None = None) -> str:
-    """The Optuna RDB URL to use: ``url`` if given, else ``$GCRL_HPO_STORAGE``, else the default SQLite file.
+    """The Optuna RDB URL to use: ``url`` if given, else ``$GCRL_HPO_STORAGE``, else the default SQLite file
+    (``gcrl-hpo-data/gcrl_hpo.db``, or ``storage/gcrl_hpo.db`` where only that one exists).
 
     The result is normalised: SQLite URLs carry an absolute path, PostgreSQL URLs use the ``postgresql+psycopg``
     driver. Nothing is created here (:func:`gcrl_hpo.storage.rdb.open_storage` creates a new storage's folder, and
@@ -122,7 +145,7 @@ def resolve_storage_url(url: str | None = None) -> str:
     if url is None:
         url = os.environ.get(STORAGE_ENV) or None
     if url is None:
-        return f"sqlite:///{Path.cwd() / DEFAULT_SQLITE_FILE}"
+        return f"sqlite:///{_default(DEFAULT_SQLITE_FILE, LEGACY_SQLITE_FILE)}"
     return _normalise_storage_url(url)
 
 
@@ -142,7 +165,8 @@ def sqlite_path(url: str) -> Path | None:
 
 
 def resolve_artifact_uri(uri: str | None = None) -> str:
-    """The artifact store to use: ``uri`` if given, else ``$GCRL_HPO_ARTIFACTS``, else ``<cwd>/storage/artifacts``.
+    """The artifact store to use: ``uri`` if given, else ``$GCRL_HPO_ARTIFACTS``, else ``<cwd>/gcrl-hpo-data/artifacts``
+    (or ``<cwd>/storage/artifacts`` where only that one exists).
 
     Filesystem paths (and ``file://`` URIs) come back as absolute paths; ``s3://bucket[/prefix]`` is kept as is.
     Nothing is created here (:func:`gcrl_hpo.storage.artifacts.open_artifact_store` creates the folder).
@@ -150,7 +174,7 @@ def resolve_artifact_uri(uri: str | None = None) -> str:
     if uri is None:
         uri = os.environ.get(ARTIFACTS_ENV) or None
     if uri is None:
-        return str(Path.cwd() / DEFAULT_ARTIFACT_DIR)
+        return str(_default(DEFAULT_ARTIFACT_DIR, LEGACY_ARTIFACT_DIR))
     uri = uri.strip()
     if not uri:
         raise StorageUrlError("the artifact URI is empty: pass --artifacts URI or set GCRL_HPO_ARTIFACTS (or unset it)")

@@ -58,8 +58,8 @@ def finished_landscape(tmp_path_factory):
 def test_run_prints_the_landscape_table_and_uses_the_default_storage(finished_landscape):
     root, result = finished_landscape
     assert "phase 1" in result.stdout and "phase 2" in result.stdout and "★" in result.stdout
-    assert (root / "storage" / "gcrl_hpo.db").exists()
-    assert any((root / "storage" / "artifacts").rglob("*")), "checkpoints land in the default artifact store"
+    assert (root / "gcrl-hpo-data" / "gcrl_hpo.db").exists() and not (root / "storage").exists()
+    assert any((root / "gcrl-hpo-data" / "artifacts").rglob("*")), "checkpoints land in the default artifact store"
     again = cli("run", "spec.toml", cwd=root)  # resuming a finished landscape trains nothing
     assert again.returncode == 0 and "complete" in again.stdout
 

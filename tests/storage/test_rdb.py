@@ -69,10 +69,10 @@ def test_storage_url_resolution(monkeypatch, tmp_path):
     monkeypatch.chdir(tmp_path)
     monkeypatch.delenv("GCRL_HPO_STORAGE", raising=False)
     default = resolve_storage_url(None)
-    assert default == f"sqlite:///{tmp_path / 'storage' / 'gcrl_hpo.db'}"
-    assert not (tmp_path / "storage").exists()  # resolving creates nothing; opening a storage to write does
+    assert default == f"sqlite:///{tmp_path / 'gcrl-hpo-data' / 'gcrl_hpo.db'}"
+    assert not (tmp_path / "gcrl-hpo-data").exists()  # resolving creates nothing; opening a storage to write does
     open_storage(None)
-    assert (tmp_path / "storage" / "gcrl_hpo.db").is_file()
+    assert (tmp_path / "gcrl-hpo-data" / "gcrl_hpo.db").is_file()
     monkeypatch.setenv("GCRL_HPO_STORAGE", "postgresql://u:p@db:5432/x")
     assert resolve_storage_url(None) == "postgresql+psycopg://u:p@db:5432/x"
     assert resolve_storage_url("sqlite:///rel/a.db") == f"sqlite:///{tmp_path / 'rel' / 'a.db'}"  # argument wins
@@ -85,10 +85,24 @@ def test_storage_url_resolution(monkeypatch, tmp_path):
     assert "hunter2" not in str(info.value) and isinstance(info.value, GcrlHpoError)
 
 
+def test_the_old_default_storage_folder_is_read_where_only_it_exists(monkeypatch, tmp_path):
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delenv("GCRL_HPO_STORAGE", raising=False)
+    monkeypatch.delenv("GCRL_HPO_ARTIFACTS", raising=False)
+    (tmp_path / "storage" / "artifacts").mkdir(parents=True)
+    (tmp_path / "storage" / "gcrl_hpo.db").touch()  # a landscape made before gcrl-hpo-data/ was the default
+    assert resolve_storage_url(None) == f"sqlite:///{tmp_path / 'storage' / 'gcrl_hpo.db'}"
+    assert resolve_artifact_uri(None) == str(tmp_path / "storage" / "artifacts")
+    (tmp_path / "gcrl-hpo-data" / "artifacts").mkdir(parents=True)  # the new folder, once it exists, wins
+    (tmp_path / "gcrl-hpo-data" / "gcrl_hpo.db").touch()
+    assert resolve_storage_url(None) == f"sqlite:///{tmp_path / 'gcrl-hpo-data' / 'gcrl_hpo.db'}"
+    assert resolve_artifact_uri(None) == str(tmp_path / "gcrl-hpo-data" / "artifacts")
+
+
 def test_artifact_uri_resolution(monkeypatch, tmp_path):
     monkeypatch.chdir(tmp_path)
     monkeypatch.delenv("GCRL_HPO_ARTIFACTS", raising=False)
-    assert resolve_artifact_uri(None) == str(tmp_path / "storage" / "artifacts")
+    assert resolve_artifact_uri(None) == str(tmp_path / "gcrl-hpo-data" / "artifacts")
     monkeypatch.setenv("GCRL_HPO_ARTIFACTS", "s3://bucket/prefix")
     assert resolve_artifact_uri(None) == "s3://bucket/prefix"
     assert resolve_artifact_uri("arts") == str(tmp_path / "arts")
