@@ -119,6 +119,8 @@ def analyze_command(
                 console.print(_rich(table.display, f"Table {table.number}: {table.title}"))
             if table.summary_display is not None and not table.summary_display.empty:
                 console.print(_rich(table.summary_display, f"Table {table.number} summary"))
+            for line in table.inputs:
+                console.print(f"[dim]computed from: {line}[/]", highlight=False)
             for line in table.missing:
                 console.print(f"[yellow]missing[/]: {line}", highlight=False)
             for line in table.notes:
@@ -155,6 +157,9 @@ def report_command(
         main = next(iter(analysis.tables.values()), None)
         if main is not None and not main.empty:
             console.print(_rich(main.display, f"Table {main.number}: {main.title}"))
+        for table in analysis.tables.values():
+            for line in table.inputs:
+                console.print(f"table {table.number} ({table.key}) computed from: {line}", highlight=False)
         tables = sum(1 for f in report.files if f.parts[0] == "tables")
         drawn = sum(1 for f in report.files if f.parts[0] == "figures")
         console.print(f"report written to {out}: {tables} table files, {drawn} figure files; open {out / 'index.md'}")
@@ -180,11 +185,14 @@ def diagnose_command(
         None,
         "--negatives",
         min=1,
-        help="Random negatives K per anchor (default: the spec's, paper 255).",
+        help="Random negatives K per anchor with --negative-kind random (default: the spec's K).",
         show_default=False,
     ),
     negative_kind: str = typer.Option(
-        "random", "--negative-kind", help="'random' valid states, or 'cross': the other anchors' goals (K = B − 1)."
+        "cross",
+        "--negative-kind",
+        help="'cross' (the paper's): the other anchors' matched goals of the batch, K = B − 1; or 'random' valid "
+        "states (K = --negatives).",
     ),
     probe_seed: int = typer.Option(0, "--probe-seed", help="Seed of the validation batches and negatives."),
     geometry_size: int = typer.Option(

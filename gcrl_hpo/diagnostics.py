@@ -11,11 +11,12 @@ data that is the same for every member and configuration:
   future states of the same trajectory (``actor_p_trajgoal = 1``; uniform over the future unless the agent samples
   actor goals geometrically). This is the paper's "matched future goal", and the goal the AWR actor is trained on
   (OGBench's defaults already use ``actor_p_trajgoal = 1`` for every agent);
-* the **negatives** ``g_ij⁻``, ``j = 1 … K`` with ``K = 255``: by default (``negatives="random"``) uniformly random
-  valid states of the ``-val`` split, drawn independently for every anchor from a fixed seed. The paper's appendix
-  describes its implementation as the ``B × B`` cross-goal matrix of a batch, whose negatives are the *other anchors'*
-  matched goals (K = B − 1 = 255); ``negatives="cross"`` reproduces that variant
-  (:func:`~gcrl_hpo.analysis.extraction.split_cross_goal_matrix`'s layout).
+* the **negatives** ``g_ij⁻``, ``j = 1 … K``: by default (``negatives="cross"``) the paper's implementation, the
+  ``B × B`` cross-goal matrix of the batch, whose negatives are the *other anchors'* matched goals (K = B − 1 = 255;
+  :func:`~gcrl_hpo.analysis.extraction.split_cross_goal_matrix`'s layout); with ``negatives="random"``, K uniformly
+  random valid states of the ``-val`` split, drawn independently for every anchor from a fixed seed. A landscape's
+  spec names the kind (``[diagnostics] negative_goals``; landscapes stored before it existed are ``"random"``), and
+  the raw-array artifact records it (``negatives``, ``num_negatives``).
 
 For every member and batch m this gives ``A⁺ [B]`` and ``A⁻ [B, K]``, reduced by the pure functions of
 :mod:`gcrl_hpo.analysis.extraction` to the per-batch diagnostics D(λ, k, T, m):
@@ -210,7 +211,7 @@ class DiagnosticBatches:
         num_batches: int = 10,
         num_negatives: int = PAPER_K,
         seed: int = 0,
-        negatives: Negatives = "random",
+        negatives: Negatives = "cross",
         xy_dims: int | None = None,
         device: str | torch.device = "cpu",
     ) -> DiagnosticBatches:
@@ -225,10 +226,10 @@ class DiagnosticBatches:
                 (``future``: ``actor_p_curgoal = actor_p_randomgoal = 0``, ``actor_p_trajgoal = 1``;
                 ``actor_geom_sample`` kept). The anchors do not depend on the goal probabilities.
             batch_size: B (256 in the paper). num_batches: M_b (10).
-            num_negatives: K (255) for ``"random"``; ``"cross"`` always has K = B − 1.
+            num_negatives: K (255) for ``"random"``; ``"cross"`` (the default) always has K = B − 1.
             seed: seed of the validation batches and of the random negatives.
-            negatives: ``"random"`` (uniform valid ``-val`` states, independently per anchor) or ``"cross"`` (the
-                other anchors' matched goals of the same batch: the paper's B × B cross-goal matrix).
+            negatives: ``"cross"`` (the other anchors' matched goals of the same batch: the paper's B × B cross-goal
+                matrix) or ``"random"`` (uniform valid ``-val`` states, independently per anchor).
             xy_dims: leading observation entries that are the xy position (:func:`maze_xy_dims`), ``None``: no oracle.
             device: where the tables live (the members' device).
         """

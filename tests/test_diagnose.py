@@ -14,6 +14,7 @@ import pytest
 import torch
 from optuna.artifacts import get_all_artifact_meta
 
+from gcrl_hpo.analysis.extraction import TRAINING_DIAGNOSTIC_NAMES
 from gcrl_hpo.analysis.loading import StoredRawArrays, load_landscape
 from gcrl_hpo.analysis.tables import AnalysisOptions, analyze
 from gcrl_hpo.checkpoint import read_member_checkpoint
@@ -168,7 +169,7 @@ def test_other_settings_replace_the_set_and_the_analysis_reads_them(landscape):
     rows = land.phase_results(2)
     assert rows["diagnostics_source"].tolist().count("recomputed") == 1
     assert all(
-        set(d) <= {"train_ess"}
+        set(d) <= set(TRAINING_DIAGNOSTIC_NAMES)
         for d, s in zip(rows["diagnostics"], rows["diagnostics_source"], strict=True)
         if s == "none"
     )
@@ -217,6 +218,7 @@ def test_the_command_draws_the_hexbin_and_attaches_it(landscape, tmp_path):
     )
     assert done.returncode == 0, done.stderr
     assert "recomputed" in done.stdout and "skipped" in done.stdout
+    assert "K = 15 cross negatives" in done.stdout  # diagnose defaults to the paper's cross-goal negatives
     png = out / f"score_geometry_{spec.name}.png"
     assert png.stat().st_size > 10_000 and (out / f"score_geometry_{spec.name}.pdf").exists()
     study = _study(spec, open_storage(url), 1)
@@ -230,6 +232,10 @@ def test_the_command_draws_the_hexbin_and_attaches_it(landscape, tmp_path):
         timeout=300,
     )
     assert report.returncode == 0, report.stderr
+    # the report says which negatives and which ESS batch its tables used
+    printed = " ".join(report.stdout.split())
+    assert "table 2 (compact_diagnostics) computed from: diag: cross-goal negatives (K = 15" in printed
+    assert "table 3 (phase_ess) computed from: diag (phases 1, 2): ESS on B = 16, a fixed subset" in printed
     assert (tmp_path / "r" / "figures" / f"score_geometry_{spec.name}.png").stat().st_size > 10_000
     assert "Score geometry across goal distance" in (tmp_path / "r" / "index.md").read_text()
     bad = subprocess.run([*command, "--phase", "9"], capture_output=True, text=True, env=env, timeout=120)

@@ -96,7 +96,9 @@ def paper_probe(separated) -> DiagnosticBatches:
 
 
 def test_the_probe_is_validation_batches_with_future_matched_goals_and_valid_random_negatives(separated):
-    probe = DiagnosticBatches.build(separated, SAMPLING, batch_size=32, num_batches=3, num_negatives=15, seed=4)
+    probe = DiagnosticBatches.build(
+        separated, SAMPLING, batch_size=32, num_batches=3, num_negatives=15, seed=4, negatives="random"
+    )
     assert (probe.num_anchors, probe.num_negatives, probe.goal_index.shape) == (96, 15, (96, 16))
     future = dataclasses.replace(SAMPLING, actor_p_curgoal=0.0, actor_p_trajgoal=1.0, actor_p_randomgoal=0.0)
     reference = validation_batches(separated, future, batch_size=32, num_batches=3, seed=4)
@@ -109,16 +111,19 @@ def test_the_probe_is_validation_batches_with_future_matched_goals_and_valid_ran
     assert np.all(matched >= i) and np.all(matched <= separated.trajectory_end[i])
     assert np.isin(probe.goal_index[:, 1:], separated.valid_indices).all()
     # The same probe for every member and configuration (a fixed seed), another one for another seed.
-    assert DiagnosticBatches.build(separated, SAMPLING, 32, 3, 15, seed=4).fingerprint == probe.fingerprint
-    assert DiagnosticBatches.build(separated, SAMPLING, 32, 3, 15, seed=5).fingerprint != probe.fingerprint
+    again = DiagnosticBatches.build(separated, SAMPLING, 32, 3, 15, seed=4, negatives="random")
+    assert again.fingerprint == probe.fingerprint
+    assert DiagnosticBatches.build(separated, SAMPLING, 32, 3, 15, seed=5, negatives="random").fingerprint != (
+        probe.fingerprint
+    )
     # Every (anchor, candidate) maps to its distinct pair.
     np.testing.assert_array_equal(probe.pair_anchor[probe.pair_inverse], np.broadcast_to(i[:, None], (96, 16)))
     np.testing.assert_array_equal(probe.pair_goal[probe.pair_inverse], probe.goal_index)
 
 
 def test_cross_negatives_are_the_other_anchors_matched_goals_of_the_batch(separated):
-    probe = DiagnosticBatches.build(separated, SAMPLING, batch_size=8, num_batches=2, negatives="cross")
-    assert probe.num_negatives == 7
+    probe = DiagnosticBatches.build(separated, SAMPLING, batch_size=8, num_batches=2)  # the default: "cross"
+    assert probe.negatives == "cross" and probe.num_negatives == 7
     matched = probe.goal_index[:, 0].reshape(2, 8)
     for n in range(16):
         m, i = divmod(n, 8)
@@ -154,7 +159,9 @@ def test_matched_future_goals_outscore_random_ones_for_a_distance_advantage(pape
 
 
 def test_diagnostics_are_the_extraction_functions_on_the_brute_force_advantages(separated):
-    probe = DiagnosticBatches.build(separated, SAMPLING, batch_size=64, num_batches=3, num_negatives=31)
+    probe = DiagnosticBatches.build(
+        separated, SAMPLING, batch_size=64, num_batches=3, num_negatives=31, negatives="random"
+    )
     agent, params, alpha = distance_agent(3), member_params((0.3, 0.5), (2.0, -1.0)), np.array([2.0, 0.5])
     result = compute_diagnostics(agent, params, probe, alpha, w_max=20.0, chunk=777)
     states = separated.observations.astype(np.float64)
@@ -199,7 +206,9 @@ def gcivl_setup(separated):
     config = AgentConfig(actor_hidden=(16, 16), value_hidden=(16, 16))
     agent = make_agent("gcivl", config, separated.obs_dim, separated.action_dim)
     params = agent.layout.init([0, 1, 2])
-    probe = DiagnosticBatches.build(separated, agent.config.sampling, batch_size=64, num_batches=2, num_negatives=63)
+    probe = DiagnosticBatches.build(
+        separated, agent.config.sampling, batch_size=64, num_batches=2, num_negatives=63, negatives="random"
+    )
     return agent, params, probe
 
 
@@ -302,7 +311,7 @@ def test_a_tiny_landscape_stores_per_seed_diagnostics_and_a_verified_raw_array_a
     assert len(trials) == 2 and all(t.state == TrialState.COMPLETE for t in trials)
     for trial in trials:
         diagnostics = trial.user_attrs[TrialAttr.DIAGNOSTICS]
-        assert set(diagnostics) == {*DIAGNOSTIC_NAMES, "train_ess"}
+        assert set(diagnostics) == {*DIAGNOSTIC_NAMES, "train_ess", "train_ess_256"}
         assert all(len(values) == spec.seeds and all(v is not None for v in values) for values in diagnostics.values())
         ref = trial.user_attrs[TrialAttr.DIAGNOSTICS_ARTIFACT]
         blob = download_bytes(store, ref["artifact_id"], ref["sha256"])  # refuses a wrong sha256
@@ -310,6 +319,8 @@ def test_a_tiny_landscape_stores_per_seed_diagnostics_and_a_verified_raw_array_a
         arrays = read_diagnostics_npz(blob)
         assert arrays["seeds"].tolist() == trial.user_attrs[TrialAttr.SEEDS]
         assert arrays["adv_matched"].shape == (spec.seeds, 2560) and arrays["oracle_advantage"].shape == (2560,)
+        # a new spec's probe: the paper's cross-goal negatives, K = B − 1
+        assert (str(arrays["negatives"]), int(arrays["num_negatives"])) == ("cross", 255)
         np.testing.assert_allclose(arrays["ess"], diagnostics["ess"])
         np.testing.assert_allclose(arrays["awr_temperature"], [trial.params["awr_temperature"]] * spec.seeds)
         # training-time ESS: of the last training minibatch's advantages (B = 16), with the member's α
@@ -317,6 +328,7 @@ def test_a_tiny_landscape_stores_per_seed_diagnostics_and_a_verified_raw_array_a
         alpha = trial.params["awr_temperature"]
         expected = [awr_concentration(row, alpha).ess for row in arrays["train_advantage"].astype(np.float64)]
         np.testing.assert_allclose(diagnostics["train_ess"], expected, rtol=1e-6)
+        np.testing.assert_allclose(diagnostics["train_ess_256"], expected, rtol=1e-6)  # B = 16 ≤ 256: all of it
         assert 1 / 16 <= min(expected) and max(expected) <= 1
         record = trial_record(trial)
         assert record.diagnostics_artifact == ref and record.diagnostics["mrr"] == tuple(diagnostics["mrr"])
@@ -342,3 +354,26 @@ def test_the_artifact_name_follows_the_checkpoint_names():
 
     assert diagnostics_filename("tiny", 2, 7) == "tiny_phase-2_config-7_diagnostics.npz"
     assert Path(checkpoint_filename("tiny", 2, 7, 0)).stem.startswith("tiny_phase-2_config-7")
+
+
+def test_training_time_ess_at_full_size_and_on_the_first_256_samples():
+    from types import SimpleNamespace
+
+    from gcrl_hpo.landscape.phase_job import _training_time_ess
+
+    rng = np.random.default_rng(3)
+    adv = rng.normal(size=(3, 1024))
+    adv[0, 256:] += 2.0  # the first 256 samples differ from the rest: the subset's ESS is not the full one
+    trainer = SimpleNamespace(
+        last_actor_advantages=torch.from_numpy(adv),
+        state=SimpleNamespace(active=torch.tensor([True, True, False])),
+        temperatures=torch.tensor([3.0, 0.5, 1.0]),
+    )
+    stored, full, subset = _training_time_ess(trainer, 100.0)
+    for m, alpha in ((0, 3.0), (1, 0.5)):
+        weights = np.minimum(np.exp(alpha * adv[m]), 100.0)
+        assert full[m] == pytest.approx(weights.sum() ** 2 / (1024 * np.sum(weights**2)))
+        first = weights[:256]
+        assert subset[m] == pytest.approx(first.sum() ** 2 / (256 * np.sum(first**2)))
+    assert abs(full[0] - subset[0]) > 0.05
+    assert np.isnan(full[2]) and np.isnan(subset[2]) and np.isnan(stored[2]).all()  # a diverged member

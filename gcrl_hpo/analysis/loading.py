@@ -40,12 +40,14 @@ __all__ = [
     "DIAGNOSTIC_SOURCES",
     "LandscapeData",
     "PhaseStatus",
+    "Probe",
     "RawArraySource",
     "StoredRawArrays",
     "best_config",
     "diagnostic_matrix",
     "load_landscape",
     "per_seed_matrix",
+    "spec_probe",
 ]
 
 #: Display names of the agents.
@@ -112,6 +114,18 @@ class LandscapeData:
     def complete(self) -> bool:
         return all(p.complete for p in self.phases)
 
+    @property
+    def train_batch_size(self) -> int | None:
+        """The training minibatch size B of the agent config stored with the landscape (``None`` if none is)."""
+        config = next((p.agent_config for p in self.record.phases if p.agent_config), None) or {}
+        size = config.get("batch_size")
+        return int(size) if size is not None else None
+
+    @property
+    def probe(self) -> Probe:
+        """The probe of the per-trial diagnostics (the landscape's stored ``[diagnostics]``)."""
+        return spec_probe(self.record.spec)
+
     def status(self, phase: int) -> PhaseStatus:
         for status in self.phases:
             if status.phase == phase:
@@ -156,17 +170,67 @@ class LandscapeData:
 DIAGNOSTIC_SOURCES = ("auto", "trial", "recomputed")
 
 
+@dataclass(frozen=True)
+class Probe:
+    """The probe that produced a row's extraction diagnostics.
+
+    Attributes:
+        negatives: ``"cross"`` (the other anchors' matched goals of the batch, the paper's B × B cross-goal matrix)
+            or ``"random"`` (uniformly random validation states). num_negatives: K.
+        num_batches, batch_size: M_b and B of the anchors.
+        source: ``"spec"`` (the landscape's ``[diagnostics]``, what the workers used) or ``"recomputed"``
+            (``gcrl-hpo diagnose``'s settings).
+    """
+
+    negatives: str
+    num_negatives: int
+    num_batches: int
+    batch_size: int
+    source: str
+
+    def describe(self) -> str:
+        """E.g. ``cross-goal negatives (K = 255: the other anchors' matched goals; 10 batches × 256 anchors)``."""
+        anchors = f"{self.num_batches} batches × {self.batch_size} anchors"
+        if self.negatives == "cross":
+            return f"cross-goal negatives (K = {self.num_negatives}: the other anchors' matched goals; {anchors})"
+        return f"random negatives (K = {self.num_negatives} uniformly random validation states; {anchors})"
+
+
+def spec_probe(spec: Mapping[str, Any] | None) -> Probe:
+    """The probe of a stored spec's ``diagnostics`` section, read by the rule of
+    :class:`~gcrl_hpo.landscape.spec.DiagnosticsSpec`: ``negative_goals`` when stored; a section stored before that
+    field existed (it carries ``negatives`` = K) is random negatives; none at all is the default, cross-goal."""
+    section = dict((spec or {}).get("diagnostics") or {})
+    batch_size = int(section.get("batch_size", 256))
+    kind = section.get("negative_goals") or ("random" if section.get("negatives") is not None else "cross")
+    k = section.get("negatives")
+    k = batch_size - 1 if kind == "cross" else int(255 if k is None else k)
+    return Probe(str(kind), int(k), int(section.get("batches", 10)), batch_size, "spec")
+
+
+def _recomputed_probe(settings: Mapping[str, Any]) -> Probe:
+    return Probe(
+        negatives=str(settings.get("negatives", "random")),
+        num_negatives=int(settings.get("num_negatives", 0)),
+        num_batches=int(settings.get("num_batches", 0)),
+        batch_size=int(settings.get("batch_size", 0)),
+        source="recomputed",
+    )
+
+
 def _overlay_recomputed(results: pd.DataFrame, record: LandscapeRecord, source: str) -> tuple[pd.DataFrame, list[str]]:
     """Put the diagnostics recomputed by ``gcrl-hpo diagnose`` (phase attribute ``diagnostics_recomputed``) in the
-    ``diagnostics`` column where ``source`` asks for them; add ``diagnostics_source`` and ``diagnostics_artifact``.
+    ``diagnostics`` column where ``source`` asks for them; add ``diagnostics_source``, ``diagnostics_artifact`` and
+    ``probe`` (the :class:`Probe` behind the row's diagnostics).
 
     A recomputed entry counts only for the trial it was computed from (same trial number). Recomputed values replace
-    the trial's of the same name; the trial-time-only ``train_ess`` is kept.
+    the trial's of the same name; the trial-time-only ``train_ess`` and ``train_ess_256`` are kept.
     """
     if source not in DIAGNOSTIC_SOURCES:
         raise GcrlHpoError(f"diagnostics source {source!r}: use one of {', '.join(DIAGNOSTIC_SOURCES)}")
     results = results.copy()
-    sources, artifacts, diagnostics, notes = [], [], [], []
+    sources, artifacts, diagnostics, probes, notes = [], [], [], [], []
+    own_probe = spec_probe(record.spec)
     recomputed, settings = {}, {}
     for phase in record.phases:
         value = phase.user_attrs.get(StudyAttr.RECOMPUTED_DIAGNOSTICS)
@@ -181,13 +245,16 @@ def _overlay_recomputed(results: pd.DataFrame, record: LandscapeRecord, source: 
             diagnostics.append({**trial_only, **entry["diagnostics"]})
             sources.append("recomputed")
             artifacts.append(entry.get("artifact"))
+            probes.append(_recomputed_probe(settings[int(row["phase"])]))
             used[int(row["phase"])] = used.get(int(row["phase"]), 0) + 1
         else:
             # --diagnostics recomputed and this configuration has none: only the trial-time-only values remain
             diagnostics.append(trial_only if source == "recomputed" else row["diagnostics"])
             sources.append("none" if source == "recomputed" else ("trial" if own else None))
             artifacts.append(None)
+            probes.append(own_probe)
     results["diagnostics"] = diagnostics
+    results["probe"] = probes
     results["diagnostics_source"] = sources
     results["diagnostics_artifact"] = artifacts
     for phase, count in sorted(used.items()):

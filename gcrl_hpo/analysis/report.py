@@ -90,9 +90,12 @@ def markdown_table(display: pd.DataFrame) -> str:
 
 
 def table_markdown(table: Table, heading_level: int = 2) -> str:
-    """A table's Markdown section: heading, caption, the table, its summary, missing items and notes."""
+    """A table's Markdown section: heading, caption, its inputs, the table, its summary, missing items and notes."""
     heading = f"{'#' * heading_level} Table {table.number}: {table.title}\n"
-    parts = [heading, f"{table.caption}\n", markdown_table(table.display)]
+    parts = [heading, f"{table.caption}\n"]
+    if table.inputs:
+        parts.append("Computed from:\n\n" + "".join(f"- {line}\n" for line in table.inputs))
+    parts.append(markdown_table(table.display))
     if table.summary_display is not None and not table.summary_display.empty:
         parts.append("Summary:\n")
         parts.append(markdown_table(table.summary_display))
@@ -251,7 +254,8 @@ def _table_latex(table: Table) -> str:
         text += "\n" + latex_table(
             table.summary_display, caption=f"{table.title}: per-environment summary", label=f"tab:{table.key}_summary"
         )
-    comments = [f"% missing: {latex_text(line)}" for line in table.missing]
+    comments = [f"% input: {latex_text(line)}" for line in table.inputs]
+    comments += [f"% missing: {latex_text(line)}" for line in table.missing]
     comments += [f"% note: {latex_text(line)}" for line in table.notes]
     return ("\n".join(comments) + "\n" if comments else "") + text
 

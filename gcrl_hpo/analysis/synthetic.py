@@ -151,6 +151,8 @@ def build_synthetic_landscape(
     raw_batch: int = 256,
     phase_length: int = 250_000,
     reference_artifact: bool = True,
+    adv_matched: object | None = None,
+    oracle_adv: object | None = None,
 ) -> SyntheticLandscape:
     """Write a synthetic landscape into ``storage`` (a URL or an opened storage); see the module docstring.
 
@@ -165,6 +167,8 @@ def build_synthetic_landscape(
         completed: per phase, how many configurations (the lowest indices) are COMPLETE; the rest stay WAITING. A
             shorter list creates fewer phase studies (the later phases "not started"). Default: every phase complete.
         artifact_store: when given, every COMPLETE trial gets a raw-array artifact (``raw_batch`` transitions).
+        adv_matched, oracle_adv: the raw arrays to store instead of made-up ones: A⁺ ``[P, N, K, n]`` and the
+            oracle advantage ``[n]`` (``n`` replaces ``raw_batch``).
         phase_length: steps per phase (t_ls(i) = i · phase_length).
         reference_artifact: record the raw-array artifact in the trial attribute ``diagnostics_artifact`` (when the
             schema has it); ``False`` leaves only Optuna's artifact record (an older store).
@@ -194,6 +198,8 @@ def build_synthetic_landscape(
             raw_batch,
             phase_length,
             reference_artifact,
+            adv_matched,
+            oracle_adv,
         )
     finally:
         optuna.logging.set_verbosity(verbosity)
@@ -217,6 +223,8 @@ def _build(
     raw_batch: int,
     phase_length: int,
     reference_artifact: bool,
+    adv_matched: object | None,
+    oracle_adv: object | None,
 ) -> SyntheticLandscape:
     from gcrl_hpo.landscape.design import landscape_design
     from gcrl_hpo.landscape.manager import pick_best, write_phase_attrs
@@ -256,7 +264,10 @@ def _build(
 
     distributions = param_distributions(spec.search_space.to_dict())
     seeds = list(range(n_seeds))
-    oracle = rng.normal(size=raw_batch)
+    given_adv = None if adv_matched is None else np.asarray(adv_matched, dtype=float)
+    if given_adv is not None and given_adv.shape[:3] != shape:
+        raise ValueError(f"adv_matched must have shape [P, N, K, n] with [P, N, K] = {shape}, got {given_adv.shape}")
+    oracle = rng.normal(size=raw_batch) if oracle_adv is None else np.asarray(oracle_adv, dtype=float)
     diagnostics_key = getattr(TrialAttr, "DIAGNOSTICS_ARTIFACT", None) if reference_artifact else None
     lineage: dict[str, Any] | None = None
     for phase_index in range(len(done)):
@@ -298,7 +309,13 @@ def _build(
             study.add_trial(template)
             if artifact_store is not None:
                 trial = study.get_trials(deepcopy=False)[-1]
-                data = _raw_arrays_bytes(float(np.mean(values)), point.awr_temperature, n_seeds, raw_batch, oracle, rng)
+                if given_adv is None:
+                    data = _raw_arrays_bytes(
+                        float(np.mean(values)), point.awr_temperature, n_seeds, raw_batch, oracle, rng
+                    )
+                else:
+                    raw = RawArrays(tuple(seeds), given_adv[phase_index, k], oracle if oracle_adv is not None else None)
+                    data = encode_raw_arrays(raw)
                 filename = diagnostics_filename(name, phase, k)
                 artifact_id, digest = upload_bytes(trial, artifact_store, data, filename, storage=rdb)
                 if diagnostics_key is not None:

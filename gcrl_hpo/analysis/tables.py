@@ -54,6 +54,7 @@ from gcrl_hpo.analysis.extraction import (
     PAPER_W_MAX,
     PAPER_W_MAX_GRID,
     TRAIN_ESS,
+    TRAIN_ESS_256,
     normalization_sensitivity,
     oracle_rank_alignment,
     seed_rank_stability,
@@ -138,9 +139,11 @@ _CAPTIONS: dict[str, str] = {
     "final_landscape": "ρ_0.9 and ρ_0.8 are relative to each method's best sampled configuration; mean and maximum "
     "success (over configurations of the seed-mean success) give the absolute scale.",
     "compact_diagnostics": "Seed means of the stored per-seed diagnostics of the best configuration of the phase "
-    "(highest mean success). Random MRR over 256 candidates ≈ 0.024.",
-    "phase_ess": "Mean ± std of ESS_t(λ, k) (AWR weights of the actor minibatch of the phase's last training step) "
-    "over configurations × seeds; Pearson r with R̃_t(λ, k) = "
+    "(highest mean success), each the mean over the probe's validation batches. Random MRR over 256 candidates ≈ "
+    "0.024.",
+    "phase_ess": "Mean ± std of ESS_t(λ, k) over configurations × seeds, the ESS of the AWR weights on B = 256 "
+    "samples of the actor minibatch of the phase's last training step (as the paper logs them: a fixed subset of the "
+    "first 256 of the 1,024-sample minibatch; all of it when smaller); Pearson r with R̃_t(λ, k) = "
     "R_t(λ, k)/max_λ' R_t(λ', k) (R = R_dist) and its two-sided p.",
     "advantage_rank": "Seed r: mean pairwise Spearman r of the seeds' matched-goal advantages on shared transitions. "
     "Oracle r: Spearman r with the stored oracle (Euclidean progress) advantage. Best configuration of the phase.",
@@ -157,7 +160,9 @@ _CAPTIONS: dict[str, str] = {
     "sampled_space": "R² of OLS fits of S̄_T on z(log η), z(log α), both, and with their product, ± half-width of "
     "the 2000-bootstrap 95 % interval; partial-dependence ranges of a 500-tree random forest on (log η, log α).",
     "fanova": "Unnormalised fANOVA main-effect importances of log η and α for the seed-mean success (interaction = "
-    "1 − their sum), and the cosine distance of the (η, α) importance vector to the previous phase's.",
+    "1 − their sum), and the cosine distance of the whole importance vector (η, α, interaction) to the previous "
+    "phase's. fANOVA by Optuna's FanovaImportanceEvaluator (64 trees, the variance decomposition uniform over "
+    "log₁₀ η and α); the paper ran fANOVA through DeepCAVE, which cannot be installed beside Python 3.11.",
 }
 
 
@@ -203,7 +208,9 @@ class AnalysisOptions:
 @dataclass
 class Table:
     """One table: numeric ``frame`` (CSV/JSON), formatted ``display`` (paper layout), optional per-environment
-    ``summary`` (numeric) and ``summary_display``, and what is ``missing`` or worth a ``note``."""
+    ``summary`` (numeric) and ``summary_display``, what is ``missing`` or worth a ``note``, and ``inputs``: which
+    inputs its numbers come from where the storage holds a choice (the negatives of table 2, the ESS batch of table 3),
+    one line per landscape."""
 
     key: str
     number: int
@@ -215,13 +222,14 @@ class Table:
     summary_display: pd.DataFrame | None = None
     missing: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
+    inputs: list[str] = field(default_factory=list)
 
     @property
     def empty(self) -> bool:
         return self.frame.empty
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-able: ``{key, number, title, caption, columns, rows, summary, missing, notes}`` (NaN → null)."""
+        """JSON-able: ``{key, number, title, caption, columns, rows, summary, missing, notes, inputs}`` (NaN → null)."""
         return {
             "key": self.key,
             "number": self.number,
@@ -232,6 +240,7 @@ class Table:
             "summary": None if self.summary is None else _records(self.summary),
             "missing": list(self.missing),
             "notes": list(self.notes),
+            "inputs": list(self.inputs),
         }
 
 
@@ -355,12 +364,14 @@ def _ident_display(land: LandscapeData, phase: int | None = None) -> dict[str, A
 
 def _table(key: str, rows: list[dict], display: list[dict], **extra: Any) -> Table:
     columns = extra.pop("columns", None)
+    caption = _CAPTIONS[key] + (f" {extra.pop('caption_extra')}" if extra.get("caption_extra") else "")
+    extra.pop("caption_extra", None)
     frame = pd.DataFrame(rows, columns=columns)
     return Table(
         key=key,
         number=TABLE_KEYS.index(key) + 1,
         title=TABLE_TITLES[key],
-        caption=_CAPTIONS[key],
+        caption=caption,
         frame=frame,
         display=pd.DataFrame(display).fillna("–"),
         **extra,
@@ -424,7 +435,8 @@ def _final_landscape(ctx: _Context) -> Table:
 
 
 def _compact_diagnostics(ctx: _Context) -> Table:
-    rows, display, missing = [], [], _no_target(ctx)
+    rows, display, missing, inputs = [], [], _no_target(ctx), []
+    described: list[str] = []
     for land, phase in _sorted(ctx.with_target()):
         results = land.phase_results(phase)
         best = best_config(land, phase, results)
@@ -445,12 +457,25 @@ def _compact_diagnostics(ctx: _Context) -> Table:
                 f"{int(best['config_index'])}, phase {phase}) are not stored (trial attribute "
                 f"{TrialAttr.DIAGNOSTICS!r})"
             )
+        probe = best["probe"]
+        where = "recomputed by gcrl-hpo diagnose" if probe.source == "recomputed" else "the landscape's probe"
+        line = f"{land.name}: {probe.describe()}, {where}"
+        if probe.negatives == "random" and probe.source == "spec":
+            line += (
+                " (as stored with the landscape; landscapes created before the paper's cross-goal negatives became "
+                f"the default read as random: `gcrl-hpo diagnose {land.name}` recomputes them with cross-goal ones)"
+            )
+        inputs.append(line)
+        described.append(probe.describe())
         rows.append(
             {
                 **_ident(land, phase),
                 "best_config": int(best["config_index"]),
                 **values,
                 "max_success": float(best["value"]),
+                "negatives": probe.negatives,
+                "num_negatives": probe.num_negatives,
+                "probe_source": probe.source,
             }
         )
         display.append(
@@ -458,36 +483,59 @@ def _compact_diagnostics(ctx: _Context) -> Table:
                 **_ident_display(land, phase),
                 **{DIAGNOSTIC_LABELS[n]: _f(values[n], 3) for n in DIAGNOSTIC_NAMES},
                 "Max success": _f(best["value"]),
+                "Negatives": f"{probe.negatives} (K = {probe.num_negatives})",
             }
         )
-    return _table("compact_diagnostics", rows, display, missing=missing)
+    if len(set(described)) == 1:
+        for shown in display:
+            del shown["Negatives"]
+        extra = f"FR-AUC, Gap and MRR rank each matched goal against {described[0]}."
+    elif described:
+        extra = "FR-AUC, Gap and MRR rank each matched goal against the negatives named in the column Negatives."
+    else:
+        extra = ""
+    return _table("compact_diagnostics", rows, display, missing=missing, inputs=inputs, caption_extra=extra)
 
 
 # -- 3 -----------------------------------------------------------------------------------------------------------------
 
 
+#: Table 3's sources of ESS_t(λ, k), in order of preference: (diagnostic, frame label, display marker).
+_PHASE_ESS_SOURCES: tuple[tuple[str, str, str], ...] = (
+    (TRAIN_ESS_256, "training-256", ""),
+    (TRAIN_ESS, "training-full", " ‡"),
+    ("ess", "probe", " †"),
+)
+
+
+def _ess_batch(land: LandscapeData, source: str) -> int | None:
+    """The B that table 3's ESS of ``source`` was computed on."""
+    if source == "training-256":
+        return min(256, land.train_batch_size) if land.train_batch_size else 256
+    if source == "training-full":
+        return land.train_batch_size
+    return land.probe.batch_size
+
+
 def _phase_ess(ctx: _Context) -> Table:
-    rows, missing, partial = [], [], []
+    rows, missing, partial, inputs = [], [], [], []
     wide: dict[str, dict[str, Any]] = {}
     for land in sorted(ctx.landscapes, key=lambda x: (x.environment, x.algorithm, x.name)):
         entry = wide.setdefault(land.name, {"Environment": land.environment, "Algorithm": land.algorithm})
         entry["Landscape"] = land.name
+        used: dict[str, list[int]] = {}
         for phase in land.phases_with_results():
             results = land.phase_results(phase)
-            # The paper's table reads the training-time advantages (the actor minibatch of the phase's last step);
-            # landscapes trained before they were recorded fall back to the validation probe's ESS.
-            source = TRAIN_ESS
-            ess, has = diagnostic_matrix(results, TRAIN_ESS)
-            if not has.any():
-                source = "ess"
-                ess, has = diagnostic_matrix(results, "ess")
-                if has.any():
-                    partial.append(
-                        f"{land.name} phase {phase}: no training-time ESS stored; ESS of the validation probe used"
-                    )
-            if not has.any():
+            # The paper's table reads the training-time advantages (the actor minibatch of the phase's last step) on
+            # B = 256; landscapes stored before the 256-sample subset fall back to the full minibatch, and those
+            # before training-time advantages to the validation probe's ESS.
+            chosen = next((c for c in _PHASE_ESS_SOURCES if diagnostic_matrix(results, c[0])[1].any()), None)
+            if chosen is None:
                 missing.append(f"{land.name} phase {phase}: no configuration has the per-seed diagnostic 'ess'")
                 continue
+            name, source, marker = chosen
+            ess, has = diagnostic_matrix(results, name)
+            used.setdefault(source, []).append(phase)
             unevaluated = int(np.sum(~np.isfinite(ess[has])))
             if unevaluated:
                 partial.append(
@@ -496,7 +544,7 @@ def _phase_ess(ctx: _Context) -> Table:
                 )
             if not has.all():
                 missing.append(
-                    f"{land.name} phase {phase}: 'ess' missing for {int((~has).sum())}/{len(has)} configurations "
+                    f"{land.name} phase {phase}: '{name}' missing for {int((~has).sum())}/{len(has)} configurations "
                     "(left out)"
                 )
             r_dist = per_seed_matrix(results["r_dist"], f"{land.name} phase {phase} r_dist")
@@ -509,19 +557,52 @@ def _phase_ess(ctx: _Context) -> Table:
                     "r": corr.r,
                     "p": corr.p,
                     "n": corr.n,
-                    "source": "training" if source == TRAIN_ESS else "probe",
+                    "source": source,
+                    "batch": _ess_batch(land, source),
                 }
             )
             partial.extend(_partial_note(land, phase, len(results)))
-            entry[f"P{phase} ESS"] = _pm(corr.mean, corr.std) + ("" if source == TRAIN_ESS else " †")
+            entry[f"P{phase} ESS"] = _pm(corr.mean, corr.std) + marker
             entry[f"P{phase} r"] = _f(corr.r)
             entry[f"P{phase} p"] = _p(corr.p)
+        for source, phases in used.items():
+            batch = _ess_batch(land, source)
+            at = f"phase{'s' if len(phases) > 1 else ''} {', '.join(map(str, phases))}"
+            if source == "training-256":
+                inputs.append(
+                    f"{land.name} ({at}): ESS on B = {batch}, a fixed subset of the first 256 samples of the last "
+                    f"training minibatch (of {land.train_batch_size or '?'})"
+                )
+            elif source == "training-full":
+                inputs.append(
+                    f"{land.name} ({at}): ESS on the full last training minibatch, B = {batch or '?'} ‡ (stored before "
+                    "the 256-sample ESS was recorded; read as stored)"
+                )
+            else:
+                inputs.append(
+                    f"{land.name} ({at}): ESS of the validation probe's matched-goal advantages, B = {batch} per "
+                    "batch † (no training-time ESS stored)"
+                )
     display = [entry for entry in wide.values() if len(entry) > 3]
-    columns = ["environment", "algorithm", "landscape", "phase", "ess_mean", "ess_std", "r", "p", "n", "source"]
+    columns = [
+        "environment",
+        "algorithm",
+        "landscape",
+        "phase",
+        "ess_mean",
+        "ess_std",
+        "r",
+        "p",
+        "n",
+        "source",
+        "batch",
+    ]
     notes = (["std over (configuration, seed) pairs with ddof = 0"] if rows else []) + partial
+    if any(row["source"] == "training-full" for row in rows):
+        notes.append("‡ ESS on the full training minibatch (no 256-sample ESS stored)")
     if any(row["source"] == "probe" for row in rows):
         notes.append("† ESS of the validation probe's matched-goal advantages (no training-time ESS stored)")
-    return _table("phase_ess", rows, display, missing=missing, notes=notes, columns=columns)
+    return _table("phase_ess", rows, display, missing=missing, notes=notes, columns=columns, inputs=inputs)
 
 
 # -- 4 -----------------------------------------------------------------------------------------------------------------
@@ -864,10 +945,12 @@ def _fanova(ctx: _Context) -> Table:
                 missing.append(f"{land.name} phase {phase}: fANOVA failed ({err})")
                 previous = None
                 continue
-            distance = math.nan if previous is None else cosine_distance(previous, importances)
+            interaction = max(0.0, 1.0 - sum(importances.values()))
+            # The whole importance vector: both main effects and the interaction mass.
+            vector = {**importances, "interaction": interaction}
+            distance = math.nan if previous is None else cosine_distance(previous, vector)
             if math.isfinite(distance):
                 distances.append(distance)
-            interaction = max(0.0, 1.0 - sum(importances.values()))
             partial.extend(_partial_note(land, phase, len(results)))
             rows.append(
                 {
@@ -887,7 +970,7 @@ def _fanova(ctx: _Context) -> Table:
                     "Cos. dist. to previous": _f(distance, 3),
                 }
             )
-            previous = importances
+            previous = vector
         if distances:
             summary_rows.append(
                 {
@@ -910,8 +993,7 @@ def _fanova(ctx: _Context) -> Table:
         summary=pd.DataFrame(summary_rows) if summary_rows else None,
         summary_display=pd.DataFrame(summary_display) if summary_display else None,
         missing=missing,
-        notes=(["importance vectors are (log η, α) main effects; the design samples η on a log scale"] if rows else [])
-        + partial,
+        notes=(["fANOVA over (log₁₀ η, α): the design samples η on a log scale"] if rows else []) + partial,
     )
 
 

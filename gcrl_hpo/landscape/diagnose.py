@@ -87,7 +87,9 @@ def score_geometry_filename(landscape: str, phase: int) -> str:
 
 @dataclass(frozen=True)
 class DiagnoseSettings:
-    """The probe of a recomputation (defaults: the paper's M_b = 10 batches of B = 256, K = 255 random negatives).
+    """The probe of a recomputation (defaults: the paper's M_b = 10 batches of B = 256 anchors, each ranked against
+    the B × B cross-goal matrix of its batch, ``negatives="cross"``, K = B − 1; ``"random"`` draws ``num_negatives``
+    uniformly random valid states instead).
 
     ``geometry_size`` is n of the n × n score-geometry cross-product (256 in the paper; at most ``batch_size``).
     """
@@ -95,17 +97,20 @@ class DiagnoseSettings:
     num_batches: int = 10
     batch_size: int = 256
     num_negatives: int = PAPER_K
-    negatives: str = "random"
+    negatives: str = "cross"
     seed: int = 0
     geometry_size: int = 256
 
     @classmethod
     def from_spec(cls, spec: LandscapeSpec, **overrides: Any) -> DiagnoseSettings:
-        """The landscape's own ``[diagnostics]`` settings, with ``overrides`` (``None`` values ignored)."""
+        """The landscape's own ``[diagnostics]`` probe (batches, batch size, the kind of negatives and K: what its
+        workers used), with ``overrides`` (``None`` values ignored). ``gcrl-hpo diagnose`` overrides the kind with
+        the paper's ``"cross"`` unless told otherwise."""
         base = {
             "num_batches": spec.diagnostics.batches,
             "batch_size": spec.diagnostics.batch_size,
             "num_negatives": spec.diagnostics.negatives,
+            "negatives": spec.diagnostics.negative_goals,
         }
         base.update({k: v for k, v in overrides.items() if v is not None})
         settings = cls(**base)

@@ -185,20 +185,27 @@ def build_agent(spec: LandscapeSpec, data: OfflineData) -> Agent:
     return make_agent(spec.agent, spec.agent_config(), data.train.obs_dim, data.train.action_dim)
 
 
-def _training_time_ess(trainer: MemberTrainer, w_max: float) -> tuple[np.ndarray | None, np.ndarray | None]:
-    """The last training step's actor advantages ``[M, B]`` and each member's ESS of them (NaN if diverged)."""
+def _training_time_ess(
+    trainer: MemberTrainer, w_max: float
+) -> tuple[np.ndarray | None, np.ndarray | None, np.ndarray | None]:
+    """The last training step's actor advantages ``[M, B]``, each member's ESS of them at the full B (``train_ess``)
+    and on the fixed subset of its first min(256, B) samples (``train_ess_256``: the paper logs the ESS on B = 256
+    while its minibatch is 1,024; the samples are i.i.d. draws, so the first 256 are a uniform subset). NaN if
+    diverged."""
     if trainer.last_actor_advantages is None:
-        return None, None
+        return None, None, None
     adv = trainer.last_actor_advantages.detach().to(torch.float64).cpu().numpy()
     active = trainer.state.active.cpu().numpy()
     alpha = trainer.temperatures.detach().cpu().numpy()
     ess = np.full(adv.shape[0], np.nan)
+    ess_256 = np.full(adv.shape[0], np.nan)
     for m in range(adv.shape[0]):
         if active[m] and np.isfinite(adv[m]).all():
             ess[m] = awr_concentration(adv[m], float(alpha[m]), w_max).ess
+            ess_256[m] = awr_concentration(adv[m, :256], float(alpha[m]), w_max).ess
         else:
             adv[m] = np.nan
-    return adv, ess
+    return adv, ess, ess_256
 
 
 def run_phase_job(
@@ -268,6 +275,7 @@ def run_phase_job(
         batch_size=spec.diagnostics.batch_size,
         num_batches=spec.diagnostics.batches,
         num_negatives=spec.diagnostics.negatives,
+        negatives=spec.diagnostics.negative_goals,
         xy_dims=maze_xy_dims(data.name),
         device=spec.device,
     )
@@ -280,7 +288,7 @@ def run_phase_job(
         active=trainer.state.active,
     )
     diagnostics_seconds = time.perf_counter() - start
-    train_adv, train_ess = _training_time_ess(trainer, agent.config.w_max)
+    train_adv, train_ess, train_ess_256 = _training_time_ess(trainer, agent.config.w_max)
     # --- end of extraction diagnostics
     configs = []
     for position, point in enumerate(points):
@@ -290,6 +298,7 @@ def run_phase_job(
         arrays = config_diagnostics.arrays(seeds)
         if train_adv is not None:
             per_seed["train_ess"] = [float(train_ess[r]) for r in rows]
+            per_seed["train_ess_256"] = [float(train_ess_256[r]) for r in rows]
             arrays["train_advantage"] = train_adv[rows].astype(np.float32)
         configs.append(
             ConfigResult(

@@ -453,21 +453,59 @@ class WorkerSpec:
 
 @dataclass(frozen=True)
 class DiagnosticsSpec:
-    """The probe of the extraction diagnostics (paper: ``batches`` = 10 validation batches of ``batch_size`` = 256
-    anchors, each anchor ranked against ``negatives`` = K = 255 random goals). Smaller probes cost proportionally less
-    (the cost is M × batches × batch_size × (negatives + 1) advantage evaluations)."""
+    """The probe of the extraction diagnostics: ``batches`` validation batches of ``batch_size`` anchors (the paper:
+    10 × 256), each anchor's matched goal ranked against negatives of the kind ``negative_goals``:
+
+    * ``"cross"`` (the default, the paper's implementation): the ``B × B`` cross-goal matrix of the batch, i.e. the
+      other anchors' matched goals, K = ``batch_size`` − 1 (255 at B = 256); ``negatives`` is then K and need not be
+      given;
+    * ``"random"``: ``negatives`` = K uniformly random valid states of the ``-val`` split per anchor (default 255).
+
+    Naming ``negatives`` = K without ``negative_goals`` means K random goals (what the field has always meant), so a
+    spec stored before ``negative_goals`` existed (it always carries ``negatives``) reads back as ``"random"``, as it
+    was trained; a spec that names neither gets ``"cross"``. Both fields are identity (they change the numbers).
+    Smaller probes cost proportionally less (M × batches × batch_size × (K + 1) advantage evaluations)."""
+
+    #: The kinds of negatives; the paper's K for random ones.
+    NEGATIVE_GOALS: typing.ClassVar[tuple[str, ...]] = ("cross", "random")
+    PAPER_NEGATIVES: typing.ClassVar[int] = 255
 
     batches: int = 10
     batch_size: int = 256
-    negatives: int = 255
+    negatives: int | None = None
+    negative_goals: str | None = None
 
     def __post_init__(self) -> None:
         _check_int("batches", self.batches, 1)
         _check_int("batch_size", self.batch_size, 2)
-        _check_int("negatives", self.negatives, 1)
+        kind = self.negative_goals
+        if kind is None:
+            kind = "random" if self.negatives is not None else "cross"
+        if kind not in self.NEGATIVE_GOALS:
+            allowed = ", ".join(_show(k) for k in self.NEGATIVE_GOALS)
+            raise _invalid("negative_goals", kind, f"must be one of {allowed} (cross: the paper's B × B matrix)")
+        if kind == "cross":
+            if self.negatives is not None and self.negatives != self.batch_size - 1:
+                raise _invalid(
+                    "negatives",
+                    self.negatives,
+                    f'with negative_goals = "cross" the negatives are the other batch_size − 1 = '
+                    f"{self.batch_size - 1} anchors' goals; leave negatives out (or use negative_goals = "
+                    '"random" for K random goals)',
+                )
+            negatives = self.batch_size - 1
+        else:
+            negatives = _check_int("negatives", self.PAPER_NEGATIVES if self.negatives is None else self.negatives, 1)
+        object.__setattr__(self, "negative_goals", kind)
+        object.__setattr__(self, "negatives", negatives)
 
     def to_dict(self) -> dict[str, Any]:
-        return {"batches": self.batches, "batch_size": self.batch_size, "negatives": self.negatives}
+        return {
+            "batches": self.batches,
+            "batch_size": self.batch_size,
+            "negatives": self.negatives,
+            "negative_goals": self.negative_goals,
+        }
 
 
 @dataclass(frozen=True)

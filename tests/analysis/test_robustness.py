@@ -266,3 +266,23 @@ def test_fanova_integrates_the_learning_rate_over_its_log_scale():
     y = (np.log10(eta) < -3.5).astype(float) + (alpha - 0.5) / 9.5
     assert fanova_importances(params, y)["learning_rate"] == pytest.approx(0.75, abs=0.08)
     assert fanova_importances(params, y, log_params=())["learning_rate"] < 0.5
+
+
+def test_fanova_interaction_mass_matches_a_closed_form_variance_split():
+    # On the unit square (u_η = min–max log10 η, u_α) with centred x = u_η − ½, y = u_α − ½ (each variance 1/12):
+    # f = x + √12·x·y has main-effect variance 1/12 for η, 0 for α and interaction variance 12/144 = 1/12, so the
+    # unnormalised importances are (½, 0) and the interaction mass 1 − Σ = ½; f = x + 2y splits 1/12 : 4/12 = (0.2, 0.8)
+    # with no interaction.
+    from scipy.stats import qmc
+
+    u = qmc.Sobol(2, scramble=True, seed=0).random(128)
+    params = pd.DataFrame({"learning_rate": 10.0 ** (-6.0 + 4.0 * u[:, 0]), "awr_temperature": 30.0 * u[:, 1]})
+    x, y = u[:, 0] - 0.5, u[:, 1] - 0.5
+    half = fanova_importances(params, x + math.sqrt(12.0) * x * y, normalize=False)
+    assert half["learning_rate"] == pytest.approx(0.5, abs=0.05)
+    assert half["awr_temperature"] == pytest.approx(0.0, abs=0.05)
+    assert 1.0 - sum(half.values()) == pytest.approx(0.5, abs=0.05)
+    additive = fanova_importances(params, x + 2.0 * y, normalize=False)
+    assert additive["learning_rate"] == pytest.approx(0.2, abs=0.05)
+    assert additive["awr_temperature"] == pytest.approx(0.8, abs=0.05)
+    assert 1.0 - sum(additive.values()) == pytest.approx(0.0, abs=0.05)

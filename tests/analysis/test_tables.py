@@ -126,28 +126,36 @@ def test_a_seed_without_diagnostics_leaves_only_its_cell_out(tmp_path):
     assert any("1 (configuration, seed) cells" in note for note in analysis.tables["phase_ess"].notes)
 
 
-def test_phase_ess_prefers_the_training_time_ess_and_says_when_it_falls_back(tmp_path):
+def test_phase_ess_prefers_the_256_sample_training_ess_and_says_when_it_falls_back(tmp_path):
     url = f"sqlite:///{tmp_path / 'train.db'}"
     diagnostics = _diagnostics()
     diagnostics["train_ess"] = 1.0 - ESS  # differs from the probe's ESS everywhere
+    full_only = {**diagnostics}
+    diagnostics["train_ess_256"] = 0.5 * ESS  # and from the full-batch ESS
     build_synthetic_landscape(
         url, "trained", n_configs=4, n_phases=2, n_seeds=2, success=SUCCESS, diagnostics=diagnostics
     )
+    build_synthetic_landscape(url, "full", n_configs=4, n_phases=2, n_seeds=2, success=SUCCESS, diagnostics=full_only)
     build_synthetic_landscape(
         url, "older", n_configs=4, n_phases=2, n_seeds=2, success=SUCCESS, diagnostics=_diagnostics()
     )
-    analysis = analyze(open_storage(url), ["trained", "older"], tables=["3"])
+    analysis = analyze(open_storage(url), ["trained", "full", "older"], tables=["3"])
     rows = {(row["landscape"], row["phase"]): row for row in _rows(analysis, "phase_ess")}
-    trained, older = rows[("trained", 2)], rows[("older", 2)]
-    assert trained["source"] == "training" and older["source"] == "probe"
-    assert trained["ess_mean"] == pytest.approx(1.0 - 0.5125) and older["ess_mean"] == pytest.approx(0.5125)
-    # r is a correlation: ESS → 1 − ESS flips its sign
-    assert trained["r"] == pytest.approx(-older["r"])
-    notes = analysis.tables["phase_ess"].notes
-    assert any("older phase 2: no training-time ESS stored" in note for note in notes)
-    assert not any(note.startswith("trained") for note in notes)
-    display = analysis.tables["phase_ess"].display.set_index("Landscape")
-    assert display.loc["older", "P2 ESS"].endswith("†") and not display.loc["trained", "P2 ESS"].endswith("†")
+    trained, full, older = rows[("trained", 2)], rows[("full", 2)], rows[("older", 2)]
+    assert (trained["source"], full["source"], older["source"]) == ("training-256", "training-full", "probe")
+    assert trained["ess_mean"] == pytest.approx(0.5 * 0.5125) and full["ess_mean"] == pytest.approx(1.0 - 0.5125)
+    assert older["ess_mean"] == pytest.approx(0.5125)
+    # r is a correlation: ESS → 1 − ESS flips its sign, ESS → ESS / 2 keeps it
+    assert full["r"] == pytest.approx(-older["r"]) and trained["r"] == pytest.approx(older["r"])
+    table = analysis.tables["phase_ess"]
+    assert any("B = 256" in line for line in table.caption.split(";"))
+    inputs = {line.split(" ", 1)[0]: line for line in table.inputs}
+    assert "B = 256, a fixed subset of the first 256 samples" in inputs["trained"]
+    assert "full last training minibatch" in inputs["full"] and "read as stored" in inputs["full"]
+    assert "validation probe" in inputs["older"]
+    display = table.display.set_index("Landscape")
+    assert display.loc["older", "P2 ESS"].endswith("†") and display.loc["full", "P2 ESS"].endswith("‡")
+    assert display.loc["trained", "P2 ESS"][-1].isdigit()
 
 
 def test_an_incomplete_landscape_is_analysed_as_far_as_it_goes(tiny):
@@ -288,7 +296,7 @@ def test_analyze_json_prints_the_main_table(tiny, tmp_path):
     (row,) = document["tables"]["final_landscape"]["rows"]
     assert row["max_success"] == pytest.approx(0.8) and row["rho_0.9"] == pytest.approx(0.25)
     assert document["tables"]["phase_mobility"]["rows"][0]["jaccard_1_2"] == 0.0
-    assert not (tmp_path / "storage").exists()  # no artifact folder created as a side effect
+    assert not (tmp_path / "gcrl-hpo-data").exists()  # no artifact folder created as a side effect
     printed = _cli("analyze", "partial", "--storage", url, "-t", "1", cwd=tmp_path)
     assert printed.returncode == 0, printed.stderr
     assert "Table 1" in printed.stdout and "using phase 1 as T" in printed.stdout

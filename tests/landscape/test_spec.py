@@ -306,6 +306,49 @@ def test_quickstart_is_small_and_matches_its_description():
     config = spec.agent_config()
     assert config.actor_hidden == (64, 64) and config.value_hidden == (64, 64) and config.batch_size == 256
     assert spec.trials_per_claim == spec.design.size  # one worker trains the whole design as one batch
+    assert (spec.diagnostics.negative_goals, spec.diagnostics.negatives) == ("cross", 127)
+
+
+def test_new_specs_default_to_cross_goal_negatives_and_stored_old_ones_read_as_random():
+    from gcrl_hpo.landscape.execution import identity_differences
+
+    new = spec_from_dict(MINIMAL)  # names no negatives: the paper's B × B cross-goal matrix
+    assert (new.diagnostics.negative_goals, new.diagnostics.negatives) == ("cross", 255)
+    assert new.to_dict()["diagnostics"] == {
+        "batches": 10,
+        "batch_size": 256,
+        "negatives": 255,
+        "negative_goals": "cross",
+    }
+    assert spec_from_dict(json.loads(json.dumps(new.to_dict()))) == new
+    # A spec stored before negative_goals existed always carries negatives = K (every default written out): random.
+    old_dict = new.to_dict()
+    old_dict["diagnostics"] = {"batches": 10, "batch_size": 256, "negatives": 255}
+    old = spec_from_dict(old_dict)
+    assert (old.diagnostics.negative_goals, old.diagnostics.negatives) == ("random", 255)
+    assert spec_from_dict(old.to_dict()) == old  # and it stays random once written back
+    # the kind is identity: resuming the old landscape with a spec that names no negatives is refused by name
+    assert identity_differences(old_dict, new) == [("diagnostics.negative_goals", "random", "cross")]
+    explicit = spec_from_dict(with_changes("diagnostics.negatives", 255))
+    assert explicit.diagnostics.negative_goals == "random" and identity_differences(old_dict, explicit) == []
+    small = spec_from_dict(with_changes("diagnostics.batch_size", 64))
+    assert (small.diagnostics.negative_goals, small.diagnostics.negatives) == ("cross", 63)
+    random = spec_from_dict(with_changes("diagnostics.negative_goals", "random"))
+    assert (random.diagnostics.negative_goals, random.diagnostics.negatives) == ("random", 255)
+
+
+@pytest.mark.parametrize(
+    ("diagnostics", "message"),
+    [
+        ({"negative_goals": "future"}, 'diagnostics.negative_goals: "future" is invalid: must be one of "cross"'),
+        ({"negative_goals": "cross", "negatives": 63}, "batch_size − 1 = 255 anchors' goals; leave negatives out"),
+        ({"negative_goals": "random", "negatives": 0}, "diagnostics.negatives: 0 is invalid: must be an integer ≥ 1"),
+    ],
+)
+def test_bad_negatives_are_named(diagnostics, message):
+    with pytest.raises(SpecError) as err:
+        spec_from_dict({**MINIMAL, "diagnostics": diagnostics})
+    assert message in str(err.value)
 
 
 @pytest.mark.parametrize(("agent", "dataset"), sorted(PAPER_PHASE_STEPS))
