@@ -308,3 +308,33 @@ def test_analyze_an_unknown_landscape_exits_2_with_a_clear_message(tiny, tmp_pat
     assert result.returncode == 2
     assert "no landscape 'nope'" in result.stderr and "tiny" in result.stderr
     assert "Traceback" not in result.stderr
+
+
+def test_a_landscape_stored_before_negative_goals_is_read_as_random_negatives_and_says_so(tmp_path):
+    import optuna
+
+    from gcrl_hpo.storage.schema import StudyAttr, study_name
+
+    url = f"sqlite:///{tmp_path / 'old.db'}"
+    build_synthetic_landscape(
+        url, "old", n_configs=4, n_phases=2, n_seeds=2, success=SUCCESS, diagnostics=_diagnostics()
+    )
+    build_synthetic_landscape(
+        url, "new", n_configs=4, n_phases=2, n_seeds=2, success=SUCCESS, diagnostics=_diagnostics()
+    )
+    storage = open_storage(url)
+    for phase in (1, 2):  # the spec as it was stored before negative_goals existed: negatives = K only
+        study = optuna.load_study(study_name=study_name("old", phase), storage=storage)
+        spec = study.user_attrs[StudyAttr.SPEC]
+        study.set_user_attr(
+            StudyAttr.SPEC, {**spec, "diagnostics": {"batches": 10, "batch_size": 256, "negatives": 255}}
+        )
+    table = analyze(storage, ["old", "new"], tables=["2"]).tables["compact_diagnostics"]
+    rows = {row["landscape"]: row for row in table.frame.to_dict("records")}
+    assert (rows["old"]["negatives"], rows["new"]["negatives"]) == ("random", "cross")
+    inputs = {line.split(":", 1)[0]: line for line in table.inputs}
+    assert "random negatives (K = 255 uniformly random validation states" in inputs["old"]
+    assert "as stored with the landscape" in inputs["old"] and "gcrl-hpo diagnose old" in inputs["old"]
+    assert "cross-goal negatives (K = 255" in inputs["new"] and "as stored" not in inputs["new"]
+    assert "the column Negatives" in table.caption  # two kinds in one table: named per row
+    assert table.display.set_index("Landscape").loc["old", "Negatives"] == "random (K = 255)"
