@@ -84,13 +84,14 @@ class StopRequest:
     def __init__(self, release_within: float = RELEASE_WITHIN_SECONDS) -> None:
         self.release_within = float(release_within)
         self._event = threading.Event()
-        self._lock = threading.Lock()
+        # Reentrant: a signal handler (main thread) may interrupt the main thread inside a locked section.
+        self._lock = threading.RLock()
         self._reason: str | None = None
         self._signum: int | None = None
         self._requested_at: float | None = None
         self._defer_depth = 0
         self._raised = False
-        self._handlers_active = 0
+        self._installed: list[int] = []  # the signals whose handler is this request's (stop_on_signals)
 
     # ------------------------------------------------------------------ the request
 
@@ -106,13 +107,11 @@ class StopRequest:
                 self._signum = signum
                 self._requested_at = time.monotonic()
                 self._event.set()
-        if (
-            first
-            and threading.current_thread() is not threading.main_thread()
-            and self._handlers_active
-            and not self._defer_depth
-        ):
-            _thread.interrupt_main(signal.SIGTERM)
+        if first and threading.current_thread() is not threading.main_thread() and not self._defer_depth:
+            # Delivered to the main thread like one of our signals (only through a handler of this request).
+            ours = [s for s in self._installed if signal.getsignal(s) == self._on_signal]
+            if ours:
+                _thread.interrupt_main(ours[0])
         return first
 
     @property
@@ -211,10 +210,9 @@ def stop_on_signals(signals: Iterable[int] = DEFAULT_SIGNALS, stop: StopRequest 
     try:
         for signum in signals:
             previous[signum] = signal.signal(signum, stop._on_signal)
-        stop._handlers_active += 1
+            stop._installed.append(signum)
         yield stop
     finally:
-        if previous:
-            stop._handlers_active -= 1
         for signum, handler in previous.items():
+            stop._installed.remove(signum)
             signal.signal(signum, handler if handler is not None else signal.SIG_DFL)

@@ -139,7 +139,9 @@ def work_once(ctx: WorkerContext, landscape: str, on_event: WorkerEvent | None =
     if found is None:
         return 0
     study = optuna.load_study(study_name=study_name(landscape, found), storage=ctx.storage)
-    fail_stale(study)
+    with ctx.stop.deferred():  # failing a stale trial and enqueuing its retry copy are not cut apart by a signal
+        fail_stale(study)
+    ctx.stop.check()
     attrs = study.user_attrs
     spec = ctx.spec(attrs[StudyAttr.SPEC])
     # Load (and fingerprint-check) the data before claiming: a machine with the wrong data trains nothing.

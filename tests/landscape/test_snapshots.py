@@ -8,6 +8,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -223,6 +224,14 @@ def test_stop_on_signals_turns_sighup_into_a_stop_and_restores_the_handlers():
             time.sleep(5)
         assert stopped.value.reason == "SIGTERM" and stopped.value.exit_code == 143
         os.kill(os.getpid(), signal.SIGTERM)  # already on the way out: a second signal changes nothing
+        time.sleep(0.01)
+        stop.clear()
+        # A request from another thread (a launcher that sees the time limit coming) interrupts the main thread too.
+        timer = threading.Timer(0.05, stop.request, args=("time limit",))
+        timer.start()
+        with pytest.raises(WorkerStopped, match="time limit"):
+            time.sleep(5)
+        timer.join()
     assert signal.getsignal(signal.SIGHUP) is before
     assert not STOP.requested
 
@@ -371,11 +380,12 @@ def test_run_with_workers_killed_by_sigkill_leaves_no_worker_alive(tmp_path, dat
                     continue
             running = [t for t in study.get_trials(deepcopy=False) if t.state == TrialState.RUNNING]
         assert len(running) == 2 and len(children) == 2, (running, children)
+        killed_at = time.time()
         parent.send_signal(signal.SIGKILL)
         parent.wait(timeout=10)
         killed = time.perf_counter()
         while any(_alive(pid) for pid in children):
-            assert time.perf_counter() - killed < 10, f"worker processes {children} outlived their parent"
+            assert time.perf_counter() - killed < 5, f"worker processes {children} outlived their parent"
             time.sleep(0.05)
         print(f"both workers gone {time.perf_counter() - killed:.2f} s after the parent's SIGKILL")
     finally:
@@ -390,3 +400,50 @@ def test_run_with_workers_killed_by_sigkill_leaves_no_worker_alive(tmp_path, dat
     trials = {t.number: t for t in study.get_trials(deepcopy=False)}
     assert all(trials[t.number].state == TrialState.FAIL for t in running)
     assert all(TrialAttr.RELEASED in trials[t.number].user_attrs for t in running)
+    latency = max(trials[t.number].datetime_complete.timestamp() for t in running) - killed_at
+    print(f"their trials released {latency:.2f} s after the parent's SIGKILL")
+
+
+def test_retry_and_release_copies_carry_the_snapshot_but_not_the_results(tmp_path):
+    from gcrl_hpo.storage.rdb import RetryStaleTrial, claim_waiting_trials, release_trials
+    from gcrl_hpo.storage.schema import enqueue_config, param_distributions, write_trial_attrs
+
+    storage = open_storage(f"sqlite:///{tmp_path / 's.db'}")
+    study = optuna.create_study(storage=storage, study_name="copies/phase-1")
+    space = {"learning_rate": {"low": 1e-4, "high": 1e-2, "log": True}, "awr_temperature": {"low": 0, "high": 10}}
+    for index in range(2):
+        enqueue_config(study, index, {"learning_rate": 1e-3, "awr_temperature": 1.0}, param_distributions(space), [0])
+    first, second = claim_waiting_trials(storage, study._study_id, 2)
+    record = {"artifact_id": "a", "sha256": "b" * 64, "step": 7, "trial_number": 0, "bytes": 10}
+    for trial_id in (first, second):
+        write_trial_attrs(storage, trial_id, snapshot=record, resumed_from={"trial_number": 9, "step": 3}, worker="w")
+    RetryStaleTrial()(study, storage.get_trial(first))  # what fail_stale does with a dead worker's trial
+    release_trials(storage, study._study_id, [second])
+    copies = [t for t in study.get_trials(deepcopy=False) if t.state == TrialState.WAITING]
+    assert len(copies) == 2
+    for copy in copies:
+        assert copy.user_attrs[TrialAttr.SNAPSHOT] == record
+        assert TrialAttr.RESUMED_FROM not in copy.user_attrs and TrialAttr.WORKER not in copy.user_attrs
+    with pytest.raises(ValueError, match="snapshot"):
+        write_trial_attrs(storage, copies[0]._trial_id, snapshot={"artifact_id": "a", "step": -1})
+
+
+def test_run_stops_on_request_and_releases_its_trials(tmp_path, dataset_dir):
+    from gcrl_hpo.landscape.runner import run_landscape
+
+    spec = tiny_spec(dataset_dir, name="run-stop", steps=100_000, snapshot_seconds=0.01)
+    url = f"sqlite:///{tmp_path / 'gcrl_hpo.db'}"
+
+    def on_event(event):
+        if event["event"] == "snapshot":
+            STOP.request("test stop")
+
+    try:
+        with pytest.raises(WorkerStopped) as stopped:
+            run_landscape(spec, url, str(tmp_path / "artifacts"), workers=1, on_event=on_event)
+    finally:
+        STOP.clear()
+    assert stopped.value.released == [0, 1]
+    trials = {t.number: t for t in trials_of(open_storage(url, create=False), spec)}
+    assert all(TrialAttr.RELEASED in trials[n].user_attrs for n in (0, 1))
+    assert all(trials[n].user_attrs[TrialAttr.SNAPSHOT]["step"] >= 1 for n in (4, 5))
