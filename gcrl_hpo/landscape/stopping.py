@@ -13,8 +13,8 @@ snapshot of their training state, so the trials' next worker resumes from there 
   released by the code that claimed them); inside one (the training loop, a release in progress) it only records the
   request, and the training loop notices it at its next step boundary, snapshots, and raises :class:`WorkerStopped`.
 - A request made from another thread while the main thread is outside a deferred section is delivered to the main
-  thread like a signal (``_thread.interrupt_main``) when :func:`stop_on_signals` is active, so it also stops an
-  evaluation at once; without handlers it is seen at the next step boundary or poll.
+  thread as one of the handled signals (``signal.pthread_kill``) when :func:`stop_on_signals` is active, so it also
+  stops an evaluation at once; without handlers it is seen at the next step boundary or poll.
 
 :class:`WorkerStopped` derives from :class:`BaseException` (like :class:`KeyboardInterrupt`): ``except Exception``
 blocks never swallow it. Its :attr:`~WorkerStopped.exit_code` is 128 + the signal number (143 for SIGTERM, 129 for
@@ -23,7 +23,6 @@ SIGHUP; 143 for a request without a signal), what a shell reports for a process 
 
 from __future__ import annotations
 
-import _thread
 import os
 import signal
 import threading
@@ -110,8 +109,8 @@ class StopRequest:
         if first and threading.current_thread() is not threading.main_thread() and not self._defer_depth:
             # Delivered to the main thread like one of our signals (only through a handler of this request).
             ours = [s for s in self._installed if signal.getsignal(s) == self._on_signal]
-            if ours:
-                _thread.interrupt_main(ours[0])
+            if ours:  # a real signal to the main thread: it also wakes a blocking call (sleep, I/O)
+                signal.pthread_kill(threading.main_thread().ident, ours[0])
         return first
 
     @property
@@ -175,7 +174,7 @@ class StopRequest:
         return self._defer_depth > 0
 
     def _on_signal(self, signum: int, frame: Any) -> None:
-        # A programmatic request from another thread arrives here too (interrupt_main): it keeps its own reason.
+        # A programmatic request from another thread arrives here too (pthread_kill): it keeps its own reason.
         self.request(signal.Signals(signum).name, signum)
         if self.deferring or self._raised:
             return  # the deferred code checks the request itself; or already on the way out (releasing)

@@ -182,7 +182,9 @@ def test_sighup_stops_a_worker_and_a_tampered_or_foreign_snapshot_is_refused(tmp
         work_once(ctx, spec.name, hang_up)
     assert stopped.value.reason == "SIGHUP" and stopped.value.exit_code == 129 and stopped.value.released == [0, 1]
     by_number = {t.number: t for t in trials_of(storage, spec)}
-    assert max(by_number[n].datetime_complete.timestamp() for n in (0, 1)) - signalled[0] < 5.0
+    latency = max(by_number[n].datetime_complete.timestamp() for n in (0, 1)) - signalled[0]
+    print(f"SIGHUP: trials [0, 1] released {latency:.2f} s after the signal")
+    assert latency < 5.0
     assert [by_number[n].user_attrs[TrialAttr.SNAPSHOT]["step"] for n in (2, 3)] == [3, 3]
     record_0, record_1 = (by_number[n].user_attrs[TrialAttr.SNAPSHOT] for n in (2, 3))
     path = tmp_path / "artifacts" / record_0["artifact_id"]
@@ -228,10 +230,12 @@ def test_stop_on_signals_turns_sighup_into_a_stop_and_restores_the_handlers():
         stop.clear()
         # A request from another thread (a launcher that sees the time limit coming) interrupts the main thread too.
         timer = threading.Timer(0.05, stop.request, args=("time limit",))
+        started = time.monotonic()
         timer.start()
         with pytest.raises(WorkerStopped, match="time limit"):
             time.sleep(5)
         timer.join()
+        assert time.monotonic() - started < 2.5  # the blocking call was woken, not waited out
     assert signal.getsignal(signal.SIGHUP) is before
     assert not STOP.requested
 
