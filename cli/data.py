@@ -292,3 +292,44 @@ def train_expert(
             f"wrote [bold]{written}[/] and [bold]{written.with_suffix('.json')}[/] (seed {result.seeds[best]}, "
             f"{result.updates:,} updates, {result.seconds / 60:.1f} min)"
         )
+
+
+@expert_app.command("evaluate")
+def evaluate_expert(
+    mazes: list[str] = typer.Argument(
+        None, help="antmaze environments (default: antmaze-medium-v0 antmaze-large-v0).", show_default=False
+    ),
+    expert: Path | None = typer.Option(
+        None, "--expert", help="The expert (.safetensors; default: the shipped one).", show_default=False
+    ),
+    episodes: int = typer.Option(10, "--episodes", min=1, help="Episodes per evaluation task (5 tasks)."),
+    seed: int = typer.Option(0, "--seed", min=0, help="Seeds the episodes' resets."),
+    max_episode_steps: int | None = typer.Option(
+        None, "--max-episode-steps", min=1, help="Shorter episodes than the env's 1000 (for quick checks)."
+    ),
+) -> None:
+    """Success of the navigate controller (the expert steered by the maze's oracle subgoal direction, no noise) in
+    each maze's 5 evaluation tasks: the real test of an ant expert before it collects antmaze data."""
+    from gcrl_hpo.data.generation.antmaze import evaluate_navigate_controller, load_ant_expert
+
+    with user_errors():
+        policy = load_ant_expert(expert or default_expert_path("ant"))
+        table = Table(title=f"navigate controller, {episodes} episodes per task")
+        table.add_column("maze")
+        for task in range(1, 6):
+            table.add_column(f"task {task}", justify="right")
+        table.add_column("mean", justify="right")
+        for maze in mazes or ["antmaze-medium-v0", "antmaze-large-v0"]:
+            with rate_progress("episodes") as progress:
+                bar = progress.add_task(maze, total=5 * episodes, rate=0.0, extra="")
+                rates = evaluate_navigate_controller(
+                    maze,
+                    policy,
+                    episodes_per_task=episodes,
+                    seed=seed,
+                    max_episode_steps=max_episode_steps,
+                    on_episode=lambda *_, bar=bar: progress.advance(bar),
+                )
+            mean = sum(rates.values()) / len(rates)
+            table.add_row(maze, *(f"{rates[k]:.2f}" for k in range(1, 6)), f"{mean:.2f}")
+        console.print(table)

@@ -231,3 +231,39 @@ def test_an_interrupt_stops_every_process_and_writes_nothing(expert, tmp_path):
         generate_dataset(NAVIGATE, 4, tmp_path, max_episode_steps=40, expert=expert, processes=2, progress=interrupt)
     assert list(tmp_path.iterdir()) == [] and multiprocessing.active_children() == []
     assert np.array_equal(np.random.get_state()[1], saved[1])
+
+
+def test_oracle_direction_points_at_the_bfs_subgoal_and_is_cached():
+    import gymnasium
+
+    from gcrl_hpo.data.generation.antmaze import oracle_direction
+
+    env = gymnasium.make("antmaze-medium-v0")
+    try:
+        maze = env.unwrapped
+        env.reset(seed=0, options=dict(task_id=2))
+        xy, goal = maze.get_xy(), maze.cur_goal_xy
+        subgoal = maze.get_oracle_subgoal(xy, goal)[0]
+        cache: dict = {}
+        direction = oracle_direction(maze, cache)
+        np.testing.assert_allclose(direction, (subgoal - xy) / (np.linalg.norm(subgoal - xy) + 1e-6))
+        assert np.linalg.norm(direction) == pytest.approx(1.0, abs=1e-5) and len(cache) == 1
+    finally:
+        env.close()
+
+
+def test_expert_evaluate_runs_the_navigate_controller_per_task(expert):
+    from typer.testing import CliRunner
+
+    from gcrl_hpo.cli.app import app
+
+    result = CliRunner().invoke(
+        app,
+        ["data", "expert", "evaluate", "antmaze-medium-v0", "--expert", str(expert), "--episodes", "1"]
+        + ["--max-episode-steps", "5"],
+        env={"COLUMNS": "200", "MUJOCO_GL": "egl"},
+    )
+    assert result.exit_code == 0, result.output
+    # Five steps cannot reach any task's goal from its start cell: every task's rate is 0.
+    row = next(line for line in result.output.splitlines() if "antmaze-medium-v0" in line and "0.00" in line)
+    assert row.count("0.00") == 6

@@ -62,6 +62,58 @@ def load_ant_expert(path: str | Path) -> ExpertPolicy:
     return load_expert(path, robot="ant", obs_dim=EXPERT_OBS_DIM, action_dim=EXPERT_ACTION_DIM)
 
 
+def oracle_direction(maze, cache: dict[tuple[Cell, Cell], np.ndarray]) -> np.ndarray:
+    """The unit vector ``[2]`` from the ant's xy to ``maze``'s oracle subgoal (the next cell of the BFS path to its
+    current goal). ``get_oracle_subgoal`` depends only on the (ant cell, goal cell) pair, so ``cache`` keeps it."""
+    xy = maze.get_xy()
+    goal_xy = maze.cur_goal_xy
+    key = (maze.xy_to_ij(xy), maze.xy_to_ij(goal_xy))
+    subgoal_xy = cache.get(key)
+    if subgoal_xy is None:
+        subgoal_xy = cache[key] = maze.get_oracle_subgoal(xy, goal_xy)[0]
+    offset = subgoal_xy - xy
+    return offset / (np.linalg.norm(offset) + 1e-6)
+
+
+def evaluate_navigate_controller(
+    env_name: str,
+    expert: ExpertPolicy,
+    episodes_per_task: int = 10,
+    seed: int = 0,
+    max_episode_steps: int | None = None,
+    on_episode: Callable[[int, int, bool], None] | None = None,
+) -> dict[int, float]:
+    """Success rate per evaluation task of the navigate controller: the expert steered by the oracle subgoal direction,
+    without noise, on an antmaze env's 5 tasks (``reset(options=dict(task_id=k))``, success = ``info['success']``
+    at the episode's last step, the env ending at the goal as OGBench's evaluation does).
+
+    ``on_episode(task, episode, success)`` after every episode. Returns ``{task_id: success rate}``.
+    """
+    kwargs = {} if max_episode_steps is None else {"max_episode_steps": max_episode_steps}
+    env = gymnasium.make(env_name, **kwargs)
+    maze = env.unwrapped
+    cache: dict[tuple[Cell, Cell], np.ndarray] = {}
+    rates: dict[int, float] = {}
+    try:
+        for task in range(1, 6):
+            successes = 0
+            for episode in range(episodes_per_task):
+                ob, _ = env.reset(seed=seed + 1000 * task + episode, options=dict(task_id=task))
+                done, success = False, False
+                while not done:
+                    expert_ob = np.concatenate([maze.get_ob(ob_type="states")[2:], oracle_direction(maze, cache)])
+                    ob, _, terminated, truncated, info = env.step(expert.actions(expert_ob[None])[0])
+                    done = bool(terminated or truncated)
+                    success = bool(info["success"])
+                successes += success
+                if on_episode is not None:
+                    on_episode(task, episode, success)
+            rates[task] = successes / episodes_per_task
+    finally:
+        env.close()
+    return rates
+
+
 class AntMazeCollector:
     """Collects antmaze episodes of one dataset with an ant expert; one instance per process.
 
@@ -107,14 +159,7 @@ class AntMazeCollector:
 
     def oracle_direction(self) -> np.ndarray:
         """The unit vector ``[2]`` from the ant's xy to the maze's oracle subgoal for the current goal."""
-        xy = self._maze.get_xy()
-        goal_xy = self._maze.cur_goal_xy
-        key = (self._maze.xy_to_ij(xy), self._maze.xy_to_ij(goal_xy))
-        subgoal_xy = self._subgoals.get(key)
-        if subgoal_xy is None:
-            subgoal_xy = self._subgoals[key] = self._maze.get_oracle_subgoal(xy, goal_xy)[0]
-        offset = subgoal_xy - xy
-        return offset / (np.linalg.norm(offset) + 1e-6)
+        return oracle_direction(self._maze, self._subgoals)
 
     def collect(self, episode: int, seed: int) -> EpisodeArrays:
         """Episode ``episode`` of the run with ``seed`` as arrays (``observations[t]`` is the state before
