@@ -71,6 +71,12 @@ def env_observation_dim(name: DatasetName | str) -> int:
 
 
 def _generate_hint(name: DatasetName, directory: Path) -> str:
+    if name.family == "antmaze" and not name.visual:
+        return (
+            f"Generate it offline with `gcrl-hpo data generate {name.name} --episodes 1000 --processes 2 "
+            f"--dataset-dir {directory}` (it collects with the ant expert: the shipped one, or one trained with "
+            "`gcrl-hpo data expert train ant`), or go online so OGBench downloads it."
+        )
     if name.generatable:
         return (
             f"Generate it offline with `gcrl-hpo data generate {name.name} --episodes 1000 --dataset-dir {directory}` "

@@ -92,9 +92,15 @@ def test_missing_file_fails_fast_naming_the_file_and_the_generate_command(tmp_pa
     assert not list(tmp_path.iterdir()), "a failed download must not leave partial files"
 
 
-def test_missing_antmaze_file_says_it_cannot_be_generated(tmp_path):
-    with pytest.raises(DatasetMissingError, match="expert policy"):
+def test_missing_antmaze_file_names_the_generate_command_and_the_expert(tmp_path):
+    with pytest.raises(DatasetMissingError, match="gcrl-hpo data generate antmaze-large-navigate-v0") as err:
         load_offline_data("antmaze-large-navigate-v0", dataset_dir=tmp_path, download=False)
+    assert "gcrl-hpo data expert train ant" in str(err.value)
+
+
+def test_missing_humanoidmaze_file_says_it_cannot_be_generated(tmp_path):
+    with pytest.raises(DatasetMissingError, match="expert policy"):
+        load_offline_data("humanoidmaze-medium-navigate-v0", dataset_dir=tmp_path, download=False)
 
 
 def test_visual_dataset_is_refused(tmp_path):
