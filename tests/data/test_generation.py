@@ -103,9 +103,8 @@ def test_scene_health_check():
 # ---- unsupported and invalid requests ----------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize(
-    "name", ["antmaze-large-navigate-v0", "humanoidmaze-medium-stitch-v0", "antsoccer-arena-navigate-v0"]
-)
+# antmaze is generated with the ant expert (tests/data/test_antmaze_generation.py covers its refusal without one).
+@pytest.mark.parametrize("name", ["humanoidmaze-medium-stitch-v0", "antsoccer-arena-navigate-v0"])
 def test_expert_policy_datasets_are_refused(tmp_path, name):
     with pytest.raises(GenerationUnsupportedError, match="expert locomotion policy") as error:
         generate_dataset(name, 1, tmp_path)
