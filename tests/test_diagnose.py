@@ -235,7 +235,7 @@ def test_the_command_draws_the_hexbin_and_attaches_it(landscape, tmp_path):
     # the report says which negatives and which ESS batch its tables used
     printed = " ".join(report.stdout.split())
     assert "table 2 (compact_diagnostics) computed from: diag: cross-goal negatives (K = 15" in printed
-    assert "table 3 (phase_ess) computed from: diag (phases 1, 2): ESS on B = 16, a fixed subset" in printed
+    assert "table 3 (phase_ess) computed from: diag (phases 1, 2): ESS on B = 16, the whole last training" in printed
     assert (tmp_path / "r" / "figures" / f"score_geometry_{spec.name}.png").stat().st_size > 10_000
     assert "Score geometry across goal distance" in (tmp_path / "r" / "index.md").read_text()
     bad = subprocess.run([*command, "--phase", "9"], capture_output=True, text=True, env=env, timeout=120)

@@ -109,7 +109,9 @@ def load_results(storage: Any, landscape: str | Sequence[str], diagnostics: str 
     """One row per (landscape, phase, configuration, seed) of the COMPLETE trials of ``landscape``.
 
     Args:
-        storage: an Optuna storage, or a storage URL / SQLite path (opened read-only: nothing is created).
+        storage: an Optuna storage, or a storage URL / SQLite path, or ``None`` for the default (``--storage``'s
+            resolution: ``$GCRL_HPO_STORAGE``, else ``gcrl-hpo-data/gcrl_hpo.db``); a URL is opened without creating
+            anything.
         landscape: a landscape name, or several (their rows are concatenated).
         diagnostics: ``"auto"`` (recomputed by ``gcrl-hpo diagnose`` where present, else trial-time), ``"trial"`` or
             ``"recomputed"`` (as :class:`~gcrl_hpo.analysis.tables.AnalysisOptions`).
@@ -117,10 +119,10 @@ def load_results(storage: Any, landscape: str | Sequence[str], diagnostics: str 
     Returns:
         The tidy :class:`pandas.DataFrame` of the module docstring.
     """
-    if isinstance(storage, (str, Path)):
+    if storage is None or isinstance(storage, (str, Path)):
         from gcrl_hpo.storage.rdb import open_storage
 
-        storage = open_storage(str(storage), create=False)
+        storage = open_storage(None if storage is None else str(storage), create=False)
     names = [landscape] if isinstance(landscape, str) else list(dict.fromkeys(landscape))
     if not names:
         raise GcrlHpoError("name at least one landscape to export")

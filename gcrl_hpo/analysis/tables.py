@@ -568,7 +568,12 @@ def _phase_ess(ctx: _Context) -> Table:
         for source, phases in used.items():
             batch = _ess_batch(land, source)
             at = f"phase{'s' if len(phases) > 1 else ''} {', '.join(map(str, phases))}"
-            if source == "training-256":
+            if source == "training-256" and land.train_batch_size and land.train_batch_size <= 256:
+                inputs.append(
+                    f"{land.name} ({at}): ESS on B = {batch}, the whole last training minibatch (the paper's B = 256 "
+                    "is a fixed subset of the first 256 samples of a larger one)"
+                )
+            elif source == "training-256":
                 inputs.append(
                     f"{land.name} ({at}): ESS on B = {batch}, a fixed subset of the first 256 samples of the last "
                     f"training minibatch (of {land.train_batch_size or '?'})"

@@ -72,6 +72,17 @@ def test_several_landscapes_and_partial_phases(stored):
         write_results(frame, Path("out.xlsx"))
 
 
+def test_the_default_storage_is_the_working_directorys(stored, monkeypatch):
+    url, root, _, _ = stored
+    monkeypatch.delenv("GCRL_HPO_STORAGE", raising=False)
+    monkeypatch.chdir(root)
+    with pytest.raises(GcrlHpoError, match="gcrl-hpo-data"):  # read-only: a storage that does not exist is named
+        gcrl_hpo.load_results(None, "ex-a")
+    assert not (root / "gcrl-hpo-data").exists()
+    monkeypatch.setenv("GCRL_HPO_STORAGE", url)
+    assert len(gcrl_hpo.load_results(None, "ex-a")) == P * N * K
+
+
 def test_export_command_writes_csv_and_parquet_that_read_back_the_same_frame(stored):
     url, root, _, _ = stored
     expected = gcrl_hpo.load_results(url, ["ex-a", "ex-b"])
