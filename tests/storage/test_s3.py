@@ -312,3 +312,49 @@ def test_landscape_and_report_with_every_artifact_in_the_bucket(s3_server, datas
         figures |= {f"landscape/{m.artifact_id}" for m in pngs}
     assert figures and figures <= keys(s3_server, "landscape/") - expected
     assert not (tmp_path / "storage").exists()
+
+
+def test_snapshots_live_in_the_bucket_and_a_stopped_trial_resumes_from_there(s3_server, dataset_dir, tmp_path):
+    from gcrl_hpo.landscape.manager import advance
+    from gcrl_hpo.landscape.spec import spec_from_dict
+    from gcrl_hpo.landscape.stopping import StopRequest, WorkerStopped
+    from gcrl_hpo.landscape.worker import WorkerContext, work_once
+    from gcrl_hpo.storage.schema import TrialAttr
+
+    data = tiny_spec(dataset_dir, "s3snap").to_dict()
+    data["phases"] = {"steps": [12]}
+    data["design"] = {"size": 2}
+    data["worker"] = {"members_per_worker": 4, "snapshot_seconds": 1e-4}  # a snapshot at every step
+    spec = spec_from_dict(data)
+    prefix = f"tests/{uuid.uuid4().hex[:8]}"
+    storage = open_storage(f"sqlite:///{tmp_path / 'gcrl_hpo.db'}")
+    store = open_artifact_store(f"s3://{BUCKET}/{prefix}")
+    advance(storage, spec)
+    stop, events = StopRequest(), []
+
+    def on_event(event):
+        events.append(event)
+        if event["event"] == "snapshot" and event["step"] >= 5:
+            stop.request("test stop")
+
+    with pytest.raises(WorkerStopped) as stopped:
+        work_once(WorkerContext(storage, store, stop=stop), spec.name, on_event)
+    assert stopped.value.released == [0, 1]
+    trials = optuna.load_study(study_name=spec.study_name(1), storage=storage).get_trials()
+    copies = [t for t in trials if t.state == optuna.trial.TrialState.WAITING]
+    records = [t.user_attrs[TrialAttr.SNAPSHOT] for t in copies]
+    # Only each trial's latest snapshot is in the bucket, under the prefix.
+    assert keys(s3_server, prefix) == {f"{prefix}/{r['artifact_id']}" for r in records}
+    step = records[0]["step"]
+    assert step >= 5 and all(r["step"] == step for r in records)
+
+    resumer: list = []
+    assert work_once(WorkerContext(storage, store), spec.name, resumer.append) == 2
+    assert sorted(e["step"] for e in resumer if e["event"] == "resumed") == [step, step]
+    done = [t for t in optuna.load_study(study_name=spec.study_name(1), storage=storage).get_trials()]
+    complete = [t for t in done if t.state == optuna.trial.TrialState.COMPLETE]
+    assert len(complete) == 2 and all(t.user_attrs[TrialAttr.RESUMED_FROM]["step"] == step for t in complete)
+    # The completed trials' snapshots are gone from the bucket: checkpoints and diagnostics remain.
+    kept = {ref["artifact_id"] for t in complete for ref in t.user_attrs[TrialAttr.CHECKPOINTS]}
+    kept |= {t.user_attrs[TrialAttr.DIAGNOSTICS_ARTIFACT]["artifact_id"] for t in complete}
+    assert keys(s3_server, prefix) == {f"{prefix}/{artifact_id}" for artifact_id in kept}
