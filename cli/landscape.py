@@ -16,14 +16,14 @@ StorageOption = typer.Option(
     None,
     "--storage",
     envvar="GCRL_HPO_STORAGE",
-    help="Optuna storage URL (default sqlite:///storage/gcrl_hpo.db); postgresql://… for many workers.",
+    help="Optuna storage URL (default sqlite:///gcrl-hpo-data/gcrl_hpo.db); postgresql://… for many workers.",
     show_default=False,
 )
 ArtifactsOption = typer.Option(
     None,
     "--artifacts",
     envvar="GCRL_HPO_ARTIFACTS",
-    help="Artifact store: a folder (default storage/artifacts) or s3://bucket/prefix.",
+    help="Artifact store: a folder (default gcrl-hpo-data/artifacts) or s3://bucket/prefix.",
     show_default=False,
 )
 

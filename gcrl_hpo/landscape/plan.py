@@ -931,6 +931,7 @@ def _measure_diagnostics(
         batch_size=probe_spec.batch_size,
         num_batches=probe_spec.batches,
         num_negatives=probe_spec.negatives,
+        negatives=probe_spec.negative_goals,
         xy_dims=maze_xy_dims(name),
         device=device,
     )
@@ -943,6 +944,7 @@ def _measure_diagnostics(
         batch_size=min(probe_spec.batch_size, DIAGNOSTICS_MEASURE_ANCHORS),
         num_batches=1,
         num_negatives=probe_spec.negatives,
+        negatives=probe_spec.negative_goals,
         xy_dims=maze_xy_dims(name),
         device=device,
     )

@@ -538,7 +538,7 @@ def check_submit_urls(storage_url: str | None, artifact_uri: str | None, executo
     if storage_url is None:
         raise SubmitError(
             "submit needs a storage every job can reach: pass --storage postgresql://user:password@host:5432/database "
-            f"(or set {STORAGE_ENV}); the default SQLite file storage/gcrl_hpo.db lives on this machine only"
+            f"(or set {STORAGE_ENV}); the default SQLite file gcrl-hpo-data/gcrl_hpo.db lives on this machine only"
         )
     url = resolve_storage_url(storage_url)
     if storage_kind(url) == "sqlite" and executor != "local":
