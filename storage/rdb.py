@@ -23,6 +23,7 @@ import copy
 import logging
 import sqlite3
 import threading
+import time
 import warnings
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
@@ -72,6 +73,8 @@ DEFAULT_GRACE_FACTOR = 6
 DEFAULT_MAX_RETRY = 3
 #: Seconds a PostgreSQL connection attempt may take before the storage counts as unreachable.
 POSTGRES_CONNECT_TIMEOUT = 5
+#: Tries to open a new storage whose tables another process is creating at the same moment.
+_CREATE_ATTEMPTS = 3
 #: Seconds a SQLite connection waits for another process's write lock (several local workers share one file).
 SQLITE_BUSY_TIMEOUT = 60
 #: Trial user attribute set on a trial given back by :func:`release_trials` (then FAIL).
@@ -354,16 +357,28 @@ def open_storage(
     try:
         if not create and kind != "sqlite":
             _check_postgres_tables(resolved, engine_kwargs, password)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", ExperimentalWarning)
-            storage = _Storage(
-                resolved,
-                engine_kwargs=engine_kwargs,
-                heartbeat_interval=heartbeat_interval,
-                grace_period=grace_period,
-                heartbeat_stale_trial_callback=RetryStaleTrial(max_retry=max_retry),
-                skip_table_creation=not create,
-            )
+        for attempt in range(_CREATE_ATTEMPTS):
+            try:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", ExperimentalWarning)
+                    storage = _Storage(
+                        resolved,
+                        engine_kwargs=engine_kwargs,
+                        heartbeat_interval=heartbeat_interval,
+                        grace_period=grace_period,
+                        heartbeat_stale_trial_callback=RetryStaleTrial(max_retry=max_retry),
+                        skip_table_creation=not create,
+                    )
+                break
+            except (sqlalchemy.exc.IntegrityError, optuna.exceptions.StorageInternalError) as err:
+                # Two processes creating one new storage at once: the second one's table creation collides with the
+                # first's (alembic_version's unique row). The tables exist now; open it again.
+                collided = isinstance(err, sqlalchemy.exc.IntegrityError) or isinstance(
+                    err.__cause__, sqlalchemy.exc.IntegrityError
+                )
+                if not create or not collided or attempt == _CREATE_ATTEMPTS - 1:
+                    raise
+                time.sleep(0.2 * (attempt + 1))
     except RuntimeError as err:  # Optuna's table-schema version check
         raise StorageError(f"the Optuna storage {mask_password(resolved)} cannot be used: {_one_line(err)}") from None
     except ImportError as err:
