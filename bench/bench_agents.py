@@ -1,15 +1,19 @@
 """Training throughput of the batched agents, printed as ratios measured in this run.
 
-1. Per agent at OGBench's default size (B 1024, 512×3, obs 29 / act 8), M = 1: update steps/s, achieved GFLOP/s
-   (matrix-product FLOPs of one step counted by torch's FlopCounterMode) and the fraction of this machine's matmul peak
-   (a 2048² float32 matmul, timed in the same run), next to OGBench's JAX reference steps/s on this machine kind
-   (agents-reference §10, AWR variants).
-2. At a small size (B 256, 256×2): aggregate member-steps/s for M = 1, 4, 16, 64, as the gain over training the
-   M members one after another (member-steps/s at M ÷ member-steps/s at M = 1) and as a fraction of matmul peak,
-   plus the training state and the peak resident memory per member.
+1. Per agent at OGBench's default size (B 1024, 512×3, obs 29 / act 8), M = ``--large-members`` (1), for every
+   precision (``--precision``) and mode (``--modes``): update steps/s; achieved GFLOP/s (matrix-product FLOPs of one
+   step counted by torch's FlopCounterMode); the fraction of this machine's float32 and bfloat16 matmul peaks (2048²
+   matmuls timed in the same run); and OGBench's JAX reference steps/s *for this run*: the JAX agents reach a fixed
+   fraction of the float32 matmul peak (:data:`REFERENCE_PEAK_FRACTION`), so their steps/s here are that fraction ×
+   the peak measured now ÷ the FLOPs of one step.
+2. At a small size (B 256, 256×2): aggregate member-steps/s for M = 1, 4, 16, 64 per precision (first mode), as the
+   gain over training the M members one after another (member-steps/s at M ÷ member-steps/s at M = 1) and as a
+   fraction of matmul peak, plus the training state and the peak resident memory per member; with two precisions
+   also bfloat16 ÷ float32 at each M — where bfloat16 pays and where it does not.
 
 Each measurement runs in a fresh subprocess (clean peak-memory numbers, no allocator state carried over).
-Run: ``.venv/bin/python bench/bench_agents.py [--agents gcivl,gciql] [--quick] [--device cuda]``.
+Run: ``.venv/bin/python bench/bench_agents.py [--agents gcivl,gciql] [--precision float32,bfloat16]
+[--modes eager,compiled] [--quick] [--device cuda]``.
 """
 
 from __future__ import annotations
@@ -21,15 +25,21 @@ import subprocess
 import sys
 import time
 
-# OGBench's JAX implementation with the AWR actor on this machine kind (agents-reference §10).
-REFERENCE_STEPS_PER_S = {"gciql": 3.71, "gcivl": 4.02, "qrl": 1.24, "crl": 1.21}
-GOAL_VS_REFERENCE = {"gciql": 1.2, "gcivl": 1.2, "qrl": 2.0, "crl": 1.2}
+#: OGBench's JAX agents (JAX 0.10.2 jit, AWR actor, B 1024, 512×3, M = 1) timed on this machine kind beside ours:
+#: GCIQL 6.4, GCIVL 8.2, QRL 2.7, CRL 2.3 update steps/s at a measured float32 matmul peak of 330 GFLOP/s. As the
+#: fraction of that peak they reach (steps/s × FLOPs per step counted here ÷ 330 GFLOP/s), which carries over to a
+#: run on a faster or slower day of the same machine kind.
+REFERENCE_PEAK_FRACTION = {"gciql": 0.3934, "gcivl": 0.4757, "qrl": 0.1611, "crl": 0.3300}
+#: Goals as multiples of the JAX reference (issue 11): bfloat16 ≥ 2.5× compiled and ≥ 1.5× eager.
+GOAL_VS_REFERENCE = {("bfloat16", "compiled"): 2.5, ("bfloat16", "eager"): 1.5}
+PRECISIONS = ("float32", "bfloat16", "tf32")
 
 
-def matmul_peak_gflops(device: str) -> float:
+def matmul_peak_gflops(device: str, dtype: str = "float32") -> float:
+    """GFLOP/s of a 2048² matmul in ``dtype`` (best of 5 × 4)."""
     import torch
 
-    a = torch.randn(2048, 2048, device=device)
+    a = torch.randn(2048, 2048, device=device, dtype=getattr(torch, dtype))
     best = float("inf")
     for _ in range(5):
         if device.startswith("cuda"):
@@ -44,7 +54,14 @@ def matmul_peak_gflops(device: str) -> float:
 
 
 def measure(
-    agent_name: str, members: int, batch: int, hidden: tuple[int, ...], steps: int, device: str, compile: bool
+    agent_name: str,
+    members: int,
+    batch: int,
+    hidden: tuple[int, ...],
+    steps: int,
+    device: str,
+    compile: bool,
+    precision: str = "float32",
 ) -> dict:
     """One configuration, in this process: steps/s, FLOPs per step, memory."""
     import numpy as np
@@ -73,7 +90,12 @@ def measure(
     agent = make_agent(agent_name, config, 29, 8)
     rss_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     trainer = MemberTrainer(
-        agent, dataset, [Member(m, m, 3e-4, 3.0) for m in range(members)], device=device, compile=compile
+        agent,
+        dataset,
+        [Member(m, m, 3e-4, 3.0) for m in range(members)],
+        device=device,
+        compile=compile,
+        precision=precision,
     )
     counted = MemberTrainer(agent, dataset, trainer.members, device=device)  # eager: the counter sees every matmul
     with FlopCounterMode(display=False) as counter:
@@ -120,70 +142,118 @@ def run_subprocess(*args: str) -> dict:
     return json.loads(result.stdout.strip().splitlines()[-1])
 
 
+def child_flags(device: str, mode: str, precision: str) -> list[str]:
+    return ["--device", device, "--precision", precision, *(["--compile"] if mode == "compiled" else [])]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--agents", default="gciql,gcivl,qrl,crl")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--quick", action="store_true", help="fewer timed steps and M up to 16")
     parser.add_argument("--large-members", type=int, default=1, help="M at the default size (e.g. 64 on a GPU)")
-    parser.add_argument("--compile", action="store_true", help="torch.compile the step (compilation not timed)")
+    parser.add_argument(
+        "--precision", default="float32", help="comma-separated: float32, bfloat16, tf32 (e.g. float32,bfloat16)"
+    )
+    parser.add_argument("--modes", default="eager", help="comma-separated: eager, compiled (compilation not timed)")
+    parser.add_argument("--compile", action="store_true", help="the same as --modes compiled")
     parser.add_argument("--sizes", default=None, help="which parts to run: default,small (both by default)")
     parser.add_argument("--child", nargs=5, metavar=("AGENT", "M", "B", "HIDDEN", "STEPS"))
     args = parser.parse_args()
+    precisions = [p.strip() for p in args.precision.split(",") if p.strip()]
+    modes = ["compiled"] if args.compile else [m.strip() for m in args.modes.split(",") if m.strip()]
+    for name, values, allowed in (("--precision", precisions, PRECISIONS), ("--modes", modes, ("eager", "compiled"))):
+        if not values or any(v not in allowed for v in values):
+            parser.error(f"{name} takes a comma-separated list of {', '.join(allowed)}; got {values}")
     if args.child:
         agent, members, batch, hidden, steps = args.child
         dims = tuple(int(d) for d in hidden.split(","))
-        print(json.dumps(measure(agent, int(members), int(batch), dims, int(steps), args.device, args.compile)))
+        result = measure(agent, int(members), int(batch), dims, int(steps), args.device, args.compile, precisions[0])
+        print(json.dumps(result))
         return
 
     from gcrl_hpo.agents import AGENTS
 
     agents = [a for a in args.agents.split(",") if a in AGENTS]
-    extra = ["--device", args.device, *(["--compile"] if args.compile else [])]
     parts = set((args.sizes or "default,small").split(","))
     peak = matmul_peak_gflops(args.device)
-    mode = "compiled" if args.compile else "eager"
-    print(f"matmul peak (2048² float32 on {args.device}): {peak:.1f} GFLOP/s; mode: {mode}")
+    peak_bf16 = matmul_peak_gflops(args.device, "bfloat16")
+    print(
+        f"matmul peak on {args.device} (2048²): float32 {peak:.1f} GFLOP/s, bfloat16 {peak_bf16:.1f} GFLOP/s "
+        f"({peak_bf16 / peak:.2f}×)"
+    )
     if "default" in parts:
-        default_size(agents, peak, args, extra)
+        default_size(agents, peak, peak_bf16, args, precisions, modes)
     if "small" in parts:
-        small_size(agents, peak, args, extra)
+        small_size(agents, peak, args, precisions, modes[0])
     # A shared machine's speed drifts: the peak again at the end, so a fraction above can be read against both.
     after = matmul_peak_gflops(args.device)
     print(f"matmul peak again at the end: {after:.1f} GFLOP/s (fractions above use {peak:.1f}; × {peak / after:.2f})")
 
 
-def default_size(agents: list[str], peak: float, args: argparse.Namespace, extra: list[str]) -> None:
+def default_size(
+    agents: list[str],
+    peak: float,
+    peak_bf16: float,
+    args: argparse.Namespace,
+    precisions: list[str],
+    modes: list[str],
+) -> None:
     print("\ndefault size: B 1024, hidden 512×3, obs 29 / act 8")
-    print(f"{'agent':6} {'M':>3} {'steps/s':>8} {'ref':>6} {'×ref':>6} {'goal':>6} {'GFLOP/s':>8} {'of peak':>8}")
+    print(
+        "ref = the JAX reference here: its fraction of the float32 peak (REFERENCE_PEAK_FRACTION) × "
+        f"{peak:.1f} GFLOP/s ÷ the FLOPs of one step"
+    )
+    print(
+        f"{'agent':6} {'precision':9} {'mode':8} {'M':>3} {'steps/s':>8} {'ref':>6} {'×ref':>6} {'goal':>5} "
+        f"{'GFLOP/s':>8} {'of f32 pk':>9} {'of bf16 pk':>10}"
+    )
     for agent in agents:
         m = args.large_members
-        r = run_subprocess(agent, str(m), "1024", "512,512,512", "3" if args.quick else "8", *extra)
-        ref = REFERENCE_STEPS_PER_S[agent]
-        print(
-            f"{agent:6} {m:>3} {r['steps_per_s']:8.2f} {ref:6.2f} {r['steps_per_s'] / ref:6.2f} "
-            f"{GOAL_VS_REFERENCE[agent]:6.1f} {r['gflops_per_s']:8.1f} {r['gflops_per_s'] / peak:8.1%}"
-        )
+        for precision in precisions:
+            for mode in modes:
+                flags = child_flags(args.device, mode, precision)
+                r = run_subprocess(agent, str(m), "1024", "512,512,512", "3" if args.quick else "8", *flags)
+                ref = REFERENCE_PEAK_FRACTION[agent] * peak / (r["gflops_per_s"] / r["steps_per_s"])
+                goal = GOAL_VS_REFERENCE.get((precision, mode))
+                ratio = r["steps_per_s"] / ref
+                verdict = "" if goal is None else (" ok" if ratio >= goal else " BELOW")
+                print(
+                    f"{agent:6} {precision:9} {mode:8} {m:>3} {r['steps_per_s']:8.2f} {ref:6.2f} {ratio:6.2f} "
+                    f"{goal if goal is not None else '—':>5} {r['gflops_per_s']:8.1f} {r['gflops_per_s'] / peak:9.1%} "
+                    f"{r['gflops_per_s'] / peak_bf16:10.1%}{verdict}",
+                    flush=True,
+                )
 
 
-def small_size(agents: list[str], peak: float, args: argparse.Namespace, extra: list[str]) -> None:
-    print("\nsmall size: B 256, hidden 256×2; gain = member-steps/s at M ÷ member-steps/s at M = 1; ÷(M·r1) = gain / M")
+def small_size(agents: list[str], peak: float, args: argparse.Namespace, precisions: list[str], mode: str) -> None:
     print(
-        f"{'agent':6} {'M':>3} {'member-steps/s':>15} {'gain':>6} {'÷(M·r1)':>8} {'of peak':>8} "
-        f"{'state MB/m':>10} {'RSS MB/m':>9}"
+        f"\nsmall size ({mode}): B 256, hidden 256×2; gain = member-steps/s at M ÷ member-steps/s at M = 1; "
+        "÷(M·r1) = gain / M; vs f32 = member-steps/s ÷ float32's at the same M"
+    )
+    print(
+        f"{'agent':6} {'precision':9} {'M':>3} {'member-steps/s':>15} {'gain':>6} {'÷(M·r1)':>8} {'vs f32':>7} "
+        f"{'of f32 pk':>9} {'state MB/m':>10} {'RSS MB/m':>9}"
     )
     sizes = (1, 4, 16) if args.quick else (1, 4, 16, 64)
     for agent in agents:
-        base = None
-        for m in sizes:
-            steps = "5" if args.quick else str(max(5, 40 // m))
-            r = run_subprocess(agent, str(m), "256", "256,256", steps, *extra)
-            base = base or r["member_steps_per_s"]
-            print(
-                f"{agent:6} {m:>3} {r['member_steps_per_s']:15.1f} {r['member_steps_per_s'] / base:6.2f} "
-                f"{r['member_steps_per_s'] / base / m:8.3f} "
-                f"{r['gflops_per_s'] / peak:8.1%} {r['state_mb_per_member']:10.2f} {r['peak_rss_mb_per_member']:9.1f}"
-            )
+        float32_rates: dict[int, float] = {}
+        for precision in precisions:
+            base = None
+            for m in sizes:
+                steps = "5" if args.quick else str(max(5, 40 // m))
+                r = run_subprocess(agent, str(m), "256", "256,256", steps, *child_flags(args.device, mode, precision))
+                rate = r["member_steps_per_s"]
+                base = base or rate
+                if precision == "float32":
+                    float32_rates[m] = rate
+                versus = f"{rate / float32_rates[m]:7.2f}" if m in float32_rates else f"{'—':>7}"
+                print(
+                    f"{agent:6} {precision:9} {m:>3} {rate:15.1f} {rate / base:6.2f} {rate / base / m:8.3f} {versus} "
+                    f"{r['gflops_per_s'] / peak:9.1%} {r['state_mb_per_member']:10.2f} "
+                    f"{r['peak_rss_mb_per_member']:9.1f}",
+                    flush=True,
+                )
 
 
 if __name__ == "__main__":

@@ -42,9 +42,15 @@ def train(
     dataset_dir: Path | None = typer.Option(None, "--dataset-dir", envvar=DATASET_DIR_ENV, show_default=False),
     out: Path = typer.Option(Path("runs"), "--out", help="Folder for the member checkpoints."),
     compile: bool = typer.Option(False, "--compile/--no-compile", help="torch.compile the step (for long runs)."),
+    precision: str = typer.Option(
+        "float32",
+        "--precision",
+        help="float32, bfloat16 (bf16 hidden layers, float32 heads, losses and optimiser) or tf32 (CUDA matmuls).",
+    ),
 ) -> None:
     """Train K seeds of one configuration as batched members, evaluate them and write checkpoints."""
     from gcrl_hpo.agents import agent_class
+    from gcrl_hpo.agents.precision import check_precision
     from gcrl_hpo.single_run import TrainingRequest, run_training
 
     with user_errors():
@@ -72,6 +78,7 @@ def train(
             eval_workers=eval_workers,
             out_dir=str(out),
             compile=compile,
+            precision=check_precision(precision),
             log_every=max(1, min(50, steps // 20)),
         )
         with rate_progress("steps") as progress:

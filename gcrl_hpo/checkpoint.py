@@ -115,6 +115,7 @@ def _member_metadata(
         "action_dim": agent.action_dim,
         "num_params": agent.layout.total,
         "agent_config": agent.config.to_dict(),
+        "precision": trainer.precision,
         "member": {
             "init_seed": member.init_seed,
             "data_seed": member.data_seed,
@@ -236,11 +237,13 @@ def restore_trainer(
     checkpoints: list[MemberCheckpoint],
     device: torch.device | str = "cpu",
     members: list[Member] | None = None,
+    precision: str | None = None,
 ) -> MemberTrainer:
     """A trainer that continues ``checkpoints`` exactly (state, and the sampler's generators when ``members`` is None).
 
     With ``members`` given (e.g. a new phase: same seeds, new η and α), the training state comes from the checkpoints
-    and the members' hyperparameters and data streams from ``members``.
+    and the members' hyperparameters and data streams from ``members``. ``precision``: the trainer's (default: the
+    one the checkpoints were trained in, float32 for checkpoints older than the field).
     """
     for checkpoint in checkpoints:
         if checkpoint.metadata["num_params"] != agent.layout.total or checkpoint.metadata["agent"] != agent.name:
@@ -250,7 +253,10 @@ def restore_trainer(
             )
     continue_exactly = members is None
     members = [c.member for c in checkpoints] if members is None else members
-    trainer = MemberTrainer(agent, dataset, members, device=device, state=stack_checkpoints(checkpoints, device))
+    if precision is None:
+        precision = checkpoints[0].metadata.get("precision", "float32")
+    state = stack_checkpoints(checkpoints, device)
+    trainer = MemberTrainer(agent, dataset, members, device=device, state=state, precision=precision)
     if continue_exactly:
         trainer.sampler.set_state([c.metadata["sampler_state"] for c in checkpoints])
     return trainer

@@ -45,6 +45,7 @@ class TrainingRequest:
     eval_workers: int = 0
     out_dir: str | None = None
     compile: bool = False
+    precision: str = "float32"
     log_every: int = 50
 
 
@@ -84,7 +85,9 @@ def run_training(
         )
         for seed in range(request.first_seed, request.first_seed + request.seeds)
     ]
-    trainer = MemberTrainer(agent, data.train, members, device=request.device, compile=request.compile)
+    trainer = MemberTrainer(
+        agent, data.train, members, device=request.device, compile=request.compile, precision=request.precision
+    )
     last_info: dict[str, torch.Tensor] = {}
 
     def log(step: int, info: dict[str, torch.Tensor]) -> None:

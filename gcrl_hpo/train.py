@@ -19,6 +19,7 @@ import torch
 from gcrl_hpo.agents.awr import ADVANTAGES_KEY
 from gcrl_hpo.agents.base import Agent
 from gcrl_hpo.agents.optim import AdamState, BatchedAdam
+from gcrl_hpo.agents.precision import check_precision, matmul_precision
 from gcrl_hpo.data.dataset import GoalDataset
 from gcrl_hpo.data.sampler import MemberBatchSampler
 
@@ -106,6 +107,9 @@ class MemberTrainer:
             down, while a chunk's stay close. ``"auto"``: :data:`CPU_CHUNK_ELEMENTS` activation elements on a CPU,
             no chunking on a GPU;
             ``None``: no chunking. A member's result does not depend on it (up to float rounding).
+        precision: ``"float32"``, ``"bfloat16"`` or ``"tf32"`` (:mod:`gcrl_hpo.agents.precision`). Parameters,
+            gradients, optimiser state and targets are float32 whatever it is; with bfloat16 the losses' hidden
+            layers compute in bfloat16, and with TF32 float32 matrix products may use TF32 on CUDA.
     """
 
     def __init__(
@@ -117,8 +121,12 @@ class MemberTrainer:
         state: TrainState | None = None,
         compile: bool = False,
         member_chunk: int | str | None = "auto",
+        precision: str = "float32",
     ):
         self.agent = agent
+        self.precision = check_precision(precision)
+        #: The agent the losses run with: ``agent`` itself, or its copy computing in ``precision``'s dtype.
+        self.compute_agent = agent.with_precision(self.precision) if self.precision != "float32" else agent
         self.members = list(members)
         self.device = torch.device(device)
         self.sampler = MemberBatchSampler(
@@ -146,7 +154,7 @@ class MemberTrainer:
         temperatures: torch.Tensor,
     ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         target_views = self.agent.target_layout.unpack(target) if target is not None else None
-        return self.agent.losses(self.agent.layout.unpack(params), target_views, batch, temperatures)
+        return self.compute_agent.losses(self.agent.layout.unpack(params), target_views, batch, temperatures)
 
     def _update(self, grads: torch.Tensor, loss: torch.Tensor) -> None:
         """Divergence check, target EMA on the pre-step parameters, Adam step, step counters (all in place)."""
@@ -170,18 +178,9 @@ class MemberTrainer:
 
         The step's actor advantages ``[M, B]`` are kept as :attr:`last_actor_advantages`. With member chunks, the
         forward and backward passes run chunk by chunk (their activations never coexist) and one update follows."""
-        state = self.state
         batch = self.sampler.sample(self.agent.config.batch_size)
-        grads, losses, infos = [], [], []
-        for chunk in self._chunks:
-            params = state.params[chunk].detach().requires_grad_(True)
-            target = state.target[chunk] if state.target is not None else None
-            part = {key: value[chunk] for key, value in batch.items()}
-            loss, info = self._loss_fn(params, target, part, self.temperatures[chunk])
-            torch.where(state.active[chunk], loss, 0.0).sum().backward()
-            grads.append(params.grad)
-            losses.append(loss.detach())
-            infos.append(info)
+        with matmul_precision(self.precision, self.device):
+            grads, losses, infos = self._forward_backward(batch)
         if len(self._chunks) == 1:
             grads, loss, info = grads[0], losses[0], infos[0]
         else:
@@ -192,6 +191,21 @@ class MemberTrainer:
         info["loss"] = loss
         self.last_actor_advantages = info.pop(ADVANTAGES_KEY, None)
         return info
+
+    def _forward_backward(self, batch: dict[str, torch.Tensor]) -> tuple[list, list, list]:
+        """Per member chunk: the float32 gradients ``[M_chunk, P]``, the losses and the logged values."""
+        state = self.state
+        grads, losses, infos = [], [], []
+        for chunk in self._chunks:
+            params = state.params[chunk].detach().requires_grad_(True)
+            target = state.target[chunk] if state.target is not None else None
+            part = {key: value[chunk] for key, value in batch.items()}
+            loss, info = self._loss_fn(params, target, part, self.temperatures[chunk])
+            torch.where(state.active[chunk], loss, 0.0).sum().backward()
+            grads.append(params.grad)
+            losses.append(loss.detach())
+            infos.append(info)
+        return grads, losses, infos
 
     def train(
         self,

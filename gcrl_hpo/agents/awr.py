@@ -5,6 +5,10 @@ LayerNorm, then a linear mean head (Xavier bound × 0.1); σ = 1, no tanh squash
 
 AWR loss (paper, "Policy extraction with AWR"): ``w = min(exp(α·A), w_max)`` with no gradient through ``w``, and
 ``L_π = −mean_B[w · log π(a | s, g)]``, per member with its own temperature α.
+
+Precision (:mod:`gcrl_hpo.agents.precision`): with bfloat16 the actor's hidden layers run in bfloat16; the mean head,
+the log-probability, the AWR weights (an exponential of α·A, whose argument must keep float32's resolution) and the
+mean over the batch stay float32.
 """
 
 from __future__ import annotations
@@ -31,9 +35,14 @@ def actor_specs(obs_dim: int, action_dim: int, hidden: Sequence[int]) -> list[Pa
 
 
 def actor_mean(
-    params: dict[str, torch.Tensor], observations: torch.Tensor, goals: torch.Tensor, num_hidden: int
+    params: dict[str, torch.Tensor],
+    observations: torch.Tensor,
+    goals: torch.Tensor,
+    num_hidden: int,
+    dtype: torch.dtype | None = None,
 ) -> torch.Tensor:
-    """μ(s, g): ``[M, B, obs]`` × 2 → ``[M, B, act]``."""
+    """μ(s, g): ``[M, B, obs]`` × 2 → ``[M, B, act]``, float32 (the trunk computes in ``dtype``, the mean head in
+    float32)."""
     features = mlp(
         params,
         ACTOR_PREFIX,
@@ -41,6 +50,7 @@ def actor_mean(
         num_hidden,
         layer_norm=False,
         activate_final=True,
+        dtype=dtype,
     )
     return linear(params, f"{ACTOR_PREFIX}/mean", features)
 
@@ -64,12 +74,13 @@ def awr_actor_loss(
     temperature: torch.Tensor,
     num_hidden: int,
     w_max: float,
+    dtype: torch.dtype | None = None,
 ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
     """Per-member AWR loss ``[M]`` and logged values: scalars ``[M]`` (advantage mean, weight mean, log-prob mean)
     and ``actor/advantages`` ``[M, B]``, the step's advantage vector (the trainer keeps the last one, for the
     training-time ESS of the phase-resolved concentration table)."""
     weights = awr_weights(advantages.detach(), temperature, w_max)
-    mean = actor_mean(params, observations, goals, num_hidden)
+    mean = actor_mean(params, observations, goals, num_hidden, dtype)
     log_prob = gaussian_log_prob(mean, actions)
     loss = -(weights * log_prob).mean(dim=1)
     info = {

@@ -7,6 +7,7 @@ about the algorithm (OGBench's ``impls/`` style).
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
@@ -116,12 +117,24 @@ class Agent:
         self.config = config
         self.obs_dim = obs_dim
         self.action_dim = action_dim
+        #: The hidden layers' compute dtype (:mod:`gcrl_hpo.agents.precision`): ``None`` (the parameters' own
+        #: dtype, float32) unless :meth:`with_precision` made this copy for a bfloat16 trainer.
+        self.compute_dtype: torch.dtype | None = None
         self.layout = ParamLayout(self.specs())
         self.target_layout = self.layout.sub_layout(self.target_group) if self.target_group else None
 
     @classmethod
     def default_config(cls) -> AgentConfig:
         raise NotImplementedError
+
+    def with_precision(self, precision: str) -> Agent:
+        """A copy of this agent whose networks compute their hidden layers in ``precision``'s dtype (the layout and
+        config are shared; this agent is unchanged, so evaluation keeps its own float32 policy calls)."""
+        from gcrl_hpo.agents.precision import compute_dtype
+
+        agent = copy.copy(self)
+        agent.compute_dtype = compute_dtype(precision)
+        return agent
 
     def specs(self) -> list:
         raise NotImplementedError
@@ -148,4 +161,4 @@ class Agent:
     def actor_mean(self, params: Params, observations: torch.Tensor, goals: torch.Tensor) -> torch.Tensor:
         from gcrl_hpo.agents.awr import actor_mean
 
-        return actor_mean(params, observations, goals, len(self.config.actor_hidden))
+        return actor_mean(params, observations, goals, len(self.config.actor_hidden), self.compute_dtype)

@@ -12,6 +12,12 @@ Advantage (paper, AWR variant; spec §4): ``A = min(Q₁, Q₂)(s, a, g) − V(s
 before its commit "Improve the stability of CRL" (2025-06) exponentiated the bilinear outputs and took
 ``log(max(·, 1e-6))`` of them in the actor, i.e. floored both logits at ``log 1e-6 ≈ −13.8``; current OGBench uses
 the logits as they are, and so does this module.
+
+Precision (bfloat16): all four encoders run in bfloat16 including their output layer, and so does the in-batch
+logit product; the logits are turned into float32 before the softplus, the diagonal term and the means. The latents
+may be bfloat16 because a logit is a dot product accumulated in float32 of 512 terms each rounded to 2⁻⁹ relative
+error: the error of the sum is far below the logits' spread. The advantage's bilinear scores ``φ · ψ`` are summed in
+float32 from the bfloat16 latents.
 """
 
 from __future__ import annotations
@@ -23,7 +29,7 @@ import torch.nn.functional as F
 
 from gcrl_hpo.agents.awr import actor_specs, awr_actor_loss
 from gcrl_hpo.agents.base import Agent, AgentConfig, Batch, Params
-from gcrl_hpo.agents.nn import mlp, mlp_specs
+from gcrl_hpo.agents.nn import mlp, mlp_specs, widen
 from gcrl_hpo.data.sampler import GoalSamplingConfig
 
 CRITIC_PHI = "critic/phi"
@@ -40,7 +46,7 @@ def contrastive_loss(phi: torch.Tensor, psi: torch.Tensor) -> tuple[torch.Tensor
     Returns:
         the loss ``[N]`` (mean over the B × B entries) and the logits ``[N, B, B]``.
     """
-    logits = torch.bmm(phi, psi.transpose(1, 2)) / math.sqrt(phi.shape[-1])
+    logits = widen(torch.bmm(phi, psi.transpose(1, 2))) / math.sqrt(phi.shape[-1])
     batch_size = logits.shape[-1]
     # BCE with logits: softplus(L) − y·L, labels y = 1 on the diagonal only.
     loss = F.softplus(logits).mean(dim=(1, 2)) - logits.diagonal(dim1=1, dim2=2).sum(dim=1) / batch_size**2
@@ -76,7 +82,9 @@ class CRL(Agent):
         return [*critic, *value, *actor_specs(self.obs_dim, self.action_dim, cfg.actor_hidden)]
 
     def _net(self, params: Params, prefix: str, x: torch.Tensor, ensemble: int = 0) -> torch.Tensor:
-        return mlp(params, prefix, x, len(self.config.value_hidden) + 1, self.config.layer_norm, ensemble=ensemble)
+        dtype = self.compute_dtype
+        depth = len(self.config.value_hidden) + 1
+        return mlp(params, prefix, x, depth, self.config.layer_norm, ensemble, dtype=dtype, output_dtype=dtype)
 
     def critic_phi(self, params: Params, observations: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """φ_e(s, a) ``[M, 2, B, d]``."""
@@ -103,8 +111,8 @@ class CRL(Agent):
             critic_phi: φ_e(s, a) ``[M, 2, B, d]``; value_phi: φ_V(s) ``[M, B, d]``; goals: g ``[M, B, obs]``.
         """
         scale = 1.0 / math.sqrt(self.config.latent_dim)
-        q = (critic_phi * self.critic_psi(params, goals)).sum(-1).min(dim=1).values * scale
-        v = (value_phi * self.value_psi(params, goals)).sum(-1) * scale
+        q = (widen(critic_phi) * widen(self.critic_psi(params, goals))).sum(-1).min(dim=1).values * scale
+        v = (widen(value_phi) * widen(self.value_psi(params, goals))).sum(-1) * scale
         return q - v
 
     def losses(self, params: Params, target: Params | None, batch: Batch, temperature: torch.Tensor):
@@ -139,6 +147,7 @@ class CRL(Agent):
             temperature,
             len(cfg.actor_hidden),
             cfg.w_max,
+            self.compute_dtype,
         )
         with torch.no_grad():
             critic_pos, critic_neg = _logit_stats(critic_logits.view(members, 2, batch_size, batch_size).mean(1))
@@ -164,5 +173,5 @@ class CRL(Agent):
     @torch.no_grad()
     def goal_score(self, params, observations, goals) -> torch.Tensor:
         """The V logit ``φ_V(s) · ψ_V(g) / √d`` ``[M, B]``."""
-        v = (self.value_phi(params, observations) * self.value_psi(params, goals)).sum(-1)
+        v = (widen(self.value_phi(params, observations)) * widen(self.value_psi(params, goals))).sum(-1)
         return v / math.sqrt(self.config.latent_dim)

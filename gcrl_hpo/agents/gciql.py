@@ -9,6 +9,10 @@ Critic loss: ``y = r + γ · m · V(s', g_v)`` (online V, no gradient), ``L_Q = 
 
 Advantage (paper, AWR variant): ``A = min(Q₁, Q₂)(s, g, a) − V(s, g)`` with the online networks.
 Total ``L_V + L_Q + L_π``; the EMA target covers the critic only.
+
+Precision (bfloat16): the hidden layers of Q, Q̄, V and the actor run in bfloat16; every network's output layer is
+float32, so Q, V, the target ``y``, the expectile weights and the advantage ``min Q − V`` are float32 numbers, as are
+the losses and their means.
 """
 
 from __future__ import annotations
@@ -45,12 +49,16 @@ class GCIQL(Agent):
     ) -> torch.Tensor:
         """Both heads ``[M, 2, B]`` of Q(s, g, a) (``params`` may be the online or the target views)."""
         x = torch.cat([observations, goals, actions], dim=-1)
-        return mlp(params, CRITIC, x, len(self.config.value_hidden) + 1, self.config.layer_norm, ensemble=2)[..., 0]
+        return mlp(
+            params, CRITIC, x, len(self.config.value_hidden) + 1, self.config.layer_norm, 2, dtype=self.compute_dtype
+        )[..., 0]
 
     def value(self, params: Params, observations: torch.Tensor, goals: torch.Tensor) -> torch.Tensor:
         """V(s, g) ``[M, B]``."""
         x = torch.cat([observations, goals], dim=-1)
-        return mlp(params, VALUE, x, len(self.config.value_hidden) + 1, self.config.layer_norm)[..., 0]
+        return mlp(
+            params, VALUE, x, len(self.config.value_hidden) + 1, self.config.layer_norm, dtype=self.compute_dtype
+        )[..., 0]
 
     def losses(self, params: Params, target: Params | None, batch: Batch, temperature: torch.Tensor):
         cfg = self.config
@@ -81,6 +89,7 @@ class GCIQL(Agent):
             temperature,
             len(cfg.actor_hidden),
             cfg.w_max,
+            self.compute_dtype,
         )
         info = {
             "value/loss": value_loss.detach(),

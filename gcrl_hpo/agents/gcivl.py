@@ -7,6 +7,10 @@ Value loss (expectile κ): ``y = r + γ·m·min(V̄₁, V̄₂)(s', g)``, ``A_w 
 
 Advantage (paper Table "advantage signals"): ``A = V(s', g) − V(s, g)`` with V = ½(V₁ + V₂) online — one-step value
 progress, no reward and no γ.
+
+Precision (bfloat16): the hidden layers of V, V̄ and the actor run in bfloat16; the value heads' output layer is
+float32, so V, the targets ``y``, the expectile weights (a sign test of ``y − V̄``) and the advantage — a difference
+of two values near −100 whose size is about one — are float32 numbers, as are the losses and their means.
 """
 
 from __future__ import annotations
@@ -41,7 +45,9 @@ class GCIVL(Agent):
     def value(self, params: Params, observations: torch.Tensor, goals: torch.Tensor) -> torch.Tensor:
         """Both heads ``[M, 2, B]`` of V(s, g)."""
         x = torch.cat([observations, goals], dim=-1)
-        return mlp(params, VALUE, x, len(self.config.value_hidden) + 1, self.config.layer_norm, ensemble=2)[..., 0]
+        return mlp(
+            params, VALUE, x, len(self.config.value_hidden) + 1, self.config.layer_norm, 2, dtype=self.compute_dtype
+        )[..., 0]
 
     def losses(self, params: Params, target: Params | None, batch: Batch, temperature: torch.Tensor):
         cfg = self.config
@@ -67,6 +73,7 @@ class GCIVL(Agent):
             temperature,
             len(cfg.actor_hidden),
             cfg.w_max,
+            self.compute_dtype,
         )
         info = {
             "value/loss": value_loss.detach(),

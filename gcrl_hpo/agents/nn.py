@@ -34,6 +34,11 @@ def gelu_tanh(x: torch.Tensor) -> torch.Tensor:
     return F.gelu(x, approximate="tanh")
 
 
+def widen(x: torch.Tensor) -> torch.Tensor:
+    """``x`` in float32 if it is a 16-bit float tensor, else unchanged (float64 stays float64)."""
+    return x.float() if x.dtype in (torch.bfloat16, torch.float16) else x
+
+
 def mlp_specs(
     prefix: str,
     in_dim: int,
@@ -66,10 +71,25 @@ def _fold(tensor: torch.Tensor, ensemble: int) -> torch.Tensor:
     return tensor.reshape(tensor.shape[0] * ensemble, *tensor.shape[2:]) if ensemble else tensor
 
 
-def linear(params: dict[str, torch.Tensor], prefix: str, x: torch.Tensor, ensemble: int = 0) -> torch.Tensor:
-    """``x @ W + b`` per member: ``x`` ``[M(·E), B, in]`` → ``[M(·E), B, out]``."""
+def linear(
+    params: dict[str, torch.Tensor],
+    prefix: str,
+    x: torch.Tensor,
+    ensemble: int = 0,
+    dtype: torch.dtype | None = None,
+) -> torch.Tensor:
+    """``x @ W + b`` per member: ``x`` ``[M(·E), B, in]`` → ``[M(·E), B, out]``.
+
+    Computed in ``dtype``, or in the parameters' own dtype when it is ``None``. The parameters are float32 masters;
+    for a bfloat16 ``dtype`` they are cast on the way in (the gradient reaches the masters in float32 through the
+    cast), and ``x`` is cast to the compute dtype whatever it came in as.
+    """
     weight = _fold(params[f"{prefix}/w"], ensemble)
     bias = _fold(params[f"{prefix}/b"], ensemble)
+    if dtype is not None and weight.dtype != dtype:
+        weight, bias = weight.to(dtype), bias.to(dtype)
+    if x.dtype != weight.dtype:
+        x = x.to(weight.dtype)
     return torch.baddbmm(bias.unsqueeze(1), x, weight)
 
 
@@ -81,11 +101,18 @@ def mlp(
     layer_norm: bool,
     ensemble: int = 0,
     activate_final: bool = False,
+    dtype: torch.dtype | None = None,
+    output_dtype: torch.dtype | None = None,
 ) -> torch.Tensor:
     """Run an MLP of :func:`mlp_specs`.
 
     Args:
         x: ``[M, B, in]``; with ``ensemble = E`` the same input feeds every copy.
+        dtype: the hidden layers' compute dtype (matrix products, GELU, LayerNorm; for bfloat16 LayerNorm's
+            statistics are still accumulated in float32 by PyTorch's kernels); ``None``: the parameters' dtype.
+        output_dtype: the compute dtype of the output layer (without ``activate_final``); ``None``, the default,
+            is the parameters' dtype (float32), so values, distances and latents come out as float32 numbers
+            whatever ``dtype`` is.
     Returns:
         ``[M, B, out]``, or ``[M, E, B, out]`` for an ensemble.
     """
@@ -94,12 +121,15 @@ def mlp(
         x = x.unsqueeze(1).expand(members, ensemble, *x.shape[1:]).reshape(members * ensemble, *x.shape[1:])
     for layer in range(num_layers):
         name = f"{prefix}/{layer}"
-        x = linear(params, name, x, ensemble)
-        if layer < num_layers - 1 or activate_final:
+        hidden = layer < num_layers - 1 or activate_final
+        x = linear(params, name, x, ensemble, dtype if hidden else output_dtype)
+        if hidden:
             x = gelu_tanh(x)
             if layer_norm:
                 scale = _fold(params[f"{name}/ln_scale"], ensemble).unsqueeze(1)
                 shift = _fold(params[f"{name}/ln_bias"], ensemble).unsqueeze(1)
+                if scale.dtype != x.dtype:
+                    scale, shift = scale.to(x.dtype), shift.to(x.dtype)
                 x = torch.addcmul(shift, F.layer_norm(x, x.shape[-1:], eps=LAYER_NORM_EPS), scale)
     if ensemble:
         x = x.view(members, ensemble, *x.shape[1:])

@@ -13,6 +13,11 @@ Value loss with ``d⁻ = d(s, g_v)`` (random goals) and ``d⁺ = d(s, s')``:
 dual loss ``L_λ = λ · (ε − sg(L_pos))`` with ε = ``dual_margin``. Total ``L_val + L_λ + L_π``.
 
 Advantage (paper, AWR variant): ``A = d(s, g) − d(s', g)``, the one-step reduction of the distance to the goal.
+
+Precision (bfloat16): φ's hidden layers and the actor's run in bfloat16; φ's output layer (the latent) is float32,
+and so is all of the IQE — the sort of the interval starts, the union lengths, the mean/max mix — as well as the
+softplus and ReLU² terms, λ and the dual loss. The latent must be float32: distances grow to hundreds of steps, where
+bfloat16's spacing (1 to 2) is larger than the one-step distance reduction the advantage measures.
 """
 
 from __future__ import annotations
@@ -149,7 +154,9 @@ class QRL(Agent):
 
     def phi(self, params: Params, states: torch.Tensor) -> torch.Tensor:
         """φ(s) ``[M, N, obs]`` → ``[M, N, latent]`` (states and goals share φ)."""
-        return mlp(params, PHI, states, len(self.config.value_hidden) + 1, self.config.layer_norm)
+        return mlp(
+            params, PHI, states, len(self.config.value_hidden) + 1, self.config.layer_norm, dtype=self.compute_dtype
+        )
 
     def distance(self, params: Params, observations: torch.Tensor, goals: torch.Tensor) -> torch.Tensor:
         """d(s, g) ``[M, B]`` (one φ pass over ``[s; g]``)."""
@@ -189,6 +196,7 @@ class QRL(Agent):
             temperature,
             len(cfg.actor_hidden),
             cfg.w_max,
+            self.compute_dtype,
         )
         info = {
             "value/loss": value_loss.detach(),

@@ -61,7 +61,9 @@ def calibrate(
         Member(seed, member_data_seed(seed, 0), config.learning_rate, config.awr_temperature)
         for seed in range(spec.seeds)
     ]
-    trainer = MemberTrainer(agent, data.train, members, device=spec.device, compile=spec.worker.compile)
+    trainer = MemberTrainer(
+        agent, data.train, members, device=spec.device, compile=spec.worker.compile, precision=spec.precision
+    )
     study = optuna.create_study(
         study_name=calibration_study_name(spec.name), storage=storage, direction="maximize", load_if_exists=True
     )

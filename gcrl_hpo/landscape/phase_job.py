@@ -249,7 +249,9 @@ def run_phase_job(
             raise ValueError(f"snapshot step {first_step} lies outside the phase's steps {start_step} … {end_step}")
     elif start_checkpoints is not None:
         state = stack_checkpoints([start_checkpoints[m.init_seed] for m in members], spec.device)
-    trainer = MemberTrainer(agent, data.train, members, device=spec.device, state=state, compile=compile)
+    trainer = MemberTrainer(
+        agent, data.train, members, device=spec.device, state=state, compile=compile, precision=spec.precision
+    )
     if resume:
         resume_from_snapshots(trainer, list(resume))
     clock = _SnapshotClock(on_snapshot, snapshot_seconds) if on_snapshot is not None and snapshot_seconds > 0 else None

@@ -703,12 +703,13 @@ def _measure_training(
     min_steps: int,
     min_seconds: float,
     progress: Progress,
+    precision: str = "float32",
 ) -> _TrainingMeasurement:
     """Time real steps at ``members`` members (halving on a CUDA out-of-memory error) and measure their memory."""
     while True:
         try:
             return _measure_training_at(
-                agent, dataset, device, members, batch_members, compile, min_steps, min_seconds, progress
+                agent, dataset, device, members, batch_members, compile, min_steps, min_seconds, progress, precision
             )
         except torch.cuda.OutOfMemoryError:
             if device.type != "cuda" or members <= 1:
@@ -728,6 +729,7 @@ def _measure_training_at(
     min_steps: int,
     min_seconds: float,
     progress: Progress,
+    precision: str = "float32",
 ) -> _TrainingMeasurement:
     from gcrl_hpo.checkpoint import member_checkpoint_bytes
     from gcrl_hpo.train import MemberTrainer, _member_chunk
@@ -735,7 +737,7 @@ def _measure_training_at(
     cuda = device.type == "cuda"
     progress(f"training: {'compiled' if compile else 'eager'} update steps of {members} member(s) on {device}")
     base = torch.cuda.memory_allocated(device) if cuda else 0
-    trainer = MemberTrainer(agent, dataset, _members(members), device=device, compile=compile)
+    trainer = MemberTrainer(agent, dataset, _members(members), device=device, compile=compile, precision=precision)
     dataset_device = 0
     if device.type != "cpu":  # on a CPU the sampler's tables share the dataset's arrays
         tables = [t for t in vars(trainer.sampler).values() if isinstance(t, torch.Tensor)]
@@ -763,14 +765,16 @@ def _measure_training_at(
     rate = TrainingRate(members, steps, seconds, compile, warmup, trainer.member_chunk)
     del trainer, blob
     if compile and not cuda:  # the tracker needs eager operators: the same step, uncompiled
-        step_measured = _tracked_step(MemberTrainer(agent, dataset, _members(members), device=device))
+        step_measured = _tracked_step(
+            MemberTrainer(agent, dataset, _members(members), device=device, precision=precision)
+        )
     # One member alone: its CUDA peak, or its tracked step.
     step_one, peak_one = step_measured, peak_measured
     if members > 1:
         if cuda:
             torch.cuda.empty_cache()
             base = torch.cuda.memory_allocated(device)
-        one = MemberTrainer(agent, dataset, _members(1), device=device)
+        one = MemberTrainer(agent, dataset, _members(1), device=device, precision=precision)
         one.step()
         _sync(device)
         if cuda:
@@ -1109,10 +1113,19 @@ def plan_landscape(
 
     config_key = spec.agent_config().to_dict()
     train_key = _key(spec.agent, config_key, train.obs_dim, train.action_dim, train.num_states, str(torch_device),
-                     measure_members, batch, compiled, measure_steps)  # fmt: skip
+                     measure_members, batch, compiled, measure_steps, spec.precision)  # fmt: skip
     if train_key not in cache.training:
         cache.training[train_key] = _measure_training(
-            agent, train, torch_device, measure_members, batch, compiled, measure_steps, measure_seconds, progress
+            agent,
+            train,
+            torch_device,
+            measure_members,
+            batch,
+            compiled,
+            measure_steps,
+            measure_seconds,
+            progress,
+            spec.precision,
         )
     tm = cache.training[train_key]
 

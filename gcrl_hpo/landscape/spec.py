@@ -12,6 +12,7 @@ The file format (every table and key is optional except ``name``, ``agent``, ``d
     dataset_dir = "data"                 # optional; default OGBench's ~/.ogbench/data
     seeds = 5                            # training seeds per configuration
     device = "cuda"                      # cpu, cuda, cuda:<i>, mps, xpu
+    precision = "bfloat16"               # float32 (default), bfloat16 or tf32: part of the landscape's identity
 
     [search_space.learning_rate]         # η
     low = 1e-6
@@ -62,6 +63,7 @@ from pathlib import Path
 from typing import Any
 
 from gcrl_hpo.agents import AGENTS, AgentConfig, agent_class
+from gcrl_hpo.agents.precision import PRECISIONS, PrecisionError, check_precision
 from gcrl_hpo.data.errors import UnknownDatasetError
 from gcrl_hpo.data.names import DatasetName, parse_dataset_name
 from gcrl_hpo.data.sampler import GoalSamplingConfig
@@ -633,6 +635,8 @@ class LandscapeSpec:
         evaluation: episodes per task and the evaluation seed.
         agent_overrides: the ``[agent_config]`` table: AgentConfig fields over the agent's defaults (JSON form).
         device: the torch device members train on (``cpu``, ``cuda``, ``cuda:1``, ``mps``, ``xpu``).
+        precision: ``float32``, ``bfloat16`` or ``tf32`` (:mod:`gcrl_hpo.agents.precision`). It changes the numbers a
+            trial produces, so it is part of the landscape's identity (unlike ``device``).
         worker: how many members a worker trains as one batch.
         checkpoints: which member checkpoints are kept.
     """
@@ -648,6 +652,7 @@ class LandscapeSpec:
     evaluation: EvaluationSpec = field(default_factory=EvaluationSpec)
     agent_overrides: Mapping[str, Any] = field(default_factory=dict, hash=False)
     device: str = "cpu"
+    precision: str = "float32"
     worker: WorkerSpec = field(default_factory=WorkerSpec)
     checkpoints: CheckpointSpec = field(default_factory=CheckpointSpec)
     diagnostics: DiagnosticsSpec = field(default_factory=DiagnosticsSpec)
@@ -689,6 +694,12 @@ class LandscapeSpec:
                 raise _invalid(name, getattr(self, name), f"must be a {kind.__name__}")
         _check_int("seeds", self.seeds, 1)
         _check_device(self.device)
+        try:
+            if not isinstance(self.precision, str):
+                raise PrecisionError(self.precision)
+            object.__setattr__(self, "precision", check_precision(self.precision))
+        except PrecisionError:
+            raise _invalid("precision", self.precision, f"must be one of {', '.join(PRECISIONS)}") from None
         if self.worker.members_per_worker < self.seeds:
             raise _invalid(
                 "worker.members_per_worker",
@@ -736,6 +747,7 @@ class LandscapeSpec:
             {
                 "seeds": self.seeds,
                 "device": self.device,
+                "precision": self.precision,
                 "search_space": self.search_space.to_dict(),
                 "design": self.design.to_dict(),
                 "phases": self.phases.to_dict(),
@@ -776,6 +788,7 @@ _TOP_KEYS = (
     "dataset_dir",
     "seeds",
     "device",
+    "precision",
     "search_space",
     "design",
     "phases",
@@ -854,7 +867,9 @@ def _parse(data: Mapping[str, Any]) -> LandscapeSpec:
         table = _table(data, key, "", [f.name for f in dataclasses.fields(kind)])
         with _under(key):
             sections[key] = kind(**table)
-    scalars = {k: data[k] for k in ("name", "agent", "dataset", "dataset_dir", "seeds", "device") if k in data}
+    scalars = {
+        k: data[k] for k in ("name", "agent", "dataset", "dataset_dir", "seeds", "device", "precision") if k in data
+    }
     return LandscapeSpec(**scalars, **sections, agent_overrides=data.get("agent_config", {}))
 
 

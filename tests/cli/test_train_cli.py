@@ -25,7 +25,7 @@ def test_train_prints_a_seed_table_and_writes_loadable_checkpoints(tmp_path):
     result = run_cli(
         "train", "--agent", "gcivl", "--dataset", NAME, "--dataset-dir", str(tmp_path / "data"),
         "--steps", "20", "--seeds", "2", "--hidden", "16,16", "--batch-size", "32", "--episodes", "1",
-        "--out", str(out),
+        "--out", str(out), "--precision", "bf16",
     )  # fmt: skip
     assert result.returncode == 0, result.stderr
     assert "success" in result.stdout and "R_dist" in result.stdout and "diverged" in result.stdout
@@ -33,6 +33,7 @@ def test_train_prints_a_seed_table_and_writes_loadable_checkpoints(tmp_path):
     assert len(files) == 2
     checkpoint = load_member_checkpoint(files[1], agent="gcivl", obs_dim=2, action_dim=2)
     assert checkpoint.step == 20 and checkpoint.member.init_seed == 1
+    assert checkpoint.metadata["precision"] == "bfloat16"
 
 
 def test_train_rejects_bad_hidden_and_unknown_agent(tmp_path):
@@ -40,3 +41,6 @@ def test_train_rejects_bad_hidden_and_unknown_agent(tmp_path):
     assert result.returncode == 2 and "--hidden" in result.stderr
     result = run_cli("train", "--agent", "sac", "--dataset", NAME, "--steps", "5")
     assert result.returncode == 2 and "unknown agent" in result.stderr
+    result = run_cli("train", "--agent", "gcivl", "--dataset", NAME, "--steps", "5", "--precision", "fp16")
+    assert result.returncode == 2
+    assert "precision 'fp16' is unknown: choose one of float32, bfloat16, tf32" in result.stderr

@@ -139,6 +139,19 @@ def test_identity_ignores_exactly_the_execution_fields_and_names_every_differenc
     assert identity_differences(stored, base) == []
 
 
+def test_precision_is_part_of_the_identity_and_checked(tmp_path):
+    base = spec_from_dict(spec_dict(tmp_path))
+    assert base.precision == "float32" and "precision" not in EXECUTION_FIELDS
+    low = spec_from_dict(spec_dict(tmp_path, precision="BFloat16"))
+    assert low.precision == "bfloat16" and spec_from_dict(low.to_dict()) == low
+    assert identity_differences(base, low) == [("precision", "float32", "bfloat16")]
+    stored = base.to_dict()
+    del stored["precision"]  # a landscape stored before the field existed trained in float32
+    assert identity_differences(stored, base) == []
+    with pytest.raises(SpecError, match='precision: "fp16" is invalid: must be one of float32, bfloat16, tf32'):
+        spec_from_dict(spec_dict(tmp_path, precision="fp16"))
+
+
 def test_execution_overrides_apply_over_the_spec_and_name_the_option_when_invalid(tmp_path):
     spec = spec_from_dict(spec_dict(tmp_path))
     local = Execution(dataset_dir="/data/here", members_per_worker=8).over(Execution.of(spec)).apply(spec)

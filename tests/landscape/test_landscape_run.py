@@ -275,3 +275,19 @@ def test_checkpoint_retention(tmp_path, dataset_dir, keep, expected):
                     assert ref["artifact_id"] in str(err)
     assert len(present) == expected  # best: 2 phases × 2 seeds of the best trial; none: nothing after the last phase
     assert all(is_best for _, is_best in present)
+
+
+def test_a_bfloat16_landscape_trains_its_phases_in_bfloat16(tmp_path, dataset_dir):
+    spec = spec_from_dict({**tiny_spec(dataset_dir, name="low", size=2, steps=(6, 12)).to_dict(), "precision": "bf16"})
+    storage_url, artifacts = sqlite_urls(tmp_path)
+    run_landscape(spec, storage_url, artifacts, workers=1)
+    storage, store = open_storage(storage_url), open_artifact_store(artifacts)
+    assert landscape_complete(storage, spec.name)
+    for phase in (1, 2):
+        for trial in phase_trials(storage, spec, phase):
+            for ref in trial.user_attrs[TrialAttr.CHECKPOINTS]:
+                checkpoint = read_member_checkpoint(download_bytes(store, ref["artifact_id"], ref["sha256"]))
+                assert checkpoint.metadata["precision"] == "bfloat16" and checkpoint.step == 6 * phase
+    # The same spec in float32 is another landscape: resuming the stored one with it is refused, naming the field.
+    with pytest.raises(Exception, match='precision: stored "bfloat16", given "float32"'):
+        run_landscape(spec_from_dict({**spec.to_dict(), "precision": "float32"}), storage_url, artifacts, workers=1)

@@ -1,0 +1,71 @@
+"""Training precision: ``float32``, ``bfloat16`` (mixed) or ``tf32``.
+
+What each one computes (the agents' docstrings say which of their ops fall where):
+
+* ``float32``: everything in float32, matrix products in full float32 on every device.
+* ``bfloat16``: the hidden layers of every MLP — their matrix products, GELU and the LayerNorm affine output — run
+  in bfloat16 (8-bit mantissa, float32's exponent range). Everything that carries a value the algorithm compares or
+  accumulates stays in float32: the master parameters, their gradients and Adam's moments; the **output layer of
+  every network** (value and critic heads, QRL's IQE latent, the actor's mean head), so V, Q, distances and action
+  means are float32 numbers; LayerNorm's mean and variance (PyTorch's kernels accumulate them in float32 for bfloat16
+  inputs); targets, expectile and AWR weights, IQE's sort and softplus terms, the contrastive logits' softplus and all
+  loss reductions. Why the output layers: a value near −100 (γ = 0.99, rewards −1) rounded to bfloat16 moves in
+  steps of 0.5, the size of the one-step value differences that AWR weighs, so a bfloat16 head turns the advantage
+  into rounding noise (bench/bench_precision.py measures it).
+* ``tf32``: float32 tensors; on CUDA the float32 matrix products may use TF32 tensor cores (10-bit mantissa inputs,
+  float32 accumulation). Elsewhere it is float32.
+
+The precision is part of a landscape's identity: it changes the numbers a trial produces.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Iterator
+
+import torch
+
+from gcrl_hpo.errors import GcrlHpoError
+
+PRECISIONS = ("float32", "bfloat16", "tf32")
+
+
+class PrecisionError(GcrlHpoError, ValueError):
+    """An unknown precision name."""
+
+
+def check_precision(name: str) -> str:
+    """The canonical name of a precision (``bf16`` and ``fp32`` are accepted too); a clear error otherwise."""
+    aliases = {"fp32": "float32", "bf16": "bfloat16", "float": "float32"}
+    canonical = aliases.get(str(name).lower(), str(name).lower())
+    if canonical not in PRECISIONS:
+        raise PrecisionError(f"precision {name!r} is unknown: choose one of {', '.join(PRECISIONS)}")
+    return canonical
+
+
+def compute_dtype(precision: str) -> torch.dtype | None:
+    """The dtype of the hidden layers' matrix products and activations: bfloat16, or ``None`` (the parameters' own
+    dtype, float32) for float32 and TF32."""
+    return torch.bfloat16 if check_precision(precision) == "bfloat16" else None
+
+
+@contextlib.contextmanager
+def matmul_precision(precision: str, device: torch.device | str) -> Iterator[None]:
+    """Allow TF32 float32 matrix products on CUDA inside the block when ``precision == "tf32"``; restores the flags.
+
+    Everywhere else (other precisions, other devices) the float32 products stay full float32: the block sets
+    ``allow_tf32`` off for its duration, so another library's global setting cannot leak into a float32 run.
+    """
+    device = torch.device(device)
+    if device.type != "cuda":
+        yield
+        return
+    allow = check_precision(precision) == "tf32"
+    matmul, cudnn = torch.backends.cuda.matmul, torch.backends.cudnn
+    before = (matmul.allow_tf32, cudnn.allow_tf32)
+    matmul.allow_tf32 = allow
+    cudnn.allow_tf32 = allow
+    try:
+        yield
+    finally:
+        matmul.allow_tf32, cudnn.allow_tf32 = before
