@@ -1,4 +1,4 @@
-"""The four agents (GCIQL, GCIVL, QRL, CRL) under one AWR extractor, as batched members.
+"""The four agents (GCIQL, GCIVL, QRL, CRL), each with an AWR or (not GCIVL) a DDPG+BC extractor, as batched members.
 
 ``make_agent(name, config, obs_dim, action_dim)`` builds one; ``AGENTS`` maps names to classes.
 """

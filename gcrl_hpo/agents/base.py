@@ -19,6 +19,8 @@ from gcrl_hpo.data.sampler import GoalSamplingConfig
 
 Params = dict[str, torch.Tensor]
 Batch = dict[str, torch.Tensor]
+#: Policy-extraction rules (:mod:`gcrl_hpo.agents.awr`, :mod:`gcrl_hpo.agents.ddpgbc`).
+EXTRACTORS = ("awr", "ddpgbc")
 
 
 @dataclass(frozen=True)
@@ -26,7 +28,11 @@ class AgentConfig:
     """Hyperparameters not swept by a landscape (OGBench's defaults, AWR actor everywhere; paper Table "defaults").
 
     ``learning_rate`` and ``awr_temperature`` are the defaults of the swept pair (η, α); a landscape overrides them per
-    member. Fields an agent does not use are ignored by it.
+    member. ``extractor`` is the policy-extraction rule: ``"awr"`` (the paper's, the default) or ``"ddpgbc"``
+    (OGBench's default for GCIQL, QRL and CRL; GCIVL has no Q function and supports only AWR). α is the extractor's:
+    the AWR temperature for ``"awr"``, the behaviour-cloning coefficient for ``"ddpgbc"`` (the field keeps its name,
+    so stored configurations load unchanged; OGBench's DDPG+BC defaults are α = 0.3 GCIQL, 0.003 QRL, 0.1 CRL).
+    Fields an agent does not use are ignored by it.
     """
 
     actor_hidden: tuple[int, ...] = (512, 512, 512)
@@ -41,6 +47,7 @@ class AgentConfig:
     expectile: float = 0.9
     latent_dim: int = 512
     dual_margin: float = 0.05
+    extractor: str = "awr"
     sampling: GoalSamplingConfig = field(default_factory=GoalSamplingConfig)
 
     def __post_init__(self) -> None:
@@ -62,6 +69,7 @@ class AgentConfig:
             "expectile": 0 < self.expectile < 1,
             "latent_dim": self.latent_dim >= 1,
             "dual_margin": self.dual_margin > 0,
+            "extractor": self.extractor in EXTRACTORS,
         }
         allowed = {
             "batch_size": "an integer >= 2",
@@ -73,6 +81,7 @@ class AgentConfig:
             "expectile": "in (0, 1)",
             "latent_dim": ">= 1",
             "dual_margin": "> 0",
+            "extractor": "one of " + ", ".join(repr(name) for name in EXTRACTORS),
         }
         for name, ok in checks.items():
             if not ok:
@@ -140,7 +149,10 @@ class Agent:
         raise NotImplementedError
 
     def losses(self, params: Params, target: Params | None, batch: Batch, temperature: torch.Tensor):
-        """Total loss per member ``[M]`` and a dict of logged scalars ``[M]``."""
+        """Total loss per member ``[M]`` and a dict of logged scalars ``[M]``.
+
+        ``temperature`` ``[M]`` is each member's α of the configured extractor: the AWR temperature, or the DDPG+BC
+        behaviour-cloning coefficient."""
         raise NotImplementedError
 
     def advantage(
@@ -151,7 +163,10 @@ class Agent:
         next_observations: torch.Tensor,
         goals: torch.Tensor,
     ) -> torch.Tensor:
-        """The agent's AWR advantage A(s, a, s', g) ``[M, B]`` (no gradient)."""
+        """The agent's AWR advantage A(s, a, s', g) ``[M, B]`` (no gradient).
+
+        With the DDPG+BC extractor it is the agent's critic-based score of (s, a, s', g) where one exists (each agent
+        documents its choice); the AWR-only diagnostics (weights exp(α·A)) do not apply to it."""
         raise NotImplementedError
 
     def goal_score(self, params: Params, observations: torch.Tensor, goals: torch.Tensor) -> torch.Tensor:

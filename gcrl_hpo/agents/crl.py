@@ -1,23 +1,32 @@
-"""CRL: contrastive RL with an AWR actor (spec §4, §9).
+"""CRL: contrastive RL with an AWR or a DDPG+BC actor (spec §4, §9).
 
 Networks: the critic, an ensemble of two bilinear nets ``Q_e(s, a, g) = φ_e(s, a) · ψ_e(g) / √d`` (φ_e on ``[s, a]``,
-ψ_e on ``g``, each MLP(value_hidden, d) with LayerNorm on hidden layers, d = ``latent_dim``); for the AWR actor a
-separate non-ensemble bilinear ``V(s, g) = φ_V(s) · ψ_V(g) / √d``; the actor. No target networks.
+ψ_e on ``g``, each MLP(value_hidden, d) with LayerNorm on hidden layers, d = ``latent_dim``); for the AWR actor only, a
+separate non-ensemble bilinear ``V(s, g) = φ_V(s) · ψ_V(g) / √d`` (group ``value``); the actor. No target networks.
 
 Contrastive loss (sigmoid BCE, in-batch negatives): logits ``L^e_ij = φ_e(s_i, a_i) · ψ_e(g_v,j) / √d`` (B × B per
 member and head), labels the identity, ``L_Q = mean_{i, j, e} [softplus(L^e_ij) − 1(i = j) · L^e_ij]``; V the same on
-``(s, g_v)``. Total ``L_Q + L_V + L_π``.
+``(s, g_v)``. Total ``L_Q + L_V + L_π`` (AWR) or ``L_Q + L_π`` (DDPG+BC, no V net and no ``L_V``).
 
-Advantage (paper, AWR variant; spec §4): ``A = min(Q₁, Q₂)(s, a, g) − V(s, g)`` on the raw logits. OGBench versions
-before its commit "Improve the stability of CRL" (2025-06) exponentiated the bilinear outputs and took
-``log(max(·, 1e-6))`` of them in the actor, i.e. floored both logits at ``log 1e-6 ≈ −13.8``; current OGBench uses
-the logits as they are, and so does this module.
+Actor (``config.extractor``):
+
+* AWR (paper; spec §4): ``A = min(Q₁, Q₂)(s, a, g) − V(s, g)`` on the raw logits. OGBench versions before its commit
+  "Improve the stability of CRL" (2025-06) exponentiated the bilinear outputs and took ``log(max(·, 1e-6))`` of them
+  in the actor, i.e. floored both logits at ``log 1e-6 ≈ −13.8``; current OGBench uses the logits as they are, and so
+  does this module.
+* DDPG+BC (OGBench's default, :mod:`gcrl_hpo.agents.ddpgbc`): ``Q̂ = min(Q₁, Q₂)(s, â, g_π)``, the bilinear logits of
+  the frozen critic.
+
+Without V (DDPG+BC) the diagnostics' scores are the critic's: :meth:`CRL.advantage` is the logit
+``min_e Q_e(s, a, g)`` — not an advantage (no baseline is subtracted) but the score DDPG+BC climbs, so goals can still
+be ranked by it while the AWR-only diagnostics (weights exp(α·A)) do not apply; :meth:`CRL.goal_score` is
+``min_e Q_e(s, clip(μ(s, g), −1, 1), g)``, the critic's value of the policy's own action (V^π(s, g)).
 
 Precision (bfloat16): all four encoders run in bfloat16 including their output layer, and so does the in-batch
 logit product; the logits are turned into float32 before the softplus, the diagonal term and the means. The latents
 may be bfloat16 because a logit is a dot product accumulated in float32 of 512 terms each rounded to 2⁻⁹ relative
-error: the error of the sum is far below the logits' spread. The advantage's bilinear scores ``φ · ψ`` are summed in
-float32 from the bfloat16 latents.
+error: the error of the sum is far below the logits' spread. The advantage's bilinear scores ``φ · ψ``, DDPG+BC's
+``Q̂`` and the goal scores are summed in float32 from the bfloat16 latents.
 """
 
 from __future__ import annotations
@@ -29,6 +38,7 @@ import torch.nn.functional as F
 
 from gcrl_hpo.agents.awr import actor_specs, awr_actor_loss
 from gcrl_hpo.agents.base import Agent, AgentConfig, Batch, Params
+from gcrl_hpo.agents.ddpgbc import ddpgbc_actor_loss, frozen
 from gcrl_hpo.agents.nn import mlp, mlp_specs, widen
 from gcrl_hpo.data.sampler import GoalSamplingConfig
 
@@ -75,10 +85,12 @@ class CRL(Agent):
             *mlp_specs(CRITIC_PHI, self.obs_dim + self.action_dim, dims, cfg.layer_norm, ensemble=2),
             *mlp_specs(CRITIC_PSI, self.obs_dim, dims, cfg.layer_norm, ensemble=2),
         ]
-        value = [
+        value = [  # V exists only as the AWR baseline
             *mlp_specs(VALUE_PHI, self.obs_dim, dims, cfg.layer_norm),
             *mlp_specs(VALUE_PSI, self.obs_dim, dims, cfg.layer_norm),
         ]
+        if cfg.extractor != "awr":
+            value = []
         return [*critic, *value, *actor_specs(self.obs_dim, self.action_dim, cfg.actor_hidden)]
 
     def _net(self, params: Params, prefix: str, x: torch.Tensor, ensemble: int = 0) -> torch.Tensor:
@@ -102,6 +114,11 @@ class CRL(Agent):
         """ψ_V(g) ``[M, B, d]``."""
         return self._net(params, VALUE_PSI, goals)
 
+    def _q(self, critic_phi: torch.Tensor, critic_psi: torch.Tensor) -> torch.Tensor:
+        """``min_e φ_e · ψ_e / √d`` ``[M, B]`` in float32 from φ_e, ψ_e ``[M, 2, B, d]``."""
+        scale = 1.0 / math.sqrt(self.config.latent_dim)
+        return (widen(critic_phi) * widen(critic_psi)).sum(-1).min(dim=1).values * scale
+
     def _advantage(
         self, critic_phi: torch.Tensor, value_phi: torch.Tensor, params: Params, goals: torch.Tensor
     ) -> torch.Tensor:
@@ -111,9 +128,8 @@ class CRL(Agent):
             critic_phi: φ_e(s, a) ``[M, 2, B, d]``; value_phi: φ_V(s) ``[M, B, d]``; goals: g ``[M, B, obs]``.
         """
         scale = 1.0 / math.sqrt(self.config.latent_dim)
-        q = (widen(critic_phi) * widen(self.critic_psi(params, goals))).sum(-1).min(dim=1).values * scale
         v = (widen(value_phi) * widen(self.value_psi(params, goals))).sum(-1) * scale
-        return q - v
+        return self._q(critic_phi, self.critic_psi(params, goals)) - v
 
     def losses(self, params: Params, target: Params | None, batch: Batch, temperature: torch.Tensor):
         cfg = self.config
@@ -133,45 +149,68 @@ class CRL(Agent):
         )
         critic_loss = critic_loss.view(members, 2).mean(dim=1)
 
-        value_phi = self.value_phi(params, obs)  # [M, B, d]
-        value_loss, value_logits = contrastive_loss(value_phi, self.value_psi(params, goals))
-
-        with torch.no_grad():  # reuses φ_e(s, a) and φ_V(s) of the contrastive terms
-            advantages = self._advantage(critic_phi, value_phi, params, actor_goals)
-        actor_loss, actor_info = awr_actor_loss(
-            params,
-            obs,
-            actor_goals,
-            actions,
-            advantages,
-            temperature,
-            len(cfg.actor_hidden),
-            cfg.w_max,
-            self.compute_dtype,
-        )
+        info = {}
+        if cfg.extractor == "awr":
+            value_phi = self.value_phi(params, obs)  # [M, B, d]
+            value_loss, value_logits = contrastive_loss(value_phi, self.value_psi(params, goals))
+            with torch.no_grad():  # reuses φ_e(s, a) and φ_V(s) of the contrastive terms
+                advantages = self._advantage(critic_phi, value_phi, params, actor_goals)
+                value_pos, value_neg = _logit_stats(value_logits)
+            actor_loss, actor_info = awr_actor_loss(
+                params,
+                obs,
+                actor_goals,
+                actions,
+                advantages,
+                temperature,
+                len(cfg.actor_hidden),
+                cfg.w_max,
+                self.compute_dtype,
+            )
+            info = {"value/loss": value_loss.detach(), "value/logits_pos": value_pos, "value/logits_neg": value_neg}
+            total = critic_loss + value_loss + actor_loss
+        else:
+            critic_params = frozen(params)
+            with torch.no_grad():
+                actor_psi = self.critic_psi(critic_params, actor_goals)  # ψ_e(g_π)  [M, 2, B, d]
+            actor_loss, actor_info = ddpgbc_actor_loss(
+                params,
+                obs,
+                actor_goals,
+                actions,
+                lambda pi_actions: self._q(self.critic_phi(critic_params, obs, pi_actions), actor_psi),
+                temperature,
+                len(cfg.actor_hidden),
+                self.compute_dtype,
+            )
+            total = critic_loss + actor_loss
         with torch.no_grad():
             critic_pos, critic_neg = _logit_stats(critic_logits.view(members, 2, batch_size, batch_size).mean(1))
-            value_pos, value_neg = _logit_stats(value_logits)
         info = {
             "critic/loss": critic_loss.detach(),
             "critic/logits_pos": critic_pos,
             "critic/logits_neg": critic_neg,
-            "value/loss": value_loss.detach(),
-            "value/logits_pos": value_pos,
-            "value/logits_neg": value_neg,
+            **info,
             "actor/loss": actor_loss.detach(),
         }
         info.update(actor_info)
-        return critic_loss + value_loss + actor_loss, info
+        return total, info
 
     @torch.no_grad()
     def advantage(self, params, observations, actions, next_observations, goals) -> torch.Tensor:
-        return self._advantage(
-            self.critic_phi(params, observations, actions), self.value_phi(params, observations), params, goals
-        )
+        """AWR: ``min_e Q_e(s, a, g) − V(s, g)`` ``[M, B]``. DDPG+BC (no V): the critic logit ``min_e Q_e(s, a, g)``,
+        not an advantage but the score DDPG+BC climbs (the AWR-only diagnostics do not apply to it)."""
+        critic_phi = self.critic_phi(params, observations, actions)
+        if self.config.extractor != "awr":
+            return self._q(critic_phi, self.critic_psi(params, goals))
+        return self._advantage(critic_phi, self.value_phi(params, observations), params, goals)
 
     @torch.no_grad()
     def goal_score(self, params, observations, goals) -> torch.Tensor:
-        """The V logit ``φ_V(s) · ψ_V(g) / √d`` ``[M, B]``."""
+        """AWR: the V logit ``φ_V(s) · ψ_V(g) / √d`` ``[M, B]``. DDPG+BC (no V): ``min_e Q_e(s, â, g)`` with the
+        policy's action ``â = clip(μ(s, g), −1, 1)``, the critic's value of the policy (V^π(s, g))."""
+        if self.config.extractor != "awr":
+            pi_actions = self.actor_mean(params, observations, goals).clamp(-1.0, 1.0)
+            return self._q(self.critic_phi(params, observations, pi_actions), self.critic_psi(params, goals))
         v = (widen(self.value_phi(params, observations)) * widen(self.value_psi(params, goals))).sum(-1)
         return v / math.sqrt(self.config.latent_dim)

@@ -1,4 +1,4 @@
-"""GCIQL: goal-conditioned implicit Q-learning with an AWR actor (spec §1, §9).
+"""GCIQL: goal-conditioned implicit Q-learning with an AWR or a DDPG+BC actor (spec §1, §9).
 
 Networks: an ensemble of two Q(s, g, a) MLPs on ``[s, g, a]`` with LayerNorm and its target copy Q̄ (EMA, τ); a single
 V(s, g) MLP on ``[s, g]`` with LayerNorm; the actor.
@@ -7,12 +7,17 @@ Value (expectile κ) loss: ``Q̄ = min(Q̄₁, Q̄₂)(s, g_v, a)``, ``u = Q̄ �
 ``L_V = mean(|κ − 1(u < 0)| · u²)``.
 Critic loss: ``y = r + γ · m · V(s', g_v)`` (online V, no gradient), ``L_Q = mean((Q₁ − y)² + (Q₂ − y)²)``.
 
-Advantage (paper, AWR variant): ``A = min(Q₁, Q₂)(s, g, a) − V(s, g)`` with the online networks.
-Total ``L_V + L_Q + L_π``; the EMA target covers the critic only.
+Actor (``config.extractor``): AWR (paper) with ``A = min(Q₁, Q₂)(s, g_π, a) − V(s, g_π)`` on the online networks;
+or DDPG+BC (OGBench's default, :mod:`gcrl_hpo.agents.ddpgbc`) with ``Q̂ = min(Q₁, Q₂)(s, g_π, â)``, the online critic
+with frozen parameters. The networks are the same for both. Total ``L_V + L_Q + L_π``; the EMA target covers the
+critic only.
+
+:meth:`GCIQL.advantage` is ``min(Q₁, Q₂)(s, g, a) − V(s, g)`` for both extractors: with DDPG+BC, V is still trained
+(it is the critic's target), so the same advantage still ranks goals, though no actor weighs samples by it.
 
 Precision (bfloat16): the hidden layers of Q, Q̄, V and the actor run in bfloat16; every network's output layer is
-float32, so Q, V, the target ``y``, the expectile weights and the advantage ``min Q − V`` are float32 numbers, as are
-the losses and their means.
+float32, so Q, V, the target ``y``, the expectile weights, the advantage ``min Q − V`` and DDPG+BC's ``Q̂`` are float32
+numbers, as are the losses and their means.
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ import torch
 
 from gcrl_hpo.agents.awr import actor_specs, awr_actor_loss
 from gcrl_hpo.agents.base import Agent, AgentConfig, Batch, Params
+from gcrl_hpo.agents.ddpgbc import ddpgbc_actor_loss, frozen
 from gcrl_hpo.agents.gcivl import expectile_weight
 from gcrl_hpo.agents.nn import mlp, mlp_specs
 from gcrl_hpo.data.sampler import GoalSamplingConfig
@@ -65,13 +71,15 @@ class GCIQL(Agent):
         obs, next_obs, actions = batch["observations"], batch["next_observations"], batch["actions"]
         goals, actor_goals = batch["value_goals"], batch["actor_goals"]
         batch_size = obs.shape[1]
+        awr = cfg.extractor == "awr"
         with torch.no_grad():
             target_q = self.critic(target, obs, goals, actions).min(dim=1).values  # Q̄(s, g_v, a)  [M, B]
-            v_rest = self.value(params, torch.cat([next_obs, obs], 1), torch.cat([goals, actor_goals], 1))
-            next_v, v_actor = v_rest[:, :batch_size], v_rest[:, batch_size:]  # V(s', g_v), V(s, g_π)
+            if awr:
+                v_rest = self.value(params, torch.cat([next_obs, obs], 1), torch.cat([goals, actor_goals], 1))
+                next_v, v_actor = v_rest[:, :batch_size], v_rest[:, batch_size:]  # V(s', g_v), V(s, g_π)
+            else:
+                next_v = self.value(params, next_obs, goals)  # V(s', g_v)
             q_target = batch["rewards"] + cfg.discount * batch["masks"] * next_v  # y  [M, B]
-            q_actor = self.critic(params, obs, actor_goals, actions).min(dim=1).values  # Q(s, g_π, a)
-            advantages = q_actor - v_actor
 
         v = self.value(params, obs, goals)
         diff = target_q - v
@@ -80,17 +88,25 @@ class GCIQL(Agent):
         q = self.critic(params, obs, goals, actions)  # [M, 2, B]
         critic_loss = (q - q_target.unsqueeze(1)).square().mean(dim=2).sum(dim=1)
 
-        actor_loss, actor_info = awr_actor_loss(
-            params,
-            obs,
-            actor_goals,
-            actions,
-            advantages,
-            temperature,
-            len(cfg.actor_hidden),
-            cfg.w_max,
-            self.compute_dtype,
-        )
+        num_hidden = len(cfg.actor_hidden)
+        if awr:
+            with torch.no_grad():
+                advantages = self.critic(params, obs, actor_goals, actions).min(dim=1).values - v_actor
+            actor_loss, actor_info = awr_actor_loss(
+                params, obs, actor_goals, actions, advantages, temperature, num_hidden, cfg.w_max, self.compute_dtype
+            )
+        else:
+            critic_params = frozen(params)
+            actor_loss, actor_info = ddpgbc_actor_loss(
+                params,
+                obs,
+                actor_goals,
+                actions,
+                lambda pi_actions: self.critic(critic_params, obs, actor_goals, pi_actions).min(dim=1).values,
+                temperature,
+                num_hidden,
+                self.compute_dtype,
+            )
         info = {
             "value/loss": value_loss.detach(),
             "value/v_mean": v.detach().mean(dim=1),
@@ -103,9 +119,11 @@ class GCIQL(Agent):
 
     @torch.no_grad()
     def advantage(self, params, observations, actions, next_observations, goals) -> torch.Tensor:
+        """``min(Q₁, Q₂)(s, g, a) − V(s, g)`` ``[M, B]`` (online networks), for either extractor."""
         q = self.critic(params, observations, goals, actions).min(dim=1).values
         return q - self.value(params, observations, goals)
 
     @torch.no_grad()
     def goal_score(self, params, observations, goals) -> torch.Tensor:
+        """V(s, g) ``[M, B]``, for either extractor."""
         return self.value(params, observations, goals)

@@ -8,6 +8,9 @@ Value loss (expectile κ): ``y = r + γ·m·min(V̄₁, V̄₂)(s', g)``, ``A_w 
 Advantage (paper Table "advantage signals"): ``A = V(s', g) − V(s, g)`` with V = ½(V₁ + V₂) online — one-step value
 progress, no reward and no γ.
 
+AWR only (``config.extractor = "awr"``): GCIVL learns no Q function, so DDPG+BC has no critic to climb (OGBench's
+GCIVL is AWR-only as well); constructing it with ``extractor = "ddpgbc"`` raises a ``ValueError``.
+
 Precision (bfloat16): the hidden layers of V, V̄ and the actor run in bfloat16; the value heads' output layer is
 float32, so V, the targets ``y``, the expectile weights (a sign test of ``y − V̄``) and the advantage — a difference
 of two values near −100 whose size is about one — are float32 numbers, as are the losses and their means.
@@ -33,6 +36,14 @@ def expectile_weight(advantage: torch.Tensor, expectile: float) -> torch.Tensor:
 class GCIVL(Agent):
     name = "gcivl"
     target_group = "value"
+
+    def __init__(self, config: AgentConfig, obs_dim: int, action_dim: int):
+        if config.extractor != "awr":
+            raise ValueError(
+                f"GCIVL supports only AWR policy extraction (extractor='awr'), got extractor={config.extractor!r}: "
+                "it learns no Q function for DDPG+BC to climb (OGBench's GCIVL is AWR-only)"
+            )
+        super().__init__(config, obs_dim, action_dim)
 
     @classmethod
     def default_config(cls) -> AgentConfig:

@@ -40,6 +40,42 @@ def ref_actor_loss(views, obs, goals, actions, adv, alpha, num_hidden, w_max=100
     return -(weight * log_prob).mean()
 
 
+def ref_actor_mean(views, obs, goals, num_hidden):
+    """μ(s, g) of one member: GELU trunk without LayerNorm, then the linear mean head."""
+    features = ref_mlp(
+        views, "actor/pi", torch.cat([obs, goals], -1), num_hidden, layer_norm=False, activate_final=True
+    )
+    return features @ views["actor/pi/mean/w"] + views["actor/pi/mean/b"]
+
+
+def ref_ddpgbc_actor_loss(views, obs, goals, actions, q_of_action, alpha, num_hidden):
+    """DDPG+BC actor loss of one member (spec §0): â = clip(μ, −1, 1), Q̂ = ``q_of_action(â)`` (the caller's critic on
+    stop-gradient parameters), ``−mean(Q̂) / sg(mean|Q̂| + 1e-6) − α · mean(log N(a; μ, I))``."""
+    mean = ref_actor_mean(views, obs, goals, num_hidden)
+    q = q_of_action(torch.clamp(mean, -1.0, 1.0))
+    log_prob = torch.distributions.Normal(mean, torch.ones_like(mean)).log_prob(actions).sum(-1)
+    return -q.mean() / (q.abs().mean() + 1e-6).detach() - alpha * log_prob.mean()
+
+
+def stop_gradient(views):
+    """sg(θ) of every view of one member."""
+    return {k: t.detach() for k, t in views.items()}
+
+
+def ref_iqe(zx, zy, alpha_logit, per_component=8):
+    """IQE d(x, y) of one member by the endpoint sweep: for each component, sort the 2n endpoints of the non-empty
+    intervals [x_j, y_j] (x_j < y_j), count open intervals with a cumulative sum, and add up the gaps between
+    consecutive endpoints where the count is positive; then α_m·mean_k + (1 − α_m)·max_k with α_m = sigmoid(p).
+    ``zx``, ``zy``: ``[N, latent]``; differentiable through the sort."""
+    x, y = zx.unflatten(-1, (-1, per_component)), zy.unflatten(-1, (-1, per_component))  # [N, K, n]
+    nonempty = (x < y).to(x.dtype)
+    points, order = torch.cat([x, y], -1).sort(dim=-1)
+    open_count = torch.cat([nonempty, -nonempty], -1).gather(-1, order).cumsum(-1)
+    lengths = ((points[..., 1:] - points[..., :-1]) * (open_count[..., :-1] > 0.5)).sum(-1)  # [N, K]
+    alpha = torch.sigmoid(alpha_logit.reshape(()))
+    return alpha * lengths.mean(-1) + (1 - alpha) * lengths.max(-1).values
+
+
 # ---------------------------------------------------------------- batches and gradients
 
 
