@@ -129,6 +129,17 @@ def _member_metadata(
     }
 
 
+def _normalised_config(stored: dict[str, Any]) -> dict[str, Any] | None:
+    """A stored ``agent_config`` read back through :class:`AgentConfig` (defaults for fields it predates); ``None``
+    if it is not a valid config."""
+    from gcrl_hpo.agents.base import AgentConfig
+
+    try:
+        return AgentConfig.from_dict(stored).to_dict()
+    except (TypeError, ValueError):
+        return None
+
+
 def _serialise(tensors: dict[str, torch.Tensor], metadata: dict[str, Any]) -> bytes:
     metadata["sha256"] = _digest(tensors, metadata)
     return save_safetensors_bytes(tensors, metadata={METADATA_KEY: json.dumps(metadata, sort_keys=True)})
@@ -377,7 +388,10 @@ def read_snapshot(
         }
         for checkpoint in checkpoints:
             for key, value in wanted.items():
-                if checkpoint.metadata.get(key) != value:
+                stored = checkpoint.metadata.get(key)
+                if key == "agent_config" and isinstance(stored, dict):
+                    stored = _normalised_config(stored)  # files written before a field existed hold its default
+                if stored != value:
                     raise SnapshotError(
                         f"{source} holds members of {key}={checkpoint.metadata.get(key)!r}, but {value!r} was "
                         f"expected (agent {checkpoint.metadata.get('agent')!r}); it cannot continue this trial"

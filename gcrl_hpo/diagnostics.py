@@ -26,7 +26,8 @@ For every member and batch m this gives ``A⁺ [B]`` and ``A⁻ [B, K]``, reduce
 * ``mrr`` = B⁻¹ Σ_i 1/r_i, r_i the rank of g_i⁺ among the K + 1 candidates (fractional ranks for ties;
   :func:`~gcrl_hpo.analysis.extraction.mean_reciprocal_rank`); a random ranking gives H_256/256 ≈ 0.024;
 * ``ess``, ``top5``, ``saturation`` of w_i = min{exp(α A⁺_i), w_max} with the member's α and w_max = 100
-  (:func:`~gcrl_hpo.analysis.extraction.awr_concentration`).
+  (:func:`~gcrl_hpo.analysis.extraction.awr_concentration`); AWR-only: NaN for an agent whose ``extractor`` is not
+  ``"awr"`` (DDPG+BC weighs no samples).
 
 A member's value of each diagnostic is the mean over the M_b batches, D(λ, k) = M_b⁻¹ Σ_m D(λ, k, T, m) (the inner
 mean of the appendix's D̃(λ)); the per-batch values are kept as well.
@@ -464,6 +465,7 @@ def compute_diagnostics(
     mean_delta = np.full((members, n), np.nan, dtype=np.float32)
     rows = np.flatnonzero(mask)
     evaluated = np.zeros(members, dtype=bool)
+    awr = getattr(agent.config, "extractor", "awr") == "awr"
     if rows.size:
         views = agent.layout.unpack(params[torch.as_tensor(rows, device=params.device)])
         pairs = _pair_advantages(agent, views, batches, int(rows.size), _pairs_per_call(agent, int(rows.size), chunk))
@@ -479,15 +481,14 @@ def compute_diagnostics(
                     continue
                 matched, negatives = block[pos, :, 0], block[pos, :, 1:]
                 fr = future_random_separation(matched, negatives)
-                conc = awr_concentration(matched, float(alpha[row]), w_max)
                 values = {
                     "fr_auc": fr.fr_auc,
                     "gap": fr.gap,
                     "mrr": mean_reciprocal_rank(matched, negatives),
-                    "ess": conc.ess,
-                    "top5": conc.top5,
-                    "saturation": conc.saturation,
                 }
+                if awr:  # the concentration of AWR's weights: no meaning for another extractor (left NaN)
+                    conc = awr_concentration(matched, float(alpha[row]), w_max)
+                    values.update(ess=conc.ess, top5=conc.top5, saturation=conc.saturation)
                 for name, value in values.items():
                     scalars_pb[name][row, m] = value
                 delta = matched.astype(np.float64)[:, None] - negatives

@@ -158,3 +158,22 @@ def test_a_snapshot_of_another_trial_or_a_tampered_one_is_refused(goal_dataset_f
         read_member_checkpoint(blob)
     with pytest.raises(SnapshotError, match="not a training snapshot"):
         read_snapshot(member_checkpoint_bytes(trainer, 0))
+
+
+def test_a_snapshot_written_before_a_config_field_existed_still_continues_its_trial(goal_dataset_factory, monkeypatch):
+    """Snapshots from an older version lack later AgentConfig fields (``extractor``): they hold its default, so they
+    continue the trial; a real difference in the config is still refused."""
+    from gcrl_hpo.agents.base import AgentConfig
+
+    dataset = goal_dataset_factory()
+    agent = make(dataset)
+    trainer = MemberTrainer(agent, dataset, MEMBERS)
+    trainer.train(2)
+    full = AgentConfig.to_dict
+    with monkeypatch.context() as patch:
+        patch.setattr(AgentConfig, "to_dict", lambda self: {k: v for k, v in full(self).items() if k != "extractor"})
+        old = snapshot_bytes(trainer, [0, 1], 2)
+    assert "extractor" not in read_snapshot(old).checkpoints[0].metadata["agent_config"]
+    assert read_snapshot(old, agent=agent).step == 2
+    with pytest.raises(SnapshotError, match="agent_config"):
+        read_snapshot(old, agent=make(dataset, TINY.replace(expectile=0.7)))

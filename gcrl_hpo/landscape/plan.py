@@ -735,7 +735,8 @@ def _measure_training_at(
     from gcrl_hpo.train import MemberTrainer, _member_chunk
 
     cuda = device.type == "cuda"
-    progress(f"training: {'compiled' if compile else 'eager'} update steps of {members} member(s) on {device}")
+    mode = "compiled" if compile else "eager"
+    progress(f"training: {mode} {precision} update steps of {members} member(s) on {device}")
     base = torch.cuda.memory_allocated(device) if cuda else 0
     trainer = MemberTrainer(agent, dataset, _members(members), device=device, compile=compile, precision=precision)
     dataset_device = 0

@@ -551,6 +551,10 @@ def _check_typed(name: str, value: Any, kind: Any) -> Any:
         return value
     if kind is float:
         return _check_float(name, value)
+    if kind is str:
+        if not isinstance(value, str):
+            raise _invalid(name, value, "must be a string")
+        return value
     if typing.get_origin(kind) is tuple:
         if not isinstance(value, (list, tuple)) or not value or not all(_is_int(v) and v >= 1 for v in value):
             raise _invalid(name, value, "must be a non-empty list of positive integer layer widths, e.g. [256, 256]")
@@ -597,9 +601,15 @@ def _agent_overrides(agent: str, overrides: Any) -> dict[str, Any]:
             rule = re.split(r"(?: is invalid)?: (?=must)", str(err))[-1]
             raise _invalid(f"agent_config.{key}", value, rule) from None
     try:
-        _apply_overrides(default, out)
+        config = _apply_overrides(default, out)
     except ValueError as err:
         raise SpecError("agent_config", f"the overrides together are invalid: {err}") from None
+    if config.extractor != "awr" and agent == "gcivl":
+        raise _invalid(
+            "agent_config.extractor",
+            config.extractor,
+            "must be 'awr' for gcivl: it learns no Q function, so DDPG+BC has nothing to climb (use gciql, qrl or crl)",
+        )
     return out
 
 

@@ -7,6 +7,7 @@ from __future__ import annotations
 import math
 from functools import partial
 
+import numpy as np
 import pytest
 import torch
 import torch.nn.functional as F
@@ -404,3 +405,23 @@ def test_bfloat16_keeps_the_actor_loss_scores_and_gradients_float32(name, goal_d
     args = (batch["observations"], batch["actions"], batch["next_observations"], batch["actor_goals"])
     assert low.advantage(views, *args).dtype == torch.float32
     assert low.goal_score(views, batch["observations"], batch["actor_goals"]).dtype == torch.float32
+
+
+def test_diagnostics_of_a_ddpgbc_member_leave_the_awr_only_ones_out(goal_dataset_factory):
+    from gcrl_hpo.diagnostics import DiagnosticBatches, compute_diagnostics
+
+    dataset = goal_dataset_factory()
+    results = {}
+    for extractor in ("awr", "ddpgbc"):
+        config = (
+            agent_class("gciql")
+            .default_config()
+            .replace(actor_hidden=(16, 16), value_hidden=(16, 16), batch_size=32, extractor=extractor)
+        )
+        agent = make_agent("gciql", config, dataset.obs_dim, dataset.action_dim)
+        probe = DiagnosticBatches.build(dataset, config.sampling, batch_size=16, num_batches=2, num_negatives=8)
+        results[extractor] = compute_diagnostics(agent, agent.layout.init([0], "cpu"), probe, [3.0]).scalars
+    for name in ("fr_auc", "gap", "mrr"):  # same networks, same advantage: the same goal discrimination
+        assert results["ddpgbc"][name] == pytest.approx(results["awr"][name]) and np.isfinite(results["awr"][name])
+    for name in ("ess", "top5", "saturation"):
+        assert np.isfinite(results["awr"][name]).all() and np.isnan(results["ddpgbc"][name]).all()

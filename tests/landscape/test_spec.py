@@ -95,6 +95,19 @@ def test_agent_config_applies_overrides_over_the_agents_defaults():
     assert config.value_hidden == (512, 512, 512)
 
 
+def test_the_extractor_is_an_agent_config_field_and_gcivl_refuses_ddpgbc():
+    spec = spec_from_dict(with_changes("agent_config.extractor", "ddpgbc"))
+    assert spec.agent_config().extractor == "ddpgbc" and spec_from_dict(spec.to_dict()) == spec
+    assert spec_from_dict(MINIMAL).agent_config().extractor == "awr"
+    gcivl = with_changes("agent_config.extractor", "ddpgbc", {**MINIMAL, "agent": "gcivl"})
+    with pytest.raises(SpecError, match="agent_config.extractor.*must be 'awr' for gcivl"):
+        spec_from_dict(gcivl)
+    with pytest.raises(SpecError, match="agent_config.extractor.*one of 'awr', 'ddpgbc'"):
+        spec_from_dict(with_changes("agent_config.extractor", "td3"))
+    with pytest.raises(SpecError, match="agent_config.extractor.*must be a string"):
+        spec_from_dict(with_changes("agent_config.extractor", 1))
+
+
 def test_partial_search_space_keeps_the_other_defaults():
     spec = spec_from_dict(with_changes("search_space", {"learning_rate": {"high": 1e-3}}))
     assert spec.search_space.learning_rate.low == 1e-6 and spec.search_space.learning_rate.high == 1e-3
