@@ -22,11 +22,12 @@ Without V (DDPG+BC) the diagnostics' scores are the critic's: :meth:`CRL.advanta
 be ranked by it while the AWR-only diagnostics (weights exp(α·A)) do not apply; :meth:`CRL.goal_score` is
 ``min_e Q_e(s, clip(μ(s, g), −1, 1), g)``, the critic's value of the policy's own action (V^π(s, g)).
 
-Precision (bfloat16): all four encoders run in bfloat16 including their output layer, and so does the in-batch
-logit product; the logits are turned into float32 before the softplus, the diagonal term and the means. The latents
-may be bfloat16 because a logit is a dot product accumulated in float32 of 512 terms each rounded to 2⁻⁹ relative
-error: the error of the sum is far below the logits' spread. The advantage's bilinear scores ``φ · ψ``, DDPG+BC's
-``Q̂`` and the goal scores are summed in float32 from the bfloat16 latents.
+Precision (bfloat16): all four encoders run in bfloat16 after their float32 input layer
+(:mod:`gcrl_hpo.agents.precision`), including their output layer, and so does the in-batch logit product; the logits are
+turned into float32 before the softplus, the diagonal term and the means. The latents may be bfloat16 because a logit is
+a dot product accumulated in float32 of 512 terms each rounded to 2⁻⁹ relative error: the error of the sum is far below
+the logits' spread. The advantage's bilinear scores ``φ · ψ``, DDPG+BC's ``Q̂`` and the goal scores are summed in
+float32 from the bfloat16 latents.
 """
 
 from __future__ import annotations

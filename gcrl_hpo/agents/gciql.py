@@ -15,9 +15,9 @@ critic only.
 :meth:`GCIQL.advantage` is ``min(Q₁, Q₂)(s, g, a) − V(s, g)`` for both extractors: with DDPG+BC, V is still trained
 (it is the critic's target), so the same advantage still ranks goals, though no actor weighs samples by it.
 
-Precision (bfloat16): the hidden layers of Q, Q̄, V and the actor run in bfloat16; every network's output layer is
-float32, so Q, V, the target ``y``, the expectile weights, the advantage ``min Q − V`` and DDPG+BC's ``Q̂`` are float32
-numbers, as are the losses and their means.
+Precision (bfloat16; every input layer is float32, see :mod:`gcrl_hpo.agents.precision`): the hidden layers of Q, Q̄, V
+and the actor run in bfloat16; every network's output layer is float32, so Q, V, the target ``y``, the expectile
+weights, the advantage ``min Q − V`` and DDPG+BC's ``Q̂`` are float32 numbers, as are the losses and their means.
 """
 
 from __future__ import annotations

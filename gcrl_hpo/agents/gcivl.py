@@ -11,9 +11,10 @@ progress, no reward and no γ.
 AWR only (``config.extractor = "awr"``): GCIVL learns no Q function, so DDPG+BC has no critic to climb (OGBench's
 GCIVL is AWR-only as well); constructing it with ``extractor = "ddpgbc"`` raises a ``ValueError``.
 
-Precision (bfloat16): the hidden layers of V, V̄ and the actor run in bfloat16; the value heads' output layer is
-float32, so V, the targets ``y``, the expectile weights (a sign test of ``y − V̄``) and the advantage — a difference
-of two values near −100 whose size is about one — are float32 numbers, as are the losses and their means.
+Precision (bfloat16; every input layer is float32, see :mod:`gcrl_hpo.agents.precision`): the hidden layers of V, V̄ and
+the actor run in bfloat16; the value heads' output layer is float32, so V, the targets ``y``, the expectile weights (a
+sign test of ``y − V̄``) and the advantage — a difference of two values near −100 whose size is about one — are float32
+numbers, as are the losses and their means.
 """
 
 from __future__ import annotations

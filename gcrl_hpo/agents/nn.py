@@ -108,8 +108,9 @@ def mlp(
 
     Args:
         x: ``[M, B, in]``; with ``ensemble = E`` the same input feeds every copy.
-        dtype: the hidden layers' compute dtype (matrix products, GELU, LayerNorm; for bfloat16 LayerNorm's
-            statistics are still accumulated in float32 by PyTorch's kernels); ``None``: the parameters' dtype.
+        dtype: the compute dtype of the hidden layers after the first (matrix products, GELU, LayerNorm; for
+            bfloat16 LayerNorm's statistics are still accumulated in float32 by PyTorch's kernels); ``None``: the
+            parameters' dtype. The input layer always computes in the parameters' dtype (raw observations).
         output_dtype: the compute dtype of the output layer (without ``activate_final``); ``None``, the default,
             is the parameters' dtype (float32), so values, distances and latents come out as float32 numbers
             whatever ``dtype`` is.
@@ -122,7 +123,9 @@ def mlp(
     for layer in range(num_layers):
         name = f"{prefix}/{layer}"
         hidden = layer < num_layers - 1 or activate_final
-        x = linear(params, name, x, ensemble, dtype if hidden else output_dtype)
+        # The input layer stays in the parameters' dtype: raw observations (positions up to tens of units) would lose
+        # the size of one step to bfloat16's spacing (0.125 between 16 and 32) before any product is taken.
+        x = linear(params, name, x, ensemble, (dtype if layer else None) if hidden else output_dtype)
         if hidden:
             x = gelu_tanh(x)
             if layer_norm:

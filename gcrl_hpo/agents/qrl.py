@@ -24,12 +24,12 @@ to the goal; or DDPG+BC (OGBench's default, :mod:`gcrl_hpo.agents.ddpgbc`): with
 after taking â. :meth:`QRL.advantage` (``d(s, g) − d(s', g)``) and :meth:`QRL.goal_score` (``−d(s, g)``) are the same
 for both extractors: they need only φ and p, which both train.
 
-Precision (bfloat16): φ's hidden layers and the actor's run in bfloat16; φ's output layer (the latent) is float32,
-and so is all of the IQE — the sort of the interval starts, the union lengths, the mean/max mix — as well as the
-softplus and ReLU² terms, λ and the dual loss. The latent must be float32: distances grow to hundreds of steps, where
-bfloat16's spacing (1 to 2) is larger than the one-step distance reduction the advantage measures. The dynamics
-model f runs its hidden layers in bfloat16 too, with a float32 output layer, so ẑ' = z + f(·) is a float32 latent and
-the dynamics loss and ``Q̂`` are float32 IQE distances.
+Precision (bfloat16; every input layer is float32, see :mod:`gcrl_hpo.agents.precision`): φ's hidden layers and the
+actor's run in bfloat16; φ's output layer (the latent) is float32, and so is all of the IQE — the sort of the interval
+starts, the union lengths, the mean/max mix — as well as the softplus and ReLU² terms, λ and the dual loss. The latent
+must be float32: distances grow to hundreds of steps, where bfloat16's spacing (1 to 2) is larger than the one-step
+distance reduction the advantage measures. The dynamics model f runs its hidden layers in bfloat16 too, with a float32
+output layer, so ẑ' = z + f(·) is a float32 latent and the dynamics loss and ``Q̂`` are float32 IQE distances.
 """
 
 from __future__ import annotations

@@ -92,6 +92,32 @@ def test_float32_value_heads_are_what_keep_the_advantage_from_drowning_in_roundi
     assert naive_error > 0.5, naive_error  # measured 0.82: the mean error is most of the spread
 
 
+def test_the_input_layer_sees_the_observations_in_float32():
+    """Positions of tens of units: bfloat16's spacing there (0.125 between 16 and 32) is larger than one step of the
+    agent, so a network that cast its inputs to bfloat16 could not tell s from s' — and V(s') − V(s) is the GCIVL
+    advantage. The input layer computes in float32 (bit for bit); the layers after it take its LayerNorm output,
+    of order one, in bfloat16."""
+    from gcrl_hpo.agents.nn import mlp, mlp_specs
+    from gcrl_hpo.agents.params import ParamLayout
+
+    layout = ParamLayout(mlp_specs("value/v", 2, (64, 64, 1), layer_norm=True))
+    views = layout.unpack(layout.init([0], "cpu"))
+    here = torch.tensor([[[20.01, 17.02]]])
+    step = here + torch.tensor([[[0.03, -0.02]]])  # the same point in bfloat16
+    assert torch.equal(here.to(torch.bfloat16), step.to(torch.bfloat16))
+
+    def features(x, **kw):  # the input layer alone (GELU and LayerNorm included)
+        return mlp(views, "value/v", x, 1, True, activate_final=True, **kw)
+
+    ours = features(step, dtype=torch.bfloat16) - features(here, dtype=torch.bfloat16)
+    assert torch.equal(ours, features(step) - features(here)) and ours.abs().max() > 1e-3
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        naive = features(step) - features(here)
+    assert naive.abs().max() == 0  # the step is gone before the first product
+    low = mlp(views, "value/v", step, 3, True, dtype=torch.bfloat16)
+    assert low.dtype == torch.float32 and not torch.equal(low, mlp(views, "value/v", step, 3, True))
+
+
 @pytest.mark.parametrize("name", AGENT_NAMES)
 def test_bfloat16_members_train_the_same_alone_and_inside_a_batch(name, goal_dataset_factory):
     dataset = goal_dataset_factory()
