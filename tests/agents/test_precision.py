@@ -203,3 +203,23 @@ def test_compiled_bfloat16_step_matches_the_eager_one(goal_dataset_factory):
     assert eager_gap.mean() < (float32.state.params - eager.state.params).abs().mean()
     assert (eager_gap > 1e-3).float().mean() < 0.01
     assert compiled.state.steps.tolist() == [4, 4]
+
+
+def test_gciql_takes_its_targets_and_advantages_from_float32_passes(goal_dataset_factory):
+    """GCIQL's advantage min Q − V subtracts two networks' outputs: in bfloat16 their rounding errors would not
+    cancel, so its no-gradient passes run in float32 — the bfloat16 trainer's advantages and targets are bit for bit
+    float32's, while its trained networks' own losses are bfloat16's."""
+    from gcrl_hpo.agents.awr import ADVANTAGES_KEY
+
+    dataset = goal_dataset_factory()
+    agent = small("gciql", dataset)
+    low = agent.with_precision("bfloat16")
+    assert low.exact is agent and low.with_precision("bfloat16").exact is agent
+    params = agent.layout.init([0, 1], "cpu")
+    target = params[:, agent.layout.group_slice(agent.target_group)]
+    batch = MemberBatchSampler(dataset, agent.config.sampling, [0, 1]).sample(agent.config.batch_size)
+    args = (agent.layout.unpack(params), agent.target_layout.unpack(target), batch, torch.tensor([3.0, 1.0]))
+    _, exact = agent.losses(*args)
+    _, mixed = low.losses(*args)
+    assert torch.equal(mixed[ADVANTAGES_KEY], exact[ADVANTAGES_KEY])
+    assert not torch.equal(mixed["critic/loss"], exact["critic/loss"])
