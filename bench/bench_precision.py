@@ -58,6 +58,10 @@ def run_one(agent_name: str, precision: str, args: argparse.Namespace) -> dict:
     agent = make_agent(agent_name, config, data.train.obs_dim, data.train.action_dim)
     members = [Member(seed, seed, args.learning_rate, alpha) for seed in range(args.seeds)]
     trainer = MemberTrainer(agent, data.train, members, precision=precision, compile=args.compile)
+    if args.perturb:  # the control: float32 from initial parameters moved by a relative args.perturb
+        generator = torch.Generator().manual_seed(12345)
+        noise = torch.randn(trainer.state.params.shape, generator=generator)
+        trainer.state.params.mul_(1 + args.perturb * noise)
     start = time.perf_counter()
     report_every = max(1, args.steps // 10)
     for step in range(1, args.steps + 1):
@@ -76,7 +80,8 @@ def run_one(agent_name: str, precision: str, args: argparse.Namespace) -> dict:
     )
     return {
         "agent": agent_name,
-        "precision": precision,
+        "precision": precision + ("-perturbed" if args.perturb else ""),
+        "perturb": args.perturb,
         "alpha": alpha,
         "steps": args.steps,
         "train_seconds": train_seconds,
@@ -103,14 +108,15 @@ def report(out: Path) -> bool:
             passed = False
             continue
         print(f"\n{agent} (α {AGENTS[agent]:g}), {runs[agent, 'float32']['steps']} steps")
-        print(f"{'precision':9} {'seed':>4} " + " ".join(f"{c[:10]:>10}" for c in columns))
-        for precision in PRECISIONS:
+        print(f"{'precision':17} {'seed':>4} " + " ".join(f"{c[:10]:>10}" for c in columns))
+        control = (agent, "float32-perturbed") in runs
+        for precision in (*PRECISIONS, "float32-perturbed") if control else PRECISIONS:
             run = runs[agent, precision]
             values = {c: run[c] if c in run else run["diagnostics"][c] for c in columns}
             for seed in range(len(run["success"])):
-                print(f"{precision:9} {seed:>4} " + " ".join(f"{values[c][seed]:10.3f}" for c in columns))
-            print(f"{precision:9} {'mean':>4} " + " ".join(f"{_mean(values[c]):10.3f}" for c in columns))
-            print(f"{'':9} {'':>4} training {run['train_seconds']:.0f} s, diverged {run['diverged_at']}")
+                print(f"{precision:17} {seed:>4} " + " ".join(f"{values[c][seed]:10.3f}" for c in columns))
+            print(f"{precision:17} {'mean':>4} " + " ".join(f"{_mean(values[c]):10.3f}" for c in columns))
+            print(f"{'':17} {'':>4} training {run['train_seconds']:.0f} s, diverged {run['diverged_at']}")
         f32, b16 = runs[agent, "float32"], runs[agent, "bfloat16"]
         d_success = abs(_mean(b16["success"]) - _mean(f32["success"]))
         d_dist = abs(_mean(b16["final_distance"]) - _mean(f32["final_distance"]))
@@ -131,6 +137,13 @@ def report(out: Path) -> bool:
         for text, ok in checks:
             print(f"  {'PASS' if ok else 'FAIL'}  {text}")
             passed &= ok
+        if control:
+            ctl = runs[agent, "float32-perturbed"]
+            print(
+                f"  control (float32, initial parameters × (1 + {ctl['perturb']:g}·N(0, 1))): |Δ mean success| "
+                f"{abs(_mean(ctl['success']) - _mean(f32['success'])):.3f}, |Δ mean final distance| "
+                f"{abs(_mean(ctl['final_distance']) - _mean(f32['final_distance'])):.2f} — chance alone"
+            )
     return passed
 
 
@@ -145,6 +158,13 @@ def main() -> None:
     parser.add_argument("--batch-size", type=int, default=256)
     parser.add_argument("--learning-rate", type=float, default=3e-4)
     parser.add_argument("--compile", action="store_true")
+    parser.add_argument(
+        "--perturb",
+        type=float,
+        default=0.0,
+        help="control run: scale the initial parameters by 1 + PERTURB·N(0, 1) (e.g. 1e-6, far below bfloat16's "
+        "2⁻⁹) and store it as '<precision>-perturbed': how far seed means move from float32 by chance alone",
+    )
     parser.add_argument("--run", nargs=2, metavar=("AGENT", "PRECISION"), help="one run, written to --out")
     parser.add_argument("--report", action="store_true", help="only print the table from --out")
     args = parser.parse_args()
@@ -155,7 +175,7 @@ def main() -> None:
     pairs = [tuple(args.run)] if args.run else [(a, p) for a in AGENTS for p in PRECISIONS]
     for agent, precision in pairs:
         result = run_one(agent, precision, args)
-        (args.out / f"{agent}-{precision}.json").write_text(json.dumps(result, indent=1))
+        (args.out / f"{agent}-{result['precision']}.json").write_text(json.dumps(result, indent=1))
         print(
             f"{agent} {precision}: mean success {_mean(result['success']):.3f}, "
             f"final distance {_mean(result['final_distance']):.2f}, {result['train_seconds']:.0f} s",

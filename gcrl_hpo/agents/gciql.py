@@ -15,13 +15,13 @@ critic only.
 :meth:`GCIQL.advantage` is ``min(Q₁, Q₂)(s, g, a) − V(s, g)`` for both extractors: with DDPG+BC, V is still trained
 (it is the critic's target), so the same advantage still ranks goals, though no actor weighs samples by it.
 
-Precision (bfloat16; every input layer is float32, see :mod:`gcrl_hpo.agents.precision`): the forward and backward
-passes that train Q, V and the actor run their hidden layers in bfloat16; the passes without gradient — the targets
-Q̄(s, g_v, a) and V(s', g_v) and the AWR advantage's Q(s, g_π, a) and V(s, g_π) — run wholly in float32. The advantage
-``min Q − V`` is a difference of two networks' outputs near −50…−100: their bfloat16 rounding errors (about 2⁻⁹ of |V|
-each, i.e. 0.1–0.2) do not cancel and are as large as the advantages AWR weighs; measured on pointmaze (4 seeds,
-15,000 steps) the all-bfloat16 variant ended 2.9 farther from the goal than float32. Every network's output layer is
-float32, so Q, V, y, the expectile weights, the advantage and DDPG+BC's ``Q̂`` are float32 numbers, as are the losses.
+Precision (bfloat16; every input layer is float32, see :mod:`gcrl_hpo.agents.precision`): Q, Q̄, V and the actor
+run their hidden layers in bfloat16 — in the losses' passes and in the targets Q̄(s, g_v, a) and V(s', g_v), whose
+rounding the regressions average out — except the AWR advantage's passes, Q(s, g_π, a) and V(s, g_π), which run wholly
+in float32. The advantage ``min Q − V`` is a difference of two networks' outputs near −50…−100: their bfloat16 rounding
+errors (about 2⁻⁹ of |V| each, i.e. 0.1–0.2) do not cancel and are as large as the advantages AWR weighs. Every
+network's output layer is float32, so Q, V, y, the expectile weights, the advantage and DDPG+BC's ``Q̂`` are float32
+numbers, as are the losses and their means.
 """
 
 from __future__ import annotations
@@ -76,14 +76,16 @@ class GCIQL(Agent):
         goals, actor_goals = batch["value_goals"], batch["actor_goals"]
         batch_size = obs.shape[1]
         awr = cfg.extractor == "awr"
-        exact = self.exact  # the no-gradient passes in float32 (module docstring, "Precision")
+        exact = self.exact  # the advantage's passes in float32 (module docstring, "Precision")
         with torch.no_grad():
-            target_q = exact.critic(target, obs, goals, actions).min(dim=1).values  # Q̄(s, g_v, a)  [M, B]
-            if awr:
-                v_rest = exact.value(params, torch.cat([next_obs, obs], 1), torch.cat([goals, actor_goals], 1))
+            target_q = self.critic(target, obs, goals, actions).min(dim=1).values  # Q̄(s, g_v, a)  [M, B]
+            if awr and exact is self:  # float32: one pass over both
+                v_rest = self.value(params, torch.cat([next_obs, obs], 1), torch.cat([goals, actor_goals], 1))
                 next_v, v_actor = v_rest[:, :batch_size], v_rest[:, batch_size:]  # V(s', g_v), V(s, g_π)
             else:
-                next_v = exact.value(params, next_obs, goals)  # V(s', g_v)
+                next_v = self.value(params, next_obs, goals)  # V(s', g_v)
+                if awr:
+                    v_actor = exact.value(params, obs, actor_goals)  # V(s, g_π)
             q_target = batch["rewards"] + cfg.discount * batch["masks"] * next_v  # y  [M, B]
 
         v = self.value(params, obs, goals)

@@ -205,10 +205,10 @@ def test_compiled_bfloat16_step_matches_the_eager_one(goal_dataset_factory):
     assert compiled.state.steps.tolist() == [4, 4]
 
 
-def test_gciql_takes_its_targets_and_advantages_from_float32_passes(goal_dataset_factory):
+def test_gciql_takes_its_advantages_from_float32_passes(goal_dataset_factory):
     """GCIQL's advantage min Q − V subtracts two networks' outputs: in bfloat16 their rounding errors would not
-    cancel, so its no-gradient passes run in float32 — the bfloat16 trainer's advantages and targets are bit for bit
-    float32's, while its trained networks' own losses are bfloat16's."""
+    cancel, so the advantage's passes run in float32 — the bfloat16 trainer's advantages are bit for bit float32's,
+    while its trained networks' own losses are bfloat16's."""
     from gcrl_hpo.agents.awr import ADVANTAGES_KEY
 
     dataset = goal_dataset_factory()
