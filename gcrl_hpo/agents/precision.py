@@ -3,17 +3,17 @@
 What each one computes (the agents' docstrings say which of their ops fall where):
 
 * ``float32``: everything in float32, matrix products in full float32 on every device.
-* ``bfloat16``: the hidden layers of every MLP after the first — their matrix products, GELU and the LayerNorm
-  affine output — run in bfloat16 (8-bit mantissa, float32's exponent range). Everything that carries a value the
-  algorithm compares or accumulates stays in float32: the master parameters, their gradients and Adam's moments;
-  the **input layer of every network**, which sees the raw observations (a position of 20 has a bfloat16 spacing of
-  0.125, more than one step of the agent, and V(s') − V(s) is an advantage); the **output layer of every network**
-  (value and critic heads, QRL's IQE latent, the actor's mean head), so V, Q, distances and action means are float32
-  numbers; LayerNorm's mean and variance (PyTorch's kernels accumulate them in float32 for bfloat16
-  inputs); targets, expectile and AWR weights, IQE's sort and softplus terms, the contrastive logits' softplus and all
-  loss reductions. Why the output layers: a value near −100 (γ = 0.99, rewards −1) rounded to bfloat16 moves in
-  steps of 0.5, the size of the one-step value differences that AWR weighs, so a bfloat16 head turns the advantage
-  into rounding noise (bench/bench_precision.py measures it).
+* ``bfloat16``: the hidden layers of every MLP after the first — their matrix products, GELU and the LayerNorm affine
+  output — run in bfloat16 (8-bit mantissa, float32's exponent range). Everything that carries a value the algorithm
+  compares or accumulates stays in float32: the master parameters, their gradients and Adam's moments; the **input layer
+  of every network**, which sees the raw observations (a position of 20 has a bfloat16 spacing of 0.125, more than one
+  step of the agent, and V(s') − V(s) is an advantage); the **output layer of every network** (value and critic heads,
+  QRL's IQE latent, the actor's mean head), so V, Q, distances and action means are float32 numbers; and GCIQL's critic,
+  whose action dependence is about 1/500 of |Q| (see :mod:`gcrl_hpo.agents.gciql`); LayerNorm's mean and variance
+  (PyTorch's kernels accumulate them in float32 for bfloat16 inputs); targets, expectile and AWR weights, IQE's sort and
+  softplus terms, the contrastive logits' softplus and all loss reductions. Why the output layers: a value near −100 (γ
+  = 0.99, rewards −1) rounded to bfloat16 moves in steps of 0.5, the size of the one-step value differences that AWR
+  weighs, so a bfloat16 head turns the advantage into rounding noise (bench/bench_precision.py measures it).
 * ``tf32``: float32 tensors; on CUDA the float32 matrix products may use TF32 tensor cores (10-bit mantissa inputs,
   float32 accumulation). Elsewhere it is float32.
 
