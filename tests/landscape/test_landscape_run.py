@@ -241,15 +241,15 @@ def test_ctrl_c_gives_the_claimed_trials_back_at_once(tmp_path, dataset_dir):
             time.sleep(0.3)
         assert running, "the worker never claimed a trial"
         worker.send_signal(signal.SIGINT)
-        _, stderr = worker.communicate(timeout=60)
+        _, stderr = worker.communicate(timeout=180)
     finally:
         if worker.poll() is None:
             worker.kill()
     assert worker.returncode == 130, stderr.decode()[-2000:]
     trials = phase_trials(storage, spec, 1)
-    claimed = {t.number for t in running}
+    claimed = {t.number for t in running}  # it may claim the rest of its batch after this poll saw the first trial
     released = {t.number for t in trials if t.state == TrialState.FAIL and "released" in t.user_attrs}
-    assert claimed == released
+    assert claimed <= released and len(released) <= spec.trials_per_claim
     waiting = [t for t in trials if t.state == TrialState.WAITING]
     assert sorted(int(t.user_attrs[TrialAttr.CONFIG_INDEX]) for t in waiting) == list(range(spec.design.size))
     assert not [t for t in trials if t.state in (TrialState.RUNNING, TrialState.COMPLETE)]

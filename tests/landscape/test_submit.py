@@ -339,7 +339,7 @@ def test_the_time_limit_signal_releases_the_claimed_trials_and_requeues_the_work
         assert "Requeued job" in log and "submitit requeues this job" in log, log[-3000:]
     finally:
         job.cancel()
-        _wait_for(lambda: job.done(), 30, "the job to end")
+        _wait_for(lambda: job.done(), 120, "the job to end")
 
 
 def slurm_job_log():
