@@ -757,7 +757,11 @@ def wait_for_submission(
     completed_at: float | None = None
     last: tuple[Any, ...] | None = None
     while True:
-        complete = landscape_complete(storage, submission.landscape)
+        try:
+            complete = landscape_complete(storage, submission.landscape)
+        except KeyError:  # Optuna's "Record does not exist": a study or trial being created as we read; poll again
+            time.sleep(poll_seconds)
+            continue
         jobs_done = all(job.done() for job in submission.jobs)
         if on_event is not None:
             from gcrl_hpo.landscape.manager import load_landscape_spec, open_phase
@@ -767,12 +771,16 @@ def wait_for_submission(
             except GcrlHpoError:
                 spec = None  # a calibrating manager has not created the landscape yet
             if spec is not None:
-                phase = open_phase(storage, submission.landscape) or spec.num_phases
-                status = phase_status(storage, spec, phase, started)
-                key = (status.phase, status.complete, status.running, status.waiting, status.failed, complete)
-                if key != last:
-                    last = key
-                    on_event({"event": "status", "status": status, "finished": complete})
+                try:
+                    phase = open_phase(storage, submission.landscape) or spec.num_phases
+                    status = phase_status(storage, spec, phase, started)
+                except KeyError:  # as above: read again at the next poll
+                    status = None
+                if status is not None:
+                    key = (status.phase, status.complete, status.running, status.waiting, status.failed, complete)
+                    if key != last:
+                        last = key
+                        on_event({"event": "status", "status": status, "finished": complete})
         if complete:
             completed_at = completed_at or time.monotonic()
             if jobs_done or time.monotonic() - completed_at > linger_seconds:
