@@ -23,7 +23,7 @@ from typing import Any
 
 import optuna
 import pandas as pd
-from optuna.distributions import FloatDistribution
+from optuna.distributions import BaseDistribution, FloatDistribution, IntDistribution
 from optuna.storages import BaseStorage
 from optuna.trial import FrozenTrial, TrialState
 
@@ -77,7 +77,8 @@ __all__ = [
 #: Version of this schema, stored on every phase study; readers refuse a newer one.
 SCHEMA_VERSION = 1
 
-#: Optuna param names (the design's coordinates, in order): η and α.
+#: The Optuna params every landscape has (the design's first two coordinates): η and α. A d-dimensional landscape's
+#: further params are its extra axes, named as in its spec's ``search_space`` (SCHEMA.md, "Trials").
 PARAM_NAMES: tuple[str, str] = ("learning_rate", "awr_temperature")
 
 STATUS_RUNNING = "running"
@@ -217,15 +218,34 @@ def worker_id() -> str:
     return f"{socket.gethostname()}:{os.getpid()}"
 
 
-def param_distributions(search_space: Mapping[str, Any]) -> dict[str, FloatDistribution]:
-    """The trials' Optuna distributions from a spec's ``search_space`` dict (``{name: {low, high, log}}``)."""
-    out: dict[str, FloatDistribution] = {}
+def param_distributions(search_space: Mapping[str, Any]) -> dict[str, BaseDistribution]:
+    """The trials' Optuna distributions from a spec's ``search_space`` dict (``{name: {low, high, log[, type,
+    step]}}``): every stored axis, η and α first (both required), then the others in stored order. An axis with
+    ``type = "int"`` is an ``IntDistribution(low, high, log, step)`` (step 1 when absent), every other a
+    ``FloatDistribution(low, high, log)``."""
+    if not isinstance(search_space, Mapping):
+        raise SchemaError(f"search_space={search_space!r}: must be a dict {{name: {{low, high, log}}}}")
     for name in PARAM_NAMES:
+        if name not in search_space:
+            raise SchemaError(f"search_space.{name}: missing (η and α are always axes; expected {{low, high, log}})")
+    names = [*PARAM_NAMES, *(name for name in search_space if name not in PARAM_NAMES)]
+    out: dict[str, BaseDistribution] = {}
+    for name in names:
         try:
             dim = search_space[name]
-            out[name] = FloatDistribution(float(dim["low"]), float(dim["high"]), log=bool(dim.get("log", False)))
-        except (KeyError, TypeError, ValueError) as err:
-            raise SchemaError(f"search_space.{name}: {err!s} (expected {{low, high, log}})") from None
+            kind = dim.get("type", "float")
+            log = bool(dim.get("log", False))
+            if kind == "int":
+                low, high, step = dim["low"], dim["high"], dim.get("step") or 1
+                if not all(_is_int(v) for v in (low, high, step)):
+                    raise ValueError(f"an int axis needs integer low, high and step, got {low!r}, {high!r}, {step!r}")
+                out[name] = IntDistribution(low, high, log=log, step=step)
+            elif kind == "float":
+                out[name] = FloatDistribution(float(dim["low"]), float(dim["high"]), log=log)
+            else:
+                raise ValueError(f"type {kind!r} is not 'float' or 'int'")
+        except (KeyError, TypeError, ValueError, AttributeError) as err:
+            raise SchemaError(f"search_space.{name}: {err!s} (expected {{low, high, log[, type, step]}})") from None
     return out
 
 
@@ -526,11 +546,14 @@ def trial_value(success: Sequence[float]) -> float:
 def enqueue_config(
     study: optuna.Study,
     config_index: int,
-    params: Mapping[str, float],
-    distributions: Mapping[str, FloatDistribution],
+    params: Mapping[str, float | int],
+    distributions: Mapping[str, BaseDistribution],
     seeds: Sequence[int],
 ) -> None:
     """Enqueue configuration ``config_index`` as a WAITING trial carrying its params, distributions and seeds.
+
+    ``params`` and ``distributions`` name the same axes, η and α among them (:func:`param_distributions`); a value
+    of an ``IntDistribution`` axis must be an integer.
 
     Unlike ``study.enqueue_trial`` (which keeps the params in a ``fixed_params`` system attribute until a sampler
     suggests them), the WAITING trial already has its params and distributions, so a worker that claims it directly
@@ -538,13 +561,25 @@ def enqueue_config(
     """
     user_attrs = {TrialAttr.CONFIG_INDEX: config_index, TrialAttr.SEEDS: [int(s) for s in seeds]}
     _check_trial_attrs(user_attrs, None)
-    if set(params) != set(PARAM_NAMES) or set(distributions) != set(PARAM_NAMES):
-        raise SchemaError(f"params and distributions must be exactly {list(PARAM_NAMES)}, got {sorted(params)}")
+    if set(params) != set(distributions) or not set(PARAM_NAMES) <= set(params):
+        raise SchemaError(
+            f"params and distributions must name the same axes, {list(PARAM_NAMES)} among them; got params "
+            f"{sorted(params)} and distributions {sorted(distributions)}"
+        )
+    values: dict[str, float | int] = {}
+    for name, distribution in distributions.items():
+        value = params[name]
+        if isinstance(distribution, IntDistribution):
+            if isinstance(value, bool) or float(value) != int(value):
+                raise SchemaError(f"configuration {config_index}: {name}={value!r} must be an integer (an int axis)")
+            values[name] = int(value)
+        else:
+            values[name] = float(value)
     try:
         template = optuna.trial.create_trial(
             state=TrialState.WAITING,
-            params={name: float(params[name]) for name in PARAM_NAMES},
-            distributions={name: distributions[name] for name in PARAM_NAMES},
+            params=values,
+            distributions=dict(distributions),
             user_attrs=user_attrs,
         )
     except ValueError as err:
@@ -705,6 +740,8 @@ def read_phase(storage: BaseStorage, landscape: str, phase: int) -> PhaseRecord:
 class TrialRecord:
     """One trial of a phase study, typed. Result fields are empty tuples until the trial has results.
 
+    ``params`` holds every axis of the trial's configuration (``learning_rate``, ``awr_temperature`` and any extra
+    axes; ints for int axes), ``learning_rate`` / ``awr_temperature`` repeat η and α.
     ``diverged_at[k]`` is the step at which seed k diverged, or ``None``. ``retried_from`` is the number of the trial
     this one is a retry copy of (Optuna's retry callback), ``released_from`` the number of the trial released into
     it; ``released`` tells that this (FAIL) trial was given back by its worker.
@@ -732,6 +769,7 @@ class TrialRecord:
     retried_from: int | None = None
     released_from: int | None = None
     released: bool = False
+    params: dict[str, float] = field(default_factory=dict)
 
     @property
     def mean_r_dist(self) -> float | None:
@@ -765,6 +803,10 @@ def _diagnostics_artifact(value: Any, where: str) -> dict[str, str] | None:
     return {"artifact_id": str(value["artifact_id"]), "sha256": str(value["sha256"])}
 
 
+def _param_value(value: Any) -> float | int:
+    return value if _is_int(value) else float(value)
+
+
 def trial_record(trial: FrozenTrial) -> TrialRecord:
     """A trial's params and user attributes as a :class:`TrialRecord`.
 
@@ -776,7 +818,10 @@ def trial_record(trial: FrozenTrial) -> TrialRecord:
     complete = trial.state == TrialState.COMPLETE
     where = f"trial {trial.number} ({trial.state.name})"
     fixed = trial.system_attrs.get("fixed_params") or {}
-    params = {name: trial.params.get(name, fixed.get(name)) for name in PARAM_NAMES}
+    merged = {**fixed, **trial.params}
+    names = [*(n for n in PARAM_NAMES if n in merged), *(n for n in merged if n not in PARAM_NAMES)]
+    all_params = {name: _param_value(merged[name]) for name in names}
+    params = {name: all_params.get(name) for name in PARAM_NAMES}
     config_index = attrs.get(TrialAttr.CONFIG_INDEX)
     seeds = attrs.get(TrialAttr.SEEDS)
     if complete:
@@ -832,6 +877,7 @@ def trial_record(trial: FrozenTrial) -> TrialRecord:
         retried_from=trial.system_attrs.get("failed_trial"),
         released_from=None if released_from is None else int(released_from),
         released=TrialAttr.RELEASED in attrs,
+        params=all_params,
         **per_seed,
     )
 
@@ -918,10 +964,25 @@ _MEMBER_COLUMNS = [
 ]
 
 
+def _extra_axes(record: LandscapeRecord) -> list[str]:
+    """The landscape's axes beyond (η, α), in stored order (none for an (η, α) landscape or one without a spec)."""
+    space = (record.spec or {}).get("search_space") or {}
+    return [name for name in space if name not in PARAM_NAMES]
+
+
+def _columns(base: list[str], extra: list[str]) -> list[str]:
+    at = base.index("awr_temperature") + 1
+    return [*base[:at], *extra, *base[at:]]
+
+
 def _phase_results(
-    storage: BaseStorage, landscape: str, phases: Iterable[int] | None, strict: bool
+    storage: BaseStorage,
+    landscape: str,
+    phases: Iterable[int] | None,
+    strict: bool,
+    record: LandscapeRecord | None = None,
 ) -> list[tuple[PhaseRecord, TrialRecord]]:
-    record = read_landscape(storage, landscape)
+    record = read_landscape(storage, landscape) if record is None else record
     wanted = None if phases is None else set(phases)
     out = []
     for phase in record.phases:
@@ -940,14 +1001,18 @@ def phase_table(
     """One row per (phase, config_index) with a COMPLETE result: what analysis reads.
 
     Columns: ``landscape``, ``phase``, ``study_name``, ``start_step``, ``end_step``, ``config_index``,
-    ``trial_number``, ``learning_rate`` (η), ``awr_temperature`` (α), ``value`` (S̄_t(λ), mean success), ``r_dist_mean``,
-    ``diverged_fraction``, then the per-seed tuples ``seeds``, ``success``, ``r_dist``, ``diverged``, ``diverged_at``,
+    ``trial_number``, ``learning_rate`` (η), ``awr_temperature`` (α), one column per extra axis of a d-dimensional
+    landscape (named as its param, in the spec's axis order; none for an (η, α) landscape), ``value`` (S̄_t(λ), mean
+    success), ``r_dist_mean``, ``diverged_fraction``, then the per-seed tuples ``seeds``, ``success``, ``r_dist``,
+    ``diverged``, ``diverged_at``,
     ``steps``, ``train_seconds``, ``eval_seconds``, and ``diagnostics`` (``{name: per-seed tuple}``) and ``worker``.
     Sorted by phase then configuration. ``phases`` restricts to some phases; ``strict`` is
     :func:`completed_configs`'.
     """
+    record = read_landscape(storage, landscape)
+    extra = _extra_axes(record)
     rows = []
-    for phase, trial in _phase_results(storage, landscape, phases, strict):
+    for phase, trial in _phase_results(storage, landscape, phases, strict, record):
         rows.append(
             {
                 "landscape": landscape,
@@ -959,6 +1024,7 @@ def phase_table(
                 "trial_number": trial.number,
                 "learning_rate": trial.learning_rate,
                 "awr_temperature": trial.awr_temperature,
+                **{name: trial.params.get(name) for name in extra},
                 "value": trial.value,
                 "r_dist_mean": trial.mean_r_dist,
                 "diverged_fraction": (sum(trial.diverged) / len(trial.diverged)) if trial.diverged else math.nan,
@@ -974,7 +1040,7 @@ def phase_table(
                 "worker": trial.worker,
             }
         )
-    table = pd.DataFrame(rows, columns=_PHASE_COLUMNS)
+    table = pd.DataFrame(rows, columns=_columns(_PHASE_COLUMNS, extra))
     return table.sort_values(["phase", "config_index"], kind="stable").reset_index(drop=True)
 
 
@@ -983,10 +1049,13 @@ def member_table(
 ) -> pd.DataFrame:
     """The long form of :func:`phase_table`: one row per (phase, config_index, seed) with that member's results.
 
-    ``diverged_at`` is a nullable integer column (``<NA>``: the member did not diverge).
+    ``diverged_at`` is a nullable integer column (``<NA>``: the member did not diverge). Extra axes get a column
+    each after ``awr_temperature``, as in :func:`phase_table`.
     """
+    record = read_landscape(storage, landscape)
+    extra = _extra_axes(record)
     rows = []
-    for phase, trial in _phase_results(storage, landscape, phases, strict):
+    for phase, trial in _phase_results(storage, landscape, phases, strict, record):
         for k, seed in enumerate(trial.seeds):
             rows.append(
                 {
@@ -996,6 +1065,7 @@ def member_table(
                     "trial_number": trial.number,
                     "learning_rate": trial.learning_rate,
                     "awr_temperature": trial.awr_temperature,
+                    **{name: trial.params.get(name) for name in extra},
                     "seed": seed,
                     "success": trial.success[k],
                     "r_dist": trial.r_dist[k],
@@ -1006,7 +1076,7 @@ def member_table(
                     "eval_seconds": trial.eval_seconds[k],
                 }
             )
-    table = pd.DataFrame(rows, columns=_MEMBER_COLUMNS)
+    table = pd.DataFrame(rows, columns=_columns(_MEMBER_COLUMNS, extra))
     table["diverged_at"] = table["diverged_at"].astype("Int64")  # <NA>: did not diverge
     table["diverged"] = table["diverged"].astype(bool)
     return table.sort_values(["phase", "config_index", "seed"], kind="stable").reset_index(drop=True)

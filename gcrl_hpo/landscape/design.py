@@ -1,13 +1,20 @@
-"""The design C = {λ^(1), …, λ^(N)}: N = 2^m scrambled-Sobol points in [0, 1]² mapped to (η, α).
+"""The design C = {λ^(1), …, λ^(N)}: N = 2^m scrambled-Sobol points in [0, 1]^d mapped into the search space.
 
-The points are drawn once with ``scipy.stats.qmc.Sobol(d=2, scramble=True, seed=sobol_seed).random_base2(m)`` and
-mapped coordinate-wise into the search space (paper, appendix "Hyperparameters"): a log-scaled x ∈ [a, b] is
-x(u) = 10^(log10 a + u (log10 b − log10 a)), a linear one x(u) = a + u (b − a). Coordinate 0 is η (``learning_rate``),
-coordinate 1 is α (``awr_temperature``). The same design is enqueued in every phase.
+The points are drawn once with ``scipy.stats.qmc.Sobol(d=d, scramble=True, seed=sobol_seed).random_base2(m)``, d the
+number of axes (2 for an (η, α) landscape, whose design is exactly what it was before extra axes existed), and mapped
+coordinate-wise into the search space (paper, appendix "Hyperparameters"): a log-scaled x ∈ [a, b] is
+x(u) = 10^(log10 a + u (log10 b − log10 a)), a linear one x(u) = a + u (b − a). Coordinate k is axis k of
+:attr:`SearchSpace.names <gcrl_hpo.landscape.spec.SearchSpace.names>`: 0 is η (``learning_rate``), 1 is α
+(``awr_temperature``), then the extra axes in canonical order. The same design is enqueued in every phase.
 
-With a base-2 size the scrambled Sobol points form a (0, m, 2)-net: every elementary box
+An integer axis (``type = "int"``) takes the values of its grid: linear with step s, the n = (b − a) / s + 1 values
+a, a + s, …, b each get an equal share of [0, 1): x(u) = a + s · min(⌊u · n⌋, n − 1); on a log scale x(u) is the
+log-mapped value above rounded half up to an integer and clipped to [a, b]. A design whose mapped configurations
+repeat (only possible when the grid is coarser than the design) is refused with a :class:`SpecError`.
+
+With a base-2 size the scrambled Sobol points form a (t, m, d)-net; for d = 2 a (0, m, 2)-net: every elementary box
 [i/2^k, (i+1)/2^k) × [j/2^(m−k), (j+1)/2^(m−k)) holds exactly one point; in particular each coordinate puts exactly one
-point into each of the 2^m intervals of width 2^−m.
+point into each of the 2^m intervals of width 2^−m (for every d).
 
 The stream behind a seed is SciPy's; the landscape stores the drawn points (:meth:`DesignPoint.to_dict`) so that a
 stored design never depends on the SciPy version that reads it.
@@ -17,13 +24,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 from scipy.stats import qmc
 
-from gcrl_hpo.landscape.spec import PARAM_NAMES, DesignSpec, Dimension, LandscapeSpec, SearchSpace, SpecError
+from gcrl_hpo.landscape.axes import SEARCHABLE_FIELDS, field_type
+from gcrl_hpo.landscape.spec import DesignSpec, Dimension, LandscapeSpec, SearchSpace, SpecError
 
 __all__ = ["DesignPoint", "design_from_dicts", "landscape_design", "map_unit", "sobol_design", "sobol_unit_points"]
 
@@ -34,46 +42,74 @@ class DesignPoint:
 
     Attributes:
         index: j − 1, the point's position in the Sobol sequence (0-based); the trial's configuration index.
-        unit: (u_η, u_α) ∈ [0, 1)², the Sobol coordinates.
-        learning_rate: η = x_η(u_η).
-        awr_temperature: α = x_α(u_α).
+        unit: (u_0, …, u_{d−1}) ∈ [0, 1)^d, the Sobol coordinates, in axis order.
+        values: ``{axis name: x_k(u_k)}`` in axis order (η, α, then the extras): floats, ints for int axes. These
+            are the Optuna trial params.
     """
 
     index: int
-    unit: tuple[float, float]
-    learning_rate: float
-    awr_temperature: float
+    unit: tuple[float, ...]
+    values: dict[str, float | int] = field(hash=False)
 
     @property
-    def params(self) -> dict[str, float]:
-        """The Optuna trial params ``{"learning_rate": η, "awr_temperature": α}`` (what is enqueued)."""
-        return {"learning_rate": self.learning_rate, "awr_temperature": self.awr_temperature}
+    def learning_rate(self) -> float:
+        """η."""
+        return self.values["learning_rate"]
+
+    @property
+    def awr_temperature(self) -> float:
+        """α."""
+        return self.values["awr_temperature"]
+
+    @property
+    def params(self) -> dict[str, float | int]:
+        """The Optuna trial params, every axis (what is enqueued): ``{"learning_rate": η, "awr_temperature": α, …}``."""
+        return dict(self.values)
 
     def to_dict(self) -> dict[str, Any]:
-        return {
-            "index": self.index,
-            "unit": list(self.unit),
-            "learning_rate": self.learning_rate,
-            "awr_temperature": self.awr_temperature,
-        }
+        """``{"index", "unit": [u_0, …], **values}``: for an (η, α) design exactly the record stored before extra
+        axes existed."""
+        return {"index": self.index, "unit": list(self.unit), **self.values}
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> DesignPoint:
-        u_eta, u_alpha = data["unit"]
-        return cls(
-            index=int(data["index"]),
-            unit=(float(u_eta), float(u_alpha)),
-            learning_rate=float(data["learning_rate"]),
-            awr_temperature=float(data["awr_temperature"]),
-        )
+        """A stored record (old (η, α) records and d-dimensional ones); values are typed by their field (η, α and
+        float fields as floats, int fields as ints) and put in axis order."""
+        names = [key for key in data if key not in ("index", "unit")]
+        unknown = [name for name in names if name not in SEARCHABLE_FIELDS]
+        if unknown:
+            raise ValueError(f"design point {data.get('index')!r}: unknown axis {unknown[0]!r}")
+        missing = [name for name in ("learning_rate", "awr_temperature") if name not in data]
+        if missing:
+            raise ValueError(f"design point {data.get('index')!r}: lacks {missing[0]!r}")
+        unit = tuple(float(u) for u in data["unit"])
+        if len(unit) != len(names):
+            raise ValueError(
+                f"design point {data.get('index')!r}: {len(unit)} unit coordinates for {len(names)} axes {names}"
+            )
+        values: dict[str, float | int] = {}
+        for name in SEARCHABLE_FIELDS:
+            if name in data:
+                values[name] = int(data[name]) if field_type(name) == "int" else float(data[name])
+        return cls(index=int(data["index"]), unit=unit, values=values)
 
 
-def map_unit(u: float, dimension: Dimension) -> float:
+def map_unit(u: float, dimension: Dimension) -> float | int:
     """x(u) for u ∈ [0, 1]: 10^(log10 a + u (log10 b − log10 a)) on a log scale, a + u (b − a) on a linear one.
 
-    The result is clipped to [a, b] so float rounding never puts a point outside the Optuna distribution.
+    The result is clipped to [a, b] so float rounding never puts a point outside the Optuna distribution. An int
+    axis gives an int on its grid: linear a + s · min(⌊u · n⌋, n − 1) over its n values; log the log-mapped value
+    rounded half up, clipped to [a, b].
     """
     a, b = dimension.low, dimension.high
+    if dimension.is_int:
+        if dimension.log:
+            x = 10.0 ** (math.log10(a) + u * (math.log10(b) - math.log10(a)))
+            return int(min(max(math.floor(x + 0.5), a), b))
+        step = dimension.grid_step
+        n = (b - a) // step + 1
+        k = min(max(math.floor(u * n), 0), n - 1)
+        return int(a + step * k)
     if dimension.log:
         x = 10.0 ** (math.log10(a) + u * (math.log10(b) - math.log10(a)))
     else:
@@ -81,13 +117,16 @@ def map_unit(u: float, dimension: Dimension) -> float:
     return float(min(max(x, a), b))
 
 
-def sobol_unit_points(size: int, seed: int) -> np.ndarray:
-    """The first ``size`` = 2^m points of SciPy's scrambled 2-D Sobol sequence for ``seed``, ``[size, 2]`` in [0, 1)."""
+def sobol_unit_points(size: int, seed: int, d: int = 2) -> np.ndarray:
+    """The first ``size`` = 2^m points of SciPy's scrambled d-dimensional Sobol sequence for ``seed``, ``[size, d]``
+    in [0, 1)."""
     try:
         design = DesignSpec(size=size, sobol_seed=seed)
     except SpecError as err:
         raise err.under("design") from None
-    engine = qmc.Sobol(d=2, scramble=True, seed=design.sobol_seed)
+    if not isinstance(d, int) or isinstance(d, bool) or d < 1:
+        raise ValueError(f"d={d!r}: the number of Sobol dimensions must be an integer ≥ 1")
+    engine = qmc.Sobol(d=d, scramble=True, seed=design.sobol_seed)
     return engine.random_base2(design.m)
 
 
@@ -95,20 +134,24 @@ def sobol_design(size: int, seed: int, space: SearchSpace) -> list[DesignPoint]:
     """The design: ``size`` = 2^m scrambled-Sobol points (``seed``) mapped into ``space``, in sequence order.
 
     Deterministic: the same (size, seed, space) gives the same points, in every phase and on every machine with the
-    same SciPy.
+    same SciPy. :class:`SpecError` if two points map to the same configuration.
     """
-    units = sobol_unit_points(size, seed)
-    dims: Sequence[Dimension] = [space.dimensions()[name] for name in PARAM_NAMES]
+    dims = space.dimensions()
+    units = sobol_unit_points(size, seed, len(dims))
     points = []
-    for index, (u_eta, u_alpha) in enumerate(units.tolist()):
-        points.append(
-            DesignPoint(
-                index=index,
-                unit=(float(u_eta), float(u_alpha)),
-                learning_rate=map_unit(u_eta, dims[0]),
-                awr_temperature=map_unit(u_alpha, dims[1]),
+    seen: dict[tuple[float | int, ...], int] = {}
+    for index, row in enumerate(units.tolist()):
+        values = {name: map_unit(u, dim) for u, (name, dim) in zip(row, dims.items(), strict=True)}
+        key = tuple(values.values())
+        if key in seen:
+            raise SpecError(
+                "search_space",
+                f"the design repeats a configuration (points {seen[key]} and {index}: {values}): the axes' grids "
+                f"hold fewer distinct configurations than the {size} design points. Fix: widen the axes, use a "
+                "smaller step, or a smaller design.size",
             )
-        )
+        seen[key] = index
+        points.append(DesignPoint(index=index, unit=tuple(float(u) for u in row), values=values))
     return points
 
 

@@ -1,8 +1,9 @@
 """Landscape specs: a TOML file (or its JSON-able dict) validated into a frozen :class:`LandscapeSpec`.
 
-A spec names one landscape: one agent × one OGBench dataset × one (η, α) search space × one Sobol design, trained for
-P phases (studies ``<name>/phase-<i>``). It is stored as a study user attribute (:meth:`LandscapeSpec.to_dict`) and
-read back with :func:`spec_from_dict`, so every worker, on every machine, trains exactly what was stored.
+A spec names one landscape: one agent × one OGBench dataset × one search space (η, α and up to six more axes,
+:mod:`gcrl_hpo.landscape.axes`) × one Sobol design, trained for P phases (studies ``<name>/phase-<i>``). It is stored
+as a study user attribute (:meth:`LandscapeSpec.to_dict`) and read back with :func:`spec_from_dict`, so every worker,
+on every machine, trains exactly what was stored.
 
 The file format (every table and key is optional except ``name``, ``agent``, ``dataset`` and ``[phases]``)::
 
@@ -22,6 +23,18 @@ The file format (every table and key is optional except ``name``, ``agent``, ``d
     low = 0.0
     high = 30.0
     log = false
+    # Optional extra axes (at most 8 in all; η, α, then these in the fixed order of gcrl_hpo.landscape.axes):
+    [search_space.expectile]             # a float AgentConfig field
+    low = 0.6
+    high = 0.95
+    [search_space.batch_size]            # integer fields need type = "int"; step is optional
+    low = 256
+    high = 1024
+    log = true
+    type = "int"
+    [search_space.sampling.value_p_randomgoal]   # one goal probability; the other two keep their ratio
+    low = 0.0
+    high = 0.6
 
     [design]
     size = 64                            # N = 2^m scrambled-Sobol points
@@ -46,6 +59,10 @@ The file format (every table and key is optional except ``name``, ``agent``, ``d
     [checkpoints]
     keep = "all"                         # all, best, none
 
+Extra axes are checked against the agent: both bounds must give a valid AgentConfig, an axis that changes parameter
+shapes (``actor_width``, ``value_width``, ``latent_dim``) needs one phase, and an axis may not also be set in
+``[agent_config]`` (``actor_hidden`` there still sets the depth a width axis keeps).
+
 Every error is a :class:`SpecError` naming the field by its dotted path, the value, and what is allowed.
 """
 
@@ -68,6 +85,16 @@ from gcrl_hpo.data.errors import UnknownDatasetError
 from gcrl_hpo.data.names import DatasetName, parse_dataset_name
 from gcrl_hpo.data.sampler import GoalSamplingConfig
 from gcrl_hpo.errors import GcrlHpoError
+from gcrl_hpo.landscape.axes import (
+    MAX_AXES,
+    SAMPLING_GOALS,
+    SEARCHABLE_FIELDS,
+    SHAPE_FIELDS,
+    apply_point,
+    axis_value,
+    field_type,
+    sampling_partners,
+)
 from gcrl_hpo.landscape.phases import (
     PAPER_MAX_STEPS,
     PAPER_PHASE_COUNT,
@@ -82,6 +109,8 @@ except ModuleNotFoundError:  # Python 3.10
 
 __all__ = [
     "CHECKPOINT_KEEP",
+    "DIMENSION_TYPES",
+    "MAX_AXES",
     "MAX_DESIGN_SIZE",
     "OGBENCH_TASKS",
     "PARAM_NAMES",
@@ -106,6 +135,8 @@ CHECKPOINT_KEEP: tuple[str, ...] = ("all", "best", "none")
 OGBENCH_TASKS = 5
 #: The largest design (2^16 configurations): beyond it the storage and the analysis stop being practical.
 MAX_DESIGN_SIZE = 1 << 16
+#: The kinds of axis values (:attr:`Dimension.type`).
+DIMENSION_TYPES: tuple[str, ...] = ("float", "int")
 _DEVICE_TYPES = ("cpu", "cuda", "mps", "xpu")
 _NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
 _MAX_NAME_LENGTH = 128
@@ -226,23 +257,76 @@ class Dimension:
 
     A Sobol coordinate u ∈ [0, 1] maps to x(u) = 10^(log10 a + u (log10 b − log10 a)) on a log scale and to
     x(u) = a + u (b − a) on a linear one (:func:`gcrl_hpo.landscape.design.map_unit`).
+
+    ``type = "int"`` makes an integer axis over the values low, low + step, …, high (``step`` defaults to 1; the
+    rules are Optuna's IntDistribution's: integer bounds, (high − low) divisible by step, low ≥ 1 and no step on a
+    log scale). ``step`` is only for int axes. :meth:`to_dict` leaves out ``type`` and ``step`` when they are the
+    defaults, so a float axis is stored exactly as before int axes existed.
     """
 
     low: float
     high: float
     log: bool = False
+    type: str = "float"
+    step: int | None = None
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "low", _check_float("low", self.low))
-        object.__setattr__(self, "high", _check_float("high", self.high))
+        if self.type not in DIMENSION_TYPES:
+            raise _invalid("type", self.type, f"must be one of {', '.join(map(_show, DIMENSION_TYPES))}")
         _check_bool("log", self.log)
+        if self.type == "float":
+            if self.step is not None:
+                raise _invalid("step", self.step, 'only for integer axes (type = "int"); leave it out')
+            object.__setattr__(self, "low", _check_float("low", self.low))
+            object.__setattr__(self, "high", _check_float("high", self.high))
+        else:
+            for name in ("low", "high"):
+                if not _is_int(getattr(self, name)):
+                    raise _invalid(name, getattr(self, name), 'must be an integer on an integer axis (type = "int")')
+            if self.step is not None:
+                if self.log:
+                    raise _invalid("step", self.step, "must be left out on a log scale (log = true)")
+                _check_int("step", self.step, 1)
+                if (self.high - self.low) % self.step:
+                    raise _invalid(
+                        "step",
+                        self.step,
+                        f"must divide high − low = {self.high - self.low} (the values are low, low + step, …, high)",
+                    )
+                if self.step == 1:
+                    object.__setattr__(self, "step", None)
+            if self.log and self.low < 1:
+                raise _invalid("low", self.low, "must be ≥ 1 on an integer log scale (log = true)")
         if self.log and self.low <= 0:
             raise _invalid("low", self.low, "must be > 0 on a log scale (log = true)")
         if self.low >= self.high:
             raise _invalid("low", self.low, f"must be < high = {_show(self.high)}")
 
+    @property
+    def is_int(self) -> bool:
+        return self.type == "int"
+
+    @property
+    def grid_step(self) -> int:
+        """An int axis's step (1 unless given)."""
+        return 1 if self.step is None else self.step
+
+    def distribution(self) -> Any:
+        """The Optuna distribution: ``FloatDistribution(low, high, log)``, or ``IntDistribution(low, high, log,
+        step)`` for an int axis."""
+        from optuna.distributions import FloatDistribution, IntDistribution
+
+        if self.is_int:
+            return IntDistribution(self.low, self.high, log=self.log, step=self.grid_step)
+        return FloatDistribution(self.low, self.high, log=self.log)
+
     def to_dict(self) -> dict[str, Any]:
-        return {"low": self.low, "high": self.high, "log": self.log}
+        out: dict[str, Any] = {"low": self.low, "high": self.high, "log": self.log}
+        if self.type != "float":
+            out["type"] = self.type
+        if self.step is not None:
+            out["step"] = self.step
+        return out
 
 
 _DEFAULT_DIMENSIONS: dict[str, Dimension] = {
@@ -251,36 +335,117 @@ _DEFAULT_DIMENSIONS: dict[str, Dimension] = {
 }
 # What a parameter's values must satisfy for AgentConfig (η > 0, α ≥ 0), whatever the bounds.
 _PARAM_FLOOR = {"learning_rate": (0.0, "> 0 (η is a learning rate)"), "awr_temperature": (0.0, "≥ 0 (α ≥ 0)")}
+_TYPE_RULE = {
+    "int": 'must be "int": {name} is an integer field (give type = "int")',
+    "float": 'must be "float" (leave type out): {name} is a real-valued field',
+}
 
 
 @dataclass(frozen=True)
 class SearchSpace:
-    """The (η, α) plane Λ_η × Λ_α the design covers; defaults are the paper's: η ∈ [1e-6, 1e-2] log, α ∈ [0, 30]."""
+    """The domain Λ the design covers: the (η, α) plane Λ_η × Λ_α, times any extra axes.
+
+    Defaults are the paper's: η ∈ [1e-6, 1e-2] log, α ∈ [0, 30], no extra axes. ``extra`` maps further searchable
+    fields (:data:`~gcrl_hpo.landscape.axes.SEARCHABLE_FIELDS`, e.g. ``batch_size``, ``expectile``,
+    ``sampling.value_p_randomgoal``) to their dimensions; it may be given as a dict and is kept as ``(name,
+    Dimension)`` pairs in canonical order (that tuple's order), so two spaces with the same axes are equal whatever
+    order they were written in. The axes are η, α, then the extras in that order (Sobol coordinate k → axis k).
+    """
 
     learning_rate: Dimension = _DEFAULT_DIMENSIONS["learning_rate"]
     awr_temperature: Dimension = _DEFAULT_DIMENSIONS["awr_temperature"]
+    extra: tuple[tuple[str, Dimension], ...] = ()
 
     def __post_init__(self) -> None:
         for name in PARAM_NAMES:
             dim = getattr(self, name)
             if not isinstance(dim, Dimension):
                 raise _invalid(name, dim, "must be a Dimension (a table with low, high, log)")
+            if dim.is_int:
+                raise _invalid(f"{name}.type", dim.type, 'must be "float" (it is a real-valued field)')
             floor, rule = _PARAM_FLOOR[name]
             strict = name == "learning_rate"
             if dim.low < floor or (strict and dim.low <= floor):
                 raise _invalid(f"{name}.low", dim.low, f"must be {rule}")
+        extra = self.extra
+        if isinstance(extra, Mapping):
+            pairs = list(extra.items())
+        elif isinstance(extra, (list, tuple)) and all(isinstance(p, (list, tuple)) and len(p) == 2 for p in extra):
+            pairs = [tuple(p) for p in extra]
+        else:
+            raise _invalid("extra", extra, "must be a mapping {field name: Dimension}")
+        extras: dict[str, Dimension] = {}
+        for name, dim in pairs:
+            if name in PARAM_NAMES or name not in SEARCHABLE_FIELDS or name in extras:
+                if name in extras:
+                    raise SpecError(str(name), "given twice")
+                if name in PARAM_NAMES:
+                    raise SpecError(str(name), "always an axis: give it as its own field, not in extra")
+                raise _unknown_key("", str(name), SEARCHABLE_FIELDS)
+            if not isinstance(dim, Dimension):
+                raise _invalid(name, dim, "must be a Dimension (a table with low, high, log, type, step)")
+            kind = field_type(name)
+            if dim.type != kind:
+                raise _invalid(f"{name}.type", dim.type, _TYPE_RULE[kind].format(name=name))
+            extras[name] = dim
+        if 2 + len(extras) > MAX_AXES:
+            raise SpecError(
+                None,
+                f"{2 + len(extras)} axes: a search space has at most {MAX_AXES} (η, α and {MAX_AXES - 2} more); "
+                "drop some axes (or set them in [agent_config])",
+            )
+        for triple in SAMPLING_GOALS.values():
+            swept = [n for n in triple if n in extras]
+            if len(swept) > 1:
+                raise SpecError(
+                    swept[1],
+                    f"at most one of {', '.join(triple)} may be an axis (they sum to 1: sweeping one rescales the "
+                    f"other two); {swept[0]} is one already",
+                )
+        ordered = tuple((name, extras[name]) for name in SEARCHABLE_FIELDS if name in extras)
+        object.__setattr__(self, "extra", ordered)
+
+    @classmethod
+    def from_dimensions(cls, dimensions: Mapping[str, Dimension]) -> SearchSpace:
+        """The space of ``{name: Dimension}`` (η and α default when absent)."""
+        dims = dict(dimensions)
+        fixed = {name: dims.pop(name) for name in PARAM_NAMES if name in dims}
+        return cls(**fixed, extra=dims)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """Every axis (Optuna param name) in design order: η, α, then the extras."""
+        return (*PARAM_NAMES, *(name for name, _ in self.extra))
+
+    @property
+    def extra_names(self) -> tuple[str, ...]:
+        """The axes beyond (η, α), in design order."""
+        return tuple(name for name, _ in self.extra)
+
+    @property
+    def ndim(self) -> int:
+        """d, the number of axes (Sobol dimensions)."""
+        return 2 + len(self.extra)
+
+    def dimension(self, name: str) -> Dimension:
+        """The dimension of axis ``name``; :class:`KeyError` if it is not an axis."""
+        dims = self.dimensions()
+        if name not in dims:
+            raise KeyError(f"{name!r} is not an axis of this search space ({', '.join(dims)})")
+        return dims[name]
 
     def dimensions(self) -> dict[str, Dimension]:
-        """``{param name: Dimension}`` in design order (η, α)."""
-        return {name: getattr(self, name) for name in PARAM_NAMES}
+        """``{param name: Dimension}`` in design order (η, α, then the extras)."""
+        return {**{name: getattr(self, name) for name in PARAM_NAMES}, **dict(self.extra)}
 
     def distributions(self) -> dict[str, Any]:
-        """Optuna ``FloatDistribution`` per param (``learning_rate`` log, ``awr_temperature`` linear by default)."""
-        from optuna.distributions import FloatDistribution
-
-        return {name: FloatDistribution(dim.low, dim.high, log=dim.log) for name, dim in self.dimensions().items()}
+        """Optuna distributions per param in design order: ``FloatDistribution(low, high, log)``, or
+        ``IntDistribution(low, high, log, step)`` for an int axis."""
+        return {name: dim.distribution() for name, dim in self.dimensions().items()}
 
     def to_dict(self) -> dict[str, Any]:
+        """``{name: dimension dict}`` in design order; ``sampling.*`` axes under their dotted names. For a (η, α)
+        space exactly the dict stored before extra axes existed."""
         return {name: dim.to_dict() for name, dim in self.dimensions().items()}
 
 
@@ -638,7 +803,7 @@ class LandscapeSpec:
         dataset: an OGBench dataset name, e.g. ``cube-single-play-v0``.
         dataset_dir: where the dataset files are (relative paths resolve against the working directory of the process
             that loads the data, not the spec file); ``None``: OGBench's default ``~/.ogbench/data``.
-        search_space: the (η, α) domain.
+        search_space: the domain: η, α and any extra axes.
         design: the Sobol design's size N = 2^m and seed.
         seeds: training seeds per configuration (members per trial).
         phases: the phase end steps t_ls(i), given or calibrated.
@@ -717,6 +882,7 @@ class LandscapeSpec:
                 f"must be ≥ seeds = {self.seeds}: a worker trains all seeds of a configuration in one batch",
             )
         object.__setattr__(self, "agent_overrides", _agent_overrides(self.agent, self.agent_overrides))
+        _check_axes(self)
 
     # -- derived ------------------------------------------------------------------------------------------------------
 
@@ -771,6 +937,52 @@ class LandscapeSpec:
         return out
 
 
+def _check_axes(spec: LandscapeSpec) -> None:
+    """The extra axes against the spec's agent, [agent_config] and phases (what SearchSpace alone cannot check)."""
+    base = spec.agent_config()
+    overrides = spec.agent_overrides
+    for name, dim in spec.search_space.extra:
+        path = f"search_space.{name}"
+        if name.startswith("sampling."):
+            key = name.removeprefix("sampling.")
+            overlap = key in (overrides.get("sampling") or {})
+            where = f"agent_config.sampling.{key}"
+        else:
+            overlap = name in overrides
+            where = f"agent_config.{name}"
+        if overlap:
+            raise SpecError(
+                path,
+                f"is an axis and also set in [agent_config] ({where}); which one applies is ambiguous: remove "
+                f"{where} (the axis sets it per configuration)",
+            )
+        if name in SHAPE_FIELDS and spec.num_phases > 1:
+            raise SpecError(
+                path,
+                f"changes parameter shapes, but the spec has {spec.num_phases} phases: every phase after the first "
+                "continues all configurations from the best configuration's checkpoint, which has one shape. Fix: "
+                "use one phase (phases.steps = [t]) or set it in [agent_config]",
+            )
+        if name.startswith("sampling."):
+            partners = sampling_partners(name)
+            if all(axis_value(base, n) == 0 for n in partners):
+                raise SpecError(
+                    path,
+                    f"cannot be swept: {partners[0]} and {partners[1]} are both 0 in the {spec.agent} configuration, "
+                    "so there is no ratio to rescale them by (they must sum to 1 − p). Fix: set one of them "
+                    f"> 0 in [agent_config.sampling], or sweep one of them instead",
+                )
+        for bound in ("low", "high"):
+            value = getattr(dim, bound)
+            try:
+                apply_point(base, {name: value})
+            except ValueError as err:
+                rule = re.split(r"(?: is invalid)?: (?=must)", str(err))[-1]
+                raise _invalid(
+                    f"{path}.{bound}", value, f"gives an invalid {spec.agent} configuration: {rule}"
+                ) from None
+
+
 def _json_copy(value: Any) -> Any:
     if isinstance(value, Mapping):
         return {k: _json_copy(v) for k, v in value.items()}
@@ -808,21 +1020,59 @@ _TOP_KEYS = (
     "checkpoints",
     "diagnostics",
 )
-_DIMENSION_KEYS = ("low", "high", "log")
+_DIMENSION_KEYS = ("low", "high", "log", "type", "step")
 _PHASE_KEYS = ("steps", "calibrate", "count", "max_steps", "threshold", "eval_steps")
 _CALIBRATION_KEYS = ("count", "max_steps", "threshold", "eval_steps")
 
 
+def _search_space_tables(data: Mapping[str, Any]) -> dict[str, Any]:
+    """``[search_space]`` flattened to ``{axis name: table}``: ``[search_space.sampling.<p>]`` and the stored form
+    ``"sampling.<p>"`` both become ``sampling.<p>``; unknown names are refused with a suggestion."""
+    value = data.get("search_space", {})
+    if not isinstance(value, Mapping):
+        raise SpecError(
+            "search_space",
+            f"{_show(value)} is invalid: must be a table ([search_space]) of axes {', '.join(SEARCHABLE_FIELDS)}",
+        )
+    flat: dict[str, Any] = {}
+    for key, table in value.items():
+        if key == "sampling" and isinstance(table, Mapping):
+            for sub, entry in table.items():
+                flat[f"sampling.{sub}"] = entry
+        else:
+            flat[str(key)] = table
+    for key in flat:
+        if key not in SEARCHABLE_FIELDS:
+            raise _unknown_key("search_space", key, SEARCHABLE_FIELDS)
+    return flat
+
+
 def _parse_search_space(data: Mapping[str, Any]) -> SearchSpace:
-    table = _table(data, "search_space", "", PARAM_NAMES)
+    table = _search_space_tables(data)
     dims: dict[str, Dimension] = {}
-    for name in PARAM_NAMES:
+    for name in SEARCHABLE_FIELDS:
+        if name not in table and name not in PARAM_NAMES:
+            continue
+        path = f"search_space.{name}"
         entries = _table(table, name, "search_space", _DIMENSION_KEYS)
-        default = _DEFAULT_DIMENSIONS[name]
-        with _under(f"search_space.{name}"):
-            dims[name] = Dimension(**{**default.to_dict(), **entries})
+        kind = field_type(name)
+        if entries.get("type", "float") != kind or (kind == "int" and "type" not in entries):
+            shown = entries.get("type")
+            if shown is None:
+                raise SpecError(f"{path}.type", f"missing: {_TYPE_RULE[kind].format(name=name)}")
+            raise _invalid(f"{path}.type", shown, _TYPE_RULE[kind].format(name=name))
+        if name in PARAM_NAMES:
+            entries = {**_DEFAULT_DIMENSIONS[name].to_dict(), **entries}
+        else:
+            missing = [key for key in ("low", "high") if key not in entries]
+            if missing:
+                raise SpecError(
+                    f"{path}.{missing[0]}", "missing: an extra axis needs both bounds (low = ..., high = ...)"
+                )
+        with _under(path):
+            dims[name] = Dimension(**entries)
     with _under("search_space"):
-        return SearchSpace(**dims)
+        return SearchSpace.from_dimensions(dims)
 
 
 def _parse_phases(data: Mapping[str, Any]) -> PhaseSpec:

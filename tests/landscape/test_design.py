@@ -126,4 +126,5 @@ def test_enqueued_points_become_trials_with_the_spaces_distributions():
 
 def test_design_point_from_dict_normalises_types():
     point = DesignPoint.from_dict({"index": 2, "unit": [0.5, 0.25], "learning_rate": 1e-4, "awr_temperature": 7})
-    assert point == DesignPoint(2, (0.5, 0.25), 1e-4, 7.0)
+    assert point == DesignPoint(2, (0.5, 0.25), {"learning_rate": 1e-4, "awr_temperature": 7.0})
+    assert isinstance(point.awr_temperature, float) and point.learning_rate == 1e-4
