@@ -25,7 +25,7 @@ import sqlite3
 import threading
 import time
 import warnings
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Hashable, Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from types import TracebackType
@@ -513,7 +513,12 @@ def fail_stale(study: optuna.Study) -> list[int]:
 # The trial queue
 
 
-def claim_waiting_trials(storage: BaseStorage, study_id: int, max_trials: int) -> list[int]:
+def claim_waiting_trials(
+    storage: BaseStorage,
+    study_id: int,
+    max_trials: int,
+    group: Callable[[FrozenTrial], Hashable] | None = None,
+) -> list[int]:
     """Move up to ``max_trials`` WAITING trials of the study to RUNNING for this worker; return their trial ids.
 
     Trials are tried in trial-number order. Each claim goes through ``storage.set_trial_state_values(trial_id,
@@ -524,15 +529,23 @@ def claim_waiting_trials(storage: BaseStorage, study_id: int, max_trials: int) -
     A heartbeat is recorded for a trial just *before* the claim as well as after it, so a worker killed between the
     two still leaves a trial that :func:`fail_stale` will return to the queue (Optuna never fails a RUNNING trial
     that has no heartbeat at all). If the claim is interrupted (Ctrl-C), the trials already claimed are released.
+
+    With ``group`` (a function of a WAITING trial), only trials whose ``group(trial)`` equals the first claimed
+    trial's are claimed: a worker's batch then holds only configurations that can train as one model (e.g. of one
+    network shape); the others stay WAITING for the next claim.
     """
     if max_trials < 1:
         return []
     heartbeat = _heartbeat_enabled(storage)
     claimed: list[int] = []
+    first_key: Hashable = None
     try:
         for trial in storage.get_all_trials(study_id, deepcopy=False, states=(TrialState.WAITING,)):
             if len(claimed) >= max_trials:
                 break
+            key = group(trial) if group is not None else None
+            if claimed and key != first_key:
+                continue
             trial_id = trial._trial_id
             if heartbeat:
                 storage.record_heartbeat(trial_id)  # type: ignore[attr-defined]
@@ -541,6 +554,8 @@ def claim_waiting_trials(storage: BaseStorage, study_id: int, max_trials: int) -
                     continue
             except UpdateFinishedTrialError:
                 continue
+            if not claimed:
+                first_key = key
             claimed.append(trial_id)
             if heartbeat:
                 storage.record_heartbeat(trial_id)  # type: ignore[attr-defined]

@@ -296,6 +296,24 @@ def test_claim_never_creates_trials(storage_url):
     assert claimed.user_attrs == {"config_index": 0, "seeds": [0, 1]}
 
 
+def test_a_grouped_claim_takes_only_trials_of_the_first_claimed_trials_group(storage_url):
+    storage = open_storage(storage_url)
+    study = _study(storage)
+    study_id = storage.get_study_id_from_name(study.study_name)
+    _enqueue(study, 6)
+
+    def parity(trial):  # configurations 0, 2, 4 share a shape; 1, 3, 5 another
+        return trial.user_attrs["config_index"] % 2
+
+    first = claim_waiting_trials(storage, study_id, 5, group=parity)
+    assert [storage.get_trial(t).user_attrs["config_index"] for t in first] == [0, 2, 4]
+    second = claim_waiting_trials(storage, study_id, 2, group=parity)
+    assert [storage.get_trial(t).user_attrs["config_index"] for t in second] == [1, 3]
+    third = claim_waiting_trials(storage, study_id, 2, group=parity)
+    assert [storage.get_trial(t).user_attrs["config_index"] for t in third] == [5]
+    assert claim_waiting_trials(storage, study_id, 2, group=parity) == []
+
+
 # ---------------------------------------------------------------------------------------------------------------------
 # Heartbeats, stale trials, release
 
