@@ -13,7 +13,15 @@ import pytest
 from gcrl_hpo.agents import AGENTS, agent_class
 from gcrl_hpo.errors import GcrlHpoError
 from gcrl_hpo.landscape.phases import PAPER_PHASE_STEPS, paper_eval_steps
-from gcrl_hpo.landscape.spec import LandscapeSpec, PhaseSpec, SearchSpace, SpecError, load_spec, spec_from_dict
+from gcrl_hpo.landscape.spec import (
+    Dimension,
+    LandscapeSpec,
+    PhaseSpec,
+    SearchSpace,
+    SpecError,
+    load_spec,
+    spec_from_dict,
+)
 
 STUDIES = Path(__file__).resolve().parents[2] / "studies"
 
@@ -374,3 +382,197 @@ def test_paper_study_files_match_the_papers_settings(agent, dataset):
     assert spec.search_space == SearchSpace() and spec.device == "cuda" and spec.dataset_dir is None
     assert spec.agent_overrides == {} and spec.agent_config() == AGENTS[agent].default_config()
     assert spec.trials_per_claim == spec.design.size and spec.worker.compile  # a phase is one batched, compiled job
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# Search spaces in d dimensions.
+
+# What a spec with the default (η, α) space stored before extra axes existed.
+OLD_SEARCH_SPACE = {
+    "learning_rate": {"low": 1e-06, "high": 0.01, "log": True},
+    "awr_temperature": {"low": 0.0, "high": 30.0, "log": False},
+}
+EXTRA_AXES = {
+    "sampling": {"value_p_randomgoal": {"low": 0.0, "high": 0.6}},
+    "batch_size": {"low": 256, "high": 1024, "log": True, "type": "int"},
+    "expectile": {"low": 0.6, "high": 0.95},
+}
+ONE_PHASE = {**MINIMAL, "phases": {"steps": [100]}}
+
+
+def test_a_two_dimensional_space_is_stored_exactly_as_before():
+    spec = spec_from_dict(MINIMAL)
+    stored = spec.to_dict()["search_space"]
+    assert stored == OLD_SEARCH_SPACE and list(stored) == ["learning_rate", "awr_temperature"]
+    assert json.dumps(stored) == json.dumps(OLD_SEARCH_SPACE)
+    assert all(list(d) == ["low", "high", "log"] for d in stored.values())  # no type, no step
+    old = with_changes("search_space", copy.deepcopy(OLD_SEARCH_SPACE))
+    assert spec_from_dict(old) == spec and spec_from_dict(old).to_dict() == spec.to_dict()
+    assert spec.search_space.names == ("learning_rate", "awr_temperature") and spec.search_space.ndim == 2
+    assert SearchSpace(learning_rate=Dimension(1e-5, 1e-3, log=True)).awr_temperature == Dimension(0.0, 30.0)
+
+
+def test_extra_axes_are_in_canonical_order_whatever_the_files_order():
+    spec = spec_from_dict(with_changes("search_space", copy.deepcopy(EXTRA_AXES), ONE_PHASE))
+    space = spec.search_space
+    names = ("learning_rate", "awr_temperature", "batch_size", "expectile", "sampling.value_p_randomgoal")
+    assert space.names == names and space.extra_names == names[2:] and space.ndim == 5
+    stored = spec.to_dict()["search_space"]
+    assert list(stored) == list(names)
+    assert stored["batch_size"] == {"low": 256, "high": 1024, "log": True, "type": "int"}
+    assert stored["sampling.value_p_randomgoal"] == {"low": 0.0, "high": 0.6, "log": False}
+    back = spec_from_dict(json.loads(json.dumps(spec.to_dict())))  # the stored dotted form reads back
+    assert back == spec and hash(back) == hash(spec)
+    reordered = dict(reversed(list(EXTRA_AXES.items())))
+    assert spec_from_dict(with_changes("search_space", reordered, ONE_PHASE)).search_space == space
+    assert space.dimension("batch_size") == Dimension(256, 1024, log=True, type="int")
+    with pytest.raises(KeyError, match="tau"):
+        space.dimension("tau")
+    direct = SearchSpace(extra={"expectile": Dimension(0.6, 0.95), "batch_size": Dimension(256, 1024, True, "int")})
+    assert direct.extra_names == ("batch_size", "expectile") and hash(direct) == hash(
+        SearchSpace.from_dimensions(
+            {"batch_size": Dimension(256, 1024, True, "int"), "expectile": Dimension(0.6, 0.95)}
+        )
+    )
+
+
+def test_a_toml_file_with_extra_axes(tmp_path):
+    path = tmp_path / "d4.toml"
+    path.write_text(
+        'name = "d4"\nagent = "gcivl"\ndataset = "pointmaze-medium-navigate-v0"\n[phases]\nsteps = [1000]\n'
+        '[search_space.value_width]\nlow = 64\nhigh = 512\nstep = 64\ntype = "int"\n'
+        "[search_space.sampling.value_p_curgoal]\nlow = 0.0\nhigh = 0.5\n"
+    )
+    spec = load_spec(path)
+    assert spec.search_space.extra_names == ("value_width", "sampling.value_p_curgoal")
+    assert spec.search_space.dimension("value_width").to_dict() == {
+        "low": 64,
+        "high": 512,
+        "log": False,
+        "type": "int",
+        "step": 64,
+    }
+
+
+def test_distributions_of_extra_axes():
+    from optuna.distributions import FloatDistribution, IntDistribution
+
+    data = with_changes("search_space.latent_dim", {"low": 64, "high": 512, "step": 64, "type": "int"}, ONE_PHASE)
+    data["search_space"]["w_max"] = {"low": 10.0, "high": 1000.0, "log": True}
+    dists = spec_from_dict(data).search_space.distributions()
+    assert list(dists) == ["learning_rate", "awr_temperature", "w_max", "latent_dim"]
+    assert dists["latent_dim"] == IntDistribution(64, 512, log=False, step=64)
+    assert dists["w_max"] == FloatDistribution(10.0, 1000.0, log=True)
+
+
+def test_dimension_rules_are_optunas():
+    assert Dimension(1, 8, log=True, type="int").to_dict() == {"low": 1, "high": 8, "log": True, "type": "int"}
+    assert Dimension(0, 8, type="int", step=1) == Dimension(0, 8, type="int")  # step 1 is the default
+    assert Dimension(0, 8, type="int", step=2).grid_step == 2 and Dimension(0, 8, type="int").grid_step == 1
+    assert Dimension(1, 2).to_dict() == {"low": 1.0, "high": 2.0, "log": False}
+    bad = [
+        (dict(low=0.5, high=8, type="int"), "low", "must be an integer"),
+        (dict(low=1, high=8.0, type="int"), "high", "must be an integer"),
+        (dict(low=0, high=8, log=True, type="int"), "low", "≥ 1 on an integer log scale"),
+        (dict(low=0, high=9, type="int", step=2), "step", "must divide high − low = 9"),
+        (dict(low=1, high=9, log=True, type="int", step=2), "step", "left out on a log scale"),
+        (dict(low=0.0, high=1.0, step=1), "step", 'only for integer axes (type = "int")'),
+        (dict(low=0, high=8, type="int", step=0), "step", "integer ≥ 1"),
+        (dict(low=0, high=8, type="integer"), "type", '"float", "int"'),
+        (dict(low=4, high=4, type="int"), "low", "must be < high = 4"),
+    ]
+    for kwargs, field, allowed in bad:
+        with pytest.raises(SpecError) as info:
+            Dimension(**kwargs)
+        assert info.value.field == field and allowed in str(info.value), kwargs
+
+
+def _axis(name: str, table: dict[str, Any], base: dict[str, Any] | None = None) -> dict[str, Any]:
+    data = copy.deepcopy(ONE_PHASE if base is None else base)
+    node = data.setdefault("search_space", {})
+    *tables, key = name.split(".")
+    for t in tables:
+        node = node.setdefault(t, {})
+    node[key] = table
+    return data
+
+
+INT_AXIS = {"low": 64, "high": 256, "type": "int"}
+NINE_AXES = {
+    "batch_size": INT_AXIS,
+    "sampling": {"value_p_curgoal": {"low": 0.0, "high": 0.5}},
+    **{name: {"low": 0.01, "high": 0.1} for name in ("tau", "w_max", "dual_margin", "expectile", "discount")},
+}
+BAD_AXES = [
+    (_axis("batch_sise", INT_AXIS), "search_space.batch_sise", "Did you mean 'batch_size'?"),
+    (
+        _axis("sampling.value_p_randomgol", {"low": 0.0, "high": 0.5}),
+        "search_space.sampling.value_p_randomgol",
+        "Did you mean 'sampling.value_p_randomgoal'?",
+    ),
+    (_axis("batch_size", {"low": 64, "high": 256}), "search_space.batch_size.type", 'give type = "int"'),
+    (_axis("expectile", {"low": 1, "high": 2, "type": "int"}), "search_space.expectile.type", "real-valued field"),
+    (_axis("learning_rate", {"type": "int"}), "search_space.learning_rate.type", "real-valued field"),
+    (_axis("batch_size", {"low": 64, "type": "int"}), "search_space.batch_size.high", "needs both bounds"),
+    (_axis("batch_size", {"low": 64.0, "high": 256, "type": "int"}), "search_space.batch_size.low", "an integer"),
+    (_axis("batch_size", {"low": 64, "high": 256, "type": "int", "stp": 2}), "search_space.batch_size.stp", "'step'"),
+    (_axis("expectile", {"low": 0.5, "high": 1.0}), "search_space.expectile.high", "must be in (0, 1)"),
+    (_axis("batch_size", {"low": 1, "high": 256, "type": "int"}), "search_space.batch_size.low", "integer >= 2"),
+    (_axis("discount", {"low": 0.9, "high": 1.0}), "search_space.discount.high", "(0, 1)"),
+    (
+        _axis("sampling.value_p_curgoal", {"low": 0.0, "high": 1.5}),
+        "search_space.sampling.value_p_curgoal.high",
+        "[0, 1]",
+    ),
+    (_axis("actor_width", INT_AXIS, MINIMAL), "search_space.actor_width", "use one phase"),
+    (_axis("latent_dim", INT_AXIS, MINIMAL), "search_space.latent_dim", "use one phase"),
+    (
+        _axis("tau", {"low": 0.001, "high": 0.01}, with_changes("agent_config.tau", 0.005, ONE_PHASE)),
+        "search_space.tau",
+        "also set in [agent_config] (agent_config.tau)",
+    ),
+    (
+        _axis(
+            "sampling.value_p_curgoal",
+            {"low": 0.0, "high": 0.5},
+            with_changes("agent_config.sampling", {"value_p_curgoal": 0.5, "value_p_trajgoal": 0.2}, ONE_PHASE),
+        ),
+        "search_space.sampling.value_p_curgoal",
+        "agent_config.sampling.value_p_curgoal",
+    ),
+    (
+        _axis(
+            "sampling.actor_p_curgoal",
+            {"low": 0.0, "high": 0.5},
+            _axis("sampling.actor_p_trajgoal", {"low": 0.1, "high": 0.5}),
+        ),
+        "search_space.sampling.actor_p_trajgoal",
+        "at most one of",
+    ),
+    (
+        _axis("sampling.actor_p_trajgoal", {"low": 0.5, "high": 1.0}),
+        "search_space.sampling.actor_p_trajgoal",
+        "sampling.actor_p_curgoal and sampling.actor_p_randomgoal are both 0",
+    ),
+    (with_changes("search_space", NINE_AXES, ONE_PHASE), "search_space", "at most 8"),
+]
+
+
+@pytest.mark.parametrize(("data", "field", "allowed"), BAD_AXES, ids=[f"{c[1]}-{i}" for i, c in enumerate(BAD_AXES)])
+def test_bad_axes_are_named_with_the_fix(data, field, allowed):
+    with pytest.raises(SpecError) as info:
+        spec_from_dict(data)
+    assert info.value.field == field
+    assert str(info.value).startswith(f"{field}: ") and allowed in str(info.value)
+
+
+def test_axes_that_are_fine():
+    # A width axis with [agent_config] setting the depth; a goal probability whose partners are not both zero; η and
+    # α in [agent_config] (their defaults) next to their axes, as before.
+    data = _axis("actor_width", INT_AXIS, with_changes("agent_config.actor_hidden", [32, 32], ONE_PHASE))
+    data = _axis("sampling.actor_p_curgoal", {"low": 0.0, "high": 0.5}, data)
+    data["agent_config"]["awr_temperature"] = 1.0
+    spec = spec_from_dict(data)
+    assert spec.search_space.extra_names == ("actor_width", "sampling.actor_p_curgoal")
+    # Per-member axes may span several phases.
+    assert spec_from_dict(_axis("expectile", {"low": 0.6, "high": 0.9}, MINIMAL)).num_phases == 2
