@@ -7,6 +7,7 @@ from pathlib import Path
 
 import optuna
 import pytest
+from optuna.distributions import FloatDistribution, IntDistribution
 from optuna.trial import TrialState
 
 from gcrl_hpo.landscape import landscape_design, spec_from_dict
@@ -268,3 +269,102 @@ def test_keys_are_documented():
     for key in (*schema.STUDY_ATTRS, *schema.TRIAL_ATTRS, *schema.PARAM_NAMES):
         assert f"`{key}`" in doc, key
     assert TrialAttr.CONFIG_INDEX in schema.CONFIG_ATTRS and not math.isnan(schema.trial_value([0.5, 1.0]))
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# Landscapes in d dimensions.
+
+SPACE_3D = {
+    "learning_rate": {"low": 1e-6, "high": 1e-2, "log": True},
+    "awr_temperature": {"low": 0.0, "high": 30.0, "log": False},
+    "batch_size": {"low": 256, "high": 1024, "log": False, "type": "int", "step": 256},
+    "sampling.value_p_randomgoal": {"low": 0.0, "high": 0.6, "log": False},
+}
+
+
+def test_param_distributions_of_every_axis():
+    dists = schema.param_distributions(SPACE_3D)
+    assert list(dists) == ["learning_rate", "awr_temperature", "batch_size", "sampling.value_p_randomgoal"]
+    assert dists["batch_size"] == IntDistribution(256, 1024, step=256)
+    assert dists["sampling.value_p_randomgoal"] == FloatDistribution(0.0, 0.6)
+    assert schema.param_distributions({**SPACE_3D, "latent_dim": {"low": 8, "high": 64, "log": True, "type": "int"}})[
+        "latent_dim"
+    ] == IntDistribution(8, 64, log=True)
+    old = {k: SPACE_3D[k] for k in schema.PARAM_NAMES}  # a 2-D landscape's stored dict: as before
+    assert schema.param_distributions(old) == {
+        "learning_rate": FloatDistribution(1e-6, 1e-2, log=True),
+        "awr_temperature": FloatDistribution(0.0, 30.0),
+    }
+    with pytest.raises(SchemaError, match="search_space.awr_temperature: missing"):
+        schema.param_distributions({"learning_rate": SPACE_3D["learning_rate"]})
+    with pytest.raises(SchemaError, match="search_space.batch_size"):
+        schema.param_distributions({**SPACE_3D, "batch_size": {"low": 256.5, "high": 1024, "type": "int"}})
+    with pytest.raises(SchemaError, match="search_space.tau"):
+        schema.param_distributions({**SPACE_3D, "tau": {"low": 0.1}})
+
+
+def test_a_three_dimensional_configuration_is_enqueued_claimed_released_and_read(tmp_path):
+    storage = open_storage(str(tmp_path / "s.db"))
+    study = optuna.create_study(storage=storage, study_name="d3/phase-1", direction="maximize")
+    study_id = storage.get_study_id_from_name("d3/phase-1")
+    dists = schema.param_distributions(SPACE_3D)
+    params = {"learning_rate": 1e-4, "awr_temperature": 3.0, "batch_size": 512, "sampling.value_p_randomgoal": 0.25}
+    schema.enqueue_config(study, 0, params, dists, SEEDS)
+    schema.enqueue_config(study, 1, {**params, "batch_size": 768.0}, dists, SEEDS)  # an integral float is an int
+    waiting = schema.trial_record(study.get_trials()[0])
+    assert waiting.params == params and (waiting.learning_rate, waiting.awr_temperature) == (1e-4, 3.0)
+    assert isinstance(waiting.params["batch_size"], int) and list(waiting.params) == list(params)
+    (first,) = claim_waiting_trials(storage, study_id, 1)
+    release_trials(storage, study_id, [first])  # the copy carries every param and distribution
+    copy = next(t for t in storage.get_all_trials(study_id) if t.state == TrialState.WAITING and t.number == 2)
+    assert copy.params == params and copy.distributions == dists
+    bad = [
+        ({k: v for k, v in params.items() if k != "batch_size"}, dists, "same axes"),
+        (params, {k: v for k, v in dists.items() if k != "batch_size"}, "same axes"),
+        (
+            {k: v for k, v in params.items() if k != "awr_temperature"},
+            {k: v for k, v in dists.items() if k != "awr_temperature"},
+            "awr_temperature",
+        ),
+        ({**params, "batch_size": 600.5}, dists, "batch_size=600.5 must be an integer"),
+        ({**params, "batch_size": 600}, dists, "configuration 3"),  # not on the step grid
+    ]
+    for p, d, message in bad:
+        with pytest.raises(SchemaError, match=message):
+            schema.enqueue_config(study, 3, p, d, SEEDS)
+
+
+def test_a_d_dimensional_landscapes_tables_have_a_column_per_axis(tmp_path):
+    spec = spec_from_dict(
+        {
+            "name": "d3",
+            "agent": "gciql",
+            "dataset": "pointmaze-medium-navigate-v0",
+            "seeds": len(SEEDS),
+            "design": {"size": 4, "sobol_seed": 0},
+            "phases": {"steps": [100]},
+            "worker": {"members_per_worker": 4},
+            "search_space": {
+                "sampling": {"value_p_randomgoal": {"low": 0.0, "high": 0.6}},
+                "batch_size": {"low": 256, "high": 1024, "step": 256, "type": "int"},
+            },
+        }
+    )
+    storage = open_storage(str(tmp_path / "s.db"))
+    study = optuna.create_study(storage=storage, study_name="d3/phase-1", direction="maximize")
+    design = landscape_design(spec)
+    schema.write_study_attrs(study, landscape="d3", phase=1, spec=spec.to_dict(), design=[p.to_dict() for p in design])
+    dists = schema.param_distributions(spec.to_dict()["search_space"])
+    assert dists == spec.search_space.distributions()
+    for point in design:
+        schema.enqueue_config(study, point.index, point.params, dists, SEEDS)
+    for trial_id in claim_waiting_trials(storage, storage.get_study_id_from_name("d3/phase-1"), 2):
+        _complete(storage, trial_id, storage.get_trial(trial_id).user_attrs["config_index"], 1)
+    table = schema.phase_table(storage, "d3")
+    names = ["learning_rate", "awr_temperature", "batch_size", "sampling.value_p_randomgoal"]
+    assert list(table.columns[7:12]) == [*names, "value"]
+    for _, row in table.iterrows():
+        assert [row[n] for n in names] == list(design[row.config_index].params.values())
+    members = schema.member_table(storage, "d3")
+    assert list(members.columns[4:9]) == [*names, "seed"] and len(members) == 4
+    assert members["batch_size"].tolist() == [design[k].values["batch_size"] for k in (0, 0, 1, 1)]
