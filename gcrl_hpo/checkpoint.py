@@ -14,7 +14,8 @@ tensor                    meaning
 ========================  ==========================================================
 
 The metadata (safetensors' string map) has one key, ``gcrl_hpo``, holding JSON: format version, agent name, observation
-and action dimensions, agent config, dataset, the member (seeds, η, α), the step, the sampler's generator state, any
+and action dimensions, agent config, dataset, the member (seeds, η, α, and its own hyperparameters ``hyper`` as
+``[[name, value], …]``; absent in older files, read as none), the step, the sampler's generator state, any
 caller extras, and ``sha256``: the digest of the tensors' bytes (in name order) and of the metadata JSON without that
 field. Loading recomputes it and refuses a mismatch, a different agent or different dimensions. Nothing is pickled.
 
@@ -67,6 +68,7 @@ class MemberCheckpoint:
 
     @property
     def member(self) -> Member:
+        """The member (files written before ``Member.hyper`` existed have none: ``hyper = ()``)."""
         return Member(**self.metadata["member"])
 
     @property
@@ -121,6 +123,7 @@ def _member_metadata(
             "data_seed": member.data_seed,
             "learning_rate": member.learning_rate,
             "awr_temperature": member.awr_temperature,
+            "hyper": [[name, value] for name, value in member.hyper],
         },
         "step": int(state.steps[index]),
         "diverged": bool(state.diverged_at[index] >= 0),
@@ -349,7 +352,7 @@ def read_snapshot(
     """Parse and verify snapshot bytes (checksum; with ``expected``, ``agent`` and ``members``, its identity).
 
     ``expected`` is compared with the snapshot's ``extra`` key by key (e.g. landscape, phase, config index, seeds);
-    ``members`` with its members (seeds, η, α); ``agent`` with its agent name, dimensions, parameter count and
+    ``members`` with its members (seeds, η, α, hyper); ``agent`` with its agent name, dimensions, parameter count and
     agent config. Any difference is a :class:`SnapshotError` naming the field, the snapshot's value and the expected
     one.
     """

@@ -299,7 +299,8 @@ class MemberDiagnostics:
         matched_rank: r_n ``[M, N]`` float32, rank of g_n⁺ among its K + 1 candidates (1 = best, ties averaged).
         fr_win_rate: ``[M, N]`` float32, K⁻¹ Σ_j 1[ΔA^FR_nj > 0].
         fr_mean_delta: ``[M, N]`` float32, K⁻¹ Σ_j ΔA^FR_nj.
-        temperatures: α ``[M]``. w_max: the clip. evaluated: ``[M]`` bool, False for diverged members (NaN rows)
+        temperatures: α ``[M]``. w_max: the clip, a float (every member's) or ``[M]`` float64 (members with their
+            own w_max, :mod:`gcrl_hpo.agents.hyper`). evaluated: ``[M]`` bool, False for diverged members (NaN rows)
             and members whose advantages were not finite.
         oracle_advantage: ``[N]`` A*(s, s', g⁺) (mazes) or ``None``; shared by all members.
         batches: the probe data's sizes and fingerprint (``num_batches``, ``batch_size``, ``num_negatives``,
@@ -313,7 +314,7 @@ class MemberDiagnostics:
     fr_win_rate: np.ndarray
     fr_mean_delta: np.ndarray
     temperatures: np.ndarray
-    w_max: float
+    w_max: float | np.ndarray
     evaluated: np.ndarray
     oracle_advantage: np.ndarray | None
     batches: dict[str, Any]
@@ -334,6 +335,7 @@ class MemberDiagnostics:
             fr_win_rate=self.fr_win_rate[index],
             fr_mean_delta=self.fr_mean_delta[index],
             temperatures=self.temperatures[index],
+            w_max=self.w_max[index] if isinstance(self.w_max, np.ndarray) else self.w_max,
             evaluated=self.evaluated[index],
         )
 
@@ -344,7 +346,8 @@ class MemberDiagnostics:
     def arrays(self, seeds: Sequence[int] | None = None) -> dict[str, np.ndarray]:
         """Every array as a flat ``{name: ndarray}`` (no object dtypes), the content of the raw-array artifact.
 
-        Keys: ``format``, ``seeds`` ``[S]`` (if given), ``awr_temperature`` ``[S]``, ``w_max``, ``evaluated`` ``[S]``,
+        Keys: ``format``, ``seeds`` ``[S]`` (if given), ``awr_temperature`` ``[S]``, ``w_max`` (a scalar, or ``[S]``
+        where members have their own), ``evaluated`` ``[S]``,
         each diagnostic ``<name>`` ``[S]`` and ``<name>_per_batch`` ``[S, M_b]``, ``adv_matched``, ``matched_rank``,
         ``fr_win_rate``, ``fr_mean_delta`` ``[S, N]``, ``oracle_advantage`` ``[N]`` (mazes only), and the probe's
         ``num_batches``, ``batch_size``, ``num_negatives``, ``negatives``, ``probe_seed``, ``fingerprint``.
@@ -355,7 +358,10 @@ class MemberDiagnostics:
                 raise ValueError(f"{len(seeds)} seeds for {self.num_members} members")
             out["seeds"] = np.asarray(list(seeds), dtype=np.int64)
         out["awr_temperature"] = self.temperatures.astype(np.float64)
-        out["w_max"] = np.array(float(self.w_max))
+        if isinstance(self.w_max, np.ndarray):
+            out["w_max"] = self.w_max.astype(np.float64)
+        else:
+            out["w_max"] = np.array(float(self.w_max))
         out["evaluated"] = self.evaluated.astype(bool)
         for name in DIAGNOSTIC_NAMES:
             out[name] = self.scalars[name].astype(np.float64)
@@ -413,12 +419,27 @@ def _pair_advantages(
     return out
 
 
+def _member_w_max(w_max: float | torch.Tensor | Sequence[float] | np.ndarray, members: int) -> float | np.ndarray:
+    """``w_max`` as a float (a scalar given) or a per-member ``[M]`` float64 array (each value > 0)."""
+    if isinstance(w_max, torch.Tensor):
+        w_max = w_max.detach().cpu().double().numpy()
+    values = np.asarray(w_max, dtype=np.float64)
+    if values.ndim == 0:
+        return float(values)
+    values = values.reshape(-1)
+    if values.shape[0] != members:
+        raise ValueError(f"{values.shape[0]} w_max values for {members} members")
+    if not np.all(values > 0):
+        raise ValueError(f"w_max must be > 0 for every member, got {values.tolist()}")
+    return values
+
+
 def compute_diagnostics(
     agent: Agent,
     params: torch.Tensor,
     batches: DiagnosticBatches,
     temperatures: torch.Tensor | Sequence[float] | np.ndarray,
-    w_max: float = PAPER_W_MAX,
+    w_max: float | torch.Tensor | Sequence[float] | np.ndarray = PAPER_W_MAX,
     active: torch.Tensor | Sequence[bool] | np.ndarray | None = None,
     chunk: int | None = None,
 ) -> MemberDiagnostics:
@@ -433,7 +454,8 @@ def compute_diagnostics(
         params: ``[M, P]`` flat parameters (on ``batches.device``).
         batches: the fixed probe data (:meth:`DiagnosticBatches.build`).
         temperatures: α ``[M]``, each member's AWR temperature.
-        w_max: the AWR weight ceiling (100 in the paper; the trained clip).
+        w_max: the AWR weight ceiling (100 in the paper; the trained clip): one float, or ``[M]`` (an array or a
+            tensor) for members trained with their own w_max (e.g. ``trainer.hyper["w_max"]``).
         active: ``[M]`` bool, False for diverged members (NaN diagnostics, not evaluated); default all.
         chunk: (anchor, goal) pairs per forward call (per member); default from a memory budget (~32 MiB per
             activation tensor).
@@ -449,6 +471,7 @@ def compute_diagnostics(
     ).reshape(-1)
     if alpha.shape[0] != members:
         raise ValueError(f"{alpha.shape[0]} temperatures for {members} members")
+    clip = _member_w_max(w_max, members)
     if active is None:
         mask = np.ones(members, dtype=bool)
     else:
@@ -487,7 +510,8 @@ def compute_diagnostics(
                     "mrr": mean_reciprocal_rank(matched, negatives),
                 }
                 if awr:  # the concentration of AWR's weights: no meaning for another extractor (left NaN)
-                    conc = awr_concentration(matched, float(alpha[row]), w_max)
+                    row_clip = float(clip[row]) if isinstance(clip, np.ndarray) else clip
+                    conc = awr_concentration(matched, float(alpha[row]), row_clip)
                     values.update(ess=conc.ess, top5=conc.top5, saturation=conc.saturation)
                 for name, value in values.items():
                     scalars_pb[name][row, m] = value
@@ -505,7 +529,7 @@ def compute_diagnostics(
         fr_win_rate=win_rate,
         fr_mean_delta=mean_delta,
         temperatures=alpha,
-        w_max=float(w_max),
+        w_max=clip,
         evaluated=evaluated,
         oracle_advantage=batches.oracle_advantage,
         batches={

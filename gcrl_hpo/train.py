@@ -1,8 +1,10 @@
 """The batched member trainer: M members (configuration × seed) of one agent trained as one model.
 
-Each member has its own initial parameters (``init_seed``), minibatch stream (``data_seed``), learning rate η and AWR
-temperature α. One step draws ``[M, B, ·]`` batches, computes every member's loss ``[M]``, backpropagates their sum
-(members share no parameters, so gradients never mix), updates the target network (EMA, on the parameters *before*
+Each member has its own initial parameters (``init_seed``), minibatch stream (``data_seed``), learning rate η, AWR
+temperature α and, optionally, its own values of the scalar hyperparameters of :mod:`gcrl_hpo.agents.hyper`
+(``Member.hyper``: the losses, the target EMA's τ and the goal sampler read them per member). One step draws
+``[M, B, ·]`` batches, computes every member's loss ``[M]``, backpropagates their sum (members share no parameters, so
+gradients never mix), updates the target network (EMA, on the parameters *before*
 the step, as OGBench does) and takes one Adam step per member. A member whose loss or gradient is non-finite is
 frozen at that step (parameters, moments and step counter stay) and marked diverged; the others go on. Nothing in the
 step synchronises with the device, so a GPU runs ahead of the Python loop.
@@ -18,6 +20,14 @@ import torch
 
 from gcrl_hpo.agents.awr import ADVANTAGES_KEY
 from gcrl_hpo.agents.base import Agent
+from gcrl_hpo.agents.hyper import (
+    MEMBER_HYPER_FIELDS,
+    SAMPLER_HYPER_FIELDS,
+    Hyper,
+    config_value,
+    member_config,
+    normalise_hyper,
+)
 from gcrl_hpo.agents.optim import AdamState, BatchedAdam
 from gcrl_hpo.agents.precision import check_precision, matmul_precision
 from gcrl_hpo.data.dataset import GoalDataset
@@ -45,12 +55,27 @@ def _member_chunk(value: int | str | None, members: int, device: torch.device, a
 
 @dataclass(frozen=True)
 class Member:
-    """One trained member: its seeds and its point (η, α) of the plane."""
+    """One trained member: its seeds, its point (η, α) of the plane and any other hyperparameters of its own.
+
+    ``hyper``: ``((name, value), …)`` with names from :data:`~gcrl_hpo.agents.hyper.MEMBER_HYPER_FIELDS` (e.g.
+    ``(("expectile", 0.7), ("sampling.value_p_curgoal", 0.1), …)``); a name the member does not carry takes the agent
+    config's value. A mapping or a list of pairs (JSON) is accepted and normalised to pairs in
+    ``MEMBER_HYPER_FIELDS`` order with float values, so equal members compare equal. Unknown names raise
+    ``ValueError``.
+    """
 
     init_seed: int
     data_seed: int
     learning_rate: float
     awr_temperature: float
+    hyper: Hyper = ()
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "hyper", normalise_hyper(self.hyper))
+
+    def hyper_dict(self) -> dict[str, float]:
+        """``hyper`` as ``{name: value}``."""
+        return dict(self.hyper)
 
 
 @dataclass
@@ -129,8 +154,23 @@ class MemberTrainer:
         self.compute_agent = agent.with_precision(self.precision) if self.precision != "float32" else agent
         self.members = list(members)
         self.device = torch.device(device)
+        # Every member's own config (validated: values in range, goal probabilities summing to 1).
+        configs = [member_config(agent.config, m.hyper) for m in self.members]
+        carried = {name for m in self.members for name, _ in m.hyper}
+        #: The per-member hyperparameters: ``{name: [M] float32}`` for every name some member carries (the others
+        #: use the config's value); the losses get them chunk-sliced, the target EMA reads ``tau``.
+        self.hyper: dict[str, torch.Tensor] = {
+            name: torch.tensor([config_value(c, name) for c in configs], dtype=torch.float32, device=self.device)
+            for name in MEMBER_HYPER_FIELDS
+            if name in carried
+        }
+        per_member_sampling = bool(carried.intersection(SAMPLER_HYPER_FIELDS))
         self.sampler = MemberBatchSampler(
-            dataset, agent.config.sampling, [m.data_seed for m in self.members], device=self.device
+            dataset,
+            agent.config.sampling,
+            [m.data_seed for m in self.members],
+            device=self.device,
+            member_configs=[c.sampling for c in configs] if per_member_sampling else None,
         )
         self.state = state if state is not None else TrainState.initial(agent, [m.init_seed for m in members], device)
         self.learning_rates = torch.tensor([m.learning_rate for m in members], device=self.device)
@@ -152,9 +192,13 @@ class MemberTrainer:
         target: torch.Tensor | None,
         batch: dict[str, torch.Tensor],
         temperatures: torch.Tensor,
+        hyper: dict[str, torch.Tensor] | None = None,
     ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         target_views = self.agent.target_layout.unpack(target) if target is not None else None
-        return self.compute_agent.losses(self.agent.layout.unpack(params), target_views, batch, temperatures)
+        views = self.agent.layout.unpack(params)
+        if hyper is None:  # the call of a batch without per-member values, exactly as before they existed
+            return self.compute_agent.losses(views, target_views, batch, temperatures)
+        return self.compute_agent.losses(views, target_views, batch, temperatures, hyper=hyper)
 
     def _update(self, grads: torch.Tensor, loss: torch.Tensor) -> None:
         """Divergence check, target EMA on the pre-step parameters, Adam step, step counters (all in place)."""
@@ -164,7 +208,8 @@ class MemberTrainer:
         state.diverged_at.copy_(torch.where(active & ~finite, state.steps, state.diverged_at))
         active = active & finite
         if state.target is not None:
-            tau = self.agent.config.tau * active.to(state.target.dtype).unsqueeze(1)
+            tau = self.hyper.get("tau", self.agent.config.tau) * active.to(state.target.dtype)
+            tau = tau.unsqueeze(1)
             state.target.lerp_(state.params[:, self._target_slice], tau)
         self.optimizer.step(state.params, grads, state.adam, active)
         state.steps.add_(active.to(torch.int64))
@@ -200,7 +245,8 @@ class MemberTrainer:
             params = state.params[chunk].detach().requires_grad_(True)
             target = state.target[chunk] if state.target is not None else None
             part = {key: value[chunk] for key, value in batch.items()}
-            loss, info = self._loss_fn(params, target, part, self.temperatures[chunk])
+            hyper = {name: values[chunk] for name, values in self.hyper.items()} or None
+            loss, info = self._loss_fn(params, target, part, self.temperatures[chunk], hyper)
             torch.where(state.active[chunk], loss, 0.0).sum().backward()
             grads.append(params.grad)
             losses.append(loss.detach())

@@ -4,7 +4,8 @@ Actor (OGBench's GCActor with ``const_std``): MLP(actor_hidden) on ``[s, g]`` wi
 LayerNorm, then a linear mean head (Xavier bound × 0.1); σ = 1, no tanh squash. Evaluation acts with clip(μ, −1, 1).
 
 AWR loss (paper, "Policy extraction with AWR"): ``w = min(exp(α·A), w_max)`` with no gradient through ``w``, and
-``L_π = −mean_B[w · log π(a | s, g)]``, per member with its own temperature α.
+``L_π = −mean_B[w · log π(a | s, g)]``, per member with its own temperature α (and its own w_max where members carry
+one, :mod:`gcrl_hpo.agents.hyper`).
 
 Precision (:mod:`gcrl_hpo.agents.precision`): with bfloat16 the actor's hidden layers run in bfloat16; the mean head,
 the log-probability, the AWR weights (an exponential of α·A, whose argument must keep float32's resolution) and the
@@ -60,9 +61,14 @@ def gaussian_log_prob(mean: torch.Tensor, actions: torch.Tensor) -> torch.Tensor
     return -0.5 * ((actions - mean) ** 2).sum(-1) - 0.5 * actions.shape[-1] * LOG_2PI
 
 
-def awr_weights(advantages: torch.Tensor, temperature: torch.Tensor, w_max: float) -> torch.Tensor:
-    """``w = min(exp(α·A), w_max)``: advantages ``[M, B]``, temperature α ``[M]`` → ``[M, B]``."""
-    return torch.exp(advantages * temperature.unsqueeze(1)).clamp(max=w_max)
+def awr_weights(advantages: torch.Tensor, temperature: torch.Tensor, w_max: float | torch.Tensor) -> torch.Tensor:
+    """``w = min(exp(α·A), w_max)``: advantages ``[M, B]``, temperature α ``[M]`` → ``[M, B]``.
+
+    ``w_max``: one float for every member, or a per-member ``[M, 1]`` (or ``[M]``) tensor."""
+    weights = torch.exp(advantages * temperature.unsqueeze(1))
+    if isinstance(w_max, torch.Tensor):
+        return torch.minimum(weights, w_max.reshape(-1, 1).to(weights.dtype))
+    return weights.clamp(max=w_max)
 
 
 def awr_actor_loss(
@@ -73,12 +79,12 @@ def awr_actor_loss(
     advantages: torch.Tensor,
     temperature: torch.Tensor,
     num_hidden: int,
-    w_max: float,
+    w_max: float | torch.Tensor,
     dtype: torch.dtype | None = None,
 ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
     """Per-member AWR loss ``[M]`` and logged values: scalars ``[M]`` (advantage mean, weight mean, log-prob mean)
     and ``actor/advantages`` ``[M, B]``, the step's advantage vector (the trainer keeps the last one, for the
-    training-time ESS of the phase-resolved concentration table)."""
+    training-time ESS of the phase-resolved concentration table). ``w_max``: a float, or per member ``[M, 1]``."""
     weights = awr_weights(advantages.detach(), temperature, w_max)
     mean = actor_mean(params, observations, goals, num_hidden, dtype)
     log_prob = gaussian_log_prob(mean, actions)

@@ -1,8 +1,8 @@
 """What every agent provides, and the configuration they share.
 
 An agent is a pure description: a :class:`~gcrl_hpo.agents.params.ParamLayout` and loss functions of
-``(params, target, batch, temperature)``. The trainer owns the tensors, the optimiser and the loop; it knows nothing
-about the algorithm (OGBench's ``impls/`` style).
+``(params, target, batch, temperature, hyper)``. The trainer owns the tensors, the optimiser and the loop; it knows
+nothing about the algorithm (OGBench's ``impls/`` style).
 """
 
 from __future__ import annotations
@@ -151,12 +151,32 @@ class Agent:
     def specs(self) -> list:
         raise NotImplementedError
 
-    def losses(self, params: Params, target: Params | None, batch: Batch, temperature: torch.Tensor):
+    def losses(
+        self,
+        params: Params,
+        target: Params | None,
+        batch: Batch,
+        temperature: torch.Tensor,
+        hyper: dict[str, torch.Tensor] | None = None,
+    ):
         """Total loss per member ``[M]`` and a dict of logged scalars ``[M]``.
 
         ``temperature`` ``[M]`` is each member's α of the configured extractor: the AWR temperature, or the DDPG+BC
-        behaviour-cloning coefficient."""
+        behaviour-cloning coefficient. ``hyper``: per-member values ``{name: [M] float32}`` of
+        :data:`~gcrl_hpo.agents.hyper.MEMBER_HYPER_FIELDS` (only the names some member of the batch carries); a name
+        not in it is the config's float (:meth:`member_value`)."""
         raise NotImplementedError
+
+    def member_value(self, name: str, hyper: dict[str, torch.Tensor] | None) -> float | torch.Tensor:
+        """Hyperparameter ``name`` per member: ``hyper[name]`` as ``[M, 1]`` where given, else the config's float.
+
+        The float path is the computation of a batch in which no member carries ``name``, so it stays exactly what
+        it was before per-member values existed."""
+        if hyper is not None and name in hyper:
+            return hyper[name].reshape(-1, 1)
+        from gcrl_hpo.agents.hyper import config_value
+
+        return config_value(self.config, name)
 
     def advantage(
         self,

@@ -132,7 +132,14 @@ class CRL(Agent):
         v = (widen(value_phi) * widen(self.value_psi(params, goals))).sum(-1) * scale
         return self._q(critic_phi, self.critic_psi(params, goals)) - v
 
-    def losses(self, params: Params, target: Params | None, batch: Batch, temperature: torch.Tensor):
+    def losses(
+        self,
+        params: Params,
+        target: Params | None,
+        batch: Batch,
+        temperature: torch.Tensor,
+        hyper: dict[str, torch.Tensor] | None = None,
+    ):
         cfg = self.config
         obs, actions, goals, actor_goals = (
             batch["observations"],
@@ -165,7 +172,7 @@ class CRL(Agent):
                 advantages,
                 temperature,
                 len(cfg.actor_hidden),
-                cfg.w_max,
+                self.member_value("w_max", hyper),
                 self.compute_dtype,
             )
             info = {"value/loss": value_loss.detach(), "value/logits_pos": value_pos, "value/logits_neg": value_neg}

@@ -70,8 +70,17 @@ class GCIQL(Agent):
             params, VALUE, x, len(self.config.value_hidden) + 1, self.config.layer_norm, dtype=self.compute_dtype
         )[..., 0]
 
-    def losses(self, params: Params, target: Params | None, batch: Batch, temperature: torch.Tensor):
+    def losses(
+        self,
+        params: Params,
+        target: Params | None,
+        batch: Batch,
+        temperature: torch.Tensor,
+        hyper: dict[str, torch.Tensor] | None = None,
+    ):
         cfg = self.config
+        discount = self.member_value("discount", hyper)  # float, or [M, 1] per member
+        expectile = self.member_value("expectile", hyper)
         obs, next_obs, actions = batch["observations"], batch["next_observations"], batch["actions"]
         goals, actor_goals = batch["value_goals"], batch["actor_goals"]
         batch_size = obs.shape[1]
@@ -86,11 +95,11 @@ class GCIQL(Agent):
                 next_v = self.value(params, next_obs, goals)  # V(s', g_v)
                 if awr:
                     v_actor = exact.value(params, obs, actor_goals)  # V(s, g_π)
-            q_target = batch["rewards"] + cfg.discount * batch["masks"] * next_v  # y  [M, B]
+            q_target = batch["rewards"] + discount * batch["masks"] * next_v  # y  [M, B]
 
         v = self.value(params, obs, goals)
         diff = target_q - v
-        value_loss = (expectile_weight(diff.detach(), cfg.expectile) * diff.square()).mean(dim=1)
+        value_loss = (expectile_weight(diff.detach(), expectile) * diff.square()).mean(dim=1)
 
         q = self.critic(params, obs, goals, actions)  # [M, 2, B]
         critic_loss = (q - q_target.unsqueeze(1)).square().mean(dim=2).sum(dim=1)
@@ -100,7 +109,15 @@ class GCIQL(Agent):
             with torch.no_grad():
                 advantages = exact.critic(params, obs, actor_goals, actions).min(dim=1).values - v_actor
             actor_loss, actor_info = awr_actor_loss(
-                params, obs, actor_goals, actions, advantages, temperature, num_hidden, cfg.w_max, self.compute_dtype
+                params,
+                obs,
+                actor_goals,
+                actions,
+                advantages,
+                temperature,
+                num_hidden,
+                self.member_value("w_max", hyper),
+                self.compute_dtype,
             )
         else:
             critic_params = frozen(params)

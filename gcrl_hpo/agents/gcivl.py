@@ -29,8 +29,9 @@ from gcrl_hpo.data.sampler import GoalSamplingConfig
 VALUE = "value/v"
 
 
-def expectile_weight(advantage: torch.Tensor, expectile: float) -> torch.Tensor:
-    """``|κ − 1(A < 0)|``: κ where A ≥ 0, 1 − κ where A < 0."""
+def expectile_weight(advantage: torch.Tensor, expectile: float | torch.Tensor) -> torch.Tensor:
+    """``|κ − 1(A < 0)|``: κ where A ≥ 0, 1 − κ where A < 0 (κ a float, or a tensor broadcasting against A, e.g.
+    ``[M, 1]`` per member)."""
     return torch.where(advantage >= 0, expectile, 1.0 - expectile)
 
 
@@ -61,17 +62,27 @@ class GCIVL(Agent):
             params, VALUE, x, len(self.config.value_hidden) + 1, self.config.layer_norm, 2, dtype=self.compute_dtype
         )[..., 0]
 
-    def losses(self, params: Params, target: Params | None, batch: Batch, temperature: torch.Tensor):
+    def losses(
+        self,
+        params: Params,
+        target: Params | None,
+        batch: Batch,
+        temperature: torch.Tensor,
+        hyper: dict[str, torch.Tensor] | None = None,
+    ):
         cfg = self.config
+        discount = self.member_value("discount", hyper)  # float, or [M, 1] per member
+        discount_heads = discount.unsqueeze(1) if isinstance(discount, torch.Tensor) else discount  # [M, 1, 1]
         obs, next_obs, goals = batch["observations"], batch["next_observations"], batch["value_goals"]
         rewards, masks = batch["rewards"].unsqueeze(1), batch["masks"].unsqueeze(1)  # [M, 1, B]
         batch_size = obs.shape[1]
         with torch.no_grad():
             target_v = self.value(target, torch.cat([next_obs, obs], 1), torch.cat([goals, goals], 1))
             next_v_t, v_t = target_v[..., :batch_size], target_v[..., batch_size:]  # [M, 2, B]
-            q = rewards[:, 0] + cfg.discount * masks[:, 0] * next_v_t.min(dim=1).values  # [M, B]
-            weight = expectile_weight(q - v_t.mean(dim=1), cfg.expectile).unsqueeze(1)  # [M, 1, B]
-            q_heads = rewards + cfg.discount * masks * next_v_t  # [M, 2, B]
+            q = rewards[:, 0] + discount * masks[:, 0] * next_v_t.min(dim=1).values  # [M, B]
+            expectile = self.member_value("expectile", hyper)
+            weight = expectile_weight(q - v_t.mean(dim=1), expectile).unsqueeze(1)  # [M, 1, B]
+            q_heads = rewards + discount_heads * masks * next_v_t  # [M, 2, B]
         v = self.value(params, obs, goals)
         value_loss = (weight * (q_heads - v) ** 2).mean(dim=2).sum(dim=1)  # [M]
 
@@ -84,7 +95,7 @@ class GCIVL(Agent):
             advantages,
             temperature,
             len(cfg.actor_hidden),
-            cfg.w_max,
+            self.member_value("w_max", hyper),
             self.compute_dtype,
         )
         info = {

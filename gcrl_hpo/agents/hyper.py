@@ -6,9 +6,21 @@ value (:attr:`gcrl_hpo.train.Member.hyper`) and the losses, the target update an
 Every other field (network widths, batch size, latent size) is structural: members of one batch share it.
 
 Names are ``AgentConfig`` field names; goal-sampling probabilities are ``sampling.<GoalSamplingConfig field>``.
+
+Where they are read: ``expectile`` (GCIQL, GCIVL losses), ``discount`` (GCIQL, GCIVL targets and the sampler's
+geometric goal offsets of every agent), ``tau`` (the trainer's target EMA), ``w_max`` (every AWR actor loss),
+``dual_margin`` (QRL's dual loss), ``sampling.*`` (the goal sampler). A field no member of a batch carries is read as
+the config's Python float, so such a batch computes exactly what it computed before per-member values existed.
 """
 
 from __future__ import annotations
+
+import dataclasses
+from collections.abc import Iterable, Mapping
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from gcrl_hpo.agents.base import AgentConfig
 
 #: Scalar fields a member may carry its own value of, in this order.
 MEMBER_HYPER_FIELDS: tuple[str, ...] = (
@@ -25,4 +37,77 @@ MEMBER_HYPER_FIELDS: tuple[str, ...] = (
     "sampling.actor_p_randomgoal",
 )
 
-__all__ = ["MEMBER_HYPER_FIELDS"]
+#: The prefix of goal-sampling fields.
+SAMPLING_PREFIX = "sampling."
+#: The fields the goal sampler reads per member (the six probabilities, and γ for its geometric offsets).
+SAMPLER_HYPER_FIELDS: tuple[str, ...] = tuple(
+    name for name in MEMBER_HYPER_FIELDS if name.startswith(SAMPLING_PREFIX) or name == "discount"
+)
+
+Hyper = tuple[tuple[str, float], ...]
+
+
+def normalise_hyper(hyper: Mapping[str, Any] | Iterable[tuple[str, Any]] | None) -> Hyper:
+    """``hyper`` as ``((name, float value), …)`` in :data:`MEMBER_HYPER_FIELDS` order.
+
+    Accepts a mapping or an iterable of (name, value) pairs (lists from JSON included). Raises ``ValueError`` for
+    names outside :data:`MEMBER_HYPER_FIELDS` (naming them), a name given twice or a value that is not a real number.
+    """
+    if hyper is None:
+        return ()
+    items = list(hyper.items()) if isinstance(hyper, Mapping) else [tuple(pair) for pair in hyper]
+    for pair in items:
+        if len(pair) != 2:
+            raise ValueError(f"member hyper entry {pair!r}: must be a (name, value) pair")
+    names = [str(name) for name, _ in items]
+    unknown = sorted({name for name in names if name not in MEMBER_HYPER_FIELDS})
+    if unknown:
+        raise ValueError(
+            f"unknown member hyperparameter(s) {unknown}: a member may carry only {', '.join(MEMBER_HYPER_FIELDS)}"
+        )
+    repeated = sorted({name for name in names if names.count(name) > 1})
+    if repeated:
+        raise ValueError(f"member hyperparameter(s) {repeated} given more than once")
+    values: dict[str, float] = {}
+    for name, value in items:
+        try:
+            if isinstance(value, (bool, str, bytes)):
+                raise TypeError
+            values[str(name)] = float(value)
+        except (TypeError, ValueError):
+            raise ValueError(f"member hyperparameter {name} = {value!r}: must be a real number") from None
+    return tuple((name, values[name]) for name in MEMBER_HYPER_FIELDS if name in values)
+
+
+def config_value(config: AgentConfig, name: str) -> float:
+    """The value of member hyperparameter ``name`` in ``config`` (``sampling.x`` reads ``config.sampling.x``)."""
+    if name not in MEMBER_HYPER_FIELDS:
+        raise ValueError(f"unknown member hyperparameter {name!r}: expected one of {', '.join(MEMBER_HYPER_FIELDS)}")
+    if name.startswith(SAMPLING_PREFIX):
+        return float(getattr(config.sampling, name[len(SAMPLING_PREFIX) :]))
+    return float(getattr(config, name))
+
+
+def member_config(config: AgentConfig, hyper: Mapping[str, Any] | Iterable[tuple[str, Any]] | None) -> AgentConfig:
+    """``config`` with a member's values applied (validated by :class:`AgentConfig` and its ``GoalSamplingConfig``:
+    a value out of range, or goal probabilities that no longer sum to 1, raise ``ValueError``)."""
+    pairs = normalise_hyper(hyper)
+    if not pairs:
+        return config
+    top = {name: value for name, value in pairs if not name.startswith(SAMPLING_PREFIX)}
+    sampling = {name[len(SAMPLING_PREFIX) :]: value for name, value in pairs if name.startswith(SAMPLING_PREFIX)}
+    if "discount" in top:
+        sampling["discount"] = top["discount"]
+    try:
+        return config.replace(**top, sampling=dataclasses.replace(config.sampling, **sampling))
+    except ValueError as exc:
+        raise ValueError(f"member hyperparameters {dict(pairs)}: {exc}") from exc
+
+
+__all__ = [
+    "MEMBER_HYPER_FIELDS",
+    "SAMPLER_HYPER_FIELDS",
+    "config_value",
+    "member_config",
+    "normalise_hyper",
+]

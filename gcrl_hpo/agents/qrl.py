@@ -188,7 +188,14 @@ class QRL(Agent):
         z = self.phi(params, torch.cat([observations, goals], 1))
         return iqe_distance(z[:, :batch_size], z[:, batch_size:], params[ALPHA_LOGIT])
 
-    def losses(self, params: Params, target: Params | None, batch: Batch, temperature: torch.Tensor):
+    def losses(
+        self,
+        params: Params,
+        target: Params | None,
+        batch: Batch,
+        temperature: torch.Tensor,
+        hyper: dict[str, torch.Tensor] | None = None,
+    ):
         cfg = self.config
         obs, next_obs = batch["observations"], batch["next_observations"]
         goals, actor_goals = batch["value_goals"], batch["actor_goals"]
@@ -203,7 +210,10 @@ class QRL(Agent):
         pos_loss = F.relu(d_pos - 1.0).square().mean(dim=1)
         lam = params[LOG_LAMBDA][:, 0].exp()  # [M]
         value_loss = neg_loss + lam.detach() * pos_loss
-        dual_loss = lam * (cfg.dual_margin - pos_loss.detach())
+        dual_margin = self.member_value("dual_margin", hyper)  # float, or [M, 1] per member
+        if isinstance(dual_margin, torch.Tensor):
+            dual_margin = dual_margin[:, 0]
+        dual_loss = lam * (dual_margin - pos_loss.detach())
 
         info = {}
         if cfg.extractor == "awr":
@@ -221,7 +231,7 @@ class QRL(Agent):
                 advantages,
                 temperature,
                 len(cfg.actor_hidden),
-                cfg.w_max,
+                self.member_value("w_max", hyper),
                 self.compute_dtype,
             )
             total = value_loss + dual_loss + actor_loss

@@ -122,19 +122,44 @@ class GoalSamplingConfig:
         return cls(**{**defaults[key], **overrides})
 
 
+def _traj_given_not_cur(p_cur: float, p_traj: float) -> float:
+    return 1.0 if p_cur >= 1.0 else min(max(p_traj / (1.0 - p_cur), 0.0), 1.0)
+
+
 @dataclass(frozen=True)
 class _GoalRule:
-    """One goal's mixture, pre-digested for the index math: which branches are needed and their thresholds."""
+    """One goal's mixture, pre-digested for the index math: which branches are needed and their thresholds.
 
-    p_cur: float
-    p_traj_given_not_cur: float
+    ``p_cur`` and ``p_traj_given_not_cur`` are floats (one mixture for every member) or ``[M]`` float64 arrays (each
+    member's own, computed per member with the same float arithmetic as the float)."""
+
+    p_cur: float | np.ndarray
+    p_traj_given_not_cur: float | np.ndarray
     geometric: bool
     rows: tuple[int, int, int, int]
 
     @classmethod
     def make(cls, p_cur: float, p_traj: float, geometric: bool, rows: tuple[int, int, int, int]) -> _GoalRule:
-        p_t = 1.0 if p_cur >= 1.0 else min(max(p_traj / (1.0 - p_cur), 0.0), 1.0)
-        return cls(p_cur=p_cur, p_traj_given_not_cur=p_t, geometric=geometric, rows=rows)
+        return cls(p_cur=p_cur, p_traj_given_not_cur=_traj_given_not_cur(p_cur, p_traj), geometric=geometric, rows=rows)
+
+    @classmethod
+    def per_member(
+        cls, p_cur: Sequence[float], p_traj: Sequence[float], geometric: bool, rows: tuple[int, int, int, int]
+    ) -> _GoalRule:
+        p_t = [_traj_given_not_cur(c, t) for c, t in zip(p_cur, p_traj, strict=True)]
+        return cls(
+            p_cur=np.asarray(p_cur, dtype=np.float64),
+            p_traj_given_not_cur=np.asarray(p_t, dtype=np.float64),
+            geometric=geometric,
+            rows=rows,
+        )
+
+
+def _rows_of(value: float | np.ndarray, positions: np.ndarray | None) -> float | np.ndarray:
+    """A float as it is; a per-member ``[M]`` array as the ``[M', 1]`` column of the drawn members."""
+    if isinstance(value, np.ndarray):
+        return (value if positions is None else value[positions])[:, None]
+    return value
 
 
 def _member_generator(seed: int) -> np.random.Generator:
@@ -158,9 +183,14 @@ class MemberBatchSampler:
 
     Args:
         dataset: the training split.
-        config: goal relabelling probabilities (the same for every member).
+        config: goal relabelling probabilities of every member (unless ``member_configs`` gives its own).
         member_seeds: one non-negative integer seed per member, ``[M]``.
         device: where the batches (and the resident data tables) live.
+        member_configs: optionally one config per member, whose goal probabilities and ``discount`` (the
+            geometric offsets' γ) are that member's own; their ``value_geom_sample``, ``actor_geom_sample`` and
+            ``gc_negative`` must be ``config``'s. A member's uniforms are drawn as without them (the layout of the
+            module docstring does not depend on the configuration), so its batches depend only on its seed and its
+            own config: the same as a one-member sampler with that config.
     """
 
     def __init__(
@@ -169,6 +199,7 @@ class MemberBatchSampler:
         config: GoalSamplingConfig,
         member_seeds: Sequence[int],
         device: str | torch.device = "cpu",
+        member_configs: Sequence[GoalSamplingConfig] | None = None,
     ) -> None:
         seeds = [int(s) for s in member_seeds]
         if not seeds:
@@ -186,13 +217,41 @@ class MemberBatchSampler:
         self._valid = np.ascontiguousarray(dataset.valid_indices, dtype=np.int64)
         self._traj_end = np.ascontiguousarray(dataset.trajectory_end, dtype=np.int64)
         self._num_valid = float(self._valid.shape[0])
-        self._inv_log_discount = 1.0 / math.log(config.discount)
-        self._value_rule = _GoalRule.make(
-            config.value_p_curgoal, config.value_p_trajgoal, config.value_geom_sample, _VALUE_ROWS
-        )
-        self._actor_rule = _GoalRule.make(
-            config.actor_p_curgoal, config.actor_p_trajgoal, config.actor_geom_sample, _ACTOR_ROWS
-        )
+        self.member_configs: tuple[GoalSamplingConfig, ...] | None = None
+        if member_configs is None:
+            self._inv_log_discount: float | np.ndarray = 1.0 / math.log(config.discount)
+            self._value_rule = _GoalRule.make(
+                config.value_p_curgoal, config.value_p_trajgoal, config.value_geom_sample, _VALUE_ROWS
+            )
+            self._actor_rule = _GoalRule.make(
+                config.actor_p_curgoal, config.actor_p_trajgoal, config.actor_geom_sample, _ACTOR_ROWS
+            )
+        else:
+            configs = tuple(member_configs)
+            if len(configs) != len(seeds):
+                raise ValueError(f"{len(configs)} member sampling configs for {len(seeds)} member seeds")
+            for pos, c in enumerate(configs):
+                for name in ("value_geom_sample", "actor_geom_sample", "gc_negative"):
+                    if getattr(c, name) != getattr(config, name):
+                        raise ValueError(
+                            f"member {pos}'s sampling config has {name}={getattr(c, name)!r} but the batch has "
+                            f"{getattr(config, name)!r}: members of one batch may differ only in the goal "
+                            "probabilities and the discount"
+                        )
+            self.member_configs = configs
+            self._inv_log_discount = np.asarray([1.0 / math.log(c.discount) for c in configs], dtype=np.float64)
+            self._value_rule = _GoalRule.per_member(
+                [c.value_p_curgoal for c in configs],
+                [c.value_p_trajgoal for c in configs],
+                config.value_geom_sample,
+                _VALUE_ROWS,
+            )
+            self._actor_rule = _GoalRule.per_member(
+                [c.actor_p_curgoal for c in configs],
+                [c.actor_p_trajgoal for c in configs],
+                config.actor_geom_sample,
+                _ACTOR_ROWS,
+            )
         self._observations = _device_table(dataset.observations, self.device)
         self._actions = _device_table(dataset.actions, self.device)
 
@@ -246,21 +305,35 @@ class MemberBatchSampler:
         np.take(self._valid, (u[:, _ROW_INDEX] * self._num_valid).astype(np.int64), out=i, mode="clip")
         np.add(i, 1, out=out[1])
         f_i = np.take(self._traj_end, i, mode="clip")
-        self._goal_indices(self._value_rule, u, i, f_i, out[2])
-        self._goal_indices(self._actor_rule, u, i, f_i, out[3])
+        rows = None if members is None else np.asarray(positions, dtype=np.int64)
+        self._goal_indices(self._value_rule, u, i, f_i, out[2], rows)
+        self._goal_indices(self._actor_rule, u, i, f_i, out[3], rows)
         return out
 
-    def _goal_indices(self, rule: _GoalRule, u: np.ndarray, i: np.ndarray, f_i: np.ndarray, out: np.ndarray) -> None:
-        """Goal indices ``j`` ``[M', B]`` of one goal kind (spec §6 mixing), written into ``out``."""
+    def _goal_indices(
+        self,
+        rule: _GoalRule,
+        u: np.ndarray,
+        i: np.ndarray,
+        f_i: np.ndarray,
+        out: np.ndarray,
+        rows: np.ndarray | None = None,
+    ) -> None:
+        """Goal indices ``j`` ``[M', B]`` of one goal kind (spec §6 mixing), written into ``out``.
+
+        With per-member thresholds (``[M', 1]`` columns of the members ``rows``, all members if ``None``), a branch
+        is computed when some member needs it and each member's threshold picks its own: since ``u ∈ [0, 1)``, a
+        threshold of 1 always and one of 0 never selects, so every member gets what the float rule gives it."""
         r_choice, r_cur, r_offset, r_random = rule.rows
-        if rule.p_cur >= 1.0:
+        p_cur = _rows_of(rule.p_cur, rows)
+        if np.all(p_cur >= 1.0):
             out[...] = i
             return
-        p_t = rule.p_traj_given_not_cur
-        traj = self._trajectory_goals(u[:, r_offset], i, f_i, rule.geometric) if p_t > 0.0 else None
+        p_t = _rows_of(rule.p_traj_given_not_cur, rows)
+        traj = self._trajectory_goals(u[:, r_offset], i, f_i, rule.geometric, rows) if np.any(p_t > 0.0) else None
         rand = (
             np.take(self._valid, (u[:, r_random] * self._num_valid).astype(np.int64), mode="clip")
-            if p_t < 1.0
+            if np.any(p_t < 1.0)
             else None
         )
         if traj is None:
@@ -270,20 +343,23 @@ class MemberBatchSampler:
         else:
             np.copyto(out, rand)
             np.copyto(out, traj, where=u[:, r_choice] < p_t)
-        if rule.p_cur > 0.0:
-            np.copyto(out, i, where=u[:, r_cur] < rule.p_cur)
+        if np.any(p_cur > 0.0):
+            np.copyto(out, i, where=u[:, r_cur] < p_cur)
 
-    def _trajectory_goals(self, u: np.ndarray, i: np.ndarray, f_i: np.ndarray, geometric: bool) -> np.ndarray:
+    def _trajectory_goals(
+        self, u: np.ndarray, i: np.ndarray, f_i: np.ndarray, geometric: bool, rows: np.ndarray | None = None
+    ) -> np.ndarray:
         """Trajectory goals ``[M', B]`` int64 from one uniform row ``u`` ``[M', B]``.
 
-        Geometric: ``k = ⌊log(1 − u) / log γ⌋ + 1`` ~ Geom(1 − γ) on {1, 2, …} (``1 − u`` ∈ (0, 1], so ``k`` is finite
+        Geometric (γ the member's own where the sampler has ``member_configs``):
+        ``k = ⌊log(1 − u) / log γ⌋ + 1`` ~ Geom(1 − γ) on {1, 2, …} (``1 − u`` ∈ (0, 1], so ``k`` is finite
         and ≥ 1), ``j = min(i + k, f(i))``. Uniform: ``j = round(u · min(i + 1, f(i)) + (1 − u) · f(i))``
         (= ``round(f(i) − u · max(f(i) − i − 1, 0))``; half weight on both endpoints, ``j = i`` when ``i = f(i)``).
         """
         if geometric:
             # log1p(-u) ≤ 0 and 1/log γ < 0, so the product is ≥ 0 and truncation is the floor.
             k = np.log1p(-u)
-            k *= self._inv_log_discount
+            k *= _rows_of(self._inv_log_discount, rows)  # 1 / log γ: a float, or each member's [M', 1]
             j = k.astype(np.int64)
             j += i
             j += 1
