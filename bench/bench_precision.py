@@ -12,6 +12,12 @@ every member on the 5 tasks × 10 episodes; computes the goal-discrimination and
 Each (agent, precision) run can run in its own process (``--run gcivl bfloat16``), writing a JSON under ``--out``;
 ``--report`` reads them all. With no ``--run`` and no ``--report`` it runs everything in turn, then reports.
 Run: ``.venv/bin/python bench/bench_precision.py [--steps 15000] [--out bench/.precision]``.
+
+Chance spread: ``--perturb 1e-6 --perturb-seed N`` scales the initial parameters by ``1 + 1e-6·N(0, 1)`` (generator
+seed N) and stores the run as ``<precision>-perturbed-sN``; several float32 controls give the distribution of how far
+a 4-seed mean moves from the unperturbed float32 run by chaos alone, and ``--report`` places every bfloat16 run in it.
+``--gciql-critic bfloat16`` (bench-only experiment, stored as ``bfloat16-bf16critic``): GCIQL's critic Q runs its hidden
+layers in the compute dtype like V, and the AWR advantage's passes use the bfloat16 networks instead of ``exact``.
 """
 
 from __future__ import annotations
@@ -37,6 +43,35 @@ def ensure_dataset(dataset_dir: Path, episodes: int, seed: int) -> None:
     generate_dataset(DATASET, episodes, dataset_dir, seed=seed)
 
 
+def bf16_critic_gciql(config, obs_dim: int, action_dim: int):
+    """The ``--gciql-critic bfloat16`` variant: a GCIQL whose bfloat16 copy (the trainer's compute agent) runs the
+    critic Q's hidden layers in the compute dtype, like V, and is its own ``exact`` (so the AWR advantage's Q and V
+    passes run in bfloat16 too). The float32 agent (evaluation, diagnostics) is unchanged."""
+    import torch
+
+    from gcrl_hpo.agents.gciql import CRITIC, GCIQL
+    from gcrl_hpo.agents.nn import mlp
+
+    class GCIQLBf16Critic(GCIQL):
+        def critic(self, params, observations, goals, actions):
+            x = torch.cat([observations, goals, actions], dim=-1)
+            num_layers = len(self.config.value_hidden) + 1
+            return mlp(params, CRITIC, x, num_layers, self.config.layer_norm, 2, dtype=self.compute_dtype)[..., 0]
+
+        def with_precision(self, precision):
+            agent = super().with_precision(precision)
+            agent.exact = agent  # the AWR advantage (min Q − V(s, g_π)) in the compute dtype as well
+            return agent
+
+    return GCIQLBf16Critic(config, obs_dim, action_dim)
+
+
+def precision_tag(precision: str, args: argparse.Namespace) -> str:
+    """The stored name of a run: ``float32``, ``bfloat16-bf16critic``, ``float32-perturbed-s1``, …"""
+    tag = precision + ("-bf16critic" if args.gciql_critic == "bfloat16" else "")
+    return tag + (f"-perturbed-s{args.perturb_seed}" if args.perturb else "")
+
+
 def run_one(agent_name: str, precision: str, args: argparse.Namespace) -> dict:
     """Train, evaluate and diagnose ``args.seeds`` members of one agent in one precision."""
     import torch
@@ -55,13 +90,19 @@ def run_one(agent_name: str, precision: str, args: argparse.Namespace) -> dict:
         .default_config()
         .replace(actor_hidden=hidden, value_hidden=hidden, batch_size=args.batch_size, awr_temperature=alpha)
     )
-    agent = make_agent(agent_name, config, data.train.obs_dim, data.train.action_dim)
+    if args.gciql_critic == "bfloat16":
+        if agent_name != "gciql" or precision != "bfloat16":
+            raise SystemExit("--gciql-critic bfloat16 is for `--run gciql bfloat16` only")
+        agent = bf16_critic_gciql(config, data.train.obs_dim, data.train.action_dim)
+    else:
+        agent = make_agent(agent_name, config, data.train.obs_dim, data.train.action_dim)
     members = [Member(seed, seed, args.learning_rate, alpha) for seed in range(args.seeds)]
     trainer = MemberTrainer(agent, data.train, members, precision=precision, compile=args.compile)
-    if args.perturb:  # the control: float32 from initial parameters moved by a relative args.perturb
-        generator = torch.Generator().manual_seed(12345)
+    if args.perturb:  # the control: initial (float32 master) parameters moved by a relative args.perturb
+        generator = torch.Generator().manual_seed(args.perturb_seed)
         noise = torch.randn(trainer.state.params.shape, generator=generator)
         trainer.state.params.mul_(1 + args.perturb * noise)
+    tag = precision_tag(precision, args)
     start = time.perf_counter()
     report_every = max(1, args.steps // 10)
     for step in range(1, args.steps + 1):
@@ -69,7 +110,7 @@ def run_one(agent_name: str, precision: str, args: argparse.Namespace) -> dict:
         if step % report_every == 0:
             rate = step / (time.perf_counter() - start)
             loss = ", ".join(f"{v:.3g}" for v in info["loss"].tolist())
-            print(f"  {agent_name} {precision}: step {step}/{args.steps} ({rate:.1f} steps/s), loss {loss}", flush=True)
+            print(f"  {agent_name} {tag}: step {step}/{args.steps} ({rate:.1f} steps/s), loss {loss}", flush=True)
     train_seconds = time.perf_counter() - start
     evaluation = evaluate_members(
         agent, trainer.state.params, DATASET, episodes_per_task=args.episodes, seed=0, active=trainer.state.active
@@ -80,8 +121,11 @@ def run_one(agent_name: str, precision: str, args: argparse.Namespace) -> dict:
     )
     return {
         "agent": agent_name,
-        "precision": precision + ("-perturbed" if args.perturb else ""),
+        "precision": tag,
         "perturb": args.perturb,
+        "perturb_seed": args.perturb_seed if args.perturb else None,
+        "gciql_critic": args.gciql_critic,
+        "torch_threads": torch.get_num_threads(),
         "alpha": alpha,
         "steps": args.steps,
         "train_seconds": train_seconds,
@@ -97,54 +141,138 @@ def _mean(values: list[float]) -> float:
     return sum(values) / len(values)
 
 
+def _order(tag: str) -> tuple:
+    """Table order: float32, the bfloat16 runs, then the perturbed float32 controls (by seed)."""
+    perturbed = "-perturbed" in tag
+    return (tag.startswith("float32") and perturbed, not tag.startswith("float32"), perturbed, len(tag), tag)
+
+
+def _control_seed(run: dict) -> str:
+    seed = run.get("perturb_seed")
+    return str(seed if seed is not None else 12345)  # runs before --perturb-seed used generator seed 12345
+
+
+def _rank(value: float, spread: list[float]) -> str:
+    below = sum(v < value for v in spread)
+    return f"larger than {below} of {len(spread)} controls" if spread else "no controls"
+
+
 def report(out: Path) -> bool:
-    """Print the per-seed table and the checks from the JSONs in ``out``; True if every check passes."""
+    """Print the per-seed table, the checks and the chance spread from the JSONs in ``out``; True if every check
+    passes."""
     runs = {(r["agent"], r["precision"]): r for r in (json.loads(p.read_text()) for p in sorted(out.glob("*.json")))}
     passed = True
     columns = ("success", "final_distance", *TABLE2, *TABLE3)
     for agent in AGENTS:
-        if not all((agent, p) in runs for p in PRECISIONS):
-            print(f"{agent}: missing runs ({', '.join(p for p in PRECISIONS if (agent, p) not in runs)})")
+        tags = sorted((t for a, t in runs if a == agent), key=_order)
+        if "float32" not in tags or "bfloat16" not in tags:
+            missing = [p for p in PRECISIONS if p not in tags]
+            print(f"{agent}: missing runs ({', '.join(missing)})" + (f"; present: {', '.join(tags)}" if tags else ""))
             passed = False
-            continue
+            if "float32" not in tags:
+                continue
+        width = max(17, *(len(t) for t in tags))
         print(f"\n{agent} (α {AGENTS[agent]:g}), {runs[agent, 'float32']['steps']} steps")
-        print(f"{'precision':17} {'seed':>4} " + " ".join(f"{c[:10]:>10}" for c in columns))
-        control = (agent, "float32-perturbed") in runs
-        for precision in (*PRECISIONS, "float32-perturbed") if control else PRECISIONS:
-            run = runs[agent, precision]
+        print(f"{'precision':{width}} {'seed':>4} " + " ".join(f"{c[:10]:>10}" for c in columns))
+        for tag in tags:
+            run = runs[agent, tag]
             values = {c: run[c] if c in run else run["diagnostics"][c] for c in columns}
             for seed in range(len(run["success"])):
-                print(f"{precision:17} {seed:>4} " + " ".join(f"{values[c][seed]:10.3f}" for c in columns))
-            print(f"{precision:17} {'mean':>4} " + " ".join(f"{_mean(values[c]):10.3f}" for c in columns))
-            print(f"{'':17} {'':>4} training {run['train_seconds']:.0f} s, diverged {run['diverged_at']}")
-        f32, b16 = runs[agent, "float32"], runs[agent, "bfloat16"]
-        d_success = abs(_mean(b16["success"]) - _mean(f32["success"]))
-        d_dist = abs(_mean(b16["final_distance"]) - _mean(f32["final_distance"]))
-        checks = [
-            (f"|Δ mean success| {d_success:.3f} ≤ 0.1", d_success <= 0.1),
-            (f"|Δ mean final distance| {d_dist:.2f} ≤ 1.0", d_dist <= 1.0),
-        ]
-        for name in TABLE2:
-            a, b = f32["diagnostics"][name], b16["diagnostics"][name]
-            overlap = min(a) <= max(b) and min(b) <= max(a)
-            checks.append(
-                (
-                    f"{name}: float32 seeds [{min(a):.3f}, {max(a):.3f}], bfloat16 [{min(b):.3f}, {max(b):.3f}]"
-                    " overlap",
-                    overlap,
+                print(f"{tag:{width}} {seed:>4} " + " ".join(f"{values[c][seed]:10.3f}" for c in columns))
+            print(f"{tag:{width}} {'mean':>4} " + " ".join(f"{_mean(values[c]):10.3f}" for c in columns))
+            print(f"{'':{width}} {'':>4} training {run['train_seconds']:.0f} s, diverged {run['diverged_at']}")
+        f32 = runs[agent, "float32"]
+        if "bfloat16" in tags:
+            b16 = runs[agent, "bfloat16"]
+            d_success = abs(_mean(b16["success"]) - _mean(f32["success"]))
+            d_dist = abs(_mean(b16["final_distance"]) - _mean(f32["final_distance"]))
+            checks = [
+                (f"|Δ mean success| {d_success:.3f} ≤ 0.1", d_success <= 0.1),
+                (f"|Δ mean final distance| {d_dist:.2f} ≤ 1.0", d_dist <= 1.0),
+            ]
+            for name in TABLE2:
+                a, b = f32["diagnostics"][name], b16["diagnostics"][name]
+                overlap = min(a) <= max(b) and min(b) <= max(a)
+                checks.append(
+                    (
+                        f"{name}: float32 seeds [{min(a):.3f}, {max(a):.3f}], bfloat16 [{min(b):.3f}, {max(b):.3f}]"
+                        " overlap",
+                        overlap,
+                    )
                 )
-            )
-        for text, ok in checks:
-            print(f"  {'PASS' if ok else 'FAIL'}  {text}")
-            passed &= ok
-        if control:
-            ctl = runs[agent, "float32-perturbed"]
-            print(
-                f"  control (float32, initial parameters × (1 + {ctl['perturb']:g}·N(0, 1))): |Δ mean success| "
-                f"{abs(_mean(ctl['success']) - _mean(f32['success'])):.3f}, |Δ mean final distance| "
-                f"{abs(_mean(ctl['final_distance']) - _mean(f32['final_distance'])):.2f} — chance alone"
-            )
+            for text, ok in checks:
+                print(f"  {'PASS' if ok else 'FAIL'}  {text}")
+                passed &= ok
+        _report_spread(agent, tags, runs, width)
     return passed
+
+
+def _report_spread(agent: str, tags: list[str], runs: dict, width: int) -> None:
+    """Every run's Δ from the unperturbed float32 run; the float32 controls' |Δ| (the chance spread: same code, same
+    seeds, initial parameters moved by ~1e-6) and where each bfloat16 run falls among them."""
+    f32 = runs[agent, "float32"]
+    base_s, base_d = _mean(f32["success"]), _mean(f32["final_distance"])
+
+    def deltas(run: dict) -> tuple[float, float]:
+        return _mean(run["success"]) - base_s, _mean(run["final_distance"]) - base_d
+
+    print(f"\n  {agent}: every run vs float32 (mean success {base_s:.3f}, mean final distance {base_d:.2f})")
+    print(f"  {'run':{width}} {'success':>8} {'distance':>8} {'Δ succ':>8} {'Δ dist':>8} {'train s':>8}")
+    for tag in tags:
+        run = runs[agent, tag]
+        ds, dd = deltas(run)
+        print(
+            f"  {tag:{width}} {_mean(run['success']):8.3f} {_mean(run['final_distance']):8.2f} {ds:+8.3f} {dd:+8.2f}"
+            f" {run['train_seconds']:8.0f}"
+        )
+    controls = [t for t in tags if t.startswith("float32-perturbed")]
+    if not controls:
+        print("  no float32 controls (--perturb): no chance spread")
+        return
+    spread_s = [abs(deltas(runs[agent, t])[0]) for t in controls]
+    spread_d = [abs(deltas(runs[agent, t])[1]) for t in controls]
+    perturb = runs[agent, controls[0]]["perturb"]
+    print(f"  chance spread: float32 controls, initial parameters × (1 + {perturb:g}·N(0, 1)), vs float32")
+    for tag, ds, dd in zip(controls, spread_s, spread_d, strict=True):
+        print(
+            f"    {tag:{width}} (generator seed {_control_seed(runs[agent, tag]):>5}): |Δ mean success| {ds:.3f}, "
+            f"|Δ mean final distance| {dd:.2f}"
+        )
+    print(
+        f"    {len(controls)} controls: |Δ mean success| mean {_mean(spread_s):.3f}, max {max(spread_s):.3f}; "
+        f"|Δ mean final distance| mean {_mean(spread_d):.2f}, max {max(spread_d):.2f}"
+    )
+    f32_runs = ["float32", *controls]  # every float32 run is one draw of the 4-seed mean
+    dists = [_mean(runs[agent, t]["final_distance"]) for t in f32_runs]
+    succs = [_mean(runs[agent, t]["success"]) for t in f32_runs]
+    if len(dists) > 1:
+        sd_d = (sum((d - _mean(dists)) ** 2 for d in dists) / (len(dists) - 1)) ** 0.5
+        sd_s = (sum((s - _mean(succs)) ** 2 for s in succs) / (len(succs) - 1)) ** 0.5
+        print(
+            f"    float32 4-seed means over {len(dists)} runs: final distance {_mean(dists):.2f} ± {sd_d:.2f} (sd), "
+            f"success {_mean(succs):.3f} ± {sd_s:.3f}; a difference of two runs by chance has sd "
+            f"{sd_d * 2**0.5:.2f} (distance), {sd_s * 2**0.5:.3f} (success)"
+        )
+    else:
+        sd_d = sd_s = 0.0
+    for tag in tags:
+        if tag.startswith("float32"):
+            continue
+        ds, dd = deltas(runs[agent, tag])
+        z = f", {abs(dd) / (sd_d * 2**0.5):.1f} sd of a chance difference" if sd_d > 0 else ""
+        print(
+            f"    {tag:{width}}: |Δ mean success| {abs(ds):.3f} ({_rank(abs(ds), spread_s)}), |Δ mean final distance| "
+            f"{abs(dd):.2f} ({_rank(abs(dd), spread_d)}{z})"
+        )
+        base = tag.split("-perturbed")[0]
+        if base != tag and (agent, base) in runs:  # a perturbed bfloat16 run: chance within that variant
+            other = runs[agent, base]
+            print(
+                f"    {'':{width}}  vs {base}: |Δ mean success| "
+                f"{abs(_mean(runs[agent, tag]['success']) - _mean(other['success'])):.3f}, |Δ mean final distance| "
+                f"{abs(_mean(runs[agent, tag]['final_distance']) - _mean(other['final_distance'])):.2f} (chance "
+                "within the variant)"
+            )
 
 
 def main() -> None:
@@ -163,7 +291,17 @@ def main() -> None:
         type=float,
         default=0.0,
         help="control run: scale the initial parameters by 1 + PERTURB·N(0, 1) (e.g. 1e-6, far below bfloat16's "
-        "2⁻⁹) and store it as '<precision>-perturbed': how far seed means move from float32 by chance alone",
+        "2⁻⁹) and store it as '<precision>-perturbed-s<PERTURB_SEED>': how far seed means move by chance alone",
+    )
+    parser.add_argument(
+        "--perturb-seed", type=int, default=12345, help="generator seed of --perturb's N(0, 1) (one control per seed)"
+    )
+    parser.add_argument(
+        "--gciql-critic",
+        choices=("float32", "bfloat16"),
+        default="float32",
+        help="experiment (with `--run gciql bfloat16`): bfloat16 runs GCIQL's critic Q hidden layers and the AWR "
+        "advantage in bfloat16 like V, stored as 'bfloat16-bf16critic' (the shipped GCIQL keeps them float32)",
     )
     parser.add_argument("--run", nargs=2, metavar=("AGENT", "PRECISION"), help="one run, written to --out")
     parser.add_argument("--report", action="store_true", help="only print the table from --out")
@@ -177,7 +315,7 @@ def main() -> None:
         result = run_one(agent, precision, args)
         (args.out / f"{agent}-{result['precision']}.json").write_text(json.dumps(result, indent=1))
         print(
-            f"{agent} {precision}: mean success {_mean(result['success']):.3f}, "
+            f"{agent} {result['precision']}: mean success {_mean(result['success']):.3f}, "
             f"final distance {_mean(result['final_distance']):.2f}, {result['train_seconds']:.0f} s",
             flush=True,
         )
