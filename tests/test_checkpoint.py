@@ -177,3 +177,77 @@ def test_a_snapshot_written_before_a_config_field_existed_still_continues_its_tr
     assert read_snapshot(old, agent=agent).step == 2
     with pytest.raises(SnapshotError, match="agent_config"):
         read_snapshot(old, agent=make(dataset, TINY.replace(expectile=0.7)))
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# Per-member hyperparameters (Member.hyper)
+
+HYPER_MEMBERS = [
+    Member(0, 10, 1e-3, 3.0, hyper={"expectile": 0.6, "tau": 0.05, "w_max": 2.0}),
+    Member(1, 11, 3e-4, 20.0),
+    Member(
+        2, 12, 1e-3, 10.0, hyper={"discount": 0.9, "sampling.value_p_curgoal": 0.5, "sampling.value_p_trajgoal": 0.2}
+    ),
+]
+
+
+def test_members_with_hyper_round_trip_and_continue_exactly(tmp_path, goal_dataset_factory):
+    dataset = goal_dataset_factory()
+    agent = make(dataset)
+    straight = MemberTrainer(agent, dataset, HYPER_MEMBERS)
+    straight.train(8)
+    first = MemberTrainer(agent, dataset, HYPER_MEMBERS)
+    first.train(4)
+    paths = [tmp_path / f"member-{m}.safetensors" for m in range(len(HYPER_MEMBERS))]
+    for m, path in enumerate(paths):
+        save_member_checkpoint(first, m, path)
+    checkpoints = [load_member_checkpoint(p) for p in paths]
+    assert checkpoints[0].metadata["member"]["hyper"] == [["expectile", 0.6], ["tau", 0.05], ["w_max", 2.0]]
+    assert checkpoints[1].metadata["member"]["hyper"] == []
+    assert [c.member for c in checkpoints] == HYPER_MEMBERS
+    resumed = restore_trainer(agent, dataset, checkpoints)
+    assert resumed.hyper.keys() == straight.hyper.keys()
+    resumed.train(4)
+    assert torch.equal(resumed.state.params, straight.state.params)
+    assert torch.equal(resumed.state.target, straight.state.target)
+    # A new phase's members (fresh streams) decide the values: without member 0's own, it trains differently.
+    plain = [Member(m.init_seed, m.data_seed, m.learning_rate, m.awr_temperature) for m in HYPER_MEMBERS]
+    runs = [
+        restore_trainer(agent, dataset, [load_member_checkpoint(p) for p in paths], members=ms)
+        for ms in (HYPER_MEMBERS, plain)
+    ]
+    for run in runs:
+        run.train(4)
+    assert not torch.equal(runs[0].state.params[0], runs[1].state.params[0])
+    # Member 1 carries nothing: the config's values, read as float32 [M] tensors in a batch where others carry some
+    # (last-bit differences from the float path, e.g. 1 − κ), so equal up to float rounding.
+    torch.testing.assert_close(runs[0].state.params[1], runs[1].state.params[1], rtol=1e-4, atol=1e-5)
+
+
+def test_snapshots_check_member_hyper(goal_dataset_factory):
+    dataset = goal_dataset_factory()
+    agent = make(dataset)
+    trainer = MemberTrainer(agent, dataset, HYPER_MEMBERS)
+    trainer.train(2)
+    blob = snapshot_bytes(trainer, [0, 1, 2], 2)
+    snapshot = read_snapshot(blob, members=HYPER_MEMBERS, agent=agent)
+    assert snapshot.members == HYPER_MEMBERS
+    changed = [Member(0, 10, 1e-3, 3.0, hyper={"expectile": 0.7, "tau": 0.05, "w_max": 2.0}), *HYPER_MEMBERS[1:]]
+    with pytest.raises(SnapshotError, match="members"):
+        read_snapshot(blob, members=changed)
+    resumed = MemberTrainer(agent, dataset, changed, state=snapshot_state([snapshot]))
+    with pytest.raises(SnapshotError, match="trainer trains"):
+        resume_from_snapshots(resumed, [snapshot])
+
+
+def test_a_checkpoint_written_before_member_hyper_existed_reads_as_no_hyper(goal_dataset_factory):
+    from gcrl_hpo.checkpoint import _member_metadata, _member_tensors, _serialise
+
+    dataset = goal_dataset_factory()
+    trainer = MemberTrainer(make(dataset), dataset, MEMBERS)
+    trainer.train(1)
+    metadata = _member_metadata(trainer, 1, None, trainer.sampler.get_state())
+    del metadata["member"]["hyper"]
+    checkpoint = read_member_checkpoint(_serialise(_member_tensors(trainer, 1), metadata))
+    assert "hyper" not in checkpoint.metadata["member"]
+    assert checkpoint.member == MEMBERS[1] and checkpoint.member.hyper == ()

@@ -388,3 +388,81 @@ def test_cuda_batches_match_cpu() -> None:
     for key in KEYS:
         assert gpu[key].device.type == "cuda"
         assert torch.equal(gpu[key].cpu(), cpu[key])
+
+
+# ---------------------------------------------------------------- per-member configs (Member.hyper)
+
+
+def test_member_configs_give_each_member_the_batches_of_its_own_sampler() -> None:
+    ds = make_dataset([40, 7, 90, 13, 300])
+    shared = GoalSamplingConfig()
+    configs = [
+        GoalSamplingConfig(),
+        GoalSamplingConfig(value_p_curgoal=1.0, value_p_trajgoal=0.0, value_p_randomgoal=0.0, discount=0.9),
+        GoalSamplingConfig(value_p_curgoal=0.0, value_p_trajgoal=1.0, value_p_randomgoal=0.0, discount=0.5),
+        GoalSamplingConfig(value_p_curgoal=0.0, value_p_trajgoal=0.0, value_p_randomgoal=1.0),
+        GoalSamplingConfig(
+            value_p_curgoal=0.3,
+            value_p_trajgoal=0.3,
+            value_p_randomgoal=0.4,
+            discount=0.999,
+            actor_p_curgoal=0.2,
+            actor_p_trajgoal=0.5,
+            actor_p_randomgoal=0.3,
+        ),
+    ]
+    seeds = [5, 6, 7, 8, 9]
+    batched = MemberBatchSampler(ds, shared, seeds, member_configs=configs)
+    alone = [MemberBatchSampler(ds, c, [s]) for c, s in zip(configs, seeds, strict=True)]
+    for _ in range(3):
+        together = batched.sample(128)
+        for m, sampler in enumerate(alone):
+            own = sampler.sample(128)
+            for key in KEYS:
+                assert torch.equal(together[key][m], own[key][0]), (m, key)
+    # p_cur = 1: every value goal is the current state; p_traj = 1 with γ = 0.5: mostly one step ahead.
+    i, jv, _ = MemberBatchSampler(ds, shared, seeds, member_configs=configs).sample_indices(4096)
+    assert (jv[1] == i[1]).all() and (jv[2] > i[2]).mean() > 0.9 and np.median(jv[2] - i[2]) <= 2
+    # A subset draws each member's own batch too (positions index the per-member configs).
+    sub = batched.sample(64, members=[4, 1])
+    assert torch.equal(sub["value_goals"][0], alone[4].sample(64)["value_goals"][0])
+    assert torch.equal(sub["value_goals"][1], alone[1].sample(64)["value_goals"][0])
+
+
+def test_per_member_discount_geometric_offsets_by_hand() -> None:
+    """j_v = min(i + ⌊log(1 − u) / log γ_m⌋ + 1, f(i)) from member m's own uniforms (row 0 the index, row 3 the
+    offset), recomputed here from the documented generator; and the offsets' mean is 1 / (1 − γ_m)."""
+    ds = make_dataset([20_000, 15_000])
+    gammas = [0.9, 0.995]
+    configs = [
+        GoalSamplingConfig(value_p_curgoal=0, value_p_trajgoal=1, value_p_randomgoal=0, discount=g) for g in gammas
+    ]
+    seeds = [3, 4]
+    sampler = MemberBatchSampler(ds, configs[0], seeds, member_configs=configs)
+    batch = 20_000
+    i, jv, _ = sampler.sample_indices(batch)
+    valid = np.flatnonzero(ds.valids)
+    for m, (seed, gamma) in enumerate(zip(seeds, gammas, strict=True)):
+        rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed, spawn_key=(0x5A3D_0001,))))
+        u = rng.random((9, batch))
+        i_hand = valid[np.floor(u[0] * valid.size).astype(np.int64)]
+        k = np.floor(np.log(1.0 - u[3]) / np.log(gamma)).astype(np.int64) + 1
+        assert np.array_equal(i[m], i_hand)
+        assert np.array_equal(jv[m], np.minimum(i_hand + k, ds.trajectory_end[i_hand]))
+        far = ds.trajectory_end[i[m]] - i[m] > 5000
+        offsets = (jv[m] - i[m])[far]
+        std = np.sqrt(gamma) / (1.0 - gamma)
+        assert abs(offsets.mean() - 1.0 / (1.0 - gamma)) < 5 * std / np.sqrt(offsets.size), (gamma, offsets.mean())
+
+
+def test_member_configs_validation() -> None:
+    ds = make_dataset([40, 7])
+    config = GoalSamplingConfig()
+    with pytest.raises(ValueError, match="2 member sampling configs for 3 member seeds"):
+        MemberBatchSampler(ds, config, [0, 1, 2], member_configs=[config, config])
+    other = dataclasses.replace(config, value_geom_sample=False)
+    with pytest.raises(ValueError, match="value_geom_sample"):
+        MemberBatchSampler(ds, config, [0, 1], member_configs=[config, other])
+    with pytest.raises(ValueError, match="gc_negative"):
+        MemberBatchSampler(ds, config, [0], member_configs=[dataclasses.replace(config, gc_negative=False)])
+    assert MemberBatchSampler(ds, config, [0]).member_configs is None
