@@ -23,9 +23,11 @@ def export_command(
 ) -> None:
     """Write one row per (landscape, phase, configuration, seed) of LANDSCAPE… to --out.
 
-    Columns: landscape, agent, dataset, phase, config_index, seed, learning_rate, awr_temperature, success, r_dist,
-    diverged, steps, trial_number, diverged_at, start_step, end_step, train_seconds, eval_seconds,
-    diagnostics_source, then every diagnostic by its name. The same frame in Python: gcrl_hpo.load_results.
+    Columns: landscape, agent, extractor, dataset, phase, config_index, seed, learning_rate, awr_temperature,
+    success, r_dist, diverged, steps, trial_number, diverged_at, start_step, end_step, train_seconds, eval_seconds,
+    diagnostics_source, then one column per extra axis of a d-dimensional landscape (by its name), then every
+    diagnostic by its name (ESS, Top-5 and saturation empty for a DDPG+BC landscape: they apply only to AWR). The same
+    frame in Python: gcrl_hpo.load_results.
     """
     from gcrl_hpo.analysis.export import load_results, write_results
     from gcrl_hpo.analysis.loading import DIAGNOSTIC_SOURCES

@@ -2,14 +2,16 @@
 
 :func:`load_results` (also ``gcrl_hpo.load_results``) reads landscapes from the storage with
 :func:`~gcrl_hpo.analysis.loading.load_landscape` and returns a :class:`pandas.DataFrame` with the columns of
-:data:`RESULT_COLUMNS` — ``landscape``, ``agent``, ``dataset``, ``phase``, ``config_index``, ``seed``,
-``learning_rate`` (η), ``awr_temperature`` (α), ``success``, ``r_dist``, ``diverged``, ``steps``,
-``trial_number``, then ``diverged_at`` (nullable integer), ``start_step``, ``end_step``, ``train_seconds``,
-``eval_seconds`` and ``diagnostics_source`` (``trial``, ``recomputed`` or empty) — followed by one column per
-diagnostic, by its name (``fr_auc``, ``gap``, ``mrr``, ``ess``, ``top5``, ``saturation``, ``train_ess``,
-``train_ess_256``, …; NaN where a seed has none). Only COMPLETE trials count (a configuration's one result per phase);
-rows are sorted by landscape, phase, configuration and seed. :func:`write_results` writes the frame as CSV or Parquet
-(by the file's suffix); ``gcrl-hpo export`` is the command.
+:data:`RESULT_COLUMNS` — ``landscape``, ``agent``, ``extractor`` (``awr`` or ``ddpgbc``), ``dataset``, ``phase``,
+``config_index``, ``seed``, ``learning_rate`` (η), ``awr_temperature`` (α), ``success``, ``r_dist``, ``diverged``,
+``steps``, ``trial_number``, then ``diverged_at`` (nullable integer), ``start_step``, ``end_step``,
+``train_seconds``, ``eval_seconds`` and ``diagnostics_source`` (``trial``, ``recomputed`` or empty) — then, for a
+d-dimensional landscape, one column per axis beyond η and α (by its name: ``expectile``, ``batch_size``, …; NaN in
+the rows of a landscape without that axis), followed by one column per diagnostic, by its name (``fr_auc``, ``gap``,
+``mrr``, ``ess``, ``top5``, ``saturation``, ``train_ess``, ``train_ess_256``, …; NaN where a seed has none, and ESS,
+Top-5 and saturation NaN throughout a DDPG+BC landscape, to which they do not apply). Only COMPLETE trials count (a
+configuration's one result per phase); rows are sorted by landscape, phase, configuration and seed.
+:func:`write_results` writes the frame as CSV or Parquet (by the file's suffix); ``gcrl-hpo export`` is the command.
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ __all__ = ["EXPORT_FORMATS", "RESULT_COLUMNS", "load_results", "results_frame", 
 RESULT_COLUMNS: tuple[str, ...] = (
     "landscape",
     "agent",
+    "extractor",
     "dataset",
     "phase",
     "config_index",
@@ -62,7 +65,9 @@ def results_frame(landscapes: Sequence[LandscapeData]) -> pd.DataFrame:
     """The tidy frame (see the module docstring) of landscapes already loaded."""
     rows: list[dict[str, Any]] = []
     names: set[str] = set()
+    axes = list(dict.fromkeys(axis.name for land in landscapes for axis in land.extra_axes))
     for land in landscapes:
+        own = [axis.name for axis in land.extra_axes]
         for _, result in land.results.iterrows():
             diagnostics = result["diagnostics"] or {}
             names.update(diagnostics)
@@ -71,6 +76,7 @@ def results_frame(landscapes: Sequence[LandscapeData]) -> pd.DataFrame:
                 row = {
                     "landscape": land.name,
                     "agent": land.agent,
+                    "extractor": land.extractor,
                     "dataset": land.dataset,
                     "phase": int(result["phase"]),
                     "config_index": int(result["config_index"]),
@@ -88,11 +94,12 @@ def results_frame(landscapes: Sequence[LandscapeData]) -> pd.DataFrame:
                     "train_seconds": float(result["train_seconds"][k]),
                     "eval_seconds": float(result["eval_seconds"][k]),
                     "diagnostics_source": result.get("diagnostics_source") or "",
+                    **{name: float(result[name]) for name in own},
                 }
                 for name, values in diagnostics.items():
                     row[name] = float(values[k]) if k < len(values) else math.nan
                 rows.append(row)
-    columns = [*RESULT_COLUMNS, *_diagnostic_columns(names)]
+    columns = [*RESULT_COLUMNS, *axes, *_diagnostic_columns(names)]
     frame = pd.DataFrame(rows, columns=columns)
     for name in ("phase", "config_index", "seed", "steps", "trial_number"):
         frame[name] = frame[name].astype("int64")

@@ -34,6 +34,7 @@ import pandas as pd
 from scipy import stats
 
 __all__ = [
+    "AWR_ONLY_DIAGNOSTICS",
     "DIAGNOSTIC_NAMES",
     "TRAINING_DIAGNOSTIC_NAMES",
     "TRAIN_ESS",
@@ -75,6 +76,10 @@ TRAIN_ESS = "train_ess"
 TRAIN_ESS_256 = "train_ess_256"
 #: The diagnostics only a training run can give (``gcrl-hpo diagnose`` recomputes the others from checkpoints).
 TRAINING_DIAGNOSTIC_NAMES: tuple[str, ...] = (TRAIN_ESS, TRAIN_ESS_256)
+#: The diagnostics of the AWR weights w = min{exp(α A), w_max}: they apply only to AWR policy extraction (a DDPG+BC
+#: member weighs no samples; its workers store them as NaN and the tables show "n/a"). FR-AUC, Gap and MRR read the
+#: critic's advantages and apply to every extractor.
+AWR_ONLY_DIAGNOSTICS: tuple[str, ...] = ("ess", "top5", "saturation", TRAIN_ESS, TRAIN_ESS_256)
 #: Number of random goals per anchor in the paper's cross-goal ranking (256 candidates).
 PAPER_K = 255
 #: The trained AWR weight ceiling.

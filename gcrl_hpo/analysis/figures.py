@@ -28,6 +28,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
+from gcrl_hpo.analysis.extraction import AWR_ONLY_DIAGNOSTICS
 from gcrl_hpo.analysis.loading import LandscapeData, best_config, diagnostic_matrix
 from gcrl_hpo.analysis.robustness import pearson
 from gcrl_hpo.analysis.tables import DIAGNOSTIC_LABELS
@@ -55,11 +56,13 @@ SCATTER_DIAGNOSTICS: tuple[str, ...] = ("fr_auc", "gap", "mrr", "ess", "top5")
 
 @dataclass
 class FigureResult:
-    """A figure (``None`` if there was nothing to draw), the notes about what was left out, and pooled statistics."""
+    """A figure (``None`` if there was nothing to draw), the notes about what was left out, pooled statistics, and
+    a caption sentence saying what the figure shows where that is not obvious (e.g. a slice of a d-D landscape)."""
 
     figure: Figure | None
     missing: list[str] = field(default_factory=list)
     stats: dict[str, float] = field(default_factory=dict)
+    caption: str = ""
 
 
 @dataclass(frozen=True)
@@ -232,6 +235,8 @@ def diagnostic_scatter_figure(
     for land, phase in members:
         rows = land.phase_results(phase)
         for name in diagnostics:
+            if name in AWR_ONLY_DIAGNOSTICS and not land.awr:
+                continue  # ESS, Top-5, Sat: not applicable to a DDPG+BC landscape (the caption says so)
             values, has = diagnostic_matrix(rows, name)
             if not has.any():
                 missing.append(f"{land.name} phase {phase}: no per-seed diagnostic {name!r}")
@@ -270,7 +275,11 @@ def diagnostic_scatter_figure(
     figure.legend(handles=handles, loc="outside lower center", ncol=max(1, len(handles)), fontsize=8, frameon=False)
     environments = sorted({land.environment for land, _ in members})
     figure.suptitle(f"{', '.join(environments)}: success vs. diagnostics per configuration", fontsize=10)
-    return FigureResult(figure, missing, stats)
+    skipped = sorted({land.algorithm for land, _ in members if not land.awr})
+    caption = ""
+    if skipped and any(name in AWR_ONLY_DIAGNOSTICS for name in drawable):
+        caption = f"The ESS and Top-5 panels leave out {', '.join(skipped)}: they apply only to AWR (n/a for DDPG+BC)."
+    return FigureResult(figure, missing, stats, caption)
 
 
 def score_geometry_figure(

@@ -25,6 +25,7 @@ from gcrl_hpo.analysis.extraction import TRAINING_DIAGNOSTIC_NAMES
 from gcrl_hpo.diagnostics_artifact import RawArrays, RawArraysError, decode_raw_arrays
 from gcrl_hpo.errors import GcrlHpoError
 from gcrl_hpo.storage.schema import (
+    PARAM_NAMES,
     LandscapeRecord,
     SchemaError,
     StudyAttr,
@@ -37,12 +38,16 @@ from gcrl_hpo.storage.schema import (
 
 __all__ = [
     "AGENT_LABELS",
+    "AXIS_LABELS",
     "DIAGNOSTIC_SOURCES",
+    "EXTRACTOR_LABELS",
+    "Axis",
     "LandscapeData",
     "PhaseStatus",
     "Probe",
     "RawArraySource",
     "StoredRawArrays",
+    "axis_label",
     "best_config",
     "diagnostic_matrix",
     "load_landscape",
@@ -52,6 +57,74 @@ __all__ = [
 
 #: Display names of the agents.
 AGENT_LABELS: dict[str, str] = {"gciql": "GCIQL", "gcivl": "GCIVL", "qrl": "QRL", "crl": "CRL"}
+#: Display names of the policy extractors (``AgentConfig.extractor``).
+EXTRACTOR_LABELS: dict[str, str] = {"awr": "AWR", "ddpgbc": "DDPG+BC"}
+#: Short display names of the axes (any other axis is shown by its name).
+AXIS_LABELS: dict[str, str] = {"learning_rate": "η", "awr_temperature": "α"}
+
+
+def axis_label(name: str) -> str:
+    """An axis as the tables show it: η, α, or its own name (``expectile``, ``sampling.value_p_randomgoal``)."""
+    return AXIS_LABELS.get(name, name)
+
+
+@dataclass(frozen=True)
+class Axis:
+    """One axis of a landscape's search space, as stored in the spec's ``search_space`` (η and α first).
+
+    Attributes:
+        name: the trial param's name (an :class:`~gcrl_hpo.agents.base.AgentConfig` field, dotted for a nested one).
+        low, high: the range. log: sampled on a log scale. integer: an ``IntDistribution`` (``type = "int"``).
+        step: the grid step of an integer or stepped axis, if stored.
+    """
+
+    name: str
+    low: float
+    high: float
+    log: bool = False
+    integer: bool = False
+    step: float | None = None
+
+    @property
+    def label(self) -> str:
+        return axis_label(self.name)
+
+    def scaled(self, values: object) -> np.ndarray:
+        """The values on the axis's own scale: log₁₀ where the axis is log, else as they are."""
+        array = np.asarray(values, dtype=float)
+        if not self.log:
+            return array
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.log10(array)
+
+
+def _axes_from_spec(spec: Mapping[str, Any] | None) -> tuple[Axis, ...]:
+    """The axes of a stored spec's ``search_space`` (``{name: {low, high, log[, type][, step]}}``), η and α first
+    whatever the stored order; the paper's defaults for η and α when the spec holds none."""
+    space = dict((spec or {}).get("search_space") or {})
+    defaults = {
+        "learning_rate": {"low": 1e-6, "high": 1e-2, "log": True},
+        "awr_temperature": {"low": 0.0, "high": 30.0},
+    }
+    names = list(PARAM_NAMES) + [name for name in space if name not in PARAM_NAMES]
+    axes = []
+    for name in names:
+        entry = space.get(name) or defaults.get(name) or {}
+        try:
+            step = entry.get("step")
+            axes.append(
+                Axis(
+                    name=str(name),
+                    low=float(entry["low"]),
+                    high=float(entry["high"]),
+                    log=bool(entry.get("log", False)),
+                    integer=str(entry.get("type", "float")) == "int",
+                    step=None if step is None else float(step),
+                )
+            )
+        except (KeyError, TypeError, ValueError) as err:
+            raise SchemaError(f"search_space.{name}: {err!s} (expected {{low, high, log}})") from None
+    return tuple(axes)
 
 
 @dataclass(frozen=True)
@@ -108,11 +181,58 @@ class LandscapeData:
 
     @property
     def algorithm(self) -> str:
-        return AGENT_LABELS.get(self.agent, self.agent.upper())
+        """The agent's display name; with the extractor in brackets when it is not AWR (``GCIQL (DDPG+BC)``)."""
+        label = AGENT_LABELS.get(self.agent, self.agent.upper())
+        return label if self.awr else f"{label} ({self.extractor_label})"
 
     @property
     def complete(self) -> bool:
         return all(p.complete for p in self.phases)
+
+    @property
+    def agent_config(self) -> dict[str, Any]:
+        """The resolved agent config stored with the landscape (a phase's ``agent_config``), else the spec's
+        ``[agent_config]`` overrides; ``{}`` when neither is stored."""
+        stored = next((p.agent_config for p in self.record.phases if p.agent_config), None)
+        return dict(stored or (self.record.spec or {}).get("agent_config") or {})
+
+    @property
+    def extractor(self) -> str:
+        """The policy extractor, ``AgentConfig.extractor``: ``"awr"`` (the paper's; also when none is stored) or
+        ``"ddpgbc"``."""
+        return str(self.agent_config.get("extractor") or "awr")
+
+    @property
+    def awr(self) -> bool:
+        """Whether the policy is extracted by AWR, the only extractor the AWR-weight diagnostics (ESS, Top-5, Sat)
+        apply to."""
+        return self.extractor == "awr"
+
+    @property
+    def extractor_label(self) -> str:
+        return EXTRACTOR_LABELS.get(self.extractor, self.extractor)
+
+    @property
+    def axes(self) -> tuple[Axis, ...]:
+        """The search space's axes (η and α first, then the spec's extra axes in their stored order)."""
+        return _axes_from_spec(self.record.spec)
+
+    @property
+    def axis_names(self) -> tuple[str, ...]:
+        """The names of :attr:`axes`; each is a column of :attr:`results`."""
+        return tuple(axis.name for axis in self.axes)
+
+    @property
+    def extra_axes(self) -> tuple[Axis, ...]:
+        """The axes beyond η and α (empty for the paper's (η, α) landscape)."""
+        return tuple(axis for axis in self.axes if axis.name not in PARAM_NAMES)
+
+    def axis(self, name: str) -> Axis:
+        """The axis ``name``; :class:`GcrlHpoError` naming the landscape's axes if it has none of that name."""
+        for axis in self.axes:
+            if axis.name == name:
+                return axis
+        raise GcrlHpoError(f"{self.name} has no axis {name!r}; its axes are {', '.join(self.axis_names)}")
 
     @property
     def train_batch_size(self) -> int | None:
@@ -278,6 +398,7 @@ def load_landscape(storage: BaseStorage, name: str, diagnostics: str = "auto") -
         warnings.simplefilter("always")
         results = phase_table(storage, name, strict=False)
     results, overlay_notes = _overlay_recomputed(results, record, diagnostics)
+    results = _with_axis_columns(storage, record, results)
     spec = record.spec or {}
     num_phases = record.num_phases or max(p.phase for p in record.phases)
     design_size = _design_size(record, spec)
@@ -309,6 +430,35 @@ def load_landscape(storage: BaseStorage, name: str, diagnostics: str = "auto") -
         phases=phases,
         warnings=[str(w.message) for w in caught] + overlay_notes,
     )
+
+
+def _with_axis_columns(storage: BaseStorage, record: LandscapeRecord, results: pd.DataFrame) -> pd.DataFrame:
+    """``results`` with one float column per axis beyond η and α (named after the axis), read from the rows'
+    ``params`` (``{axis: value}``) where the schema gives them, else from the COMPLETE trials' Optuna params."""
+    extra = [axis.name for axis in _axes_from_spec(record.spec) if axis.name not in PARAM_NAMES]
+    if not extra:
+        return results
+    clash = sorted(set(extra) & set(results.columns))
+    if clash:
+        raise SchemaError(f"{record.name}: axis name(s) {clash} collide with the analysis' result columns")
+    results = results.copy()
+    if "params" in results.columns:
+        params = [dict(p or {}) for p in results["params"]]
+    else:
+        from optuna.trial import TrialState
+
+        by_trial: dict[tuple[str, int], Mapping[str, Any]] = {}
+        for phase in record.phases:
+            study_id = storage.get_study_id_from_name(phase.study_name)
+            for trial in storage.get_all_trials(study_id, deepcopy=False, states=(TrialState.COMPLETE,)):
+                by_trial[(phase.study_name, trial.number)] = trial.params
+        params = [
+            dict(by_trial.get((str(name), int(number)), {}))
+            for name, number in zip(results["study_name"], results["trial_number"], strict=True)
+        ]
+    for name in extra:
+        results[name] = [float(p[name]) if p.get(name) is not None else math.nan for p in params]
+    return results
 
 
 def _design_size(record: LandscapeRecord, spec: Mapping[str, Any]) -> int:

@@ -333,7 +333,8 @@ def _figures(
             pooled = ", ".join(
                 f"{key[2:]} r = {value:.2f}" for key, value in result.stats.items() if key.startswith("r_")
             )
-            drawn.append((f"Diagnostics vs. success per configuration: {env}", f"Pooled Pearson {pooled}.", stem))
+            caption = f"Pooled Pearson {pooled}." + (f" {result.caption}" if result.caption else "")
+            drawn.append((f"Diagnostics vs. success per configuration: {env}", caption, stem))
         else:
             report.missing.append(f"figure scatter_{env}: nothing to draw (no per-seed diagnostics)")
         report.missing.extend(f"figure scatter_{env}: {line}" for line in result.missing)

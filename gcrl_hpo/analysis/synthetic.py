@@ -153,6 +153,7 @@ def build_synthetic_landscape(
     reference_artifact: bool = True,
     adv_matched: object | None = None,
     oracle_adv: object | None = None,
+    extractor: str = "awr",
 ) -> SyntheticLandscape:
     """Write a synthetic landscape into ``storage`` (a URL or an opened storage); see the module docstring.
 
@@ -172,6 +173,8 @@ def build_synthetic_landscape(
         phase_length: steps per phase (t_ls(i) = i · phase_length).
         reference_artifact: record the raw-array artifact in the trial attribute ``diagnostics_artifact`` (when the
             schema has it); ``False`` leaves only Optuna's artifact record (an older store).
+        extractor: the agent config's ``extractor`` (``"awr"`` or ``"ddpgbc"``, not for ``gcivl``); for ``"ddpgbc"``
+            the made-up ESS, Top-5 and saturation are NaN (stored as null), as the workers store them.
 
     Returns:
         :class:`SyntheticLandscape` with everything written (and the values of configurations left WAITING).
@@ -200,6 +203,7 @@ def build_synthetic_landscape(
             reference_artifact,
             adv_matched,
             oracle_adv,
+            extractor,
         )
     finally:
         optuna.logging.set_verbosity(verbosity)
@@ -225,6 +229,7 @@ def _build(
     reference_artifact: bool,
     adv_matched: object | None,
     oracle_adv: object | None,
+    extractor: str,
 ) -> SyntheticLandscape:
     from gcrl_hpo.landscape.design import landscape_design
     from gcrl_hpo.landscape.manager import pick_best, write_phase_attrs
@@ -238,6 +243,7 @@ def _build(
         phases=PhaseSpec(steps=tuple(steps)),
         design=DesignSpec(size=n_configs),
         seeds=n_seeds,
+        **({"agent_overrides": {"extractor": extractor}} if extractor != "awr" else {}),
     )
     design = landscape_design(spec)
     units = np.array([point.unit for point in design], dtype=float)
@@ -254,6 +260,9 @@ def _build(
         diagnostic_arrays = {key: np.asarray(value, dtype=float) for key, value in diagnostics.items()}
     else:
         diagnostic_arrays = made_diagnostics if diagnostics else {}
+        if diagnostics and extractor != "awr":  # the AWR weights' diagnostics: NaN for another extractor
+            for key in ("ess", "top5", "saturation"):
+                diagnostic_arrays[key] = np.full_like(diagnostic_arrays[key], np.nan)
     shape = (n_phases, n_configs, n_seeds)
     for label, array in [("success", success_array), ("r_dist", r_dist_array), *diagnostic_arrays.items()]:
         if array.shape != shape:

@@ -49,6 +49,7 @@ from optuna.storages import BaseStorage
 
 from gcrl_hpo.analysis.breadth import landscape_breadth, seed_variance
 from gcrl_hpo.analysis.extraction import (
+    AWR_ONLY_DIAGNOSTICS,
     DIAGNOSTIC_NAMES,
     NORMALIZATIONS,
     PAPER_W_MAX,
@@ -87,7 +88,9 @@ from gcrl_hpo.errors import GcrlHpoError
 from gcrl_hpo.storage.schema import PARAM_NAMES, TrialAttr
 
 __all__ = [
+    "AWR_ONLY_FOOTNOTE",
     "DIAGNOSTIC_LABELS",
+    "NOT_APPLICABLE",
     "TABLE_KEYS",
     "TABLE_TITLES",
     "Analysis",
@@ -108,6 +111,14 @@ DIAGNOSTIC_LABELS: dict[str, str] = {
     "top5": "Top-5",
     "saturation": "Sat",
 }
+#: What a table shows for a diagnostic that does not apply to the landscape (ESS, Top-5, Sat of a DDPG+BC landscape).
+NOT_APPLICABLE = "n/a"
+#: The footnote of every table that shows :data:`NOT_APPLICABLE` (appended once to its caption).
+AWR_ONLY_FOOTNOTE = (
+    "n/a: ESS, Top-5 and Sat (and every number derived from the AWR weights w = min{exp(α A), w_max}) apply only to "
+    "AWR policy extraction; a DDPG+BC landscape weighs no samples, so they are not applicable there (FR-AUC, Gap and "
+    "MRR apply to both)."
+)
 #: The tables, in the issue's order (table number = position + 1).
 TABLE_KEYS: tuple[str, ...] = (
     "final_landscape",
@@ -384,6 +395,20 @@ def _no_target(ctx: _Context) -> list[str]:
     ]
 
 
+def _awr_only(name: str, land: LandscapeData) -> bool:
+    """Whether diagnostic ``name`` does not apply to ``land`` (an AWR-weight diagnostic of a non-AWR landscape)."""
+    return name in AWR_ONLY_DIAGNOSTICS and not land.awr
+
+
+def _footnote(lands: Iterable[LandscapeData]) -> str:
+    """:data:`AWR_ONLY_FOOTNOTE` when one of ``lands`` is not extracted by AWR (its AWR diagnostics show n/a)."""
+    return AWR_ONLY_FOOTNOTE if any(not land.awr for land in lands) else ""
+
+
+def _join(*parts: str) -> str:
+    return " ".join(part for part in parts if part)
+
+
 def _partial_note(land: LandscapeData, phase: int, n: int) -> list[str]:
     status = land.status(phase)
     if n < status.design_size:
@@ -446,6 +471,9 @@ def _compact_diagnostics(ctx: _Context) -> Table:
         values = {}
         absent = []
         for name in DIAGNOSTIC_NAMES:
+            if _awr_only(name, land):  # stored as NaN: not missing, not applicable
+                values[name] = math.nan
+                continue
             series = diag.get(name)
             finite = [v for v in (series or ()) if math.isfinite(v)]
             values[name] = float(np.mean(finite)) if finite else math.nan
@@ -481,7 +509,10 @@ def _compact_diagnostics(ctx: _Context) -> Table:
         display.append(
             {
                 **_ident_display(land, phase),
-                **{DIAGNOSTIC_LABELS[n]: _f(values[n], 3) for n in DIAGNOSTIC_NAMES},
+                **{
+                    DIAGNOSTIC_LABELS[n]: NOT_APPLICABLE if _awr_only(n, land) else _f(values[n], 3)
+                    for n in DIAGNOSTIC_NAMES
+                },
                 "Max success": _f(best["value"]),
                 "Negatives": f"{probe.negatives} (K = {probe.num_negatives})",
             }
@@ -494,6 +525,7 @@ def _compact_diagnostics(ctx: _Context) -> Table:
         extra = "FR-AUC, Gap and MRR rank each matched goal against the negatives named in the column Negatives."
     else:
         extra = ""
+    extra = _join(extra, _footnote(land for land, _ in ctx.with_target()))
     return _table("compact_diagnostics", rows, display, missing=missing, inputs=inputs, caption_extra=extra)
 
 
@@ -526,6 +558,18 @@ def _phase_ess(ctx: _Context) -> Table:
         used: dict[str, list[int]] = {}
         for phase in land.phases_with_results():
             results = land.phase_results(phase)
+            if not land.awr:  # ESS of AWR weights: not applicable to a DDPG+BC landscape
+                nan = math.nan
+                rows.append(
+                    {
+                        **_ident(land, phase),
+                        **{"ess_mean": nan, "ess_std": nan, "r": nan, "p": nan, "n": 0},
+                        **{"source": NOT_APPLICABLE, "batch": None},
+                    }
+                )
+                for column in ("ESS", "r", "p"):
+                    entry[f"P{phase} {column}"] = NOT_APPLICABLE
+                continue
             # The paper's table reads the training-time advantages (the actor minibatch of the phase's last step) on
             # B = 256; landscapes stored before the 256-sample subset fall back to the full minibatch, and those
             # before training-time advantages to the validation probe's ESS.
@@ -602,12 +646,22 @@ def _phase_ess(ctx: _Context) -> Table:
         "source",
         "batch",
     ]
-    notes = (["std over (configuration, seed) pairs with ddof = 0"] if rows else []) + partial
+    computed = any(row["source"] != NOT_APPLICABLE for row in rows)
+    notes = (["std over (configuration, seed) pairs with ddof = 0"] if computed else []) + partial
     if any(row["source"] == "training-full" for row in rows):
         notes.append("‡ ESS on the full training minibatch (no 256-sample ESS stored)")
     if any(row["source"] == "probe" for row in rows):
         notes.append("† ESS of the validation probe's matched-goal advantages (no training-time ESS stored)")
-    return _table("phase_ess", rows, display, missing=missing, notes=notes, columns=columns, inputs=inputs)
+    return _table(
+        "phase_ess",
+        rows,
+        display,
+        missing=missing,
+        notes=notes,
+        columns=columns,
+        inputs=inputs,
+        caption_extra=_footnote(ctx.landscapes),
+    )
 
 
 # -- 4 -----------------------------------------------------------------------------------------------------------------
@@ -844,6 +898,14 @@ def _wmax(ctx: _Context) -> Table:
     rows, display, missing = [], [], _no_target(ctx)
     grid = ctx.options.w_max_grid
     for land, phase in _sorted(ctx.with_target()):
+        if not land.awr:  # the AWR weights' ESS and Top-5: not applicable to a DDPG+BC landscape
+            row = {**_ident(land, phase), "n_configs": len(land.phase_results(phase))}
+            row.update({f"{c}_w{w:g}": math.nan for c in ("ess", "top5", "saturation") for w in grid})
+            rows.append(row)
+            shown = _ident_display(land, phase)
+            shown.update({f"{label} w_max={w:g}": NOT_APPLICABLE for label in ("ESS", "Top-5") for w in grid})
+            display.append(shown)
+            continue
         vectors, alphas, n = _raw_by_config(ctx, land, phase)
         if not vectors:
             missing.append(f"{land.name}: no raw arrays (A⁺ per configuration) for phase {phase}")
@@ -861,7 +923,7 @@ def _wmax(ctx: _Context) -> Table:
                     shown[f"{label} w_max={w:g}"] = _f(value, 3)
         rows.append(row)
         display.append(shown)
-    return _table("wmax", rows, display, missing=missing)
+    return _table("wmax", rows, display, missing=missing, caption_extra=_footnote(ctx.landscapes))
 
 
 def _normalization(ctx: _Context) -> Table:
@@ -870,6 +932,16 @@ def _normalization(ctx: _Context) -> Table:
     methods = ("raw", "zscore", "clipped_std", "rank")
     assert set(methods) == set(NORMALIZATIONS)
     for land, phase in _sorted(ctx.with_target()):
+        if not land.awr:  # ESS of AWR weights under each normalisation: not applicable to a DDPG+BC landscape
+            rows.append(
+                {
+                    **_ident(land, phase),
+                    "n_configs": len(land.phase_results(phase)),
+                    **{f"ess_{m}": math.nan for m in methods},
+                }
+            )
+            display.append({**_ident_display(land, phase), **{labels[m]: NOT_APPLICABLE for m in methods}})
+            continue
         vectors, alphas, n = _raw_by_config(ctx, land, phase)
         if not vectors:
             missing.append(f"{land.name}: no raw arrays (A⁺ per configuration) for phase {phase}")
@@ -881,7 +953,7 @@ def _normalization(ctx: _Context) -> Table:
         row.update({f"ess_{m}": float(result.loc[m, "ess"]) for m in methods})
         rows.append(row)
         display.append({**_ident_display(land, phase), **{labels[m]: _f(result.loc[m, "ess"], 3) for m in methods}})
-    return _table("normalization", rows, display, missing=missing)
+    return _table("normalization", rows, display, missing=missing, caption_extra=_footnote(ctx.landscapes))
 
 
 # -- 10 ----------------------------------------------------------------------------------------------------------------
