@@ -242,28 +242,37 @@ def _report_spread(agent: str, tags: list[str], runs: dict, width: int) -> None:
         f"    {len(controls)} controls: |Δ mean success| mean {_mean(spread_s):.3f}, max {max(spread_s):.3f}; "
         f"|Δ mean final distance| mean {_mean(spread_d):.2f}, max {max(spread_d):.2f}"
     )
-    f32_runs = ["float32", *controls]  # every float32 run is one draw of the 4-seed mean
+    seeds = len(f32["final_distance"])
+    f32_runs = ["float32", *controls]  # every float32 run is one draw of the seed mean
     dists = [_mean(runs[agent, t]["final_distance"]) for t in f32_runs]
-    succs = [_mean(runs[agent, t]["success"]) for t in f32_runs]
-    if len(dists) > 1:
-        sd_d = (sum((d - _mean(dists)) ** 2 for d in dists) / (len(dists) - 1)) ** 0.5
-        sd_s = (sum((s - _mean(succs)) ** 2 for s in succs) / (len(succs) - 1)) ** 0.5
-        print(
-            f"    float32 4-seed means over {len(dists)} runs: final distance {_mean(dists):.2f} ± {sd_d:.2f} (sd), "
-            f"success {_mean(succs):.3f} ± {sd_s:.3f}; a difference of two runs by chance has sd "
-            f"{sd_d * 2**0.5:.2f} (distance), {sd_s * 2**0.5:.3f} (success)"
-        )
-    else:
-        sd_d = sd_s = 0.0
+    sd_d = (sum((d - _mean(dists)) ** 2 for d in dists) / (len(dists) - 1)) ** 0.5
+    print(
+        f"    float32 {seeds}-seed means over {len(dists)} runs: final distance {_mean(dists):.2f} ± {sd_d:.2f} "
+        f"(sd); a difference of two runs by chance has sd {sd_d * 2**0.5:.2f}"
+    )
+    # Per seed: each member trains on its own seed, so every seed of a control is one draw of a member's chance
+    # difference; their RMS over all controls, ÷ √seeds, is the sd of a seed mean's chance difference.
+    per_seed = [
+        c - f for t in controls for c, f in zip(runs[agent, t]["final_distance"], f32["final_distance"], strict=True)
+    ]
+    sd_seed = (sum(d * d for d in per_seed) / len(per_seed)) ** 0.5 / seeds**0.5
+    print(
+        f"    per seed, control − float32 final distance: {' '.join(f'{d:+.2f}' for d in per_seed)}; RMS "
+        f"{sd_seed * seeds**0.5:.2f} over {len(per_seed)} member draws → a {seeds}-seed mean's chance difference has "
+        f"sd ≈ {sd_seed:.2f}"
+    )
     for tag in tags:
         if tag.startswith("float32"):
             continue
         ds, dd = deltas(runs[agent, tag])
-        z = f", {abs(dd) / (sd_d * 2**0.5):.1f} sd of a chance difference" if sd_d > 0 else ""
+        units = [f"{abs(dd) / (sd_d * 2**0.5):.1f} sd of the run means" if sd_d > 0 else ""]
+        units.append(f"{abs(dd) / sd_seed:.1f} per-seed sd" if sd_seed > 0 else "")
         print(
             f"    {tag:{width}}: |Δ mean success| {abs(ds):.3f} ({_rank(abs(ds), spread_s)}), |Δ mean final distance| "
-            f"{abs(dd):.2f} ({_rank(abs(dd), spread_d)}{z})"
+            f"{abs(dd):.2f} ({', '.join([_rank(abs(dd), spread_d), *(u for u in units if u)])})"
         )
+        diffs = [b - f for b, f in zip(runs[agent, tag]["final_distance"], f32["final_distance"], strict=True)]
+        print(f"    {'':{width}}  per seed − float32 final distance: {' '.join(f'{d:+.2f}' for d in diffs)}")
         base = tag.split("-perturbed")[0]
         if base != tag and (agent, base) in runs:  # a perturbed bfloat16 run: chance within that variant
             other = runs[agent, base]
