@@ -73,6 +73,21 @@ def _run_analysis(
     return analyze(rdb, landscapes, options, artifact_store=_artifact_store(artifacts), tables=tables)
 
 
+def _slice_axes(text: str | None, analysis: Any) -> tuple[str, str] | None:
+    """``--axes a,b`` as two axis names that at least one analysed landscape has (else a GcrlHpoError naming them)."""
+    from gcrl_hpo.errors import GcrlHpoError
+
+    if text is None:
+        return None
+    names = tuple(part.strip() for part in text.split(",") if part.strip())
+    if len(names) != 2 or names[0] == names[1]:
+        raise GcrlHpoError(f"--axes {text!r}: name two different axes, e.g. --axes learning_rate,expectile")
+    if not any(set(names) <= set(land.axis_names) for land in analysis.landscapes):
+        known = sorted({name for land in analysis.landscapes for name in land.axis_names})
+        raise GcrlHpoError(f"--axes {text!r}: no landscape analysed has both; their axes are {', '.join(known)}")
+    return names[0], names[1]
+
+
 def _rich(display: Any, title: str) -> RichTable:
     table = RichTable(title=title, title_justify="left")
     text_columns = {"Environment", "Algorithm", "Landscape", "Close pair"}
@@ -135,6 +150,14 @@ def report_command(
     publish: bool = typer.Option(
         True, "--publish/--no-publish", help="Also write the metrics and figures into the studies (optuna-dashboard)."
     ),
+    axes: str | None = typer.Option(
+        None,
+        "--axes",
+        help="The two axes of the landscape figure's 2-D slice, e.g. learning_rate,expectile (the other axes are held "
+        "at each phase's best configuration). Default: (η, α) for an (η, α) landscape, else the two most important "
+        "by fANOVA.",
+        show_default=False,
+    ),
     diagnostics: str = DiagnosticsOption,
     storage: str | None = StorageOption,
     artifacts: str | None = ArtifactsOption,
@@ -144,7 +167,10 @@ def report_command(
 
     with user_errors():
         analysis = _run_analysis(landscapes, phase, None, storage, artifacts, diagnostics)
-        report = write_report(analysis, out, figures=figures, artifact_store=_artifact_store(artifacts))
+        slice_axes = _slice_axes(axes, analysis)
+        report = write_report(
+            analysis, out, figures=figures, artifact_store=_artifact_store(artifacts), landscape_axes=slice_axes
+        )
         if publish:
             from gcrl_hpo.analysis.publish import publish_landscape
             from gcrl_hpo.storage.artifacts import open_artifact_store

@@ -6,7 +6,8 @@ Pure functions of numpy arrays and pandas frames (no storage, no plotting), expo
 * :mod:`gcrl_hpo.analysis.extraction` — extraction diagnostics (FR-AUC, Gap, MRR, ESS, Top-5 mass, saturation mass),
   w_max and advantage-normalisation sensitivity, advantage-rank stability;
 * :mod:`gcrl_hpo.analysis.robustness` — phase-resolved correlation, phase mobility, subsampling stability,
-  sampled-space sensitivity (R², partial dependence), fANOVA importances and their cosine distances.
+  sampled-space sensitivity (R², partial dependence), fANOVA importances and their cosine distances, and their
+  forms over every axis of a d-dimensional landscape (``axis_*``, :func:`fanova_decomposition`).
 
 Built on them (imported by name, not from here):
 
@@ -66,13 +67,19 @@ from gcrl_hpo.analysis.extraction import (
 from gcrl_hpo.analysis.robustness import (
     PAPER_SUBSAMPLE_SIZES,
     R2_MODELS,
+    AxisPartialDependence,
+    FanovaDecomposition,
     PartialDependence,
     PhaseCorrelation,
     PhaseMobility,
     R2Estimate,
     SampledSpaceSensitivity,
+    axis_partial_dependence,
+    axis_r2,
+    axis_unit_coordinates,
     centroid_drift,
     cosine_distance,
+    fanova_decomposition,
     fanova_importances,
     jaccard,
     log_linear_r2,
@@ -94,8 +101,10 @@ __all__ = [
     "PAPER_W_MAX",
     "PAPER_W_MAX_GRID",
     "R2_MODELS",
+    "AxisPartialDependence",
     "Concentration",
     "FRSeparation",
+    "FanovaDecomposition",
     "LandscapeBreadth",
     "PartialDependence",
     "PhaseCorrelation",
@@ -106,6 +115,9 @@ __all__ = [
     "aggregate_diagnostic",
     "awr_concentration",
     "awr_weights",
+    "axis_partial_dependence",
+    "axis_r2",
+    "axis_unit_coordinates",
     "centroid_drift",
     "config_means",
     "cosine_distance",
@@ -113,6 +125,7 @@ __all__ = [
     "effective_temperature",
     "epsilon_mass",
     "euclidean_progress_oracle",
+    "fanova_decomposition",
     "fanova_importances",
     "future_random_separation",
     "jaccard",

@@ -4,7 +4,9 @@
   process regressor over (log₁₀ η, α) fitted to the seed-mean R_dist of the evaluated configurations, drawn as a
   filled contour, with the configurations on top, the best one starred, and the regions reaching 80 %, 90 % and 95 %
   of the best observed R_dist (top-20/10/5 %) outlined. The surface is for the eye only: every number in the tables
-  comes from the raw evaluations.
+  comes from the raw evaluations. A landscape with more axes is drawn as the 2-D slice of two of them (``axes=``;
+  by default the two most important by fANOVA): the GP is fitted over every axis and drawn with the others held at
+  each phase's best configuration, as the title and the caption say.
 * :func:`score_geometry_figure` — hexbin density of the state–goal score against the goal distance over the
   n × n state–goal cross-product of a validation batch, one panel per phase (``gcrl-hpo diagnose`` computes it).
 * :func:`diagnostic_scatter_figure` — per environment, one panel per diagnostic: the per-configuration diagnostic
@@ -29,16 +31,20 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
 from gcrl_hpo.analysis.extraction import AWR_ONLY_DIAGNOSTICS
-from gcrl_hpo.analysis.loading import LandscapeData, best_config, diagnostic_matrix
+from gcrl_hpo.analysis.loading import Axis, LandscapeData, best_config, diagnostic_matrix
 from gcrl_hpo.analysis.robustness import pearson
 from gcrl_hpo.analysis.tables import DIAGNOSTIC_LABELS
+from gcrl_hpo.errors import GcrlHpoError
+from gcrl_hpo.storage.schema import PARAM_NAMES
 
 __all__ = [
     "REGION_LEVELS",
     "SCATTER_DIAGNOSTICS",
     "FigureResult",
     "GPSurface",
+    "default_slice_axes",
     "diagnostic_scatter_figure",
+    "fit_gp_slice",
     "fit_gp_surface",
     "landscape_figure",
     "score_geometry_figure",
@@ -136,12 +142,93 @@ def fit_gp_surface(
     return GPSurface(x=xs, y=ys, z=z)
 
 
+def fit_gp_slice(
+    points: np.ndarray,
+    values: np.ndarray,
+    bounds: np.ndarray,
+    axes: tuple[int, int],
+    fixed: np.ndarray,
+    grid: int = 60,
+    seed: int = 0,
+) -> GPSurface:
+    """:func:`fit_gp_surface`'s GP fitted over all d axes, drawn on the 2-D slice through ``axes`` = (i, j) with every
+    other axis k held at ``fixed[k]``.
+
+    Args:
+        points: ``[N, d]`` the configurations on their plotted scales (log₁₀ where an axis is log). values: ``[N]``.
+        bounds: ``[d, 2]`` each axis's (low, high) on that scale (inputs are min–max scaled by them).
+        axes: the slice's x and y axes. fixed: ``[d]`` the held values (entries i and j are ignored).
+        grid: points per slice axis. seed: the optimiser's seed.
+
+    Returns:
+        :class:`GPSurface` with ``x`` on axis i, ``y`` on axis j, ``z [grid, grid]`` (rows follow y).
+    """
+    from sklearn.exceptions import ConvergenceWarning
+    from sklearn.gaussian_process import GaussianProcessRegressor
+    from sklearn.gaussian_process.kernels import ConstantKernel, Matern, WhiteKernel
+    from threadpoolctl import threadpool_limits
+
+    points = np.asarray(points, dtype=float)
+    bounds = np.asarray(bounds, dtype=float)
+    d = points.shape[1]
+    lo, span = bounds[:, 0], bounds[:, 1] - bounds[:, 0]
+    span = np.where(span == 0, 1.0, span)
+    kernel = ConstantKernel(1.0, (1e-3, 1e3)) * Matern(
+        length_scale=[0.3] * d, length_scale_bounds=(0.05, 10.0), nu=2.5
+    ) + WhiteKernel(1e-2, (1e-6, 1.0))
+    model = GaussianProcessRegressor(
+        kernel=kernel, normalize_y=True, optimizer=_capped_lbfgs, n_restarts_optimizer=0, random_state=seed
+    )
+    i, j = axes
+    xs = np.linspace(bounds[i, 0], bounds[i, 1], grid)
+    ys = np.linspace(bounds[j, 0], bounds[j, 1], grid)
+    mesh_x, mesh_y = np.meshgrid(xs, ys)
+    probe = np.tile(np.asarray(fixed, dtype=float), (grid * grid, 1))
+    probe[:, i], probe[:, j] = mesh_x.ravel(), mesh_y.ravel()
+    with threadpool_limits(1), warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        model.fit((points - lo) / span, np.asarray(values, dtype=float))
+        z = model.predict((probe - lo) / span).reshape(grid, grid)
+    return GPSurface(x=xs, y=ys, z=z)
+
+
+def _axis_title(axis: Axis, landscape: LandscapeData) -> str:
+    if axis.name == "awr_temperature":
+        return "α (AWR temperature)" if landscape.awr else f"α ({landscape.extractor_label} coefficient)"
+    return f"log₁₀ {axis.label}" if axis.log else axis.label
+
+
+def default_slice_axes(landscape: LandscapeData, phase: int, value: str = "value", seed: int = 0) -> tuple[str, str]:
+    """The two most important axes of ``phase`` by fANOVA main effect on ``value`` (the seed-mean success by
+    default; ties go to the earlier axis), for the landscape figure's default slice."""
+    from gcrl_hpo.analysis.robustness import fanova_decomposition
+
+    rows = landscape.phase_results(phase)
+    rows = rows[np.isfinite(rows[value].to_numpy(float))]
+    names = list(landscape.axis_names)
+    try:
+        result = fanova_decomposition(
+            rows[names].reset_index(drop=True),
+            rows[value].to_numpy(float),
+            seed=seed,
+            log_params=[a.name for a in landscape.axes if a.log],
+            pairs=False,
+        )
+        importance = result.main
+    except (ValueError, RuntimeError):  # too few or constant results: the design's first two axes
+        importance = dict.fromkeys(names, 0.0)
+    order = sorted(names, key=lambda name: (-importance[name], names.index(name)))
+    first, second = sorted(order[:2], key=names.index)
+    return first, second
+
+
 def landscape_figure(
     landscape: LandscapeData,
     phases: Sequence[int] | None = None,
     value: str = "r_dist_mean",
     grid: int = 60,
     seed: int = 0,
+    axes: Sequence[str] | None = None,
 ) -> FigureResult:
     """One landscape's surfaces, one panel per phase (see the module docstring).
 
@@ -150,7 +237,20 @@ def landscape_figure(
         phases: the phases to draw (default: every phase with results).
         value: the per-configuration column fitted (``r_dist_mean``, or ``value`` for the seed-mean success).
         grid: GP grid points per axis. seed: the GP optimiser's seed.
+        axes: the two axes of the drawn 2-D slice, e.g. ``("learning_rate", "expectile")``. Default: (η, α) for the
+            (η, α) landscape; for one with more axes, the two most important by fANOVA
+            (:func:`default_slice_axes`, on the last drawn phase). With more than two axes the GP is fitted over all
+            of them and drawn with the others held at each phase's best configuration (the star), which the title and
+            :attr:`FigureResult.caption` say. Unknown axes raise :class:`~gcrl_hpo.errors.GcrlHpoError`.
     """
+    if axes is not None:
+        names = tuple(axes)
+        if len(names) != 2 or names[0] == names[1]:
+            raise GcrlHpoError(f"axes={list(names)}: name two different axes of {landscape.name}")
+        for name in names:
+            landscape.axis(name)  # GcrlHpoError naming the landscape's axes
+    if (axes is not None and tuple(axes) != tuple(PARAM_NAMES)) or landscape.extra_axes:
+        return _slice_figure(landscape, phases, value, grid, seed, None if axes is None else tuple(axes))
     phases = list(phases) if phases is not None else landscape.phases_with_results()
     missing = [status.describe() for status in landscape.phases if status.phase in phases and not status.complete]
     drawable = [p for p in phases if len(landscape.phase_results(p)) >= 3]
@@ -313,3 +413,104 @@ def score_geometry_figure(
     axes[0].set_ylabel("state–goal score")
     figure.suptitle(title, fontsize=10)
     return FigureResult(figure, missing, stats)
+
+
+def _slice_figure(
+    landscape: LandscapeData,
+    phases: Sequence[int] | None,
+    value: str,
+    grid: int,
+    seed: int,
+    chosen: tuple[str, str] | None,
+) -> FigureResult:
+    """:func:`landscape_figure` on a 2-D slice of any two axes (the others held at each phase's best configuration)."""
+    phases = list(phases) if phases is not None else landscape.phases_with_results()
+    missing = [status.describe() for status in landscape.phases if status.phase in phases and not status.complete]
+    drawable = [p for p in phases if len(landscape.phase_results(p)) >= 3]
+    for p in phases:
+        if p not in drawable:
+            missing.append(f"phase {p}: fewer than 3 configurations, no surface")
+    if not drawable:
+        return FigureResult(None, missing)
+    axes = landscape.axes
+    names = [axis.name for axis in axes]
+    defaulted = chosen is None
+    if chosen is None:
+        chosen = default_slice_axes(landscape, drawable[-1], seed=seed)
+    i, j = names.index(chosen[0]), names.index(chosen[1])
+    held = [k for k in range(len(axes)) if k not in (i, j)]
+    results = landscape.results
+    scaled_all = np.column_stack([axes[k].scaled(results[names[k]].to_numpy(float)) for k in range(len(axes))])
+    bounds = np.column_stack([np.nanmin(scaled_all, axis=0), np.nanmax(scaled_all, axis=0)])
+    figure = _new_figure(3.2 * len(drawable) + 0.9, 3.5 if held else 3.2)
+    panels = figure.subplots(1, len(drawable), squeeze=False, sharey=True)[0]
+    all_values = results[value].to_numpy(float)
+    finite = all_values[np.isfinite(all_values)]
+    vmin, vmax = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
+    if vmax <= vmin:
+        vmax = vmin + 1e-6
+    levels = np.linspace(vmin, vmax, 21)
+    contour = None
+    for ax, phase in zip(panels, drawable, strict=True):
+        rows = landscape.phase_results(phase)
+        rows = rows[np.isfinite(rows[value].to_numpy(float))]
+        points = np.column_stack([axes[k].scaled(rows[names[k]].to_numpy(float)) for k in range(len(axes))])
+        z = rows[value].to_numpy(float)
+        best = best_config(landscape, phase, rows)
+        fixed = (
+            np.array([axes[k].scaled(float(best[names[k]])) for k in range(len(axes))])
+            if best is not None
+            else bounds.mean(axis=1)
+        )
+        surface = fit_gp_slice(points, z, bounds, (i, j), fixed, grid=grid, seed=seed)
+        contour = ax.contourf(surface.x, surface.y, np.clip(surface.z, vmin, vmax), levels=levels, cmap="viridis")
+        best_observed = float(z.max())
+        for fraction, _label, color, width in REGION_LEVELS:
+            level = fraction * best_observed
+            if surface.z.min() < level < surface.z.max():
+                ax.contour(surface.x, surface.y, surface.z, levels=[level], colors=[color], linewidths=width)
+        inside = z >= REGION_LEVELS[0][0] * best_observed
+        x, y = points[:, i], points[:, j]
+        ax.scatter(x[~inside], y[~inside], s=10, c="black", alpha=0.6, linewidths=0)
+        ax.scatter(x[inside], y[inside], s=16, facecolors="white", edgecolors="black", linewidths=0.6)
+        if best is not None:
+            ax.scatter([fixed[i]], [fixed[j]], marker="*", s=140, c="red", edgecolors="black", linewidths=0.6, zorder=5)
+        status = landscape.status(phase)
+        done = "" if status.complete else f" ({status.configs_done}/{status.design_size})"
+        title = f"phase {phase}{done}"
+        if held and best is not None:
+            title += "\n" + ", ".join(f"{axes[k].label} = {_held_text(axes[k], best[names[k]])}" for k in held)
+        ax.set_title(title, fontsize=10 if not held else 8)
+        ax.set_xlabel(_axis_title(axes[i], landscape))
+        ax.set_xlim(*bounds[i])
+        ax.set_ylim(*bounds[j])
+    panels[0].set_ylabel(_axis_title(axes[j], landscape))
+    label = "R_dist" if value == "r_dist_mean" else "success"
+    colorbar = f"GP mean of {label} (visualisation only)"
+    figure.colorbar(contour, ax=list(panels), label=colorbar, shrink=0.9, format="%.2f")
+    handles = [
+        Line2D([], [], color=c, linewidth=w, label=f"{lab} (≥ {f:.0%} of best)") for f, lab, c, w in REGION_LEVELS
+    ]
+    handles.append(Line2D([], [], marker="*", color="red", linestyle="", markersize=10, label="best configuration"))
+    figure.legend(handles=handles, loc="outside lower center", ncol=len(handles), fontsize=8, frameon=False)
+    pair = f"({axes[i].label}, {axes[j].label})"
+    suptitle = f"{landscape.name}: {landscape.algorithm} on {landscape.environment}"
+    if held:
+        suptitle += f"; slice {pair}, other axes at the best configuration"
+        why = " (the two most important by fANOVA)" if defaulted else ""
+        caption = (
+            f"2-D slice through {pair}{why} of the {len(axes)}-axis landscape: the GP is fitted over all axes and "
+            f"drawn with {', '.join(axes[k].label for k in held)} held at each phase's best configuration (★; values "
+            "in the panel titles); the dots are every configuration projected onto the slice."
+        )
+    else:
+        caption = f"Axes {pair}."
+    figure.suptitle(suptitle, fontsize=10)
+    return FigureResult(figure, missing, caption=caption)
+
+
+def _held_text(axis: Axis, value: Any) -> str:
+    number = float(value)
+    if axis.integer:
+        return str(int(round(number)))
+    return f"{number:.2e}" if axis.log else f"{number:.3g}"

@@ -159,7 +159,8 @@ class LandscapeData:
         name, agent, dataset: the landscape (agent and dataset from the stored spec).
         num_phases: P. design_size: |C|. seeds: K (from the spec).
         record: the typed study attributes (:class:`~gcrl_hpo.storage.schema.LandscapeRecord`).
-        results: :func:`~gcrl_hpo.storage.schema.phase_table` (one row per phase × COMPLETE configuration).
+        results: :func:`~gcrl_hpo.storage.schema.phase_table` (one row per phase × COMPLETE configuration), with one
+            column per axis (``learning_rate``, ``awr_temperature`` and any extra axis by its name, :attr:`axes`).
         phases: the status of phases 1..P (those not started included).
         warnings: what the readers warned about (e.g. duplicate COMPLETE trials of a configuration).
     """
@@ -433,14 +434,13 @@ def load_landscape(storage: BaseStorage, name: str, diagnostics: str = "auto") -
 
 
 def _with_axis_columns(storage: BaseStorage, record: LandscapeRecord, results: pd.DataFrame) -> pd.DataFrame:
-    """``results`` with one float column per axis beyond η and α (named after the axis), read from the rows'
-    ``params`` (``{axis: value}``) where the schema gives them, else from the COMPLETE trials' Optuna params."""
+    """``results`` with one float column per axis beyond η and α, named after the axis: the schema's
+    :func:`~gcrl_hpo.storage.schema.phase_table` gives them; a column it does not give is read from the rows'
+    ``params`` (``{axis: value}``) where present, else from the COMPLETE trials' Optuna params."""
     extra = [axis.name for axis in _axes_from_spec(record.spec) if axis.name not in PARAM_NAMES]
+    extra = [name for name in extra if name not in results.columns]
     if not extra:
         return results
-    clash = sorted(set(extra) & set(results.columns))
-    if clash:
-        raise SchemaError(f"{record.name}: axis name(s) {clash} collide with the analysis' result columns")
     results = results.copy()
     if "params" in results.columns:
         params = [dict(p or {}) for p in results["params"]]

@@ -6,8 +6,9 @@ Each phase study gets
 * the user attribute ``landscape_metrics`` (max and mean of the seed-mean success S̄_t, ρ_0.9, ρ_0.8, configurations
   done), next to Optuna's own contour and importance plots;
 * a study note (optuna-dashboard's :func:`optuna_dashboard.save_note`, Markdown): the phase's landscape table (every
-  configuration's η, α, seed-mean success and R_dist, the best starred ★), ρ_0.9 / ρ_0.8 / max / mean success, the
-  lineage (which trial of which phase it continues) and the names of the figures attached to the study;
+  configuration's η, α, any further axis, seed-mean success and R_dist, the best starred ★), ρ_0.9 / ρ_0.8 / max /
+  mean success, the lineage (which trial of which phase it continues) and the names of the figures attached to the
+  study;
 * every PNG figure of the report as an artifact; ``landscape_metrics["figures"]`` records each figure's sha256, so
   re-publishing the same figure uploads nothing and a changed figure is attached anew.
 
@@ -28,7 +29,14 @@ from optuna.artifacts import get_all_artifact_meta
 
 from gcrl_hpo.analysis.breadth import landscape_breadth
 from gcrl_hpo.storage.artifacts import sha256_hex, upload_bytes
-from gcrl_hpo.storage.schema import PhaseRecord, StudyAttr, completed_configs, study_name, trial_record
+from gcrl_hpo.storage.schema import (
+    PARAM_NAMES,
+    PhaseRecord,
+    StudyAttr,
+    completed_configs,
+    study_name,
+    trial_record,
+)
 
 __all__ = ["OBJECTIVE_NAMES", "name_objective", "phase_metrics", "phase_note", "publish_landscape", "write_phase_note"]
 
@@ -61,6 +69,13 @@ def phase_metrics(study: optuna.Study) -> dict[str, Any] | None:
 
 def _cell(value: float | None, digits: int = 2) -> str:
     return "–" if value is None or not math.isfinite(value) else f"{value:.{digits}f}"
+
+
+def _param(value: Any) -> str:
+    """An extra axis's value in the note's table: an integer as is, a float with three significant digits."""
+    if value is None:
+        return "–"
+    return str(value) if isinstance(value, int) else f"{float(value):.3g}"
 
 
 def phase_note(study: optuna.Study, figures: list[str] | None = None) -> str:
@@ -98,12 +113,19 @@ def phase_note(study: optuna.Study, figures: list[str] | None = None) -> str:
         )
         lines.append("")
     best = record.best.config_index if record.best is not None else None
+    extra = [name for name in (spec.get("search_space") or {}) if name not in PARAM_NAMES]
     if trials:
-        lines += ["| config | η | α | success | R_dist | trial | |", "|---:|---:|---:|---:|---:|---:|:---|"]
+        head = "".join(f" {name} |" for name in extra)
+        lines += [
+            f"| config | η | α |{head} success | R_dist | trial | |",
+            "|---:|---:|---:|" + "---:|" * len(extra) + "---:|---:|---:|:---|",
+        ]
+        params = {t.number: t.params for t in completed_configs(study, strict=False).values()}
         for trial in sorted(trials, key=lambda t: t.config_index or 0):
             star = "★ best" if trial.config_index == best else ""
+            cells = "".join(f" {_param(params.get(trial.number, {}).get(name))} |" for name in extra)
             lines.append(
-                f"| {trial.config_index} | {trial.learning_rate:.2e} | {trial.awr_temperature:.2f} | "
+                f"| {trial.config_index} | {trial.learning_rate:.2e} | {trial.awr_temperature:.2f} |{cells} "
                 f"{_cell(trial.value)} | {_cell(trial.mean_r_dist)} | {trial.number} | {star} |"
             )
         lines.append("")

@@ -10,7 +10,8 @@ Layout of ``write_report(analysis, out)``::
       tables/NN_<key>.csv           the table's numbers (machine form, one column per quantity)
       tables/NN_<key>_summary.csv   per-environment summary, where the table has one (5, 6, 11)
       tables/all_tables.tex         every table, to \\input{} in a paper
-      figures/landscape_<name>.png|pdf     response surfaces per phase (one figure per landscape)
+      figures/landscape_<name>.png|pdf     response surfaces per phase (one figure per landscape; a 2-D slice of
+                                           a landscape with more axes)
       figures/scatter_<environment>.png|pdf  diagnostics vs. success per configuration (one per environment)
       figures/score_geometry_<name>.png|pdf  score vs. goal distance hexbins (after ``gcrl-hpo diagnose``)
 
@@ -299,20 +300,33 @@ def json_safe(value: Any) -> Any:
 
 
 def _figures(
-    analysis: Analysis, folder: Path, report: Report, formats: Sequence[str], store: Any | None = None
+    analysis: Analysis,
+    folder: Path,
+    report: Report,
+    formats: Sequence[str],
+    store: Any | None = None,
+    landscape_axes: Sequence[str] | None = None,
 ) -> list[tuple[str, str, Path]]:
     from gcrl_hpo.analysis.figures import diagnostic_scatter_figure, landscape_figure
 
     drawn: list[tuple[str, str, Path]] = []
     for land in analysis.landscapes:
         start = time.perf_counter()
-        result = landscape_figure(land, seed=analysis.options.seed)
+        axes = landscape_axes
+        if axes is not None and not set(axes) <= set(land.axis_names):
+            report.missing.append(
+                f"figure landscape_{land.name}: has no axis {', '.join(a for a in axes if a not in land.axis_names)} "
+                f"(its axes: {', '.join(land.axis_names)}); drawn on its default axes"
+            )
+            axes = None
+        result = landscape_figure(land, seed=analysis.options.seed, axes=axes)
         stem = folder / f"landscape_{_safe(land.name)}"
         if result.figure is not None:
             for fmt in formats:
                 result.figure.savefig(stem.with_suffix(f".{fmt}"), dpi=150)
                 report.files.append(stem.with_suffix(f".{fmt}"))
-            drawn.append((f"Landscape surfaces: {land.name} ({land.algorithm}, {land.environment})", "", stem))
+            title = f"Landscape surfaces: {land.name} ({land.algorithm}, {land.environment})"
+            drawn.append((title, result.caption if land.extra_axes or axes else "", stem))
         else:
             report.missing.append(f"figure landscape_{land.name}: nothing to draw")
         report.missing.extend(f"figure landscape_{land.name}: {line}" for line in result.missing)
@@ -424,9 +438,13 @@ def write_report(
     figures: bool = True,
     formats: Sequence[str] = FIGURE_FORMATS,
     artifact_store: Any | None = None,
+    landscape_axes: Sequence[str] | None = None,
 ) -> Report:
     """Write the report folder ``out`` (created; existing files of the same names are replaced). See the layout in
     the module docstring. ``artifact_store`` is where the stored score geometry (``gcrl-hpo diagnose``) is read from.
+    ``landscape_axes``: the two axes of the landscape figures' 2-D slice (see
+    :func:`~gcrl_hpo.analysis.figures.landscape_figure`; a landscape without them is drawn on its default axes and
+    the index says so).
     Raises :class:`ReportError` when the folder cannot be written."""
     out = Path(out)
     report = Report(out=out)
@@ -448,7 +466,7 @@ def write_report(
         drawn: list[tuple[str, str, Path]] = []
         if figures:
             figures_dir.mkdir(parents=True, exist_ok=True)
-            drawn = _figures(analysis, figures_dir, report, formats, artifact_store)
+            drawn = _figures(analysis, figures_dir, report, formats, artifact_store, landscape_axes)
         start = time.perf_counter()
         (out / "analysis.json").write_text(
             json.dumps(json_safe(analysis.to_dict()), indent=2, ensure_ascii=False), encoding="utf-8"

@@ -14,6 +14,11 @@
   importances with Optuna's :class:`optuna.importance.FanovaImportanceEvaluator` and the cosine distance between
   phases' importance vectors.
 
+For a landscape with more axes than (η, α): :func:`axis_unit_coordinates` (the drift's coordinates over every axis),
+:func:`axis_r2` and :func:`axis_partial_dependence` (one R² and PD range per axis, R²_main over all, R²_full with every
+pairwise product) and :func:`fanova_decomposition` (main effects and pairwise interactions of every axis, on Optuna's
+fANOVA forest); for (η, α) each equals its two-axis counterpart.
+
 Inputs are seed-mean success vectors S̄_t(λ) ``[N_configs]`` (a ``[N_configs, N_seeds]`` matrix is averaged over
 seeds first), per-configuration hyperparameters η(λ), α(λ) ``[N_configs]``, and for phase-indexed functions a
 leading phase axis.
@@ -23,7 +28,7 @@ from __future__ import annotations
 
 import math
 import warnings
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from itertools import combinations
 
@@ -34,13 +39,19 @@ from scipy import stats
 __all__ = [
     "PAPER_SUBSAMPLE_SIZES",
     "R2_MODELS",
+    "AxisPartialDependence",
+    "FanovaDecomposition",
     "PartialDependence",
     "PhaseCorrelation",
     "PhaseMobility",
     "R2Estimate",
     "SampledSpaceSensitivity",
+    "axis_partial_dependence",
+    "axis_r2",
+    "axis_unit_coordinates",
     "centroid_drift",
     "cosine_distance",
+    "fanova_decomposition",
     "fanova_importances",
     "jaccard",
     "log_linear_r2",
@@ -195,11 +206,40 @@ def unit_coordinates(eta: object, alpha: object) -> np.ndarray:
     return np.stack(columns, axis=1)
 
 
+def axis_unit_coordinates(columns: Mapping[str, object], log: Iterable[str] = ()) -> np.ndarray:
+    """``u(λ) ∈ [0, 1]^d``: each axis min–max scaled over the configuration set, after log where the axis is log.
+
+    The d-dimensional form of :func:`unit_coordinates` (which is this with η log and α linear):
+    ``u_k = (x_k − min x_k)/(max x_k − min x_k)`` with x_k = log of the value for an axis named in ``log``, the value
+    itself otherwise. A coordinate that is constant over C maps to 0.
+
+    Args:
+        columns: ``{axis: [N_configs] values}`` in axis order (the column order of the result).
+        log: the axes sampled on a log scale (their values must be > 0).
+
+    Returns:
+        ``[N_configs, d]``.
+    """
+    logged = set(log)
+    names = list(columns)
+    if not names:
+        raise ValueError("axis_unit_coordinates needs at least one axis")
+    n = np.size(columns[names[0]])
+    out = []
+    for name in names:
+        column = _hyper(columns[name], n, name, positive=name in logged)
+        column = np.log(column) if name in logged else column
+        span = column.max() - column.min()
+        out.append(np.zeros_like(column) if span == 0 else (column - column.min()) / span)
+    return np.stack(out, axis=1)
+
+
 def centroid_drift(coords: object, set_a: object, set_b: object) -> float:
     """``d = ‖ |T_a|⁻¹ Σ_{λ∈T_a} u(λ) − |T_b|⁻¹ Σ_{λ∈T_b} u(λ) ‖₂``: distance between two sets' centroids.
 
     Args:
-        coords: ``[N_configs, 2]`` coordinates u(λ) (:func:`unit_coordinates`). set_a, set_b: non-empty index sets.
+        coords: ``[N_configs, d]`` coordinates u(λ) (:func:`unit_coordinates`, :func:`axis_unit_coordinates`).
+            set_a, set_b: non-empty index sets.
     """
     points = np.asarray(coords, dtype=float)
     index_a, index_b = np.asarray(set_a, dtype=int).reshape(-1), np.asarray(set_b, dtype=int).reshape(-1)
@@ -449,6 +489,114 @@ def partial_dependence_ranges(
     )
 
 
+def _log_predictors(columns: Mapping[str, object], n: int, log: Iterable[str]) -> dict[str, np.ndarray]:
+    logged = set(log)
+    out = {}
+    for name, values in columns.items():
+        column = _hyper(values, n, name, positive=name in logged)
+        out[str(name)] = np.log(column) if name in logged else column
+    return out
+
+
+def axis_r2(
+    columns: Mapping[str, object],
+    success: object,
+    log: Iterable[str] = (),
+    n_boot: int = 2000,
+    seed: int = 0,
+) -> dict[str, R2Estimate]:
+    """The d-dimensional R² decomposition: one OLS fit per axis, all axes together, and with their pairwise products.
+
+    With x_k = z(log value) for an axis in ``log`` and z(value) otherwise: ``R²_k = R²(S̄_T ~ x_k)`` for every axis,
+    ``R²_main = R²(S̄_T ~ Σ_k x_k)`` and ``R²_full = R²(S̄_T ~ Σ_k x_k + Σ_{k<l} x_k·x_l)`` (OLS with an intercept).
+    For the two axes (η, α), both logged, this is :func:`log_linear_r2` (``R²_η``, ``R²_α``, ``R²_main``, ``R²_full``)
+    with the same bootstrap (``np.random.default_rng(seed)``, resampling configurations with replacement).
+
+    Args:
+        columns: ``{axis: [N_configs] values}``. success: ``[N_configs]`` or ``[N_configs, N_seeds]``.
+        log: the axes entered as their log (values > 0). n_boot: bootstrap resamples. seed: the bootstrap seed.
+
+    Returns:
+        ``{axis: R2Estimate, …, "main": R2Estimate, "full": R2Estimate}`` (axes in the order of ``columns``).
+    """
+    y = _means(success)
+    if not columns:
+        raise ValueError("axis_r2 needs at least one axis")
+    if {"main", "full"} & set(columns):
+        raise ValueError("an axis may not be called 'main' or 'full' (the names of the joint models)")
+    x = {name: _zscore(values) for name, values in _log_predictors(columns, y.size, log).items()}
+    names = list(x)
+    models: dict[str, list[np.ndarray]] = {name: [x[name]] for name in names}
+    models["main"] = [x[name] for name in names]
+    models["full"] = models["main"] + [x[a] * x[b] for a, b in combinations(names, 2)]
+    index = np.random.default_rng(seed).integers(0, y.size, size=(n_boot, y.size))
+    out = {}
+    for model, predictors in models.items():
+        design = np.column_stack([np.ones_like(y), *predictors])
+        point = float(_batched_r2(design, y))
+        boot = _batched_r2(design[index], y[index]) if n_boot > 0 else np.array([np.nan])
+        if np.isfinite(boot).any():
+            low, high = (float(v) for v in np.nanpercentile(boot, [2.5, 97.5]))
+        else:
+            low = high = float("nan")
+        out[model] = R2Estimate(r2=point, margin=(high - low) / 2.0, low=low, high=high)
+    return out
+
+
+@dataclass(frozen=True)
+class AxisPartialDependence:
+    """Random-forest partial dependence over every axis (the d-dimensional :class:`PartialDependence`).
+
+    Attributes:
+        ranges: ``{axis: max_v PD_k(v) − min_v PD_k(v)}``.
+        grids: ``{axis: [grid_points]}`` the grid, on the axis's fitted scale (natural log where logged).
+        curves: ``{axis: [grid_points]}`` PD_k(v).
+    """
+
+    ranges: dict[str, float]
+    grids: dict[str, np.ndarray]
+    curves: dict[str, np.ndarray]
+
+
+def axis_partial_dependence(
+    columns: Mapping[str, object],
+    success: object,
+    log: Iterable[str] = (),
+    n_trees: int = 500,
+    grid_points: int = 40,
+    seed: int = 0,
+    n_jobs: int = 1,
+) -> AxisPartialDependence:
+    """``PD_k(v) = |C|⁻¹ Σ_{λ∈C} f(x(λ) with x_k := v)`` and its range, for every axis k.
+
+    f is :func:`partial_dependence_ranges`' random forest (``n_trees`` trees, √p of the p = d inputs per split,
+    bootstrap, ``random_state=seed``) fit on all axes (log where in ``log``) → S̄_T; each grid is ``grid_points``
+    uniform points over the observed range of its axis. For (η, α), both logged, it is
+    :func:`partial_dependence_ranges`.
+
+    Args:
+        columns: ``{axis: [N_configs] values}``. success: ``[N_configs]`` or ``[N_configs, N_seeds]``.
+        log: the axes fitted on a log scale. n_trees, grid_points, seed, n_jobs: as :func:`partial_dependence_ranges`.
+    """
+    from sklearn.ensemble import RandomForestRegressor
+
+    y = _means(success)
+    predictors = _log_predictors(columns, y.size, log)
+    names = list(predictors)
+    x = np.column_stack([predictors[name] for name in names])
+    forest = RandomForestRegressor(
+        n_estimators=n_trees, max_features="sqrt", bootstrap=True, random_state=seed, n_jobs=n_jobs
+    ).fit(x, y)
+    ranges, grids, curves = {}, {}, {}
+    for column, name in enumerate(names):
+        grid = np.linspace(x[:, column].min(), x[:, column].max(), grid_points)
+        probe = np.tile(x, (grid_points, 1))
+        probe[:, column] = np.repeat(grid, y.size)
+        curve = forest.predict(probe).reshape(grid_points, y.size).mean(axis=1)
+        ranges[name], grids[name], curves[name] = float(np.ptp(curve)), grid, curve
+    return AxisPartialDependence(ranges=ranges, grids=grids, curves=curves)
+
+
 @dataclass(frozen=True)
 class SampledSpaceSensitivity:
     """One row of the sensitivity table: the four R² estimates and the two PD ranges (with curves)."""
@@ -589,3 +737,171 @@ def phase_importance_distances(importances: Sequence[Mapping[str, float]]) -> np
     for i, j in combinations(range(n), 2):
         matrix[i, j] = matrix[j, i] = cosine_distance(importances[i], importances[j])
     return matrix
+
+
+@dataclass(frozen=True)
+class FanovaDecomposition:
+    """fANOVA variance fractions of one objective over the axes: main effects and pairwise interactions.
+
+    Attributes:
+        main: ``{axis: V_k / V}``, the fraction of the variance explained by axis k alone (Optuna's unnormalised
+            fANOVA importance).
+        pairs: ``{(axis_k, axis_l): V_kl / V}`` for k < l in axis order, the fraction explained by the pure pairwise
+            interaction (the variance of the two-axis marginal minus both main effects).
+    """
+
+    main: dict[str, float]
+    pairs: dict[tuple[str, str], float]
+
+    @property
+    def interaction(self) -> float:
+        """The whole interaction mass 1 − Σ_k V_k/V (pairwise and higher-order), as the (η, α) table reports it."""
+        return max(0.0, 1.0 - sum(self.main.values()))
+
+    @property
+    def pairwise(self) -> float:
+        """Σ_{k<l} V_kl/V."""
+        return float(sum(self.pairs.values()))
+
+    @property
+    def higher_order(self) -> float:
+        """What neither the main effects nor the pairwise interactions explain: max(0, 1 − Σ V_k/V − Σ V_kl/V)."""
+        return max(0.0, 1.0 - sum(self.main.values()) - self.pairwise)
+
+    def vector(self) -> dict[str, float]:
+        """The whole importance vector: every main effect, every pair (``"a×b"``) and the higher-order rest."""
+        return {
+            **self.main,
+            **{f"{a}×{b}": value for (a, b), value in self.pairs.items()},
+            "higher_order": self.higher_order,
+        }
+
+
+def _tree_leaves(tree: object, bounds: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The leaves of a fitted sklearn tree as boxes within ``bounds [p, 2]``: ``lo [L, p]``, ``hi [L, p]``,
+    ``value [L]``."""
+    feature, threshold = tree.feature, tree.threshold
+    left, right, value = tree.children_left, tree.children_right, tree.value[:, 0, 0]
+    los, his, values = [], [], []
+    stack = [(0, bounds[:, 0].copy(), bounds[:, 1].copy())]
+    while stack:
+        node, lo, hi = stack.pop()
+        f = feature[node]
+        if f < 0:
+            los.append(lo)
+            his.append(hi)
+            values.append(float(value[node]))
+            continue
+        t = threshold[node]
+        left_hi, right_lo = hi.copy(), lo.copy()
+        left_hi[f], right_lo[f] = min(hi[f], t), max(lo[f], t)
+        stack.append((int(left[node]), lo, left_hi))
+        stack.append((int(right[node]), right_lo, hi))
+    return np.array(los), np.array(his), np.array(values)
+
+
+def _marginal_variance(
+    lo: np.ndarray, hi: np.ndarray, value: np.ndarray, bounds: np.ndarray, splits: list[np.ndarray], axes: Sequence[int]
+) -> float:
+    """Var over uniform x_S of the marginal f_S(x_S) = E_{x_rest}[f(x)] of a tree's piecewise-constant f (S = ``axes``,
+    one or two features): f_S is constant on the cells between the tree's split points of S."""
+    span = bounds[:, 1] - bounds[:, 0]
+    rest = [d for d in range(lo.shape[1]) if d not in axes]
+    share = value * np.prod((hi[:, rest] - lo[:, rest]) / span[rest], axis=1)  # v_l × its non-S volume fraction
+    members, sizes = [], []
+    for d in axes:
+        points = np.concatenate([[bounds[d, 0]], splits[d], [bounds[d, 1]]])
+        mids = 0.5 * (points[1:] + points[:-1])
+        members.append(((lo[:, d, None] < mids) & (mids < hi[:, d, None])).astype(float))
+        sizes.append(np.diff(points) / span[d])
+    if len(axes) == 1:
+        marginal, weight = share @ members[0], sizes[0]
+    else:
+        marginal = np.einsum("l,li,lj->ij", share, members[0], members[1])
+        weight = np.outer(sizes[0], sizes[1])
+    mean = float(np.sum(weight * marginal))
+    return float(np.sum(weight * (marginal - mean) ** 2))
+
+
+def fanova_decomposition(
+    params_df: pd.DataFrame,
+    values: object,
+    seed: int = 0,
+    *,
+    log_params: Sequence[str] = ("learning_rate",),
+    n_trees: int = 64,
+    max_depth: int = 64,
+    pairs: bool = True,
+) -> FanovaDecomposition:
+    """fANOVA over every column of ``params_df``: main effects and pairwise interactions (Hutter et al. 2014).
+
+    The forest is Optuna's :class:`~optuna.importance.FanovaImportanceEvaluator`'s (scikit-learn's
+    RandomForestRegressor with ``n_trees`` trees, ``max_depth``, min_samples_split 2, min_samples_leaf 1,
+    ``random_state=seed``, the columns in Optuna's order, by name) on the same inputs as :func:`fanova_importances`
+    (``log_params`` as log10, each column's range its observed [min, max]), so the main effects equal
+    :func:`fanova_importances` ``(normalize=False)``. Per tree, with V its variance over the uniform box and V_S the
+    variance of the marginal over the features S, the main effect is V_k/V and the pairwise interaction
+    (V_kl − V_k − V_l)/V (clipped at 0); each is the mean over the trees with V > 0. A constant column gets 0.
+
+    Args:
+        params_df: ``[N, d]`` one row per configuration, columns = axis names (in axis order).
+        values: ``[N]`` the objective. seed: the forest seed. log_params: columns to log10-transform.
+        n_trees, max_depth: Optuna's defaults. pairs: also compute the pairwise interactions.
+
+    Returns:
+        :class:`FanovaDecomposition` (axes in the column order of ``params_df``).
+    """
+    from sklearn.ensemble import RandomForestRegressor
+
+    y = np.asarray(values, dtype=float).reshape(-1)
+    if len(params_df) != y.size or y.size < 2:
+        raise ValueError(f"params_df has {len(params_df)} rows for {y.size} values (need ≥ 2)")
+    if not np.all(np.isfinite(y)):
+        raise ValueError("values hold non-finite entries")
+    names = [str(c) for c in params_df.columns]
+    columns = {}
+    for name, column in zip(names, params_df.columns, strict=True):
+        data = params_df[column].to_numpy(dtype=float)
+        if name in log_params:
+            if np.any(data <= 0):
+                raise ValueError(f"{name} must be > 0 to be log-transformed")
+            data = np.log10(data)
+        columns[name] = data
+    active = sorted(name for name in names if np.ptp(columns[name]) > 0)  # Optuna's order; constant columns: 0
+    main = dict.fromkeys(names, 0.0)
+    pair_names = list(combinations(names, 2)) if pairs else []
+    pair_values = dict.fromkeys(pair_names, 0.0)
+    if not active:
+        return FanovaDecomposition(main, pair_values)
+    x = np.column_stack([columns[name] for name in active])
+    bounds = np.column_stack([x.min(axis=0), x.max(axis=0)])
+    forest = RandomForestRegressor(
+        n_estimators=n_trees, max_depth=max_depth, min_samples_split=2, min_samples_leaf=1, random_state=seed
+    ).fit(x, y)
+    position = {name: i for i, name in enumerate(active)}
+    fractions_main: dict[str, list[float]] = {name: [] for name in active}
+    fractions_pair: dict[tuple[str, str], list[float]] = {
+        pair: [] for pair in pair_names if pair[0] in position and pair[1] in position
+    }
+    for estimator in forest.estimators_:
+        tree = estimator.tree_
+        lo, hi, leaf_values = _tree_leaves(tree, bounds)
+        volume = np.prod((hi - lo) / (bounds[:, 1] - bounds[:, 0]), axis=1)
+        total = float(np.sum(volume * (leaf_values - np.sum(volume * leaf_values)) ** 2))
+        if not total > 0:
+            continue
+        split = tree.feature >= 0
+        splits = [np.unique(tree.threshold[split & (tree.feature == d)]) for d in range(len(active))]
+        own = {name: _marginal_variance(lo, hi, leaf_values, bounds, splits, [position[name]]) for name in active}
+        for name in active:
+            fractions_main[name].append(own[name] / total)
+        for a, b in fractions_pair:
+            joint = _marginal_variance(lo, hi, leaf_values, bounds, splits, [position[a], position[b]])
+            fractions_pair[(a, b)].append(max(0.0, joint - own[a] - own[b]) / total)
+    if not any(fractions_main.values()):
+        raise RuntimeError("Encountered zero total variance in all trees.")
+    for name, fractions in fractions_main.items():
+        main[name] = float(np.mean(fractions))
+    for pair, fractions in fractions_pair.items():
+        pair_values[pair] = float(np.mean(fractions))
+    return FanovaDecomposition(main, pair_values)

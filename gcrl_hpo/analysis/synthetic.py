@@ -12,6 +12,12 @@ The numbers are made up but plausible: the seed-mean success is a bump in the un
 drifts from phase to phase, per-seed successes are multiples of 1/10 (ten evaluation episodes), R_dist follows the
 success, and the diagnostics are noisy functions of it. Callers can also give the success and R_dist arrays
 themselves (hand-computed tests). This module is not used by the analysis itself.
+
+``axes`` makes a d-dimensional landscape (η, α and up to six more axes, the storage contract of issue 13): the stored
+spec's ``search_space`` holds every axis (η and α first), the design is a d-dimensional scrambled Sobol design whose
+records are ``{"index", "unit": [d floats], <axis>: value, …}``, and every trial's params (and Optuna distributions:
+``FloatDistribution``, or ``IntDistribution`` for ``type = "int"``, log where log) are named after the axes. Each extra
+axis multiplies the made-up success by a bump of its own unit coordinate. Without ``axes`` nothing changes.
 """
 
 from __future__ import annotations
@@ -58,6 +64,8 @@ class SyntheticLandscape:
         completed: configurations stored as COMPLETE per created phase (the first ``completed[i]`` indices).
         seeds: the training seeds.
         raw_arrays: whether a raw-array artifact was uploaded per COMPLETE trial.
+        design: the stored design records. params: ``{axis: [N] values}`` of every axis (η and α first).
+        units: ``[N, d]`` the design's unit coordinates.
     """
 
     name: str
@@ -71,6 +79,19 @@ class SyntheticLandscape:
     seeds: tuple[int, ...]
     raw_arrays: bool = False
     design: list[dict[str, Any]] = field(default_factory=list, repr=False)
+    params: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
+    units: np.ndarray | None = field(default=None, repr=False)
+
+
+def _extra_factor(units: np.ndarray) -> np.ndarray:
+    """``[N]`` the success factor of the axes beyond η and α (1 for a 2-D design): per extra axis k a bump of u_k,
+    0.3 + 0.7 exp(−½ ((u_k − c_k)/0.25)²), with c_k spread over (0.25, 0.75) and the first extra axis the strongest."""
+    factor = np.ones(units.shape[0])
+    for k in range(2, units.shape[1]):
+        centre = 0.25 + 0.5 * (((k - 2) * 0.618034) % 1.0)
+        floor = 0.3 + 0.1 * (k - 2)  # later axes matter less
+        factor *= min(floor, 0.9) + (1.0 - min(floor, 0.9)) * np.exp(-0.5 * ((units[:, k] - centre) / 0.25) ** 2)
+    return factor
 
 
 def _bump(units: np.ndarray, centre: tuple[float, float], height: float) -> np.ndarray:
@@ -82,10 +103,11 @@ def _bump(units: np.ndarray, centre: tuple[float, float], height: float) -> np.n
 def synthetic_results(
     units: np.ndarray, n_phases: int, n_seeds: int, rng: np.random.Generator
 ) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
-    """Plausible ``success``, ``r_dist`` ``[P, N, K]`` and diagnostics ``{name: [P, N, K]}`` for ``units [N, 2]``.
+    """Plausible ``success``, ``r_dist`` ``[P, N, K]`` and diagnostics ``{name: [P, N, K]}`` for ``units [N, d]``.
 
     Per phase t the seed-mean success is a bump (height rising over the phases) whose centre drifts in the
-    (u_η, u_α) plane from a landscape-specific start; each seed adds noise and rounds to tenths (ten episodes). The
+    (u_η, u_α) plane from a landscape-specific start, times a fixed bump per axis beyond η and α (none for d = 2);
+    each seed adds noise and rounds to tenths (ten episodes). The
     diagnostics follow the success with landscape-specific slopes (possibly negative) plus configuration-level and
     seed-level noise, so that no diagnostic predicts success exactly.
     """
@@ -106,6 +128,8 @@ def synthetic_results(
         frac = t / max(1, n_phases - 1)
         centre = (start[0] + 0.1 * np.sin(1.7 * t), start[1] + 0.15 * np.cos(1.3 * t) - 0.15)
         base = _bump(units, centre, peak * (0.55 + 0.45 * frac))
+        if units.shape[1] > 2:
+            base = base * _extra_factor(units)
 
         def noisy(scale: float) -> np.ndarray:
             return rng.normal(0.0, scale, size=(n, 1)) + rng.normal(0.0, scale / 2, size=(n, n_seeds))
@@ -154,6 +178,7 @@ def build_synthetic_landscape(
     adv_matched: object | None = None,
     oracle_adv: object | None = None,
     extractor: str = "awr",
+    axes: Mapping[str, Mapping[str, Any]] | None = None,
 ) -> SyntheticLandscape:
     """Write a synthetic landscape into ``storage`` (a URL or an opened storage); see the module docstring.
 
@@ -175,6 +200,10 @@ def build_synthetic_landscape(
             schema has it); ``False`` leaves only Optuna's artifact record (an older store).
         extractor: the agent config's ``extractor`` (``"awr"`` or ``"ddpgbc"``, not for ``gcivl``); for ``"ddpgbc"``
             the made-up ESS, Top-5 and saturation are NaN (stored as null), as the workers store them.
+        axes: the axes beyond η and α, ``{name: {low, high, log[, type: "int"][, step]}}`` (the keyword arguments
+            of :class:`~gcrl_hpo.landscape.spec.Dimension`; a searchable field each, e.g. ``expectile``,
+            ``batch_size``; at most 8 axes in all, kept in canonical order): a d-dimensional landscape (see the
+            module docstring). ``None`` or empty: the (η, α) landscape.
 
     Returns:
         :class:`SyntheticLandscape` with everything written (and the values of configurations left WAITING).
@@ -204,6 +233,7 @@ def build_synthetic_landscape(
             adv_matched,
             oracle_adv,
             extractor,
+            dict(axes or {}),
         )
     finally:
         optuna.logging.set_verbosity(verbosity)
@@ -230,10 +260,11 @@ def _build(
     adv_matched: object | None,
     oracle_adv: object | None,
     extractor: str,
+    axes: dict[str, Mapping[str, Any]],
 ) -> SyntheticLandscape:
     from gcrl_hpo.landscape.design import landscape_design
     from gcrl_hpo.landscape.manager import pick_best, write_phase_attrs
-    from gcrl_hpo.landscape.spec import DesignSpec, LandscapeSpec, PhaseSpec
+    from gcrl_hpo.landscape.spec import DesignSpec, Dimension, LandscapeSpec, PhaseSpec, SearchSpace
 
     steps = [phase_length * (i + 1) for i in range(n_phases)]
     spec = LandscapeSpec(
@@ -242,6 +273,7 @@ def _build(
         dataset=dataset,
         phases=PhaseSpec(steps=tuple(steps)),
         design=DesignSpec(size=n_configs),
+        search_space=SearchSpace(extra={key: Dimension(**dict(dim)) for key, dim in axes.items()}),
         seeds=n_seeds,
         **({"agent_overrides": {"extractor": extractor}} if extractor != "awr" else {}),
     )
@@ -284,9 +316,9 @@ def _build(
         study = optuna.create_study(storage=rdb, study_name=study_name(name, phase), direction="maximize")
         write_phase_attrs(study, spec, phase, steps, design, lineage)
         for point in design:
-            k = point.index
+            k, params = point.index, point.params
             if k >= done[phase_index]:
-                enqueue_config(study, k, point.params, distributions, seeds)
+                enqueue_config(study, k, params, distributions, seeds)
                 continue
             values = [float(v) for v in success_array[phase_index, k]]
             attrs: dict[str, Any] = {
@@ -310,7 +342,7 @@ def _build(
             state = TrialState.RUNNING if artifact_store is not None else TrialState.COMPLETE
             template = optuna.trial.create_trial(
                 state=state,
-                params=point.params,
+                params=params,
                 distributions=distributions,
                 value=trial_value(values) if state == TrialState.COMPLETE else None,
                 user_attrs=attrs,
@@ -320,7 +352,7 @@ def _build(
                 trial = study.get_trials(deepcopy=False)[-1]
                 if given_adv is None:
                     data = _raw_arrays_bytes(
-                        float(np.mean(values)), point.awr_temperature, n_seeds, raw_batch, oracle, rng
+                        float(np.mean(values)), float(params["awr_temperature"]), n_seeds, raw_batch, oracle, rng
                     )
                 else:
                     raw = RawArrays(tuple(seeds), given_adv[phase_index, k], oracle if oracle_adv is not None else None)
@@ -352,4 +384,6 @@ def _build(
         seeds=tuple(seeds),
         raw_arrays=artifact_store is not None,
         design=[point.to_dict() for point in design],
+        params={name: np.array([float(point.values[name]) for point in design]) for name in spec.search_space.names},
+        units=units,
     )

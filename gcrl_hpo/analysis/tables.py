@@ -28,6 +28,18 @@ Tables (``TABLE_KEYS``, numbered as in the issue):
 10. ``sampled_space`` — R² of the log-linear fits with bootstrap margins, random-forest PD ranges.
 11. ``fanova`` — fANOVA importances per phase, interaction mass, cosine distance to the previous phase.
 
+A landscape with more axes than (η, α) (its spec's ``search_space``; see
+:attr:`~gcrl_hpo.analysis.loading.LandscapeData.axes`) is analysed over every axis where the paper's formulas
+generalise: table 1 names the best configuration on every axis, table 6's centroids are in min–max scaled coordinates
+of every axis (log where the axis is log), table 10 has an R² and a PD range per axis (R²_main over all axes, R²_full
+with every pairwise product), table 11 the fANOVA main effect of every axis and every pairwise interaction; ρ_ε, the
+maxima and means, seed variance and subsampling are over configurations and unchanged. An (η, α) landscape reads and
+prints exactly as before.
+
+A DDPG+BC landscape (``extractor = "ddpgbc"`` in its agent config) has no AWR weights: its ESS, Top-5 and Sat
+(tables 2, 3, 8, 9) print :data:`NOT_APPLICABLE` and the table's caption says once that they apply only to AWR
+(:data:`AWR_ONLY_FOOTNOTE`); FR-AUC, Gap and MRR print as usual.
+
 Per-seed scalar diagnostics come from the trial attribute ``diagnostics`` (:data:`TrialAttr.DIAGNOSTICS`, keys
 :data:`~gcrl_hpo.analysis.extraction.DIAGNOSTIC_NAMES`); the raw arrays (tables 4, 8, 9) from a per-trial artifact
 found by :class:`~gcrl_hpo.analysis.loading.StoredRawArrays` and decoded by :mod:`gcrl_hpo.diagnostics_artifact`
@@ -62,6 +74,7 @@ from gcrl_hpo.analysis.extraction import (
     wmax_sensitivity,
 )
 from gcrl_hpo.analysis.loading import (
+    Axis,
     LandscapeData,
     RawArraySource,
     StoredRawArrays,
@@ -72,8 +85,12 @@ from gcrl_hpo.analysis.loading import (
 )
 from gcrl_hpo.analysis.robustness import (
     PAPER_SUBSAMPLE_SIZES,
+    axis_partial_dependence,
+    axis_r2,
+    axis_unit_coordinates,
     centroid_drift,
     cosine_distance,
+    fanova_decomposition,
     fanova_importances,
     jaccard,
     log_linear_r2,
@@ -81,7 +98,6 @@ from gcrl_hpo.analysis.robustness import (
     phase_resolved_correlation,
     subsampling_stability,
     top_set,
-    unit_coordinates,
 )
 from gcrl_hpo.diagnostics_artifact import RawArrays
 from gcrl_hpo.errors import GcrlHpoError
@@ -409,6 +425,38 @@ def _join(*parts: str) -> str:
     return " ".join(part for part in parts if part)
 
 
+def _axis_text(axis: Axis, value: Any) -> str:
+    """One axis value as the tables print it: η as 1.23e-04, α with one decimal, an integer axis as an integer, a
+    log axis in e-notation, any other with three significant digits."""
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        return str(value)
+    if not math.isfinite(number):
+        return "–"
+    if axis.name == "learning_rate":
+        return f"{number:.2e}"
+    if axis.name == "awr_temperature":
+        return f"{number:.1f}"
+    if axis.integer:
+        return str(int(round(number)))
+    return f"{number:.2e}" if axis.log else f"{number:.3g}"
+
+
+def _axes_text(axes: Sequence[Axis], scaled: bool = False) -> str:
+    """``η, α, batch_size, expectile`` (``scaled``: ``log₁₀ η, α, log₁₀ batch_size, expectile``)."""
+    return ", ".join(f"log₁₀ {a.label}" if scaled and a.log else a.label for a in axes)
+
+
+def _d_dimensional(lands: Iterable[LandscapeData]) -> list[LandscapeData]:
+    return [land for land in lands if land.extra_axes]
+
+
+def _r2_key(name: str) -> str:
+    """The frame's name of an axis in table 10 (``eta`` and ``alpha`` as the (η, α) table has them)."""
+    return {"learning_rate": "eta", "awr_temperature": "alpha"}.get(name, name)
+
+
 def _partial_note(land: LandscapeData, phase: int, n: int) -> list[str]:
     status = land.status(phase)
     if n < status.design_size:
@@ -439,8 +487,15 @@ def _final_landscape(ctx: _Context) -> Table:
             "best_learning_rate": float(best["learning_rate"]),
             "best_awr_temperature": float(best["awr_temperature"]),
             "best_r_dist": float(best["r_dist_mean"]),
+            **{f"best_{axis.name}": float(best[axis.name]) for axis in land.extra_axes},
         }
         rows.append(row)
+        if land.extra_axes:  # a d-dimensional landscape: the best configuration on every axis
+            best_label = f"Best config ({_axes_text(land.axes)})"
+            best_text = f"{int(best['config_index'])} ({', '.join(_axis_text(a, best[a.name]) for a in land.axes)})"
+        else:
+            best_label = "Best config (η, α)"
+            best_text = f"{int(best['config_index'])} ({best['learning_rate']:.2e}, {best['awr_temperature']:.1f})"
         display.append(
             {
                 **_ident_display(land, phase),
@@ -448,8 +503,7 @@ def _final_landscape(ctx: _Context) -> Table:
                 "Max succ.": _f(breadth.max_success),
                 "Mean succ.": _f(breadth.mean_success),
                 **{f"ρ{e:g}": _f(breadth.rho[float(e)]) for e in eps},
-                "Best config (η, α)": f"{int(best['config_index'])} ({best['learning_rate']:.2e}, "
-                f"{best['awr_temperature']:.1f})",
+                best_label: best_text,
             }
         )
         notes.extend(_partial_note(land, phase, len(results)))
@@ -784,7 +838,11 @@ def _phase_mobility(ctx: _Context) -> Table:
             common = sorted(set(ra["config_index"]) & set(rb["config_index"]))
             ra = ra.set_index("config_index").loc[common]
             rb = rb.set_index("config_index").loc[common]
-            coords = unit_coordinates(ra["learning_rate"].to_numpy(float), ra["awr_temperature"].to_numpy(float))
+            # u(λ) over every axis, min–max scaled after log where the axis is log: (log η, α) for the paper's plane
+            coords = axis_unit_coordinates(
+                {axis.name: ra[axis.name].to_numpy(float) for axis in land.axes},
+                log=[axis.name for axis in land.axes if axis.log],
+            )
             top_a = top_set(ra["value"].to_numpy(float), fraction)
             top_b = top_set(rb["value"].to_numpy(float), fraction)
             j = jaccard(top_a, top_b)
@@ -821,7 +879,23 @@ def _phase_mobility(ctx: _Context) -> Table:
                 "Mean centroid drift": summary["mean_drift"].map(lambda v: _f(v, 3)),
             }
         )
-    return _table("phase_mobility", rows, display, summary=summary, summary_display=summary_display, missing=missing)
+    wide = _d_dimensional(ctx.landscapes)
+    extra = (
+        "For a landscape with more axes, u(λ) min–max scales every axis (log where it is sampled on a log scale): "
+        + "; ".join(f"{land.name}: ({_axes_text(land.axes, scaled=True)})" for land in wide)
+        + "."
+        if wide
+        else ""
+    )
+    return _table(
+        "phase_mobility",
+        rows,
+        display,
+        summary=summary,
+        summary_display=summary_display,
+        missing=missing,
+        caption_extra=extra,
+    )
 
 
 # -- 7 -----------------------------------------------------------------------------------------------------------------
@@ -970,6 +1044,10 @@ def _sampled_space(ctx: _Context) -> Table:
         if len(positive) < 4:
             missing.append(f"{land.name}: the R² and PD fits need ≥ 4 configurations (has {len(positive)})")
             continue
+        if land.extra_axes:
+            _sampled_space_axes(ctx, land, phase, positive, rows, display)
+            notes.extend(_partial_note(land, phase, len(results)))
+            continue
         eta = positive["learning_rate"].to_numpy(float)
         alpha = positive["awr_temperature"].to_numpy(float)
         success = positive["value"].to_numpy(float)
@@ -996,7 +1074,50 @@ def _sampled_space(ctx: _Context) -> Table:
             }
         )
         notes.extend(_partial_note(land, phase, len(results)))
-    return _table("sampled_space", rows, display, missing=missing, notes=notes)
+    wide = _d_dimensional(land for land, _ in ctx.with_target())
+    extra = (
+        "A landscape with more axes has one R² per axis (each axis standardised, on its log where it is sampled on "
+        "a log scale; α on its log as above), R²_main over all axes and R²_full with every pairwise product, and a PD "
+        "range per axis from one forest over all axes: "
+        + "; ".join(f"{land.name}: ({_axes_text(land.axes)})" for land in wide)
+        + "."
+        if wide
+        else ""
+    )
+    return _table("sampled_space", rows, display, missing=missing, notes=notes, caption_extra=extra)
+
+
+def _regression_log(land: LandscapeData) -> list[str]:
+    """The axes table 10 fits on their log: η and α (the paper's log η, log α) and every extra axis sampled on a log
+    scale."""
+    return [axis.name for axis in land.axes if axis.log or axis.name == "awr_temperature"]
+
+
+def _sampled_space_axes(
+    ctx: _Context, land: LandscapeData, phase: int, rows_in: pd.DataFrame, rows: list[dict], display: list[dict]
+) -> None:
+    """Table 10's row of a d-dimensional landscape: R² per axis, main and full; a PD range per axis."""
+    opts = ctx.options
+    columns = {axis.name: rows_in[axis.name].to_numpy(float) for axis in land.axes}
+    success = rows_in["value"].to_numpy(float)
+    log = _regression_log(land)
+    r2 = axis_r2(columns, success, log=log, n_boot=opts.r2_boot, seed=opts.seed)
+    pd_result = axis_partial_dependence(
+        columns, success, log=log, n_trees=opts.n_trees, grid_points=opts.pd_grid, seed=opts.seed, n_jobs=opts.n_jobs
+    )
+    row = {**_ident(land, phase), "n_configs": len(rows_in)}
+    shown = _ident_display(land, phase)
+    for model in [*columns, "main", "full"]:
+        key = _r2_key(model)
+        row[f"r2_{key}"] = r2[model].r2
+        row[f"r2_{key}_margin"] = r2[model].margin
+        label = model if model in ("main", "full") else land.axis(model).label
+        shown[f"R²_{label}"] = _pm(r2[model].r2, r2[model].margin)
+    for axis in land.axes:
+        row[f"pd_range_{_r2_key(axis.name)}"] = pd_result.ranges[axis.name]
+        shown[f"PD range {axis.label}"] = _f(pd_result.ranges[axis.name], 3)
+    rows.append(row)
+    display.append(shown)
 
 
 # -- 11 ----------------------------------------------------------------------------------------------------------------
@@ -1014,6 +1135,20 @@ def _fanova(ctx: _Context) -> Table:
             if len(results) < 2 or np.ptp(values) == 0:
                 missing.append(f"{land.name} phase {phase}: fANOVA needs ≥ 2 configurations with differing success")
                 previous = None
+                continue
+            if land.extra_axes:
+                try:
+                    row, shown, vector = _fanova_axes(ctx, land, phase, results, values, previous)
+                except (ValueError, RuntimeError, ZeroDivisionError) as err:
+                    missing.append(f"{land.name} phase {phase}: fANOVA failed ({err})")
+                    previous = None
+                    continue
+                if math.isfinite(row["cosine_to_previous"]):
+                    distances.append(row["cosine_to_previous"])
+                partial.extend(_partial_note(land, phase, len(results)))
+                rows.append(row)
+                display.append(shown)
+                previous = vector
                 continue
             params = results[list(PARAM_NAMES)].reset_index(drop=True)
             try:
@@ -1070,8 +1205,67 @@ def _fanova(ctx: _Context) -> Table:
         summary=pd.DataFrame(summary_rows) if summary_rows else None,
         summary_display=pd.DataFrame(summary_display) if summary_display else None,
         missing=missing,
-        notes=(["fANOVA over (log₁₀ η, α): the design samples η on a log scale"] if rows else []) + partial,
+        notes=_fanova_notes(ctx.landscapes, rows) + partial,
+        caption_extra=_fanova_caption(ctx.landscapes),
     )
+
+
+def _fanova_notes(lands: Sequence[LandscapeData], rows: list[dict]) -> list[str]:
+    if not rows:
+        return []
+    done = {row["landscape"] for row in rows}
+    plane = [land for land in lands if land.name in done and not land.extra_axes]
+    notes = ["fANOVA over (log₁₀ η, α): the design samples η on a log scale"] if plane else []
+    for land in lands:
+        if land.name in done and land.extra_axes:
+            notes.append(f"{land.name}: fANOVA over ({_axes_text(land.axes, scaled=True)}), each on its design scale")
+    return notes
+
+
+def _fanova_caption(lands: Sequence[LandscapeData]) -> str:
+    if not _d_dimensional(lands):
+        return ""
+    return (
+        "A landscape with more axes gets the main effect of every axis, the pure pairwise interactions V_kl/V of the "
+        "same forest (the frame has each pair; shown: their sum and the largest), interaction = 1 − Σ main effects as "
+        "above, and the cosine distance over the vector of main effects, pairs and the higher-order rest."
+    )
+
+
+def _fanova_axes(
+    ctx: _Context,
+    land: LandscapeData,
+    phase: int,
+    results: pd.DataFrame,
+    values: np.ndarray,
+    previous: dict[str, float] | None,
+) -> tuple[dict[str, Any], dict[str, Any], dict[str, float]]:
+    """Table 11's row of a d-dimensional landscape: main effects and pairwise interactions of every axis."""
+    params = results[list(land.axis_names)].reset_index(drop=True)
+    log = [axis.name for axis in land.axes if axis.log]
+    result = fanova_decomposition(params, values, seed=ctx.options.seed, log_params=log)
+    vector = result.vector()
+    distance = math.nan if previous is None else cosine_distance(previous, vector)
+    row = {
+        **_ident(land, phase),
+        "n_configs": len(results),
+        **{f"importance_{name}": value for name, value in result.main.items()},
+        "interaction": result.interaction,
+        "pairwise": result.pairwise,
+        "higher_order": result.higher_order,
+        **{f"interaction_{a}__{b}": value for (a, b), value in result.pairs.items()},
+        "cosine_to_previous": distance,
+    }
+    top = max(result.pairs.items(), key=lambda item: item[1]) if result.pairs else None
+    shown = {
+        **_ident_display(land, phase),
+        **{f"Importance {land.axis(name).label}": _f(value, 3) for name, value in result.main.items()},
+        "Pairwise": _f(result.pairwise, 3),
+        "Top pair": "–" if top is None else f"{land.axis(top[0][0]).label}×{land.axis(top[0][1]).label} {top[1]:.3f}",
+        "Interaction": _f(result.interaction, 3),
+        "Cos. dist. to previous": _f(distance, 3),
+    }
+    return row, shown, vector
 
 
 _BUILDERS: dict[str, Callable[[_Context], Table]] = {
