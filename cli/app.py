@@ -12,6 +12,7 @@ from gcrl_hpo.cli.landscape import calibrate_command, dashboard, list_command, r
 from gcrl_hpo.cli.plan import plan_command
 from gcrl_hpo.cli.submit import submit_command
 from gcrl_hpo.cli.train import train
+from gcrl_hpo.cli.tune import tune_command
 
 app = typer.Typer(
     name="gcrl-hpo",
@@ -22,6 +23,7 @@ app = typer.Typer(
 app.add_typer(data_app, name="data")
 app.command("train")(train)
 app.command("run")(run)
+app.command("tune")(tune_command)
 app.command("worker")(worker)
 app.command("submit")(submit_command)
 app.command("status")(status)

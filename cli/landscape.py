@@ -111,6 +111,9 @@ def landscape_table(storage: Any, landscape: str, top: int | None = None) -> Tab
     table.add_column("config", justify="right")
     table.add_column("η", justify="right")
     table.add_column("α", justify="right")
+    extra = list(spec.search_space.names[2:])
+    for name in extra:
+        table.add_column(name.removeprefix("sampling."), justify="right")
     for phase in phases:
         table.add_column(f"phase {phase}", justify="right")
     last = phases[-1] if phases else None
@@ -125,9 +128,9 @@ def landscape_table(storage: Any, landscape: str, top: int | None = None) -> Tab
             success, r_dist = row[phase]
             mark = " ★" if best.get(phase) == index else ""
             cells.append(f"{success:.2f} ({r_dist:.2f}){mark}")
-        table.add_row(
-            str(index), f"{row['params']['learning_rate']:.2e}", f"{row['params']['awr_temperature']:.1f}", *cells
-        )
+        params = row["params"]
+        axes = [f"{params[name]:.4g}" if name in params else "" for name in extra]
+        table.add_row(str(index), f"{params['learning_rate']:.2e}", f"{params['awr_temperature']:.1f}", *axes, *cells)
     return table
 
 

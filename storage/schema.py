@@ -142,12 +142,13 @@ class TrialAttr:
     RELEASED = RELEASED_ATTR
     SNAPSHOT = "snapshot"
     RESUMED_FROM = "resumed_from"
+    START_FROM = "start_from"
 
 
 #: Every study user attribute of the schema.
 STUDY_ATTRS: tuple[str, ...] = tuple(v for k, v in vars(StudyAttr).items() if k.isupper())
 #: Trial attributes set when a configuration is enqueued (and carried to retry and release copies).
-CONFIG_ATTRS: tuple[str, ...] = (TrialAttr.CONFIG_INDEX, TrialAttr.SEEDS)
+CONFIG_ATTRS: tuple[str, ...] = (TrialAttr.CONFIG_INDEX, TrialAttr.SEEDS, TrialAttr.START_FROM)
 #: Trial attributes holding one value per seed, in the order of ``seeds``.
 PER_SEED_ATTRS: tuple[str, ...] = (
     TrialAttr.SUCCESS,
@@ -490,6 +491,10 @@ def _check_trial_attrs(values: Mapping[str, Any], seeds: Sequence[int] | None) -
                 raise SchemaError(f"{where}: has {len(value)} values for {len(seeds)} seeds {list(seeds)}")
         if key == TrialAttr.CHECKPOINTS:
             _checkpoints(value, "trial attribute checkpoints")
+        if key == TrialAttr.START_FROM:
+            if not isinstance(value, Mapping) or not {"from_phase", "trial_number", "config_index"} <= set(value):
+                raise SchemaError(f"{where}: must be {{from_phase, trial_number, config_index, checkpoints}}")
+            _checkpoints(value.get("checkpoints"), "trial attribute start_from.checkpoints")
         if key == TrialAttr.DIAGNOSTICS and (
             not isinstance(value, Mapping) or not all(isinstance(v, list) for v in value.values())
         ):
@@ -549,8 +554,13 @@ def enqueue_config(
     params: Mapping[str, float | int],
     distributions: Mapping[str, BaseDistribution],
     seeds: Sequence[int],
+    start_from: Mapping[str, Any] | None = None,
 ) -> None:
     """Enqueue configuration ``config_index`` as a WAITING trial carrying its params, distributions and seeds.
+
+    ``start_from`` (``{from_phase, trial_number, config_index, checkpoints}``, a :class:`Lineage` dict): the trial
+    continues these checkpoints instead of the phase's lineage (a tuning study's promoted configuration continues its
+    own).
 
     ``params`` and ``distributions`` name the same axes, η and α among them (:func:`param_distributions`); a value
     of an ``IntDistribution`` axis must be an integer.
@@ -559,7 +569,9 @@ def enqueue_config(
     suggests them), the WAITING trial already has its params and distributions, so a worker that claims it directly
     (:func:`~gcrl_hpo.storage.rdb.claim_waiting_trials`) and analysis see them without ``ask()``.
     """
-    user_attrs = {TrialAttr.CONFIG_INDEX: config_index, TrialAttr.SEEDS: [int(s) for s in seeds]}
+    user_attrs: dict[str, Any] = {TrialAttr.CONFIG_INDEX: config_index, TrialAttr.SEEDS: [int(s) for s in seeds]}
+    if start_from is not None:
+        user_attrs[TrialAttr.START_FROM] = _json_value(start_from)
     _check_trial_attrs(user_attrs, None)
     if set(params) != set(distributions) or not set(PARAM_NAMES) <= set(params):
         raise SchemaError(

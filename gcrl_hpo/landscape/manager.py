@@ -295,6 +295,8 @@ def advance(
 
     Returns ``(open_phase, finished)``: the phase workers should work on, and whether the whole landscape is done.
     """
+    if spec.tuning is not None:
+        raise GcrlHpoError(f"{spec.name!r} is a tuning study ([tuning]): gcrl_hpo.landscape.tuning.advance_tuning")
     design = landscape_design(spec)
     exists, stored = stored_fingerprint(storage, spec.name)
     if exists:

@@ -39,7 +39,7 @@ import numpy as np
 import torch
 
 from gcrl_hpo.agents import make_agent
-from gcrl_hpo.agents.base import Agent
+from gcrl_hpo.agents.base import Agent, AgentConfig
 from gcrl_hpo.analysis.extraction import awr_concentration
 from gcrl_hpo.checkpoint import (
     MemberCheckpoint,
@@ -52,6 +52,7 @@ from gcrl_hpo.checkpoint import (
 from gcrl_hpo.data.loading import OfflineData
 from gcrl_hpo.diagnostics import DiagnosticBatches, compute_diagnostics, maze_xy_dims
 from gcrl_hpo.evaluation import RolloutEvaluator
+from gcrl_hpo.landscape.axes import PER_MEMBER_FIELDS, apply_point, member_hyper, structure_key
 from gcrl_hpo.landscape.design import DesignPoint
 from gcrl_hpo.landscape.spec import LandscapeSpec
 from gcrl_hpo.landscape.stopping import StopRequest
@@ -63,18 +64,48 @@ def member_data_seed(seed: int, phase: int) -> int:
     return int(np.random.SeedSequence([int(seed), int(phase)]).generate_state(1)[0])
 
 
+def point_config(spec: LandscapeSpec, point: DesignPoint) -> AgentConfig:
+    """The whole agent configuration of a design point: the spec's agent config with the point's axis values."""
+    return apply_point(spec.agent_config(), point.values)
+
+
+def batch_config(spec: LandscapeSpec, points: Sequence[DesignPoint]) -> AgentConfig:
+    """The agent configuration a batch of ``points`` trains with: the spec's agent config with the points' structural
+    axis values (widths, batch size, latent size), which they must share; the per-member axes (η, α and
+    :data:`~gcrl_hpo.agents.hyper.MEMBER_HYPER_FIELDS`) ride on each member (:func:`phase_members`)."""
+    if not points:
+        raise ValueError("a batch needs at least one design point")
+    base = spec.agent_config()
+    keys = {structure_key(point_config(spec, point)) for point in points}
+    if len(keys) > 1:
+        indices = [point.index for point in points]
+        raise ValueError(f"configurations {indices} differ in a structural field and cannot train as one batch")
+    structural = {name: value for name, value in points[0].values.items() if name not in PER_MEMBER_FIELDS}
+    return apply_point(base, structural)
+
+
 def phase_members(spec: LandscapeSpec, phase: int, points: Sequence[DesignPoint]) -> list[Member]:
-    """The members of ``points`` in ``phase``: every point × every seed, in that order."""
-    return [
-        Member(
-            init_seed=seed,
-            data_seed=member_data_seed(seed, phase),
-            learning_rate=point.learning_rate,
-            awr_temperature=point.awr_temperature,
+    """The members of ``points`` in ``phase``: every point × every seed, in that order.
+
+    A member carries, besides η and α, every per-member hyperparameter in which its configuration differs from the
+    batch's (:func:`batch_config`); a 2-D (η, α) landscape's members carry none, so they train exactly as before.
+    """
+    shared = dict(member_hyper(batch_config(spec, points))) if points else {}
+    members = []
+    for point in points:
+        own = member_hyper(point_config(spec, point))
+        hyper = tuple((name, value) for name, value in own if value != shared[name])
+        members.extend(
+            Member(
+                init_seed=seed,
+                data_seed=member_data_seed(seed, phase),
+                learning_rate=point.learning_rate,
+                awr_temperature=point.awr_temperature,
+                hyper=hyper,
+            )
+            for seed in range(spec.seeds)
         )
-        for point in points
-        for seed in range(spec.seeds)
-    ]
+    return members
 
 
 def config_rows(position: int, seeds: int) -> list[int]:
@@ -181,12 +212,14 @@ class PhaseJobResult:
     diagnostics_seconds: float = 0.0
 
 
-def build_agent(spec: LandscapeSpec, data: OfflineData) -> Agent:
-    return make_agent(spec.agent, spec.agent_config(), data.train.obs_dim, data.train.action_dim)
+def build_agent(spec: LandscapeSpec, data: OfflineData, points: Sequence[DesignPoint] | None = None) -> Agent:
+    """The agent of a batch of ``points`` (:func:`batch_config`), or of the spec's agent config without points."""
+    config = batch_config(spec, points) if points else spec.agent_config()
+    return make_agent(spec.agent, config, data.train.obs_dim, data.train.action_dim)
 
 
 def _training_time_ess(
-    trainer: MemberTrainer, w_max: float
+    trainer: MemberTrainer, w_max: np.ndarray
 ) -> tuple[np.ndarray | None, np.ndarray | None, np.ndarray | None]:
     """The last training step's actor advantages ``[M, B]``, each member's ESS of them at the full B (``train_ess``)
     and on the fixed subset of its first min(256, B) samples (``train_ess_256``: the paper logs the ESS on B = 256
@@ -201,11 +234,19 @@ def _training_time_ess(
     ess_256 = np.full(adv.shape[0], np.nan)
     for m in range(adv.shape[0]):
         if active[m] and np.isfinite(adv[m]).all():
-            ess[m] = awr_concentration(adv[m], float(alpha[m]), w_max).ess
-            ess_256[m] = awr_concentration(adv[m, :256], float(alpha[m]), w_max).ess
+            ess[m] = awr_concentration(adv[m], float(alpha[m]), float(w_max[m])).ess
+            ess_256[m] = awr_concentration(adv[m, :256], float(alpha[m]), float(w_max[m])).ess
         else:
             adv[m] = np.nan
     return adv, ess, ess_256
+
+
+def member_config_value(trainer: MemberTrainer, member: int, name: str) -> float:
+    """Member ``member``'s value of a per-member hyperparameter (its own, else the batch agent's)."""
+    values = trainer.hyper.get(name)
+    if values is not None:
+        return float(values[member])
+    return float(getattr(trainer.agent.config, name))
 
 
 def run_phase_job(
@@ -215,7 +256,7 @@ def run_phase_job(
     points: Sequence[DesignPoint],
     start_step: int,
     end_step: int,
-    start_checkpoints: dict[int, MemberCheckpoint] | None,
+    start_checkpoints: dict[int, MemberCheckpoint] | Sequence[dict[int, MemberCheckpoint] | None] | None,
     evaluator: RolloutEvaluator,
     on_progress: Callable[[int, int], None] | None = None,
     compile: bool = False,
@@ -228,14 +269,15 @@ def run_phase_job(
 
     Args:
         start_checkpoints: seed → the start checkpoint of that seed (the previous phase's best configuration), or
-            ``None`` in phase 1.
+            one such dict per point (a tuning study's promoted configurations each continue their own), or ``None``
+            in phase 1.
         on_progress: ``(steps_done, steps_total)`` during training.
         resume: continue from these snapshots (one per point, in order, all of one step) instead of the phase start.
         on_snapshot: ``(trainer, step)``: store a snapshot of the trainer's state at phase step ``step``.
         snapshot_seconds: wall seconds between snapshots (0: none).
         stop: the worker's stop request (checked at every step boundary during training).
     """
-    agent = build_agent(spec, data)
+    agent = build_agent(spec, data, points)
     seeds = list(range(spec.seeds))
     members = phase_members(spec, phase, points)
     state = None
@@ -248,7 +290,11 @@ def run_phase_job(
         if not start_step <= first_step <= end_step:
             raise ValueError(f"snapshot step {first_step} lies outside the phase's steps {start_step} … {end_step}")
     elif start_checkpoints is not None:
-        state = stack_checkpoints([start_checkpoints[m.init_seed] for m in members], spec.device)
+        per_point = start_checkpoints if isinstance(start_checkpoints, Sequence) else [start_checkpoints] * len(points)
+        if len(per_point) != len(points) or any(start is None for start in per_point):
+            raise ValueError("pass one start (seed → checkpoint) per point, or one for all, or None for none")
+        starts = [per_point[position] for position in range(len(points)) for _ in seeds]
+        state = stack_checkpoints([start[m.init_seed] for start, m in zip(starts, members, strict=True)], spec.device)
     trainer = MemberTrainer(
         agent, data.train, members, device=spec.device, state=state, compile=compile, precision=spec.precision
     )
@@ -270,6 +316,8 @@ def run_phase_job(
     )
     eval_seconds = time.perf_counter() - start
     # --- extraction diagnostics: all members at once, on one probe built from the -val split for this job.
+    # Each member's AWR weight ceiling (its own where w_max is an axis); the probe's goals follow the spec's sampling.
+    w_max = np.array([member_config_value(trainer, m, "w_max") for m in range(len(members))], dtype=np.float64)
     start = time.perf_counter()
     probe = DiagnosticBatches.build(
         data.val,
@@ -286,11 +334,11 @@ def run_phase_job(
         trainer.state.params,
         probe,
         trainer.temperatures,
-        w_max=agent.config.w_max,
+        w_max=float(w_max[0]) if (w_max == w_max[0]).all() else w_max,  # one ceiling: stored as before
         active=trainer.state.active,
     )
     diagnostics_seconds = time.perf_counter() - start
-    train_adv, train_ess, train_ess_256 = _training_time_ess(trainer, agent.config.w_max)
+    train_adv, train_ess, train_ess_256 = _training_time_ess(trainer, w_max)
     # --- end of extraction diagnostics
     configs = []
     for position, point in enumerate(points):

@@ -19,6 +19,7 @@ from typing import Any
 
 import optuna
 
+from gcrl_hpo.errors import GcrlHpoError
 from gcrl_hpo.landscape.execution import Execution, check_device_available
 from gcrl_hpo.landscape.manager import (
     advance,
@@ -185,6 +186,11 @@ def run_landscape(
     ``heartbeat_interval`` / ``grace_period`` (seconds) override the storage defaults: a RUNNING trial whose worker
     has not beaten for ``grace_period`` is failed and its configuration queued again.
     """
+    if spec.tuning is not None:
+        raise GcrlHpoError(
+            f"spec {spec.name!r} has a [tuning] table: it is a tuning study, which `gcrl-hpo tune` drives (its "
+            "sampler proposes the configurations); `run` trains a landscape's fixed design. Fix: gcrl-hpo tune SPEC"
+        )
     storage_url = resolve_storage_url(storage_url)
     artifact_uri = resolve_artifact_uri(artifact_uri)
     storage, local, fingerprint = prepare_landscape(spec, storage_url, execution, grace_period, heartbeat_interval)

@@ -122,6 +122,7 @@ __all__ = [
     "PhaseSpec",
     "SearchSpace",
     "SpecError",
+    "TuningSpec",
     "WorkerSpec",
     "load_spec",
     "spec_from_dict",
@@ -675,6 +676,67 @@ class DiagnosticsSpec:
         }
 
 
+#: Optuna samplers ``gcrl-hpo tune`` can propose configurations with.
+TUNING_SAMPLERS: tuple[str, ...] = ("tpe", "gp", "cmaes", "random", "sobol")
+#: How a tuning study's phase i+1 chooses its configurations and where they start.
+PROMOTIONS: tuple[str, ...] = ("halving", "best")
+
+
+@dataclass(frozen=True)
+class TuningSpec:
+    """``[tuning]``: phase-wise HPO with an Optuna sampler (``gcrl-hpo tune``) instead of a fixed design.
+
+    Attributes:
+        sampler: ``tpe`` (Optuna's TPESampler, constant liar), ``gp``, ``cmaes``, ``random`` or ``sobol``
+            (QMCSampler): what proposes configurations in the search space.
+        trials: configurations of phase 1 (``halving``) or of every phase (``best``).
+        promotion: ``halving`` (successive halving: phase i+1 keeps the top ⌈n_i / reduction⌉ configurations of
+            phase i, each continuing its own checkpoints) or ``best`` (the paper's rule: phase i+1 proposes
+            ``trials`` new configurations, each starting from phase i's best trial's checkpoints).
+        reduction: halving's η ≥ 2.
+        sampler_seed: the sampler's seed (each proposal batch's sampler is seeded by it, the phase and the batch's
+            first trial number, so a single tuner is reproducible and parallel tuners differ).
+    """
+
+    sampler: str = "tpe"
+    trials: int = 16
+    promotion: str = "halving"
+    reduction: int = 3
+    sampler_seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.sampler not in TUNING_SAMPLERS:
+            raise _invalid("sampler", self.sampler, f"must be one of {', '.join(TUNING_SAMPLERS)}")
+        _check_int("trials", self.trials, 1)
+        if self.promotion not in PROMOTIONS:
+            raise _invalid(
+                "promotion",
+                self.promotion,
+                "must be 'halving' (successive halving: keep the top 1/reduction, each from its own checkpoint) or "
+                "'best' (every configuration of phase i+1 starts from phase i's best)",
+            )
+        _check_int("reduction", self.reduction, 2)
+        _check_int("sampler_seed", self.sampler_seed, 0)
+
+    def phase_size(self, phase: int) -> int:
+        """How many configurations phase ``phase`` (1-based) trains: ``trials``, or under halving
+        n_1 = ``trials``, n_(i+1) = ⌈n_i / reduction⌉."""
+        size = self.trials
+        if self.promotion == "halving":
+            for _ in range(phase - 1):
+                size = -(-size // self.reduction)
+        return size
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "sampler": self.sampler,
+            "trials": self.trials,
+            "promotion": self.promotion,
+            "reduction": self.reduction,
+            "sampler_seed": self.sampler_seed,
+        }
+
+
 @dataclass(frozen=True)
 class CheckpointSpec:
     """Which member checkpoints are kept in the artifact store once a phase is complete.
@@ -814,6 +876,8 @@ class LandscapeSpec:
             trial produces, so it is part of the landscape's identity (unlike ``device``).
         worker: how many members a worker trains as one batch.
         checkpoints: which member checkpoints are kept.
+        tuning: ``[tuning]`` (:class:`TuningSpec`): a tuning study for ``gcrl-hpo tune`` (a sampler proposes the
+            configurations; ``[design]`` is unused), or ``None`` for a landscape.
     """
 
     name: str
@@ -831,6 +895,7 @@ class LandscapeSpec:
     worker: WorkerSpec = field(default_factory=WorkerSpec)
     checkpoints: CheckpointSpec = field(default_factory=CheckpointSpec)
     diagnostics: DiagnosticsSpec = field(default_factory=DiagnosticsSpec)
+    tuning: TuningSpec | None = None
 
     def __post_init__(self) -> None:
         if (
@@ -881,6 +946,8 @@ class LandscapeSpec:
                 self.worker.members_per_worker,
                 f"must be ≥ seeds = {self.seeds}: a worker trains all seeds of a configuration in one batch",
             )
+        if self.tuning is not None and not isinstance(self.tuning, TuningSpec):
+            raise _invalid("tuning", self.tuning, "must be a TuningSpec (a [tuning] table)")
         object.__setattr__(self, "agent_overrides", _agent_overrides(self.agent, self.agent_overrides))
         _check_axes(self)
 
@@ -934,6 +1001,8 @@ class LandscapeSpec:
                 "diagnostics": self.diagnostics.to_dict(),
             }
         )
+        if self.tuning is not None:  # only then: a landscape's stored spec is what it always was
+            out["tuning"] = self.tuning.to_dict()
         return out
 
 
@@ -956,12 +1025,14 @@ def _check_axes(spec: LandscapeSpec) -> None:
                 f"is an axis and also set in [agent_config] ({where}); which one applies is ambiguous: remove "
                 f"{where} (the axis sets it per configuration)",
             )
-        if name in SHAPE_FIELDS and spec.num_phases > 1:
+        own_checkpoints = spec.tuning is not None and spec.tuning.promotion == "halving"
+        if name in SHAPE_FIELDS and spec.num_phases > 1 and not own_checkpoints:
             raise SpecError(
                 path,
                 f"changes parameter shapes, but the spec has {spec.num_phases} phases: every phase after the first "
                 "continues all configurations from the best configuration's checkpoint, which has one shape. Fix: "
-                "use one phase (phases.steps = [t]) or set it in [agent_config]",
+                "use one phase (phases.steps = [t]), set it in [agent_config], or tune it (gcrl-hpo tune with "
+                "[tuning] promotion = 'halving': each configuration continues its own checkpoints)",
             )
         if name.startswith("sampling."):
             partners = sampling_partners(name)
@@ -1019,6 +1090,7 @@ _TOP_KEYS = (
     "worker",
     "checkpoints",
     "diagnostics",
+    "tuning",
 )
 _DIMENSION_KEYS = ("low", "high", "log", "type", "step")
 _PHASE_KEYS = ("steps", "calibrate", "count", "max_steps", "threshold", "eval_steps")
@@ -1127,6 +1199,10 @@ def _parse(data: Mapping[str, Any]) -> LandscapeSpec:
         table = _table(data, key, "", [f.name for f in dataclasses.fields(kind)])
         with _under(key):
             sections[key] = kind(**table)
+    if "tuning" in data:
+        table = _table(data, "tuning", "", [f.name for f in dataclasses.fields(TuningSpec)])
+        with _under("tuning"):
+            sections["tuning"] = TuningSpec(**table)
     scalars = {
         k: data[k] for k in ("name", "agent", "dataset", "dataset_dir", "seeds", "device", "precision") if k in data
     }

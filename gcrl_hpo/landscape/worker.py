@@ -39,10 +39,11 @@ from gcrl_hpo.data.fingerprint import dataset_fingerprint
 from gcrl_hpo.data.loading import OfflineData, load_offline_data
 from gcrl_hpo.diagnostics import diagnostics_npz_bytes, json_diagnostics
 from gcrl_hpo.evaluation import RolloutEvaluator
-from gcrl_hpo.landscape.design import design_from_dicts
+from gcrl_hpo.landscape.axes import STRUCTURAL_FIELDS, structure_key
+from gcrl_hpo.landscape.design import DesignPoint, design_from_dicts
 from gcrl_hpo.landscape.execution import Execution, check_device_available
 from gcrl_hpo.landscape.manager import check_fingerprint, landscape_complete, open_phase
-from gcrl_hpo.landscape.phase_job import build_agent, config_rows, phase_members, run_phase_job
+from gcrl_hpo.landscape.phase_job import build_agent, config_rows, phase_members, point_config, run_phase_job
 from gcrl_hpo.landscape.spec import LandscapeSpec, spec_from_dict
 from gcrl_hpo.landscape.stopping import STOP, StopRequest, WorkerStopped
 from gcrl_hpo.storage.artifacts import ArtifactError, download_bytes, upload_bytes
@@ -114,18 +115,34 @@ class WorkerContext:
         self._evaluators.clear()
 
 
-def _start_checkpoints(ctx: WorkerContext, spec: LandscapeSpec, attrs: dict[str, Any]):
-    lineage = attrs.get(StudyAttr.LINEAGE)
-    if not lineage:
+def _start_record(attrs: dict[str, Any], trial: Any) -> dict[str, Any] | None:
+    """Where a trial starts: its own ``start_from`` (a tuning study's promoted configuration continues its own
+    checkpoints), else the phase's lineage (every configuration continues the previous phase's best), else nothing."""
+    return trial.user_attrs.get(TrialAttr.START_FROM) or attrs.get(StudyAttr.LINEAGE) or None
+
+
+def _start_checkpoints(ctx: WorkerContext, spec: LandscapeSpec, record: dict[str, Any] | None, cache: dict):
+    """seed → the start checkpoint of ``record`` (downloaded and verified once per artifact), or ``None``."""
+    if not record:
         return None
-    agent_name = spec.agent
     checkpoints = {}
-    for record in lineage["checkpoints"]:
-        data = download_bytes(ctx.store, record["artifact_id"], record["sha256"])
-        checkpoints[int(record["seed"])] = read_member_checkpoint(
-            data, source=f"artifact {record['artifact_id']}", agent=agent_name
-        )
+    for ref in record["checkpoints"]:
+        key = (ref["artifact_id"], ref["sha256"])
+        if key not in cache:
+            data = download_bytes(ctx.store, ref["artifact_id"], ref["sha256"])
+            cache[key] = read_member_checkpoint(data, source=f"artifact {ref['artifact_id']}", agent=spec.agent)
+        checkpoints[int(ref["seed"])] = cache[key]
     return checkpoints
+
+
+def trial_point(spec: LandscapeSpec, trial: Any, design: dict[int, DesignPoint]) -> DesignPoint:
+    """The configuration a trial trains: its design point, or (a tuning study has no design) its params."""
+    index = int(trial.user_attrs[TrialAttr.CONFIG_INDEX])
+    point = design.get(index)
+    if point is not None:
+        return point
+    values = {name: trial.params[name] for name in spec.search_space.names}
+    return DesignPoint(index=index, unit=(), values=values)
 
 
 def work_once(ctx: WorkerContext, landscape: str, on_event: WorkerEvent | None = None) -> int:
@@ -150,25 +167,57 @@ def work_once(ctx: WorkerContext, landscape: str, on_event: WorkerEvent | None =
     # A signal while claiming only records the stop (the claim finishes, then the trials are released below): no
     # trial is ever claimed without being released or trained.
     with ctx.stop.deferred():
-        claimed = claim_waiting_trials(ctx.storage, study_id, spec.trials_per_claim)
+        claimed = claim_waiting_trials(ctx.storage, study_id, spec.trials_per_claim, group=_structure_of(spec, attrs))
         if not claimed:
             return 0
         heartbeat = HeartbeatThread(ctx.storage, claimed)
         heartbeat.start()
+    return train_held(ctx, study, spec, found, claimed, heartbeat, on_event)
+
+
+def train_held(
+    ctx: WorkerContext,
+    study: optuna.Study,
+    spec: LandscapeSpec,
+    phase: int,
+    held: list[int],
+    heartbeat: HeartbeatThread,
+    on_event: WorkerEvent | None = None,
+) -> int:
+    """Train and complete trials this process holds RUNNING (claimed WAITING trials, or trials a tuner asked for),
+    whose ``heartbeat`` thread was started (within ``ctx.stop.deferred()``) as soon as they became RUNNING.
+
+    Whatever stops the training (a stop request, Ctrl-C, an error) releases the trials still held first
+    (:func:`~gcrl_hpo.storage.rdb.release_trials`). Returns the number of trials completed.
+    """
     try:
         ctx.stop.check()
-        return _train_claimed(ctx, study, spec, attrs, found, claimed, on_event)
+        return _train_claimed(ctx, study, spec, study.user_attrs, phase, held, on_event)
     except BaseException as err:
         with ctx.stop.deferred():  # a signal now must not cut the release short
             reason = f"worker stopped ({err.reason})" if isinstance(err, WorkerStopped) else None
-            released = _release(ctx, study_id, claimed, reason or "worker stopped or failed")
+            released = _release(ctx, study._study_id, held, reason or "worker stopped or failed")
             if isinstance(err, WorkerStopped):
                 err.released.extend(released)
             if on_event and released:
-                on_event({"event": "released", "phase": found, "trials": released, "reason": reason})
+                on_event({"event": "released", "phase": phase, "trials": released, "reason": reason})
         raise
     finally:
         heartbeat.stop()
+
+
+def _structure_of(spec: LandscapeSpec, attrs: dict[str, Any]) -> Callable[[Any], Any] | None:
+    """The claim's grouping (a WAITING trial → its configuration's network structure), or ``None`` when every
+    configuration of the landscape shares one (no structural axis: any trials can train together)."""
+    if not any(name in STRUCTURAL_FIELDS for name in spec.search_space.names):
+        return None
+    design = {point.index: point for point in design_from_dicts(attrs[StudyAttr.DESIGN])}
+
+    def structure(trial: Any) -> Any:
+        point = design.get(int(trial.user_attrs.get(TrialAttr.CONFIG_INDEX, -1)))
+        return None if point is None else structure_key(point_config(spec, point))
+
+    return structure
 
 
 def _release(ctx: WorkerContext, study_id: int, claimed: list[int], reason: str) -> list[int]:
@@ -185,9 +234,10 @@ def _release(ctx: WorkerContext, study_id: int, claimed: list[int], reason: str)
     return released
 
 
-def _snapshot_identity(spec: LandscapeSpec, attrs: dict[str, Any], phase: int, config_index: int) -> dict[str, Any]:
+def _snapshot_identity(spec: LandscapeSpec, attrs: dict[str, Any], phase: int, trial: Any) -> dict[str, Any]:
     """What a trial's snapshot must match to continue it (stored in the snapshot's ``extra``)."""
-    lineage = attrs.get(StudyAttr.LINEAGE)
+    lineage = _start_record(attrs, trial)
+    config_index = int(trial.user_attrs[TrialAttr.CONFIG_INDEX])
     return {
         "landscape": spec.name,
         "phase": phase,
@@ -210,7 +260,7 @@ def _load_snapshot(ctx, spec, attrs, phase, trial, point, agent, on_event) -> Tr
         snapshot = read_snapshot(
             data,
             source=source,
-            expected=_snapshot_identity(spec, attrs, phase, point.index),
+            expected=_snapshot_identity(spec, attrs, phase, trial),
             members=phase_members(spec, phase, [point]),
             agent=agent,
         )
@@ -242,7 +292,7 @@ class _SnapshotWriter:
         for position, (trial, point) in enumerate(zip(self.trials, self.points, strict=True)):
             if trial.number in self.lost:
                 continue
-            extra = {**_snapshot_identity(self.spec, self.attrs, self.phase, point.index), "trial": trial.number}
+            extra = {**_snapshot_identity(self.spec, self.attrs, self.phase, trial), "trial": trial.number}
             blob = snapshot_bytes(trainer, config_rows(position, self.spec.seeds), step, extra=extra)
             filename = snapshot_filename(self.spec.name, self.phase, point.index, step)
             artifact_id = None
@@ -301,19 +351,22 @@ def _remove_artifact(store: Any, artifact_id: str) -> None:
 
 
 def _train_claimed(ctx, study, spec, attrs, phase, claimed, on_event) -> int:
-    design = {point.index: point for point in design_from_dicts(attrs[StudyAttr.DESIGN])}
+    design = {point.index: point for point in design_from_dicts(attrs.get(StudyAttr.DESIGN) or [])}
     trials = [ctx.storage.get_trial(trial_id) for trial_id in claimed]
     data = ctx.data(spec, attrs.get(StudyAttr.DATASET_FINGERPRINT))
     start_step = int(attrs[StudyAttr.START_STEP])
-    start_checkpoints = _start_checkpoints(ctx, spec, attrs)
-    agent = build_agent(spec, data)
+    points = {t.number: trial_point(spec, t, design) for t in trials}
+    cache: dict = {}
+    starts = {t.number: _start_checkpoints(ctx, spec, _start_record(attrs, t), cache) for t in trials}
     if on_event:
         on_event({"event": "claimed", "phase": phase, "trials": [t.number for t in trials]})
-    # Trials resume from their snapshots; one training batch per step to resume from (the phase start included).
+    # Trials resume from their snapshots; one training batch per (step to resume from, network structure).
     snapshots: dict[int, TrainingSnapshot] = {}
-    groups: dict[int, list[Any]] = {}
+    groups: dict[tuple[int, Any], list[Any]] = {}
     for trial in trials:
-        point = design[int(trial.user_attrs[TrialAttr.CONFIG_INDEX])]
+        point = points[trial.number]
+        structure = structure_key(point_config(spec, point))
+        agent = build_agent(spec, data, [point])
         snapshot = _load_snapshot(ctx, spec, attrs, phase, trial, point, agent, on_event)
         if snapshot is not None:
             snapshots[trial.number] = snapshot
@@ -326,22 +379,25 @@ def _train_claimed(ctx, study, spec, attrs, phase, claimed, on_event) -> int:
             write_trial_attrs(ctx.storage, trial._trial_id, resumed_from=resumed_from)
             if on_event:
                 on_event({"event": "resumed", "phase": phase, "trial": trial.number, **resumed_from})
-        groups.setdefault(snapshot.step if snapshot is not None else start_step, []).append(trial)
+        groups.setdefault((snapshot.step if snapshot is not None else start_step, structure), []).append(trial)
     me = worker_id()
     completed = 0
-    for resume_step in sorted(groups, reverse=True):  # the furthest along first
-        group = groups[resume_step]
+    for key in sorted(groups, key=lambda k: -k[0]):  # the furthest along first
+        group, resume_step = groups[key], key[0]
         completed += _train_group(
-            ctx, spec, attrs, phase, group, design, data, start_checkpoints, snapshots, on_event, me, resume_step
+            ctx, spec, attrs, phase, group, points, data, starts, snapshots, on_event, me, resume_step
         )
     if on_event:
         on_event({"event": "completed", "phase": phase, "trials": [t.number for t in trials]})
     return completed
 
 
-def _train_group(ctx, spec, attrs, phase, trials, design, data, start_checkpoints, snapshots, on_event, me, step):
+def _train_group(ctx, spec, attrs, phase, trials, points, data, starts, snapshots, on_event, me, step):
     """Train, evaluate and store one batch of claimed trials that all continue from phase step ``step``."""
-    points = [design[int(trial.user_attrs[TrialAttr.CONFIG_INDEX])] for trial in trials]
+    points = [points[trial.number] for trial in trials]
+    start_checkpoints = [starts[trial.number] for trial in trials]
+    if all(start is None for start in start_checkpoints):
+        start_checkpoints = None
     start_step, end_step = int(attrs[StudyAttr.START_STEP]), int(attrs[StudyAttr.END_STEP])
     resume = [snapshots[t.number] for t in trials] if step != start_step else None
     resumed = {t.number: t.user_attrs[TrialAttr.SNAPSHOT] for t in trials if t.number in snapshots}

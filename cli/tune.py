@@ -1,0 +1,77 @@
+"""``gcrl-hpo tune``: phase-wise hyperparameter optimisation of a spec with a ``[tuning]`` table."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+import typer
+
+from gcrl_hpo.cli.console import console, user_errors
+from gcrl_hpo.cli.landscape import (
+    ArtifactsOption,
+    DatasetDirOption,
+    DeviceOption,
+    MembersOption,
+    StorageOption,
+    _execution,
+    _report_stopped,
+    landscape_table,
+)
+
+
+def tune_command(
+    spec_path: Path = typer.Argument(..., exists=False, help="Tuning spec (TOML) with a [tuning] table."),
+    storage: str | None = StorageOption,
+    artifacts: str | None = ArtifactsOption,
+    compile: bool = typer.Option(False, "--compile/--no-compile", help="torch.compile the batched step."),
+    dataset_dir: str | None = DatasetDirOption,
+    device: str | None = DeviceOption,
+    members_per_worker: int | None = MembersOption,
+) -> None:
+    """Tune SPEC phase by phase with its [tuning] sampler; create or resume the study and drive it to the end.
+
+    Each phase is one Optuna study (<name>/phase-<i>). The sampler proposes members_per_worker / seeds configurations
+    at a time (constant liar), and this process trains each batch as one model. With promotion = "halving" the next
+    phase continues the top 1/reduction configurations from their own checkpoints; with "best" it proposes new ones
+    from the best trial's checkpoints. Run the same command on other machines (same --storage) to tune in parallel;
+    a killed tuner's trials return to the queue and resume from their snapshots."""
+    from gcrl_hpo.landscape.spec import load_spec
+    from gcrl_hpo.landscape.stopping import WorkerStopped, stop_on_signals
+    from gcrl_hpo.landscape.tuning import tune
+    from gcrl_hpo.storage.rdb import open_storage
+
+    with user_errors():
+        spec = load_spec(spec_path)
+        if spec.tuning is None:
+            raise typer.BadParameter(
+                f"{spec_path} has no [tuning] table: it is a landscape spec (run it with `gcrl-hpo run`)",
+                param_hint="SPEC_PATH",
+            )
+        start = time.perf_counter()
+
+        def on_event(event: dict[str, Any]) -> None:
+            kind = event["event"]
+            if kind == "proposed":
+                console.print(f"phase {event['phase']}: proposed trials {event['trials']}")
+            elif kind == "claimed":
+                console.print(f"phase {event['phase']}: training trials {event['trials']}")
+            elif kind == "completed":
+                console.print(f"phase {event['phase']}: completed trials {event['trials']}")
+            elif kind == "phase":
+                console.print(f"[bold]phase {event['phase']}[/]")
+
+        try:
+            with stop_on_signals():
+                execution = _execution(dataset_dir, device, members_per_worker, compile)
+                tune(spec, storage, artifacts, on_event=on_event, execution=execution)
+        except WorkerStopped as stopped:
+            _report_stopped(stopped)
+            raise typer.Exit(stopped.exit_code) from None
+        console.print()
+        console.print(landscape_table(open_storage(storage, create=False), spec.name))
+        console.print(
+            f"tuning study {spec.name} complete in {time.perf_counter() - start:.0f} s "
+            f"(`gcrl-hpo report {spec.name}` for the incumbent trajectory)"
+        )
