@@ -111,3 +111,24 @@ def test_a_width_axis_trains_each_shape_in_its_own_batch_with_its_own_shapes(tmp
         record = trial.user_attrs[TrialAttr.CHECKPOINTS][0]
         checkpoint = read_member_checkpoint(download_bytes(store, record["artifact_id"], record["sha256"]))
         assert tuple(checkpoint.metadata["agent_config"]["value_hidden"]) == (width, width)
+
+
+def test_three_workers_on_postgresql_train_the_3d_design_once_per_phase(tmp_path, dataset_dir, fresh_postgres_url):
+    from gcrl_hpo.landscape.runner import run_landscape
+
+    space = {"expectile": {"low": 0.6, "high": 0.95}, "sampling.value_p_randomgoal": {"low": 0.1, "high": 0.5}}
+    spec = axes_spec(dataset_dir, space, steps=(10, 20), size=8, members=2)  # one configuration per claim
+    run_landscape(spec, fresh_postgres_url, str(tmp_path / "artifacts"), workers=3)
+    design = landscape_design(spec)
+    assert len({tuple(sorted(p.params.items())) for p in design}) == 8  # no repeated configuration
+    workers = set()
+    for phase in (1, 2):
+        study = optuna.load_study(study_name=spec.study_name(phase), storage=fresh_postgres_url)
+        trials = study.get_trials(deepcopy=False)
+        done = [t for t in trials if t.state == TrialState.COMPLETE]
+        assert sorted(int(t.user_attrs[TrialAttr.CONFIG_INDEX]) for t in done) == list(range(8))
+        assert all(t.state in (TrialState.COMPLETE, TrialState.FAIL) for t in trials)
+        for trial in done:  # the same 4-D point in every phase
+            assert trial.params == pytest.approx(design[int(trial.user_attrs[TrialAttr.CONFIG_INDEX])].params)
+            workers.add(trial.user_attrs[TrialAttr.WORKER])
+    assert len(workers) >= 2, workers
