@@ -89,6 +89,12 @@ def render_plan(plan: Any) -> None:
     )
     for column in ("", "measured", "how"):
         measured.add_column(column, justify="left")
+    if plan.structure:
+        measured.add_row(
+            "costliest structure",
+            ", ".join(f"{name} = {value:,}" for name, value in plan.structure),
+            "every measurement below is of this structure: an upper bound for the cheaper ones",
+        )
     measured.add_row(
         "training",
         f"{t.member_steps_per_s:,.1f} member-steps/s",

@@ -8,6 +8,12 @@ the ``n × n`` cross-product of the states and goals of one validation batch (th
 distance — the agent's xy distance for mazes, ``‖s − g‖₂`` of the full observation otherwise (the paper's appendix
 figures). A distance-aligned score gives a falling trend.
 
+Every trial is recomputed with its own configuration, as its worker trained and diagnosed it: the spec's agent config
+with the trial's design point (a tuning study, which has no design, with its params). Trials of one network structure
+(:func:`~gcrl_hpo.landscape.axes.structure_key`: widths, batch size, latent size) share one agent, so a width axis
+loads every checkpoint with its own shapes; each member's AWR weights are clipped at its own ``w_max`` (a w_max axis),
+α is the trial's. The probe is one for all, its goals drawn with the spec's base goal sampling (as every phase job's).
+
 Where the results go (a COMPLETE trial's attributes cannot change in Optuna, so nothing is written into trials):
 
 * per phase study, the user attribute ``diagnostics_recomputed`` (:data:`StudyAttr.RECOMPUTED_DIAGNOSTICS`):
@@ -36,7 +42,7 @@ import numpy as np
 import optuna
 import torch
 
-from gcrl_hpo.agents.base import Agent
+from gcrl_hpo.agents.base import Agent, AgentConfig
 from gcrl_hpo.analysis.extraction import PAPER_K
 from gcrl_hpo.checkpoint import CheckpointError, MemberCheckpoint, read_member_checkpoint, stack_checkpoints
 from gcrl_hpo.data.fingerprint import dataset_fingerprint
@@ -49,9 +55,12 @@ from gcrl_hpo.diagnostics import (
     maze_xy_dims,
 )
 from gcrl_hpo.errors import GcrlHpoError
+from gcrl_hpo.landscape.axes import structure_key
+from gcrl_hpo.landscape.design import DesignPoint, design_from_dicts
 from gcrl_hpo.landscape.manager import check_fingerprint, pick_best, stored_fingerprint
-from gcrl_hpo.landscape.phase_job import build_agent
+from gcrl_hpo.landscape.phase_job import build_agent, point_config
 from gcrl_hpo.landscape.spec import LandscapeSpec, spec_from_dict
+from gcrl_hpo.landscape.worker import trial_point
 from gcrl_hpo.storage.artifacts import ArtifactError, download_bytes, upload_bytes
 from gcrl_hpo.storage.schema import (
     StudyAttr,
@@ -128,6 +137,7 @@ class DiagnoseSettings:
             raise GcrlHpoError("diagnose: 'cross' negatives need a batch size of at least 2")
 
     def to_dict(self, w_max: float) -> dict[str, Any]:
+        """The settings as stored; ``w_max``: the spec's base w_max (a w_max axis clips each member at its own)."""
         return {
             "num_batches": self.num_batches,
             "batch_size": self.batch_size,
@@ -251,31 +261,93 @@ def _now() -> str:
     return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
 
 
-def _load_checkpoints(store: Any, trial: optuna.trial.FrozenTrial, agent: Agent) -> tuple[list[MemberCheckpoint], str]:
-    """The trial's checkpoints in seed order, or ``([], why)`` when they cannot be read."""
+class _Configurations:
+    """Every trial's own configuration and one agent per network structure (what its worker trained with).
+
+    A trial's configuration is the spec's agent config with its design point's values (a tuning study has no design:
+    its params), exactly as the worker resolved it (:func:`~gcrl_hpo.landscape.worker.trial_point`,
+    :func:`~gcrl_hpo.landscape.phase_job.point_config`); trials of one :func:`structure_key` share one agent, the
+    batch agent their worker built (:func:`~gcrl_hpo.landscape.phase_job.build_agent`)."""
+
+    def __init__(self, spec: LandscapeSpec, data: OfflineData) -> None:
+        self.spec, self.data = spec, data
+        self.agents: dict[Any, Agent] = {}
+        self.resolved: dict[tuple[str, int], tuple[AgentConfig, Any]] = {}
+        self.designs: dict[str, dict[int, DesignPoint]] = {}
+
+    def add_design(self, study: optuna.Study) -> None:
+        records = study.user_attrs.get(StudyAttr.DESIGN) or []
+        self.designs[study.study_name] = {point.index: point for point in design_from_dicts(records)}
+
+    def of(self, study: optuna.Study, trial: optuna.trial.FrozenTrial) -> tuple[AgentConfig, Any, Agent]:
+        """``(the trial's configuration, its structure key, the agent of its structure)``; :class:`GcrlHpoError`
+        when its configuration cannot be read."""
+        key = (study.study_name, trial.number)
+        if key not in self.resolved:
+            try:
+                point = trial_point(self.spec, trial, self.designs.get(study.study_name, {}))
+                config = point_config(self.spec, point)
+            except (KeyError, ValueError, TypeError) as err:
+                raise GcrlHpoError(f"trial {trial.number}: its configuration cannot be read ({err})") from None
+            structure = structure_key(config)
+            if structure not in self.agents:
+                self.agents[structure] = build_agent(self.spec, self.data, [point])
+            self.resolved[key] = (config, structure)
+        config, structure = self.resolved[key]
+        return config, structure, self.agents[structure]
+
+
+def _close(a: float, b: float) -> bool:
+    return math.isclose(float(a), float(b), rel_tol=1e-9, abs_tol=0.0)
+
+
+def _load_checkpoints(
+    store: Any, trial: optuna.trial.FrozenTrial, agent: Agent, config: AgentConfig | None = None
+) -> tuple[list[MemberCheckpoint], str]:
+    """The trial's checkpoints in seed order, or ``([], why)`` when they cannot be read.
+
+    Each must be of ``agent`` (its name, dimensions and parameter count: a configuration of another width is refused)
+    and, with ``config`` (the trial's configuration), have been trained with its w_max (the member's own ``hyper``
+    value, else its batch's ``agent_config``)."""
     record = trial_record(trial)
     if not record.checkpoints:
         return [], "no checkpoints recorded"
     out = []
     for seed in record.seeds:
+        source = f"checkpoint of trial {trial.number} seed {seed}"
         try:
             ref = record.checkpoint(seed)
             data = download_bytes(store, ref.artifact_id, ref.sha256)
-            out.append(
-                read_member_checkpoint(
-                    data,
-                    source=f"checkpoint of trial {trial.number} seed {seed}",
-                    agent=agent.name,
-                    obs_dim=agent.obs_dim,
-                    action_dim=agent.action_dim,
-                    num_params=agent.layout.total,
-                )
+            checkpoint = read_member_checkpoint(
+                data,
+                source=source,
+                agent=agent.name,
+                obs_dim=agent.obs_dim,
+                action_dim=agent.action_dim,
+                num_params=agent.layout.total,
             )
+            if config is not None:
+                trained = _trained_w_max(checkpoint)
+                if trained is not None and not _close(trained, config.w_max):
+                    return [], (
+                        f"{source} was trained with w_max = {trained:g}, but the trial's configuration has "
+                        f"w_max = {config.w_max:g}"
+                    )
+            out.append(checkpoint)
         except ArtifactError as err:
             return [], f"checkpoint of seed {seed} not in the artifact store (not retained?): {err}"
         except (CheckpointError, GcrlHpoError) as err:
             return [], str(err)
     return out, ""
+
+
+def _trained_w_max(checkpoint: MemberCheckpoint) -> float | None:
+    """The w_max a checkpoint's member trained with: its own (``Member.hyper``), else its batch's agent config."""
+    own = dict(checkpoint.metadata.get("member", {}).get("hyper") or [])
+    if "w_max" in own:
+        return float(own["w_max"])
+    stored = checkpoint.metadata.get("agent_config") or {}
+    return float(stored["w_max"]) if "w_max" in stored else None
 
 
 def diagnose_landscape(
@@ -325,11 +397,13 @@ def diagnose_landscape(
         if fingerprint is not None:  # the probe must come from the landscape's own validation data
             found = dataset_fingerprint(data.train_path, data.val_path)
             check_fingerprint(fingerprint, found, str(data.train_path.parent))
-    agent = build_agent(spec, data)
+    base = spec.agent_config()
+    configurations = _Configurations(spec, data)
     xy_dims = maze_xy_dims(data.name)
+    # One probe for every configuration: its goals follow the spec's base sampling, as every phase job's did.
     probe = DiagnosticBatches.build(
         data.val,
-        agent.config.sampling,
+        base.sampling,
         batch_size=settings.batch_size,
         num_batches=settings.num_batches,
         num_negatives=settings.num_negatives,
@@ -338,7 +412,7 @@ def diagnose_landscape(
         xy_dims=xy_dims,
         device=device,
     )
-    settings_dict = settings.to_dict(agent.config.w_max)
+    settings_dict = settings.to_dict(base.w_max)  # the base w_max: a w_max axis gives each member its own
     summary = DiagnoseSummary(
         landscape, settings_dict, probe.fingerprint, [], {}, agent=spec.agent, dataset=spec.dataset
     )
@@ -348,6 +422,7 @@ def diagnose_landscape(
     states: dict[int, dict[str, Any]] = {}
     for phase in wanted:
         study = studies[phase]
+        configurations.add_design(study)
         previous = study.user_attrs.get(StudyAttr.RECOMPUTED_DIAGNOSTICS) or {}
         same = previous.get("settings") == settings_dict and previous.get("fingerprint") == probe.fingerprint
         trials = completed_configs(study, strict=False)
@@ -377,30 +452,40 @@ def diagnose_landscape(
         phase = phase_summary.phase
         study, state = studies[phase], states[phase]
         start = time.perf_counter()
-        writer = _PhaseWriter(storage, store, study, landscape, phase, agent, probe, device, state, phase_summary)
         best = pick_best(completed[phase]).number if completed[phase] else None
         loaded: dict[int, list[MemberCheckpoint]] = {}  # the best trial's checkpoints, also for the geometry
+        # One writer per network structure (its members share one agent), one structure after another.
+        groups: dict[Any, list[tuple[optuna.trial.FrozenTrial, AgentConfig, Agent]]] = {}
         for trial in todo[phase]:
-            checkpoints, why = _load_checkpoints(store, trial, agent)
-            if trial.number == best:
-                loaded[best] = checkpoints
-            if not checkpoints:
-                index = int(trial_record(trial).config_index)
-                phase_summary.skipped[index] = why
-                state["skipped"][str(index)] = why
+            try:
+                config, structure, agent = configurations.of(study, trial)
+            except GcrlHpoError as err:
+                _skip(phase_summary, state, trial, str(err))
                 progress.add(len(trial_record(trial).seeds), phase)
                 continue
-            if writer.members and writer.members + len(checkpoints) > members_per_call:
-                progress.add(writer.flush(), phase)
-            writer.add(trial, checkpoints)
-        progress.add(writer.flush(), phase)
+            groups.setdefault(structure, []).append((trial, config, agent))
+        for group in groups.values():
+            agent = group[0][2]
+            writer = _PhaseWriter(storage, store, study, landscape, phase, agent, probe, device, state, phase_summary)
+            for trial, config, _ in group:
+                checkpoints, why = _load_checkpoints(store, trial, agent, config)
+                if trial.number == best:
+                    loaded[best] = checkpoints
+                if not checkpoints:
+                    _skip(phase_summary, state, trial, why)
+                    progress.add(len(trial_record(trial).seeds), phase)
+                    continue
+                if writer.members and writer.members + len(checkpoints) > members_per_call:
+                    progress.add(writer.flush(), phase)
+                writer.add(trial, checkpoints, config.w_max)
+            progress.add(writer.flush(), phase)
         phase_summary.geometry = _phase_geometry(
             storage,
             store,
             study,
             landscape,
             phase,
-            agent,
+            configurations,
             probe,
             settings,
             xy_dims,
@@ -415,6 +500,12 @@ def diagnose_landscape(
         write_study_attrs(study, **{StudyAttr.RECOMPUTED_DIAGNOSTICS: state})
         phase_summary.seconds = time.perf_counter() - start
     return summary
+
+
+def _skip(phase_summary: PhaseDiagnoseSummary, state: dict[str, Any], trial: optuna.trial.FrozenTrial, why: str):
+    index = int(trial_record(trial).config_index)
+    phase_summary.skipped[index] = why
+    state["skipped"][str(index)] = why
 
 
 class _Progress:
@@ -434,32 +525,34 @@ class _PhaseWriter:
         self.storage, self.store, self.study = storage, store, study
         self.landscape, self.phase, self.agent, self.probe, self.device = landscape, phase, agent, probe, device
         self.state, self.summary = state, summary
-        self.batch: list[tuple[optuna.trial.FrozenTrial, list[MemberCheckpoint]]] = []
+        self.batch: list[tuple[optuna.trial.FrozenTrial, list[MemberCheckpoint], float]] = []
 
     @property
     def members(self) -> int:
-        return sum(len(checkpoints) for _, checkpoints in self.batch)
+        return sum(len(checkpoints) for _, checkpoints, _ in self.batch)
 
-    def add(self, trial: optuna.trial.FrozenTrial, checkpoints: list[MemberCheckpoint]) -> None:
-        self.batch.append((trial, checkpoints))
+    def add(self, trial: optuna.trial.FrozenTrial, checkpoints: list[MemberCheckpoint], w_max: float) -> None:
+        """Collect ``trial``'s checkpoints (one per seed); ``w_max``: its configuration's AWR weight ceiling."""
+        self.batch.append((trial, checkpoints, float(w_max)))
 
     def flush(self) -> int:
         """Diagnose the collected members, upload and record their results; return how many members that was."""
         if not self.batch:
             return 0
         members = self.members
-        stacked = stack_checkpoints([c for _, cs in self.batch for c in cs], self.device)
-        alphas = [float(trial_record(t).awr_temperature) for t, cs in self.batch for _ in cs]
+        stacked = stack_checkpoints([c for _, cs, _ in self.batch for c in cs], self.device)
+        alphas = [float(trial_record(t).awr_temperature) for t, cs, _ in self.batch for _ in cs]
+        w_max = np.array([clip for _, cs, clip in self.batch for _ in cs], dtype=np.float64)
         result = compute_diagnostics(
             self.agent,
             stacked.params,
             self.probe,
             alphas,
-            w_max=self.agent.config.w_max,
+            w_max=float(w_max[0]) if (w_max == w_max[0]).all() else w_max,  # one ceiling: stored as before
             active=stacked.diverged_at < 0,
         )
         row = 0
-        for trial, checkpoints in self.batch:
+        for trial, checkpoints, _ in self.batch:
             rec = trial_record(trial)
             part = result.select(range(row, row + len(checkpoints)))
             row += len(checkpoints)
@@ -479,15 +572,24 @@ class _PhaseWriter:
 
 
 def _phase_geometry(
-    storage, store, study, landscape, phase, agent, probe, settings, xy_dims, device, summary, trials, loaded
+    storage, store, study, landscape, phase, configurations, probe, settings, xy_dims, device, summary, trials, loaded
 ):
     """The score geometry of the phase's best configuration whose checkpoints are still stored (or ``None``).
 
-    ``trials``: the phase's COMPLETE trials; ``loaded``: checkpoints already read, by trial number."""
+    ``trials``: the phase's COMPLETE trials; ``loaded``: checkpoints already read, by trial number; the scores are
+    those of the best configuration's own agent (its structure)."""
     trials = list(trials)
     while trials:
         best = pick_best(trials)
-        checkpoints = loaded[best.number] if best.number in loaded else _load_checkpoints(store, best, agent)[0]
+        try:
+            config, _, agent = configurations.of(study, best)
+        except GcrlHpoError:
+            trials.remove(best)
+            continue
+        if best.number in loaded:
+            checkpoints = loaded[best.number]
+        else:
+            checkpoints = _load_checkpoints(store, best, agent, config)[0]
         if checkpoints:
             break
         trials.remove(best)

@@ -40,6 +40,15 @@ equal phases, the longest the calibration can give, plus the calibration run its
 ⌊members_per_worker / seeds⌋ whole configurations (``ceil(design / that)`` batches, the last one possibly smaller);
 with N workers the batches run in ``ceil(batches / N)`` rounds, a round as long as its largest batch, phases one after
 another. The total adds the one-offs (building the evaluation envs, compilation) once.
+
+Structural axes
+---------------
+A d-dimensional landscape's per-member axes (η, α, :data:`~gcrl_hpo.agents.hyper.MEMBER_HYPER_FIELDS`) change no
+cost. Its structural axes (:data:`~gcrl_hpo.landscape.axes.STRUCTURAL_FIELDS`: network widths, batch size, latent
+size) do, and only configurations of one structure share a worker batch. Every measurement is then made on the
+**costliest structure** (:func:`costliest_config`: each structural axis at its largest value in the design, or at its
+upper bound for a tuning study), so the times and the memory are upper bounds for every cheaper structure, and the
+phase's batches replay the workers' claims over the design (:func:`structure_batches`). The plan says so.
 """
 
 from __future__ import annotations
@@ -59,10 +68,11 @@ import numpy as np
 import torch
 
 from gcrl_hpo.agents import make_agent
-from gcrl_hpo.agents.base import Agent
+from gcrl_hpo.agents.base import Agent, AgentConfig
 from gcrl_hpo.data.dataset import GoalDataset
 from gcrl_hpo.data.names import DatasetName
 from gcrl_hpo.errors import GcrlHpoError
+from gcrl_hpo.landscape.axes import STRUCTURAL_FIELDS, apply_point, structure_key
 from gcrl_hpo.landscape.phases import split_phases
 from gcrl_hpo.landscape.spec import OGBENCH_TASKS, LandscapeSpec
 
@@ -79,11 +89,13 @@ __all__ = [
     "PlanError",
     "TrainingRate",
     "batch_sizes",
+    "costliest_config",
     "dataset_files_missing",
     "format_bytes",
     "format_seconds",
     "plan_landscape",
     "project_phase",
+    "structure_batches",
     "synthetic_goal_dataset",
 ]
 
@@ -324,6 +336,9 @@ class LandscapePlan:
     compile_seconds: float
     measure_seconds: float
     notes: tuple[str, ...] = ()
+    #: ``((axis, value), ...)`` of the costliest structure measured (:func:`costliest_config`); empty without
+    #: structural axes.
+    structure: tuple[tuple[str, int], ...] = ()
 
     # -- derived ------------------------------------------------------------------------------------------------------
 
@@ -392,6 +407,11 @@ class LandscapePlan:
         rows = [
             ("landscape", f"{self.name}: {self.agent} on {self.dataset}"),
             ("device", f"{self.device} ({self.device_name})"),
+            *(
+                [("costliest structure", f"{_structure_text(self.structure)} (measured; cheaper ones cost less)")]
+                if self.structure
+                else []
+            ),
             (
                 "training",
                 f"{t.member_steps_per_s:,.1f} member-steps/s measured at M = {t.members} "
@@ -448,6 +468,7 @@ class LandscapePlan:
         return rows
 
     def to_dict(self) -> dict[str, Any]:
+        structure = {"structure": dict(self.structure)} if self.structure else {}
         return {
             "name": self.name,
             "agent": self.agent,
@@ -487,7 +508,12 @@ class LandscapePlan:
             },
             "measure_seconds": self.measure_seconds,
             "notes": list(self.notes),
+            **structure,
         }
+
+
+def _structure_text(structure: Any) -> str:
+    return ", ".join(f"{name} = {value:,}" for name, value in dict(structure).items())
 
 
 def format_seconds(seconds: float | None) -> str:
@@ -518,6 +544,56 @@ def batch_sizes(design_size: int, seeds: int, members_per_worker: int) -> list[i
     per_claim = max(1, members_per_worker // seeds)
     full, rest = divmod(design_size, per_claim)
     return [per_claim * seeds] * full + ([rest * seeds] if rest else [])
+
+
+def _structural_axes(spec: LandscapeSpec) -> list[str]:
+    return [name for name in spec.search_space.names if name in STRUCTURAL_FIELDS]
+
+
+def costliest_config(spec: LandscapeSpec) -> tuple[AgentConfig, dict[str, int]]:
+    """The configuration of the landscape's costliest batch, and its structural axes' values (``{}`` without any).
+
+    Every structural axis (widths, batch size, latent size) costs more time and memory the larger it is, so each is
+    taken at its largest value among the design's points (a tuning study has no design: at its search space's upper
+    bound); per-member axes stay at the base configuration's values, they change no cost. Without a structural axis
+    this is the spec's agent config."""
+    base = spec.agent_config()
+    names = _structural_axes(spec)
+    if not names:
+        return base, {}
+    if spec.tuning is None:
+        from gcrl_hpo.landscape.design import landscape_design
+
+        design = landscape_design(spec)
+        values = {name: max(int(point.values[name]) for point in design) for name in names}
+    else:
+        dims = spec.search_space.dimensions()
+        values = {name: int(dims[name].high) for name in names}
+    return apply_point(base, values), values
+
+
+def structure_batches(spec: LandscapeSpec) -> list[int]:
+    """Member counts of a phase's worker batches in claim order.
+
+    A worker claims WAITING trials in trial-number (design) order: the first one and the next ones of its network
+    structure, up to ⌊members_per_worker / seeds⌋ configurations. Without structural axes that is
+    :func:`batch_sizes`; a tuning study's proposals are unknown beforehand, so it gets :func:`batch_sizes` too."""
+    mpw, seeds = spec.worker.members_per_worker, spec.seeds
+    if not _structural_axes(spec) or spec.tuning is not None:
+        return batch_sizes(spec.design.size, seeds, mpw)
+    from gcrl_hpo.landscape.design import landscape_design
+
+    base = spec.agent_config()
+    keys = [structure_key(apply_point(base, point.values)) for point in landscape_design(spec)]
+    per_claim = max(1, mpw // seeds)
+    waiting = list(range(len(keys)))
+    sizes = []
+    while waiting:
+        claim = [i for i in waiting if keys[i] == keys[waiting[0]]][:per_claim]
+        sizes.append(len(claim) * seeds)
+        taken = set(claim)
+        waiting = [i for i in waiting if i not in taken]
+    return sizes
 
 
 def project_phase(
@@ -1104,15 +1180,17 @@ def plan_landscape(
         progress(f"loading {spec.dataset}")
         data = load_offline_data(spec.dataset, spec.dataset_dir, download=False)
         train, val = data.train, data.val
-    agent = make_agent(spec.agent, spec.agent_config(), train.obs_dim, train.action_dim)
-    sizes = batch_sizes(spec.design.size, spec.seeds, spec.worker.members_per_worker)
-    batch = sizes[0]
+    # Structural axes: measure the costliest structure (an upper bound for the others); batches hold one structure.
+    config, structure = costliest_config(spec)
+    agent = make_agent(spec.agent, config, train.obs_dim, train.action_dim)
+    sizes = structure_batches(spec)
+    batch = max(sizes)  # without structural axes the first batch, a full one
     compiled = spec.worker.compile
     if measure_members is None:
         measure_members = min(batch, CPU_MEASURE_MEMBERS) if torch_device.type != "cuda" else batch
     measure_members = max(1, min(int(measure_members), batch))
 
-    config_key = spec.agent_config().to_dict()
+    config_key = config.to_dict()
     train_key = _key(spec.agent, config_key, train.obs_dim, train.action_dim, train.num_states, str(torch_device),
                      measure_members, batch, compiled, measure_steps, spec.precision)  # fmt: skip
     if train_key not in cache.training:
@@ -1131,7 +1209,7 @@ def plan_landscape(
     tm = cache.training[train_key]
 
     episode_steps = spec.evaluation.max_episode_steps or env_limit
-    actor_key = [list(spec.agent_config().actor_hidden), obs_dim, action_dim]
+    actor_key = [list(config.actor_hidden), obs_dim, action_dim]
     eval_key = _key(spec.dataset, actor_key, spec.evaluation.to_dict(), episode_steps, batch, str(torch_device))
     if eval_key not in cache.evaluation:
         cache.evaluation[eval_key] = _measure_evaluation(
@@ -1205,6 +1283,19 @@ def plan_landscape(
         notes.append(
             f"{workers} workers are projected as {workers} machines like this one; local CPU workers share its cores"
         )
+    if structure:
+        where = "the search space's upper bound" if spec.tuning is not None else "the largest in the design"
+        member_axes = [name for name in spec.search_space.names if name not in STRUCTURAL_FIELDS]
+        notes.append(
+            f"structural axes: every configuration is measured as the costliest structure, {_structure_text(structure)}"
+            f" (each {where}), so times and memory are upper bounds for the cheaper ones; the per-member axes "
+            f"({', '.join(member_axes)}) change no cost"
+        )
+        if spec.tuning is None:
+            notes.append(
+                f"a worker batch holds configurations of one structure only: {len(sizes)} batches per phase of "
+                f"≤ {batch} members, replaying the workers' claims over the design"
+            )
     if spec.worker.members_per_worker % spec.seeds:
         notes.append(
             f"members_per_worker = {spec.worker.members_per_worker} is not a multiple of seeds = {spec.seeds}: a "
@@ -1234,6 +1325,7 @@ def plan_landscape(
         compile_seconds=compile_seconds,
         measure_seconds=time.perf_counter() - started,
         notes=tuple(notes),
+        structure=tuple(structure.items()),
     )
 
 
