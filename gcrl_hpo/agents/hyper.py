@@ -106,6 +106,8 @@ def member_config(config: AgentConfig, hyper: Mapping[str, Any] | Iterable[tuple
 
 __all__ = [
     "MEMBER_HYPER_FIELDS",
+    "SAMPLING_PREFIX",
+    "Hyper",
     "SAMPLER_HYPER_FIELDS",
     "config_value",
     "member_config",
