@@ -40,6 +40,7 @@ import torch
 
 from gcrl_hpo.agents import make_agent
 from gcrl_hpo.agents.base import Agent, AgentConfig
+from gcrl_hpo.agents.hyper import config_value
 from gcrl_hpo.analysis.extraction import awr_concentration
 from gcrl_hpo.checkpoint import (
     MemberCheckpoint,
@@ -219,7 +220,7 @@ def build_agent(spec: LandscapeSpec, data: OfflineData, points: Sequence[DesignP
 
 
 def _training_time_ess(
-    trainer: MemberTrainer, w_max: np.ndarray
+    trainer: MemberTrainer, w_max: float | np.ndarray
 ) -> tuple[np.ndarray | None, np.ndarray | None, np.ndarray | None]:
     """The last training step's actor advantages ``[M, B]``, each member's ESS of them at the full B (``train_ess``)
     and on the fixed subset of its first min(256, B) samples (``train_ess_256``: the paper logs the ESS on B = 256
@@ -228,6 +229,7 @@ def _training_time_ess(
     if trainer.last_actor_advantages is None:
         return None, None, None
     adv = trainer.last_actor_advantages.detach().to(torch.float64).cpu().numpy()
+    w_max = np.broadcast_to(np.asarray(w_max, dtype=np.float64), adv.shape[:1])  # one ceiling, or each member's
     active = trainer.state.active.cpu().numpy()
     alpha = trainer.temperatures.detach().cpu().numpy()
     ess = np.full(adv.shape[0], np.nan)
@@ -246,7 +248,7 @@ def member_config_value(trainer: MemberTrainer, member: int, name: str) -> float
     values = trainer.hyper.get(name)
     if values is not None:
         return float(values[member])
-    return float(getattr(trainer.agent.config, name))
+    return float(config_value(trainer.agent.config, name))
 
 
 def run_phase_job(
