@@ -261,7 +261,7 @@ def status(
     """Show where landscapes stand: per phase configurations done / running / waiting / failed, and the table."""
     import optuna
 
-    from gcrl_hpo.landscape.manager import load_landscape_spec, phase_counts
+    from gcrl_hpo.landscape.manager import load_landscape_spec, phase_counts, phase_size
     from gcrl_hpo.storage.rdb import open_storage
     from gcrl_hpo.storage.schema import StudyAttr, list_landscapes
 
@@ -294,7 +294,7 @@ def status(
                 table.add_row(
                     str(phase),
                     str(study.user_attrs.get(StudyAttr.END_STEP, "")),
-                    f"{counts['configs_done']}/{spec.design.size}",
+                    f"{counts['configs_done']}/{phase_size(spec, phase)}",
                     str(counts["running"]),
                     str(counts["waiting"]),
                     str(counts["failed"]),

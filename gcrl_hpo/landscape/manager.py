@@ -66,6 +66,11 @@ def phase_steps(spec: LandscapeSpec, storage: Any) -> list[int]:
     return steps
 
 
+def phase_size(spec: LandscapeSpec, phase: int) -> int:
+    """How many configurations phase ``phase`` trains: the design's size, or a tuning study's budget for it."""
+    return spec.tuning.phase_size(phase) if spec.tuning is not None else spec.design.size
+
+
 def check_same_landscape(stored: dict[str, Any], spec: LandscapeSpec) -> None:
     """Refuse ``spec`` when its identity differs from the stored spec's, naming every differing field with both
     values (execution fields, :data:`~gcrl_hpo.landscape.execution.EXECUTION_FIELDS`, never count)."""

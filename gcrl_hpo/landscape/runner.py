@@ -27,6 +27,7 @@ from gcrl_hpo.landscape.manager import (
     check_same_landscape,
     load_landscape_spec,
     phase_counts,
+    phase_size,
     stored_fingerprint,
 )
 from gcrl_hpo.landscape.spec import LandscapeSpec
@@ -62,7 +63,8 @@ def phase_status(storage: Any, spec: LandscapeSpec, phase: int, started: float) 
     member_steps = sum(sum(s - start_step for s in t.user_attrs.get(TrialAttr.STEPS, [])) for t in done)
     elapsed = max(time.time() - started, 1e-9)
     rate = member_steps / elapsed if member_steps else None
-    remaining = spec.design.size - counts["configs_done"]
+    size = phase_size(spec, phase)
+    remaining = size - counts["configs_done"]
     eta = None
     if counts["configs_done"] and remaining:
         eta = elapsed / counts["configs_done"] * remaining
@@ -73,7 +75,7 @@ def phase_status(storage: Any, spec: LandscapeSpec, phase: int, started: float) 
         waiting=counts["waiting"],
         failed=counts["failed"],
         configs_done=counts["configs_done"],
-        design_size=spec.design.size,
+        design_size=size,
         member_steps_per_s=rate,
         eta_seconds=eta,
     )

@@ -119,6 +119,9 @@ def test_the_tuning_quickstart_tunes_with_halving_from_the_command_line(root):
     url = f"sqlite:///{root / 'tune.db'}"
     phase2 = optuna.load_study(study_name=spec.study_name(2), storage=url)
     assert len([t for t in phase2.trials if t.state.name == "COMPLETE"]) == 2  # ⌈4 / 2⌉
+    status = cli("status", spec.name, "--storage", url, cwd=root)
+    assert status.returncode == 0, status.stderr[-3000:]
+    assert "4/4" in status.stdout and "2/2" in status.stdout  # each phase against its own budget, not design.size
     refused = cli("run", str(path), "--storage", url, cwd=root)
     assert refused.returncode != 0 and "gcrl-hpo tune" in refused.stderr
     landscape = cli("tune", str(STUDIES / "quickstart.toml"), cwd=root)
