@@ -6,11 +6,12 @@
 ``config_index``, ``seed``, ``learning_rate`` (η), ``awr_temperature`` (α), ``success``, ``r_dist``, ``diverged``,
 ``steps``, ``trial_number``, then ``diverged_at`` (nullable integer), ``start_step``, ``end_step``,
 ``train_seconds``, ``eval_seconds`` and ``diagnostics_source`` (``trial``, ``recomputed`` or empty) — then, for a
-d-dimensional landscape, one column per axis beyond η and α (by its name: ``expectile``, ``batch_size``, …; NaN in
-the rows of a landscape without that axis), followed by one column per diagnostic, by its name (``fr_auc``, ``gap``,
-``mrr``, ``ess``, ``top5``, ``saturation``, ``train_ess``, ``train_ess_256``, …; NaN where a seed has none, and ESS,
-Top-5 and saturation NaN throughout a DDPG+BC landscape, to which they do not apply). Only COMPLETE trials count (a
-configuration's one result per phase); rows are sorted by landscape, phase, configuration and seed.
+d-dimensional landscape, one column per axis beyond η and α, pinned ones included (by its name: ``expectile``,
+``batch_size``, …; NaN in the rows of a landscape without that axis), followed by one column per diagnostic, by
+its name (``fr_auc``, ``gap``, ``mrr``, ``ess``, ``top5``, ``saturation``, ``train_ess``, ``train_ess_256``, …;
+NaN where a seed has none, and ESS, Top-5 and saturation NaN throughout a DDPG+BC landscape, to which they do not
+apply). Only COMPLETE trials count (a configuration's one result per phase); rows are sorted by landscape, phase,
+configuration and seed.
 :func:`write_results` writes the frame as CSV or Parquet (by the file's suffix); ``gcrl-hpo export`` is the command.
 """
 
@@ -24,7 +25,7 @@ from typing import Any
 import pandas as pd
 
 from gcrl_hpo.analysis.extraction import DIAGNOSTIC_NAMES, TRAINING_DIAGNOSTIC_NAMES
-from gcrl_hpo.analysis.loading import LandscapeData, load_landscape
+from gcrl_hpo.analysis.loading import Axis, LandscapeData, load_landscape
 from gcrl_hpo.errors import GcrlHpoError
 
 __all__ = ["EXPORT_FORMATS", "RESULT_COLUMNS", "load_results", "results_frame", "write_results"]
@@ -61,13 +62,18 @@ def _diagnostic_columns(names: set[str]) -> list[str]:
     return known + sorted(names - set(known))
 
 
+def _extra_space_axes(land: LandscapeData) -> list[Axis]:
+    return [axis for axis in land.space_axes if axis.name not in ("learning_rate", "awr_temperature")]
+
+
 def results_frame(landscapes: Sequence[LandscapeData]) -> pd.DataFrame:
     """The tidy frame (see the module docstring) of landscapes already loaded."""
     rows: list[dict[str, Any]] = []
     names: set[str] = set()
-    axes = list(dict.fromkeys(axis.name for land in landscapes for axis in land.extra_axes))
+    # Every axis beyond η and α, pinned ones included (a row is the whole configuration).
+    axes = list(dict.fromkeys(axis.name for land in landscapes for axis in _extra_space_axes(land)))
     for land in landscapes:
-        own = [axis.name for axis in land.extra_axes]
+        own = [axis.name for axis in _extra_space_axes(land)]
         for _, result in land.results.iterrows():
             diagnostics = result["diagnostics"] or {}
             names.update(diagnostics)

@@ -6,7 +6,9 @@
   of the best observed R_dist (top-20/10/5 %) outlined. The surface is for the eye only: every number in the tables
   comes from the raw evaluations. A landscape with more axes is drawn as the 2-D slice of two of them (``axes=``;
   by default the two most important by fANOVA): the GP is fitted over every axis and drawn with the others held at
-  each phase's best configuration, as the title and the caption say.
+  each phase's best configuration, as the title and the caption say. Pinned axes (``low == high``) are no axes of
+  the figure (the caption names their values); a landscape with one swept axis is drawn as a curve per phase: the GP
+  mean ± one standard deviation over that axis, with the configurations as dots.
 * :func:`score_geometry_figure` — hexbin density of the state–goal score against the goal distance over the
   n × n state–goal cross-product of a validation batch, one panel per phase (``gcrl-hpo diagnose`` computes it).
 * :func:`diagnostic_scatter_figure` — per environment, one panel per diagnostic: the per-configuration diagnostic
@@ -44,6 +46,8 @@ __all__ = [
     "GPSurface",
     "default_slice_axes",
     "diagnostic_scatter_figure",
+    "GPCurve",
+    "fit_gp_curve",
     "fit_gp_slice",
     "fit_gp_surface",
     "landscape_figure",
@@ -78,6 +82,15 @@ class GPSurface:
     x: np.ndarray
     y: np.ndarray
     z: np.ndarray
+
+
+@dataclass(frozen=True)
+class GPCurve:
+    """A fitted 1-D curve on a grid: ``x [g]`` (the axis on its plotted scale), the GP ``mean [g]`` and ``std [g]``."""
+
+    x: np.ndarray
+    mean: np.ndarray
+    std: np.ndarray
 
 
 def _new_figure(width: float, height: float) -> Figure:
@@ -192,6 +205,38 @@ def fit_gp_slice(
     return GPSurface(x=xs, y=ys, z=z)
 
 
+def fit_gp_curve(
+    x: np.ndarray, values: np.ndarray, bounds: tuple[float, float], grid: int = 60, seed: int = 0
+) -> GPCurve:
+    """:func:`fit_gp_surface`'s GP over one axis (min–max scaled by ``bounds``): its mean and standard deviation on
+    ``grid`` points of [``bounds[0]``, ``bounds[1]``].
+
+    Args:
+        x: ``[N]`` the configurations on the axis's plotted scale (log₁₀ where it is log). values: ``[N]``.
+        bounds: the plotted (low, high). grid: points. seed: the optimiser's seed.
+    """
+    from sklearn.exceptions import ConvergenceWarning
+    from sklearn.gaussian_process import GaussianProcessRegressor
+    from sklearn.gaussian_process.kernels import ConstantKernel, Matern, WhiteKernel
+    from threadpoolctl import threadpool_limits
+
+    x = np.asarray(x, dtype=float).reshape(-1, 1)
+    lo, span = float(bounds[0]), float(bounds[1] - bounds[0])
+    span = span if span != 0 else 1.0
+    kernel = ConstantKernel(1.0, (1e-3, 1e3)) * Matern(
+        length_scale=[0.3], length_scale_bounds=(0.05, 10.0), nu=2.5
+    ) + WhiteKernel(1e-2, (1e-6, 1.0))
+    model = GaussianProcessRegressor(
+        kernel=kernel, normalize_y=True, optimizer=_capped_lbfgs, n_restarts_optimizer=0, random_state=seed
+    )
+    xs = np.linspace(bounds[0], bounds[1], grid)
+    with threadpool_limits(1), warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        model.fit((x - lo) / span, np.asarray(values, dtype=float))
+        mean, std = model.predict(((xs - lo) / span).reshape(-1, 1), return_std=True)
+    return GPCurve(x=xs, mean=np.asarray(mean, dtype=float), std=np.asarray(std, dtype=float))
+
+
 def _axis_title(axis: Axis, landscape: LandscapeData) -> str:
     if axis.name == "awr_temperature":
         return "α (AWR temperature)" if landscape.awr else f"α ({landscape.extractor_label} coefficient)"
@@ -199,13 +244,18 @@ def _axis_title(axis: Axis, landscape: LandscapeData) -> str:
 
 
 def default_slice_axes(landscape: LandscapeData, phase: int, value: str = "value", seed: int = 0) -> tuple[str, str]:
-    """The two most important axes of ``phase`` by fANOVA main effect on ``value`` (the seed-mean success by
-    default; ties go to the earlier axis), for the landscape figure's default slice."""
+    """The two most important swept axes of ``phase`` by fANOVA main effect on ``value`` (the seed-mean success by
+    default; ties go to the earlier axis), for the landscape figure's default slice. Pinned axes are never chosen;
+    :class:`~gcrl_hpo.errors.GcrlHpoError` for a landscape with fewer than two swept axes (it has no slice)."""
     from gcrl_hpo.analysis.robustness import fanova_decomposition
 
+    names = list(landscape.axis_names)
+    if len(names) < 2:
+        raise GcrlHpoError(
+            f"{landscape.name} has {len(names)} swept axis ({', '.join(names)}): a 2-D slice needs two swept axes"
+        )
     rows = landscape.phase_results(phase)
     rows = rows[np.isfinite(rows[value].to_numpy(float))]
-    names = list(landscape.axis_names)
     try:
         result = fanova_decomposition(
             rows[names].reset_index(drop=True),
@@ -241,15 +291,19 @@ def landscape_figure(
             (η, α) landscape; for one with more axes, the two most important by fANOVA
             (:func:`default_slice_axes`, on the last drawn phase). With more than two axes the GP is fitted over all
             of them and drawn with the others held at each phase's best configuration (the star), which the title and
-            :attr:`FigureResult.caption` say. Unknown axes raise :class:`~gcrl_hpo.errors.GcrlHpoError`.
+            :attr:`FigureResult.caption` say. Only swept axes can be named: an unknown or pinned axis raises
+            :class:`~gcrl_hpo.errors.GcrlHpoError` naming the swept ones. A landscape with one swept axis is drawn
+            as a curve per phase (``axes`` must then be left out).
     """
     if axes is not None:
         names = tuple(axes)
         if len(names) != 2 or names[0] == names[1]:
             raise GcrlHpoError(f"axes={list(names)}: name two different axes of {landscape.name}")
         for name in names:
-            landscape.axis(name)  # GcrlHpoError naming the landscape's axes
-    if (axes is not None and tuple(axes) != tuple(PARAM_NAMES)) or landscape.extra_axes:
+            landscape.axis(name)  # GcrlHpoError naming the landscape's swept axes (and saying which are pinned)
+    if len(landscape.axes) == 1:
+        return _curve_figure(landscape, phases, value, grid, seed)
+    if (axes is not None and tuple(axes) != tuple(PARAM_NAMES)) or not landscape.plane:
         return _slice_figure(landscape, phases, value, grid, seed, None if axes is None else tuple(axes))
     phases = list(phases) if phases is not None else landscape.phases_with_results()
     missing = [status.describe() for status in landscape.phases if status.phase in phases and not status.complete]
@@ -315,7 +369,8 @@ def landscape_figure(
     handles.append(Line2D([], [], marker="*", color="red", linestyle="", markersize=10, label="best configuration"))
     figure.legend(handles=handles, loc="outside lower center", ncol=len(handles), fontsize=8, frameon=False)
     figure.suptitle(f"{landscape.name}: {landscape.algorithm} on {landscape.environment}", fontsize=11)
-    return FigureResult(figure, missing)
+    caption = f"Axes (η, α); {landscape.pinned_text}." if landscape.pinned_axes else ""
+    return FigureResult(figure, missing, caption=caption)
 
 
 def diagnostic_scatter_figure(
@@ -505,7 +560,72 @@ def _slice_figure(
         )
     else:
         caption = f"Axes {pair}."
+    if landscape.pinned_axes:
+        caption += f" Not axes of the landscape: {landscape.pinned_text}."
     figure.suptitle(suptitle, fontsize=10)
+    return FigureResult(figure, missing, caption=caption)
+
+
+def _curve_figure(
+    landscape: LandscapeData, phases: Sequence[int] | None, value: str, grid: int, seed: int
+) -> FigureResult:
+    """:func:`landscape_figure` of a landscape with one swept axis: per phase the GP mean ± one standard deviation
+    over that axis (:func:`fit_gp_curve`), the configurations as dots and the best one starred."""
+    phases = list(phases) if phases is not None else landscape.phases_with_results()
+    missing = [status.describe() for status in landscape.phases if status.phase in phases and not status.complete]
+    drawable = [p for p in phases if len(landscape.phase_results(p)) >= 3]
+    for p in phases:
+        if p not in drawable:
+            missing.append(f"phase {p}: fewer than 3 configurations, no curve")
+    if not drawable:
+        return FigureResult(None, missing)
+    (axis,) = landscape.axes
+    results = landscape.results
+    scaled_all = axis.scaled(results[axis.name].to_numpy(float))
+    bounds = (float(np.nanmin(scaled_all)), float(np.nanmax(scaled_all)))
+    figure = _new_figure(3.2 * len(drawable) + 0.4, 3.2)
+    panels = figure.subplots(1, len(drawable), squeeze=False, sharey=True)[0]
+    for ax, phase in zip(panels, drawable, strict=True):
+        rows = landscape.phase_results(phase)
+        rows = rows[np.isfinite(rows[value].to_numpy(float))]
+        x = axis.scaled(rows[axis.name].to_numpy(float))
+        z = rows[value].to_numpy(float)
+        curve = fit_gp_curve(x, z, bounds, grid=grid, seed=seed)
+        ax.fill_between(curve.x, curve.mean - curve.std, curve.mean + curve.std, color="tab:blue", alpha=0.25)
+        ax.plot(curve.x, curve.mean, color="tab:blue", linewidth=1.5)
+        ax.scatter(x, z, s=14, c="black", alpha=0.7, linewidths=0, zorder=4)
+        best = best_config(landscape, phase, rows)
+        if best is not None:
+            ax.scatter(
+                [axis.scaled(float(best[axis.name]))],
+                [float(best[value])],
+                marker="*",
+                s=140,
+                c="red",
+                edgecolors="black",
+                linewidths=0.6,
+                zorder=5,
+            )
+        status = landscape.status(phase)
+        done = "" if status.complete else f" ({status.configs_done}/{status.design_size})"
+        ax.set_title(f"phase {phase}{done}", fontsize=10)
+        ax.set_xlabel(_axis_title(axis, landscape))
+        ax.set_xlim(*bounds)
+    label = "R_dist" if value == "r_dist_mean" else "success"
+    panels[0].set_ylabel(label)
+    handles = [
+        Line2D([], [], color="tab:blue", linewidth=1.5, label="GP mean ± 1 std (visualisation only)"),
+        Line2D([], [], marker="o", color="black", linestyle="", markersize=4, label="configurations"),
+        Line2D([], [], marker="*", color="red", linestyle="", markersize=10, label="best configuration"),
+    ]
+    figure.legend(handles=handles, loc="outside lower center", ncol=len(handles), fontsize=8, frameon=False)
+    figure.suptitle(f"{landscape.name}: {landscape.algorithm} on {landscape.environment}; {axis.label}", fontsize=10)
+    caption = (
+        f"One swept axis, {axis.label}: per phase the GP mean ± one standard deviation of {label} over "
+        f"{_axis_title(axis, landscape)}, the dots every configuration, ★ the best."
+    )
+    if landscape.pinned_axes:
+        caption += f" Not axes of the landscape: {landscape.pinned_text}."
     return FigureResult(figure, missing, caption=caption)
 
 

@@ -74,8 +74,9 @@ class Axis:
 
     Attributes:
         name: the trial param's name (an :class:`~gcrl_hpo.agents.base.AgentConfig` field, dotted for a nested one).
-        low, high: the range. log: sampled on a log scale. integer: an ``IntDistribution`` (``type = "int"``).
-        step: the grid step of an integer or stepped axis, if stored.
+        low, high: the range (``low == high``: a pinned axis, :attr:`pinned`). log: sampled on a log scale.
+        integer: an ``IntDistribution`` (``type = "int"``). step: the grid step of an integer or stepped axis, if
+        stored.
     """
 
     name: str
@@ -88,6 +89,17 @@ class Axis:
     @property
     def label(self) -> str:
         return axis_label(self.name)
+
+    @property
+    def pinned(self) -> bool:
+        """``low == high``: every configuration takes this one value; not an axis of the analysis."""
+        return self.low == self.high
+
+    @property
+    def pinned_text(self) -> str:
+        """``α pinned at 10``: how tables and figures name a pinned axis (four significant digits)."""
+        value = int(round(self.low)) if self.integer else self.low
+        return f"{self.label} pinned at {value:.4g}"
 
     def scaled(self, values: object) -> np.ndarray:
         """The values on the axis's own scale: log₁₀ where the axis is log, else as they are."""
@@ -160,7 +172,8 @@ class LandscapeData:
         num_phases: P. design_size: |C|. seeds: K (from the spec).
         record: the typed study attributes (:class:`~gcrl_hpo.storage.schema.LandscapeRecord`).
         results: :func:`~gcrl_hpo.storage.schema.phase_table` (one row per phase × COMPLETE configuration), with one
-            column per axis (``learning_rate``, ``awr_temperature`` and any extra axis by its name, :attr:`axes`).
+            column per axis (``learning_rate``, ``awr_temperature`` and any extra axis by its name, pinned ones
+            included: :attr:`space_axes`).
         phases: the status of phases 1..P (those not started included).
         warnings: what the readers warned about (e.g. duplicate COMPLETE trials of a configuration).
     """
@@ -214,26 +227,53 @@ class LandscapeData:
         return EXTRACTOR_LABELS.get(self.extractor, self.extractor)
 
     @property
-    def axes(self) -> tuple[Axis, ...]:
-        """The search space's axes (η and α first, then the spec's extra axes in their stored order)."""
+    def space_axes(self) -> tuple[Axis, ...]:
+        """Every axis of the stored search space, pinned ones included (η and α first, then the spec's extra axes in
+        their stored order); each is a column of :attr:`results`."""
         return _axes_from_spec(self.record.spec)
 
     @property
+    def axes(self) -> tuple[Axis, ...]:
+        """The axes of the analysis: the swept axes of the search space (``low < high``) in :attr:`space_axes`'
+        order. A pinned axis (``low == high``, :attr:`pinned_axes`) is left out: it has one value, so min–max
+        scaling, R², partial dependence, fANOVA and the figure's slice have nothing to do with it."""
+        return tuple(axis for axis in self.space_axes if not axis.pinned)
+
+    @property
+    def pinned_axes(self) -> tuple[Axis, ...]:
+        """The pinned axes (``low == high``): every configuration carries that value (empty for most landscapes)."""
+        return tuple(axis for axis in self.space_axes if axis.pinned)
+
+    @property
     def axis_names(self) -> tuple[str, ...]:
-        """The names of :attr:`axes`; each is a column of :attr:`results`."""
+        """The names of :attr:`axes` (the swept axes); each is a column of :attr:`results`."""
         return tuple(axis.name for axis in self.axes)
 
     @property
     def extra_axes(self) -> tuple[Axis, ...]:
-        """The axes beyond η and α (empty for the paper's (η, α) landscape)."""
+        """The swept axes beyond η and α (empty for the paper's (η, α) landscape)."""
         return tuple(axis for axis in self.axes if axis.name not in PARAM_NAMES)
 
+    @property
+    def plane(self) -> bool:
+        """Whether the swept axes are exactly the paper's (η, α): the tables and the figure then take the paper's
+        own forms; any other landscape (more axes, or η or α pinned) their d-dimensional ones."""
+        return self.axis_names == tuple(PARAM_NAMES)
+
+    @property
+    def pinned_text(self) -> str:
+        """``α pinned at 10, expectile pinned at 0.7`` (``""`` without pinned axes)."""
+        return ", ".join(axis.pinned_text for axis in self.pinned_axes)
+
     def axis(self, name: str) -> Axis:
-        """The axis ``name``; :class:`GcrlHpoError` naming the landscape's axes if it has none of that name."""
+        """The swept axis ``name``; :class:`GcrlHpoError` naming the landscape's swept axes if it has none of that
+        name (saying so where ``name`` is pinned)."""
         for axis in self.axes:
             if axis.name == name:
                 return axis
-        raise GcrlHpoError(f"{self.name} has no axis {name!r}; its axes are {', '.join(self.axis_names)}")
+        pinned = [axis for axis in self.pinned_axes if axis.name == name]
+        why = f"{name!r} is pinned ({pinned[0].pinned_text})" if pinned else f"no axis {name!r}"
+        raise GcrlHpoError(f"{self.name} has {why}; its swept axes are {', '.join(self.axis_names)}")
 
     @property
     def train_batch_size(self) -> int | None:

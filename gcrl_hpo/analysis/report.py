@@ -314,9 +314,12 @@ def _figures(
         start = time.perf_counter()
         axes = landscape_axes
         if axes is not None and not set(axes) <= set(land.axis_names):
+            pinned = {axis.name for axis in land.pinned_axes}
+            absent = [a for a in axes if a not in land.axis_names]
+            why = ", ".join(f"{a} (pinned)" if a in pinned else a for a in absent)
             report.missing.append(
-                f"figure landscape_{land.name}: has no axis {', '.join(a for a in axes if a not in land.axis_names)} "
-                f"(its axes: {', '.join(land.axis_names)}); drawn on its default axes"
+                f"figure landscape_{land.name}: has no swept axis {why} (its swept axes: "
+                f"{', '.join(land.axis_names)}); drawn on its default axes"
             )
             axes = None
         result = landscape_figure(land, seed=analysis.options.seed, axes=axes)
@@ -326,7 +329,7 @@ def _figures(
                 result.figure.savefig(stem.with_suffix(f".{fmt}"), dpi=150)
                 report.files.append(stem.with_suffix(f".{fmt}"))
             title = f"Landscape surfaces: {land.name} ({land.algorithm}, {land.environment})"
-            drawn.append((title, result.caption if land.extra_axes or axes else "", stem))
+            drawn.append((title, result.caption, stem))
         else:
             report.missing.append(f"figure landscape_{land.name}: nothing to draw")
         report.missing.extend(f"figure landscape_{land.name}: {line}" for line in result.missing)

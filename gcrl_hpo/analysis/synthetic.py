@@ -18,6 +18,9 @@ spec's ``search_space`` holds every axis (η and α first), the design is a d-di
 records are ``{"index", "unit": [d floats], <axis>: value, …}``, and every trial's params (and Optuna distributions:
 ``FloatDistribution``, or ``IntDistribution`` for ``type = "int"``, log where log) are named after the axes. Each extra
 axis multiplies the made-up success by a bump of its own unit coordinate. Without ``axes`` nothing changes.
+``axes`` may also give η (``learning_rate``) or α (``awr_temperature``) their own range, and pin any axis with
+``low == high``: the design then has one unit coordinate per swept axis, and the made-up values see a pinned axis at
+the unit coordinate 0.5.
 """
 
 from __future__ import annotations
@@ -65,7 +68,7 @@ class SyntheticLandscape:
         seeds: the training seeds.
         raw_arrays: whether a raw-array artifact was uploaded per COMPLETE trial.
         design: the stored design records. params: ``{axis: [N] values}`` of every axis (η and α first).
-        units: ``[N, d]`` the design's unit coordinates.
+        units: ``[N, d]`` the design's unit coordinates (one column per swept axis).
     """
 
     name: str
@@ -202,8 +205,9 @@ def build_synthetic_landscape(
             the made-up ESS, Top-5 and saturation are NaN (stored as null), as the workers store them.
         axes: the axes beyond η and α, ``{name: {low, high, log[, type: "int"][, step]}}`` (the keyword arguments
             of :class:`~gcrl_hpo.landscape.spec.Dimension`; a searchable field each, e.g. ``expectile``,
-            ``batch_size``; at most 8 axes in all, kept in canonical order): a d-dimensional landscape (see the
-            module docstring). ``None`` or empty: the (η, α) landscape.
+            ``batch_size``; at most 8 swept axes, kept in canonical order): a d-dimensional landscape (see the
+            module docstring); ``learning_rate`` / ``awr_temperature`` replace η's / α's default range, and
+            ``low == high`` pins an axis. ``None`` or empty: the (η, α) landscape.
 
     Returns:
         :class:`SyntheticLandscape` with everything written (and the values of configurations left WAITING).
@@ -273,16 +277,24 @@ def _build(
         dataset=dataset,
         phases=PhaseSpec(steps=tuple(steps)),
         design=DesignSpec(size=n_configs),
-        search_space=SearchSpace(extra={key: Dimension(**dict(dim)) for key, dim in axes.items()}),
+        search_space=SearchSpace.from_dimensions({key: Dimension(**dict(dim)) for key, dim in axes.items()}),
         seeds=n_seeds,
         **({"agent_overrides": {"extractor": extractor}} if extractor != "awr" else {}),
     )
     design = landscape_design(spec)
     units = np.array([point.unit for point in design], dtype=float)
+    # The made-up values see every axis (η, α first): a swept one at its unit coordinate, a pinned one at 0.5.
+    swept = spec.search_space.swept_names
+    made_units = np.column_stack(
+        [
+            units[:, swept.index(axis)] if axis in swept else np.full(len(design), 0.5)
+            for axis in spec.search_space.names
+        ]
+    )
     eta = np.array([point.learning_rate for point in design])
     alpha = np.array([point.awr_temperature for point in design])
     rng = np.random.default_rng(seed if seed is not None else zlib.crc32(f"{name}/{agent}".encode()))
-    made_success, made_r_dist, made_diagnostics = synthetic_results(units, n_phases, n_seeds, rng)
+    made_success, made_r_dist, made_diagnostics = synthetic_results(made_units, n_phases, n_seeds, rng)
     success_array = made_success if success is None else np.asarray(success, dtype=float)
     if r_dist is None:
         r_dist_array = made_r_dist if success is None else 0.2 + 0.7 * success_array

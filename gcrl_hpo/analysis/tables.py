@@ -36,6 +36,11 @@ with every pairwise product), table 11 the fANOVA main effect of every axis and 
 maxima and means, seed variance and subsampling are over configurations and unchanged. An (η, α) landscape reads and
 prints exactly as before.
 
+A pinned axis (``low == high`` in the spec: every configuration has that value) is not an axis of the analysis
+(:attr:`~gcrl_hpo.analysis.loading.LandscapeData.axes` holds the swept ones): a landscape whose swept axes are not
+exactly (η, α) — more axes, or η or α pinned, down to a single swept axis — takes the d-dimensional forms over its swept
+axes, and tables 1, 6, 10 and 11 name its pinned values once in their caption (``α pinned at 10``).
+
 A DDPG+BC landscape (``extractor = "ddpgbc"`` in its agent config) has no AWR weights: its ESS, Top-5 and Sat
 (tables 2, 3, 8, 9) print :data:`NOT_APPLICABLE` and the table's caption says once that they apply only to AWR
 (:data:`AWR_ONLY_FOOTNOTE`); FR-AUC, Gap and MRR print as usual.
@@ -449,7 +454,20 @@ def _axes_text(axes: Sequence[Axis], scaled: bool = False) -> str:
 
 
 def _d_dimensional(lands: Iterable[LandscapeData]) -> list[LandscapeData]:
-    return [land for land in lands if land.extra_axes]
+    """The landscapes whose swept axes are not exactly the paper's (η, α) (more axes, or η or α pinned)."""
+    return [land for land in lands if not land.plane]
+
+
+def _pinned_caption(lands: Iterable[LandscapeData]) -> str:
+    """``Pinned axes (…): L: α pinned at 10.`` for the landscapes with pinned axes (``""`` when none has one)."""
+    pinned = [land for land in lands if land.pinned_axes]
+    if not pinned:
+        return ""
+    return (
+        "Pinned axes (one value in every configuration, so not analysed): "
+        + "; ".join(f"{land.name}: {land.pinned_text}" for land in pinned)
+        + "."
+    )
 
 
 def _r2_key(name: str) -> str:
@@ -487,10 +505,10 @@ def _final_landscape(ctx: _Context) -> Table:
             "best_learning_rate": float(best["learning_rate"]),
             "best_awr_temperature": float(best["awr_temperature"]),
             "best_r_dist": float(best["r_dist_mean"]),
-            **{f"best_{axis.name}": float(best[axis.name]) for axis in land.extra_axes},
+            **{f"best_{axis.name}": float(best[axis.name]) for axis in land.space_axes if axis.name not in PARAM_NAMES},
         }
         rows.append(row)
-        if land.extra_axes:  # a d-dimensional landscape: the best configuration on every axis
+        if not land.plane:  # a d-dimensional landscape: the best configuration on every swept axis
             best_label = f"Best config ({_axes_text(land.axes)})"
             best_text = f"{int(best['config_index'])} ({', '.join(_axis_text(a, best[a.name]) for a in land.axes)})"
         else:
@@ -507,7 +525,8 @@ def _final_landscape(ctx: _Context) -> Table:
             }
         )
         notes.extend(_partial_note(land, phase, len(results)))
-    return _table("final_landscape", rows, display, missing=_no_target(ctx), notes=notes)
+    pinned = _pinned_caption(land for land, _ in ctx.with_target())
+    return _table("final_landscape", rows, display, missing=_no_target(ctx), notes=notes, caption_extra=pinned)
 
 
 # -- 2 -----------------------------------------------------------------------------------------------------------------
@@ -887,6 +906,7 @@ def _phase_mobility(ctx: _Context) -> Table:
         if wide
         else ""
     )
+    extra = _join(extra, _pinned_caption(ctx.landscapes))
     return _table(
         "phase_mobility",
         rows,
@@ -1038,13 +1058,18 @@ def _sampled_space(ctx: _Context) -> Table:
     opts = ctx.options
     for land, phase in _sorted(ctx.with_target()):
         results = land.phase_results(phase)
-        positive = results[(results["awr_temperature"] > 0) & (results["learning_rate"] > 0)]
+        # Only a swept η or α is fitted on its log (a pinned one is no predictor, whatever its value).
+        swept = [name for name in PARAM_NAMES if name in land.axis_names]
+        keep = np.ones(len(results), dtype=bool)
+        for name in swept:
+            keep &= results[name].to_numpy(float) > 0
+        positive = results[keep]
         if len(positive) < len(results):
             notes.append(f"{land.name}: {len(results) - len(positive)} configurations with α = 0 left out (log α)")
         if len(positive) < 4:
             missing.append(f"{land.name}: the R² and PD fits need ≥ 4 configurations (has {len(positive)})")
             continue
-        if land.extra_axes:
+        if not land.plane:
             _sampled_space_axes(ctx, land, phase, positive, rows, display)
             notes.extend(_partial_note(land, phase, len(results)))
             continue
@@ -1084,6 +1109,7 @@ def _sampled_space(ctx: _Context) -> Table:
         if wide
         else ""
     )
+    extra = _join(extra, _pinned_caption(land for land, _ in ctx.with_target()))
     return _table("sampled_space", rows, display, missing=missing, notes=notes, caption_extra=extra)
 
 
@@ -1136,7 +1162,7 @@ def _fanova(ctx: _Context) -> Table:
                 missing.append(f"{land.name} phase {phase}: fANOVA needs ≥ 2 configurations with differing success")
                 previous = None
                 continue
-            if land.extra_axes:
+            if not land.plane:
                 try:
                     row, shown, vector = _fanova_axes(ctx, land, phase, results, values, previous)
                 except (ValueError, RuntimeError, ZeroDivisionError) as err:
@@ -1214,21 +1240,22 @@ def _fanova_notes(lands: Sequence[LandscapeData], rows: list[dict]) -> list[str]
     if not rows:
         return []
     done = {row["landscape"] for row in rows}
-    plane = [land for land in lands if land.name in done and not land.extra_axes]
+    plane = [land for land in lands if land.name in done and land.plane]
     notes = ["fANOVA over (log₁₀ η, α): the design samples η on a log scale"] if plane else []
     for land in lands:
-        if land.name in done and land.extra_axes:
+        if land.name in done and not land.plane:
             notes.append(f"{land.name}: fANOVA over ({_axes_text(land.axes, scaled=True)}), each on its design scale")
     return notes
 
 
 def _fanova_caption(lands: Sequence[LandscapeData]) -> str:
     if not _d_dimensional(lands):
-        return ""
-    return (
+        return _pinned_caption(lands)
+    return _join(
         "A landscape with more axes gets the main effect of every axis, the pure pairwise interactions V_kl/V of the "
         "same forest (the frame has each pair; shown: their sum and the largest), interaction = 1 − Σ main effects as "
-        "above, and the cosine distance over the vector of main effects, pairs and the higher-order rest."
+        "above, and the cosine distance over the vector of main effects, pairs and the higher-order rest.",
+        _pinned_caption(lands),
     )
 
 

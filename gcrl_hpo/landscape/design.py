@@ -1,11 +1,16 @@
 """The design C = {λ^(1), …, λ^(N)}: N = 2^m scrambled-Sobol points in [0, 1]^d mapped into the search space.
 
 The points are drawn once with ``scipy.stats.qmc.Sobol(d=d, scramble=True, seed=sobol_seed).random_base2(m)``, d the
-number of axes (2 for an (η, α) landscape, whose design is exactly what it was before extra axes existed), and mapped
-coordinate-wise into the search space (paper, appendix "Hyperparameters"): a log-scaled x ∈ [a, b] is
-x(u) = 10^(log10 a + u (log10 b − log10 a)), a linear one x(u) = a + u (b − a). Coordinate k is axis k of
-:attr:`SearchSpace.names <gcrl_hpo.landscape.spec.SearchSpace.names>`: 0 is η (``learning_rate``), 1 is α
-(``awr_temperature``), then the extra axes in canonical order. The same design is enqueued in every phase.
+number of swept axes (2 for an (η, α) landscape, whose design is exactly what it was before extra axes existed), and
+mapped coordinate-wise into the search space (paper, appendix "Hyperparameters"): a log-scaled x ∈ [a, b] is
+x(u) = 10^(log10 a + u (log10 b − log10 a)), a linear one x(u) = a + u (b − a). Coordinate k is swept axis k of
+:attr:`SearchSpace.swept_names <gcrl_hpo.landscape.spec.SearchSpace.swept_names>`: η (``learning_rate``), α
+(``awr_temperature``), then the extra axes in canonical order, each where it is swept. The same design is enqueued in
+every phase.
+
+A pinned axis (``low == high``) is no Sobol coordinate: every point takes its one value. A design over (η, α pinned,
+expectile) is therefore the 2-D design over (η, expectile) with α constant, and pinning an axis never moves the
+others' points.
 
 An integer axis (``type = "int"``) takes the values of its grid: linear with step s, the n = (b − a) / s + 1 values
 a, a + s, …, b each get an equal share of [0, 1): x(u) = a + s · min(⌊u · n⌋, n − 1); on a log scale x(u) is the
@@ -42,9 +47,10 @@ class DesignPoint:
 
     Attributes:
         index: j − 1, the point's position in the Sobol sequence (0-based); the trial's configuration index.
-        unit: (u_0, …, u_{d−1}) ∈ [0, 1)^d, the Sobol coordinates, in axis order.
-        values: ``{axis name: x_k(u_k)}`` in axis order (η, α, then the extras): floats, ints for int axes. These
-            are the Optuna trial params.
+        unit: (u_0, …, u_{d−1}) ∈ [0, 1)^d, the Sobol coordinates: one per *swept* axis
+            (:attr:`~gcrl_hpo.landscape.spec.SearchSpace.swept_names`), in axis order; a pinned axis has none.
+        values: ``{axis name: x_k(u_k)}`` in axis order (η, α, then the extras), pinned axes included (at their one
+            value): floats, ints for int axes. These are the Optuna trial params.
     """
 
     index: int
@@ -73,8 +79,9 @@ class DesignPoint:
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> DesignPoint:
-        """A stored record (old (η, α) records and d-dimensional ones); values are typed by their field (η, α and
-        float fields as floats, int fields as ints) and put in axis order."""
+        """A stored record (old (η, α) records, d-dimensional ones and ones with pinned axes, which have fewer unit
+        coordinates than values); values are typed by their field (η, α and float fields as floats, int fields as
+        ints) and put in axis order."""
         names = [key for key in data if key not in ("index", "unit")]
         unknown = [name for name in names if name not in SEARCHABLE_FIELDS]
         if unknown:
@@ -83,9 +90,10 @@ class DesignPoint:
         if missing:
             raise ValueError(f"design point {data.get('index')!r}: lacks {missing[0]!r}")
         unit = tuple(float(u) for u in data["unit"])
-        if len(unit) != len(names):
+        if not 1 <= len(unit) <= len(names):
             raise ValueError(
-                f"design point {data.get('index')!r}: {len(unit)} unit coordinates for {len(names)} axes {names}"
+                f"design point {data.get('index')!r}: {len(unit)} unit coordinates for {len(names)} axes {names} "
+                "(one per swept axis: at least 1, at most one per axis)"
             )
         values: dict[str, float | int] = {}
         for name in SEARCHABLE_FIELDS:
@@ -99,9 +107,11 @@ def map_unit(u: float, dimension: Dimension) -> float | int:
 
     The result is clipped to [a, b] so float rounding never puts a point outside the Optuna distribution. An int
     axis gives an int on its grid: linear a + s · min(⌊u · n⌋, n − 1) over its n values; log the log-mapped value
-    rounded half up, clipped to [a, b].
+    rounded half up, clipped to [a, b]. A pinned dimension (a = b) gives a for every u.
     """
     a, b = dimension.low, dimension.high
+    if dimension.pinned:
+        return int(a) if dimension.is_int else float(a)
     if dimension.is_int:
         if dimension.log:
             x = 10.0 ** (math.log10(a) + u * (math.log10(b) - math.log10(a)))
@@ -131,17 +141,20 @@ def sobol_unit_points(size: int, seed: int, d: int = 2) -> np.ndarray:
 
 
 def sobol_design(size: int, seed: int, space: SearchSpace) -> list[DesignPoint]:
-    """The design: ``size`` = 2^m scrambled-Sobol points (``seed``) mapped into ``space``, in sequence order.
+    """The design: ``size`` = 2^m scrambled-Sobol points (``seed``) over the swept axes of ``space`` mapped into it,
+    in sequence order; every point also carries each pinned axis at its value.
 
     Deterministic: the same (size, seed, space) gives the same points, in every phase and on every machine with the
     same SciPy. :class:`SpecError` if two points map to the same configuration.
     """
     dims = space.dimensions()
-    units = sobol_unit_points(size, seed, len(dims))
+    swept = space.swept_dimensions()
+    units = sobol_unit_points(size, seed, len(swept))
     points = []
     seen: dict[tuple[float | int, ...], int] = {}
     for index, row in enumerate(units.tolist()):
-        values = {name: map_unit(u, dim) for u, (name, dim) in zip(row, dims.items(), strict=True)}
+        coordinate = dict(zip(swept, row, strict=True))
+        values = {name: map_unit(coordinate.get(name, 0.0), dim) for name, dim in dims.items()}
         key = tuple(values.values())
         if key in seen:
             raise SpecError(

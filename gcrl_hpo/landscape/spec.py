@@ -23,7 +23,7 @@ The file format (every table and key is optional except ``name``, ``agent``, ``d
     low = 0.0
     high = 30.0
     log = false
-    # Optional extra axes (at most 8 in all; η, α, then these in the fixed order of gcrl_hpo.landscape.axes):
+    # Optional extra axes (at most 8 swept; η, α, then these in the fixed order of gcrl_hpo.landscape.axes):
     [search_space.expectile]             # a float AgentConfig field
     low = 0.6
     high = 0.95
@@ -62,6 +62,12 @@ The file format (every table and key is optional except ``name``, ``agent``, ``d
 Extra axes are checked against the agent: both bounds must give a valid AgentConfig, an axis that changes parameter
 shapes (``actor_width``, ``value_width``, ``latent_dim``) needs one phase, and an axis may not also be set in
 ``[agent_config]`` (``actor_hidden`` there still sets the depth a width axis keeps).
+
+An axis with ``low == high`` is *pinned*: every configuration takes that value (``[search_space.awr_temperature]
+low = 10.0, high = 10.0`` fixes α = 10 and sweeps η alone). The Sobol design is drawn over the swept axes only (d of
+them, 1 ≤ d ≤ 8), the trials still carry the pinned value as a single-value Optuna distribution, and the analysis
+leaves pinned axes out (:attr:`SearchSpace.swept_names`, :attr:`SearchSpace.pinned_names`). A pinned axis is stored
+in the same form as a swept one (``{low, high, log[, type, step]}``).
 
 Every error is a :class:`SpecError` naming the field by its dotted path, the value, and what is allowed.
 """
@@ -254,7 +260,11 @@ def _table(parent: Mapping[str, Any], key: str, path: str, allowed: Sequence[str
 
 @dataclass(frozen=True)
 class Dimension:
-    """One swept hyperparameter's domain [a, b] = [``low``, ``high``], sampled on a log or linear scale.
+    """One hyperparameter's domain [a, b] = [``low``, ``high``], sampled on a log or linear scale.
+
+    ``low == high`` pins the axis (:attr:`pinned`): every configuration takes that one value (an integer on an int
+    axis; > 0 on a log scale), and its Optuna distribution is the single-value ``FloatDistribution(v, v)`` /
+    ``IntDistribution(v, v)``. It is stored like any other dimension (:meth:`to_dict`).
 
     A Sobol coordinate u ∈ [0, 1] maps to x(u) = 10^(log10 a + u (log10 b − log10 a)) on a log scale and to
     x(u) = a + u (b − a) on a linear one (:func:`gcrl_hpo.landscape.design.map_unit`).
@@ -300,12 +310,21 @@ class Dimension:
                 raise _invalid("low", self.low, "must be ≥ 1 on an integer log scale (log = true)")
         if self.log and self.low <= 0:
             raise _invalid("low", self.low, "must be > 0 on a log scale (log = true)")
-        if self.low >= self.high:
-            raise _invalid("low", self.low, f"must be < high = {_show(self.high)}")
+        if self.low > self.high:
+            raise _invalid(
+                "low",
+                self.low,
+                f"must be < high = {_show(self.high)} (or equal to it, which pins the axis at that value)",
+            )
 
     @property
     def is_int(self) -> bool:
         return self.type == "int"
+
+    @property
+    def pinned(self) -> bool:
+        """``low == high``: the axis is not swept; every configuration takes :attr:`low`."""
+        return self.low == self.high
 
     @property
     def grid_step(self) -> int:
@@ -350,7 +369,12 @@ class SearchSpace:
     fields (:data:`~gcrl_hpo.landscape.axes.SEARCHABLE_FIELDS`, e.g. ``batch_size``, ``expectile``,
     ``sampling.value_p_randomgoal``) to their dimensions; it may be given as a dict and is kept as ``(name,
     Dimension)`` pairs in canonical order (that tuple's order), so two spaces with the same axes are equal whatever
-    order they were written in. The axes are η, α, then the extras in that order (Sobol coordinate k → axis k).
+    order they were written in. The axes are η, α, then the extras in that order.
+
+    An axis whose dimension has ``low == high`` is pinned (:attr:`Dimension.pinned`): it is not a Sobol coordinate
+    and not an axis of the analysis, but every configuration carries its value. The swept axes
+    (:attr:`swept_names`, d = :attr:`ndim` of them, 1 ≤ d ≤ :data:`MAX_AXES`) are the Sobol coordinates in that order
+    (coordinate k → swept axis k); at least one must be swept.
     """
 
     learning_rate: Dimension = _DEFAULT_DIMENSIONS["learning_rate"]
@@ -389,11 +413,22 @@ class SearchSpace:
             if dim.type != kind:
                 raise _invalid(f"{name}.type", dim.type, _TYPE_RULE[kind].format(name=name))
             extras[name] = dim
-        if 2 + len(extras) > MAX_AXES:
+        dims = [getattr(self, name) for name in PARAM_NAMES] + list(extras.values())
+        swept = sum(not dim.pinned for dim in dims)
+        if swept > MAX_AXES:
+            pinned = len(dims) - swept
+            also = f" ({swept} swept, {pinned} pinned)" if pinned else ""
             raise SpecError(
                 None,
-                f"{2 + len(extras)} axes: a search space has at most {MAX_AXES} (η, α and {MAX_AXES - 2} more); "
-                "drop some axes (or set them in [agent_config])",
+                f"{len(dims)} axes{also}: a search space has at most {MAX_AXES} swept axes (η, α and "
+                f"{MAX_AXES - 2} more); drop some axes (or set them in [agent_config])",
+            )
+        if swept == 0:
+            raise SpecError(
+                None,
+                "every axis is pinned (low = high): a landscape needs at least one swept axis. Fix: give one axis "
+                "low < high (e.g. [search_space.learning_rate] low = 1e-6, high = 1e-2), or drop the pinned extra "
+                "axes and set their values in [agent_config]",
             )
         for triple in SAMPLING_GOALS.values():
             swept = [n for n in triple if n in extras]
@@ -415,7 +450,8 @@ class SearchSpace:
 
     @property
     def names(self) -> tuple[str, ...]:
-        """Every axis (Optuna param name) in design order: η, α, then the extras."""
+        """Every axis (Optuna param name) in design order: η, α, then the extras; pinned axes included (the trials
+        carry their values)."""
         return (*PARAM_NAMES, *(name for name, _ in self.extra))
 
     @property
@@ -425,8 +461,22 @@ class SearchSpace:
 
     @property
     def ndim(self) -> int:
-        """d, the number of axes (Sobol dimensions)."""
-        return 2 + len(self.extra)
+        """d, the number of swept axes (Sobol dimensions): pinned axes are not counted."""
+        return len(self.swept_names)
+
+    @property
+    def swept_names(self) -> tuple[str, ...]:
+        """The swept axes (``low < high``) in design order: the Sobol coordinates and the axes of the analysis."""
+        return tuple(name for name, dim in self.dimensions().items() if not dim.pinned)
+
+    @property
+    def pinned_names(self) -> tuple[str, ...]:
+        """The pinned axes (``low == high``) in design order: every configuration takes their one value."""
+        return tuple(name for name, dim in self.dimensions().items() if dim.pinned)
+
+    def swept_dimensions(self) -> dict[str, Dimension]:
+        """``{param name: Dimension}`` of the swept axes in design order (the Sobol coordinates)."""
+        return {name: dim for name, dim in self.dimensions().items() if not dim.pinned}
 
     def dimension(self, name: str) -> Dimension:
         """The dimension of axis ``name``; :class:`KeyError` if it is not an axis."""
@@ -441,7 +491,8 @@ class SearchSpace:
 
     def distributions(self) -> dict[str, Any]:
         """Optuna distributions per param in design order: ``FloatDistribution(low, high, log)``, or
-        ``IntDistribution(low, high, log, step)`` for an int axis."""
+        ``IntDistribution(low, high, log, step)`` for an int axis (single-valued, ``low == high``, for a pinned
+        one: Optuna's samplers leave those out of their search space and give the value)."""
         return {name: dim.distribution() for name, dim in self.dimensions().items()}
 
     def to_dict(self) -> dict[str, Any]:
@@ -1026,7 +1077,7 @@ def _check_axes(spec: LandscapeSpec) -> None:
                 f"{where} (the axis sets it per configuration)",
             )
         own_checkpoints = spec.tuning is not None and spec.tuning.promotion == "halving"
-        if name in SHAPE_FIELDS and spec.num_phases > 1 and not own_checkpoints:
+        if name in SHAPE_FIELDS and spec.num_phases > 1 and not own_checkpoints and not dim.pinned:
             raise SpecError(
                 path,
                 f"changes parameter shapes, but the spec has {spec.num_phases} phases: every phase after the first "

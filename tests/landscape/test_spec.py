@@ -310,7 +310,7 @@ def test_direct_construction_is_validated_too():
 
 def test_every_study_file_validates():
     files = sorted(STUDIES.rglob("*.toml"))
-    assert len(files) == 17
+    assert len(files) == 19  # 16 paper files, quickstart, quickstart-3axis and quickstart-tune
     names = [load_spec(path).name for path in files]
     assert len(set(names)) == len(names), "landscape names must be unique across the shipped studies"
 
@@ -479,7 +479,7 @@ def test_dimension_rules_are_optunas():
         (dict(low=0.0, high=1.0, step=1), "step", 'only for integer axes (type = "int")'),
         (dict(low=0, high=8, type="int", step=0), "step", "integer ≥ 1"),
         (dict(low=0, high=8, type="integer"), "type", '"float", "int"'),
-        (dict(low=4, high=4, type="int"), "low", "must be < high = 4"),
+        (dict(low=5, high=4, type="int"), "low", "must be < high = 4"),  # low = high pins it (test_pinned_axes)
     ]
     for kwargs, field, allowed in bad:
         with pytest.raises(SpecError) as info:
