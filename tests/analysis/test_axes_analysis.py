@@ -3,6 +3,7 @@ tables, figures, export and dashboard note of a stored 4-axis synthetic landscap
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from itertools import combinations
 from types import SimpleNamespace
@@ -305,3 +306,217 @@ def test_report_axes_option_must_name_two_axes_a_landscape_has():
         _slice_axes("expectile", analysis)
     with pytest.raises(GcrlHpoError, match="no landscape analysed has both"):
         _slice_axes("learning_rate,discount", analysis)
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# Pinned axes (low == high): not axes of the analysis, named once in the captions
+
+PIN3_AXES = {"awr_temperature": {"low": 10.0, "high": 10.0}, **AXES}  # α pinned; η, batch_size, expectile swept
+PIN3 = ("learning_rate", "batch_size", "expectile")
+PIN1_AXES = {  # α pinned at 0 (uniform weights): no log-α filter may drop the configurations
+    "learning_rate": {"low": 3e-4, "high": 3e-4, "log": True},
+    "awr_temperature": {"low": 0.0, "high": 0.0},
+    "expectile": {"low": 0.5, "high": 0.99},
+}
+
+
+@pytest.fixture(scope="module")
+def pinned(tmp_path_factory):
+    root = tmp_path_factory.mktemp("pinned")
+    url = f"sqlite:///{root / 'gcrl_hpo.db'}"
+    made = {
+        "pin3": build_synthetic_landscape(url, "pin3", n_configs=16, n_phases=2, n_seeds=2, axes=PIN3_AXES),
+        "pin1": build_synthetic_landscape(url, "pin1", n_configs=16, n_phases=2, n_seeds=2, axes=PIN1_AXES),
+        "planepin": build_synthetic_landscape(
+            url, "planepin", n_configs=16, n_phases=2, n_seeds=2, axes={"expectile": {"low": 0.7, "high": 0.7}}
+        ),
+    }
+    analysis = analyze(open_storage(url), list(made), OPTIONS, tables=["1", "6", "10", "11"])
+    return url, made, analysis
+
+
+def _land(analysis, name):
+    return next(land for land in analysis.landscapes if land.name == name)
+
+
+def _filled(row: dict) -> set[str]:
+    """The keys of a frame row that hold a value (a suite's frame has every landscape's columns, NaN elsewhere)."""
+    return {key for key, value in row.items() if not (isinstance(value, float) and math.isnan(value))}
+
+
+def _u(values: np.ndarray, log: bool) -> np.ndarray:
+    v = np.log(values) if log else values
+    return (v - v.min()) / (v.max() - v.min())
+
+
+def test_pinned_axes_are_loaded_but_are_not_axes_of_the_analysis(pinned):
+    url, made, analysis = pinned
+    pin3, pin1, planepin = (_land(analysis, n) for n in ("pin3", "pin1", "planepin"))
+    assert pin3.axis_names == PIN3 and [a.name for a in pin3.pinned_axes] == ["awr_temperature"]
+    assert [a.name for a in pin3.space_axes] == ["learning_rate", "awr_temperature", "batch_size", "expectile"]
+    assert pin1.axis_names == ("expectile",) and pin1.pinned_text == "η pinned at 0.0003, α pinned at 0"
+    assert planepin.axis_names == ("learning_rate", "awr_temperature") and planepin.extra_axes == ()
+    assert (pin3.plane, pin1.plane, planepin.plane) == (False, False, True)
+    assert (pin3.results["awr_temperature"] == 10.0).all() and (planepin.results["expectile"] == 0.7).all()
+    assert made["pin3"].units.shape == (16, 3) and len(pin3.record.phase(1).design[0]["unit"]) == 3
+    with pytest.raises(GcrlHpoError, match=r"'awr_temperature' is pinned \(α pinned at 10\); its swept axes are"):
+        pin3.axis("awr_temperature")
+
+
+def test_tables_name_the_pinned_values_once_in_their_captions(pinned):
+    _, made, analysis = pinned
+    line = "pin3: α pinned at 10; pin1: η pinned at 0.0003, α pinned at 0; planepin: expectile pinned at 0.7."
+    for key in ("final_landscape", "phase_mobility", "sampled_space", "fanova"):
+        assert analysis.tables[key].caption.count("Pinned axes (") == 1, key
+        assert line in analysis.tables[key].caption, key
+    final = analysis.tables["final_landscape"]
+    row, shown = _row(analysis, "final_landscape", "pin3"), _shown(analysis, "final_landscape", "pin3")
+    assert row["best_awr_temperature"] == 10.0
+    assert row["best_batch_size"] == made["pin3"].params["batch_size"][row["best_config"]]
+    assert shown["Best config (η, batch_size, expectile)"].startswith(f"{row['best_config']} (")
+    assert _shown(analysis, "final_landscape", "pin1")["Best config (expectile)"].startswith(
+        f"{_row(analysis, 'final_landscape', 'pin1')['best_config']} ("
+    )
+    assert _row(analysis, "final_landscape", "planepin")["best_expectile"] == 0.7
+    assert "Best config (η, α)" in _shown(analysis, "final_landscape", "planepin")
+    assert "Best config (η, α, expectile)" not in final.display.columns
+
+
+def test_mobility_drift_is_over_the_swept_axes(pinned):
+    _, made, analysis = pinned
+    for name, axes in (("pin3", PIN3), ("pin1", ("expectile",))):
+        m = made[name]
+        u = np.column_stack([_u(m.params[a], a in LOGGED) for a in axes])
+        top_1, top_2 = top_set(m.success[0]), top_set(m.success[1])
+        expected = np.linalg.norm(u[top_1].mean(axis=0) - u[top_2].mean(axis=0))
+        assert _row(analysis, "phase_mobility", name)["drift_1_2"] == pytest.approx(expected), name
+    m = made["planepin"]  # the paper's (log η, α) plane; the pinned expectile adds nothing
+    u = unit_coordinates(m.params["learning_rate"], m.params["awr_temperature"])
+    expected = np.linalg.norm(u[top_set(m.success[0])].mean(axis=0) - u[top_set(m.success[1])].mean(axis=0))
+    assert _row(analysis, "phase_mobility", "planepin")["drift_1_2"] == pytest.approx(expected)
+
+
+def test_sampled_space_fits_the_swept_axes_only(pinned):
+    _, made, analysis = pinned
+    m = made["pin3"]
+    y = m.success[1].mean(axis=1)
+    x = {a: _z(np.log(m.params[a])) if a in LOGGED else _z(m.params[a]) for a in PIN3}
+    row = _row(analysis, "sampled_space", "pin3")
+    assert row["n_configs"] == 16  # no α = 0 filter: α is pinned, not a (log) predictor
+    assert row["r2_main"] == pytest.approx(_ols_r2(list(x.values()), y))
+    products = [x[a] * x[b] for a, b in combinations(PIN3, 2)]
+    assert row["r2_full"] == pytest.approx(_ols_r2([*x.values(), *products], y))
+    assert row["r2_batch_size"] == pytest.approx(_ols_r2([x["batch_size"]], y))
+    assert not {"r2_alpha", "pd_range_alpha"} & _filled(row)  # the frame is shared: other rows' columns are NaN
+    m1, row1 = made["pin1"], _row(analysis, "sampled_space", "pin1")
+    y1 = m1.success[1].mean(axis=1)
+    r2 = _ols_r2([_z(m1.params["expectile"])], y1)
+    assert (
+        row1["n_configs"] == 16
+        and row1["r2_expectile"] == pytest.approx(r2)
+        and row1["r2_main"] == row1["r2_full"] == pytest.approx(r2)
+    )
+    assert {k for k in _filled(row1) if k.startswith(("r2_", "pd_range_")) and not k.endswith("_margin")} == {
+        "r2_expectile",
+        "r2_main",
+        "r2_full",
+        "pd_range_expectile",
+    }
+    mp, rowp = made["planepin"], _row(analysis, "sampled_space", "planepin")
+    positive = mp.params["awr_temperature"] > 0
+    paper = log_linear_r2(
+        mp.params["learning_rate"][positive],
+        mp.params["awr_temperature"][positive],
+        mp.success[1].mean(axis=1)[positive],
+        n_boot=OPTIONS.r2_boot,
+        seed=OPTIONS.seed,
+    )
+    assert rowp["r2_eta"] == pytest.approx(paper["eta"].r2) and rowp["r2_full"] == pytest.approx(paper["full"].r2)
+    assert "r2_expectile" not in _filled(rowp)
+
+
+def test_fanova_is_over_the_swept_axes_only(pinned):
+    _, made, analysis = pinned
+    rows = analysis.tables["fanova"].frame.to_dict("records")
+    for name, axes, log in (("pin3", PIN3, LOGGED), ("pin1", ("expectile",), ()), ("planepin", NAMES[:2], LOGGED)):
+        m = made[name]
+        frame = pd.DataFrame({a: m.params[a] for a in axes})
+        expected = fanova_importances(frame, m.success[1].mean(axis=1), seed=0, log_params=log, normalize=False)
+        row = next(r for r in rows if r["landscape"] == name and r["phase"] == 2)
+        assert {k.removeprefix("importance_") for k in _filled(row) if k.startswith("importance_")} == set(axes), name
+        for axis in axes:
+            assert row[f"importance_{axis}"] == pytest.approx(expected[axis], rel=1e-9), (name, axis)
+    pin3 = next(r for r in rows if r["landscape"] == "pin3" and r["phase"] == 2)
+    assert sorted(k for k in _filled(pin3) if k.startswith("interaction_")) == [
+        "interaction_batch_size__expectile",
+        "interaction_learning_rate__batch_size",
+        "interaction_learning_rate__expectile",
+    ]
+
+
+def test_the_figure_slices_swept_axes_and_draws_one_swept_axis_as_a_curve(pinned):
+    from gcrl_hpo.analysis.figures import fit_gp_curve
+
+    _, made, analysis = pinned
+    pin3, pin1, planepin = (_land(analysis, n) for n in ("pin3", "pin1", "planepin"))
+    m = made["pin3"]
+    frame = pd.DataFrame({a: m.params[a] for a in PIN3})
+    importance = fanova_importances(frame, m.success[1].mean(axis=1), seed=0, log_params=LOGGED, normalize=False)
+    top = sorted(sorted(importance, key=lambda n: -importance[n])[:2], key=PIN3.index)
+    assert default_slice_axes(pin3, 2) == tuple(top)
+    result = landscape_figure(pin3, grid=8, axes=("learning_rate", "expectile"))
+    assert "batch_size held at each phase's best" in result.caption and "α, batch_size held" not in result.caption
+    assert (
+        "of the 3-axis landscape" in result.caption and "Not axes of the landscape: α pinned at 10." in result.caption
+    )
+    with pytest.raises(GcrlHpoError, match="'awr_temperature' is pinned .* its swept axes are learning_rate, batch"):
+        landscape_figure(pin3, axes=("awr_temperature", "expectile"))
+    assert landscape_figure(planepin, grid=8).caption == "Axes (η, α); expectile pinned at 0.7."
+    # One swept axis: per phase the GP mean ± std over it (fit_gp_curve), the configurations as dots.
+    with pytest.raises(GcrlHpoError, match="a 2-D slice needs two swept axes"):
+        default_slice_axes(pin1, 2)
+    curve = landscape_figure(pin1, grid=12)
+    assert curve.figure is not None and curve.caption.startswith("One swept axis, expectile")
+    assert "η pinned at 0.0003, α pinned at 0" in curve.caption
+    panels = [ax for ax in curve.figure.axes if ax.get_title().startswith("phase")]
+    assert [ax.get_title() for ax in panels] == ["phase 1", "phase 2"]
+    x = made["pin1"].params["expectile"]
+    z = made["pin1"].r_dist[1].mean(axis=1)
+    expected = fit_gp_curve(x, z, (x.min(), x.max()), grid=12)
+    (line,) = panels[1].lines
+    np.testing.assert_allclose(line.get_xdata(), np.linspace(x.min(), x.max(), 12))
+    np.testing.assert_allclose(line.get_ydata(), expected.mean)
+    dots = panels[1].collections[1].get_offsets()  # [0] is the ± std band
+    np.testing.assert_allclose(np.sort(dots[:, 0]), np.sort(x))
+    with pytest.raises(GcrlHpoError, match="'learning_rate' is pinned"):
+        landscape_figure(pin1, axes=("learning_rate", "expectile"))
+
+
+def test_the_gp_curve_follows_a_known_function_and_is_unsure_away_from_the_data():
+    from gcrl_hpo.analysis.figures import fit_gp_curve
+
+    x = np.concatenate([np.linspace(0.0, 0.4, 12), np.linspace(0.8, 1.0, 6)])  # a gap in (0.4, 0.8)
+    curve = fit_gp_curve(x, np.sin(3 * x), (0.0, 1.0), grid=11)
+    np.testing.assert_allclose(curve.x, np.linspace(0, 1, 11))
+    near = np.isin(np.round(curve.x, 6), [0.0, 0.1, 0.2, 0.3, 0.9, 1.0])
+    np.testing.assert_allclose(curve.mean[near], np.sin(3 * curve.x[near]), atol=0.05)
+    assert curve.std[np.argmin(np.abs(curve.x - 0.6))] > 2 * curve.std[near].max() and (curve.std >= 0).all()
+
+
+def test_export_keeps_the_pinned_values_and_the_report_refuses_a_pinned_slice_axis(pinned, tmp_path):
+    from gcrl_hpo.analysis.report import write_report
+
+    _, made, analysis = pinned
+    frame = results_frame(analysis.landscapes)
+    assert (frame.loc[frame["landscape"] == "pin3", "awr_temperature"] == 10.0).all()
+    assert (frame.loc[frame["landscape"] == "planepin", "expectile"] == 0.7).all()
+    pin1 = _land(analysis, "pin1")
+    with pytest.raises(GcrlHpoError, match="no landscape analysed has both; their axes are expectile"):
+        _slice_axes("learning_rate,expectile", SimpleNamespace(landscapes=[pin1]))
+    only = dataclasses.replace(analysis, landscapes=[_land(analysis, "pin3")])
+    report = write_report(only, tmp_path / "report", formats=("png",), landscape_axes=("awr_temperature", "expectile"))
+    assert any(
+        "has no swept axis awr_temperature (pinned) (its swept axes: learning_rate, batch_size, expectile)" in line
+        for line in report.missing
+    ), report.missing
+    assert "Not axes of the landscape: α pinned at 10." in (tmp_path / "report" / "index.md").read_text()
