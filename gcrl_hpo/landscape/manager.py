@@ -301,7 +301,10 @@ def advance(
     Returns ``(open_phase, finished)``: the phase workers should work on, and whether the whole landscape is done.
     """
     if spec.tuning is not None:
-        raise GcrlHpoError(f"{spec.name!r} is a tuning study ([tuning]): gcrl_hpo.landscape.tuning.advance_tuning")
+        raise GcrlHpoError(
+            f"{spec.name!r} is a tuning study (its spec has [tuning]): its phases are driven by `gcrl-hpo tune SPEC` "
+            "(run it on every machine that should help), not by the landscape manager (run, submit)"
+        )
     design = landscape_design(spec)
     exists, stored = stored_fingerprint(storage, spec.name)
     if exists:
