@@ -1,8 +1,9 @@
 """The fields a landscape may sweep (``[search_space.<name>]``), and how a design point's values become an AgentConfig.
 
-A landscape always sweeps η (``learning_rate``) and α (``awr_temperature``); a d-dimensional one sweeps up to six more
-of the names in :data:`SEARCHABLE_FIELDS` (at most :data:`MAX_AXES` in all). Their canonical order is the order of
-that tuple, whatever the order of the spec's tables.
+A landscape's axes are η (``learning_rate``) and α (``awr_temperature``), always present, plus up to six more of the
+names in :data:`SEARCHABLE_FIELDS`; an axis with low = high is pinned (every configuration takes that value), and 1 to
+:data:`MAX_AXES` axes are swept. Their canonical order is the order of that tuple, whatever the order of the spec's
+tables.
 
 * numeric :class:`~gcrl_hpo.agents.base.AgentConfig` fields: ``learning_rate``, ``awr_temperature``, ``batch_size``
   (int), ``w_max``, ``discount``, ``tau``, ``expectile``, ``latent_dim`` (int), ``dual_margin``;
