@@ -1,0 +1,405 @@
+"""How cheaply does ``gcrl-hpo tune`` (TPE + successive halving) find what the full Sobol grid finds? Issue 13.
+
+On a generated ``pointmaze-medium-navigate-v0`` dataset (150 training episodes, seed 3; ``bench/.precision/data`` is
+reused when another run generated it there) it trains, once, a GCIVL landscape whose whole 16-configuration
+scrambled-Sobol design (η ∈ [1e-5, 1e-2] log, α ∈ [0, 20]) runs through every phase (``run_landscape``), and keeps it
+stored. Then, for each tuner seed k, it runs the same spec (same phases, seeds, evaluation, networks) with
+``[tuning] sampler = "tpe", promotion = "halving", trials = 8, reduction = 2, sampler_seed = k`` (``tune``), each in its
+own storage file.
+
+Measured:
+
+* grid best: the best configuration of the grid's last phase (``pick_best``: mean success, ties by R_dist), its value
+  and its seed standard deviation (sample sd over the seeds, ddof 1); the target is value − sd;
+* the same with seed-mean R_dist as the criterion (see the settings below for why);
+* per tuner seed: its COMPLETE trials of every phase in completion order (``datetime_complete``), each costing
+  seeds × (end_step − start_step) member-steps of its phase, as a fraction of the grid's
+  16 × seeds × last end step; the fraction at the first COMPLETE trial *of the last phase* whose value reaches the
+  target (or "not reached"), the tuner's total fraction, and its final incumbent (``pick_best`` of its last phase);
+* the median and min–max of those over tuner seeds, and the wall seconds of the grid and of every tuner.
+
+Two things the comparison inherits from the code, said here so the table is read right: the grid's phase i+1 starts
+every configuration from phase i's *best* checkpoint (the paper's lineage) while halving continues each promoted
+configuration from its *own* checkpoints; and Optuna's TPE (5.1) proposes at random until ``n_startup_trials`` = 10
+trials are COMPLETE or PRUNED (RUNNING ones do not count there), and a tuner asks a whole batch before any of it
+completes, so with ``trials`` ≤ 10 phase 1 is random search and the benchmark measures successive halving over random
+proposals, not TPE's model (``--trials 16 --batch-configs 4`` lets TPE's model propose the last batch of 4).
+
+Settings (defaults), and the pilot behind them, on a 2-core machine shared with other work (about a third of a core
+for this bench): a first pilot at 64×64, B 256, 3 seeds (48 members) trained 1.1 steps/s and spent 455 s training +
+173 s evaluating one 500-step phase, with success 0 in 13 of 16 configurations (max 0.07); a step-time probe gave
+0.31 s/step for 32 members at B 256 and 0.14 at B 128. So the defaults are the most this machine allows in about an
+hour for the grid and five tuners: GCIVL 64×64, B 128, 2 seeds, phases [1500, 3000, 4500] (the grid: about 22 min),
+evaluation 5 tasks × 2 episodes capped at 400 steps. At that size success is still near the floor: the grid's phase
+1 and 2 reach 0.05–0.10 in 3 and 7 of 16 configurations (one seed reaching 2 of 10 episodes), its last phase is 0
+everywhere, so the success criterion (target best − sd = 0) is met by any last-phase trial. The bench therefore
+also reports the same walk with seed-mean R_dist (the normalised goal-distance return, the ranking's tie-breaker,
+which is what halving ranks by while success ties at 0) as the criterion; its spread over the grid's last phase is
+real (0.12–0.18, the best 0.180 ± 0.007). Larger ``--steps`` on a faster machine make the success criterion
+meaningful. ``--pilot`` trains only the grid (under its own settings tag) and prints its per-configuration success
+and R_dist, to check the spread before the tuners are spent on it.
+
+Everything goes under ``--out`` (default ``bench/.tuning``), one folder per settings tag: ``grid.db`` (+ artifacts),
+``tune-s<k>.db`` (+ artifacts) and ``wall.json`` (wall seconds of every run, measured when it ran; a stored run is
+reused, not retrained, and its recorded seconds are reported). ``--report`` only prints the table.
+
+Run: ``nice -n 10 env OMP_NUM_THREADS=1 .venv/bin/python bench/bench_tuning.py [--tuner-seeds 0,1,2,3,4]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+from pathlib import Path
+
+DATASET = "pointmaze-medium-navigate-v0"
+SHARED_DATA = Path("bench/.precision/data")
+
+
+def ensure_dataset(dataset_dir: Path, episodes: int = 150, seed: int = 3) -> Path:
+    from gcrl_hpo.data.generation import generate_dataset
+
+    for folder in (dataset_dir, SHARED_DATA):
+        if (folder / f"{DATASET}.npz").exists() and (folder / f"{DATASET}-val.npz").exists():
+            return folder
+    print(f"generating {DATASET}: {episodes} episodes, seed {seed} → {dataset_dir}", flush=True)
+    generate_dataset(DATASET, episodes, dataset_dir, seed=seed)
+    return dataset_dir
+
+
+def settings_tag(args: argparse.Namespace) -> str:
+    steps = "-".join(str(s) for s in args.steps)
+    return (
+        f"h{args.hidden.replace(',', 'x')}-b{args.batch_size}-s{args.seeds}-t{steps}-e{args.episodes}"
+        f"-m{args.max_episode_steps}"
+    )
+
+
+def spec_dict(args: argparse.Namespace, dataset_dir: Path, name: str) -> dict:
+    hidden = [int(d) for d in args.hidden.split(",")]
+    return {
+        "name": name,
+        "agent": "gcivl",
+        "dataset": DATASET,
+        "dataset_dir": str(dataset_dir.resolve()),
+        "seeds": args.seeds,
+        "device": "cpu",
+        "search_space": {
+            "learning_rate": {"low": 1e-5, "high": 1e-2, "log": True},
+            "awr_temperature": {"low": 0.0, "high": 20.0, "log": False},
+        },
+        "design": {"size": 16, "sobol_seed": 0},
+        "phases": {"steps": list(args.steps)},
+        "evaluation": {"episodes_per_task": args.episodes, "eval_seed": 0, "max_episode_steps": args.max_episode_steps},
+        "agent_config": {"actor_hidden": hidden, "value_hidden": hidden, "batch_size": args.batch_size},
+        "worker": {"members_per_worker": args.seeds * 16, "snapshot_seconds": 0},
+        "diagnostics": {"batches": 1, "batch_size": 64, "negative_goals": "cross"},
+        "checkpoints": {"keep": "all"},
+    }
+
+
+def tuner_dict(args: argparse.Namespace, dataset_dir: Path, seed: int) -> dict:
+    data = spec_dict(args, dataset_dir, f"bench-tune-s{seed}")
+    data["tuning"] = {
+        "sampler": "tpe",
+        "trials": args.trials,
+        "promotion": "halving",
+        "reduction": args.reduction,
+        "sampler_seed": seed,
+    }
+    data["worker"]["members_per_worker"] = args.seeds * (args.batch_configs or args.trials)
+    return data
+
+
+def _urls(folder: Path, stem: str) -> tuple[str, str]:
+    return f"sqlite:///{(folder / f'{stem}.db').resolve()}", str((folder / f"{stem}-artifacts").resolve())
+
+
+def _progress(label: str):
+    def on_event(event: dict) -> None:
+        kind = event.get("event")
+        if kind == "status":
+            status = event["status"]
+            print(
+                f"  {label}: phase {status.phase} {status.configs_done}/{status.design_size} configurations"
+                + (" — finished" if event.get("finished") else ""),
+                flush=True,
+            )
+        elif kind in ("proposed", "phase"):
+            details = {k: v for k, v in event.items() if k != "event"}
+            print(f"  {label}: {kind} {details}", flush=True)
+
+    return on_event
+
+
+def _load_wall(folder: Path) -> dict:
+    path = folder / "wall.json"
+    return json.loads(path.read_text()) if path.exists() else {}
+
+
+def _record_wall(folder: Path, key: str, seconds: float) -> None:
+    wall = _load_wall(folder)
+    wall[key] = seconds
+    (folder / "wall.json").write_text(json.dumps(wall, indent=1))
+
+
+def _complete(storage: str, landscape: str) -> bool:
+    from gcrl_hpo.landscape.manager import landscape_complete
+    from gcrl_hpo.storage.rdb import StorageMissingError, open_storage
+
+    try:
+        return landscape_complete(open_storage(storage, create=False), landscape)
+    except (StorageMissingError, KeyError):
+        return False
+
+
+def run_grid(args: argparse.Namespace, dataset_dir: Path, folder: Path) -> None:
+    from gcrl_hpo.landscape.runner import run_landscape
+    from gcrl_hpo.landscape.spec import spec_from_dict
+
+    storage, artifacts = _urls(folder, "grid")
+    if _complete(storage, "bench-grid"):
+        print(f"grid: stored in {folder}/grid.db (reused)", flush=True)
+        return
+    spec = spec_from_dict(spec_dict(args, dataset_dir, "bench-grid"))
+    print(f"grid: 16 configurations × {args.seeds} seeds, phases {args.steps} → {folder}/grid.db", flush=True)
+    start = time.perf_counter()
+    run_landscape(spec, storage, artifacts, on_event=_progress("grid"))
+    _record_wall(folder, "grid", time.perf_counter() - start)
+
+
+def run_tuner(args: argparse.Namespace, dataset_dir: Path, folder: Path, seed: int) -> None:
+    from gcrl_hpo.landscape.spec import spec_from_dict
+    from gcrl_hpo.landscape.tuning import tune
+
+    storage, artifacts = _urls(folder, f"tune-s{seed}")
+    if _complete(storage, f"bench-tune-s{seed}"):
+        print(f"tuner s{seed}: stored (reused)", flush=True)
+        return
+    spec = spec_from_dict(tuner_dict(args, dataset_dir, seed))
+    print(f"tuner s{seed}: TPE, {args.trials} trials, halving ÷{args.reduction} → {folder}/tune-s{seed}.db", flush=True)
+    start = time.perf_counter()
+    tune(spec, storage, artifacts, on_event=_progress(f"tuner s{seed}"))
+    _record_wall(folder, f"tune-s{seed}", time.perf_counter() - start)
+
+
+# --- the metric -------------------------------------------------------------------------------------------------
+
+
+def _phases(storage: str, landscape: str) -> list:
+    import optuna
+
+    from gcrl_hpo.storage.rdb import open_storage
+
+    rdb = open_storage(storage, create=False)
+    studies = []
+    phase = 1
+    while True:
+        try:
+            studies.append(optuna.load_study(study_name=f"{landscape}/phase-{phase}", storage=rdb))
+        except KeyError:
+            return studies
+        phase += 1
+
+
+#: The two criteria: seed-mean success (the trial value) and seed-mean R_dist (the ranking's tie-breaker).
+METRICS = ("success", "r_dist")
+
+
+def _seeds_of(trial, metric: str) -> list[float]:
+    return [float(v) for v in trial.user_attrs[metric]]
+
+
+def _score(trial, metric: str) -> float:
+    return statistics.fmean(_seeds_of(trial, metric))
+
+
+def _seed_sd(trial, metric: str) -> float:
+    values = _seeds_of(trial, metric)
+    return statistics.stdev(values) if len(values) > 1 else 0.0
+
+
+def _best(trials: list, metric: str):
+    """The landscape's own best (``pick_best``: success, ties by R_dist, config index) for success; for R_dist the
+    highest mean R_dist (ties by success, then config index)."""
+    from gcrl_hpo.landscape.manager import pick_best
+    from gcrl_hpo.storage.schema import TrialAttr
+
+    if metric == "success":
+        return pick_best(trials)
+    return min(trials, key=lambda t: (-_score(t, "r_dist"), -float(t.value), int(t.user_attrs[TrialAttr.CONFIG_INDEX])))
+
+
+def _complete_trials(study) -> list:
+    from optuna.trial import TrialState
+
+    return [t for t in study.get_trials(deepcopy=False) if t.state == TrialState.COMPLETE]
+
+
+def grid_summary(folder: Path) -> dict:
+    from gcrl_hpo.storage.schema import StudyAttr, TrialAttr
+
+    studies = _phases(_urls(folder, "grid")[0], "bench-grid")
+    last = studies[-1]
+    trials = _complete_trials(last)
+    seeds = len(trials[0].user_attrs[TrialAttr.SEEDS])
+    out = {
+        "total_member_steps": 16 * seeds * int(last.user_attrs[StudyAttr.END_STEP]),
+        "phases": [
+            sorted((int(t.user_attrs[TrialAttr.CONFIG_INDEX]), t) for t in _complete_trials(s)) for s in studies
+        ],
+    }
+    for metric in METRICS:
+        best = _best(trials, metric)
+        out[metric] = {
+            "value": _score(best, metric),
+            "sd": _seed_sd(best, metric),
+            "config": int(best.user_attrs[TrialAttr.CONFIG_INDEX]),
+            "params": dict(best.params),
+        }
+    return out
+
+
+def tuner_summary(folder: Path, seed: int, metric: str, target: float, grid_total: int) -> dict | None:
+    """Walk the tuner's COMPLETE trials in completion order, adding their member-steps; the fraction of the grid's
+    member-steps at the first last-phase trial whose ``metric`` reaches ``target``."""
+    from gcrl_hpo.landscape.manager import pick_best
+    from gcrl_hpo.storage.schema import StudyAttr, TrialAttr
+
+    storage = _urls(folder, f"tune-s{seed}")[0]
+    if not (folder / f"tune-s{seed}.db").exists() or not _complete(storage, f"bench-tune-s{seed}"):
+        return None
+    studies = _phases(storage, f"bench-tune-s{seed}")
+    rows = []  # (datetime_complete, phase, trial, member-steps)
+    for phase, study in enumerate(studies, start=1):
+        length = int(study.user_attrs[StudyAttr.END_STEP]) - int(study.user_attrs[StudyAttr.START_STEP])
+        for trial in _complete_trials(study):
+            rows.append((trial.datetime_complete, phase, trial, len(trial.user_attrs[TrialAttr.SEEDS]) * length))
+    rows.sort(key=lambda row: (row[0], row[1], row[2].number))
+    used = 0
+    reach = None
+    for _, phase, trial, cost in rows:
+        used += cost
+        if reach is None and phase == len(studies) and _score(trial, metric) >= target - 1e-12:
+            reach = used / grid_total
+    incumbent = pick_best(_complete_trials(studies[-1]))  # the tuner's own answer, whatever the criterion
+    return {
+        "seed": seed,
+        "reached": reach is not None,
+        "fraction_at_reach": reach,
+        "total_fraction": used / grid_total,
+        "incumbent_value": _score(incumbent, metric),
+        "incumbent_sd": _seed_sd(incumbent, metric),
+        "incumbent_params": dict(incumbent.params),
+        "trials_per_phase": [len(_complete_trials(s)) for s in studies],
+    }
+
+
+def _spread(values: list[float]) -> str:
+    if not values:
+        return "—"
+    return f"{statistics.median(values):.3f} [{min(values):.3f}, {max(values):.3f}]"
+
+
+def _config(params: dict) -> str:
+    return f"η {params['learning_rate']:.2e}, α {params['awr_temperature']:.2f}"
+
+
+def report(args: argparse.Namespace, folder: Path) -> None:
+    grid = grid_summary(folder)
+    wall = _load_wall(folder)
+    print(f"\nsettings {folder.name}")
+    for metric in METRICS:
+        for phase, rows in enumerate(grid["phases"], start=1):
+            values = [_score(t, metric) for _, t in rows]
+            print(
+                f"grid phase {phase} {metric:>7} by config index: {' '.join(f'{v:.2f}' for v in values)} "
+                f"(min {min(values):.2f}, median {statistics.median(values):.2f}, max {max(values):.2f}"
+                + (f", {sum(v > 0 for v in values)}/{len(values)} above 0)" if metric == "success" else ")")
+            )
+    for metric in METRICS:
+        best = grid[metric]
+        print(
+            f"grid best {metric} (last phase): {best['value']:.3f} ± {best['sd']:.3f} (seed sd), config "
+            f"{best['config']} ({_config(best['params'])}); target ≥ {best['value'] - best['sd']:.3f}"
+        )
+    print(f"grid: {grid['total_member_steps']:,} member-steps; wall {wall.get('grid', float('nan')):.0f} s")
+    if args.pilot:
+        return
+    for metric in METRICS:
+        target = grid[metric]["value"] - grid[metric]["sd"]
+        print(
+            f"\ntuner: TPE + halving, {args.trials} trials, reduction {args.reduction}; criterion {metric} ≥ "
+            f"{target:.3f}; fractions of the grid's {grid['total_member_steps']:,} member-steps"
+        )
+        print(
+            f"{'seed':>4} {'reached':>7} {'frac@reach':>10} {'total frac':>10} {'incumbent':>15} {'trials':>9} "
+            f"{'wall s':>7}"
+        )
+        results = []
+        for seed in args.tuner_seeds:
+            result = tuner_summary(folder, seed, metric, target, grid["total_member_steps"])
+            if result is None:
+                print(f"{seed:>4} {'(not run / incomplete)':>40}")
+                continue
+            results.append(result)
+            at = f"{result['fraction_at_reach']:.3f}" if result["reached"] else "—"
+            print(
+                f"{seed:>4} {'yes' if result['reached'] else 'no':>7} {at:>10} {result['total_fraction']:>10.3f} "
+                f"{result['incumbent_value']:>7.3f} ± {result['incumbent_sd']:.3f} "
+                f"{'/'.join(map(str, result['trials_per_phase'])):>9} {wall.get(f'tune-s{seed}', float('nan')):>7.0f}"
+            )
+        if not results:
+            continue
+        reached = [r["fraction_at_reach"] for r in results if r["reached"]]
+        print(f"  reached in {len(reached)}/{len(results)} tuner seeds")
+        print(f"  fraction at reach (reached seeds): median [min, max] {_spread(reached)}")
+        print(
+            f"  total fraction:                    median [min, max] {_spread([r['total_fraction'] for r in results])}"
+        )
+        print(f"  final incumbent {metric}: median [min, max] {_spread([r['incumbent_value'] for r in results])}")
+    tuner_walls = [wall[f"tune-s{s}"] for s in args.tuner_seeds if f"tune-s{s}" in wall]
+    if tuner_walls and "grid" in wall:
+        print(
+            f"\nwall: grid {wall['grid']:.0f} s; tuner median {statistics.median(tuner_walls):.0f} s "
+            f"[{min(tuner_walls):.0f}, {max(tuner_walls):.0f}] = {statistics.median(tuner_walls) / wall['grid']:.2f} "
+            "of the grid's"
+        )
+    for result in results:
+        print(f"  s{result['seed']} incumbent: {_config(result['incumbent_params'])}")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--dataset-dir", type=Path, default=Path("bench/.tuning/data"))
+    parser.add_argument("--out", type=Path, default=Path("bench/.tuning"))
+    parser.add_argument("--steps", type=lambda s: [int(x) for x in s.split(",")], default=[1500, 3000, 4500])
+    parser.add_argument("--seeds", type=int, default=2)
+    parser.add_argument("--hidden", default="64,64")
+    parser.add_argument("--batch-size", type=int, default=128)
+    parser.add_argument("--episodes", type=int, default=2, help="evaluation episodes per task (5 tasks)")
+    parser.add_argument("--max-episode-steps", type=int, default=400)
+    parser.add_argument("--trials", type=int, default=8, help="the tuner's phase-1 configurations")
+    parser.add_argument("--reduction", type=int, default=2)
+    parser.add_argument(
+        "--batch-configs", type=int, default=0, help="configurations per proposal batch (0: all trials at once)"
+    )
+    parser.add_argument("--tuner-seeds", type=lambda s: [int(x) for x in s.split(",")], default=[0, 1, 2, 3, 4])
+    parser.add_argument("--pilot", action="store_true", help="only the grid, and its per-configuration success")
+    parser.add_argument("--report", action="store_true", help="only print the table from what is stored")
+    args = parser.parse_args()
+    folder = args.out / settings_tag(args)
+    folder.mkdir(parents=True, exist_ok=True)
+    if not args.report:
+        dataset_dir = ensure_dataset(args.dataset_dir)
+        run_grid(args, dataset_dir, folder)
+        if not args.pilot:
+            for seed in args.tuner_seeds:
+                run_tuner(args, dataset_dir, folder, seed)
+    report(args, folder)
+
+
+if __name__ == "__main__":
+    main()
