@@ -60,12 +60,17 @@ _LIVE = (TrialState.WAITING, TrialState.RUNNING, TrialState.COMPLETE)
 
 def make_sampler(tuning: TuningSpec, seed: int, space: dict[str, BaseDistribution]) -> optuna.samplers.BaseSampler:
     """The Optuna sampler of ``tuning.sampler``, seeded by ``seed``."""
+    # Optuna's default of 10 random start-up trials would leave a small budget (e.g. 8 configurations) wholly random:
+    # half the phase's configurations, at most 10, at least 2.
+    startup = max(2, min(10, tuning.trials // 2))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
         if tuning.sampler == "tpe":
-            return optuna.samplers.TPESampler(seed=seed, constant_liar=True, multivariate=True)
+            return optuna.samplers.TPESampler(
+                seed=seed, constant_liar=True, multivariate=True, n_startup_trials=startup
+            )
         if tuning.sampler == "gp":
-            return optuna.samplers.GPSampler(seed=seed)
+            return optuna.samplers.GPSampler(seed=seed, n_startup_trials=startup)
         if tuning.sampler == "cmaes":
             return optuna.samplers.CmaEsSampler(seed=seed)
         if tuning.sampler == "random":
