@@ -272,6 +272,15 @@ def default_slice_axes(landscape: LandscapeData, phase: int, value: str = "value
     return first, second
 
 
+def _contour_levels(values: np.ndarray) -> np.ndarray:
+    """21 contour levels spanning the finite ``values`` (shared by every phase's panel); [0, 1] if none are finite."""
+    finite = values[np.isfinite(values)]
+    vmin, vmax = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
+    if vmax <= vmin:
+        vmax = vmin + 1e-6
+    return np.linspace(vmin, vmax, 21)
+
+
 def landscape_figure(
     landscape: LandscapeData,
     phases: Sequence[int] | None = None,
@@ -319,12 +328,7 @@ def landscape_figure(
     bounds = ((float(x_all.min()), float(x_all.max())), (float(y_all.min()), float(y_all.max())))
     figure = _new_figure(3.2 * len(drawable) + 0.9, 3.2)
     axes = figure.subplots(1, len(drawable), squeeze=False, sharey=True)[0]
-    all_values = results[value].to_numpy(float)
-    finite = all_values[np.isfinite(all_values)]
-    vmin, vmax = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
-    if vmax <= vmin:
-        vmax = vmin + 1e-6
-    levels = np.linspace(vmin, vmax, 21)
+    levels = _contour_levels(results[value].to_numpy(float))
     contour = None
     for ax, phase in zip(axes, drawable, strict=True):
         rows = landscape.phase_results(phase)
@@ -333,7 +337,8 @@ def landscape_figure(
         y = rows["awr_temperature"].to_numpy(float)
         z = rows[value].to_numpy(float)
         surface = fit_gp_surface(x, y, z, bounds=bounds, grid=grid, seed=seed)
-        contour = ax.contourf(surface.x, surface.y, np.clip(surface.z, vmin, vmax), levels=levels, cmap="viridis")
+        clipped = np.clip(surface.z, levels[0], levels[-1])
+        contour = ax.contourf(surface.x, surface.y, clipped, levels=levels, cmap="viridis")
         best_observed = float(z.max())
         for fraction, _label, color, width in REGION_LEVELS:
             level = fraction * best_observed
@@ -499,12 +504,7 @@ def _slice_figure(
     bounds = np.column_stack([np.nanmin(scaled_all, axis=0), np.nanmax(scaled_all, axis=0)])
     figure = _new_figure(3.2 * len(drawable) + 0.9, 3.5 if held else 3.2)
     panels = figure.subplots(1, len(drawable), squeeze=False, sharey=True)[0]
-    all_values = results[value].to_numpy(float)
-    finite = all_values[np.isfinite(all_values)]
-    vmin, vmax = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
-    if vmax <= vmin:
-        vmax = vmin + 1e-6
-    levels = np.linspace(vmin, vmax, 21)
+    levels = _contour_levels(results[value].to_numpy(float))
     contour = None
     for ax, phase in zip(panels, drawable, strict=True):
         rows = landscape.phase_results(phase)
@@ -518,7 +518,8 @@ def _slice_figure(
             else bounds.mean(axis=1)
         )
         surface = fit_gp_slice(points, z, bounds, (i, j), fixed, grid=grid, seed=seed)
-        contour = ax.contourf(surface.x, surface.y, np.clip(surface.z, vmin, vmax), levels=levels, cmap="viridis")
+        clipped = np.clip(surface.z, levels[0], levels[-1])
+        contour = ax.contourf(surface.x, surface.y, clipped, levels=levels, cmap="viridis")
         best_observed = float(z.max())
         for fraction, _label, color, width in REGION_LEVELS:
             level = fraction * best_observed
