@@ -410,10 +410,17 @@ def log_linear_r2(
     ell = _zscore(np.log(_hyper(eta, y.size, "eta", positive=True)))
     a = _zscore(np.log(_hyper(alpha, y.size, "alpha", positive=True)))
     columns = {"l": ell, "a": a, "la": ell * a}
+    models = {model: [columns[p] for p in predictors] for model, predictors in R2_MODELS.items()}
+    return _bootstrap_r2(models, y, n_boot, seed)
+
+
+def _bootstrap_r2(models: dict[str, list[np.ndarray]], y: np.ndarray, n_boot: int, seed: int) -> dict[str, R2Estimate]:
+    """Each model's OLS R² (intercept + its predictors) with a percentile bootstrap over configurations; one
+    resampling index for all models."""
     index = np.random.default_rng(seed).integers(0, y.size, size=(n_boot, y.size))
     out = {}
-    for model, predictors in R2_MODELS.items():
-        design = np.column_stack([np.ones_like(y)] + [columns[p] for p in predictors])
+    for model, predictors in models.items():
+        design = np.column_stack([np.ones_like(y), *predictors])
         point = float(_batched_r2(design, y))
         boot = _batched_r2(design[index], y[index]) if n_boot > 0 else np.array([np.nan])
         if np.isfinite(boot).any():
@@ -529,18 +536,7 @@ def axis_r2(
     models: dict[str, list[np.ndarray]] = {name: [x[name]] for name in names}
     models["main"] = [x[name] for name in names]
     models["full"] = models["main"] + [x[a] * x[b] for a, b in combinations(names, 2)]
-    index = np.random.default_rng(seed).integers(0, y.size, size=(n_boot, y.size))
-    out = {}
-    for model, predictors in models.items():
-        design = np.column_stack([np.ones_like(y), *predictors])
-        point = float(_batched_r2(design, y))
-        boot = _batched_r2(design[index], y[index]) if n_boot > 0 else np.array([np.nan])
-        if np.isfinite(boot).any():
-            low, high = (float(v) for v in np.nanpercentile(boot, [2.5, 97.5]))
-        else:
-            low = high = float("nan")
-        out[model] = R2Estimate(r2=point, margin=(high - low) / 2.0, low=low, high=high)
-    return out
+    return _bootstrap_r2(models, y, n_boot, seed)
 
 
 @dataclass(frozen=True)
