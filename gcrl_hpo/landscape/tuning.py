@@ -31,7 +31,6 @@ from typing import Any
 
 import numpy as np
 import optuna
-from optuna.distributions import BaseDistribution
 from optuna.trial import FrozenTrial, TrialState
 
 from gcrl_hpo.landscape.execution import Execution
@@ -58,7 +57,7 @@ SURPLUS = "surplus"
 _LIVE = (TrialState.WAITING, TrialState.RUNNING, TrialState.COMPLETE)
 
 
-def make_sampler(tuning: TuningSpec, seed: int, space: dict[str, BaseDistribution]) -> optuna.samplers.BaseSampler:
+def make_sampler(tuning: TuningSpec, seed: int) -> optuna.samplers.BaseSampler:
     """The Optuna sampler of ``tuning.sampler``, seeded by ``seed``."""
     # Optuna's default of 10 random start-up trials would leave a small budget (e.g. 8 configurations) wholly random:
     # half the phase's configurations, at most 10, at least 2.
@@ -195,7 +194,7 @@ def propose(ctx: WorkerContext, spec: LandscapeSpec, phase: int) -> tuple[optuna
     # The batch's sampler: seeded by the phase and the trial count (so a lone tuner is reproducible and a later batch
     # draws afresh); two tuners asking at the same moment may share a seed, and the duplicate check catches that.
     seed = _batch_seed(tuning, phase, len(study.get_trials(deepcopy=False)))
-    sampler = make_sampler(tuning, seed, distributions)
+    sampler = make_sampler(tuning, seed)
     seeded = optuna.load_study(study_name=spec.study_name(phase), storage=ctx.storage, sampler=sampler)
     storage = ctx.storage
     asked: list[optuna.trial.Trial] = []

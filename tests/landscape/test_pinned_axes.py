@@ -274,9 +274,7 @@ def test_single_value_distributions_round_trip_through_the_storage_schema(tmp_pa
 def test_every_tuning_sampler_varies_only_the_swept_axis(sampler):
     spec = spec_from_dict(with_space(ONLY_EXPECTILE))
     distributions = spec.search_space.distributions()
-    study = optuna.create_study(
-        direction="maximize", sampler=make_sampler(TuningSpec(sampler=sampler), 7, distributions)
-    )
+    study = optuna.create_study(direction="maximize", sampler=make_sampler(TuningSpec(sampler=sampler), 7))
     optuna.logging.set_verbosity(optuna.logging.ERROR)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
