@@ -40,8 +40,9 @@ meaningful. ``--pilot`` trains only the grid (under its own settings tag) and pr
 and R_dist, to check the spread before the tuners are spent on it.
 
 Everything goes under ``--out`` (default ``bench/.tuning``), one folder per settings tag: ``grid.db`` (+ artifacts),
-``tune-s<k>.db`` (+ artifacts) and ``wall.json`` (wall seconds of every run, measured when it ran; a stored run is
-reused, not retrained, and its recorded seconds are reported). ``--report`` only prints the table.
+``tune-<sampler>-t<trials>-r<reduction>-b<batch>-s<k>.db`` (+ artifacts) and ``wall.json`` (wall seconds of every
+run, measured when it ran; a stored run is reused, not retrained, and its recorded seconds are reported). ``--report``
+only prints the table.
 
 Run: ``nice -n 10 env OMP_NUM_THREADS=1 .venv/bin/python bench/bench_tuning.py [--tuner-seeds 0,1,2,3,4]``.
 """
@@ -103,7 +104,7 @@ def spec_dict(args: argparse.Namespace, dataset_dir: Path, name: str) -> dict:
 def tuner_dict(args: argparse.Namespace, dataset_dir: Path, seed: int) -> dict:
     data = spec_dict(args, dataset_dir, f"bench-tune-s{seed}")
     data["tuning"] = {
-        "sampler": "tpe",
+        "sampler": args.sampler,
         "trials": args.trials,
         "promotion": "halving",
         "reduction": args.reduction,
@@ -111,6 +112,12 @@ def tuner_dict(args: argparse.Namespace, dataset_dir: Path, seed: int) -> dict:
     }
     data["worker"]["members_per_worker"] = args.seeds * (args.batch_configs or args.trials)
     return data
+
+
+def tuner_stem(args: argparse.Namespace, seed: int) -> str:
+    """The tuner's storage file stem: its settings (sampler, trials, reduction, batch) and seed, so runs with other
+    tuner settings never reuse each other's storage."""
+    return f"tune-{args.sampler}-t{args.trials}-r{args.reduction}-b{args.batch_configs}-s{seed}"
 
 
 def _urls(folder: Path, stem: str) -> tuple[str, str]:
@@ -174,15 +181,20 @@ def run_tuner(args: argparse.Namespace, dataset_dir: Path, folder: Path, seed: i
     from gcrl_hpo.landscape.spec import spec_from_dict
     from gcrl_hpo.landscape.tuning import tune
 
-    storage, artifacts = _urls(folder, f"tune-s{seed}")
+    stem = tuner_stem(args, seed)
+    storage, artifacts = _urls(folder, stem)
     if _complete(storage, f"bench-tune-s{seed}"):
-        print(f"tuner s{seed}: stored (reused)", flush=True)
+        print(f"tuner s{seed}: stored in {folder}/{stem}.db (reused)", flush=True)
         return
     spec = spec_from_dict(tuner_dict(args, dataset_dir, seed))
-    print(f"tuner s{seed}: TPE, {args.trials} trials, halving ÷{args.reduction} → {folder}/tune-s{seed}.db", flush=True)
+    print(
+        f"tuner s{seed}: {args.sampler}, {args.trials} trials in batches of {args.batch_configs or args.trials}, "
+        f"halving ÷{args.reduction} → {folder}/{stem}.db",
+        flush=True,
+    )
     start = time.perf_counter()
     tune(spec, storage, artifacts, on_event=_progress(f"tuner s{seed}"))
-    _record_wall(folder, f"tune-s{seed}", time.perf_counter() - start)
+    _record_wall(folder, stem, time.perf_counter() - start)
 
 
 # --- the metric -------------------------------------------------------------------------------------------------
@@ -262,14 +274,17 @@ def grid_summary(folder: Path) -> dict:
     return out
 
 
-def tuner_summary(folder: Path, seed: int, metric: str, target: float, grid_total: int) -> dict | None:
+def tuner_summary(
+    args: argparse.Namespace, folder: Path, seed: int, metric: str, target: float, grid_total: int
+) -> dict | None:
     """Walk the tuner's COMPLETE trials in completion order, adding their member-steps; the fraction of the grid's
     member-steps at the first last-phase trial whose ``metric`` reaches ``target``."""
     from gcrl_hpo.landscape.manager import pick_best
     from gcrl_hpo.storage.schema import StudyAttr, TrialAttr
 
-    storage = _urls(folder, f"tune-s{seed}")[0]
-    if not (folder / f"tune-s{seed}.db").exists() or not _complete(storage, f"bench-tune-s{seed}"):
+    stem = tuner_stem(args, seed)
+    storage = _urls(folder, stem)[0]
+    if not (folder / f"{stem}.db").exists() or not _complete(storage, f"bench-tune-s{seed}"):
         return None
     studies = _phases(storage, f"bench-tune-s{seed}")
     rows = []  # (datetime_complete, phase, trial, member-steps)
@@ -331,7 +346,8 @@ def report(args: argparse.Namespace, folder: Path) -> None:
     for metric in METRICS:
         target = grid[metric]["value"] - grid[metric]["sd"]
         print(
-            f"\ntuner: TPE + halving, {args.trials} trials, reduction {args.reduction}; criterion {metric} ≥ "
+            f"\ntuner: {args.sampler} + halving, {args.trials} trials in batches of "
+            f"{args.batch_configs or args.trials}, reduction {args.reduction}; criterion {metric} ≥ "
             f"{target:.3f}; fractions of the grid's {grid['total_member_steps']:,} member-steps"
         )
         print(
@@ -340,7 +356,7 @@ def report(args: argparse.Namespace, folder: Path) -> None:
         )
         results = []
         for seed in args.tuner_seeds:
-            result = tuner_summary(folder, seed, metric, target, grid["total_member_steps"])
+            result = tuner_summary(args, folder, seed, metric, target, grid["total_member_steps"])
             if result is None:
                 print(f"{seed:>4} {'(not run / incomplete)':>40}")
                 continue
@@ -349,7 +365,8 @@ def report(args: argparse.Namespace, folder: Path) -> None:
             print(
                 f"{seed:>4} {'yes' if result['reached'] else 'no':>7} {at:>10} {result['total_fraction']:>10.3f} "
                 f"{result['incumbent_value']:>7.3f} ± {result['incumbent_sd']:.3f} "
-                f"{'/'.join(map(str, result['trials_per_phase'])):>9} {wall.get(f'tune-s{seed}', float('nan')):>7.0f}"
+                f"{'/'.join(map(str, result['trials_per_phase'])):>9} "
+                f"{wall.get(tuner_stem(args, seed), float('nan')):>7.0f}"
             )
         if not results:
             continue
@@ -360,7 +377,7 @@ def report(args: argparse.Namespace, folder: Path) -> None:
             f"  total fraction:                    median [min, max] {_spread([r['total_fraction'] for r in results])}"
         )
         print(f"  final incumbent {metric}: median [min, max] {_spread([r['incumbent_value'] for r in results])}")
-    tuner_walls = [wall[f"tune-s{s}"] for s in args.tuner_seeds if f"tune-s{s}" in wall]
+    tuner_walls = [wall[tuner_stem(args, s)] for s in args.tuner_seeds if tuner_stem(args, s) in wall]
     if tuner_walls and "grid" in wall:
         print(
             f"\nwall: grid {wall['grid']:.0f} s; tuner median {statistics.median(tuner_walls):.0f} s "
@@ -381,6 +398,7 @@ def main() -> None:
     parser.add_argument("--batch-size", type=int, default=128)
     parser.add_argument("--episodes", type=int, default=2, help="evaluation episodes per task (5 tasks)")
     parser.add_argument("--max-episode-steps", type=int, default=400)
+    parser.add_argument("--sampler", default="tpe", choices=["tpe", "random", "gp", "cmaes", "sobol"])
     parser.add_argument("--trials", type=int, default=8, help="the tuner's phase-1 configurations")
     parser.add_argument("--reduction", type=int, default=2)
     parser.add_argument(

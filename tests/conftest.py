@@ -32,6 +32,18 @@ def goal_dataset_factory():
     return synthetic_goal_dataset
 
 
+@pytest.fixture(scope="session")
+def dataset_dir(tmp_path_factory):
+    """A tiny generated ``pointmaze-medium-navigate-v0`` dataset (3 episodes of 200 steps, seed 0, with its
+    validation file): the shared read-only data of the modules that train small landscapes (a module with other needs
+    defines its own ``dataset_dir``)."""
+    from gcrl_hpo.data.generation import generate_dataset
+
+    directory = tmp_path_factory.mktemp("pointmaze-tiny")
+    generate_dataset("pointmaze-medium-navigate-v0", episodes=3, dataset_dir=directory, max_episode_steps=200)
+    return directory
+
+
 # ---------------------------------------------------------------------------------------------------------------------
 # PostgreSQL: a throwaway cluster for the storage tests (initdb + pg_ctl on a free loopback port, trust auth).
 

@@ -10,7 +10,6 @@ from optuna.distributions import FloatDistribution, IntDistribution
 from optuna.trial import TrialState
 
 from gcrl_hpo.checkpoint import read_member_checkpoint
-from gcrl_hpo.data.generation import generate_dataset
 from gcrl_hpo.landscape.design import landscape_design
 from gcrl_hpo.landscape.manager import advance, landscape_complete
 from gcrl_hpo.landscape.phase_job import batch_config, phase_members, point_config
@@ -21,13 +20,6 @@ from gcrl_hpo.storage.rdb import open_storage
 from gcrl_hpo.storage.schema import TrialAttr
 
 NAME = "pointmaze-medium-navigate-v0"
-
-
-@pytest.fixture(scope="module")
-def dataset_dir(tmp_path_factory):
-    directory = tmp_path_factory.mktemp("data")
-    generate_dataset(NAME, episodes=3, dataset_dir=directory, max_episode_steps=200)
-    return directory
 
 
 def axes_spec(dataset_dir: Path, search_space: dict, steps=(10,), size: int = 4, members: int = 8, name="axes"):

@@ -17,7 +17,6 @@ from optuna.distributions import FloatDistribution, IntDistribution
 from optuna.trial import TrialState
 from scipy.stats import qmc
 
-from gcrl_hpo.data.generation import generate_dataset
 from gcrl_hpo.landscape.design import (
     DesignPoint,
     design_from_dicts,
@@ -290,13 +289,6 @@ def test_every_tuning_sampler_varies_only_the_swept_axis(sampler):
 
 # ---------------------------------------------------------------------------------------------------------------------
 # End to end: a landscape and a tuning study sweeping only the expectile
-
-
-@pytest.fixture(scope="module")
-def dataset_dir(tmp_path_factory):
-    directory = tmp_path_factory.mktemp("data")
-    generate_dataset(NAME, episodes=3, dataset_dir=directory, max_episode_steps=200)
-    return directory
 
 
 def tiny(dataset_dir: Path, name: str, **extra) -> dict:

@@ -12,7 +12,6 @@ from typer.testing import CliRunner
 
 from gcrl_hpo.agents import make_agent
 from gcrl_hpo.cli.app import app
-from gcrl_hpo.data.generation import generate_dataset
 from gcrl_hpo.landscape.plan import MeasurementCache, batch_sizes, plan_landscape
 from gcrl_hpo.landscape.spec import spec_from_dict
 
@@ -44,13 +43,6 @@ negatives = 7
 [worker]
 members_per_worker = 4
 """
-
-
-@pytest.fixture(scope="module")
-def dataset_dir(tmp_path_factory):
-    directory = tmp_path_factory.mktemp("data")
-    generate_dataset(NAME, episodes=3, dataset_dir=directory, max_episode_steps=200)
-    return directory
 
 
 def tiny_spec(dataset_dir: Path, **phases) -> object:

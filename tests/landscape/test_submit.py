@@ -18,7 +18,6 @@ from optuna.trial import TrialState
 from typer.testing import CliRunner
 
 from gcrl_hpo.cli.app import app
-from gcrl_hpo.data.generation import generate_dataset
 from gcrl_hpo.landscape import slurm
 from gcrl_hpo.landscape.manager import advance
 from gcrl_hpo.landscape.slurm import (
@@ -64,13 +63,6 @@ batch_size = 16
 [worker]
 members_per_worker = 4
 """
-
-
-@pytest.fixture(scope="module")
-def dataset_dir(tmp_path_factory):
-    directory = tmp_path_factory.mktemp("data")
-    generate_dataset(NAME, episodes=3, dataset_dir=directory, max_episode_steps=200)
-    return directory
 
 
 def tiny_spec(dataset_dir: Path, name: str = "subtiny", steps=(10, 20)):

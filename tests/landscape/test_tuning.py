@@ -16,7 +16,6 @@ import torch
 from optuna.trial import TrialState
 
 from gcrl_hpo.checkpoint import read_member_checkpoint
-from gcrl_hpo.data.generation import generate_dataset
 from gcrl_hpo.data.loading import load_offline_data
 from gcrl_hpo.errors import GcrlHpoError
 from gcrl_hpo.evaluation import RolloutEvaluator
@@ -31,13 +30,6 @@ from gcrl_hpo.storage.rdb import open_storage
 from gcrl_hpo.storage.schema import StudyAttr, TrialAttr
 
 NAME = "pointmaze-medium-navigate-v0"
-
-
-@pytest.fixture(scope="module")
-def dataset_dir(tmp_path_factory):
-    directory = tmp_path_factory.mktemp("data")
-    generate_dataset(NAME, episodes=3, dataset_dir=directory, max_episode_steps=200)
-    return directory
 
 
 def tuning_dict(dataset_dir: Path, tuning: dict, name="tune", steps=(10, 20), members=4, space=None) -> dict:
@@ -241,3 +233,25 @@ def test_two_tuners_on_postgresql_never_train_the_same_configuration_twice(tmp_p
             assert DUPLICATE_OF in trial.user_attrs or SURPLUS in trial.user_attrs
         else:
             assert trial.state == TrialState.COMPLETE
+
+
+@pytest.mark.parametrize("sampler", ["tpe", "gp"])
+@pytest.mark.parametrize(("trials", "startup"), [(4, 2), (8, 4), (20, 10), (40, 10)])
+def test_model_based_samplers_start_from_half_the_budget_at_most_ten_random_configurations(sampler, trials, startup):
+    """TPE and GP propose from their model once max(2, min(10, trials // 2)) trials are COMPLETE, not Optuna's 10:
+    with one fewer, their relative (joint) proposal is empty, i.e. the configuration is drawn at random."""
+    from optuna.distributions import FloatDistribution
+    from optuna.trial import create_trial
+
+    from gcrl_hpo.landscape.spec import TuningSpec
+    from gcrl_hpo.landscape.tuning import make_sampler
+
+    space = {"learning_rate": FloatDistribution(1e-5, 1e-2, log=True), "awr_temperature": FloatDistribution(0, 20)}
+    for done, model_based in ((startup - 1, False), (startup, True)):
+        chosen = make_sampler(TuningSpec(sampler=sampler, trials=trials), seed=0)
+        study = optuna.create_study(sampler=chosen, direction="maximize")
+        for i in range(done):
+            params = {"learning_rate": 1e-4 * (i + 1), "awr_temperature": 2.0 * i}
+            study.add_trial(create_trial(params=params, distributions=space, value=0.1 * i))
+        study.ask()
+        assert bool(chosen.sample_relative(study, study.trials[-1], space)) is model_based, (done, startup)

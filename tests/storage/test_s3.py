@@ -226,15 +226,6 @@ def test_member_checkpoint_through_s3(s3_server, prefix, running_trial, goal_dat
 # A small real landscape with every artifact in the bucket, then ``gcrl-hpo report --artifacts s3://…``.
 
 
-@pytest.fixture(scope="module")
-def dataset_dir(tmp_path_factory):
-    from gcrl_hpo.data.generation import generate_dataset
-
-    directory = tmp_path_factory.mktemp("data")
-    generate_dataset(NAME, episodes=3, dataset_dir=directory, max_episode_steps=200)
-    return directory
-
-
 def tiny_spec(dataset_dir: Path, name: str):
     from gcrl_hpo.landscape.spec import spec_from_dict
 
