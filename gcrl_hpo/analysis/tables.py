@@ -614,7 +614,10 @@ _PHASE_ESS_SOURCES: tuple[tuple[str, str, str], ...] = (
 
 
 def _ess_batch(land: LandscapeData, source: str) -> int | None:
-    """The B that table 3's ESS of ``source`` was computed on."""
+    """The B that table 3's ESS of ``source`` was computed on (``None`` for the training-time ESS of a landscape that
+    sweeps ``batch_size``: there B is each configuration's own)."""
+    if source.startswith("training") and "batch_size" in land.axis_names:
+        return None
     if source == "training-256":
         return min(256, land.train_batch_size) if land.train_batch_size else 256
     if source == "training-full":
@@ -685,7 +688,13 @@ def _phase_ess(ctx: _Context) -> Table:
         for source, phases in used.items():
             batch = _ess_batch(land, source)
             at = f"phase{'s' if len(phases) > 1 else ''} {', '.join(map(str, phases))}"
-            if source == "training-256" and land.train_batch_size and land.train_batch_size <= 256:
+            if source.startswith("training") and batch is None:
+                inputs.append(
+                    f"{land.name} ({at}): ESS on each configuration's own last training minibatch (its batch_size "
+                    "axis value B"
+                    + (", capped at its first 256 samples)" if source == "training-256" else ", read as stored ‡)")
+                )
+            elif source == "training-256" and land.train_batch_size and land.train_batch_size <= 256:
                 inputs.append(
                     f"{land.name} ({at}): ESS on B = {batch}, the whole last training minibatch (the paper's B = 256 "
                     "is a fixed subset of the first 256 samples of a larger one)"

@@ -520,3 +520,22 @@ def test_export_keeps_the_pinned_values_and_the_report_refuses_a_pinned_slice_ax
         for line in report.missing
     ), report.missing
     assert "Not axes of the landscape: α pinned at 10." in (tmp_path / "report" / "index.md").read_text()
+
+
+def test_table_3_says_a_swept_batch_size_gives_each_configuration_its_own_ess_batch(tmp_path):
+    """With B on an axis, the agent config's one batch_size is not what the training-time ESS was computed on: the row
+    carries no single B and the note says each configuration's own (capped at 256); a probe ESS keeps its B."""
+    url = f"sqlite:///{tmp_path / 'b.db'}"
+    success = np.random.default_rng(0).uniform(0, 1, size=(2, 16, 2))
+    trained = {"ess": np.full_like(success, 0.5), "train_ess_256": np.full_like(success, 0.25)}
+    build_synthetic_landscape(url, "swept", n_configs=16, n_phases=2, n_seeds=2, axes=AXES, diagnostics=trained)
+    build_synthetic_landscape(url, "fixed", n_configs=16, n_phases=2, n_seeds=2, diagnostics=trained)
+    analysis = analyze(open_storage(url), ["swept", "fixed"], OPTIONS, tables=["3"])
+    table = analysis.tables["phase_ess"]
+    rows = {row["landscape"]: row for row in table.frame.to_dict("records") if row["phase"] == 2}
+    assert rows["swept"]["source"] == rows["fixed"]["source"] == "training-256"
+    assert rows["swept"]["ess_mean"] == pytest.approx(0.25)
+    assert math.isnan(rows["swept"]["batch"]) and rows["fixed"]["batch"] == 256  # None in the frame: NaN
+    inputs = {line.split(" ", 1)[0]: line for line in table.inputs}
+    assert "each configuration's own last training minibatch" in inputs["swept"] and "256" in inputs["swept"]
+    assert "B = 256" in inputs["fixed"]
