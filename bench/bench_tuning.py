@@ -147,9 +147,14 @@ def _load_wall(folder: Path) -> dict:
 
 
 def _record_wall(folder: Path, key: str, seconds: float) -> None:
-    wall = _load_wall(folder)
-    wall[key] = seconds
-    (folder / "wall.json").write_text(json.dumps(wall, indent=1))
+    """Add ``key`` to ``wall.json`` under a file lock (tuners of other seeds may run in parallel processes)."""
+    import fcntl
+
+    with open(folder / "wall.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        wall = _load_wall(folder)
+        wall[key] = seconds
+        (folder / "wall.json").write_text(json.dumps(wall, indent=1))
 
 
 def _complete(storage: str, landscape: str) -> bool:
