@@ -4,8 +4,8 @@ On a generated ``pointmaze-medium-navigate-v0`` dataset (150 training episodes, 
 reused when another run generated it there) it trains, once, a GCIVL landscape whose whole 16-configuration
 scrambled-Sobol design (η ∈ [1e-5, 1e-2] log, α ∈ [0, 20]) runs through every phase (``run_landscape``), and keeps it
 stored. Then, for each tuner seed k, it runs the same spec (same phases, seeds, evaluation, networks) with
-``[tuning] sampler = "tpe", promotion = "halving", trials = 8, reduction = 2, sampler_seed = k`` (``tune``), each in its
-own storage file.
+``[tuning] sampler = "tpe", promotion = "halving", trials = 8, reduction = 2, sampler_seed = k`` (``tune``), asking
+configurations in batches of 4 (``members_per_worker`` = 4 × seeds), each in its own storage file.
 
 Measured:
 
@@ -20,24 +20,26 @@ Measured:
 
 Two things the comparison inherits from the code, said here so the table is read right: the grid's phase i+1 starts
 every configuration from phase i's *best* checkpoint (the paper's lineage) while halving continues each promoted
-configuration from its *own* checkpoints; and Optuna's TPE (5.1) proposes at random until ``n_startup_trials`` = 10
-trials are COMPLETE or PRUNED (RUNNING ones do not count there), and a tuner asks a whole batch before any of it
-completes, so with ``trials`` ≤ 10 phase 1 is random search and the benchmark measures successive halving over random
-proposals, not TPE's model (``--trials 16 --batch-configs 4`` lets TPE's model propose the last batch of 4).
+configuration from its *own* checkpoints; and TPE proposes at random until max(2, min(10, trials // 2)) trials are
+COMPLETE (``tuning.make_sampler``), while a tuner asks a whole batch before any of it completes, so with the defaults
+(8 trials in batches of 4) the first batch of 4 is random and the second is TPE's model (``--batch-configs 0`` asks
+all 8 at once: wholly random). The grid's best is the maximum of 16 noisy estimates (10 episodes per seed, 2 seeds),
+so it is biased upwards; the target (best − its seed sd) is what the issue asks for, not a debiased one.
 
-Settings (defaults), and the pilot behind them, on a 2-core machine shared with other work (about a third of a core
-for this bench): a first pilot at 64×64, B 256, 3 seeds (48 members) trained 1.1 steps/s and spent 455 s training +
-173 s evaluating one 500-step phase, with success 0 in 13 of 16 configurations (max 0.07); a step-time probe gave
-0.31 s/step for 32 members at B 256 and 0.14 at B 128. So the defaults are the most this machine allows in about an
-hour for the grid and five tuners: GCIVL 64×64, B 128, 2 seeds, phases [1500, 3000, 4500] (the grid: about 22 min),
-evaluation 5 tasks × 2 episodes capped at 400 steps. At that size success is still near the floor: the grid's phase
-1 and 2 reach 0.05–0.10 in 3 and 7 of 16 configurations (one seed reaching 2 of 10 episodes), its last phase is 0
-everywhere, so the success criterion (target best − sd = 0) is met by any last-phase trial. The bench therefore
-also reports the same walk with seed-mean R_dist (the normalised goal-distance return, the ranking's tie-breaker,
-which is what halving ranks by while success ties at 0) as the criterion; its spread over the grid's last phase is
-real (0.12–0.18, the best 0.180 ± 0.007). Larger ``--steps`` on a faster machine make the success criterion
-meaningful. ``--pilot`` trains only the grid (under its own settings tag) and prints its per-configuration success
-and R_dist, to check the spread before the tuners are spent on it.
+Settings (defaults) and the measurements behind them, on a 2-core AMD EPYC (AVX2) machine: GCIVL 64×64, B 256, 2
+seeds, phases [2500, 5000, 7500], evaluation 5 tasks × 2 episodes of up to 1000 steps (OGBench's episode length) —
+the grid is 240,000 member-steps and took 2354 s beside other work. At these settings success spreads: the grid's
+last phase ranges 0–0.35 over the 16 configurations (12/16 above 0), its best 0.350 ± 0.071 (config 10), so the
+success target 0.279 is met by 2 of the grid's own 16 last-phase configurations. An earlier default (B 128, phases
+[1500, 3000, 4500], episodes capped at 400 steps) left success at 0 in every last-phase configuration, which made the
+success criterion trivially met; episodes capped at 400 steps cut off most successes on pointmaze-medium, and
+``tests/test_learning.py`` already learns at B 256 with full episodes. R_dist (the normalised goal-distance return,
+the ranking's tie-breaker) is reported as a second criterion; at this size it is highest for configurations that
+barely move from their start (η ≈ 1e-5), so it is not a measure of learning here. ``--pilot`` trains only the grid
+and prints its per-configuration success and R_dist, to check the spread before the tuners are spent on it;
+``--tuners-only`` trains only the tuners (e.g. in a second process while the grid trains; tuners of other seeds can
+run in parallel processes, ``--tuner-seeds 0,2,4`` and ``--tuner-seeds 1,3``); ``--sampler random`` gives the
+random-search baseline under the same halving.
 
 Everything goes under ``--out`` (default ``bench/.tuning``), one folder per settings tag: ``grid.db`` (+ artifacts),
 ``tune-<sampler>-t<trials>-r<reduction>-b<batch>-s<k>.db`` (+ artifacts) and ``wall.json`` (wall seconds of every
@@ -397,31 +399,38 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--dataset-dir", type=Path, default=Path("bench/.tuning/data"))
     parser.add_argument("--out", type=Path, default=Path("bench/.tuning"))
-    parser.add_argument("--steps", type=lambda s: [int(x) for x in s.split(",")], default=[1500, 3000, 4500])
+    parser.add_argument("--steps", type=lambda s: [int(x) for x in s.split(",")], default=[2500, 5000, 7500])
     parser.add_argument("--seeds", type=int, default=2)
     parser.add_argument("--hidden", default="64,64")
-    parser.add_argument("--batch-size", type=int, default=128)
+    parser.add_argument("--batch-size", type=int, default=256)
     parser.add_argument("--episodes", type=int, default=2, help="evaluation episodes per task (5 tasks)")
-    parser.add_argument("--max-episode-steps", type=int, default=400)
+    parser.add_argument("--max-episode-steps", type=int, default=1000)
     parser.add_argument("--sampler", default="tpe", choices=["tpe", "random", "gp", "cmaes", "sobol"])
     parser.add_argument("--trials", type=int, default=8, help="the tuner's phase-1 configurations")
     parser.add_argument("--reduction", type=int, default=2)
     parser.add_argument(
-        "--batch-configs", type=int, default=0, help="configurations per proposal batch (0: all trials at once)"
+        "--batch-configs", type=int, default=4, help="configurations per proposal batch (0: all trials at once)"
     )
     parser.add_argument("--tuner-seeds", type=lambda s: [int(x) for x in s.split(",")], default=[0, 1, 2, 3, 4])
     parser.add_argument("--pilot", action="store_true", help="only the grid, and its per-configuration success")
+    parser.add_argument(
+        "--tuners-only", action="store_true", help="train only the tuners (the grid is trained by another process)"
+    )
     parser.add_argument("--report", action="store_true", help="only print the table from what is stored")
     args = parser.parse_args()
     folder = args.out / settings_tag(args)
     folder.mkdir(parents=True, exist_ok=True)
     if not args.report:
         dataset_dir = ensure_dataset(args.dataset_dir)
-        run_grid(args, dataset_dir, folder)
+        if not args.tuners_only:
+            run_grid(args, dataset_dir, folder)
         if not args.pilot:
             for seed in args.tuner_seeds:
                 run_tuner(args, dataset_dir, folder, seed)
-    report(args, folder)
+    if _complete(_urls(folder, "grid")[0], "bench-grid"):
+        report(args, folder)
+    else:
+        print(f"the grid in {folder} is not complete yet: no report (run --report once it is)")
 
 
 if __name__ == "__main__":

@@ -186,7 +186,7 @@ def test_three_workers_on_postgresql_complete_each_configuration_once(tmp_path, 
 
 @pytest.mark.slow
 def test_a_worker_killed_mid_trial_has_its_trials_retried(tmp_path, dataset_dir, fresh_postgres_url):
-    spec = tiny_spec(dataset_dir, steps=(3000, 3010), members=4)  # the first claim trains long enough to be killed
+    spec = tiny_spec(dataset_dir, steps=(1200, 1210), members=4)  # the first claim trains long enough to be killed
     artifacts = str(tmp_path / "artifacts")
     storage = open_storage(fresh_postgres_url)
     advance(storage, spec)
@@ -211,7 +211,7 @@ def test_a_worker_killed_mid_trial_has_its_trials_retried(tmp_path, dataset_dir,
             worker.kill()
     killed = {t.number for t in running}
     # The recovering run beats every second and declares trials stale after 3 s without a heartbeat.
-    quick = tiny_spec(dataset_dir, steps=(3000, 3010), members=4)
+    quick = tiny_spec(dataset_dir, steps=(1200, 1210), members=4)
     run_landscape(quick, fresh_postgres_url, artifacts, workers=1, heartbeat_interval=1, grace_period=3)
     storage = open_storage(fresh_postgres_url)
     assert_each_config_once(storage, spec, allow_failed=True)

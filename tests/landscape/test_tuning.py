@@ -186,7 +186,7 @@ def start_tuner(spec_dict: dict, url: str, artifacts: str) -> subprocess.Popen:
 
 
 def test_a_killed_tuner_resumes_from_the_storage_training_each_configuration_once(tmp_path, dataset_dir):
-    spec_dict = tuning_dict(dataset_dir, {"sampler": "tpe", "trials": 4}, steps=(3000, 3020))
+    spec_dict = tuning_dict(dataset_dir, {"sampler": "tpe", "trials": 4}, steps=(1200, 1220))
     spec = spec_from_dict(spec_dict)
     url, artifacts = f"sqlite:///{tmp_path / 'db.sqlite'}", str(tmp_path / "artifacts")
     process = start_tuner(spec_dict, url, artifacts)
