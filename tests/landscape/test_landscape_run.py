@@ -203,7 +203,7 @@ def test_a_worker_killed_mid_trial_has_its_trials_retried(tmp_path, dataset_dir,
                 break
             time.sleep(0.5)
         assert running, "the worker never claimed a trial"
-        time.sleep(1.0)
+        time.sleep(0.5)
         worker.send_signal(signal.SIGKILL)
         worker.wait(timeout=30)
     finally:

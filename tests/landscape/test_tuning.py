@@ -192,7 +192,7 @@ def test_a_killed_tuner_resumes_from_the_storage_training_each_configuration_onc
     process = start_tuner(spec_dict, url, artifacts)
     try:
         assert process.stdout.readline().strip() == "proposed"
-        time.sleep(1.0)
+        time.sleep(0.5)
         process.send_signal(signal.SIGKILL)  # no release: its trials must come back through their heartbeats
         process.wait(timeout=30)
     finally:
