@@ -41,6 +41,16 @@ and prints its per-configuration success and R_dist, to check the spread before 
 run in parallel processes, ``--tuner-seeds 0,2,4`` and ``--tuner-seeds 1,3``); ``--sampler random`` gives the
 random-search baseline under the same halving.
 
+Measured (2026-12-17, this machine, the defaults; 5 tuner seeds each; "reached" = a last-phase trial with success
+≥ 0.279; fractions of the grid's 240,000 member-steps):
+
+* TPE, 8 trials (8/4/2, total 0.292): reached in 2/5 seeds, at 0.271 and 0.292; final incumbent success median
+  0.25 [0.20, 0.40];
+* random search, 8 trials (same first batch as TPE, same halving): reached in 1/5, at 0.292; incumbent median 0.20
+  [0.00, 0.35];
+* TPE, 16 trials (16/8/4, total 0.583): reached in 4/5, at a median 0.521 [0.521, 0.542]; incumbent median 0.30
+  [0.25, 0.35], every one at η 3.5e-4–2.9e-3 and α ≤ 2.0.
+
 Everything goes under ``--out`` (default ``bench/.tuning``), one folder per settings tag: ``grid.db`` (+ artifacts),
 ``tune-<sampler>-t<trials>-r<reduction>-b<batch>-s<k>.db`` (+ artifacts) and ``wall.json`` (wall seconds of every
 run, measured when it ran; a stored run is reused, not retrained, and its recorded seconds are reported). ``--report``
