@@ -406,6 +406,8 @@ def report(args: argparse.Namespace, folder: Path) -> None:
 
 
 def main() -> None:
+    from gcrl_hpo.landscape.spec import TUNING_SAMPLERS
+
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--dataset-dir", type=Path, default=Path("bench/.tuning/data"))
     parser.add_argument("--out", type=Path, default=Path("bench/.tuning"))
@@ -415,7 +417,7 @@ def main() -> None:
     parser.add_argument("--batch-size", type=int, default=256)
     parser.add_argument("--episodes", type=int, default=2, help="evaluation episodes per task (5 tasks)")
     parser.add_argument("--max-episode-steps", type=int, default=1000)
-    parser.add_argument("--sampler", default="tpe", choices=["tpe", "random", "gp", "cmaes", "sobol"])
+    parser.add_argument("--sampler", default="tpe", choices=TUNING_SAMPLERS)
     parser.add_argument("--trials", type=int, default=8, help="the tuner's phase-1 configurations")
     parser.add_argument("--reduction", type=int, default=2)
     parser.add_argument(

@@ -613,10 +613,16 @@ _PHASE_ESS_SOURCES: tuple[tuple[str, str, str], ...] = (
 )
 
 
+def _per_configuration_batch(land: LandscapeData, source: str) -> bool:
+    """Whether table 3's ESS of ``source`` was computed on each configuration's own B: a training-time ESS of a
+    landscape that sweeps ``batch_size``."""
+    return source.startswith("training") and "batch_size" in land.axis_names
+
+
 def _ess_batch(land: LandscapeData, source: str) -> int | None:
-    """The B that table 3's ESS of ``source`` was computed on (``None`` for the training-time ESS of a landscape that
-    sweeps ``batch_size``: there B is each configuration's own)."""
-    if source.startswith("training") and "batch_size" in land.axis_names:
+    """The B that table 3's ESS of ``source`` was computed on (``None`` where it is each configuration's own, or
+    where the stored agent config names none)."""
+    if _per_configuration_batch(land, source):
         return None
     if source == "training-256":
         return min(256, land.train_batch_size) if land.train_batch_size else 256
@@ -688,7 +694,7 @@ def _phase_ess(ctx: _Context) -> Table:
         for source, phases in used.items():
             batch = _ess_batch(land, source)
             at = f"phase{'s' if len(phases) > 1 else ''} {', '.join(map(str, phases))}"
-            if source.startswith("training") and batch is None:
+            if _per_configuration_batch(land, source):
                 inputs.append(
                     f"{land.name} ({at}): ESS on each configuration's own last training minibatch (its batch_size "
                     "axis value B"
