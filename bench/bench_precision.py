@@ -23,6 +23,7 @@ layers in the compute dtype like V, and the AWR advantage's passes use the bfloa
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import time
 from pathlib import Path
@@ -69,6 +70,7 @@ def bf16_critic_gciql(config, obs_dim: int, action_dim: int):
 def precision_tag(precision: str, args: argparse.Namespace) -> str:
     """The stored name of a run: ``float32``, ``bfloat16-bf16critic``, ``float32-perturbed-s1``, …"""
     tag = precision + ("-bf16critic" if args.gciql_critic == "bfloat16" else "")
+    tag += "-emulated" if args.emulate else ""
     return tag + (f"-perturbed-s{args.perturb_seed}" if args.perturb else "")
 
 
@@ -77,11 +79,14 @@ def run_one(agent_name: str, precision: str, args: argparse.Namespace) -> dict:
     import torch
 
     from gcrl_hpo.agents import agent_class, make_agent
+    from gcrl_hpo.agents.nn import emulated_bfloat16
     from gcrl_hpo.data.loading import load_offline_data
     from gcrl_hpo.diagnostics import DiagnosticBatches, compute_diagnostics, maze_xy_dims
     from gcrl_hpo.evaluation import evaluate_members
     from gcrl_hpo.train import Member, MemberTrainer
 
+    if args.emulate and precision != "bfloat16":
+        raise SystemExit("--emulate emulates bfloat16: use it with `--run AGENT bfloat16`")
     alpha = AGENTS[agent_name]
     data = load_offline_data(DATASET, str(args.dataset_dir))
     hidden = tuple(int(d) for d in args.hidden.split(","))
@@ -103,10 +108,12 @@ def run_one(agent_name: str, precision: str, args: argparse.Namespace) -> dict:
         noise = torch.randn(trainer.state.params.shape, generator=generator)
         trainer.state.params.mul_(1 + args.perturb * noise)
     tag = precision_tag(precision, args)
+    emulation = emulated_bfloat16 if args.emulate else contextlib.nullcontext
     start = time.perf_counter()
     report_every = max(1, args.steps // 10)
     for step in range(1, args.steps + 1):
-        info = trainer.step()
+        with emulation():
+            info = trainer.step()
         if step % report_every == 0:
             rate = step / (time.perf_counter() - start)
             loss = ", ".join(f"{v:.3g}" for v in info["loss"].tolist())
@@ -311,6 +318,13 @@ def main() -> None:
         default="float32",
         help="experiment (with `--run gciql bfloat16`): bfloat16 runs GCIQL's critic Q hidden layers and the AWR "
         "advantage in bfloat16 like V, stored as 'bfloat16-bf16critic' (the shipped GCIQL keeps them float32)",
+    )
+    parser.add_argument(
+        "--emulate",
+        action="store_true",
+        help="with `--run gciql|gcivl bfloat16`: bfloat16's roundings on float32 kernels (gcrl_hpo.agents.nn."
+        "emulated_bfloat16), for CPUs with no bfloat16 matrix path (AVX2), where real bfloat16 is ~6x slower; stored "
+        "as '<tag>-emulated'",
     )
     parser.add_argument("--run", nargs=2, metavar=("AGENT", "PRECISION"), help="one run, written to --out")
     parser.add_argument("--report", action="store_true", help="only print the table from --out")
