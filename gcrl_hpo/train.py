@@ -29,7 +29,7 @@ from gcrl_hpo.agents.hyper import (
     normalise_hyper,
 )
 from gcrl_hpo.agents.optim import AdamState, BatchedAdam
-from gcrl_hpo.agents.precision import check_precision, matmul_precision
+from gcrl_hpo.agents.precision import check_precision, matmul_precision, warn_if_slow
 from gcrl_hpo.data.dataset import GoalDataset
 from gcrl_hpo.data.sampler import MemberBatchSampler
 
@@ -154,6 +154,7 @@ class MemberTrainer:
         self.compute_agent = agent.with_precision(self.precision) if self.precision != "float32" else agent
         self.members = list(members)
         self.device = torch.device(device)
+        warn_if_slow(self.precision, self.device)
         # Every member's own config (validated: values in range, goal probabilities summing to 1).
         configs = [member_config(agent.config, m.hyper) for m in self.members]
         carried = {name for m in self.members for name, _ in m.hyper}

@@ -23,6 +23,8 @@ The precision is part of a landscape's identity: it changes the numbers a trial 
 from __future__ import annotations
 
 import contextlib
+import functools
+import warnings
 from collections.abc import Iterator
 
 import torch
@@ -34,6 +36,10 @@ PRECISIONS = ("float32", "bfloat16", "tf32")
 
 class PrecisionError(GcrlHpoError, ValueError):
     """An unknown precision name."""
+
+
+class PrecisionWarning(UserWarning):
+    """A precision that runs, and learns as specified, but has no fast hardware path on this device."""
 
 
 def check_precision(name: str) -> str:
@@ -71,3 +77,36 @@ def matmul_precision(precision: str, device: torch.device | str) -> Iterator[Non
         yield
     finally:
         matmul.allow_tf32, cudnn.allow_tf32 = before
+
+
+def bfloat16_hardware(device: torch.device | str) -> bool:
+    """Whether ``device`` has a bfloat16 matrix-product path: a CUDA GPU that supports bfloat16, or a CPU with
+    AMX-BF16 or AVX512-BF16 (``torch.cpu.get_capabilities()``). Without one, PyTorch's CPU bfloat16 products fall back
+    to a generic kernel (measured on a 2-core AVX2 AMD EPYC: GCIQL 256×2, B 256, M 4 ran 2.4 bfloat16 steps/s against
+    14.9 in float32)."""
+    device = torch.device(device)
+    if device.type == "cuda":
+        return torch.cuda.is_bf16_supported()
+    if device.type != "cpu":
+        return True
+    capabilities = torch.cpu.get_capabilities()
+    return bool(capabilities.get("amx_bf16") or capabilities.get("avx512_bf16"))
+
+
+def warn_if_slow(precision: str, device: torch.device | str) -> None:
+    """Warn (once per process and device kind) when ``precision`` is bfloat16 on a device with no bfloat16 matrix
+    path: the run is valid and its numbers are bfloat16's, but it is several times slower than float32 there."""
+    if check_precision(precision) == "bfloat16" and not bfloat16_hardware(device):
+        _warn_slow_bfloat16(torch.device(device).type)
+
+
+@functools.cache
+def _warn_slow_bfloat16(device_type: str) -> None:
+    where = torch.cpu.get_capabilities().get("cpu_name", "this CPU") if device_type == "cpu" else device_type
+    warnings.warn(
+        f"precision bfloat16 on {where}, which has no bfloat16 matrix path (no AMX-BF16 or AVX512-BF16): training "
+        "computes bfloat16's numbers but runs several times slower than float32 (about 6x for GCIQL 256x2 on an AVX2 "
+        'CPU). For speed on this machine use precision = "float32"; bfloat16 pays on AMX CPUs and GPUs.',
+        PrecisionWarning,
+        stacklevel=4,
+    )

@@ -11,12 +11,22 @@ change bfloat16 itself brings.
 
 from __future__ import annotations
 
+import warnings
+
 import pytest
 import torch
 
 from gcrl_hpo.agents import agent_class, make_agent
+from gcrl_hpo.agents import precision as precision_module
 from gcrl_hpo.agents.gcivl import VALUE
-from gcrl_hpo.agents.precision import PrecisionError, check_precision, compute_dtype, matmul_precision
+from gcrl_hpo.agents.precision import (
+    PrecisionError,
+    PrecisionWarning,
+    bfloat16_hardware,
+    check_precision,
+    compute_dtype,
+    matmul_precision,
+)
 from gcrl_hpo.data.sampler import MemberBatchSampler
 from gcrl_hpo.train import Member, MemberTrainer
 
@@ -153,6 +163,34 @@ def test_bfloat16_overflow_freezes_only_that_member(goal_dataset_factory):
     torch.testing.assert_close(broken.state.params[1], frozen, rtol=0, atol=0)
     torch.testing.assert_close(broken.state.params[0], healthy.state.params[0], rtol=0, atol=0)
     assert healthy.state.diverged_at.tolist() == [-1, -1]
+
+
+@pytest.mark.parametrize("fast_path", [None, "amx_bf16", "avx512_bf16"])
+def test_bfloat16_warns_once_where_the_cpu_has_no_bfloat16_matrix_path(fast_path, monkeypatch, goal_dataset_factory):
+    # The CPU's capability flags are the one input here that a test cannot vary on real hardware: they are replaced,
+    # everything else (the trainer, the warning) is real.
+    flags = {**torch.cpu.get_capabilities(), "amx_bf16": False, "avx512_bf16": False}
+    if fast_path:
+        flags[fast_path] = True
+    monkeypatch.setattr(torch.cpu, "get_capabilities", lambda: flags)
+    precision_module._warn_slow_bfloat16.cache_clear()
+    dataset = goal_dataset_factory()
+    agent = small("gcivl", dataset)
+    assert bfloat16_hardware("cpu") is (fast_path is not None)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        MemberTrainer(agent, dataset, [Member(0, 0, 1e-3, 3.0)], precision="float32")
+        MemberTrainer(agent, dataset, [Member(0, 0, 1e-3, 3.0)], precision="bfloat16")
+        MemberTrainer(agent, dataset, [Member(1, 1, 1e-3, 3.0)], precision="bf16")  # once per process
+    slow = [w for w in caught if issubclass(w.category, PrecisionWarning)]
+    if fast_path:
+        assert slow == []
+    else:
+        assert len(slow) == 1
+        message = str(slow[0].message)
+        assert "no bfloat16 matrix path" in message and 'precision = "float32"' in message
+        assert flags.get("cpu_name", "this CPU") in message
+    precision_module._warn_slow_bfloat16.cache_clear()
 
 
 def test_tf32_is_float32_off_cuda(goal_dataset_factory):
