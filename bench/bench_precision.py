@@ -24,7 +24,9 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import itertools
 import json
+import statistics
 import time
 from pathlib import Path
 
@@ -172,8 +174,9 @@ def report(out: Path) -> bool:
     columns = ("success", "final_distance", *TABLE2, *TABLE3)
     for agent in AGENTS:
         tags = sorted((t for a, t in runs if a == agent), key=_order)
-        if "float32" not in tags or "bfloat16" not in tags:
-            missing = [p for p in PRECISIONS if p not in tags]
+        low = "bfloat16" if "bfloat16" in tags else "bfloat16-emulated"  # the real run, else its emulation
+        if "float32" not in tags or low not in tags:
+            missing = [p for p in PRECISIONS if p not in tags and not (p == "bfloat16" and low in tags)]
             print(f"{agent}: missing runs ({', '.join(missing)})" + (f"; present: {', '.join(tags)}" if tags else ""))
             passed = False
             if "float32" not in tags:
@@ -189,8 +192,9 @@ def report(out: Path) -> bool:
             print(f"{tag:{width}} {'mean':>4} " + " ".join(f"{_mean(values[c]):10.3f}" for c in columns))
             print(f"{'':{width}} {'':>4} training {run['train_seconds']:.0f} s, diverged {run['diverged_at']}")
         f32 = runs[agent, "float32"]
-        if "bfloat16" in tags:
-            b16 = runs[agent, "bfloat16"]
+        if low in tags:
+            b16 = runs[agent, low]
+            print(f"  the issue's checks, float32 vs {low}:")
             d_success = abs(_mean(b16["success"]) - _mean(f32["success"]))
             d_dist = abs(_mean(b16["final_distance"]) - _mean(f32["final_distance"]))
             checks = [
@@ -211,7 +215,80 @@ def report(out: Path) -> bool:
                 print(f"  {'PASS' if ok else 'FAIL'}  {text}")
                 passed &= ok
         _report_spread(agent, tags, runs, width)
+        _report_seeds(agent, tags, runs, width)
     return passed
+
+
+#: The issue's learning check compares two 4-seed means.
+CHECK_SEEDS = 4
+CHECK_TOLERANCE = {"success": 0.1, "final_distance": 1.0}
+
+
+def _splits(n: int, k: int) -> list[tuple[int, ...]]:
+    """Every way to pick ``k`` of ``n`` items, as index tuples."""
+    return list(itertools.combinations(range(n), k))
+
+
+def permutation_p(a: list[float], b: list[float]) -> float:
+    """Two-sided exact permutation p-value of ``mean(b) − mean(a)``: the share of all relabellings of the pooled values
+    into groups of the same sizes whose |difference of means| is at least the observed one."""
+    pooled, n = [*a, *b], len(a)
+    observed = abs(_mean(b) - _mean(a))
+    total = sum(pooled)
+    count = splits = 0
+    for group in _splits(len(pooled), n):
+        first = sum(pooled[i] for i in group)
+        difference = abs((total - first) / len(b) - first / n)
+        count += difference >= observed - 1e-12
+        splits += 1
+    return count / splits
+
+
+def within_split_spread(values: list[float], k: int = CHECK_SEEDS) -> list[float]:
+    """|mean of k seeds − mean of k others| over every split of ``values`` (≥ 2k seeds of one run) into two disjoint
+    groups of k: how far two k-seed means of the *same* precision fall apart by the choice of seeds alone."""
+    out = []
+    for first in _splits(len(values), k):
+        rest = [i for i in range(len(values)) if i not in first]
+        for second in itertools.combinations(rest, k):
+            if first < second:  # each unordered pair of groups once
+                out.append(abs(_mean([values[i] for i in first]) - _mean([values[i] for i in second])))
+    return out
+
+
+def _report_seeds(agent: str, tags: list[str], runs: dict, width: int) -> None:
+    """With ≥ 2·4 seeds per run: the issue's 4-seed check on each block of 4 seeds, the chance spread of that check
+    from float32's own seeds, and an exact permutation test of every run against float32 over all its seeds."""
+    f32 = runs[agent, "float32"]
+    seeds = len(f32["success"])
+    if seeds < 2 * CHECK_SEEDS:
+        return
+    print(f"\n  {agent}: {seeds} seeds per run")
+    for column, tolerance in CHECK_TOLERANCE.items():
+        spread = within_split_spread(f32[column])
+        over = sum(d > tolerance for d in spread) / len(spread)
+        print(
+            f"    float32 vs float32, two disjoint {CHECK_SEEDS}-seed groups ({len(spread)} splits): |Δ mean {column}| "
+            f"median {statistics.median(spread):.3f}, max {max(spread):.3f}; > {tolerance:g} in {over:.0%} of splits"
+        )
+    for tag in tags:
+        run = runs[agent, tag]
+        if tag == "float32" or len(run["success"]) != seeds:
+            continue
+        for column, tolerance in CHECK_TOLERANCE.items():
+            a, b = f32[column], run[column]
+            blocks = []
+            for start in range(0, seeds - CHECK_SEEDS + 1, CHECK_SEEDS):
+                d = _mean(b[start : start + CHECK_SEEDS]) - _mean(a[start : start + CHECK_SEEDS])
+                verdict = "pass" if abs(d) <= tolerance else "FAIL"
+                blocks.append(f"seeds {start}–{start + CHECK_SEEDS - 1} {d:+.3f} ({verdict})")
+            difference = _mean(b) - _mean(a)
+            se = (statistics.variance(a) / len(a) + statistics.variance(b) / len(b)) ** 0.5
+            correlation = statistics.correlation(a, b) if statistics.pstdev(a) and statistics.pstdev(b) else 0.0
+            print(
+                f"    {tag:{width}} {column}: {'; '.join(blocks)}; all {seeds}: Δ {difference:+.3f} ± {se:.3f} (se), "
+                f"permutation p {permutation_p(a, b):.3f}; per-seed correlation with float32 {correlation:+.2f}"
+            )
 
 
 def _report_spread(agent: str, tags: list[str], runs: dict, width: int) -> None:
