@@ -136,6 +136,9 @@ def run_one(agent_name: str, precision: str, args: argparse.Namespace) -> dict:
         "gciql_critic": args.gciql_critic,
         "torch_threads": torch.get_num_threads(),
         "alpha": alpha,
+        "learning_rate": args.learning_rate,
+        "hidden": list(hidden),
+        "batch_size": args.batch_size,
         "steps": args.steps,
         "train_seconds": train_seconds,
         "diverged_at": trainer.state.diverged_at.tolist(),
@@ -182,7 +185,9 @@ def report(out: Path) -> bool:
             if "float32" not in tags:
                 continue
         width = max(17, *(len(t) for t in tags))
-        print(f"\n{agent} (α {AGENTS[agent]:g}), {runs[agent, 'float32']['steps']} steps")
+        base = runs[agent, "float32"]
+        setting = f", η {base['learning_rate']:g}" if "learning_rate" in base else ""  # older runs: η 3e-4
+        print(f"\n{agent} (α {AGENTS[agent]:g}{setting}), {base['steps']} steps")
         print(f"{'precision':{width}} {'seed':>4} " + " ".join(f"{c[:10]:>10}" for c in columns))
         for tag in tags:
             run = runs[agent, tag]
