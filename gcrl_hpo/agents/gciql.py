@@ -21,7 +21,10 @@ float32. The advantage ``min Q(s, g, a) − V(s, g)`` is the small action-depend
 minus another network's output: bfloat16's rounding (2⁻⁹ of |Q| per activation) is as large as that part, both in the
 passes that read it and in the ones that train it. Measured on pointmaze (4 seeds, 15,000 steps): with Q's hidden
 layers in bfloat16, the runs ended 2.1–2.9 farther from the goal than float32, while a float32 run from initial
-parameters perturbed by 10⁻⁶ ended 0.64 from it. Every network's output layer is float32, so Q, V, y, the expectile
+parameters perturbed by 10⁻⁶ ended 0.64 from it. An 8-seed study on another machine's dataset, where float32 barely
+learned (emulated bfloat16, README "Precision"), found the bfloat16 critic no worse (final distance Δ −1.38 ± 1.08,
+permutation p 0.22): neither study shows a real difference, and the critic stays float32 until one in a regime where
+float32 learns decides. Every network's output layer is float32, so Q, V, y, the expectile
 weights, the advantage and DDPG+BC's ``Q̂`` are float32 numbers, as are the losses and their means.
 """
 
