@@ -23,9 +23,10 @@ passes that read it and in the ones that train it. Measured on pointmaze (4 seed
 layers in bfloat16, the runs ended 2.1–2.9 farther from the goal than float32, while a float32 run from initial
 parameters perturbed by 10⁻⁶ ended 0.64 from it. An 8-seed study on another machine's dataset, where float32 barely
 learned (emulated bfloat16, README "Precision"), found the bfloat16 critic no worse (final distance Δ −1.38 ± 1.08,
-permutation p 0.22): neither study shows a real difference, and the critic stays float32 until one in a regime where
-float32 learns decides. Every network's output layer is float32, so Q, V, y, the expectile
-weights, the advantage and DDPG+BC's ``Q̂`` are float32 numbers, as are the losses and their means.
+permutation p 0.22); at η 1e-3, where float32 learns, it passed the 4-seed check (Δ success +0.025, Δ distance
++0.66). The critic stays float32 until its bfloat16 speed is measured on hardware with a bfloat16 path. Every
+network's output layer is float32, so Q, V, y, the expectile weights, the advantage and DDPG+BC's ``Q̂`` are float32
+numbers, as are the losses and their means.
 """
 
 from __future__ import annotations
