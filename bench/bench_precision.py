@@ -185,9 +185,9 @@ def report(out: Path) -> bool:
             if "float32" not in tags:
                 continue
         width = max(17, *(len(t) for t in tags))
-        base = runs[agent, "float32"]
-        setting = f", η {base['learning_rate']:g}" if "learning_rate" in base else ""  # older runs: η 3e-4
-        print(f"\n{agent} (α {AGENTS[agent]:g}{setting}), {base['steps']} steps")
+        f32 = runs[agent, "float32"]
+        setting = f", η {f32['learning_rate']:g}" if "learning_rate" in f32 else ""  # older runs: η 3e-4
+        print(f"\n{agent} (α {AGENTS[agent]:g}{setting}), {f32['steps']} steps")
         print(f"{'precision':{width}} {'seed':>4} " + " ".join(f"{c[:10]:>10}" for c in columns))
         for tag in tags:
             run = runs[agent, tag]
@@ -196,7 +196,6 @@ def report(out: Path) -> bool:
                 print(f"{tag:{width}} {seed:>4} " + " ".join(f"{values[c][seed]:10.3f}" for c in columns))
             print(f"{tag:{width}} {'mean':>4} " + " ".join(f"{_mean(values[c]):10.3f}" for c in columns))
             print(f"{'':{width}} {'':>4} training {run['train_seconds']:.0f} s, diverged {run['diverged_at']}")
-        f32 = runs[agent, "float32"]
         if low in tags:
             b16 = runs[agent, low]
             print(f"  the issue's checks, float32 vs {low}:")
@@ -229,11 +228,6 @@ CHECK_SEEDS = 4
 CHECK_TOLERANCE = {"success": 0.1, "final_distance": 1.0}
 
 
-def _splits(n: int, k: int) -> list[tuple[int, ...]]:
-    """Every way to pick ``k`` of ``n`` items, as index tuples."""
-    return list(itertools.combinations(range(n), k))
-
-
 def permutation_p(a: list[float], b: list[float]) -> float:
     """Two-sided exact permutation p-value of ``mean(b) − mean(a)``: the share of all relabellings of the pooled values
     into groups of the same sizes whose |difference of means| is at least the observed one."""
@@ -241,7 +235,7 @@ def permutation_p(a: list[float], b: list[float]) -> float:
     observed = abs(_mean(b) - _mean(a))
     total = sum(pooled)
     count = splits = 0
-    for group in _splits(len(pooled), n):
+    for group in itertools.combinations(range(len(pooled)), n):
         first = sum(pooled[i] for i in group)
         difference = abs((total - first) / len(b) - first / n)
         count += difference >= observed - 1e-12
@@ -253,7 +247,7 @@ def within_split_spread(values: list[float], k: int = CHECK_SEEDS) -> list[float
     """|mean of k seeds − mean of k others| over every split of ``values`` (≥ 2k seeds of one run) into two disjoint
     groups of k: how far two k-seed means of the *same* precision fall apart by the choice of seeds alone."""
     out = []
-    for first in _splits(len(values), k):
+    for first in itertools.combinations(range(len(values)), k):
         rest = [i for i in range(len(values)) if i not in first]
         for second in itertools.combinations(rest, k):
             if first < second:  # each unordered pair of groups once

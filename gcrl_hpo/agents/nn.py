@@ -22,6 +22,11 @@ LAYER_NORM_EPS = 1e-6
 _GELU_C = 2.0 * math.sqrt(2.0 / math.pi)
 
 
+def _bf16(x: torch.Tensor) -> torch.Tensor:
+    """``x`` rounded to the nearest bfloat16 (ties to even), as float32."""
+    return x.to(torch.bfloat16).float()
+
+
 class _RoundToBfloat16(torch.autograd.Function):
     """``x`` rounded to the nearest bfloat16 (ties to even) but kept in its own dtype; the gradient is rounded alike."""
 
@@ -48,15 +53,15 @@ class _LayerNormBfloat16(torch.autograd.Function):
     def forward(ctx, x: torch.Tensor, eps: float) -> torch.Tensor:
         mean = x.mean(-1, keepdim=True)
         rstd = torch.rsqrt(x.var(-1, unbiased=False, keepdim=True) + eps)
-        ctx.save_for_backward(x, mean.to(torch.bfloat16).float(), rstd.to(torch.bfloat16).float())
-        return F.layer_norm(x, x.shape[-1:], eps=eps).to(torch.bfloat16).float()
+        ctx.save_for_backward(x, _bf16(mean), _bf16(rstd))
+        return _bf16(F.layer_norm(x, x.shape[-1:], eps=eps))
 
     @staticmethod
     def backward(ctx, grad: torch.Tensor):
         x, mean, rstd = ctx.saved_tensors
         normed = (x - mean) * rstd
         dx = rstd * (grad - grad.mean(-1, keepdim=True) - normed * (grad * normed).mean(-1, keepdim=True))
-        return dx.to(torch.bfloat16).float(), None
+        return _bf16(dx), None
 
 
 class _AffineBfloat16(torch.autograd.Function):
@@ -67,17 +72,13 @@ class _AffineBfloat16(torch.autograd.Function):
     @staticmethod
     def forward(ctx, shift: torch.Tensor, normed: torch.Tensor, scale: torch.Tensor) -> torch.Tensor:
         ctx.save_for_backward(normed, scale)
-        return torch.addcmul(shift, normed, scale).to(torch.bfloat16).float()
+        return _bf16(torch.addcmul(shift, normed, scale))
 
     @staticmethod
     def backward(ctx, grad: torch.Tensor):
         normed, scale = ctx.saved_tensors
         grad = _bf16(grad)
         return _bf16(grad.sum(1, keepdim=True)), _bf16(grad * scale), _bf16(_bf16(grad * normed).sum(1, keepdim=True))
-
-
-def _bf16(x: torch.Tensor) -> torch.Tensor:
-    return x.to(torch.bfloat16).float()
 
 
 _EMULATE_BFLOAT16 = False

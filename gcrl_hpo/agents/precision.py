@@ -102,9 +102,13 @@ def warn_if_slow(precision: str, device: torch.device | str) -> None:
 
 @functools.cache
 def _warn_slow_bfloat16(device_type: str) -> None:
-    where = torch.cpu.get_capabilities().get("cpu_name", "this CPU") if device_type == "cpu" else device_type
+    if device_type == "cpu":
+        where = torch.cpu.get_capabilities().get("cpu_name", "this CPU")
+        missing = "no AMX-BF16 or AVX512-BF16"
+    else:
+        where, missing = device_type, "no bfloat16 support"
     warnings.warn(
-        f"precision bfloat16 on {where}, which has no bfloat16 matrix path (no AMX-BF16 or AVX512-BF16): training "
+        f"precision bfloat16 on {where}, which has no bfloat16 matrix path ({missing}): training "
         "computes bfloat16's numbers but runs several times slower than float32 (about 6x for GCIQL 256x2 on an AVX2 "
         'CPU). For speed on this machine use precision = "float32"; bfloat16 pays on AMX CPUs and GPUs.',
         PrecisionWarning,

@@ -73,7 +73,6 @@ def test_emulated_mlp_matches_real_bfloat16_far_closer_than_float32(layer_norm, 
 
 def test_outside_the_block_bfloat16_is_real_and_the_flag_is_restored_after_an_error():
     params, x, kwargs = _network(False, True)
-    kwargs = {**kwargs, "activate_final": True}
     assert mlp(params, "net", x, dtype=torch.bfloat16, **kwargs).dtype == torch.bfloat16
     with pytest.raises(RuntimeError, match="boom"), emulated_bfloat16():
         assert mlp(params, "net", x, dtype=torch.bfloat16, **kwargs).dtype == torch.float32
