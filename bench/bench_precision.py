@@ -16,8 +16,10 @@ Run: ``.venv/bin/python bench/bench_precision.py [--steps 15000] [--out bench/.p
 Chance spread: ``--perturb 1e-6 --perturb-seed N`` scales the initial parameters by ``1 + 1e-6·N(0, 1)`` (generator
 seed N) and stores the run as ``<precision>-perturbed-sN``; several float32 controls give the distribution of how far
 a 4-seed mean moves from the unperturbed float32 run by chaos alone, and ``--report`` places every bfloat16 run in it.
-``--gciql-critic bfloat16`` (bench-only experiment, stored as ``bfloat16-bf16critic``): GCIQL's critic Q runs its hidden
-layers in the compute dtype like V, and the AWR advantage's passes use the bfloat16 networks instead of ``exact``.
+GCIQL's bfloat16 runs its critic Q in bfloat16 (since 2026-12-18). Runs stored before that as
+``bfloat16-bf16critic[-emulated]`` (the ``--gciql-critic bfloat16`` experiment) are the same computation, and the
+report reads them as GCIQL's bfloat16 run; a GCIQL ``bfloat16`` run stored before then (``"gciql_critic":
+"float32"``, the float32 critic) is reported beside it, not checked.
 """
 
 from __future__ import annotations
@@ -46,33 +48,9 @@ def ensure_dataset(dataset_dir: Path, episodes: int, seed: int) -> None:
     generate_dataset(DATASET, episodes, dataset_dir, seed=seed)
 
 
-def bf16_critic_gciql(config, obs_dim: int, action_dim: int):
-    """The ``--gciql-critic bfloat16`` variant: a GCIQL whose bfloat16 copy (the trainer's compute agent) runs the
-    critic Q's hidden layers in the compute dtype, like V, and is its own ``exact`` (so the AWR advantage's Q and V
-    passes run in bfloat16 too). The float32 agent (evaluation, diagnostics) is unchanged."""
-    import torch
-
-    from gcrl_hpo.agents.gciql import CRITIC, GCIQL
-    from gcrl_hpo.agents.nn import mlp
-
-    class GCIQLBf16Critic(GCIQL):
-        def critic(self, params, observations, goals, actions):
-            x = torch.cat([observations, goals, actions], dim=-1)
-            num_layers = len(self.config.value_hidden) + 1
-            return mlp(params, CRITIC, x, num_layers, self.config.layer_norm, 2, dtype=self.compute_dtype)[..., 0]
-
-        def with_precision(self, precision):
-            agent = super().with_precision(precision)
-            agent.exact = agent  # the AWR advantage (min Q − V(s, g_π)) in the compute dtype as well
-            return agent
-
-    return GCIQLBf16Critic(config, obs_dim, action_dim)
-
-
 def precision_tag(precision: str, args: argparse.Namespace) -> str:
-    """The stored name of a run: ``float32``, ``bfloat16-bf16critic``, ``float32-perturbed-s1``, …"""
-    tag = precision + ("-bf16critic" if args.gciql_critic == "bfloat16" else "")
-    tag += "-emulated" if args.emulate else ""
+    """The stored name of a run: ``float32``, ``bfloat16-emulated``, ``float32-perturbed-s1``, …"""
+    tag = precision + ("-emulated" if args.emulate else "")
     return tag + (f"-perturbed-s{args.perturb_seed}" if args.perturb else "")
 
 
@@ -97,12 +75,7 @@ def run_one(agent_name: str, precision: str, args: argparse.Namespace) -> dict:
         .default_config()
         .replace(actor_hidden=hidden, value_hidden=hidden, batch_size=args.batch_size, awr_temperature=alpha)
     )
-    if args.gciql_critic == "bfloat16":
-        if agent_name != "gciql" or precision != "bfloat16":
-            raise SystemExit("--gciql-critic bfloat16 is for `--run gciql bfloat16` only")
-        agent = bf16_critic_gciql(config, data.train.obs_dim, data.train.action_dim)
-    else:
-        agent = make_agent(agent_name, config, data.train.obs_dim, data.train.action_dim)
+    agent = make_agent(agent_name, config, data.train.obs_dim, data.train.action_dim)
     members = [Member(seed, seed, args.learning_rate, alpha) for seed in range(args.seeds)]
     trainer = MemberTrainer(agent, data.train, members, precision=precision, compile=args.compile)
     if args.perturb:  # the control: initial (float32 master) parameters moved by a relative args.perturb
@@ -133,7 +106,7 @@ def run_one(agent_name: str, precision: str, args: argparse.Namespace) -> dict:
         "precision": tag,
         "perturb": args.perturb,
         "perturb_seed": args.perturb_seed if args.perturb else None,
-        "gciql_critic": args.gciql_critic,
+        "gciql_critic": "bfloat16" if agent_name == "gciql" and precision == "bfloat16" else "float32",
         "torch_threads": torch.get_num_threads(),
         "alpha": alpha,
         "learning_rate": args.learning_rate,
@@ -159,6 +132,21 @@ def _order(tag: str) -> tuple:
     return (tag.startswith("float32") and perturbed, not tag.startswith("float32"), perturbed, len(tag), tag)
 
 
+#: The stored names of a bfloat16 run, preferred first: real bfloat16, then its emulation; GCIQL's runs of the
+#: ``--gciql-critic bfloat16`` experiment (before 2026-12-18) compute what its bfloat16 computes now.
+BFLOAT16_TAGS = ("bfloat16", "bfloat16-emulated", "bfloat16-bf16critic", "bfloat16-bf16critic-emulated")
+
+
+def _bfloat16_tag(agent: str, tags: list[str], runs: dict) -> str | None:
+    """The run the issue's checks compare with float32: the first of :data:`BFLOAT16_TAGS` present that trained the
+    shipped computation (for GCIQL a bfloat16 critic, recorded as ``"gciql_critic": "bfloat16"``; a run recording
+    ``float32`` or nothing trained the float32 critic shipped before 2026-12-18)."""
+    for tag in BFLOAT16_TAGS:
+        if tag in tags and (agent != "gciql" or runs[agent, tag].get("gciql_critic") == "bfloat16"):
+            return tag
+    return None
+
+
 def _control_seed(run: dict) -> str:
     seed = run.get("perturb_seed")
     return str(seed if seed is not None else 12345)  # runs before --perturb-seed used generator seed 12345
@@ -177,9 +165,9 @@ def report(out: Path) -> bool:
     columns = ("success", "final_distance", *TABLE2, *TABLE3)
     for agent in AGENTS:
         tags = sorted((t for a, t in runs if a == agent), key=_order)
-        low = "bfloat16" if "bfloat16" in tags else "bfloat16-emulated"  # the real run, else its emulation
-        if "float32" not in tags or low not in tags:
-            missing = [p for p in PRECISIONS if p not in tags and not (p == "bfloat16" and low in tags)]
+        low = _bfloat16_tag(agent, tags, runs)
+        if "float32" not in tags or low is None:
+            missing = [p for p in PRECISIONS if p not in tags and not (p == "bfloat16" and low)]
             print(f"{agent}: missing runs ({', '.join(missing)})" + (f"; present: {', '.join(tags)}" if tags else ""))
             passed = False
             if "float32" not in tags:
@@ -196,7 +184,7 @@ def report(out: Path) -> bool:
                 print(f"{tag:{width}} {seed:>4} " + " ".join(f"{values[c][seed]:10.3f}" for c in columns))
             print(f"{tag:{width}} {'mean':>4} " + " ".join(f"{_mean(values[c]):10.3f}" for c in columns))
             print(f"{'':{width}} {'':>4} training {run['train_seconds']:.0f} s, diverged {run['diverged_at']}")
-        if low in tags:
+        if low:
             b16 = runs[agent, low]
             print(f"  the issue's checks, float32 vs {low}:")
             d_success = abs(_mean(b16["success"]) - _mean(f32["success"]))
@@ -387,13 +375,6 @@ def main() -> None:
     )
     parser.add_argument(
         "--perturb-seed", type=int, default=12345, help="generator seed of --perturb's N(0, 1) (one control per seed)"
-    )
-    parser.add_argument(
-        "--gciql-critic",
-        choices=("float32", "bfloat16"),
-        default="float32",
-        help="experiment (with `--run gciql bfloat16`): bfloat16 runs GCIQL's critic Q hidden layers and the AWR "
-        "advantage in bfloat16 like V, stored as 'bfloat16-bf16critic' (the shipped GCIQL keeps them float32)",
     )
     parser.add_argument(
         "--emulate",

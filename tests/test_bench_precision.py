@@ -5,6 +5,7 @@ from __future__ import annotations
 import importlib.util
 import itertools
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -46,21 +47,27 @@ def test_within_split_spread_takes_every_unordered_pair_of_disjoint_groups_once(
 
 
 def test_report_applies_the_four_seed_check_per_block_and_reads_emulated_runs(bench, tmp_path, capsys):
-    def run(tag: str, success: list[float], distance: list[float]) -> None:
+    def run(tag: str, success: list[float], distance: list[float], critic: str | None = "bfloat16") -> None:
         seeds = len(success)
         diagnostics = {name: [0.5] * seeds for name in (*bench.TABLE2, *bench.TABLE3)}
         record = {
             "agent": "gciql", "precision": tag, "steps": 10, "train_seconds": 1.0, "diverged_at": [-1] * seeds,
             "success": success, "final_distance": distance, "diagnostics": diagnostics, "perturb": 0.0,
         }  # fmt: skip
+        if critic:
+            record["gciql_critic"] = critic
         (tmp_path / f"gciql-{tag}.json").write_text(json.dumps(record))
 
-    run("float32", [0.1] * 8, [15.0, 15.0, 15.0, 15.0, 16.0, 16.0, 16.0, 16.0])
+    run("float32", [0.1] * 8, [15.0, 15.0, 15.0, 15.0, 16.0, 16.0, 16.0, 16.0], critic="float32")
+    # A real bfloat16 run of the float32 critic shipped before 2026-12-18 (no gciql_critic recorded): listed, not
+    # the one checked, though real runs are otherwise preferred to emulated ones.
+    run("bfloat16", [0.5] * 8, [30.0] * 8, critic=None)
     # seeds 0–3: Δ distance +1.5 (fails the 1.0); seeds 4–7: +0.25 (passes); all 8: +0.875
     run("bfloat16-emulated", [0.1] * 8, [16.5, 16.5, 16.5, 16.5, 16.25, 16.25, 16.25, 16.25])
     bench.report(tmp_path)
     out = capsys.readouterr().out
-    assert "the issue's checks, float32 vs bfloat16-emulated" in out
+    assert "the issue's checks, float32 vs bfloat16-emulated" in out and "float32 vs bfloat16:" not in out
+    assert re.search(r"^bfloat16 +mean +0\.500 +30\.000", out, re.MULTILINE)
     assert "PASS  |Δ mean final distance| 0.88 ≤ 1.0" in out
     # se: sample variances 2/7 (float32: ±0.5 around 15.5) and 0.125/7 (±0.125 around 16.375), √((v₁ + v₂)/8) =
     # 0.195; the per-seed correlation is −1 (float32's high seeds are bfloat16's low ones).

@@ -129,8 +129,6 @@ class Agent:
         #: The hidden layers' compute dtype (:mod:`gcrl_hpo.agents.precision`): ``None`` (the parameters' own
         #: dtype, float32) unless :meth:`with_precision` made this copy for a bfloat16 trainer.
         self.compute_dtype: torch.dtype | None = None
-        #: The float32 agent (this one, or the one :meth:`with_precision` copied): for passes an agent wants exact.
-        self.exact: Agent = self
         self.layout = ParamLayout(self.specs())
         self.target_layout = self.layout.sub_layout(self.target_group) if self.target_group else None
 
@@ -145,7 +143,6 @@ class Agent:
 
         agent = copy.copy(self)
         agent.compute_dtype = compute_dtype(precision)
-        agent.exact = self.exact
         return agent
 
     def specs(self) -> list:

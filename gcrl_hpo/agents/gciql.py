@@ -15,18 +15,24 @@ critic only.
 :meth:`GCIQL.advantage` is ``min(Q₁, Q₂)(s, g, a) − V(s, g)`` for both extractors: with DDPG+BC, V is still trained
 (it is the critic's target), so the same advantage still ranks goals, though no actor weighs samples by it.
 
-Precision (bfloat16; every input layer is float32, see :mod:`gcrl_hpo.agents.precision`): V and the actor run their
-hidden layers in bfloat16; the critic Q (online and target, every pass) and the AWR advantage's V(s, g_π) run wholly in
-float32. The advantage ``min Q(s, g, a) − V(s, g)`` is the small action-dependent part of Q (~1/500 of |Q| ≈ 50…100)
-minus another network's output: bfloat16's rounding (2⁻⁹ of |Q| per activation) is as large as that part, both in the
-passes that read it and in the ones that train it. Measured on pointmaze (4 seeds, 15,000 steps): with Q's hidden
-layers in bfloat16, the runs ended 2.1–2.9 farther from the goal than float32, while a float32 run from initial
-parameters perturbed by 10⁻⁶ ended 0.64 from it. An 8-seed study on another machine's dataset, where float32 barely
-learned (emulated bfloat16, README "Precision"), found the bfloat16 critic no worse (final distance Δ −1.38 ± 1.08,
-permutation p 0.22); at η 1e-3, where float32 learns, it passed the 4-seed check (Δ success +0.025, Δ distance
-+0.66). The critic stays float32 until its bfloat16 speed is measured on hardware with a bfloat16 path. Every
-network's output layer is float32, so Q, V, y, the expectile weights, the advantage and DDPG+BC's ``Q̂`` are float32
-numbers, as are the losses and their means.
+Precision (bfloat16; every input and output layer is float32, see :mod:`gcrl_hpo.agents.precision`): Q (online and
+target), V and the actor run their hidden layers in bfloat16, and the AWR advantage ``min Q(s, g, a) − V(s, g)`` is
+read from those same passes. Every network's output layer is float32, so Q, V, y, the expectile weights, the advantage
+and DDPG+BC's ``Q̂`` are float32 numbers, as are the losses and their means.
+
+The advantage is the small action-dependent part of Q (~1/500 of |Q| ≈ 50…100) minus another network's output, so
+bfloat16's rounding (2⁻⁹ of |Q| per hidden activation) is of its size. For that reason the critic ran in float32 until
+2026-12-18 (numerics revision 1, :mod:`gcrl_hpo.landscape.numerics`). Measured since on pointmaze-medium (15,000 steps,
+README "Precision"), the bfloat16 critic learns like float32 within seed noise:
+
+* 8 seeds at η 3e-4: final distance Δ −1.38 ± 1.08 (permutation p 0.22), success Δ +0.043 (p 0.26);
+* 4 seeds at η 1e-3, where float32 learns: every check of the issue passes (Δ success +0.025, Δ distance +0.66);
+* float32 against itself (two disjoint 4-seed groups of its 8 seeds) differs by more than the issue's 1.0 in final
+  distance in 29 % of the splits, by up to 2.06; an earlier 4-seed study on another machine's dataset, where the
+  bfloat16 critic ended 2.1–2.9 farther than float32, lies at the edge of that spread.
+
+A float32 critic cost GCIQL most of bfloat16's speed: on AMX, 1.29× / 1.78× the JAX reference (eager / compiled),
+against 1.66× / 2.85× with the critic in bfloat16 and only the advantage's passes in float32.
 """
 
 from __future__ import annotations
@@ -64,8 +70,8 @@ class GCIQL(Agent):
     ) -> torch.Tensor:
         """Both heads ``[M, 2, B]`` of Q(s, g, a) (``params`` may be the online or the target views)."""
         x = torch.cat([observations, goals, actions], dim=-1)
-        # Always float32 (module docstring, "Precision"): the action dependence AWR reads is ~1/500 of |Q|.
-        return mlp(params, CRITIC, x, len(self.config.value_hidden) + 1, self.config.layer_norm, 2)[..., 0]
+        num_layers = len(self.config.value_hidden) + 1
+        return mlp(params, CRITIC, x, num_layers, self.config.layer_norm, 2, dtype=self.compute_dtype)[..., 0]
 
     def value(self, params: Params, observations: torch.Tensor, goals: torch.Tensor) -> torch.Tensor:
         """V(s, g) ``[M, B]``."""
@@ -89,16 +95,13 @@ class GCIQL(Agent):
         goals, actor_goals = batch["value_goals"], batch["actor_goals"]
         batch_size = obs.shape[1]
         awr = cfg.extractor == "awr"
-        exact = self.exact  # the advantage's passes in float32 (module docstring, "Precision")
         with torch.no_grad():
             target_q = self.critic(target, obs, goals, actions).min(dim=1).values  # Q̄(s, g_v, a)  [M, B]
-            if awr and exact is self:  # float32: one pass over both
+            if awr:  # one pass over both
                 v_rest = self.value(params, torch.cat([next_obs, obs], 1), torch.cat([goals, actor_goals], 1))
                 next_v, v_actor = v_rest[:, :batch_size], v_rest[:, batch_size:]  # V(s', g_v), V(s, g_π)
             else:
                 next_v = self.value(params, next_obs, goals)  # V(s', g_v)
-                if awr:
-                    v_actor = exact.value(params, obs, actor_goals)  # V(s, g_π)
             q_target = batch["rewards"] + discount * batch["masks"] * next_v  # y  [M, B]
 
         v = self.value(params, obs, goals)
@@ -111,7 +114,7 @@ class GCIQL(Agent):
         num_hidden = len(cfg.actor_hidden)
         if awr:
             with torch.no_grad():
-                advantages = exact.critic(params, obs, actor_goals, actions).min(dim=1).values - v_actor
+                advantages = self.critic(params, obs, actor_goals, actions).min(dim=1).values - v_actor
             actor_loss, actor_info = awr_actor_loss(
                 params,
                 obs,

@@ -8,12 +8,13 @@ What each one computes (the agents' docstrings say which of their ops fall where
   compares or accumulates stays in float32: the master parameters, their gradients and Adam's moments; the **input layer
   of every network**, which sees the raw observations (a position of 20 has a bfloat16 spacing of 0.125, more than one
   step of the agent, and V(s') − V(s) is an advantage); the **output layer of every network** (value and critic heads,
-  QRL's IQE latent, the actor's mean head), so V, Q, distances and action means are float32 numbers; and GCIQL's critic,
-  whose action dependence is about 1/500 of |Q| (see :mod:`gcrl_hpo.agents.gciql`); LayerNorm's mean and variance
-  (PyTorch's kernels accumulate them in float32 for bfloat16 inputs); targets, expectile and AWR weights, IQE's sort and
-  softplus terms, the contrastive logits' softplus and all loss reductions. Why the output layers: a value near −100 (γ
-  = 0.99, rewards −1) rounded to bfloat16 moves in steps of 0.5, the size of the one-step value differences that AWR
-  weighs, so a bfloat16 head turns the advantage into rounding noise (bench/bench_precision.py measures it).
+  QRL's IQE latent, the actor's mean head), so V, Q, distances and action means are float32 numbers (GCIQL's critic is
+  bfloat16 inside like every network; :mod:`gcrl_hpo.agents.gciql` says what that was measured against); LayerNorm's
+  mean and variance (PyTorch's kernels accumulate them in float32 for bfloat16 inputs); targets, expectile and AWR
+  weights, IQE's sort and softplus terms, the contrastive logits' softplus and all loss reductions. Why the output
+  layers: a value near −100 (γ = 0.99, rewards −1) rounded to bfloat16 moves in steps of 0.5, the size of the one-step
+  value differences that AWR weighs, so a bfloat16 head turns the advantage into rounding noise
+  (bench/bench_precision.py measures it).
 * ``tf32``: float32 tensors; on CUDA the float32 matrix products may use TF32 tensor cores (10-bit mantissa inputs,
   float32 accumulation). Elsewhere it is float32.
 

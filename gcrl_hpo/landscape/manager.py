@@ -27,6 +27,7 @@ from gcrl_hpo.analysis.publish import name_objective, write_phase_note
 from gcrl_hpo.errors import GcrlHpoError
 from gcrl_hpo.landscape.design import DesignPoint, landscape_design
 from gcrl_hpo.landscape.execution import identity_differences
+from gcrl_hpo.landscape.numerics import check_numerics
 from gcrl_hpo.landscape.spec import LandscapeSpec, spec_from_dict
 from gcrl_hpo.storage.schema import (
     STATUS_COMPLETE,
@@ -73,7 +74,10 @@ def phase_size(spec: LandscapeSpec, phase: int) -> int:
 
 def check_same_landscape(stored: dict[str, Any], spec: LandscapeSpec) -> None:
     """Refuse ``spec`` when its identity differs from the stored spec's, naming every differing field with both
-    values (execution fields, :data:`~gcrl_hpo.landscape.execution.EXECUTION_FIELDS`, never count)."""
+    values (execution fields, :data:`~gcrl_hpo.landscape.execution.EXECUTION_FIELDS`, never count), or when this code
+    computes its trials differently from the code that stored it (:func:`~gcrl_hpo.landscape.numerics.check_numerics`;
+    ``stored`` is the raw stored dict, whose ``numerics`` says which code wrote it)."""
+    check_numerics(stored, spec)
     differences = identity_differences(stored, spec)
     if differences:
         listed = "; ".join(f"{key}: stored {_show(old)}, given {_show(new)}" for key, old, new in differences)
@@ -321,13 +325,18 @@ def advance(
 
 def load_landscape_spec(storage: Any, landscape: str) -> LandscapeSpec:
     """The spec stored with a landscape's first phase; a clear error if there is no such landscape."""
+    return spec_from_dict(stored_spec_dict(storage, landscape))
+
+
+def stored_spec_dict(storage: Any, landscape: str) -> dict[str, Any]:
+    """The spec dict stored with a landscape's first phase, as stored (its ``numerics`` included)."""
     try:
         study = optuna.load_study(study_name=f"{landscape}/phase-1", storage=storage)
     except KeyError:
         names = sorted({s.study_name.rsplit("/phase-", 1)[0] for s in optuna.get_all_study_summaries(storage)})
         listed = ", ".join(names) if names else "none"
         raise GcrlHpoError(f"no landscape named {landscape!r} in this storage (landscapes: {listed})") from None
-    return spec_from_dict(study.user_attrs[StudyAttr.SPEC])
+    return dict(study.user_attrs[StudyAttr.SPEC])
 
 
 def open_phase(storage: Any, landscape: str) -> int | None:

@@ -25,10 +25,10 @@ from gcrl_hpo.landscape.manager import (
     advance,
     check_fingerprint,
     check_same_landscape,
-    load_landscape_spec,
     phase_counts,
     phase_size,
     stored_fingerprint,
+    stored_spec_dict,
 )
 from gcrl_hpo.landscape.spec import LandscapeSpec
 from gcrl_hpo.landscape.stopping import STOP, WorkerStopped, stop_on_signals
@@ -165,7 +165,7 @@ def prepare_landscape(
         return (open_storage(url, **heartbeat) if create else None), local, fingerprint
     exists, stored = stored_fingerprint(storage, spec.name)
     if exists:
-        check_same_landscape(load_landscape_spec(storage, spec.name).to_dict(), spec)
+        check_same_landscape(stored_spec_dict(storage, spec.name), spec)
         check_fingerprint(stored, fingerprint, str(data.train_path.parent))
     return storage, local, fingerprint
 

@@ -101,6 +101,7 @@ from gcrl_hpo.landscape.axes import (
     field_type,
     sampling_partners,
 )
+from gcrl_hpo.landscape.numerics import NUMERICS, check_numerics_value
 from gcrl_hpo.landscape.phases import (
     PAPER_MAX_STEPS,
     PAPER_PHASE_COUNT,
@@ -1042,6 +1043,7 @@ class LandscapeSpec:
                 "seeds": self.seeds,
                 "device": self.device,
                 "precision": self.precision,
+                "numerics": NUMERICS,  # the code's numerics revision (gcrl_hpo.landscape.numerics), a record only
                 "search_space": self.search_space.to_dict(),
                 "design": self.design.to_dict(),
                 "phases": self.phases.to_dict(),
@@ -1133,6 +1135,7 @@ _TOP_KEYS = (
     "seeds",
     "device",
     "precision",
+    "numerics",
     "search_space",
     "design",
     "phases",
@@ -1254,6 +1257,11 @@ def _parse(data: Mapping[str, Any]) -> LandscapeSpec:
         table = _table(data, "tuning", "", [f.name for f in dataclasses.fields(TuningSpec)])
         with _under("tuning"):
             sections["tuning"] = TuningSpec(**table)
+    if "numerics" in data:  # the revision a stored spec was written with: checked on resume, not part of a spec
+        try:
+            check_numerics_value(data["numerics"])
+        except ValueError as err:
+            raise _invalid("numerics", data["numerics"], str(err)) from None
     scalars = {
         k: data[k] for k in ("name", "agent", "dataset", "dataset_dir", "seeds", "device", "precision") if k in data
     }

@@ -43,6 +43,7 @@ from gcrl_hpo.landscape.axes import STRUCTURAL_FIELDS, structure_key
 from gcrl_hpo.landscape.design import DesignPoint, design_from_dicts
 from gcrl_hpo.landscape.execution import Execution, check_device_available
 from gcrl_hpo.landscape.manager import check_fingerprint, landscape_complete, open_phase
+from gcrl_hpo.landscape.numerics import check_numerics
 from gcrl_hpo.landscape.phase_job import build_agent, config_rows, phase_members, point_config, run_phase_job
 from gcrl_hpo.landscape.spec import LandscapeSpec, spec_from_dict
 from gcrl_hpo.landscape.stopping import STOP, StopRequest, WorkerStopped
@@ -80,8 +81,11 @@ class WorkerContext:
     _checked_devices: set[str] = field(default_factory=set)
 
     def spec(self, stored: dict[str, Any]) -> LandscapeSpec:
-        """The stored spec with this machine's execution settings applied (its device checked once)."""
+        """The stored spec with this machine's execution settings applied (its device checked once); refused when this
+        code trains it differently from the code that stored it (:func:`~gcrl_hpo.landscape.numerics.check_numerics`).
+        """
         spec = self.execution.apply(spec_from_dict(stored))
+        check_numerics(stored, spec)
         if spec.device not in self._checked_devices:
             check_device_available(spec.device)
             self._checked_devices.add(spec.device)

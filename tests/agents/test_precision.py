@@ -243,21 +243,26 @@ def test_compiled_bfloat16_step_matches_the_eager_one(goal_dataset_factory):
     assert compiled.state.steps.tolist() == [4, 4]
 
 
-def test_gciql_takes_its_advantages_from_float32_passes(goal_dataset_factory):
-    """GCIQL's advantage min Q − V subtracts two networks' outputs: in bfloat16 their rounding errors would not
-    cancel, so the advantage's passes run in float32 — the bfloat16 trainer's advantages are bit for bit float32's,
-    while its trained networks' own losses are bfloat16's."""
+def test_gciql_reads_its_advantages_from_its_bfloat16_critic_passes(goal_dataset_factory):
+    """The bfloat16 GCIQL runs its critic Q in bfloat16 like V (module docstring of gciql, "Precision"): the AWR
+    advantage is min(Q₁, Q₂)(s, g_π, a) − V(s, g_π) of the bfloat16 networks, float32 numbers (float32 heads) that
+    differ from float32's advantage by rounding only."""
     from gcrl_hpo.agents.awr import ADVANTAGES_KEY
 
     dataset = goal_dataset_factory()
     agent = small("gciql", dataset)
     low = agent.with_precision("bfloat16")
-    assert low.exact is agent and low.with_precision("bfloat16").exact is agent
     params = agent.layout.init([0, 1], "cpu")
     target = params[:, agent.layout.group_slice(agent.target_group)]
     batch = MemberBatchSampler(dataset, agent.config.sampling, [0, 1]).sample(agent.config.batch_size)
-    args = (agent.layout.unpack(params), agent.target_layout.unpack(target), batch, torch.tensor([3.0, 1.0]))
+    views = agent.layout.unpack(params)
+    args = (views, agent.target_layout.unpack(target), batch, torch.tensor([3.0, 1.0]))
     _, exact = agent.losses(*args)
     _, mixed = low.losses(*args)
-    assert torch.equal(mixed[ADVANTAGES_KEY], exact[ADVANTAGES_KEY])
-    assert not torch.equal(mixed["critic/loss"], exact["critic/loss"])
+    obs, goals, actions = batch["observations"], batch["actor_goals"], batch["actions"]
+    q = low.critic(views, obs, goals, actions)
+    assert q.dtype == torch.float32 and not torch.equal(q, agent.critic(views, obs, goals, actions))
+    expected = q.min(dim=1).values - low.value(views, obs, goals)
+    assert torch.equal(mixed[ADVANTAGES_KEY], expected)
+    gap = (mixed[ADVANTAGES_KEY] - exact[ADVANTAGES_KEY]).abs()
+    assert 0 < gap.max() < 0.05 * exact[ADVANTAGES_KEY].abs().max()
