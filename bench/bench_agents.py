@@ -2,7 +2,9 @@
 
 1. Per agent at OGBench's default size (B 1024, 512×3, obs 29 / act 8), M = ``--large-members`` (1), for every
    precision (``--precision``) and mode (``--modes``): update steps/s; achieved GFLOP/s (matrix-product FLOPs of one
-   step counted by torch's FlopCounterMode); the fraction of this machine's float32 and bfloat16 matmul peaks (2048²
+   step counted by torch's FlopCounterMode); the share of those FLOPs the precision runs in bfloat16 (one eager step,
+   :func:`matmul_flops_by_dtype`: the float32 input and output layers, GCIQL's critic before 2026-12-18, QRL's IQE
+   latent products, are what is left); the fraction of this machine's float32 and bfloat16 matmul peaks (2048²
    matmuls timed in the same run); and OGBench's JAX reference steps/s *for this run*: the JAX agents reach a fixed
    fraction of the float32 matmul peak (:data:`REFERENCE_PEAK_FRACTION`), so their steps/s here are that fraction ×
    the peak measured now ÷ the FLOPs of one step.
@@ -51,6 +53,33 @@ def matmul_peak_gflops(device: str, dtype: str = "float32") -> float:
             torch.cuda.synchronize()
         best = min(best, (time.perf_counter() - start) / 4)
     return 2 * 2048**3 / best / 1e9
+
+
+def matmul_flops_by_dtype(fn) -> dict[str, int]:
+    """``{dtype name: FLOPs}`` of the matrix products (mm, addmm, bmm, baddbmm: 2·m·k·n each) that ``fn()`` runs,
+    forward and backward, by the dtype of the product's inputs."""
+    import torch
+    from torch.utils._python_dispatch import TorchDispatchMode
+
+    aten = torch.ops.aten
+    plain, with_input = (aten.mm, aten.bmm), (aten.addmm, aten.baddbmm)
+
+    class Count(TorchDispatchMode):
+        def __init__(self) -> None:
+            super().__init__()
+            self.flops: dict[str, int] = {}
+
+        def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+            packet = func.overloadpacket
+            if packet in plain or packet in with_input:
+                a, b = args[:2] if packet in plain else args[1:3]
+                name = str(a.dtype).removeprefix("torch.")
+                self.flops[name] = self.flops.get(name, 0) + 2 * a.numel() * b.shape[-1]
+            return func(*args, **(kwargs or {}))
+
+    with Count() as counter:
+        fn()
+    return counter.flops
 
 
 def measure(
@@ -102,6 +131,13 @@ def measure(
         counted.step()
     flops = counter.get_total_flops()
     del counted
+    if precision == "bfloat16":  # which share of those FLOPs run in bfloat16 (one eager step of the same precision)
+        eager = MemberTrainer(agent, dataset, trainer.members, device=device, precision=precision)
+        by_dtype = matmul_flops_by_dtype(eager.step)
+        bf16_share = by_dtype.get("bfloat16", 0) / sum(by_dtype.values())
+        del eager
+    else:
+        bf16_share = 0.0
 
     def sync() -> None:
         if device.startswith("cuda"):
@@ -126,6 +162,7 @@ def measure(
         "steps_per_s": 1 / step_time,
         "member_steps_per_s": members / step_time,
         "gflops_per_s": flops / step_time / 1e9,
+        "bf16_flop_share": bf16_share,
         "params_per_member": agent.layout.total,
         "state_mb_per_member": state_floats * 4 / members / 2**20,
         "peak_rss_mb_per_member": (rss_after - rss_before) / 1024 / members,
@@ -206,7 +243,7 @@ def default_size(
     )
     print(
         f"{'agent':6} {'precision':9} {'mode':8} {'M':>3} {'steps/s':>8} {'ref':>6} {'×ref':>6} {'goal':>5} "
-        f"{'GFLOP/s':>8} {'of f32 pk':>9} {'of bf16 pk':>10}"
+        f"{'GFLOP/s':>8} {'of f32 pk':>9} {'of bf16 pk':>10} {'bf16 FLOPs':>10}"
     )
     for agent in agents:
         m = args.large_members
@@ -221,7 +258,7 @@ def default_size(
                 print(
                     f"{agent:6} {precision:9} {mode:8} {m:>3} {r['steps_per_s']:8.2f} {ref:6.2f} {ratio:6.2f} "
                     f"{goal if goal is not None else '—':>5} {r['gflops_per_s']:8.1f} {r['gflops_per_s'] / peak:9.1%} "
-                    f"{r['gflops_per_s'] / peak_bf16:10.1%}{verdict}",
+                    f"{r['gflops_per_s'] / peak_bf16:10.1%} {r.get('bf16_flop_share', 0.0):10.1%}{verdict}",
                     flush=True,
                 )
 
