@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import importlib.util
 import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -10,6 +12,21 @@ import pytest
 from gcrl_hpo.data.dataset import GoalDataset
 
 os.environ.setdefault("MUJOCO_GL", "egl")
+
+
+def _load_bench(name: str):
+    path = Path(__file__).resolve().parents[1] / "bench" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="session")
+def load_bench():
+    """``load_bench(name)``: the module ``bench/<name>.py`` (benchmarks are scripts, not a package), for tests of their
+    number-producing helpers."""
+    return _load_bench
 
 
 def synthetic_goal_dataset(
@@ -53,7 +70,6 @@ import socket  # noqa: E402
 import subprocess  # noqa: E402
 import tempfile  # noqa: E402
 import uuid  # noqa: E402
-from pathlib import Path  # noqa: E402
 
 POSTGRES_INSTALL_HINT = "apt-get update && apt-get install -y postgresql"
 
