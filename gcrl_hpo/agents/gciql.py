@@ -26,10 +26,11 @@ bfloat16's rounding (2⁻⁹ of |Q| per hidden activation) is of its size. For t
 README "Precision"), the bfloat16 critic learns like float32 within seed noise:
 
 * 8 seeds at η 3e-4: final distance Δ −1.38 ± 1.08 (permutation p 0.22), success Δ +0.043 (p 0.26);
-* 4 seeds at η 1e-3, where float32 learns: every check of the issue passes (Δ success +0.025, Δ distance +0.66);
+* 8 seeds at η 1e-3, where float32 learns (success 0.142, distance 14.05): every check of the issue passes, on all 8
+  seeds and on each 4-seed block (Δ success +0.003 ± 0.068, Δ distance +0.13 ± 1.77, permutation p 1.00 / 0.94);
 * float32 against itself (two disjoint 4-seed groups of its 8 seeds) differs by more than the issue's 1.0 in final
-  distance in 29 % of the splits, by up to 2.06; an earlier 4-seed study on another machine's dataset, where the
-  bfloat16 critic ended 2.1–2.9 farther than float32, lies at the edge of that spread.
+  distance in 29 % (η 3e-4) and 63 % (η 1e-3) of the splits, by up to 2.06 and 3.72; an earlier 4-seed study on
+  another machine's dataset, where the bfloat16 critic ended 2.1–2.9 farther than float32, lies within that spread.
 
 A float32 critic cost GCIQL most of bfloat16's speed: on AMX, 1.29× / 1.78× the JAX reference (eager / compiled),
 against 1.66× / 2.85× with the critic in bfloat16 and only the advantage's passes in float32.
