@@ -8,7 +8,6 @@ import optuna
 import pytest
 from optuna.trial import TrialState
 
-from gcrl_hpo.data.generation import generate_dataset
 from gcrl_hpo.landscape.manager import advance
 from gcrl_hpo.landscape.numerics import CHANGES, NUMERICS, NumericsError
 from gcrl_hpo.landscape.runner import run_landscape
@@ -21,14 +20,8 @@ from gcrl_hpo.storage.schema import StudyAttr
 NAME = "pointmaze-medium-navigate-v0"
 
 
-@pytest.fixture(scope="module")
-def dataset_dir(tmp_path_factory):
-    directory = tmp_path_factory.mktemp("data")
-    generate_dataset(NAME, episodes=2, dataset_dir=directory, max_episode_steps=100)
-    return directory
-
-
 def make_spec(dataset_dir: Path, agent: str, precision: str):
+    """A tiny landscape on the shared read-only pointmaze data (``dataset_dir`` of tests/conftest.py)."""
     return spec_from_dict(
         {
             "name": f"{agent}-{precision}",
