@@ -126,18 +126,13 @@ def measure(
         compile=compile,
         precision=precision,
     )
-    counted = MemberTrainer(agent, dataset, trainer.members, device=device)  # eager: the counter sees every matmul
+    # Eager, in the run's precision: the counters see every matmul, and which dtype it runs in.
+    counted = MemberTrainer(agent, dataset, trainer.members, device=device, precision=precision)
     with FlopCounterMode(display=False) as counter:
-        counted.step()
+        by_dtype = matmul_flops_by_dtype(counted.step)
     flops = counter.get_total_flops()
+    bf16_share = by_dtype.get("bfloat16", 0) / sum(by_dtype.values())
     del counted
-    if precision == "bfloat16":  # which share of those FLOPs run in bfloat16 (one eager step of the same precision)
-        eager = MemberTrainer(agent, dataset, trainer.members, device=device, precision=precision)
-        by_dtype = matmul_flops_by_dtype(eager.step)
-        bf16_share = by_dtype.get("bfloat16", 0) / sum(by_dtype.values())
-        del eager
-    else:
-        bf16_share = 0.0
 
     def sync() -> None:
         if device.startswith("cuda"):
