@@ -13,9 +13,12 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from gcrl_hpo.errors import GcrlHpoError
+
+if TYPE_CHECKING:  # spec.py imports this module
+    from gcrl_hpo.landscape.spec import LandscapeSpec
 
 
 class NumericsError(GcrlHpoError):
@@ -29,7 +32,7 @@ class NumericsChange:
     revision: int
     date: str
     what: str
-    applies: Callable[[Any], bool]
+    applies: Callable[[LandscapeSpec], bool]
     last_commit: str  # the last commit of the revision before, for the fix message
 
 
@@ -61,11 +64,11 @@ def stored_numerics(stored: Mapping[str, Any]) -> int:
     return check_numerics_value(stored.get("numerics", 1))
 
 
-def check_numerics(stored: Mapping[str, Any], spec: Any) -> None:
+def check_numerics(stored: Mapping[str, Any], spec: LandscapeSpec) -> None:
     """Refuse to train ``spec`` into the landscape whose stored spec dict is ``stored`` when the code's numbers for
     it changed since ``stored`` was written (:class:`NumericsError`, naming the change and the fix)."""
     revision = stored_numerics(stored)
-    name = stored.get("name", getattr(spec, "name", "?"))
+    name = spec.name
     if revision > NUMERICS:
         raise NumericsError(
             f"landscape {name!r} was written by a newer gcrl-hpo (numerics revision {revision}; this one has "
