@@ -31,8 +31,12 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
 
+# lint-imports checks the layers of pyproject.toml on a staged copy of the package with cli/ and storage/ inside it.
 lint: $(STAMP)
 	$(BIN)/ruff check . && $(BIN)/ruff format --check .
+	rm -rf build/layers && mkdir -p build/layers
+	cp -r gcrl_hpo build/layers/gcrl_hpo && cp -r cli build/layers/gcrl_hpo/cli && cp -r storage build/layers/gcrl_hpo/storage
+	cd build/layers && PYTHONPATH=. ../../$(BIN)/lint-imports --config ../../pyproject.toml --no-cache
 
 bench: $(STAMP)
 	for f in bench/bench_*.py; do $(BIN)/python $$f || exit 1; done

@@ -97,9 +97,9 @@ def measure(
     import torch
     from torch.utils.flop_counter import FlopCounterMode
 
-    from gcrl_hpo.agents import agent_class, make_agent
+    from gcrl_hpo.agents.registry import agent_class, make_agent
     from gcrl_hpo.data.dataset import GoalDataset
-    from gcrl_hpo.train import Member, MemberTrainer
+    from gcrl_hpo.training.train import Member, MemberTrainer
 
     rng = np.random.default_rng(0)
     length, episodes = 1001, 100
@@ -204,7 +204,7 @@ def main() -> None:
         print(json.dumps(result))
         return
 
-    from gcrl_hpo.agents import AGENTS
+    from gcrl_hpo.agents.registry import AGENTS
 
     agents = [a for a in args.agents.split(",") if a in AGENTS]
     parts = set((args.sizes or "default,small").split(","))

@@ -4,7 +4,8 @@ Run as ``.venv/bin/python bench/bench_cli.py``. It builds (untimed) a stored qui
 SQLite storage (16 configurations × 2 phases × 2 seeds of GCIVL on pointmaze-medium-navigate-v0, with per-seed
 diagnostics: :func:`gcrl_hpo.analysis.synthetic.build_synthetic_landscape`), then runs each command ``--repeats``
 times as a fresh process, in turns, and prints the median wall time, the peak resident memory of that process
-(``wait4``'s ``ru_maxrss``; this script's own ~10 MiB is its floor), and both as differences from ``python -c pass`` measured in the same run:
+(``wait4``'s ``ru_maxrss``; this script's own ~10 MiB is its floor), and both as differences from ``python -c pass``
+measured in the same run:
 
 * ``gcrl-hpo --help``;
 * ``gcrl-hpo status`` on a missing storage (a SQLite URL whose file does not exist);

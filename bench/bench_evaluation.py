@@ -29,8 +29,8 @@ import torch
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from gcrl_hpo.agents import make_agent  # noqa: E402
 from gcrl_hpo.agents.gcivl import GCIVL  # noqa: E402
+from gcrl_hpo.agents.registry import make_agent  # noqa: E402
 from gcrl_hpo.data.loading import make_env  # noqa: E402
 from gcrl_hpo.evaluation import RolloutEvaluator, episode_seeds  # noqa: E402
 

@@ -28,7 +28,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 from gcrl_hpo.agents.sac import SAC, SACConfig  # noqa: E402
 from gcrl_hpo.expert.policy import save_expert  # noqa: E402
-from gcrl_hpo.expert.train_online import OnlineConfig, OnlineSACTrainer  # noqa: E402
+from gcrl_hpo.expert_training.train_online import OnlineConfig, OnlineSACTrainer  # noqa: E402
 
 STEPS, SEED_STEPS, EVALS, EVAL_EPISODES, EPISODE = 400_000, 10_000, 4, 50, 1000
 FULL_DATASET_STATES = 1100 * 1001

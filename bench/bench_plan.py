@@ -2,8 +2,9 @@
 
 1. A small real landscape: a pointmaze-medium-navigate dataset generated into a temporary folder with OGBench's
    environment and oracle, GCIVL with 64×64 networks, 8 configurations × 2 seeds × 2 phases of a few hundred steps,
-   8 members per worker batch. :func:`~gcrl_hpo.landscape.plan.plan_landscape` measures and projects it; then
-   :func:`~gcrl_hpo.landscape.runner.run_landscape` runs it for real on a temporary SQLite storage. Printed: projected
+   8 members per worker batch. :func:`~gcrl_hpo.orchestration.plan.plan_landscape` measures and projects it; then
+   :func:`~gcrl_hpo.orchestration.runner.run_landscape` runs it for real on a temporary SQLite storage. Printed:
+   projected
    vs measured training (the batches' stored ``train_seconds``), evaluation (``eval_seconds``) and total wall time,
    and projected ÷ measured. Aim: within 25 %.
 2. The 16 paper specs (``studies/paper/*/*.toml``: 4 agents × 4 datasets, 64 configs × 5 seeds × 4 phases, 320
@@ -67,9 +68,9 @@ def measured_times(storage_url: str, spec) -> tuple[float, float]:
 
 def real_landscape(steps: tuple[int, ...], episodes: int) -> None:
     from gcrl_hpo.data.generation import generate_dataset
-    from gcrl_hpo.landscape.plan import format_seconds, plan_landscape
-    from gcrl_hpo.landscape.runner import run_landscape
     from gcrl_hpo.landscape.spec import spec_from_dict
+    from gcrl_hpo.orchestration.plan import format_seconds, plan_landscape
+    from gcrl_hpo.orchestration.runner import run_landscape
 
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
@@ -110,8 +111,8 @@ def real_landscape(steps: tuple[int, ...], episodes: int) -> None:
 
 
 def paper_landscapes() -> None:
-    from gcrl_hpo.landscape.plan import MeasurementCache, format_bytes, plan_landscape
     from gcrl_hpo.landscape.spec import load_spec
+    from gcrl_hpo.orchestration.plan import MeasurementCache, format_bytes, plan_landscape
 
     paths = sorted((ROOT / "studies" / "paper").glob("*/*.toml"))
     print(

@@ -58,12 +58,12 @@ def run_one(agent_name: str, precision: str, args: argparse.Namespace) -> dict:
     """Train, evaluate and diagnose ``args.seeds`` members of one agent in one precision."""
     import torch
 
-    from gcrl_hpo.agents import agent_class, make_agent
     from gcrl_hpo.agents.nn import emulated_bfloat16
+    from gcrl_hpo.agents.registry import agent_class, make_agent
     from gcrl_hpo.data.loading import load_offline_data
-    from gcrl_hpo.diagnostics import DiagnosticBatches, compute_diagnostics, maze_xy_dims
     from gcrl_hpo.evaluation import evaluate_members
-    from gcrl_hpo.train import Member, MemberTrainer
+    from gcrl_hpo.training.diagnostics import DiagnosticBatches, compute_diagnostics, maze_xy_dims
+    from gcrl_hpo.training.train import Member, MemberTrainer
 
     if args.emulate and precision != "bfloat16":
         raise SystemExit("--emulate emulates bfloat16: use it with `--run AGENT bfloat16`")

@@ -33,7 +33,8 @@ last phase ranges 0–0.35 over the 16 configurations (12/16 above 0), its best 
 success target 0.279 is met by 2 of the grid's own 16 last-phase configurations. An earlier default (B 128, phases
 [1500, 3000, 4500], episodes capped at 400 steps) left success at 0 in every last-phase configuration, which made the
 success criterion trivially met; episodes capped at 400 steps cut off most successes on pointmaze-medium, and
-``tests/test_learning.py`` already learns at B 256 with full episodes. R_dist (the normalised goal-distance return,
+``tests/training/test_learning.py`` already learns at B 256 with full episodes. R_dist (the normalised goal-distance
+return,
 the ranking's tie-breaker) is reported as a second criterion; at this size it is highest for configurations that
 barely move from their start (η ≈ 1e-5), so it is not a measure of learning here. ``--pilot`` trains only the grid
 and prints its per-configuration success and R_dist, to check the spread before the tuners are spent on it;
@@ -170,7 +171,7 @@ def _record_wall(folder: Path, key: str, seconds: float) -> None:
 
 
 def _complete(storage: str, landscape: str) -> bool:
-    from gcrl_hpo.landscape.manager import landscape_complete
+    from gcrl_hpo.orchestration.manager import landscape_complete
     from gcrl_hpo.storage.rdb import StorageMissingError, open_storage
 
     try:
@@ -180,8 +181,8 @@ def _complete(storage: str, landscape: str) -> bool:
 
 
 def run_grid(args: argparse.Namespace, dataset_dir: Path, folder: Path) -> None:
-    from gcrl_hpo.landscape.runner import run_landscape
     from gcrl_hpo.landscape.spec import spec_from_dict
+    from gcrl_hpo.orchestration.runner import run_landscape
 
     storage, artifacts = _urls(folder, "grid")
     if _complete(storage, "bench-grid"):
@@ -196,7 +197,7 @@ def run_grid(args: argparse.Namespace, dataset_dir: Path, folder: Path) -> None:
 
 def run_tuner(args: argparse.Namespace, dataset_dir: Path, folder: Path, seed: int) -> None:
     from gcrl_hpo.landscape.spec import spec_from_dict
-    from gcrl_hpo.landscape.tuning import tune
+    from gcrl_hpo.orchestration.tuning import tune
 
     stem = tuner_stem(args, seed)
     storage, artifacts = _urls(folder, stem)
@@ -253,7 +254,7 @@ def _seed_sd(trial, metric: str) -> float:
 def _best(trials: list, metric: str):
     """The landscape's own best (``pick_best``: success, ties by R_dist, config index) for success; for R_dist the
     highest mean R_dist (ties by success, then config index)."""
-    from gcrl_hpo.landscape.manager import pick_best
+    from gcrl_hpo.orchestration.manager import pick_best
     from gcrl_hpo.storage.schema import TrialAttr
 
     if metric == "success":
@@ -296,7 +297,7 @@ def tuner_summary(
 ) -> dict | None:
     """Walk the tuner's COMPLETE trials in completion order, adding their member-steps; the fraction of the grid's
     member-steps at the first last-phase trial whose ``metric`` reaches ``target``."""
-    from gcrl_hpo.landscape.manager import pick_best
+    from gcrl_hpo.orchestration.manager import pick_best
     from gcrl_hpo.storage.schema import StudyAttr, TrialAttr
 
     stem = tuner_stem(args, seed)

@@ -241,7 +241,7 @@ def _tuning_spec(landscapes: list[str], storage: str | None) -> Any | None:
     """The stored spec of LANDSCAPE if it is a tuning study (a ``tuning`` entry), else ``None``: the landscape
     report (whose own errors name a missing landscape or storage). A tuning study with other names: an error."""
     from gcrl_hpo.errors import GcrlHpoError
-    from gcrl_hpo.landscape.manager import load_landscape_spec
+    from gcrl_hpo.orchestration.manager import load_landscape_spec
     from gcrl_hpo.storage.rdb import open_storage
 
     try:
@@ -747,10 +747,10 @@ def diagnose_command(
 
     from rich.table import Table as Rich
 
+    from gcrl_hpo.analysis.diagnose import DiagnoseSettings, diagnose_landscape, score_geometry_plot
     from gcrl_hpo.analysis.publish import publish_landscape
     from gcrl_hpo.cli.console import rate_progress
-    from gcrl_hpo.landscape.diagnose import DiagnoseSettings, diagnose_landscape, score_geometry_plot
-    from gcrl_hpo.landscape.manager import load_landscape_spec
+    from gcrl_hpo.orchestration.manager import load_landscape_spec
     from gcrl_hpo.storage.artifacts import open_artifact_store
     from gcrl_hpo.storage.rdb import open_storage
 

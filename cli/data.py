@@ -227,7 +227,7 @@ def train_expert(
 
     from gcrl_hpo.agents.sac import SACConfig
     from gcrl_hpo.expert.policy import ExpertError
-    from gcrl_hpo.expert.train_online import OnlineConfig, OnlineProgress, train_ant_experts
+    from gcrl_hpo.expert_training.train_online import OnlineConfig, OnlineProgress, train_ant_experts
     from gcrl_hpo.landscape.execution import check_device_available
 
     with user_errors():

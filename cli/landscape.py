@@ -88,7 +88,7 @@ def landscape_table(storage: Any, landscape: str, top: int | None = None) -> Tab
     """Every configuration's seed-mean success (and R_dist) per phase; the best of each phase marked."""
     import optuna
 
-    from gcrl_hpo.landscape.manager import completed_by_config, load_landscape_spec
+    from gcrl_hpo.orchestration.manager import completed_by_config, load_landscape_spec
     from gcrl_hpo.storage.schema import StudyAttr, TrialAttr
 
     spec = load_landscape_spec(storage, landscape)
@@ -149,9 +149,10 @@ def run(
     Everything is checked before the storage is touched: the spec, the device, the dataset files (present, valid,
     and the same data as the stored landscape's), and, when the landscape exists, that SPEC has its identity
     (dataset_dir, device and [worker] settings may differ per machine; the refusal names every other field)."""
-    from gcrl_hpo.landscape.runner import run_landscape
+    from gcrl_hpo.analysis.publish import write_phase_note
     from gcrl_hpo.landscape.spec import load_spec
-    from gcrl_hpo.landscape.stopping import WorkerStopped, stop_on_signals
+    from gcrl_hpo.orchestration.runner import run_landscape
+    from gcrl_hpo.orchestration.stopping import WorkerStopped, stop_on_signals
     from gcrl_hpo.storage.rdb import open_storage
 
     with user_errors():
@@ -174,7 +175,15 @@ def run(
                         live.update(_status_table(spec.name, last_status, train))
 
                 execution = _execution(dataset_dir, device, members_per_worker, compile)
-                run_landscape(spec, storage, artifacts, workers=workers, on_event=on_event, execution=execution)
+                run_landscape(
+                    spec,
+                    storage,
+                    artifacts,
+                    workers=workers,
+                    on_event=on_event,
+                    execution=execution,
+                    on_phase_complete=write_phase_note,
+                )
         except WorkerStopped as stopped:
             _report_stopped(stopped)
             raise typer.Exit(stopped.exit_code) from None
@@ -206,9 +215,9 @@ def worker(
 
     The stored spec says what to train; --dataset-dir, --device and --members-per-worker say how on this machine.
     The dataset files are checked against the landscape's fingerprint before anything is claimed."""
-    from gcrl_hpo.landscape.manager import load_landscape_spec
-    from gcrl_hpo.landscape.stopping import WorkerStopped, stop_on_signals
-    from gcrl_hpo.landscape.worker import WorkerContext, run_worker
+    from gcrl_hpo.orchestration.manager import load_landscape_spec
+    from gcrl_hpo.orchestration.stopping import WorkerStopped, stop_on_signals
+    from gcrl_hpo.orchestration.worker import WorkerContext, run_worker
     from gcrl_hpo.storage.artifacts import open_artifact_store
     from gcrl_hpo.storage.rdb import open_storage
 
@@ -261,7 +270,7 @@ def status(
     """Show where landscapes stand: per phase configurations done / running / waiting / failed, and the table."""
     import optuna
 
-    from gcrl_hpo.landscape.manager import load_landscape_spec, phase_counts, phase_size
+    from gcrl_hpo.orchestration.manager import load_landscape_spec, phase_counts, phase_size
     from gcrl_hpo.storage.rdb import open_storage
     from gcrl_hpo.storage.schema import StudyAttr, list_landscapes
 
@@ -339,8 +348,8 @@ def calibrate_command(
 ) -> None:
     """Calibrate the phases: train the default configuration, take the last 95 %-of-final step, split it."""
     from gcrl_hpo.errors import GcrlHpoError
-    from gcrl_hpo.landscape.calibration import calibrate
     from gcrl_hpo.landscape.spec import load_spec
+    from gcrl_hpo.orchestration.calibration import calibrate
     from gcrl_hpo.storage.rdb import open_storage
 
     with user_errors():

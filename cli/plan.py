@@ -38,8 +38,8 @@ def plan_command(
     as_json: bool = typer.Option(False, "--json", help="Print the plan as JSON."),
 ) -> None:
     """Measure what SPEC costs on this device (memory, member-steps/s, env steps/s) and project its wall time."""
-    from gcrl_hpo.landscape.plan import dataset_files_missing, plan_landscape
     from gcrl_hpo.landscape.spec import load_spec
+    from gcrl_hpo.orchestration.plan import dataset_files_missing, plan_landscape
 
     with user_errors():
         spec = load_spec(spec_path)
@@ -79,7 +79,7 @@ def plan_command(
 
 def render_plan(plan: Any) -> None:
     """The plan as three rich tables (measured, layout, projection) and its notes."""
-    from gcrl_hpo.landscape.plan import format_bytes, format_seconds
+    from gcrl_hpo.orchestration.plan import format_bytes, format_seconds
 
     t, mem, ev, diag = plan.training, plan.memory, plan.evaluation, plan.diagnostics
     batch = plan.batch_members

@@ -107,8 +107,9 @@ def submit_command(
     The storage (PostgreSQL) and the artifact store (a shared folder or s3://) are required and checked reachable,
     and the spec, the dataset files and the execution settings are validated here before anything is written or
     submitted. Workers reaching their time limit snapshot, give their trials back and are requeued."""
-    from gcrl_hpo.landscape.slurm import Resources, submit_landscape, wait_for_submission
+    from gcrl_hpo.analysis.publish import write_phase_note
     from gcrl_hpo.landscape.spec import load_spec
+    from gcrl_hpo.orchestration.slurm import Resources, submit_landscape, wait_for_submission
     from gcrl_hpo.storage.rdb import open_storage
     from gcrl_hpo.storage.urls import mask_password
 
@@ -136,6 +137,7 @@ def submit_command(
             executor=executor.value,
             dry_run=dry_run,
             on_event=job_log,
+            on_phase_complete=write_phase_note,
         )
         where = mask_password(submission.storage_url)
         if dry_run:

@@ -49,9 +49,9 @@ def train(
     ),
 ) -> None:
     """Train K seeds of one configuration as batched members, evaluate them and write checkpoints."""
-    from gcrl_hpo.agents import agent_class
-    from gcrl_hpo.agents.precision import check_precision
-    from gcrl_hpo.single_run import TrainingRequest, run_training
+    from gcrl_hpo.agents.config import check_precision
+    from gcrl_hpo.agents.registry import agent_class
+    from gcrl_hpo.training.single_run import TrainingRequest, run_training
 
     with user_errors():
         overrides: dict = {}

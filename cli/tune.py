@@ -37,9 +37,10 @@ def tune_command(
     phase continues the top 1/reduction configurations from their own checkpoints; with "best" it proposes new ones
     from the best trial's checkpoints. Run the same command on other machines (same --storage) to tune in parallel;
     a killed tuner's trials return to the queue and resume from their snapshots."""
+    from gcrl_hpo.analysis.publish import write_phase_note
     from gcrl_hpo.landscape.spec import load_spec
-    from gcrl_hpo.landscape.stopping import WorkerStopped, stop_on_signals
-    from gcrl_hpo.landscape.tuning import tune
+    from gcrl_hpo.orchestration.stopping import WorkerStopped, stop_on_signals
+    from gcrl_hpo.orchestration.tuning import tune
     from gcrl_hpo.storage.rdb import open_storage
 
     with user_errors():
@@ -65,7 +66,9 @@ def tune_command(
         try:
             with stop_on_signals():
                 execution = _execution(dataset_dir, device, members_per_worker, compile)
-                tune(spec, storage, artifacts, on_event=on_event, execution=execution)
+                tune(
+                    spec, storage, artifacts, on_event=on_event, execution=execution, on_phase_complete=write_phase_note
+                )
         except WorkerStopped as stopped:
             _report_stopped(stopped)
             raise typer.Exit(stopped.exit_code) from None

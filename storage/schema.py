@@ -1092,3 +1092,15 @@ def member_table(
     table["diverged_at"] = table["diverged_at"].astype("Int64")  # <NA>: did not diverge
     table["diverged"] = table["diverged"].astype(bool)
     return table.sort_values(["phase", "config_index", "seed"], kind="stable").reset_index(drop=True)
+
+
+#: The name of the phase studies' one objective (the seed-mean success S̄_t(λ)).
+OBJECTIVE_NAMES: list[str] = ["success"]
+
+
+def name_objective(study: optuna.Study) -> None:
+    """Name the study's objective ``success`` (Optuna's metric names, shown by optuna-dashboard)."""
+    if study.metric_names != OBJECTIVE_NAMES:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+            study.set_metric_names(OBJECTIVE_NAMES)

@@ -38,10 +38,9 @@ import torch
 import torch.nn.functional as F
 
 from gcrl_hpo.agents.awr import actor_specs, awr_actor_loss
-from gcrl_hpo.agents.base import Agent, AgentConfig, Batch, Params
+from gcrl_hpo.agents.base import Agent, Batch, Params
 from gcrl_hpo.agents.ddpgbc import ddpgbc_actor_loss, frozen
 from gcrl_hpo.agents.nn import mlp, mlp_specs, widen
-from gcrl_hpo.data.sampler import GoalSamplingConfig
 
 CRITIC_PHI = "critic/phi"
 CRITIC_PSI = "critic/psi"
@@ -74,10 +73,6 @@ def _logit_stats(logits: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
 class CRL(Agent):
     name = "crl"
     target_group = None
-
-    @classmethod
-    def default_config(cls) -> AgentConfig:
-        return AgentConfig(awr_temperature=3.0, sampling=GoalSamplingConfig.for_agent("crl"))
 
     def specs(self) -> list:
         cfg = self.config

@@ -41,11 +41,10 @@ from __future__ import annotations
 import torch
 
 from gcrl_hpo.agents.awr import actor_specs, awr_actor_loss
-from gcrl_hpo.agents.base import Agent, AgentConfig, Batch, Params
+from gcrl_hpo.agents.base import Agent, Batch, Params
 from gcrl_hpo.agents.ddpgbc import ddpgbc_actor_loss, frozen
 from gcrl_hpo.agents.gcivl import expectile_weight
 from gcrl_hpo.agents.nn import mlp, mlp_specs
-from gcrl_hpo.data.sampler import GoalSamplingConfig
 
 CRITIC = "critic/q"
 VALUE = "value/v"
@@ -54,10 +53,6 @@ VALUE = "value/v"
 class GCIQL(Agent):
     name = "gciql"
     target_group = "critic"
-
-    @classmethod
-    def default_config(cls) -> AgentConfig:
-        return AgentConfig(awr_temperature=3.0, sampling=GoalSamplingConfig.for_agent("gciql"))
 
     def specs(self) -> list:
         cfg = self.config

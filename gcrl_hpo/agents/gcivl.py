@@ -24,7 +24,6 @@ import torch
 from gcrl_hpo.agents.awr import actor_specs, awr_actor_loss
 from gcrl_hpo.agents.base import Agent, AgentConfig, Batch, Params
 from gcrl_hpo.agents.nn import mlp, mlp_specs
-from gcrl_hpo.data.sampler import GoalSamplingConfig
 
 VALUE = "value/v"
 
@@ -46,10 +45,6 @@ class GCIVL(Agent):
                 "it learns no Q function for DDPG+BC to climb (OGBench's GCIVL is AWR-only)"
             )
         super().__init__(config, obs_dim, action_dim)
-
-    @classmethod
-    def default_config(cls) -> AgentConfig:
-        return AgentConfig(awr_temperature=10.0, sampling=GoalSamplingConfig())
 
     def specs(self) -> list:
         value = mlp_specs(VALUE, 2 * self.obs_dim, (*self.config.value_hidden, 1), self.config.layer_norm, ensemble=2)

@@ -1,8 +1,9 @@
 """Hyperparameters that may differ between the members of one batched model (besides η and α).
 
-A landscape over more axes than (η, α) sweeps other :class:`~gcrl_hpo.agents.base.AgentConfig` fields. Those named
+A landscape over more axes than (η, α) sweeps other :class:`~gcrl_hpo.agents.config.AgentConfig` fields. Those named
 here change no tensor shape, so members with different values still train as one model: each member carries its own
-value (:attr:`gcrl_hpo.train.Member.hyper`) and the losses, the target update and the goal sampler read it per member.
+value (:attr:`gcrl_hpo.training.train.Member.hyper`) and the losses, the target update and the goal sampler read it per
+member.
 Every other field (network widths, batch size, latent size) is structural: members of one batch share it.
 
 Names are ``AgentConfig`` field names; goal-sampling probabilities are ``sampling.<GoalSamplingConfig field>``.
@@ -20,7 +21,7 @@ from collections.abc import Iterable, Mapping
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from gcrl_hpo.agents.base import AgentConfig
+    from gcrl_hpo.agents.config import AgentConfig
 
 #: Scalar fields a member may carry its own value of, in this order.
 MEMBER_HYPER_FIELDS: tuple[str, ...] = (

@@ -30,26 +30,11 @@ from collections.abc import Iterator
 
 import torch
 
-from gcrl_hpo.errors import GcrlHpoError
-
-PRECISIONS = ("float32", "bfloat16", "tf32")
-
-
-class PrecisionError(GcrlHpoError, ValueError):
-    """An unknown precision name."""
+from gcrl_hpo.agents.config import check_precision
 
 
 class PrecisionWarning(UserWarning):
     """A precision that runs, and learns as specified, but has no fast hardware path on this device."""
-
-
-def check_precision(name: str) -> str:
-    """The canonical name of a precision (``bf16`` and ``fp32`` are accepted too); a clear error otherwise."""
-    aliases = {"fp32": "float32", "bf16": "bfloat16", "float": "float32"}
-    canonical = aliases.get(str(name).lower(), str(name).lower())
-    if canonical not in PRECISIONS:
-        raise PrecisionError(f"precision {name!r} is unknown: choose one of {', '.join(PRECISIONS)}")
-    return canonical
 
 
 def compute_dtype(precision: str) -> torch.dtype | None:

@@ -42,7 +42,6 @@ from gcrl_hpo.agents.base import Agent, AgentConfig, Batch, Params
 from gcrl_hpo.agents.ddpgbc import ddpgbc_actor_loss, frozen
 from gcrl_hpo.agents.nn import mlp, mlp_specs
 from gcrl_hpo.agents.params import ParamSpec
-from gcrl_hpo.data.sampler import GoalSamplingConfig
 
 PHI = "value/phi"
 ALPHA_LOGIT = "value/iqe/alpha_logit"
@@ -152,10 +151,6 @@ class QRL(Agent):
                 f"QRL latent_dim={config.latent_dim} must be a multiple of {DIM_PER_COMPONENT} (IQE component size)"
             )
         super().__init__(config, obs_dim, action_dim)
-
-    @classmethod
-    def default_config(cls) -> AgentConfig:
-        return AgentConfig(awr_temperature=3.0, sampling=GoalSamplingConfig.for_agent("qrl"))
 
     def specs(self) -> list:
         cfg = self.config

@@ -24,9 +24,9 @@ from typing import Any
 
 import pandas as pd
 
-from gcrl_hpo.analysis.extraction import DIAGNOSTIC_NAMES, TRAINING_DIAGNOSTIC_NAMES
 from gcrl_hpo.analysis.loading import Axis, LandscapeData, load_landscape
 from gcrl_hpo.errors import GcrlHpoError
+from gcrl_hpo.metrics.extraction import DIAGNOSTIC_NAMES, TRAINING_DIAGNOSTIC_NAMES
 
 __all__ = ["EXPORT_FORMATS", "RESULT_COLUMNS", "load_results", "results_frame", "write_results"]
 

@@ -32,11 +32,11 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
-from gcrl_hpo.analysis.extraction import AWR_ONLY_DIAGNOSTICS
 from gcrl_hpo.analysis.loading import Axis, LandscapeData, best_config, diagnostic_matrix
-from gcrl_hpo.analysis.robustness import pearson
 from gcrl_hpo.analysis.tables import DIAGNOSTIC_LABELS
 from gcrl_hpo.errors import GcrlHpoError
+from gcrl_hpo.metrics.extraction import AWR_ONLY_DIAGNOSTICS
+from gcrl_hpo.metrics.robustness import pearson
 from gcrl_hpo.storage.schema import PARAM_NAMES
 
 __all__ = [
@@ -247,7 +247,7 @@ def default_slice_axes(landscape: LandscapeData, phase: int, value: str = "value
     """The two most important swept axes of ``phase`` by fANOVA main effect on ``value`` (the seed-mean success by
     default; ties go to the earlier axis), for the landscape figure's default slice. Pinned axes are never chosen;
     :class:`~gcrl_hpo.errors.GcrlHpoError` for a landscape with fewer than two swept axes (it has no slice)."""
-    from gcrl_hpo.analysis.robustness import fanova_decomposition
+    from gcrl_hpo.metrics.robustness import fanova_decomposition
 
     names = list(landscape.axis_names)
     if len(names) < 2:

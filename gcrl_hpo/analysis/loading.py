@@ -5,7 +5,7 @@
 COMPLETE configuration) with the per-seed results and diagnostics (those recomputed by ``gcrl-hpo diagnose`` in
 place of the trial-time ones where asked), where each phase stands, and which probe produced the diagnostics.
 :class:`StoredRawArrays` finds a trial's raw-array artifact and decodes it with
-:func:`~gcrl_hpo.diagnostics_artifact.decode_raw_arrays`. The tables (:mod:`gcrl_hpo.analysis.tables`) and figures
+:func:`~gcrl_hpo.storage.raw_arrays.decode_raw_arrays`. The tables (:mod:`gcrl_hpo.analysis.tables`) and figures
 are computed from these objects alone.
 """
 
@@ -21,9 +21,9 @@ import numpy as np
 import pandas as pd
 from optuna.storages import BaseStorage
 
-from gcrl_hpo.analysis.extraction import TRAINING_DIAGNOSTIC_NAMES
-from gcrl_hpo.diagnostics_artifact import RawArrays, RawArraysError, decode_raw_arrays
 from gcrl_hpo.errors import GcrlHpoError
+from gcrl_hpo.metrics.extraction import TRAINING_DIAGNOSTIC_NAMES
+from gcrl_hpo.storage.raw_arrays import RawArrays, RawArraysError, decode_raw_arrays
 from gcrl_hpo.storage.schema import (
     PARAM_NAMES,
     LandscapeRecord,
@@ -73,7 +73,7 @@ class Axis:
     """One axis of a landscape's search space, as stored in the spec's ``search_space`` (η and α first).
 
     Attributes:
-        name: the trial param's name (an :class:`~gcrl_hpo.agents.base.AgentConfig` field, dotted for a nested one).
+        name: the trial param's name (an :class:`~gcrl_hpo.agents.config.AgentConfig` field, dotted for a nested one).
         low, high: the range (``low == high``: a pinned axis, :attr:`pinned`). log: sampled on a log scale.
         integer: an ``IntDistribution`` (``type = "int"``). step: the grid step of an integer or stepped axis, if
         stored.

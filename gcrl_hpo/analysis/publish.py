@@ -2,7 +2,8 @@
 
 Each phase study gets
 
-* its objective named ``success`` (:data:`OBJECTIVE_NAMES`; optuna-dashboard otherwise says "Objective 0");
+* its objective named ``success`` (:data:`~gcrl_hpo.storage.schema.OBJECTIVE_NAMES`; optuna-dashboard otherwise
+  says "Objective 0");
 * the user attribute ``landscape_metrics`` (max and mean of the seed-mean success S̄_t, ρ_0.9, ρ_0.8, configurations
   done), next to Optuna's own contour and importance plots;
 * a study note (optuna-dashboard's :func:`optuna_dashboard.save_note`, Markdown): the phase's landscape table (every
@@ -12,8 +13,9 @@ Each phase study gets
 * every PNG figure of the report as an artifact; ``landscape_metrics["figures"]`` records each figure's sha256, so
   re-publishing the same figure uploads nothing and a changed figure is attached anew.
 
-The manager writes the note when a phase completes (:func:`write_phase_note`, after ``best`` and ``status``: the
-storage is the record, the note a view of it); ``gcrl-hpo report`` refreshes it with the figures
+The manager writes the note when a phase completes (``run``, ``submit`` and ``tune`` hand it :func:`write_phase_note`
+as their ``on_phase_complete``; it runs after ``best`` and ``status``: the storage is the record, the note a view of
+it); ``gcrl-hpo report`` refreshes it with the figures
 (:func:`publish_landscape`).
 """
 
@@ -27,29 +29,19 @@ from typing import Any
 import optuna
 from optuna.artifacts import get_all_artifact_meta
 
-from gcrl_hpo.analysis.breadth import landscape_breadth
+from gcrl_hpo.metrics.breadth import landscape_breadth
 from gcrl_hpo.storage.artifacts import sha256_hex, upload_bytes
 from gcrl_hpo.storage.schema import (
     PARAM_NAMES,
     PhaseRecord,
     StudyAttr,
     completed_configs,
+    name_objective,
     study_name,
     trial_record,
 )
 
-__all__ = ["OBJECTIVE_NAMES", "name_objective", "phase_metrics", "phase_note", "publish_landscape", "write_phase_note"]
-
-#: The name of the phase studies' one objective (the seed-mean success S̄_t(λ)).
-OBJECTIVE_NAMES: list[str] = ["success"]
-
-
-def name_objective(study: optuna.Study) -> None:
-    """Name the study's objective ``success`` (Optuna's metric names, shown by optuna-dashboard)."""
-    if study.metric_names != OBJECTIVE_NAMES:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
-            study.set_metric_names(OBJECTIVE_NAMES)
+__all__ = ["phase_metrics", "phase_note", "publish_landscape", "write_phase_note"]
 
 
 def phase_metrics(study: optuna.Study) -> dict[str, Any] | None:

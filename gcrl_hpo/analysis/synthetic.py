@@ -5,7 +5,7 @@ workers would leave it (``storage/SCHEMA.md``): one study ``<name>/phase-<i>`` p
 (spec, agent config, Sobol design, phase steps, lineage, best, status), one COMPLETE trial per finished configuration
 with the per-seed result attributes (``success``, ``r_dist``, ``diverged``, …) and, optionally, the per-seed scalar
 extraction diagnostics (``diagnostics``) and a raw-array artifact per trial (the matched-goal advantages A⁺ per seed
-and an oracle advantage, see :mod:`gcrl_hpo.diagnostics_artifact`). Configurations that are not finished stay
+and an oracle advantage, see :mod:`gcrl_hpo.storage.raw_arrays`). Configurations that are not finished stay
 WAITING, so an incomplete landscape looks like one whose workers are still at it.
 
 The numbers are made up but plausible: the seed-mean success is a bump in the unit (u_η, u_α) plane whose centre
@@ -35,9 +35,9 @@ import optuna
 from optuna.storages import BaseStorage
 from optuna.trial import TrialState
 
-from gcrl_hpo.analysis.extraction import DIAGNOSTIC_NAMES
-from gcrl_hpo.diagnostics_artifact import RawArrays, encode_raw_arrays
+from gcrl_hpo.metrics.extraction import DIAGNOSTIC_NAMES
 from gcrl_hpo.storage.artifacts import ArtifactStore, upload_bytes
+from gcrl_hpo.storage.raw_arrays import RawArrays, encode_raw_arrays
 from gcrl_hpo.storage.rdb import open_storage
 from gcrl_hpo.storage.schema import (
     STATUS_COMPLETE,
@@ -267,8 +267,8 @@ def _build(
     axes: dict[str, Mapping[str, Any]],
 ) -> SyntheticLandscape:
     from gcrl_hpo.landscape.design import landscape_design
-    from gcrl_hpo.landscape.manager import pick_best, write_phase_attrs
     from gcrl_hpo.landscape.spec import DesignSpec, Dimension, LandscapeSpec, PhaseSpec, SearchSpace
+    from gcrl_hpo.orchestration.manager import pick_best, write_phase_attrs
 
     steps = [phase_length * (i + 1) for i in range(n_phases)]
     spec = LandscapeSpec(

@@ -46,8 +46,8 @@ A DDPG+BC landscape (``extractor = "ddpgbc"`` in its agent config) has no AWR we
 (:data:`AWR_ONLY_FOOTNOTE`); FR-AUC, Gap and MRR print as usual.
 
 Per-seed scalar diagnostics come from the trial attribute ``diagnostics`` (:data:`TrialAttr.DIAGNOSTICS`, keys
-:data:`~gcrl_hpo.analysis.extraction.DIAGNOSTIC_NAMES`); the raw arrays (tables 4, 8, 9) from a per-trial artifact
-found by :class:`~gcrl_hpo.analysis.loading.StoredRawArrays` and decoded by :mod:`gcrl_hpo.diagnostics_artifact`
+:data:`~gcrl_hpo.metrics.extraction.DIAGNOSTIC_NAMES`); the raw arrays (tables 4, 8, 9) from a per-trial artifact
+found by :class:`~gcrl_hpo.analysis.loading.StoredRawArrays` and decoded by :mod:`gcrl_hpo.storage.raw_arrays`
 (or any :data:`~gcrl_hpo.analysis.loading.RawArraySource`).
 """
 
@@ -64,8 +64,19 @@ import numpy as np
 import pandas as pd
 from optuna.storages import BaseStorage
 
-from gcrl_hpo.analysis.breadth import landscape_breadth, seed_variance
-from gcrl_hpo.analysis.extraction import (
+from gcrl_hpo.analysis.loading import (
+    Axis,
+    LandscapeData,
+    RawArraySource,
+    StoredRawArrays,
+    best_config,
+    diagnostic_matrix,
+    load_landscape,
+    per_seed_matrix,
+)
+from gcrl_hpo.errors import GcrlHpoError
+from gcrl_hpo.metrics.breadth import landscape_breadth, seed_variance
+from gcrl_hpo.metrics.extraction import (
     AWR_ONLY_DIAGNOSTICS,
     DIAGNOSTIC_NAMES,
     NORMALIZATIONS,
@@ -78,17 +89,7 @@ from gcrl_hpo.analysis.extraction import (
     seed_rank_stability,
     wmax_sensitivity,
 )
-from gcrl_hpo.analysis.loading import (
-    Axis,
-    LandscapeData,
-    RawArraySource,
-    StoredRawArrays,
-    best_config,
-    diagnostic_matrix,
-    load_landscape,
-    per_seed_matrix,
-)
-from gcrl_hpo.analysis.robustness import (
+from gcrl_hpo.metrics.robustness import (
     PAPER_SUBSAMPLE_SIZES,
     axis_partial_dependence,
     axis_r2,
@@ -104,8 +105,7 @@ from gcrl_hpo.analysis.robustness import (
     subsampling_stability,
     top_set,
 )
-from gcrl_hpo.diagnostics_artifact import RawArrays
-from gcrl_hpo.errors import GcrlHpoError
+from gcrl_hpo.storage.raw_arrays import RawArrays
 from gcrl_hpo.storage.schema import PARAM_NAMES, TrialAttr
 
 __all__ = [

@@ -5,7 +5,7 @@ works on one table of its COMPLETE trials, :func:`tuning_trials` (one row per (p
 function of this module that reads the storage), and is otherwise pure (no printing, no files):
 
 * :func:`best_per_phase`: each phase's best configuration (mean success, ties by mean R_dist, then the lowest config
-  index: the promotion order of :func:`gcrl_hpo.landscape.manager.pick_best`) with every axis, its seed spread and
+  index: the promotion order of :func:`gcrl_hpo.orchestration.manager.pick_best`) with every axis, its seed spread and
   how many configurations the phase trained.
 * :func:`incumbent_trajectory`: after each COMPLETE trial, in completion order over all phases, the cumulative trials,
   member-steps and device-seconds and the incumbent so far (:func:`incumbent_key`: a later phase beats any value of

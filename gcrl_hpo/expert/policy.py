@@ -5,7 +5,8 @@ An expert file (``ant.safetensors``) holds the SAC actor of one trained member a
 :mod:`gcrl_hpo.agents.sac`) and one metadata key, ``gcrl_hpo_expert``, holding JSON: format version, robot,
 observation and action sizes, the SAC config, how it was trained (command, steps, seed, evaluation return, versions)
 and ``sha256``, the digest of the tensors' bytes (in name order) and of the metadata JSON without that field. Loading
-recomputes it and refuses a mismatch (the rules of :mod:`gcrl_hpo.checkpoint`, in a file of its own so that data
+recomputes it and refuses a mismatch (the rules of :mod:`gcrl_hpo.training.checkpoint`, in a file of its own so that
+data
 generation needs neither torch nor the trainer). A JSON file beside it (``ant.json``) keeps the same metadata, the
 file's own sha256 and every trained member's training curve.
 

@@ -1,7 +1,7 @@
-"""Landscapes: spec parsing and validation, the Sobol design, and the phase boundaries.
+"""What a landscape is: its spec (identity and execution), the Sobol design, its axes, phases and numerics revisions.
 
 ``load_spec(path)`` reads a landscape TOML into a :class:`LandscapeSpec`; ``landscape_design(spec)`` draws its
-configuration set C; ``resolve_phase_steps(spec.phases, ...)`` gives the phase end steps t_ls(i).
+configuration set C; ``spec.phases.end_steps(...)`` gives the phase end steps t_ls(i).
 """
 
 from __future__ import annotations
@@ -24,7 +24,6 @@ from gcrl_hpo.landscape.phases import (
     paper_eval_steps,
     paper_phase_steps,
     progress_step,
-    resolve_phase_steps,
     split_phases,
 )
 from gcrl_hpo.landscape.spec import (
@@ -67,7 +66,6 @@ __all__ = [
     "paper_eval_steps",
     "paper_phase_steps",
     "progress_step",
-    "resolve_phase_steps",
     "sobol_design",
     "sobol_unit_points",
     "spec_from_dict",

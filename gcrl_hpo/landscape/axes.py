@@ -5,12 +5,12 @@ names in :data:`SEARCHABLE_FIELDS`; an axis with low = high is pinned (every con
 :data:`MAX_AXES` axes are swept. Their canonical order is the order of that tuple, whatever the order of the spec's
 tables.
 
-* numeric :class:`~gcrl_hpo.agents.base.AgentConfig` fields: ``learning_rate``, ``awr_temperature``, ``batch_size``
+* numeric :class:`~gcrl_hpo.agents.config.AgentConfig` fields: ``learning_rate``, ``awr_temperature``, ``batch_size``
   (int), ``w_max``, ``discount``, ``tau``, ``expectile``, ``latent_dim`` (int), ``dual_margin``;
 * ``actor_width`` / ``value_width`` (int): the width of every hidden layer of ``actor_hidden`` / ``value_hidden``
   (the depth is the base configuration's);
-* ``sampling.<p>``: a goal-relabelling probability of :class:`~gcrl_hpo.data.sampler.GoalSamplingConfig`. The three
-  probabilities of one goal (value or actor) sum to 1, so sweeping one sets it to p and rescales the other two to
+* ``sampling.<p>``: a goal-relabelling probability of :class:`~gcrl_hpo.data.goal_sampling.GoalSamplingConfig`. The
+  three probabilities of one goal (value or actor) sum to 1, so sweeping one sets it to p and rescales the other two to
   sum 1 − p, keeping their ratio: base (0.2, 0.5, 0.3) with ``sampling.value_p_randomgoal`` = 0.5 gives
   (0.2 · 0.5 / 0.7, 0.5 · 0.5 / 0.7, 0.5). At most one probability of each goal may be an axis, and the other two
   must not both be 0 in the base configuration (there is no ratio to keep).
@@ -27,7 +27,7 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
-from gcrl_hpo.agents.base import AgentConfig
+from gcrl_hpo.agents.config import AgentConfig
 from gcrl_hpo.agents.hyper import MEMBER_HYPER_FIELDS
 
 __all__ = [

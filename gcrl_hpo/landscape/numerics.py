@@ -13,12 +13,17 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 from gcrl_hpo.errors import GcrlHpoError
 
-if TYPE_CHECKING:  # spec.py imports this module
-    from gcrl_hpo.landscape.spec import LandscapeSpec
+
+class TrainedSpec(Protocol):
+    """What a numerics change reads of a spec (a :class:`~gcrl_hpo.landscape.spec.LandscapeSpec`)."""
+
+    name: str
+    agent: str
+    precision: str
 
 
 class NumericsError(GcrlHpoError):
@@ -32,7 +37,7 @@ class NumericsChange:
     revision: int
     date: str
     what: str
-    applies: Callable[[LandscapeSpec], bool]
+    applies: Callable[[TrainedSpec], bool]
     last_commit: str  # the last commit of the revision before, for the fix message
 
 
@@ -64,7 +69,7 @@ def stored_numerics(stored: Mapping[str, Any]) -> int:
     return check_numerics_value(stored.get("numerics", 1))
 
 
-def check_numerics(stored: Mapping[str, Any], spec: LandscapeSpec) -> None:
+def check_numerics(stored: Mapping[str, Any], spec: TrainedSpec) -> None:
     """Refuse to train ``spec`` into the landscape whose stored spec dict is ``stored`` when the code's numbers for
     it changed since ``stored`` was written (:class:`NumericsError`, naming the change and the fix)."""
     revision = stored_numerics(stored)

@@ -18,12 +18,8 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import TYPE_CHECKING
 
 from gcrl_hpo.errors import GcrlHpoError
-
-if TYPE_CHECKING:
-    from gcrl_hpo.landscape.spec import PhaseSpec
 
 __all__ = [
     "PAPER_DATASETS",
@@ -38,7 +34,6 @@ __all__ = [
     "paper_eval_steps",
     "paper_phase_steps",
     "progress_step",
-    "resolve_phase_steps",
     "split_phases",
 ]
 
@@ -227,24 +222,3 @@ def calibrated_phase_steps(
     cases (dips, a curve above target from the first evaluation, a flat zero curve → :class:`CalibrationError`).
     """
     return split_phases(progress_step(eval_steps, success, threshold), count)
-
-
-def resolve_phase_steps(
-    phases: PhaseSpec,
-    eval_steps: Sequence[int] | None = None,
-    success: Sequence[float] | None = None,
-) -> list[int]:
-    """The end steps of a spec's phases: the given ``steps``, or calibrated from the reference curve.
-
-    For ``calibrate = true`` specs the reference curve ``(eval_steps, success)`` is required (it is measured on
-    ``phases.eval_steps``); for specs with explicit steps it must not be given.
-    """
-    if phases.steps is not None:
-        if eval_steps is not None or success is not None:
-            raise PhaseError("the spec gives its phase steps; a calibration curve is not used, do not pass one")
-        return list(phases.steps)
-    if eval_steps is None or success is None:
-        raise PhaseError(
-            "the spec calibrates its phases (calibrate = true): pass the reference run's curve (eval_steps, success)"
-        )
-    return calibrated_phase_steps(eval_steps, success, phases.count, phases.threshold)

@@ -85,11 +85,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from gcrl_hpo.agents import AGENTS, AgentConfig, agent_class
-from gcrl_hpo.agents.precision import PRECISIONS, PrecisionError, check_precision
+from gcrl_hpo.agents.config import (
+    AGENT_NAMES,
+    PRECISIONS,
+    AgentConfig,
+    PrecisionError,
+    check_precision,
+    default_agent_config,
+)
 from gcrl_hpo.data.errors import UnknownDatasetError
+from gcrl_hpo.data.goal_sampling import GoalSamplingConfig
 from gcrl_hpo.data.names import DatasetName, parse_dataset_name
-from gcrl_hpo.data.sampler import GoalSamplingConfig
 from gcrl_hpo.errors import GcrlHpoError
 from gcrl_hpo.landscape.axes import (
     MAX_AXES,
@@ -106,6 +112,8 @@ from gcrl_hpo.landscape.phases import (
     PAPER_MAX_STEPS,
     PAPER_PHASE_COUNT,
     PAPER_THRESHOLD,
+    PhaseError,
+    calibrated_phase_steps,
     paper_eval_steps,
 )
 
@@ -579,6 +587,23 @@ class PhaseSpec:
         """P: ``len(steps)``, or ``count`` when calibrated."""
         return len(self.steps) if self.steps is not None else self.count
 
+    def end_steps(self, eval_steps: Sequence[int] | None = None, success: Sequence[float] | None = None) -> list[int]:
+        """The phase end steps: the given ``steps``, or calibrated from the reference curve.
+
+        With ``calibrate = true`` the reference curve ``(eval_steps, success)`` is required (it is measured on
+        ``eval_steps``); with explicit steps it must not be given (:class:`~gcrl_hpo.landscape.phases.PhaseError`).
+        """
+        if self.steps is not None:
+            if eval_steps is not None or success is not None:
+                raise PhaseError("the spec gives its phase steps; a calibration curve is not used, do not pass one")
+            return list(self.steps)
+        if eval_steps is None or success is None:
+            raise PhaseError(
+                "the spec calibrates its phases (calibrate = true): "
+                "pass the reference run's curve (eval_steps, success)"
+            )
+        return calibrated_phase_steps(eval_steps, success, self.count, self.threshold)
+
     def to_dict(self) -> dict[str, Any]:
         if self.steps is not None:
             return {"steps": list(self.steps)}
@@ -866,7 +891,7 @@ def _agent_overrides(agent: str, overrides: Any) -> dict[str, Any]:
     if not isinstance(overrides, Mapping):
         raise _invalid("agent_config", overrides, f"must be a table of AgentConfig fields: {', '.join(allowed)}")
     _check_keys(overrides, "agent_config", allowed)
-    default = agent_class(agent).default_config()
+    default = default_agent_config(agent)
     out: dict[str, Any] = {}
     for key, value in overrides.items():
         if key == "sampling":
@@ -961,8 +986,8 @@ class LandscapeSpec:
                 f"must be 1–{_MAX_NAME_LENGTH} characters of letters, digits, '-', '_' and '.', starting with a "
                 "letter or digit (it prefixes the study names '<name>/phase-<i>')",
             )
-        agents = ", ".join(sorted(AGENTS))
-        if not isinstance(self.agent, str) or self.agent.lower() not in AGENTS:
+        agents = ", ".join(sorted(AGENT_NAMES))
+        if not isinstance(self.agent, str) or self.agent.lower() not in AGENT_NAMES:
             raise _invalid("agent", self.agent, f"must be one of {agents}")
         object.__setattr__(self, "agent", self.agent.lower())
         if not isinstance(self.dataset, str):
@@ -1022,7 +1047,7 @@ class LandscapeSpec:
 
     def agent_config(self) -> AgentConfig:
         """The agent's default :class:`AgentConfig` with the ``[agent_config]`` overrides applied."""
-        return _apply_overrides(agent_class(self.agent).default_config(), self.agent_overrides)
+        return _apply_overrides(default_agent_config(self.agent), self.agent_overrides)
 
     def study_name(self, phase_index: int) -> str:
         """The Optuna study of phase ``phase_index`` (1-based): ``<name>/phase-<i>``."""
@@ -1270,7 +1295,7 @@ def _parse(data: Mapping[str, Any]) -> LandscapeSpec:
 
 _REQUIRED_HINT = {
     "name": "letters, digits, '-', '_', '.'",
-    "agent": f"one of {', '.join(sorted(AGENTS))}",
+    "agent": f"one of {', '.join(sorted(AGENT_NAMES))}",
     "dataset": "an OGBench dataset name, e.g. 'cube-single-play-v0'",
 }
 

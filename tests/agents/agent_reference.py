@@ -11,7 +11,7 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-from gcrl_hpo.train import Member, MemberTrainer
+from gcrl_hpo.training.train import Member, MemberTrainer
 
 # ---------------------------------------------------------------- independent references
 

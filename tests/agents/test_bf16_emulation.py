@@ -10,10 +10,10 @@ from __future__ import annotations
 import pytest
 import torch
 
-from gcrl_hpo.agents import agent_class, make_agent
 from gcrl_hpo.agents.nn import emulated_bfloat16, mlp, mlp_specs, round_to_bfloat16
+from gcrl_hpo.agents.registry import agent_class, make_agent
 from gcrl_hpo.data.loading import load_offline_data
-from gcrl_hpo.train import Member, MemberTrainer
+from gcrl_hpo.training.train import Member, MemberTrainer
 
 
 def test_round_to_bfloat16_rounds_to_nearest_even_forward_and_backward():

@@ -22,10 +22,11 @@ from agent_reference import (
     stop_gradient,
 )
 
-from gcrl_hpo.agents import AgentConfig, agent_class, make_agent
 from gcrl_hpo.agents.awr import ADVANTAGES_KEY
+from gcrl_hpo.agents.config import AgentConfig
 from gcrl_hpo.agents.gcivl import GCIVL
-from gcrl_hpo.train import Member, MemberTrainer
+from gcrl_hpo.agents.registry import agent_class, make_agent
+from gcrl_hpo.training.train import Member, MemberTrainer
 
 OBS, ACT, BATCH, LATENT = 5, 3, 10, 16
 DDPGBC_AGENTS = ("gciql", "qrl", "crl")
@@ -408,7 +409,7 @@ def test_bfloat16_keeps_the_actor_loss_scores_and_gradients_float32(name, goal_d
 
 
 def test_diagnostics_of_a_ddpgbc_member_leave_the_awr_only_ones_out(goal_dataset_factory):
-    from gcrl_hpo.diagnostics import DiagnosticBatches, compute_diagnostics
+    from gcrl_hpo.training.diagnostics import DiagnosticBatches, compute_diagnostics
 
     dataset = goal_dataset_factory()
     results = {}

@@ -9,8 +9,8 @@ import torch
 from agent_reference import agent_grad, assert_member_independence, ref_actor_loss, ref_mlp, train_smoke
 from agent_reference import random_batch as shared_random_batch
 
-from gcrl_hpo.agents import AGENTS, make_agent
 from gcrl_hpo.agents.gciql import GCIQL
+from gcrl_hpo.agents.registry import AGENTS, make_agent
 
 OBS, ACT, BATCH = 5, 3, 12
 CONFIG = GCIQL.default_config().replace(actor_hidden=(16, 16), value_hidden=(16, 16), batch_size=16)

@@ -17,12 +17,12 @@ import numpy as np
 import pytest
 import torch
 
-from gcrl_hpo.agents import AGENTS, make_agent
 from gcrl_hpo.agents.awr import awr_weights
 from gcrl_hpo.agents.hyper import MEMBER_HYPER_FIELDS, config_value, member_config, normalise_hyper
-from gcrl_hpo.data.sampler import GoalSamplingConfig
-from gcrl_hpo.diagnostics import DiagnosticBatches, compute_diagnostics
-from gcrl_hpo.train import Member, MemberTrainer
+from gcrl_hpo.agents.registry import AGENTS, make_agent
+from gcrl_hpo.data.goal_sampling import GoalSamplingConfig
+from gcrl_hpo.training.diagnostics import DiagnosticBatches, compute_diagnostics
+from gcrl_hpo.training.train import Member, MemberTrainer
 
 RTOL, ATOL = 1e-4, 1e-5
 STEPS = 6

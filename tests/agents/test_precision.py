@@ -16,19 +16,13 @@ import warnings
 import pytest
 import torch
 
-from gcrl_hpo.agents import agent_class, make_agent
 from gcrl_hpo.agents import precision as precision_module
+from gcrl_hpo.agents.config import PrecisionError, check_precision
 from gcrl_hpo.agents.gcivl import VALUE
-from gcrl_hpo.agents.precision import (
-    PrecisionError,
-    PrecisionWarning,
-    bfloat16_hardware,
-    check_precision,
-    compute_dtype,
-    matmul_precision,
-)
+from gcrl_hpo.agents.precision import PrecisionWarning, bfloat16_hardware, compute_dtype, matmul_precision
+from gcrl_hpo.agents.registry import agent_class, make_agent
 from gcrl_hpo.data.sampler import MemberBatchSampler
-from gcrl_hpo.train import Member, MemberTrainer
+from gcrl_hpo.training.train import Member, MemberTrainer
 
 AGENT_NAMES = ("gciql", "gcivl", "qrl", "crl")
 
@@ -209,7 +203,7 @@ def test_tf32_is_float32_off_cuda(goal_dataset_factory):
 
 
 def test_checkpoints_record_the_precision_and_restore_it(goal_dataset_factory, tmp_path):
-    from gcrl_hpo.checkpoint import load_member_checkpoint, restore_trainer, save_member_checkpoint
+    from gcrl_hpo.training.checkpoint import load_member_checkpoint, restore_trainer, save_member_checkpoint
 
     dataset = goal_dataset_factory()
     agent = small("gcivl", dataset)

@@ -11,8 +11,8 @@ import torch
 import torch.nn.functional as F
 from agent_reference import agent_grad, assert_member_independence, random_batch, ref_actor_loss, ref_mlp, train_smoke
 
-from gcrl_hpo.agents import AGENTS, make_agent
 from gcrl_hpo.agents.qrl import QRL, interval_union_length, iqe_distance
+from gcrl_hpo.agents.registry import AGENTS, make_agent
 
 OBS, ACT, BATCH, LATENT = 5, 3, 10, 16
 CONFIG = QRL.default_config().replace(actor_hidden=(16, 16), value_hidden=(16, 16), latent_dim=LATENT, batch_size=16)

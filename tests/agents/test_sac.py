@@ -8,7 +8,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from gcrl_hpo.agents import AGENTS
+from gcrl_hpo.agents.registry import AGENTS
 from gcrl_hpo.agents.sac import BATCH_KEYS, SAC, SACConfig, squashed_gaussian
 
 OBS, ACT, BATCH = 3, 2, 5

@@ -16,7 +16,11 @@ from gcrl_hpo.analysis.export import RESULT_COLUMNS, results_frame
 from gcrl_hpo.analysis.figures import default_slice_axes, fit_gp_slice, landscape_figure
 from gcrl_hpo.analysis.loading import load_landscape
 from gcrl_hpo.analysis.publish import phase_note
-from gcrl_hpo.analysis.robustness import (
+from gcrl_hpo.analysis.synthetic import build_synthetic_landscape
+from gcrl_hpo.analysis.tables import AnalysisOptions, analyze
+from gcrl_hpo.cli.analysis import _slice_axes
+from gcrl_hpo.errors import GcrlHpoError
+from gcrl_hpo.metrics.robustness import (
     axis_partial_dependence,
     axis_r2,
     axis_unit_coordinates,
@@ -28,10 +32,6 @@ from gcrl_hpo.analysis.robustness import (
     top_set,
     unit_coordinates,
 )
-from gcrl_hpo.analysis.synthetic import build_synthetic_landscape
-from gcrl_hpo.analysis.tables import AnalysisOptions, analyze
-from gcrl_hpo.cli.analysis import _slice_axes
-from gcrl_hpo.errors import GcrlHpoError
 from gcrl_hpo.storage.rdb import open_storage
 
 AXES = {"expectile": {"low": 0.5, "high": 0.99}, "batch_size": {"low": 64, "high": 1024, "log": True, "type": "int"}}

@@ -16,7 +16,7 @@ from optuna.trial import TrialState
 
 from gcrl_hpo.analysis.publish import phase_note, publish_landscape
 from gcrl_hpo.analysis.synthetic import build_synthetic_landscape
-from gcrl_hpo.landscape.manager import try_complete_phase
+from gcrl_hpo.orchestration.manager import try_complete_phase
 from gcrl_hpo.storage.artifacts import open_artifact_store
 from gcrl_hpo.storage.rdb import open_storage
 from gcrl_hpo.storage.schema import TrialAttr, study_name, trial_value

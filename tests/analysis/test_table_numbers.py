@@ -18,10 +18,10 @@ from scipy import stats
 
 from gcrl_hpo.analysis.figures import REGION_LEVELS, landscape_figure
 from gcrl_hpo.analysis.loading import load_landscape
-from gcrl_hpo.analysis.robustness import fanova_importances
 from gcrl_hpo.analysis.synthetic import build_synthetic_landscape
 from gcrl_hpo.analysis.tables import AnalysisOptions, analyze
 from gcrl_hpo.landscape.design import sobol_unit_points
+from gcrl_hpo.metrics.robustness import fanova_importances
 from gcrl_hpo.storage.artifacts import open_artifact_store
 from gcrl_hpo.storage.rdb import open_storage
 

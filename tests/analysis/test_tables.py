@@ -13,12 +13,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gcrl_hpo.analysis import phase_resolved_correlation, subsampling_stability
 from gcrl_hpo.analysis.synthetic import build_synthetic_landscape
 from gcrl_hpo.analysis.tables import TABLE_KEYS, AnalysisOptions, analyze, resolve_table_keys
-from gcrl_hpo.diagnostics_artifact import RawArrays, RawArraysError, decode_raw_arrays, encode_raw_arrays
 from gcrl_hpo.errors import GcrlHpoError
+from gcrl_hpo.metrics.robustness import phase_resolved_correlation, subsampling_stability
 from gcrl_hpo.storage.artifacts import open_artifact_store
+from gcrl_hpo.storage.raw_arrays import RawArrays, RawArraysError, decode_raw_arrays, encode_raw_arrays
 from gcrl_hpo.storage.rdb import open_storage
 from gcrl_hpo.storage.schema import LandscapeNotFoundError
 

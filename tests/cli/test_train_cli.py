@@ -7,8 +7,8 @@ import subprocess
 import sys
 from pathlib import Path
 
-from gcrl_hpo.checkpoint import load_member_checkpoint
 from gcrl_hpo.data.generation import generate_dataset
+from gcrl_hpo.training.checkpoint import load_member_checkpoint
 
 NAME = "pointmaze-medium-navigate-v0"
 

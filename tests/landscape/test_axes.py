@@ -6,9 +6,9 @@ import dataclasses
 
 import pytest
 
-from gcrl_hpo.agents import agent_class
-from gcrl_hpo.agents.base import AgentConfig
+from gcrl_hpo.agents.config import AgentConfig
 from gcrl_hpo.agents.hyper import MEMBER_HYPER_FIELDS
+from gcrl_hpo.agents.registry import agent_class
 from gcrl_hpo.landscape.axes import (
     INT_FIELDS,
     PER_MEMBER_FIELDS,

@@ -9,15 +9,15 @@ import pytest
 from optuna.distributions import FloatDistribution, IntDistribution
 from optuna.trial import TrialState
 
-from gcrl_hpo.checkpoint import read_member_checkpoint
 from gcrl_hpo.landscape.design import landscape_design
-from gcrl_hpo.landscape.manager import advance, landscape_complete
-from gcrl_hpo.landscape.phase_job import batch_config, phase_members, point_config
 from gcrl_hpo.landscape.spec import spec_from_dict
-from gcrl_hpo.landscape.worker import WorkerContext, work_once
+from gcrl_hpo.orchestration.manager import advance, landscape_complete
+from gcrl_hpo.orchestration.phase_job import batch_config, phase_members, point_config
+from gcrl_hpo.orchestration.worker import WorkerContext, work_once
 from gcrl_hpo.storage.artifacts import download_bytes, open_artifact_store
 from gcrl_hpo.storage.rdb import open_storage
 from gcrl_hpo.storage.schema import TrialAttr
+from gcrl_hpo.training.checkpoint import read_member_checkpoint
 
 NAME = "pointmaze-medium-navigate-v0"
 
@@ -106,7 +106,7 @@ def test_a_width_axis_trains_each_shape_in_its_own_batch_with_its_own_shapes(tmp
 
 
 def test_three_workers_on_postgresql_train_the_3d_design_once_per_phase(tmp_path, dataset_dir, fresh_postgres_url):
-    from gcrl_hpo.landscape.runner import run_landscape
+    from gcrl_hpo.orchestration.runner import run_landscape
 
     space = {"expectile": {"low": 0.6, "high": 0.95}, "sampling.value_p_randomgoal": {"low": 0.1, "high": 0.5}}
     spec = axes_spec(dataset_dir, space, steps=(10, 20), size=8, members=2)  # one configuration per claim

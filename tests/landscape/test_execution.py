@@ -23,10 +23,10 @@ from gcrl_hpo.landscape.execution import (
     Execution,
     identity_differences,
 )
-from gcrl_hpo.landscape.manager import DatasetMismatchError, LandscapeConflictError, advance, landscape_complete
-from gcrl_hpo.landscape.runner import run_landscape
 from gcrl_hpo.landscape.spec import SpecError, spec_from_dict
-from gcrl_hpo.landscape.worker import WorkerContext, work_once
+from gcrl_hpo.orchestration.manager import DatasetMismatchError, LandscapeConflictError, advance, landscape_complete
+from gcrl_hpo.orchestration.runner import run_landscape
+from gcrl_hpo.orchestration.worker import WorkerContext, work_once
 from gcrl_hpo.storage.artifacts import open_artifact_store
 from gcrl_hpo.storage.rdb import StorageUnreachableError, open_storage
 from gcrl_hpo.storage.schema import StudyAttr, TrialAttr
@@ -207,7 +207,7 @@ def test_a_landscape_continues_from_another_dataset_folder_and_refuses_different
     assert sorted(t.user_attrs[TrialAttr.CONFIG_INDEX] for t in done) == [0, 1]
 
     # Diagnostics recomputed elsewhere must probe the landscape's own validation data.
-    from gcrl_hpo.landscape.diagnose import diagnose_landscape
+    from gcrl_hpo.analysis.diagnose import diagnose_landscape
 
     with pytest.raises(DatasetMismatchError):
         diagnose_landscape(storage, open_artifact_store(artifacts), spec.name, dataset_dir=str(datasets / "other"))

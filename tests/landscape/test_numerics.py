@@ -8,11 +8,11 @@ import optuna
 import pytest
 from optuna.trial import TrialState
 
-from gcrl_hpo.landscape.manager import advance
 from gcrl_hpo.landscape.numerics import CHANGES, NUMERICS, NumericsError
-from gcrl_hpo.landscape.runner import run_landscape
 from gcrl_hpo.landscape.spec import SpecError, spec_from_dict
-from gcrl_hpo.landscape.worker import WorkerContext, work_once
+from gcrl_hpo.orchestration.manager import advance
+from gcrl_hpo.orchestration.runner import run_landscape
+from gcrl_hpo.orchestration.worker import WorkerContext, work_once
 from gcrl_hpo.storage.artifacts import open_artifact_store
 from gcrl_hpo.storage.rdb import open_storage
 from gcrl_hpo.storage.schema import StudyAttr

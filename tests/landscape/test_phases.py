@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from gcrl_hpo.agents import AGENTS
+from gcrl_hpo.agents.registry import AGENTS
 from gcrl_hpo.data.names import KNOWN_DATASETS
 from gcrl_hpo.errors import GcrlHpoError
 from gcrl_hpo.landscape.phases import (
@@ -18,7 +18,6 @@ from gcrl_hpo.landscape.phases import (
     paper_eval_steps,
     paper_phase_steps,
     progress_step,
-    resolve_phase_steps,
     split_phases,
 )
 from gcrl_hpo.landscape.spec import PhaseSpec
@@ -157,11 +156,11 @@ def test_paper_grid_curve_reproduces_a_paper_row():
     assert calibrated_phase_steps(grid, success) == list(PAPER_PHASE_STEPS[("crl", "antmaze-medium-navigate-v0")])
 
 
-def test_resolve_phase_steps_from_a_spec():
-    assert resolve_phase_steps(PhaseSpec(steps=(10, 20))) == [10, 20]
+def test_phase_end_steps_from_a_spec():
+    assert PhaseSpec(steps=(10, 20)).end_steps() == [10, 20]
     with pytest.raises(PhaseError, match="not used"):
-        resolve_phase_steps(PhaseSpec(steps=(10, 20)), STEPS, [1.0] * 5)
+        PhaseSpec(steps=(10, 20)).end_steps(STEPS, [1.0] * 5)
     calibrated = PhaseSpec(calibrate=True, count=2, max_steps=5000, eval_steps=tuple(STEPS))
-    assert resolve_phase_steps(calibrated, STEPS, [0.0, 0.5, 0.9, 1.0, 1.0]) == [1750, 3500]
+    assert calibrated.end_steps(STEPS, [0.0, 0.5, 0.9, 1.0, 1.0]) == [1750, 3500]
     with pytest.raises(PhaseError, match="pass the reference run's curve"):
-        resolve_phase_steps(calibrated)
+        calibrated.end_steps()

@@ -24,11 +24,11 @@ from gcrl_hpo.landscape.design import (
     map_unit,
     sobol_design,
 )
-from gcrl_hpo.landscape.manager import advance, landscape_complete
-from gcrl_hpo.landscape.phase_job import phase_members, point_config
 from gcrl_hpo.landscape.spec import Dimension, SearchSpace, SpecError, TuningSpec, load_spec, spec_from_dict
-from gcrl_hpo.landscape.tuning import make_sampler, tune
-from gcrl_hpo.landscape.worker import WorkerContext, work_once
+from gcrl_hpo.orchestration.manager import advance, landscape_complete
+from gcrl_hpo.orchestration.phase_job import phase_members, point_config
+from gcrl_hpo.orchestration.tuning import make_sampler, tune
+from gcrl_hpo.orchestration.worker import WorkerContext, work_once
 from gcrl_hpo.storage.artifacts import open_artifact_store
 from gcrl_hpo.storage.rdb import open_storage
 from gcrl_hpo.storage.schema import TrialAttr, enqueue_config, param_distributions, trial_record

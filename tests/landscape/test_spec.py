@@ -10,7 +10,7 @@ from typing import Any
 
 import pytest
 
-from gcrl_hpo.agents import AGENTS, agent_class
+from gcrl_hpo.agents.registry import AGENTS, agent_class
 from gcrl_hpo.errors import GcrlHpoError
 from gcrl_hpo.landscape.phases import PAPER_PHASE_STEPS, paper_eval_steps
 from gcrl_hpo.landscape.spec import (

@@ -72,8 +72,8 @@ def test_the_report_of_the_stored_landscape_has_the_tables_that_code_wrote(store
 
 def test_the_partly_trained_landscape_resumes_to_completion_keeping_what_was_stored(stored):
     from gcrl_hpo.landscape.execution import Execution
-    from gcrl_hpo.landscape.manager import load_landscape_spec
-    from gcrl_hpo.landscape.runner import run_landscape
+    from gcrl_hpo.orchestration.manager import load_landscape_spec
+    from gcrl_hpo.orchestration.runner import run_landscape
     from gcrl_hpo.storage.rdb import open_storage
 
     url, artifacts = urls(stored)

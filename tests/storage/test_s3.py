@@ -20,9 +20,8 @@ import torch
 from optuna.artifacts import get_all_artifact_meta
 from optuna.trial import TrialState
 
-from gcrl_hpo.agents import make_agent
 from gcrl_hpo.agents.gcivl import GCIVL
-from gcrl_hpo.checkpoint import CheckpointError, member_checkpoint_bytes, read_member_checkpoint
+from gcrl_hpo.agents.registry import make_agent
 from gcrl_hpo.storage.artifacts import (
     ArtifactError,
     PrefixedArtifactStore,
@@ -33,7 +32,8 @@ from gcrl_hpo.storage.artifacts import (
 )
 from gcrl_hpo.storage.rdb import claim_waiting_trials, open_storage
 from gcrl_hpo.storage.schema import TrialAttr
-from gcrl_hpo.train import Member, MemberTrainer
+from gcrl_hpo.training.checkpoint import CheckpointError, member_checkpoint_bytes, read_member_checkpoint
+from gcrl_hpo.training.train import Member, MemberTrainer
 
 boto3 = pytest.importorskip("boto3")
 moto_server = pytest.importorskip("moto.server")
@@ -249,7 +249,7 @@ def test_landscape_and_report_with_every_artifact_in_the_bucket(s3_server, datas
     from typer.testing import CliRunner
 
     from gcrl_hpo.cli.app import app
-    from gcrl_hpo.landscape.runner import run_landscape
+    from gcrl_hpo.orchestration.runner import run_landscape
 
     monkeypatch.chdir(tmp_path)  # a local default artifact folder would appear here
     monkeypatch.delenv("GCRL_HPO_STORAGE", raising=False)
@@ -306,10 +306,10 @@ def test_landscape_and_report_with_every_artifact_in_the_bucket(s3_server, datas
 
 
 def test_snapshots_live_in_the_bucket_and_a_stopped_trial_resumes_from_there(s3_server, dataset_dir, tmp_path):
-    from gcrl_hpo.landscape.manager import advance
     from gcrl_hpo.landscape.spec import spec_from_dict
-    from gcrl_hpo.landscape.stopping import StopRequest, WorkerStopped
-    from gcrl_hpo.landscape.worker import WorkerContext, work_once
+    from gcrl_hpo.orchestration.manager import advance
+    from gcrl_hpo.orchestration.stopping import StopRequest, WorkerStopped
+    from gcrl_hpo.orchestration.worker import WorkerContext, work_once
     from gcrl_hpo.storage.schema import TrialAttr
 
     data = tiny_spec(dataset_dir, "s3snap").to_dict()

@@ -1,0 +1,643 @@
+"""``gcrl-hpo diagnose``: recompute a stored landscape's extraction diagnostics from its checkpoints.
+
+Workers compute the diagnostics at the end of every trial (:mod:`gcrl_hpo.training.diagnostics`). This recomputes them
+afterwards, from the checkpoints in the artifact store, for landscapes trained before the diagnostics existed or
+with other probe settings (batches, batch size, K, the negatives' kind, the probe seed), and draws the state–goal
+**score geometry** of each phase's best configuration: the agent's state–goal score (:meth:`Agent.goal_score`) over
+the ``n × n`` cross-product of the states and goals of one validation batch (the paper: 256 × 256), against their
+distance — the agent's xy distance for mazes, ``‖s − g‖₂`` of the full observation otherwise (the paper's appendix
+figures). A distance-aligned score gives a falling trend.
+
+Every trial is recomputed with its own configuration, as its worker trained and diagnosed it: the spec's agent config
+with the trial's design point (a tuning study, which has no design, with its params). Trials of one network structure
+(:func:`~gcrl_hpo.landscape.axes.structure_key`: widths, batch size, latent size) share one agent, so a width axis
+loads every checkpoint with its own shapes; each member's AWR weights are clipped at its own ``w_max`` (a w_max axis),
+α is the trial's. The probe is one for all, its goals drawn with the spec's base goal sampling (as every phase job's).
+
+Where the results go (a COMPLETE trial's attributes cannot change in Optuna, so nothing is written into trials):
+
+* per phase study, the user attribute ``diagnostics_recomputed`` (:data:`StudyAttr.RECOMPUTED_DIAGNOSTICS`):
+  ``{"settings", "fingerprint", "updated", "configs": {config_index: {"trial_number", "diagnostics",
+  "artifact"}}, "skipped": {config_index: why}, "score_geometry": {...}}``;
+* per configuration, the raw arrays as a study artifact in the trial-time layout
+  (:func:`recomputed_diagnostics_filename`), and per phase the score-geometry arrays (:func:`score_geometry_filename`).
+
+The analysis (``gcrl-hpo analyze/report``) reads recomputed diagnostics in place of the trial-time ones wherever they
+exist (``--diagnostics auto``, the default). A run that stops part-way keeps what it wrote; running again with the
+same settings continues, with other settings starts that phase's set afresh. Configurations whose checkpoints were not
+retained (``[checkpoints] keep = "best"`` or ``"none"``) are listed as skipped.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import io
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import optuna
+import torch
+
+from gcrl_hpo.agents.base import Agent, AgentConfig
+from gcrl_hpo.data.fingerprint import dataset_fingerprint
+from gcrl_hpo.data.loading import OfflineData, load_offline_data
+from gcrl_hpo.errors import GcrlHpoError
+from gcrl_hpo.landscape.axes import structure_key
+from gcrl_hpo.landscape.design import DesignPoint, design_from_dicts
+from gcrl_hpo.landscape.spec import LandscapeSpec, spec_from_dict
+from gcrl_hpo.metrics.extraction import PAPER_K
+from gcrl_hpo.orchestration.manager import check_fingerprint, pick_best, stored_fingerprint
+from gcrl_hpo.orchestration.phase_job import build_agent, point_config
+from gcrl_hpo.orchestration.worker import trial_point
+from gcrl_hpo.storage.artifacts import ArtifactError, download_bytes, upload_bytes
+from gcrl_hpo.storage.schema import (
+    StudyAttr,
+    completed_configs,
+    read_landscape,
+    trial_record,
+    write_study_attrs,
+)
+from gcrl_hpo.training.checkpoint import CheckpointError, MemberCheckpoint, read_member_checkpoint, stack_checkpoints
+from gcrl_hpo.training.diagnostics import (
+    DiagnosticBatches,
+    compute_diagnostics,
+    diagnostics_npz_bytes,
+    json_diagnostics,
+    maze_xy_dims,
+)
+
+__all__ = [
+    "DiagnoseSettings",
+    "DiagnoseSummary",
+    "PhaseDiagnoseSummary",
+    "ScoreGeometry",
+    "diagnose_landscape",
+    "read_score_geometry",
+    "recomputed_diagnostics_filename",
+    "score_geometry",
+    "score_geometry_filename",
+]
+
+#: Format tag of the score-geometry artifact.
+SCORE_GEOMETRY_FORMAT = "gcrl_hpo.score_geometry/1"
+
+
+def recomputed_diagnostics_filename(landscape: str, phase: int, config_index: int) -> str:
+    return f"{landscape}_phase-{phase}_config-{config_index}_diagnostics-recomputed.npz"
+
+
+def score_geometry_filename(landscape: str, phase: int) -> str:
+    return f"{landscape}_phase-{phase}_score-geometry.npz"
+
+
+@dataclass(frozen=True)
+class DiagnoseSettings:
+    """The probe of a recomputation (defaults: the paper's M_b = 10 batches of B = 256 anchors, each ranked against
+    the B × B cross-goal matrix of its batch, ``negatives="cross"``, K = B − 1; ``"random"`` draws ``num_negatives``
+    uniformly random valid states instead).
+
+    ``geometry_size`` is n of the n × n score-geometry cross-product (256 in the paper; at most ``batch_size``).
+    """
+
+    num_batches: int = 10
+    batch_size: int = 256
+    num_negatives: int = PAPER_K
+    negatives: str = "cross"
+    seed: int = 0
+    geometry_size: int = 256
+
+    @classmethod
+    def from_spec(cls, spec: LandscapeSpec, **overrides: Any) -> DiagnoseSettings:
+        """The landscape's own ``[diagnostics]`` probe (batches, batch size, the kind of negatives and K: what its
+        workers used), with ``overrides`` (``None`` values ignored). ``gcrl-hpo diagnose`` overrides the kind with
+        the paper's ``"cross"`` unless told otherwise."""
+        base = {
+            "num_batches": spec.diagnostics.batches,
+            "batch_size": spec.diagnostics.batch_size,
+            "num_negatives": spec.diagnostics.negatives,
+            "negatives": spec.diagnostics.negative_goals,
+        }
+        base.update({k: v for k, v in overrides.items() if v is not None})
+        settings = cls(**base)
+        settings.validate()
+        return settings
+
+    def validate(self) -> None:
+        for name in ("num_batches", "batch_size", "num_negatives", "geometry_size"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise GcrlHpoError(f"diagnose: {name} = {value!r} must be a positive integer")
+        if self.negatives not in ("random", "cross"):
+            raise GcrlHpoError(f"diagnose: negatives = {self.negatives!r} must be 'random' or 'cross'")
+        if self.negatives == "cross" and self.batch_size < 2:
+            raise GcrlHpoError("diagnose: 'cross' negatives need a batch size of at least 2")
+
+    def to_dict(self, w_max: float) -> dict[str, Any]:
+        """The settings as stored; ``w_max``: the spec's base w_max (a w_max axis clips each member at its own)."""
+        return {
+            "num_batches": self.num_batches,
+            "batch_size": self.batch_size,
+            "num_negatives": self.batch_size - 1 if self.negatives == "cross" else self.num_negatives,
+            "negatives": self.negatives,
+            "seed": self.seed,
+            "w_max": float(w_max),
+        }
+
+
+@dataclass
+class ScoreGeometry:
+    """The score geometry of one trial's seeds: ``distance [n·n]`` (shared) and ``score [S, n·n]``."""
+
+    trial_number: int
+    config_index: int
+    seeds: tuple[int, ...]
+    distance: np.ndarray
+    score: np.ndarray
+    distance_kind: str  # "xy" or "l2"
+
+    def correlations(self) -> dict[str, float]:
+        """Pearson and Spearman r of score vs. distance, pooled over the seeds (finite pairs only)."""
+        from scipy import stats
+
+        x = np.tile(self.distance, self.score.shape[0])
+        y = self.score.reshape(-1)
+        keep = np.isfinite(x) & np.isfinite(y)
+        if keep.sum() < 3 or np.ptp(y[keep]) == 0 or np.ptp(x[keep]) == 0:
+            return {"pearson_r": math.nan, "spearman_r": math.nan}
+        return {
+            "pearson_r": float(stats.pearsonr(x[keep], y[keep])[0]),
+            "spearman_r": float(stats.spearmanr(x[keep], y[keep])[0]),
+        }
+
+    def npz_bytes(self) -> bytes:
+        buffer = io.BytesIO()
+        np.savez_compressed(
+            buffer,
+            format=np.array(SCORE_GEOMETRY_FORMAT),
+            trial_number=np.array(self.trial_number),
+            config_index=np.array(self.config_index),
+            seeds=np.asarray(self.seeds, dtype=np.int64),
+            distance=self.distance.astype(np.float32),
+            score=self.score.astype(np.float32),
+            distance_kind=np.array(self.distance_kind),
+        )
+        return buffer.getvalue()
+
+
+def read_score_geometry(data: bytes) -> ScoreGeometry:
+    """Decode a score-geometry artifact (no pickles)."""
+    with np.load(io.BytesIO(data), allow_pickle=False) as npz:
+        arrays = {name: npz[name] for name in npz.files}
+    if str(arrays.get("format", "")) != SCORE_GEOMETRY_FORMAT:
+        raise GcrlHpoError(f"not a score-geometry artifact of format {SCORE_GEOMETRY_FORMAT!r}")
+    return ScoreGeometry(
+        trial_number=int(arrays["trial_number"]),
+        config_index=int(arrays["config_index"]),
+        seeds=tuple(int(s) for s in arrays["seeds"]),
+        distance=arrays["distance"],
+        score=arrays["score"],
+        distance_kind=str(arrays["distance_kind"]),
+    )
+
+
+@torch.no_grad()
+def score_geometry(
+    agent: Agent, params: torch.Tensor, probe: DiagnosticBatches, size: int, xy_dims: int | None
+) -> tuple[np.ndarray, np.ndarray, str]:
+    """Scores of the ``size × size`` cross-product of the first validation batch's states and matched goals.
+
+    Returns ``(distance [size²], score [M, size²], kind)``: pair ``(i, j)`` at ``i · size + j`` is state s_i with goal
+    g_j; the distance is that of the xy positions for mazes (``kind = "xy"``), else of the full observations (``"l2"``).
+    """
+    n = min(int(size), probe.batch_size)  # one validation batch
+    states = probe.observations[:n]
+    goals = probe.matched_goals[:n]
+    members = int(params.shape[0])
+    view = agent.layout.unpack(params)
+    s = states.repeat_interleave(n, dim=0)  # s_i repeated for every goal
+    g = goals.repeat(n, 1)
+    scores = []
+    step = max(1, (1 << 22) // max(1, members * 512))
+    for lo in range(0, n * n, step):
+        hi = min(lo + step, n * n)
+        block = agent.goal_score(
+            view,
+            s[lo:hi].unsqueeze(0).expand(members, -1, -1),
+            g[lo:hi].unsqueeze(0).expand(members, -1, -1),
+        )
+        scores.append(block.float())
+    score = torch.cat(scores, dim=1).cpu().numpy()
+    dims = slice(0, xy_dims) if xy_dims is not None else slice(None)
+    distance = torch.linalg.vector_norm(s[:, dims] - g[:, dims], dim=-1).cpu().numpy()
+    return distance, score, "xy" if xy_dims is not None else "l2"
+
+
+@dataclass
+class PhaseDiagnoseSummary:
+    phase: int
+    recomputed: int = 0
+    reused: int = 0
+    skipped: dict[int, str] = field(default_factory=dict)
+    geometry: dict[str, Any] | None = None
+    seconds: float = 0.0
+
+
+@dataclass
+class DiagnoseSummary:
+    landscape: str
+    settings: dict[str, Any]
+    fingerprint: str
+    phases: list[PhaseDiagnoseSummary]
+    geometries: dict[int, ScoreGeometry]
+    agent: str = ""
+    dataset: str = ""
+
+
+def _now() -> str:
+    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+
+
+class _Configurations:
+    """Every trial's own configuration and one agent per network structure (what its worker trained with).
+
+    A trial's configuration is the spec's agent config with its design point's values (a tuning study has no design:
+    its params), exactly as the worker resolved it (:func:`~gcrl_hpo.orchestration.worker.trial_point`,
+    :func:`~gcrl_hpo.orchestration.phase_job.point_config`); trials of one :func:`structure_key` share one agent, the
+    batch agent their worker built (:func:`~gcrl_hpo.orchestration.phase_job.build_agent`)."""
+
+    def __init__(self, spec: LandscapeSpec, data: OfflineData) -> None:
+        self.spec, self.data = spec, data
+        self.agents: dict[Any, Agent] = {}
+        self.resolved: dict[tuple[str, int], tuple[AgentConfig, Any]] = {}
+        self.designs: dict[str, dict[int, DesignPoint]] = {}
+
+    def add_design(self, study: optuna.Study) -> None:
+        records = study.user_attrs.get(StudyAttr.DESIGN) or []
+        self.designs[study.study_name] = {point.index: point for point in design_from_dicts(records)}
+
+    def of(self, study: optuna.Study, trial: optuna.trial.FrozenTrial) -> tuple[AgentConfig, Any, Agent]:
+        """``(the trial's configuration, its structure key, the agent of its structure)``; :class:`GcrlHpoError`
+        when its configuration cannot be read."""
+        key = (study.study_name, trial.number)
+        if key not in self.resolved:
+            try:
+                point = trial_point(self.spec, trial, self.designs.get(study.study_name, {}))
+                config = point_config(self.spec, point)
+            except (KeyError, ValueError, TypeError) as err:
+                raise GcrlHpoError(f"trial {trial.number}: its configuration cannot be read ({err})") from None
+            structure = structure_key(config)
+            if structure not in self.agents:
+                self.agents[structure] = build_agent(self.spec, self.data, [point])
+            self.resolved[key] = (config, structure)
+        config, structure = self.resolved[key]
+        return config, structure, self.agents[structure]
+
+
+def _close(a: float, b: float) -> bool:
+    return math.isclose(float(a), float(b), rel_tol=1e-9, abs_tol=0.0)
+
+
+def _load_checkpoints(
+    store: Any, trial: optuna.trial.FrozenTrial, agent: Agent, config: AgentConfig | None = None
+) -> tuple[list[MemberCheckpoint], str]:
+    """The trial's checkpoints in seed order, or ``([], why)`` when they cannot be read.
+
+    Each must be of ``agent`` (its name, dimensions and parameter count: a configuration of another width is refused)
+    and, with ``config`` (the trial's configuration), have been trained with its w_max (the member's own ``hyper``
+    value, else its batch's ``agent_config``)."""
+    record = trial_record(trial)
+    if not record.checkpoints:
+        return [], "no checkpoints recorded"
+    out = []
+    for seed in record.seeds:
+        source = f"checkpoint of trial {trial.number} seed {seed}"
+        try:
+            ref = record.checkpoint(seed)
+            data = download_bytes(store, ref.artifact_id, ref.sha256)
+            checkpoint = read_member_checkpoint(
+                data,
+                source=source,
+                agent=agent.name,
+                obs_dim=agent.obs_dim,
+                action_dim=agent.action_dim,
+                num_params=agent.layout.total,
+            )
+            if config is not None:
+                trained = _trained_w_max(checkpoint)
+                if trained is not None and not _close(trained, config.w_max):
+                    return [], (
+                        f"{source} was trained with w_max = {trained:g}, but the trial's configuration has "
+                        f"w_max = {config.w_max:g}"
+                    )
+            out.append(checkpoint)
+        except ArtifactError as err:
+            return [], f"checkpoint of seed {seed} not in the artifact store (not retained?): {err}"
+        except (CheckpointError, GcrlHpoError) as err:
+            return [], str(err)
+    return out, ""
+
+
+def _trained_w_max(checkpoint: MemberCheckpoint) -> float | None:
+    """The w_max a checkpoint's member trained with: its own (``Member.hyper``), else its batch's agent config."""
+    own = dict(checkpoint.metadata.get("member", {}).get("hyper") or [])
+    if "w_max" in own:
+        return float(own["w_max"])
+    stored = checkpoint.metadata.get("agent_config") or {}
+    return float(stored["w_max"]) if "w_max" in stored else None
+
+
+def diagnose_landscape(
+    storage: Any,
+    store: Any,
+    landscape: str,
+    settings: DiagnoseSettings | None = None,
+    phases: Sequence[int] | None = None,
+    device: str = "cpu",
+    dataset_dir: str | None = None,
+    members_per_call: int = 64,
+    force: bool = False,
+    geometry_only: bool = False,
+    data: OfflineData | None = None,
+    on_progress: Callable[[int, int, str], None] | None = None,
+) -> DiagnoseSummary:
+    """Recompute the diagnostics of ``landscape``'s stored checkpoints and its phases' score geometry.
+
+    Args:
+        storage, store: the Optuna storage and the artifact store of the landscape.
+        settings: the probe (default: the landscape spec's ``[diagnostics]``).
+        phases: only these phases (default: every phase in the storage).
+        device: where the members are evaluated (``cpu``, ``cuda``).
+        dataset_dir: where the dataset lies on this machine (default: the spec's, then the usual lookup).
+        members_per_call: members evaluated together (bounds the memory; the probe is shared).
+        force: recompute configurations already recomputed with the same settings.
+        geometry_only: only draw the score geometry (the diagnostics are left as they are).
+        data: the loaded dataset (skips loading).
+        on_progress: ``(members done, members total, phase label)``.
+    """
+    record = read_landscape(storage, landscape)
+    if record.spec is None:
+        raise GcrlHpoError(f"landscape {landscape!r} carries no spec in its phase studies; nothing to diagnose")
+    spec = spec_from_dict(record.spec)
+    settings = settings or DiagnoseSettings.from_spec(spec)
+    settings.validate()
+    if isinstance(members_per_call, bool) or int(members_per_call) < 1:
+        raise GcrlHpoError(f"members_per_call = {members_per_call!r} must be a positive integer")
+    available = [p.phase for p in record.phases]
+    wanted = list(available) if phases is None else list(dict.fromkeys(int(p) for p in phases))
+    absent = [p for p in wanted if p not in available]
+    if absent:
+        raise GcrlHpoError(f"landscape {landscape!r} has no phase {absent} in the storage (phases: {available})")
+    if data is None:
+        data = load_offline_data(spec.dataset, dataset_dir or spec.dataset_dir, download=False)
+        _, fingerprint = stored_fingerprint(storage, landscape)
+        if fingerprint is not None:  # the probe must come from the landscape's own validation data
+            found = dataset_fingerprint(data.train_path, data.val_path)
+            check_fingerprint(fingerprint, found, str(data.train_path.parent))
+    base = spec.agent_config()
+    configurations = _Configurations(spec, data)
+    xy_dims = maze_xy_dims(data.name)
+    # One probe for every configuration: its goals follow the spec's base sampling, as every phase job's did.
+    probe = DiagnosticBatches.build(
+        data.val,
+        base.sampling,
+        batch_size=settings.batch_size,
+        num_batches=settings.num_batches,
+        num_negatives=settings.num_negatives,
+        seed=settings.seed,
+        negatives=settings.negatives,  # type: ignore[arg-type]
+        xy_dims=xy_dims,
+        device=device,
+    )
+    settings_dict = settings.to_dict(base.w_max)  # the base w_max: a w_max axis gives each member its own
+    summary = DiagnoseSummary(
+        landscape, settings_dict, probe.fingerprint, [], {}, agent=spec.agent, dataset=spec.dataset
+    )
+    studies = {p.phase: optuna.load_study(study_name=p.study_name, storage=storage) for p in record.phases}
+    todo: dict[int, list[optuna.trial.FrozenTrial]] = {}
+    completed: dict[int, list[optuna.trial.FrozenTrial]] = {}
+    states: dict[int, dict[str, Any]] = {}
+    for phase in wanted:
+        study = studies[phase]
+        configurations.add_design(study)
+        previous = study.user_attrs.get(StudyAttr.RECOMPUTED_DIAGNOSTICS) or {}
+        same = previous.get("settings") == settings_dict and previous.get("fingerprint") == probe.fingerprint
+        trials = completed_configs(study, strict=False)
+        completed[phase] = list(trials.values())
+        if geometry_only:  # the recomputed set (if any) stays as it is
+            state = dict(previous)
+            state.setdefault("settings", settings_dict)
+            state.setdefault("fingerprint", probe.fingerprint)
+            state.setdefault("configs", {})
+            state.setdefault("skipped", {})
+            todo[phase] = []
+        else:
+            state = dict(previous) if same and not force else {}
+            state.update(settings=settings_dict, fingerprint=probe.fingerprint)
+            state.setdefault("configs", {})
+            state["skipped"] = {}
+            todo[phase] = [
+                trial
+                for index, trial in sorted(trials.items())
+                if (state["configs"].get(str(index)) or {}).get("trial_number") != trial.number
+            ]
+        states[phase] = state
+        summary.phases.append(PhaseDiagnoseSummary(phase, reused=len(trials) - len(todo[phase])))
+    total = sum(len(trial_record(t).seeds) for trials in todo.values() for t in trials)
+    progress = _Progress(total, on_progress)
+    for phase_summary in summary.phases:
+        phase = phase_summary.phase
+        study, state = studies[phase], states[phase]
+        start = time.perf_counter()
+        best = pick_best(completed[phase]).number if completed[phase] else None
+        loaded: dict[int, list[MemberCheckpoint]] = {}  # the best trial's checkpoints, also for the geometry
+        # One writer per network structure (its members share one agent), one structure after another.
+        groups: dict[Any, list[tuple[optuna.trial.FrozenTrial, AgentConfig, Agent]]] = {}
+        for trial in todo[phase]:
+            try:
+                config, structure, agent = configurations.of(study, trial)
+            except GcrlHpoError as err:
+                _skip(phase_summary, state, trial, str(err))
+                progress.add(len(trial_record(trial).seeds), phase)
+                continue
+            groups.setdefault(structure, []).append((trial, config, agent))
+        for group in groups.values():
+            agent = group[0][2]
+            writer = _PhaseWriter(storage, store, study, landscape, phase, agent, probe, device, state, phase_summary)
+            for trial, config, _ in group:
+                checkpoints, why = _load_checkpoints(store, trial, agent, config)
+                if trial.number == best:
+                    loaded[best] = checkpoints
+                if not checkpoints:
+                    _skip(phase_summary, state, trial, why)
+                    progress.add(len(trial_record(trial).seeds), phase)
+                    continue
+                if writer.members and writer.members + len(checkpoints) > members_per_call:
+                    progress.add(writer.flush(), phase)
+                writer.add(trial, checkpoints, config.w_max)
+            progress.add(writer.flush(), phase)
+        phase_summary.geometry = _phase_geometry(
+            storage,
+            store,
+            study,
+            landscape,
+            phase,
+            configurations,
+            probe,
+            settings,
+            xy_dims,
+            device,
+            summary,
+            completed[phase],
+            loaded,
+        )
+        if phase_summary.geometry is not None:
+            state["score_geometry"] = phase_summary.geometry
+        state["updated"] = _now()
+        write_study_attrs(study, **{StudyAttr.RECOMPUTED_DIAGNOSTICS: state})
+        phase_summary.seconds = time.perf_counter() - start
+    return summary
+
+
+def _skip(phase_summary: PhaseDiagnoseSummary, state: dict[str, Any], trial: optuna.trial.FrozenTrial, why: str):
+    index = int(trial_record(trial).config_index)
+    phase_summary.skipped[index] = why
+    state["skipped"][str(index)] = why
+
+
+class _Progress:
+    def __init__(self, total: int, callback: Callable[[int, int, str], None] | None) -> None:
+        self.total, self.done, self.callback = total, 0, callback
+
+    def add(self, members: int, phase: int) -> None:
+        self.done += members
+        if self.callback and members:
+            self.callback(self.done, self.total, f"phase {phase}")
+
+
+class _PhaseWriter:
+    """Collects trials' checkpoints up to a member budget, diagnoses them together and writes the results."""
+
+    def __init__(self, storage, store, study, landscape, phase, agent, probe, device, state, summary) -> None:
+        self.storage, self.store, self.study = storage, store, study
+        self.landscape, self.phase, self.agent, self.probe, self.device = landscape, phase, agent, probe, device
+        self.state, self.summary = state, summary
+        self.batch: list[tuple[optuna.trial.FrozenTrial, list[MemberCheckpoint], float]] = []
+
+    @property
+    def members(self) -> int:
+        return sum(len(checkpoints) for _, checkpoints, _ in self.batch)
+
+    def add(self, trial: optuna.trial.FrozenTrial, checkpoints: list[MemberCheckpoint], w_max: float) -> None:
+        """Collect ``trial``'s checkpoints (one per seed); ``w_max``: its configuration's AWR weight ceiling."""
+        self.batch.append((trial, checkpoints, float(w_max)))
+
+    def flush(self) -> int:
+        """Diagnose the collected members, upload and record their results; return how many members that was."""
+        if not self.batch:
+            return 0
+        members = self.members
+        stacked = stack_checkpoints([c for _, cs, _ in self.batch for c in cs], self.device)
+        alphas = [float(trial_record(t).awr_temperature) for t, cs, _ in self.batch for _ in cs]
+        w_max = np.array([clip for _, cs, clip in self.batch for _ in cs], dtype=np.float64)
+        result = compute_diagnostics(
+            self.agent,
+            stacked.params,
+            self.probe,
+            alphas,
+            w_max=float(w_max[0]) if (w_max == w_max[0]).all() else w_max,  # one ceiling: stored as before
+            active=stacked.diverged_at < 0,
+        )
+        row = 0
+        for trial, checkpoints, _ in self.batch:
+            rec = trial_record(trial)
+            part = result.select(range(row, row + len(checkpoints)))
+            row += len(checkpoints)
+            blob = diagnostics_npz_bytes(part.arrays(list(rec.seeds)))
+            filename = recomputed_diagnostics_filename(self.landscape, self.phase, int(rec.config_index))
+            artifact_id, digest = upload_bytes(self.study, self.store, blob, filename, self.storage)
+            self.state["configs"][str(rec.config_index)] = {
+                "trial_number": trial.number,
+                "diagnostics": json_diagnostics(part.per_member()),
+                "artifact": {"artifact_id": artifact_id, "sha256": digest},
+            }
+            self.summary.recomputed += 1
+        self.state["updated"] = _now()
+        write_study_attrs(self.study, **{StudyAttr.RECOMPUTED_DIAGNOSTICS: self.state})  # per batch: a stop keeps it
+        self.batch.clear()
+        return members
+
+
+def _phase_geometry(
+    storage, store, study, landscape, phase, configurations, probe, settings, xy_dims, device, summary, trials, loaded
+):
+    """The score geometry of the phase's best configuration whose checkpoints are still stored (or ``None``).
+
+    ``trials``: the phase's COMPLETE trials; ``loaded``: checkpoints already read, by trial number; the scores are
+    those of the best configuration's own agent (its structure)."""
+    trials = list(trials)
+    while trials:
+        best = pick_best(trials)
+        try:
+            config, _, agent = configurations.of(study, best)
+        except GcrlHpoError:
+            trials.remove(best)
+            continue
+        if best.number in loaded:
+            checkpoints = loaded[best.number]
+        else:
+            checkpoints = _load_checkpoints(store, best, agent, config)[0]
+        if checkpoints:
+            break
+        trials.remove(best)
+    else:
+        return None
+    stacked = stack_checkpoints(checkpoints, device)
+    distance, score, kind = score_geometry(agent, stacked.params, probe, settings.geometry_size, xy_dims)
+    score[(stacked.diverged_at >= 0).cpu().numpy()] = np.nan
+    rec = trial_record(best)
+    geometry = ScoreGeometry(best.number, int(rec.config_index), tuple(rec.seeds), distance, score, kind)
+    summary.geometries[phase] = geometry
+    artifact_id, digest = upload_bytes(
+        study, store, geometry.npz_bytes(), score_geometry_filename(landscape, phase), storage
+    )
+    return {
+        "trial_number": best.number,
+        "config_index": int(rec.config_index),
+        "size": int(math.isqrt(distance.shape[0])),
+        "distance": kind,
+        **{k: (v if math.isfinite(v) else None) for k, v in geometry.correlations().items()},
+        "artifact": {"artifact_id": artifact_id, "sha256": digest},
+    }
+
+
+def stored_score_geometries(record: Any, store: Any) -> tuple[dict[int, ScoreGeometry], list[str]]:
+    """The score geometries ``gcrl-hpo diagnose`` stored for a landscape (``record``: its
+    :class:`~gcrl_hpo.storage.schema.LandscapeRecord`), by phase, and the problems met reading them."""
+    out, problems = {}, []
+    for phase in record.phases:
+        entry = (phase.user_attrs.get(StudyAttr.RECOMPUTED_DIAGNOSTICS) or {}).get("score_geometry")
+        ref = (entry or {}).get("artifact")
+        if not ref:
+            continue
+        try:
+            out[phase.phase] = read_score_geometry(download_bytes(store, ref["artifact_id"], ref["sha256"]))
+        except (ArtifactError, GcrlHpoError, OSError, KeyError, ValueError) as err:
+            problems.append(f"phase {phase.phase}: score geometry unreadable ({err})")
+    return out, problems
+
+
+def score_geometry_plot(landscape: str, agent: str, dataset: str, geometries: dict[int, ScoreGeometry]) -> Any:
+    """The hexbin figure (:func:`~gcrl_hpo.analysis.figures.score_geometry_figure`) of ``geometries``, one panel per
+    phase."""
+    from gcrl_hpo.analysis.figures import score_geometry_figure
+
+    kinds = {g.distance_kind for g in geometries.values()}
+    label = "xy distance ‖p(s) − p(g)‖" if kinds == {"xy"} else "‖s − g‖₂"
+    panels = [(f"phase {p}: config {g.config_index}", g.distance, g.score) for p, g in sorted(geometries.items())]
+    n = max(int(math.isqrt(g.distance.shape[0])) for g in geometries.values())
+    title = f"{landscape}: {agent.upper()} on {dataset}\nbest configuration per phase, {n} × {n} states × goals"
+    return score_geometry_figure(panels, label, title)

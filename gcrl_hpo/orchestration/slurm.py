@@ -1,0 +1,803 @@
+"""``gcrl-hpo submit``: a landscape on SLURM through submitit, as one manager job and an array of N worker jobs.
+
+Everything is checked on the submitting machine before anything is submitted (:func:`submit_landscape`): the storage
+and artifact URLs are required (a local SQLite file is no use to cluster nodes, so it is refused unless the jobs run
+on this machine, ``executor="local"``), the spec, the dataset files and the execution settings go through
+:func:`~gcrl_hpo.orchestration.runner.prepare_landscape`, the storage is opened and the artifact store is written to and
+read back. Then the landscape is created or resumed in the storage (:func:`~gcrl_hpo.orchestration.manager.advance`;
+a calibrating spec is calibrated by the manager job instead), and the jobs are submitted:
+
+* the **manager** (:class:`ManagerJob`, :func:`manage_landscape`) runs the phase manager loop only: it fails stale
+  trials (their configurations go back to the queue), completes phases and enqueues the next, until the landscape is
+  complete. It trains nothing (unless the spec asks for calibration) and needs no GPU.
+* the **workers** (:class:`WorkerJob`), a job array of N, each run :func:`~gcrl_hpo.orchestration.worker.run_worker`
+  with this machine's execution settings (dataset folder, device, members per worker) against
+  ``open_storage(url, create=False)``, until the landscape is complete.
+
+**Time limits.** SLURM sends ``USR2`` ``signal_delay_s`` seconds before a job's time limit (``#SBATCH
+--signal=USR2@<delay>``, written by submitit). In a worker, :class:`WorkerJob` takes that signal before submitit
+does: it requests the process's stop (``gcrl_hpo.orchestration.stopping.STOP``). While the worker trains, it notices the
+request at its next step boundary, snapshots its trials' training state, releases them and raises ``WorkerStopped``;
+anywhere else (idle, evaluating, uploading) ``WorkerStopped`` is raised at once and the claimed trials are released on
+the way out. Then the job hands over to submitit's own handler, which calls :meth:`WorkerJob.checkpoint` (a fresh copy
+of the job), writes it as the job's new pickle and requeues the job (``scontrol requeue``; ``--requeue`` is in the
+script), at most ``max_requeues`` times. Without a stop mechanism, on a second signal, or when the worker has not
+stopped ``stop_deadline_s`` seconds after the signal, submitit's handler runs at once: the ``SystemExit`` it raises
+unwinds the worker, and :func:`~gcrl_hpo.orchestration.worker.work_once` releases the claimed trials on its way out.
+SIGTERM / SIGHUP (``scancel``, SLURM's kill at the limit) stop the worker the same way but end the job without a
+requeue. A worker killed outright (``SIGKILL``, a dead node) stops beating, and the manager's (or any worker's)
+``fail_stale`` returns its trials to the queue one grace period after its last heartbeat. The manager job is requeued
+by submitit's handler as is: it holds nothing, everything it knows is in the storage, and every step of it is
+idempotent.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import io
+import os
+import shlex
+import signal
+import sys
+import threading
+import time
+import uuid
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import optuna
+from submitit.helpers import Checkpointable, DelayedSubmission
+
+from gcrl_hpo.errors import GcrlHpoError
+from gcrl_hpo.landscape.execution import Execution
+from gcrl_hpo.landscape.spec import LandscapeSpec, spec_from_dict
+from gcrl_hpo.orchestration.manager import PhaseCompleted, advance, landscape_complete
+from gcrl_hpo.orchestration.runner import phase_status, prepare_landscape
+from gcrl_hpo.storage.artifacts import open_artifact_store
+from gcrl_hpo.storage.rdb import fail_stale, open_storage
+from gcrl_hpo.storage.urls import (
+    ARTIFACTS_ENV,
+    STORAGE_ENV,
+    mask_password,
+    resolve_artifact_uri,
+    resolve_storage_url,
+    storage_kind,
+)
+
+__all__ = [
+    "EXECUTORS",
+    "ManagerJob",
+    "Resources",
+    "SubmitError",
+    "Submission",
+    "WorkerJob",
+    "check_submit_urls",
+    "make_executor",
+    "manage_landscape",
+    "manager_parameters",
+    "preview_sbatch_script",
+    "sbatch_script",
+    "submit_landscape",
+    "wait_for_submission",
+    "worker_parameters",
+]
+
+#: The submitit executors ``submit`` can use: SLURM, or processes on this machine (for tests and single machines).
+EXECUTORS = ("slurm", "local")
+
+JobEvent = Callable[[dict[str, Any]], None]
+
+_DEVICE_KINDS = ("cpu", "cuda", "mps", "xpu")
+
+
+class SubmitError(GcrlHpoError):
+    """A submission that cannot work as asked; the message names the setting and the fix. Nothing was submitted."""
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# Resources and the scheduler parameters
+
+
+@dataclass(frozen=True)
+class Resources:
+    """What each job asks the scheduler for.
+
+    Attributes:
+        partition: the SLURM partition (required for the SLURM executor).
+        time_minutes: each job's time limit; a worker reaching it is requeued (see the module docstring).
+        gpus_per_worker: GPUs per worker job (``--gpus-per-node``); the manager gets none unless it calibrates.
+        cpus_per_worker: CPUs per worker job (``--cpus-per-task``), also the worker's torch threads.
+        mem_gb: memory per worker job in GB (``--mem``).
+        account, qos: SLURM ``--account`` / ``--qos``.
+        signal_delay_s: seconds before the time limit at which SLURM sends ``USR2`` (``--signal=USR2@<s>``).
+        max_requeues: how many times a job that reached its time limit is requeued (submitit's ``max_num_timeout``;
+            a preemption does not count).
+    """
+
+    partition: str | None = None
+    time_minutes: int = 240
+    gpus_per_worker: int = 0
+    cpus_per_worker: int | None = None
+    mem_gb: float | None = None
+    account: str | None = None
+    qos: str | None = None
+    signal_delay_s: int = 120
+    max_requeues: int = 10
+
+    def check(self, executor: str) -> None:
+        """Refuse settings no scheduler accepts (:class:`SubmitError` naming the option)."""
+        if executor not in EXECUTORS:
+            raise SubmitError(f"--executor {executor!r}: use one of {', '.join(EXECUTORS)}")
+        if executor == "slurm" and not self.partition:
+            raise SubmitError("the SLURM executor needs a partition: pass --slurm-partition NAME (see `sinfo -s`)")
+        if not isinstance(self.time_minutes, int) or self.time_minutes < 1:
+            raise SubmitError(f"--time {self.time_minutes!r}: must be a whole number of minutes ≥ 1")
+        if self.gpus_per_worker < 0:
+            raise SubmitError(f"--gpus-per-worker {self.gpus_per_worker}: must be ≥ 0")
+        if self.cpus_per_worker is not None and self.cpus_per_worker < 1:
+            raise SubmitError(f"--cpus-per-worker {self.cpus_per_worker}: must be ≥ 1")
+        if self.mem_gb is not None and not self.mem_gb > 0:
+            raise SubmitError(f"--mem-gb {self.mem_gb}: must be > 0")
+        if self.max_requeues < 0:
+            raise SubmitError(f"--max-requeues {self.max_requeues}: must be ≥ 0")
+        if not 0 < self.signal_delay_s < 60 * self.time_minutes:
+            raise SubmitError(
+                f"signal delay {self.signal_delay_s} s: must be > 0 and shorter than the time limit "
+                f"({60 * self.time_minutes} s), so a worker is warned before it is killed"
+            )
+
+
+def _mem(mem_gb: float) -> str:
+    return f"{int(mem_gb)}GB" if mem_gb == int(mem_gb) else f"{int(mem_gb * 1024)}MB"
+
+
+def _slurm_common(resources: Resources, job_name: str) -> dict[str, Any]:
+    params: dict[str, Any] = {
+        "job_name": job_name,
+        "partition": resources.partition,
+        "time": resources.time_minutes,
+        "signal_delay_s": resources.signal_delay_s,
+        # submitit requeues with `scontrol requeue`, which clusters with JobRequeue=0 refuse for a job without it.
+        "additional_parameters": {"requeue": True},
+        "setup": ["export MUJOCO_GL=${MUJOCO_GL:-egl}"],
+    }
+    if resources.account:
+        params["account"] = resources.account
+    if resources.qos:
+        params["qos"] = resources.qos
+    return params
+
+
+def worker_parameters(resources: Resources, landscape: str) -> dict[str, Any]:
+    """The SLURM parameters (submitit's ``SlurmExecutor.update_parameters`` names) of the worker array."""
+    params = _slurm_common(resources, f"gcrl-hpo-worker-{landscape}")
+    if resources.cpus_per_worker:
+        params["cpus_per_task"] = resources.cpus_per_worker
+    if resources.gpus_per_worker:
+        params["gpus_per_node"] = resources.gpus_per_worker
+    if resources.mem_gb:
+        params["mem"] = _mem(resources.mem_gb)
+    return params
+
+
+def manager_parameters(resources: Resources, landscape: str, calibrates: bool = False) -> dict[str, Any]:
+    """The SLURM parameters of the manager job: one CPU, no GPU; a worker's resources when it calibrates."""
+    if calibrates:
+        params = worker_parameters(resources, landscape)
+        params["job_name"] = f"gcrl-hpo-manager-{landscape}"
+        return params
+    params = _slurm_common(resources, f"gcrl-hpo-manager-{landscape}")
+    params["cpus_per_task"] = 1
+    params["mem"] = "4GB"
+    return params
+
+
+def make_executor(kind: str, folder: str | Path, parameters: dict[str, Any], resources: Resources) -> Any:
+    """A submitit executor for ``kind`` (``slurm`` or ``local``) with ``parameters`` (SLURM names) applied.
+
+    The local executor takes what it understands of them: the time limit (``timeout_min``), the signal delay and
+    the GPUs (``CUDA_VISIBLE_DEVICES=0..G-1`` for every job). A SLURM executor needs ``srun`` on this machine.
+    """
+    import submitit
+
+    folder = Path(folder).expanduser().absolute()
+    if kind == "slurm":
+        try:
+            executor = submitit.SlurmExecutor(folder=folder, max_num_timeout=resources.max_requeues)
+        except RuntimeError as err:
+            raise SubmitError(
+                f"cannot submit to SLURM from this machine: {err}. Fix: run `gcrl-hpo submit` on a SLURM login node "
+                "(sbatch and srun on PATH), or pass --executor local to run the jobs here"
+            ) from None
+        executor.update_parameters(**parameters)
+        return executor
+    if kind == "local":
+        executor = submitit.LocalExecutor(folder=folder, max_num_timeout=resources.max_requeues)
+        executor.update_parameters(
+            timeout_min=parameters["time"],
+            signal_delay_s=parameters["signal_delay_s"],
+            gpus_per_node=parameters.get("gpus_per_node", 0),
+        )
+        return executor
+    raise SubmitError(f"--executor {kind!r}: use one of {', '.join(EXECUTORS)}")
+
+
+def sbatch_script(executor: Any, array_size: int | None = None) -> str:
+    """The sbatch script submitit writes for ``executor`` (a ``SlurmExecutor``), submitting nothing.
+
+    ``array_size``: the script of a job array of that many tasks, as ``SlurmExecutor`` writes for an array
+    submission (``#SBATCH --array=0-<n-1>%<n>``, per-task log files).
+    """
+    from submitit.slurm.slurm import _make_sbatch_string
+
+    parameters = dict(executor.parameters)
+    if array_size is not None and array_size > 1:
+        parameters["map_count"] = array_size
+    return _make_sbatch_string(command=executor._submitit_command_str, folder=executor.folder, **parameters)
+
+
+def _preview_command(folder: Path) -> str:
+    return " ".join([shlex.quote(sys.executable), "-u -m submitit.core._submit", shlex.quote(str(folder))])
+
+
+def preview_sbatch_script(folder: str | Path, parameters: dict[str, Any], array_size: int | None = None) -> str:
+    """The sbatch script :func:`sbatch_script` gives, built without a SLURM executor (no ``srun`` needed here)."""
+    from submitit.slurm.slurm import _make_sbatch_string
+
+    folder = Path(folder).expanduser().absolute()
+    parameters = dict(parameters)
+    if array_size is not None and array_size > 1:
+        parameters["map_count"] = array_size
+    return _make_sbatch_string(command=_preview_command(folder), folder=folder, **parameters)
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# The manager loop
+
+
+def manage_landscape(
+    storage: Any,
+    spec: LandscapeSpec,
+    store: Any = None,
+    fingerprint: dict[str, Any] | None = None,
+    poll_seconds: float = 2.0,
+    on_event: JobEvent | None = None,
+    should_stop: Callable[[], bool] | None = None,
+    on_phase_complete: PhaseCompleted | None = None,
+) -> bool:
+    """The phase manager alone: what :func:`~gcrl_hpo.orchestration.runner.run_landscape` does with N > 1 workers,
+    without starting any: create or resume the landscape, return stale trials to the queue, complete phases and
+    enqueue the next, until the landscape is complete (``True``) or ``should_stop()`` (``False``).
+
+    Idempotent like :func:`~gcrl_hpo.orchestration.manager.advance`: stopped anywhere and started again (a requeued
+    manager job, another machine), it resumes where the storage says the work stands.
+    ``on_event`` gets ``{"event": "status", "status": PhaseStatus, "finished": bool}`` whenever the open phase's
+    counts change. ``on_phase_complete(study)`` runs whenever it completes a phase.
+    """
+    phase, finished = advance(storage, spec, store, fingerprint, on_phase_complete)
+    started = {phase: time.time()}
+    last: tuple[Any, ...] | None = None
+
+    def report() -> None:
+        nonlocal last
+        if on_event is None:
+            return
+        status = phase_status(storage, spec, phase, started[phase])
+        key = (status.phase, status.complete, status.running, status.waiting, status.failed, finished)
+        if key != last:
+            last = key
+            on_event({"event": "status", "status": status, "finished": finished})
+
+    report()
+    while not finished:
+        if should_stop is not None and should_stop():
+            return False
+        time.sleep(poll_seconds)
+        fail_stale(optuna.load_study(study_name=spec.study_name(phase), storage=storage))
+        new_phase, finished = advance(storage, spec, store, on_phase_complete=on_phase_complete)
+        if new_phase != phase:
+            phase = new_phase
+            started[phase] = time.time()
+        report()
+    return True
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# The jobs
+
+
+def _stopping_module() -> Any:
+    """``gcrl_hpo.orchestration.stopping`` (the worker's step-boundary stop request), or ``None`` where it is absent."""
+    try:
+        from gcrl_hpo.orchestration import stopping
+    except ImportError:
+        return None
+    return stopping
+
+
+def _stop_request() -> Any:
+    """The process's stop request (``stopping.STOP``), or ``None`` where there is no stop mechanism."""
+    stop = getattr(_stopping_module(), "STOP", None)
+    return stop if callable(getattr(stop, "request", None)) else None
+
+
+def _request_stop(reason: str, signum: int | None = None) -> bool:
+    """Ask this process's worker to stop at its next step boundary; ``False`` when there is no stop mechanism."""
+    stop = _stop_request()
+    if stop is None:
+        return False
+    stop.request(reason, signum)
+    return True
+
+
+def _stopped_types() -> tuple[type[BaseException], ...]:
+    stopped = getattr(_stopping_module(), "WorkerStopped", None)
+    return (stopped,) if isinstance(stopped, type) and issubclass(stopped, BaseException) else ()
+
+
+def _stop_on_termination() -> contextlib.AbstractContextManager[Any]:
+    """SIGTERM / SIGHUP (``scancel``, SLURM's kill at the limit) stop the worker and give its trials back at once
+    (``stopping.stop_on_signals``; submitit itself only logs SIGTERM). No requeue: a cancelled job stays cancelled."""
+    stop_on_signals = getattr(_stopping_module(), "stop_on_signals", None)
+    if stop_on_signals is None or threading.current_thread() is not threading.main_thread():
+        return contextlib.nullcontext()
+    return stop_on_signals((signal.SIGTERM, signal.SIGHUP))
+
+
+class _TimeLimitGuard:
+    """In a submitit job's main thread: takes submitit's time-limit/preemption signal (``USR2``) first.
+
+    On the signal the worker is asked to stop: while it trains (the stop request's deferred section) it snapshots and
+    raises ``WorkerStopped`` at its next step boundary; anywhere else (idle, evaluating, uploading) ``WorkerStopped``
+    is raised at once and the claimed trials are released on the way out. Once the worker has stopped,
+    :meth:`hand_over` runs submitit's own handler (checkpoint, requeue, exit). Without a stop mechanism, on a second
+    signal, or when the worker has not stopped within ``deadline_s``, submitit's handler runs at once from the signal
+    handler (its ``SystemExit`` unwinds the worker, which releases its trials).
+    """
+
+    def __init__(self, job: WorkerJob, deadline_s: float) -> None:
+        self.job = job
+        self.deadline_s = deadline_s
+        self.signum: int | None = None
+        self.signalled_at: float | None = None
+        self._submitit_handler: Callable[..., Any] | None = None
+
+    def install(self) -> bool:
+        if threading.current_thread() is not threading.main_thread() or not os.environ.get("SUBMITIT_EXECUTOR"):
+            return False
+        from submitit.core.job_environment import JobEnvironment
+
+        signum = JobEnvironment._usr_sig()
+        previous = signal.getsignal(signum)
+        if not callable(previous):  # not running under submitit's process_job: nothing to hand over to
+            return False
+        self.signum, self._submitit_handler = signum, previous
+        signal.signal(signum, self._on_signal)
+        return True
+
+    @property
+    def signalled(self) -> bool:
+        return self.signalled_at is not None
+
+    def _on_signal(self, signum: int, frame: Any) -> None:
+        if self.signalled_at is not None:
+            self.hand_over(frame)  # a second signal: no more waiting
+            return
+        self.signalled_at = time.monotonic()
+        self.job.stop_reason = f"SLURM signal {signal.Signals(signum).name}: time limit or preemption"
+        stop = _stop_request()
+        if stop is None:
+            self.job._emit({"event": "requeue", "role": "worker", "reason": self.job.stop_reason})
+            self.hand_over(frame)
+            return
+        already = bool(getattr(stop, "requested", False))
+        stop.request(self.job.stop_reason, signum)
+        signal.signal(signal.SIGALRM, self._on_deadline)
+        signal.setitimer(signal.ITIMER_REAL, self.deadline_s)
+        if not already and not getattr(stop, "deferring", False):
+            raise stop.error()  # not training: stop now (work_once releases the claimed trials)
+
+    def _on_deadline(self, signum: int, frame: Any) -> None:
+        self.hand_over(frame)
+
+    def hand_over(self, frame: Any = None) -> None:
+        """Run submitit's handler: it calls :meth:`WorkerJob.checkpoint`, requeues the job and exits (raises)."""
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        handler, self._submitit_handler = self._submitit_handler, None
+        if handler is not None:
+            handler(self.signum, frame)
+
+
+@dataclass
+class WorkerJob(Checkpointable):
+    """One worker of a submitted landscape: ``run_worker`` until the landscape is complete (see the module docstring).
+
+    Attributes:
+        landscape: the landscape's name (the stored spec says what to train).
+        storage_url, artifact_uri: where the landscape is (opened with ``create=False``).
+        execution: this job's execution settings (dataset folder, device, members per worker, compile).
+        heartbeat: ``open_storage`` keyword arguments (``heartbeat_interval``, ``grace_period``).
+        threads: torch threads (``None``: torch's default).
+        poll_seconds: how often an idle worker looks for work.
+        stop_deadline_s: seconds a signalled worker has to stop at a step boundary before submitit takes over.
+        on_event: worker events (``claimed``, ``train``, ``completed``; see ``run_worker``), e.g. for the job's log.
+    """
+
+    landscape: str
+    storage_url: str
+    artifact_uri: str
+    execution: Execution = field(default_factory=Execution)
+    heartbeat: dict[str, Any] = field(default_factory=dict)
+    threads: int | None = None
+    poll_seconds: float = 2.0
+    stop_deadline_s: float = 60.0
+    on_event: JobEvent | None = None
+    stop_reason: str | None = field(default=None, compare=False, repr=False)
+
+    def _emit(self, event: dict[str, Any]) -> None:
+        if self.on_event is not None:
+            self.on_event(event)
+
+    def fresh(self) -> WorkerJob:
+        """The same job without anything this run set (what a requeued job starts as)."""
+        return dataclasses.replace(self, stop_reason=None)
+
+    def __call__(self) -> int:
+        """Work until the landscape is complete; return the number of trials completed. A signalled job hands over to
+        submitit's requeue and does not return."""
+        import torch
+
+        if self.threads:
+            torch.set_num_threads(self.threads)
+        self._emit({"event": "start", "role": "worker", "landscape": self.landscape, "pid": os.getpid()})
+        guard = _TimeLimitGuard(self, self.stop_deadline_s)
+        guard.install()
+        from gcrl_hpo.orchestration.worker import WorkerContext, run_worker
+
+        storage = open_storage(self.storage_url, create=False, **self.heartbeat)
+        ctx = WorkerContext(storage, open_artifact_store(self.artifact_uri), execution=self.execution)
+        done = 0
+        try:
+            with _stop_on_termination():
+                done = run_worker(
+                    ctx,
+                    self.landscape,
+                    poll_seconds=self.poll_seconds,
+                    on_event=self.on_event,
+                    is_finished=lambda: self.stop_reason is not None,
+                )
+        except _stopped_types() as stopped:
+            # Its claimed trials are released (after a snapshot, when it stopped at a step boundary).
+            done = int(getattr(stopped, "completed", done) or 0)
+            if self.stop_reason is None:  # SIGTERM / SIGHUP: cancelled, not requeued
+                self._emit({"event": "stopped", "role": "worker", "reason": getattr(stopped, "reason", "")})
+                raise SystemExit(getattr(stopped, "exit_code", 143)) from None
+        finally:
+            ctx.close()
+        if guard.signalled:
+            self._emit({"event": "requeue", "role": "worker", "reason": self.stop_reason})
+            guard.hand_over()  # checkpoint() → requeue → exit
+        return done
+
+    def checkpoint(self, *args: Any, **kwargs: Any) -> DelayedSubmission:
+        """submitit's time-limit/preemption hook: ask the worker to stop (it snapshots and releases its trials at the
+        next step boundary) and return the submission the requeued job runs: a fresh copy of this job."""
+        if self.stop_reason is None:
+            self.stop_reason = "checkpoint requested (time limit or preemption)"
+        _request_stop(self.stop_reason)
+        return DelayedSubmission(self.fresh())
+
+
+@dataclass
+class ManagerJob(Checkpointable):
+    """The manager of a submitted landscape: calibrate if the spec asks, then :func:`manage_landscape` until complete.
+
+    It holds nothing the storage does not: requeued at its time limit, it starts over from the storage.
+    """
+
+    spec: dict[str, Any]
+    storage_url: str
+    artifact_uri: str
+    execution: Execution = field(default_factory=Execution)
+    heartbeat: dict[str, Any] = field(default_factory=dict)
+    fingerprint: dict[str, Any] | None = None
+    poll_seconds: float = 2.0
+    on_event: JobEvent | None = None
+    on_phase_complete: PhaseCompleted | None = None
+
+    def __call__(self) -> bool:
+        spec = spec_from_dict(self.spec)
+        if self.on_event is not None:
+            self.on_event({"event": "start", "role": "manager", "landscape": spec.name, "pid": os.getpid()})
+        storage = open_storage(self.storage_url, create=False, **self.heartbeat)
+        store = open_artifact_store(self.artifact_uri)
+        if spec.phases.calibrate:
+            from gcrl_hpo.orchestration.calibration import calibrate
+
+            def progress(step: int, total: int, success: float) -> None:
+                if self.on_event is not None:
+                    self.on_event({"event": "calibrate", "step": step, "total": total, "success": success})
+
+            calibrate(self.execution.over(Execution.of(spec)).apply(spec), storage, progress)
+        return manage_landscape(
+            storage,
+            spec,
+            store,
+            self.fingerprint,
+            self.poll_seconds,
+            self.on_event,
+            on_phase_complete=self.on_phase_complete,
+        )
+
+    def checkpoint(self, *args: Any, **kwargs: Any) -> DelayedSubmission:
+        """Requeue as is: the storage says where the work stands."""
+        return DelayedSubmission(dataclasses.replace(self))
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# Submitting
+
+
+def check_submit_urls(storage_url: str | None, artifact_uri: str | None, executor: str) -> tuple[str, str]:
+    """The storage URL and artifact URI every job will use, resolved; both are required (given or from
+    ``GCRL_HPO_STORAGE`` / ``GCRL_HPO_ARTIFACTS``), and a SQLite storage only for the local executor."""
+    storage_url = storage_url or os.environ.get(STORAGE_ENV) or None
+    if storage_url is None:
+        raise SubmitError(
+            "submit needs a storage every job can reach: pass --storage postgresql://user:password@host:5432/database "
+            f"(or set {STORAGE_ENV}); the default SQLite file gcrl-hpo-data/gcrl_hpo.db lives on this machine only"
+        )
+    url = resolve_storage_url(storage_url)
+    if storage_kind(url) == "sqlite" and executor != "local":
+        raise SubmitError(
+            f"the storage {mask_password(url)} is a SQLite file, which SLURM jobs cannot share: it lives on this "
+            "machine's disk (other nodes cannot open it, and SQLite's locking is unsafe over network filesystems). "
+            "Fix: pass --storage postgresql://user:password@host:5432/database (a server the compute nodes reach), "
+            "or --executor local to run the jobs on this machine"
+        )
+    artifact_uri = artifact_uri or os.environ.get(ARTIFACTS_ENV) or None
+    if artifact_uri is None:
+        raise SubmitError(
+            "submit needs an artifact store every job can reach: pass --artifacts with a folder on a filesystem the "
+            f"compute nodes share, or s3://bucket/prefix (or set {ARTIFACTS_ENV})"
+        )
+    return url, resolve_artifact_uri(artifact_uri)
+
+
+def _check_artifact_store(uri: str) -> Any:
+    """Open the artifact store and write, read back and remove a probe object: a store the jobs could not use fails
+    here, before anything is submitted."""
+    from gcrl_hpo.storage.artifacts import ArtifactError
+
+    store = open_artifact_store(uri)
+    probe = f"gcrl-hpo-submit-probe-{uuid.uuid4().hex}"
+    body = b"gcrl-hpo submit: the artifact store is reachable"
+    try:
+        store.write(probe, io.BytesIO(body))
+        try:
+            with store.open_reader(probe) as reader:
+                if reader.read() != body:
+                    raise OSError("the object read back differs from the one written")
+        finally:
+            store.remove(probe)
+    except Exception as err:  # noqa: BLE001 - OSError, botocore's errors, …: all mean the jobs cannot use it
+        reason = " ".join(str(err).split()) or type(err).__name__
+        raise ArtifactError(
+            f"the artifact store {uri} cannot be used: writing a probe object failed ({reason}). Fix: pass a writable "
+            "folder on a shared filesystem or a reachable s3://bucket/prefix as --artifacts"
+        ) from None
+    return store
+
+
+def _check_device_name(device: str, gpus: int, executor: str) -> None:
+    kind, _, index = device.partition(":")
+    if kind not in _DEVICE_KINDS or (index and not index.isdigit()):
+        raise SubmitError(f"device {device!r} is not a torch device gcrl-hpo knows: use cpu, cuda, cuda:<i>, mps, xpu")
+    if kind == "cuda" and gpus < 1:
+        raise SubmitError(
+            f"the workers train on {device!r} but get no GPU: pass --gpus-per-worker 1 (or more), or --device cpu"
+        )
+    if kind == "cuda" and index and int(index) >= gpus:
+        raise SubmitError(f"device {device!r} needs at least {int(index) + 1} GPUs per worker (--gpus-per-worker)")
+    if executor == "slurm" and kind in ("mps", "xpu"):
+        raise SubmitError(f"device {device!r}: SLURM jobs here ask for CUDA GPUs (--gpus-per-node); use cuda or cpu")
+
+
+@dataclass
+class Submission:
+    """What :func:`submit_landscape` did: the jobs (submitit ``Job`` objects; none when the landscape was already
+    complete or for a dry run), where their logs go, and the storage they work on."""
+
+    landscape: str
+    executor: str
+    folder: Path
+    storage_url: str
+    artifact_uri: str
+    workers_requested: int
+    phase: int | None
+    finished: bool
+    manager: Any = None
+    workers: list[Any] = field(default_factory=list)
+    scripts: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def jobs(self) -> list[Any]:
+        return ([self.manager] if self.manager is not None else []) + list(self.workers)
+
+    @property
+    def manager_id(self) -> str | None:
+        return None if self.manager is None else str(self.manager.job_id)
+
+    @property
+    def worker_ids(self) -> list[str]:
+        return [str(job.job_id) for job in self.workers]
+
+    @property
+    def array_id(self) -> str | None:
+        """The SLURM array's job id (``<id>`` of ``<id>_<i>``); ``None`` for local jobs or a single worker."""
+        ids = self.worker_ids
+        if self.executor != "slurm" or len(ids) < 2:
+            return None
+        return ids[0].split("_", 1)[0]
+
+
+def submit_landscape(
+    spec: LandscapeSpec,
+    workers: int,
+    resources: Resources | None = None,
+    storage_url: str | None = None,
+    artifact_uri: str | None = None,
+    execution: Execution | None = None,
+    folder: str | Path = "logs",
+    executor: str = "slurm",
+    heartbeat_interval: int | None = None,
+    grace_period: int | None = None,
+    poll_seconds: float = 2.0,
+    dry_run: bool = False,
+    on_event: JobEvent | None = None,
+    on_phase_complete: PhaseCompleted | None = None,
+) -> Submission:
+    """Validate, create or resume the landscape, and submit its manager and ``workers`` worker jobs.
+
+    Order: the URLs (required; SQLite only with ``executor="local"``), the resources and device, then
+    :func:`~gcrl_hpo.orchestration.runner.prepare_landscape` (spec, execution, dataset files and fingerprint; storage
+    opened, identity compared with a stored landscape), then the artifact store (a probe object written, read and
+    removed). Any failure raises before anything is written to the storage or submitted. ``dry_run`` stops there and
+    returns the scripts SLURM would get (``Submission.scripts``). Otherwise the landscape is created or resumed in the
+    storage (unless it calibrates: the manager job does that), and, unless it is already complete, the manager job and
+    the worker array are submitted. ``on_event`` is pickled into the jobs (it must be importable there) and renders
+    their events into the job logs; so is ``on_phase_complete`` (run when a phase completes, e.g. the dashboard
+    note).
+
+    Raises :class:`SubmitError` (and the storage's, spec's and data's own errors), all naming the fix.
+    """
+    resources = resources or Resources()
+    execution = execution or Execution()
+    resources.check(executor)
+    if not isinstance(workers, int) or workers < 1:
+        raise SubmitError(f"--workers {workers!r}: must be ≥ 1")
+    storage_url, artifact_uri = check_submit_urls(storage_url, artifact_uri, executor)
+    wanted = execution.over(Execution.of(spec))
+    _check_device_name(str(wanted.device), resources.gpus_per_worker, executor)
+    # The submitting machine (a login node) need not have the workers' device: its device is checked by each worker.
+    here = execution if executor == "local" else dataclasses.replace(execution, device="cpu")
+    storage, _, fingerprint = prepare_landscape(
+        spec, storage_url, here, grace_period, heartbeat_interval, create=not dry_run
+    )
+    store = _check_artifact_store(artifact_uri)
+
+    folder = Path(folder).expanduser().absolute()
+    heartbeat: dict[str, Any] = {"grace_period": grace_period}
+    if heartbeat_interval is not None:
+        heartbeat["heartbeat_interval"] = heartbeat_interval
+    from gcrl_hpo.orchestration.calibration import stored_phase_steps
+
+    calibrates = spec.phases.calibrate and (storage is None or stored_phase_steps(storage, spec.name) is None)
+    manager_params = manager_parameters(resources, spec.name, calibrates)
+    worker_params = worker_parameters(resources, spec.name)
+    submission = Submission(
+        landscape=spec.name,
+        executor=executor,
+        folder=folder,
+        storage_url=storage_url,
+        artifact_uri=artifact_uri,
+        workers_requested=workers,
+        phase=None,
+        finished=False,
+    )
+    if executor == "slurm":
+        submission.scripts = {
+            "manager": preview_sbatch_script(folder, manager_params),
+            "workers": preview_sbatch_script(folder, worker_params, array_size=workers),
+        }
+    if dry_run:
+        return submission
+    if not calibrates:
+        submission.phase, submission.finished = advance(storage, spec, store, fingerprint, on_phase_complete)
+        if submission.finished:
+            return submission
+
+    if executor == "local":
+        threads = resources.cpus_per_worker or max(1, (os.cpu_count() or 1) // workers)
+    else:
+        threads = resources.cpus_per_worker
+    manager_job = ManagerJob(
+        spec=spec.to_dict(),
+        storage_url=storage_url,
+        artifact_uri=artifact_uri,
+        execution=execution,
+        heartbeat=heartbeat,
+        fingerprint=fingerprint,
+        poll_seconds=poll_seconds,
+        on_event=on_event,
+        on_phase_complete=on_phase_complete,
+    )
+    worker_jobs = [
+        WorkerJob(
+            landscape=spec.name,
+            storage_url=storage_url,
+            artifact_uri=artifact_uri,
+            execution=execution,
+            heartbeat=heartbeat,
+            threads=threads,
+            stop_deadline_s=max(5.0, resources.signal_delay_s / 2),
+            on_event=on_event,
+        )
+        for _ in range(workers)
+    ]
+    manager_executor = make_executor(executor, folder, manager_params, resources)
+    worker_executor = make_executor(executor, folder, worker_params, resources)
+    submission.manager = manager_executor.submit(manager_job)
+    submission.workers = list(worker_executor.submit_array(worker_jobs))
+    return submission
+
+
+def wait_for_submission(
+    submission: Submission,
+    poll_seconds: float = 5.0,
+    on_event: JobEvent | None = None,
+    linger_seconds: float = 120.0,
+) -> bool:
+    """Wait until the landscape is complete and its jobs have ended (``True``), or every job ended first
+    (``False``). Once complete, jobs still running after ``linger_seconds`` (e.g. a scheduler that reports late) are
+    not waited for. ``on_event`` gets the open phase's status events, as :func:`manage_landscape` sends them."""
+    storage = open_storage(submission.storage_url, create=False)
+    spec = None
+    started = time.time()
+    completed_at: float | None = None
+    last: tuple[Any, ...] | None = None
+    while True:
+        try:
+            complete = landscape_complete(storage, submission.landscape)
+        except KeyError:  # Optuna's "Record does not exist": a study or trial being created as we read; poll again
+            time.sleep(poll_seconds)
+            continue
+        jobs_done = all(job.done() for job in submission.jobs)
+        if on_event is not None:
+            from gcrl_hpo.orchestration.manager import load_landscape_spec, open_phase
+
+            try:
+                spec = spec or load_landscape_spec(storage, submission.landscape)
+            except GcrlHpoError:
+                spec = None  # a calibrating manager has not created the landscape yet
+            if spec is not None:
+                try:
+                    phase = open_phase(storage, submission.landscape) or spec.num_phases
+                    status = phase_status(storage, spec, phase, started)
+                except KeyError:  # as above: read again at the next poll
+                    status = None
+                if status is not None:
+                    key = (status.phase, status.complete, status.running, status.waiting, status.failed, complete)
+                    if key != last:
+                        last = key
+                        on_event({"event": "status", "status": status, "finished": complete})
+        if complete:
+            completed_at = completed_at or time.monotonic()
+            if jobs_done or time.monotonic() - completed_at > linger_seconds:
+                return True
+        elif jobs_done:
+            return False
+        time.sleep(poll_seconds)
