@@ -138,18 +138,18 @@ def _urls(folder: Path, stem: str) -> tuple[str, str]:
 
 
 def _progress(label: str):
-    def on_event(event: dict) -> None:
-        kind = event.get("event")
-        if kind == "status":
-            status = event["status"]
+    from gcrl_hpo.orchestration.events import PhaseOpened, StatusChanged, TrialsProposed
+
+    def on_event(event) -> None:
+        if isinstance(event, StatusChanged):
+            status = event.status
             print(
                 f"  {label}: phase {status.phase} {status.configs_done}/{status.design_size} configurations"
-                + (" — finished" if event.get("finished") else ""),
+                + (" — finished" if event.finished else ""),
                 flush=True,
             )
-        elif kind in ("proposed", "phase"):
-            details = {k: v for k, v in event.items() if k != "event"}
-            print(f"  {label}: {kind} {details}", flush=True)
+        elif isinstance(event, (TrialsProposed, PhaseOpened)):
+            print(f"  {label}: {event}", flush=True)
 
     return on_event
 

@@ -11,6 +11,16 @@ from rich.live import Live
 from rich.table import Table
 
 from gcrl_hpo.cli.console import console, error_console, user_errors
+from gcrl_hpo.orchestration.events import (
+    Event,
+    SnapshotRefused,
+    StatusChanged,
+    TrainingProgress,
+    TrialResumed,
+    TrialsClaimed,
+    TrialsCompleted,
+    TrialsReleased,
+)
 
 StorageOption = typer.Option(
     None,
@@ -52,7 +62,7 @@ MembersOption = typer.Option(
 )
 
 
-def _execution(dataset_dir: str | None, device: str | None, members: int | None, compile: bool | None):
+def execution_from_options(dataset_dir: str | None, device: str | None, members: int | None, compile: bool | None):
     from gcrl_hpo.landscape.execution import Execution
 
     return Execution(dataset_dir=dataset_dir, device=device, members_per_worker=members, compile=compile or None)
@@ -65,12 +75,12 @@ def _eta(seconds: float | None) -> str:
     return f"{minutes}:{secs:02d}"
 
 
-def _status_table(spec_name: str, status: Any, train: dict[str, Any]) -> Table:
+def _status_table(spec_name: str, status: Any, train: Any | None) -> Table:
     table = Table(title=f"landscape {spec_name}")
     for column in ("phase", "configs done", "running", "waiting", "failed", "member-steps/s", "ETA", "training"):
         table.add_column(column, justify="right")
     rate = f"{status.member_steps_per_s:,.0f}" if status.member_steps_per_s else "–"
-    training = f"{train['done']}/{train['total']} steps × {train['members']} members" if train else ""
+    training = f"{train.done}/{train.total} steps × {train.members} members" if train is not None else ""
     table.add_row(
         str(status.phase),
         f"{status.configs_done}/{status.design_size}",
@@ -157,24 +167,24 @@ def run(
 
     with user_errors():
         spec = load_spec(spec_path)
-        train: dict[str, Any] = {}
+        train = None
         start = time.perf_counter()
         try:
             # SIGTERM / SIGHUP (a scheduler's stop): the claimed trials are snapshotted and released, then exit 143/129.
             with stop_on_signals(), Live(console=console, refresh_per_second=2, transient=False) as live:
                 last_status = None
 
-                def on_event(event: dict[str, Any]) -> None:
-                    nonlocal last_status
-                    if event["event"] == "train":
-                        train.update(event)
-                    elif event["event"] == "status":
-                        last_status = event["status"]
-                        train.clear()
+                def on_event(event: Event) -> None:
+                    nonlocal last_status, train
+                    if isinstance(event, TrainingProgress):
+                        train = event
+                    elif isinstance(event, StatusChanged):
+                        last_status = event.status
+                        train = None
                     if last_status is not None:
                         live.update(_status_table(spec.name, last_status, train))
 
-                execution = _execution(dataset_dir, device, members_per_worker, compile)
+                execution = execution_from_options(dataset_dir, device, members_per_worker, compile)
                 run_landscape(
                     spec,
                     storage,
@@ -224,30 +234,32 @@ def worker(
     with user_errors():
         rdb = open_storage(storage, create=False)
         load_landscape_spec(rdb, landscape)  # a clear error for an unknown name
-        execution = _execution(dataset_dir, device, members_per_worker, compile)
+        execution = execution_from_options(dataset_dir, device, members_per_worker, compile)
         ctx = WorkerContext(rdb, open_artifact_store(artifacts), execution=execution)
 
-        def on_event(event: dict[str, Any]) -> None:
-            kind = event["event"]
-            if kind in ("claimed", "completed"):
-                console.print(f"phase {event['phase']}: {kind} trials {event['trials']}")
-            elif kind == "resumed":
-                console.print(
-                    f"phase {event['phase']}: trial {event['trial']} resumes from step {event['step']} "
-                    f"(snapshot of trial {event['trial_number']})",
-                    soft_wrap=True,
-                )
-            elif kind == "snapshot_refused":
-                error_console.print(
-                    f"[yellow]snapshot refused[/] (trial {event['trial']} trains from the phase start): "
-                    f"{event['reason']}",
-                    highlight=False,
-                    soft_wrap=True,
-                )
-            elif kind == "released":
-                console.print(
-                    f"phase {event['phase']}: released trials {event['trials']} ({event['reason']})", soft_wrap=True
-                )
+        def on_event(event: Event) -> None:
+            match event:
+                case TrialsClaimed(phase=phase, trials=trials):
+                    console.print(f"phase {phase}: claimed trials {trials}")
+                case TrialsCompleted(phase=phase, trials=trials):
+                    console.print(f"phase {phase}: completed trials {trials}")
+                case TrialResumed():
+                    console.print(
+                        f"phase {event.phase}: trial {event.trial} resumes from step {event.step} "
+                        f"(snapshot of trial {event.trial_number})",
+                        soft_wrap=True,
+                    )
+                case SnapshotRefused():
+                    error_console.print(
+                        f"[yellow]snapshot refused[/] (trial {event.trial} trains from the phase start): "
+                        f"{event.reason}",
+                        highlight=False,
+                        soft_wrap=True,
+                    )
+                case TrialsReleased():
+                    console.print(
+                        f"phase {event.phase}: released trials {event.trials} ({event.reason})", soft_wrap=True
+                    )
 
         # SIGTERM / SIGHUP (SLURM's preemption or time limit, a closed terminal): the claimed trials are snapshotted
         # and released, and the worker exits with 128 + the signal (143 / 129), so a scheduler sees it was stopped.

@@ -10,7 +10,27 @@ from typing import Any
 import typer
 
 from gcrl_hpo.cli.console import console, user_errors
-from gcrl_hpo.cli.landscape import DatasetDirOption, DeviceOption, MembersOption, _execution, landscape_table
+from gcrl_hpo.cli.landscape import (
+    DatasetDirOption,
+    DeviceOption,
+    MembersOption,
+    execution_from_options,
+    landscape_table,
+)
+from gcrl_hpo.orchestration.events import (
+    CalibrationProgress,
+    Event,
+    JobRequeued,
+    JobStarted,
+    JobStopped,
+    SnapshotRefused,
+    SnapshotWritten,
+    StatusChanged,
+    TrialResumed,
+    TrialsClaimed,
+    TrialsCompleted,
+    TrialsReleased,
+)
 
 StorageOption = typer.Option(
     None,
@@ -33,38 +53,43 @@ class ExecutorKind(str, Enum):
     local = "local"
 
 
-def job_log(event: dict[str, Any]) -> None:
+def _job_line(event: Event) -> str | None:
+    """One log line for a job's event, or ``None`` for the events a job log leaves out."""
+    match event:
+        case JobStarted():
+            return f"gcrl-hpo {event.role} of landscape {event.landscape} started (pid {event.pid})"
+        case StatusChanged(status=status, finished=finished):
+            return (
+                f"phase {status.phase}: {status.configs_done}/{status.design_size} configurations done, "
+                f"{status.running} running, {status.waiting} waiting, {status.failed} failed"
+                + (" — landscape complete" if finished else "")
+            )
+        case TrialsClaimed():
+            return f"phase {event.phase}: claimed trials {event.trials}"
+        case TrialsCompleted():
+            return f"phase {event.phase}: completed trials {event.trials}"
+        case TrialsReleased():
+            return f"phase {event.phase}: released trials {event.trials} ({event.reason or 'worker stopped'})"
+        case SnapshotWritten():
+            return f"phase {event.phase}: snapshot of trials {event.trials} at step {event.step:,}"
+        case TrialResumed():
+            return f"phase {event.phase}: trial {event.trial} resumes from step {event.step}"
+        case SnapshotRefused():
+            return f"phase {event.phase}: snapshot refused, trial {event.trial} starts over: {event.reason}"
+        case JobStopped():
+            return f"stopped ({event.reason}): claimed trials released; not requeued"
+        case JobRequeued():
+            return f"stopping ({event.reason}): its claimed trials go back to the queue; submitit requeues this job"
+        case CalibrationProgress():
+            return f"calibration step {event.step:,} / {event.total:,}: success {event.success:.3f}"
+    return None
+
+
+def job_log(event: Event) -> None:
     """Render a job's events as plain lines in its log (runs inside the submitted jobs; pickled by reference)."""
-    kind = event["event"]
-    stamp = time.strftime("%Y-%m-%d %H:%M:%S")
-    if kind == "start":
-        line = f"gcrl-hpo {event['role']} of landscape {event['landscape']} started (pid {event['pid']})"
-    elif kind == "status":
-        status = event["status"]
-        line = (
-            f"phase {status.phase}: {status.configs_done}/{status.design_size} configurations done, "
-            f"{status.running} running, {status.waiting} waiting, {status.failed} failed"
-            + (" — landscape complete" if event["finished"] else "")
-        )
-    elif kind in ("claimed", "completed"):
-        line = f"phase {event['phase']}: {kind} trials {event['trials']}"
-    elif kind == "released":
-        line = f"phase {event['phase']}: released trials {event['trials']} ({event.get('reason') or 'worker stopped'})"
-    elif kind == "snapshot":
-        line = f"phase {event['phase']}: snapshot of trials {event['trials']} at step {event['step']:,}"
-    elif kind == "resumed":
-        line = f"phase {event['phase']}: trial {event['trial']} resumes from step {event.get('step')}"
-    elif kind == "snapshot_refused":
-        line = f"phase {event['phase']}: snapshot refused, trial {event['trial']} starts over: {event['reason']}"
-    elif kind == "stopped":
-        line = f"stopped ({event['reason']}): claimed trials released; not requeued"
-    elif kind == "requeue":
-        line = f"stopping ({event['reason']}): its claimed trials go back to the queue; submitit requeues this job"
-    elif kind == "calibrate":
-        line = f"calibration step {event['step']:,} / {event['total']:,}: success {event['success']:.3f}"
-    else:
-        return
-    print(f"[{stamp}] {line}", flush=True)
+    line = _job_line(event)
+    if line is not None:
+        print(f"[{time.strftime('%Y-%m-%d %H:%M:%S')}] {line}", flush=True)
 
 
 def submit_command(
@@ -132,7 +157,7 @@ def submit_command(
             resources,
             storage,
             artifacts,
-            execution=_execution(dataset_dir, device, members_per_worker, compile),
+            execution=execution_from_options(dataset_dir, device, members_per_worker, compile),
             folder=folder,
             executor=executor.value,
             dry_run=dry_run,
@@ -153,8 +178,8 @@ def submit_command(
         _print_submission(submission, where)
         if wait:
 
-            def on_status(event: dict[str, Any]) -> None:
-                status = event["status"]
+            def on_status(event: StatusChanged) -> None:
+                status = event.status
                 console.print(
                     f"phase {status.phase}: {status.configs_done}/{status.design_size} done, {status.running} running,"
                     f" {status.waiting} waiting, {status.failed} failed"

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import Any
 
 import typer
 
@@ -15,10 +14,11 @@ from gcrl_hpo.cli.landscape import (
     DeviceOption,
     MembersOption,
     StorageOption,
-    _execution,
     _report_stopped,
+    execution_from_options,
     landscape_table,
 )
+from gcrl_hpo.orchestration.events import Event, PhaseOpened, TrialsClaimed, TrialsCompleted, TrialsProposed
 
 
 def tune_command(
@@ -52,20 +52,20 @@ def tune_command(
             )
         start = time.perf_counter()
 
-        def on_event(event: dict[str, Any]) -> None:
-            kind = event["event"]
-            if kind == "proposed":
-                console.print(f"phase {event['phase']}: proposed trials {event['trials']}")
-            elif kind == "claimed":
-                console.print(f"phase {event['phase']}: training trials {event['trials']}")
-            elif kind == "completed":
-                console.print(f"phase {event['phase']}: completed trials {event['trials']}")
-            elif kind == "phase":
-                console.print(f"[bold]phase {event['phase']}[/]")
+        def on_event(event: Event) -> None:
+            match event:
+                case TrialsProposed(phase=phase, trials=trials):
+                    console.print(f"phase {phase}: proposed trials {trials}")
+                case TrialsClaimed(phase=phase, trials=trials):
+                    console.print(f"phase {phase}: training trials {trials}")
+                case TrialsCompleted(phase=phase, trials=trials):
+                    console.print(f"phase {phase}: completed trials {trials}")
+                case PhaseOpened(phase=phase):
+                    console.print(f"[bold]phase {phase}[/]")
 
         try:
             with stop_on_signals():
-                execution = _execution(dataset_dir, device, members_per_worker, compile)
+                execution = execution_from_options(dataset_dir, device, members_per_worker, compile)
                 tune(
                     spec, storage, artifacts, on_event=on_event, execution=execution, on_phase_complete=write_phase_note
                 )

@@ -12,7 +12,9 @@ Everything a later command or another machine needs lives in the storage (``stor
 * :mod:`gcrl_hpo.storage.artifacts`: ``open_artifact_store`` (a folder or ``s3://``), ``upload_bytes`` and
   ``download_bytes`` (sha256-verified; ``ArtifactError``).
 * :mod:`gcrl_hpo.storage.schema`: the study and trial attribute keys, typed records and writers, and the readers
-  analysis uses: ``read_landscape``, ``list_landscapes``, ``completed_configs``, ``phase_table``, ``member_table``.
+  analysis uses: ``read_landscape``, ``list_landscapes``, ``completed_configs``.
+* :mod:`gcrl_hpo.storage.frames`: ``phase_table``, ``member_table`` (the only module here that imports pandas).
+* :mod:`gcrl_hpo.storage.raw_arrays`: the codec of a trial's raw diagnostic arrays artifact.
 
 The submodules are imported on demand (``from gcrl_hpo.storage.rdb import open_storage``), so resolving a URL does not
 import pandas or Optuna.

@@ -490,14 +490,14 @@ class HeartbeatThread:
         self.stop()
 
 
-def fail_stale(study: optuna.Study) -> list[int]:
-    """Fail the study's RUNNING trials whose heartbeats stopped more than the grace period ago.
+def fail_stale(storage: BaseStorage, study: optuna.Study) -> list[int]:
+    """Fail the RUNNING trials of ``study`` (loaded from ``storage``) whose heartbeats stopped more than the grace
+    period ago.
 
     Wraps :func:`optuna.storages.fail_stale_trials`: each trial failed here gets a WAITING retry copy from the
     storage's :class:`RetryStaleTrial` (up to ``max_retry`` times). Safe to call from many workers at once: a trial is
     failed (and copied) by exactly one of them. Returns the numbers of the trials this call failed.
     """
-    storage = study._storage  # an RDBStorage, or Optuna's cache wrapping one: both answer the heartbeat API
     callback = storage.get_heartbeat_stale_trial_callback() if _heartbeat_enabled(storage) else None
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ExperimentalWarning)

@@ -2,8 +2,8 @@
 
 Everything is written down in ``storage/SCHEMA.md``; this module is its code: the attribute keys as constants, small
 dataclasses for the structured values, writers that refuse unknown keys and malformed values, and the readers analysis
-uses (:func:`read_landscape`, :func:`list_landscapes`, :func:`completed_configs`, :func:`phase_table`,
-:func:`member_table`). Nothing outside ``gcrl_hpo.storage`` should read study or trial attributes by string.
+uses (:func:`read_landscape`, :func:`list_landscapes`, :func:`completed_configs`; as pandas frames:
+:mod:`gcrl_hpo.storage.frames`). Nothing outside ``gcrl_hpo.storage`` should read study or trial attributes by string.
 
 The storage layer knows nothing of specs, agents or designs as Python objects (the data flows landscape → storage):
 they are stored and returned as the JSON-able dicts of their ``to_dict()`` methods.
@@ -12,7 +12,6 @@ they are stored and returned as the JSON-able dicts of their ``to_dict()`` metho
 from __future__ import annotations
 
 import json
-import math
 import os
 import re
 import socket
@@ -22,7 +21,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import optuna
-import pandas as pd
 from optuna.distributions import BaseDistribution, FloatDistribution, IntDistribution
 from optuna.storages import BaseStorage
 from optuna.trial import FrozenTrial, TrialState
@@ -54,15 +52,14 @@ __all__ = [
     "TrialAttr",
     "TrialRecord",
     "checkpoint_filename",
+    "completed_trials_by_config",
     "completed_configs",
     "diagnostics_filename",
     "enqueue_config",
     "list_landscapes",
-    "member_table",
     "missing_configs",
     "param_distributions",
     "parse_study_name",
-    "phase_table",
     "read_landscape",
     "read_phase",
     "snapshot_filename",
@@ -894,7 +891,9 @@ def trial_record(trial: FrozenTrial) -> TrialRecord:
     )
 
 
-def _completed(trials: Iterable[FrozenTrial], where: str, strict: bool) -> dict[int, FrozenTrial]:
+def completed_trials_by_config(trials: Iterable[FrozenTrial], where: str, strict: bool) -> dict[int, FrozenTrial]:
+    """``{config_index: the earliest COMPLETE trial}`` of ``trials`` (``where`` names them in errors); more than one
+    COMPLETE trial of a configuration raises :class:`DuplicateResultError`, or with ``strict=False`` warns."""
     by_config: dict[int, list[FrozenTrial]] = {}
     for trial in sorted(trials, key=lambda t: t.number):
         if trial.state != TrialState.COMPLETE:
@@ -923,7 +922,7 @@ def completed_configs(study: optuna.Study, strict: bool = True) -> dict[int, Fro
     configuration, :class:`DuplicateResultError` names them (``strict=False``: the earliest counts, with a warning).
     """
     trials = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
-    return _completed(trials, f"study {study.study_name!r}", strict)
+    return completed_trials_by_config(trials, f"study {study.study_name!r}", strict)
 
 
 def missing_configs(study: optuna.Study, config_indices: Iterable[int]) -> list[int]:
@@ -932,166 +931,6 @@ def missing_configs(study: optuna.Study, config_indices: Iterable[int]) -> list[
     states = (TrialState.COMPLETE, TrialState.RUNNING, TrialState.WAITING)
     present = {t.user_attrs.get(TrialAttr.CONFIG_INDEX) for t in study.get_trials(deepcopy=False, states=states)}
     return sorted(set(config_indices) - present)
-
-
-_PHASE_COLUMNS = [
-    "landscape",
-    "phase",
-    "study_name",
-    "start_step",
-    "end_step",
-    "config_index",
-    "trial_number",
-    "learning_rate",
-    "awr_temperature",
-    "value",
-    "r_dist_mean",
-    "diverged_fraction",
-    "seeds",
-    "success",
-    "r_dist",
-    "diverged",
-    "diverged_at",
-    "steps",
-    "train_seconds",
-    "eval_seconds",
-    "diagnostics",
-    "worker",
-]
-_MEMBER_COLUMNS = [
-    "landscape",
-    "phase",
-    "config_index",
-    "trial_number",
-    "learning_rate",
-    "awr_temperature",
-    "seed",
-    "success",
-    "r_dist",
-    "diverged",
-    "diverged_at",
-    "steps",
-    "train_seconds",
-    "eval_seconds",
-]
-
-
-def _extra_axes(record: LandscapeRecord) -> list[str]:
-    """The landscape's axes beyond (η, α), in stored order (none for an (η, α) landscape or one without a spec)."""
-    space = (record.spec or {}).get("search_space") or {}
-    return [name for name in space if name not in PARAM_NAMES]
-
-
-def _columns(base: list[str], extra: list[str]) -> list[str]:
-    at = base.index("awr_temperature") + 1
-    return [*base[:at], *extra, *base[at:]]
-
-
-def _phase_results(
-    storage: BaseStorage,
-    landscape: str,
-    phases: Iterable[int] | None,
-    strict: bool,
-    record: LandscapeRecord | None = None,
-) -> list[tuple[PhaseRecord, TrialRecord]]:
-    record = read_landscape(storage, landscape) if record is None else record
-    wanted = None if phases is None else set(phases)
-    out = []
-    for phase in record.phases:
-        if wanted is not None and phase.phase not in wanted:
-            continue
-        study_id = storage.get_study_id_from_name(phase.study_name)
-        trials = storage.get_all_trials(study_id, deepcopy=False, states=(TrialState.COMPLETE,))
-        for trial in _completed(trials, f"study {phase.study_name!r}", strict).values():
-            out.append((phase, trial_record(trial)))
-    return out
-
-
-def phase_table(
-    storage: BaseStorage, landscape: str, phases: Iterable[int] | None = None, strict: bool = True
-) -> pd.DataFrame:
-    """One row per (phase, config_index) with a COMPLETE result: what analysis reads.
-
-    Columns: ``landscape``, ``phase``, ``study_name``, ``start_step``, ``end_step``, ``config_index``,
-    ``trial_number``, ``learning_rate`` (η), ``awr_temperature`` (α), one column per extra axis of a d-dimensional
-    landscape (named as its param, in the spec's axis order; none for an (η, α) landscape), ``value`` (S̄_t(λ), mean
-    success), ``r_dist_mean``, ``diverged_fraction``, then the per-seed tuples ``seeds``, ``success``, ``r_dist``,
-    ``diverged``, ``diverged_at``,
-    ``steps``, ``train_seconds``, ``eval_seconds``, and ``diagnostics`` (``{name: per-seed tuple}``) and ``worker``.
-    Sorted by phase then configuration. ``phases`` restricts to some phases; ``strict`` is
-    :func:`completed_configs`'.
-    """
-    record = read_landscape(storage, landscape)
-    extra = _extra_axes(record)
-    rows = []
-    for phase, trial in _phase_results(storage, landscape, phases, strict, record):
-        rows.append(
-            {
-                "landscape": landscape,
-                "phase": phase.phase,
-                "study_name": phase.study_name,
-                "start_step": phase.start_step,
-                "end_step": phase.end_step,
-                "config_index": trial.config_index,
-                "trial_number": trial.number,
-                "learning_rate": trial.learning_rate,
-                "awr_temperature": trial.awr_temperature,
-                **{name: trial.params.get(name) for name in extra},
-                "value": trial.value,
-                "r_dist_mean": trial.mean_r_dist,
-                "diverged_fraction": (sum(trial.diverged) / len(trial.diverged)) if trial.diverged else math.nan,
-                "seeds": trial.seeds,
-                "success": trial.success,
-                "r_dist": trial.r_dist,
-                "diverged": trial.diverged,
-                "diverged_at": trial.diverged_at,
-                "steps": trial.steps,
-                "train_seconds": trial.train_seconds,
-                "eval_seconds": trial.eval_seconds,
-                "diagnostics": trial.diagnostics,
-                "worker": trial.worker,
-            }
-        )
-    table = pd.DataFrame(rows, columns=_columns(_PHASE_COLUMNS, extra))
-    return table.sort_values(["phase", "config_index"], kind="stable").reset_index(drop=True)
-
-
-def member_table(
-    storage: BaseStorage, landscape: str, phases: Iterable[int] | None = None, strict: bool = True
-) -> pd.DataFrame:
-    """The long form of :func:`phase_table`: one row per (phase, config_index, seed) with that member's results.
-
-    ``diverged_at`` is a nullable integer column (``<NA>``: the member did not diverge). Extra axes get a column
-    each after ``awr_temperature``, as in :func:`phase_table`.
-    """
-    record = read_landscape(storage, landscape)
-    extra = _extra_axes(record)
-    rows = []
-    for phase, trial in _phase_results(storage, landscape, phases, strict, record):
-        for k, seed in enumerate(trial.seeds):
-            rows.append(
-                {
-                    "landscape": landscape,
-                    "phase": phase.phase,
-                    "config_index": trial.config_index,
-                    "trial_number": trial.number,
-                    "learning_rate": trial.learning_rate,
-                    "awr_temperature": trial.awr_temperature,
-                    **{name: trial.params.get(name) for name in extra},
-                    "seed": seed,
-                    "success": trial.success[k],
-                    "r_dist": trial.r_dist[k],
-                    "diverged": trial.diverged[k],
-                    "diverged_at": trial.diverged_at[k],
-                    "steps": trial.steps[k],
-                    "train_seconds": trial.train_seconds[k],
-                    "eval_seconds": trial.eval_seconds[k],
-                }
-            )
-    table = pd.DataFrame(rows, columns=_columns(_MEMBER_COLUMNS, extra))
-    table["diverged_at"] = table["diverged_at"].astype("Int64")  # <NA>: did not diverge
-    table["diverged"] = table["diverged"].astype(bool)
-    return table.sort_values(["phase", "config_index", "seed"], kind="stable").reset_index(drop=True)
 
 
 #: The name of the phase studies' one objective (the seed-mean success S̄_t(λ)).

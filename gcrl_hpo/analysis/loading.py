@@ -1,7 +1,7 @@
 """Reading a landscape out of the storage for the analysis: the one module of :mod:`gcrl_hpo.analysis` that touches it.
 
 :func:`load_landscape` reads a landscape through the schema readers (:func:`~gcrl_hpo.storage.schema.read_landscape`,
-:func:`~gcrl_hpo.storage.schema.phase_table`) into a :class:`LandscapeData`: its record, one row per (phase,
+:func:`~gcrl_hpo.storage.frames.phase_table`) into a :class:`LandscapeData`: its record, one row per (phase,
 COMPLETE configuration) with the per-seed results and diagnostics (those recomputed by ``gcrl-hpo diagnose`` in
 place of the trial-time ones where asked), where each phase stands, and which probe produced the diagnostics.
 :class:`StoredRawArrays` finds a trial's raw-array artifact and decodes it with
@@ -23,6 +23,7 @@ from optuna.storages import BaseStorage
 
 from gcrl_hpo.errors import GcrlHpoError
 from gcrl_hpo.metrics.extraction import TRAINING_DIAGNOSTIC_NAMES
+from gcrl_hpo.storage.frames import phase_table
 from gcrl_hpo.storage.raw_arrays import RawArrays, RawArraysError, decode_raw_arrays
 from gcrl_hpo.storage.schema import (
     PARAM_NAMES,
@@ -31,7 +32,6 @@ from gcrl_hpo.storage.schema import (
     StudyAttr,
     TrialAttr,
     diagnostics_filename,
-    phase_table,
     read_landscape,
     recomputed_diagnostics,
 )
@@ -171,7 +171,7 @@ class LandscapeData:
         name, agent, dataset: the landscape (agent and dataset from the stored spec).
         num_phases: P. design_size: |C|. seeds: K (from the spec).
         record: the typed study attributes (:class:`~gcrl_hpo.storage.schema.LandscapeRecord`).
-        results: :func:`~gcrl_hpo.storage.schema.phase_table` (one row per phase × COMPLETE configuration), with one
+        results: :func:`~gcrl_hpo.storage.frames.phase_table` (one row per phase × COMPLETE configuration), with one
             column per axis (``learning_rate``, ``awr_temperature`` and any extra axis by its name, pinned ones
             included: :attr:`space_axes`).
         phases: the status of phases 1..P (those not started included).
@@ -475,7 +475,7 @@ def load_landscape(storage: BaseStorage, name: str, diagnostics: str = "auto") -
 
 def _with_axis_columns(storage: BaseStorage, record: LandscapeRecord, results: pd.DataFrame) -> pd.DataFrame:
     """``results`` with one float column per axis beyond η and α, named after the axis: the schema's
-    :func:`~gcrl_hpo.storage.schema.phase_table` gives them; a column it does not give is read from the rows'
+    :func:`~gcrl_hpo.storage.frames.phase_table` gives them; a column it does not give is read from the rows'
     ``params`` (``{axis: value}``) where present, else from the COMPLETE trials' Optuna params."""
     extra = [axis.name for axis in _axes_from_spec(record.spec) if axis.name not in PARAM_NAMES]
     extra = [name for name in extra if name not in results.columns]

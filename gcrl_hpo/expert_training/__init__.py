@@ -1,4 +1,4 @@
-"""Training the ant SAC expert that OGBench's antmaze datasets need (``gcrl-hpo data train-expert``).
+"""Training the ant SAC expert that OGBench's antmaze datasets need (``gcrl-hpo data expert train``).
 
 - :mod:`gcrl_hpo.expert_training.envs`: OGBench's directional ant task with per-member random streams;
 - :mod:`gcrl_hpo.expert_training.replay`: a replay slice per member;

@@ -33,7 +33,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from scipy.stats import qmc
 
 from gcrl_hpo.landscape.axes import SEARCHABLE_FIELDS, field_type
 from gcrl_hpo.landscape.spec import DesignSpec, Dimension, LandscapeSpec, SearchSpace, SpecError
@@ -136,6 +135,8 @@ def sobol_unit_points(size: int, seed: int, d: int = 2) -> np.ndarray:
         raise err.under("design") from None
     if not isinstance(d, int) or isinstance(d, bool) or d < 1:
         raise ValueError(f"d={d!r}: the number of Sobol dimensions must be an integer ≥ 1")
+    from scipy.stats import qmc  # scipy.stats takes ~1 s to import: only when a design is drawn
+
     engine = qmc.Sobol(d=d, scramble=True, seed=design.sobol_seed)
     return engine.random_base2(design.m)
 

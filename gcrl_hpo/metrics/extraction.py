@@ -31,7 +31,6 @@ from typing import Literal
 
 import numpy as np
 import pandas as pd
-from scipy import stats
 
 __all__ = [
     "AWR_ONLY_DIAGNOSTICS",
@@ -424,6 +423,8 @@ def normalize_advantages(adv: object, method: Normalization = "raw") -> np.ndarr
     if method == "rank":
         if values.size == 1:
             return np.zeros(1)
+        from scipy import stats  # imported here: the read-only commands load this module
+
         return (stats.rankdata(values, method="average") - 1.0) / (values.size - 1)
     if method in ("zscore", "clipped_std"):
         mu, sigma = values.mean(), values.std()
@@ -489,6 +490,8 @@ def normalization_sensitivity(
 def _spearman(x: np.ndarray, y: np.ndarray) -> float:
     if np.all(x == x[0]) or np.all(y == y[0]):
         return float("nan")
+    from scipy import stats  # imported here: the read-only commands load this module
+
     return float(stats.spearmanr(x, y).statistic)
 
 

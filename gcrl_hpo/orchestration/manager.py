@@ -41,7 +41,6 @@ from gcrl_hpo.storage.schema import (
     write_study_attrs,
 )
 
-ManagerEvent = Callable[[dict[str, Any]], None]
 #: Called with a phase study once its best and status are recorded, e.g. the dashboard note of
 #: :func:`gcrl_hpo.analysis.publish.write_phase_note` (the CLI hands it down); it must not raise.
 PhaseCompleted = Callable[[optuna.Study], object]

@@ -811,7 +811,7 @@ def _measure_training_at(
     precision: str = "float32",
 ) -> _TrainingMeasurement:
     from gcrl_hpo.training.checkpoint import member_checkpoint_bytes
-    from gcrl_hpo.training.train import MemberTrainer, _member_chunk
+    from gcrl_hpo.training.train import MemberTrainer, member_chunk_size
 
     cuda = device.type == "cuda"
     mode = "compiled" if compile else "eager"
@@ -877,7 +877,7 @@ def _measure_training_at(
         peak_one=peak_one,
         peak_measured=peak_measured,
         dataset_device_bytes=dataset_device,
-        chunk_at_batch=_member_chunk("auto", batch_members, device, agent),
+        chunk_at_batch=member_chunk_size("auto", batch_members, device, agent),
         checkpoint=checkpoint,
         method=method,
     )

@@ -13,8 +13,6 @@ import os
 import signal
 import sys
 import time
-from collections.abc import Callable
-from dataclasses import dataclass
 from typing import Any
 
 import optuna
@@ -22,6 +20,7 @@ import optuna
 from gcrl_hpo.errors import GcrlHpoError
 from gcrl_hpo.landscape.execution import Execution, check_device_available
 from gcrl_hpo.landscape.spec import LandscapeSpec
+from gcrl_hpo.orchestration.events import CalibrationProgress, Event, EventCallback, PhaseStatus, StatusChanged
 from gcrl_hpo.orchestration.manager import (
     PhaseCompleted,
     advance,
@@ -38,21 +37,6 @@ from gcrl_hpo.storage.artifacts import open_artifact_store
 from gcrl_hpo.storage.rdb import StorageMissingError, fail_stale, open_storage
 from gcrl_hpo.storage.schema import StudyAttr, TrialAttr
 from gcrl_hpo.storage.urls import resolve_artifact_uri, resolve_storage_url
-
-RunEvent = Callable[[dict[str, Any]], None]
-
-
-@dataclass
-class PhaseStatus:
-    phase: int
-    complete: int
-    running: int
-    waiting: int
-    failed: int
-    configs_done: int
-    design_size: int
-    member_steps_per_s: float | None
-    eta_seconds: float | None
 
 
 def phase_status(storage: Any, spec: LandscapeSpec, phase: int, started: float) -> PhaseStatus:
@@ -176,7 +160,7 @@ def run_landscape(
     storage_url: str | None = None,
     artifact_uri: str | None = None,
     workers: int = 1,
-    on_event: RunEvent | None = None,
+    on_event: EventCallback | None = None,
     execution: Execution | None = None,
     poll_seconds: float = 1.0,
     heartbeat_interval: int | None = None,
@@ -209,7 +193,7 @@ def run_landscape(
 
         def calibration_progress(step: int, total: int, success: float) -> None:
             if on_event is not None:
-                on_event({"event": "calibrate", "step": step, "total": total, "success": success})
+                on_event(CalibrationProgress(step, total, success))
 
         calibrate(local, storage, calibration_progress)
     phase, finished = advance(storage, spec, store, fingerprint, on_phase_complete)
@@ -218,7 +202,7 @@ def run_landscape(
     def report() -> None:
         if on_event is not None:
             status = phase_status(storage, spec, phase, phase_started[phase])
-            on_event({"event": "status", "status": status, "finished": finished})
+            on_event(StatusChanged(status, finished))
 
     report()
     processes: list[multiprocessing.Process] = []
@@ -236,7 +220,7 @@ def run_landscape(
             completed = 0
             if ctx is not None:
 
-                def forward(event: dict[str, Any]) -> None:
+                def forward(event: Event) -> None:
                     if on_event is not None:
                         on_event(event)
 
@@ -244,7 +228,7 @@ def run_landscape(
             # A stop (SIGTERM / SIGHUP within stop_on_signals) waits for the manager's writes, then ends the loop.
             with stop.deferred():
                 if ctx is None:
-                    fail_stale(optuna.load_study(study_name=spec.study_name(phase), storage=storage))
+                    fail_stale(storage, optuna.load_study(study_name=spec.study_name(phase), storage=storage))
                 new_phase, finished = advance(storage, spec, store, on_phase_complete=on_phase_complete)
             stop.check()
             if new_phase != phase:

@@ -54,6 +54,15 @@ from submitit.helpers import Checkpointable, DelayedSubmission
 from gcrl_hpo.errors import GcrlHpoError
 from gcrl_hpo.landscape.execution import Execution
 from gcrl_hpo.landscape.spec import LandscapeSpec, spec_from_dict
+from gcrl_hpo.orchestration.events import (
+    CalibrationProgress,
+    Event,
+    EventCallback,
+    JobRequeued,
+    JobStarted,
+    JobStopped,
+    StatusChanged,
+)
 from gcrl_hpo.orchestration.manager import PhaseCompleted, advance, landscape_complete
 from gcrl_hpo.orchestration.runner import phase_status, prepare_landscape
 from gcrl_hpo.storage.artifacts import open_artifact_store
@@ -88,7 +97,6 @@ __all__ = [
 #: The submitit executors ``submit`` can use: SLURM, or processes on this machine (for tests and single machines).
 EXECUTORS = ("slurm", "local")
 
-JobEvent = Callable[[dict[str, Any]], None]
 
 _DEVICE_KINDS = ("cpu", "cuda", "mps", "xpu")
 
@@ -264,7 +272,7 @@ def manage_landscape(
     store: Any = None,
     fingerprint: dict[str, Any] | None = None,
     poll_seconds: float = 2.0,
-    on_event: JobEvent | None = None,
+    on_event: EventCallback | None = None,
     should_stop: Callable[[], bool] | None = None,
     on_phase_complete: PhaseCompleted | None = None,
 ) -> bool:
@@ -274,8 +282,8 @@ def manage_landscape(
 
     Idempotent like :func:`~gcrl_hpo.orchestration.manager.advance`: stopped anywhere and started again (a requeued
     manager job, another machine), it resumes where the storage says the work stands.
-    ``on_event`` gets ``{"event": "status", "status": PhaseStatus, "finished": bool}`` whenever the open phase's
-    counts change. ``on_phase_complete(study)`` runs whenever it completes a phase.
+    ``on_event`` gets a :class:`~gcrl_hpo.orchestration.events.StatusChanged` whenever the open phase's counts
+    change. ``on_phase_complete(study)`` runs whenever it completes a phase.
     """
     phase, finished = advance(storage, spec, store, fingerprint, on_phase_complete)
     started = {phase: time.time()}
@@ -289,14 +297,14 @@ def manage_landscape(
         key = (status.phase, status.complete, status.running, status.waiting, status.failed, finished)
         if key != last:
             last = key
-            on_event({"event": "status", "status": status, "finished": finished})
+            on_event(StatusChanged(status, finished))
 
     report()
     while not finished:
         if should_stop is not None and should_stop():
             return False
         time.sleep(poll_seconds)
-        fail_stale(optuna.load_study(study_name=spec.study_name(phase), storage=storage))
+        fail_stale(storage, optuna.load_study(study_name=spec.study_name(phase), storage=storage))
         new_phase, finished = advance(storage, spec, store, on_phase_complete=on_phase_complete)
         if new_phase != phase:
             phase = new_phase
@@ -390,7 +398,7 @@ class _TimeLimitGuard:
         self.job.stop_reason = f"SLURM signal {signal.Signals(signum).name}: time limit or preemption"
         stop = _stop_request()
         if stop is None:
-            self.job._emit({"event": "requeue", "role": "worker", "reason": self.job.stop_reason})
+            self.job.emit(JobRequeued("worker", self.job.stop_reason))
             self.hand_over(frame)
             return
         already = bool(getattr(stop, "requested", False))
@@ -434,10 +442,10 @@ class WorkerJob(Checkpointable):
     threads: int | None = None
     poll_seconds: float = 2.0
     stop_deadline_s: float = 60.0
-    on_event: JobEvent | None = None
+    on_event: EventCallback | None = None
     stop_reason: str | None = field(default=None, compare=False, repr=False)
 
-    def _emit(self, event: dict[str, Any]) -> None:
+    def emit(self, event: Event) -> None:
         if self.on_event is not None:
             self.on_event(event)
 
@@ -452,7 +460,7 @@ class WorkerJob(Checkpointable):
 
         if self.threads:
             torch.set_num_threads(self.threads)
-        self._emit({"event": "start", "role": "worker", "landscape": self.landscape, "pid": os.getpid()})
+        self.emit(JobStarted("worker", self.landscape, os.getpid()))
         guard = _TimeLimitGuard(self, self.stop_deadline_s)
         guard.install()
         from gcrl_hpo.orchestration.worker import WorkerContext, run_worker
@@ -473,12 +481,12 @@ class WorkerJob(Checkpointable):
             # Its claimed trials are released (after a snapshot, when it stopped at a step boundary).
             done = int(getattr(stopped, "completed", done) or 0)
             if self.stop_reason is None:  # SIGTERM / SIGHUP: cancelled, not requeued
-                self._emit({"event": "stopped", "role": "worker", "reason": getattr(stopped, "reason", "")})
+                self.emit(JobStopped("worker", getattr(stopped, "reason", "")))
                 raise SystemExit(getattr(stopped, "exit_code", 143)) from None
         finally:
             ctx.close()
         if guard.signalled:
-            self._emit({"event": "requeue", "role": "worker", "reason": self.stop_reason})
+            self.emit(JobRequeued("worker", self.stop_reason))
             guard.hand_over()  # checkpoint() → requeue → exit
         return done
 
@@ -505,13 +513,13 @@ class ManagerJob(Checkpointable):
     heartbeat: dict[str, Any] = field(default_factory=dict)
     fingerprint: dict[str, Any] | None = None
     poll_seconds: float = 2.0
-    on_event: JobEvent | None = None
+    on_event: EventCallback | None = None
     on_phase_complete: PhaseCompleted | None = None
 
     def __call__(self) -> bool:
         spec = spec_from_dict(self.spec)
         if self.on_event is not None:
-            self.on_event({"event": "start", "role": "manager", "landscape": spec.name, "pid": os.getpid()})
+            self.on_event(JobStarted("manager", spec.name, os.getpid()))
         storage = open_storage(self.storage_url, create=False, **self.heartbeat)
         store = open_artifact_store(self.artifact_uri)
         if spec.phases.calibrate:
@@ -519,7 +527,7 @@ class ManagerJob(Checkpointable):
 
             def progress(step: int, total: int, success: float) -> None:
                 if self.on_event is not None:
-                    self.on_event({"event": "calibrate", "step": step, "total": total, "success": success})
+                    self.on_event(CalibrationProgress(step, total, success))
 
             calibrate(self.execution.over(Execution.of(spec)).apply(spec), storage, progress)
         return manage_landscape(
@@ -657,7 +665,7 @@ def submit_landscape(
     grace_period: int | None = None,
     poll_seconds: float = 2.0,
     dry_run: bool = False,
-    on_event: JobEvent | None = None,
+    on_event: EventCallback | None = None,
     on_phase_complete: PhaseCompleted | None = None,
 ) -> Submission:
     """Validate, create or resume the landscape, and submit its manager and ``workers`` worker jobs.
@@ -758,7 +766,7 @@ def submit_landscape(
 def wait_for_submission(
     submission: Submission,
     poll_seconds: float = 5.0,
-    on_event: JobEvent | None = None,
+    on_event: EventCallback | None = None,
     linger_seconds: float = 120.0,
 ) -> bool:
     """Wait until the landscape is complete and its jobs have ended (``True``), or every job ended first
@@ -793,7 +801,7 @@ def wait_for_submission(
                     key = (status.phase, status.complete, status.running, status.waiting, status.failed, complete)
                     if key != last:
                         last = key
-                        on_event({"event": "status", "status": status, "finished": complete})
+                        on_event(StatusChanged(status, complete))
         if complete:
             completed_at = completed_at or time.monotonic()
             if jobs_done or time.monotonic() - completed_at > linger_seconds:

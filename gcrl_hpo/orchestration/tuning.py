@@ -26,7 +26,6 @@ results, so the dashboard, ``status`` and the analysis read it; what differs is 
 from __future__ import annotations
 
 import warnings
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -35,6 +34,7 @@ from optuna.trial import FrozenTrial, TrialState
 
 from gcrl_hpo.landscape.execution import Execution
 from gcrl_hpo.landscape.spec import LandscapeSpec, TuningSpec
+from gcrl_hpo.orchestration.events import Event, EventCallback, PhaseOpened, TrialsProposed
 from gcrl_hpo.orchestration.manager import (
     PhaseCompleted,
     check_same_landscape,
@@ -49,8 +49,6 @@ from gcrl_hpo.orchestration.manager import (
 from gcrl_hpo.orchestration.worker import WorkerContext, train_held, work_once
 from gcrl_hpo.storage.rdb import HeartbeatThread, fail_stale
 from gcrl_hpo.storage.schema import StudyAttr, TrialAttr, enqueue_config, write_trial_attrs
-
-TuneEvent = Callable[[dict[str, Any]], None]
 
 #: Trial user attributes of proposals that never train.
 DUPLICATE_OF = "duplicate_of"
@@ -216,7 +214,7 @@ def propose(ctx: WorkerContext, spec: LandscapeSpec, phase: int) -> tuple[optuna
         for trial in asked:
             storage.set_trial_state_values(trial._trial_id, TrialState.FAIL)
         raise
-    held = _keep_new_and_within_budget(study, asked, budget, spec)
+    held = _keep_new_and_within_budget(storage, study, asked, budget, spec)
     heartbeat = HeartbeatThread(storage, held)
     heartbeat.start()
     return study, held, heartbeat
@@ -231,10 +229,9 @@ def _beat(storage: Any, trial_id: int) -> None:
 
 
 def _keep_new_and_within_budget(
-    study: optuna.Study, asked: list[optuna.trial.Trial], budget: int, spec: LandscapeSpec
+    storage: Any, study: optuna.Study, asked: list[optuna.trial.Trial], budget: int, spec: LandscapeSpec
 ) -> list[int]:
     """Give the asked trials their config index and seeds; prune duplicates and those beyond the budget."""
-    storage = study._storage
     seeds = list(range(spec.seeds))
     for trial in asked:
         write_trial_attrs(storage, trial._trial_id, config_index=trial.number, seeds=seeds)
@@ -267,7 +264,7 @@ def tune(
     spec: LandscapeSpec,
     storage_url: str | None = None,
     artifact_uri: str | None = None,
-    on_event: TuneEvent | None = None,
+    on_event: EventCallback | None = None,
     execution: Execution | None = None,
     poll_seconds: float = 1.0,
     heartbeat_interval: int | None = None,
@@ -288,7 +285,7 @@ def tune(
     ctx = WorkerContext(storage, store, execution=Execution.of(local))
     stop = ctx.stop
 
-    def forward(event: dict[str, Any]) -> None:
+    def forward(event: Event) -> None:
         if on_event is not None:
             on_event(event)
 
@@ -299,16 +296,16 @@ def tune(
             if not completed:
                 with stop.deferred():
                     study = optuna.load_study(study_name=spec.study_name(phase), storage=storage)
-                    fail_stale(study)
+                    fail_stale(storage, study)
                     study, held, heartbeat = propose(ctx, spec, phase)
                 if held:
-                    forward({"event": "proposed", "phase": phase, "trials": _numbers(storage, held)})
+                    forward(TrialsProposed(phase, _numbers(storage, held)))
                     completed = train_held(ctx, study, spec, phase, held, heartbeat, forward)
             with stop.deferred():
                 new_phase, finished = advance_tuning(storage, spec, store, on_phase_complete=on_phase_complete)
             stop.check()
             if new_phase != phase:
-                forward({"event": "phase", "phase": new_phase})
+                forward(PhaseOpened(new_phase))
                 phase = new_phase
             if not completed and not finished and stop.wait(poll_seconds):
                 raise stop.error()

@@ -43,6 +43,16 @@ from gcrl_hpo.landscape.design import DesignPoint, design_from_dicts
 from gcrl_hpo.landscape.execution import Execution, check_device_available
 from gcrl_hpo.landscape.numerics import check_numerics
 from gcrl_hpo.landscape.spec import LandscapeSpec, spec_from_dict
+from gcrl_hpo.orchestration.events import (
+    EventCallback,
+    SnapshotRefused,
+    SnapshotWritten,
+    TrainingProgress,
+    TrialResumed,
+    TrialsClaimed,
+    TrialsCompleted,
+    TrialsReleased,
+)
 from gcrl_hpo.orchestration.manager import check_fingerprint, landscape_complete, open_phase
 from gcrl_hpo.orchestration.phase_job import build_agent, config_rows, phase_members, point_config, run_phase_job
 from gcrl_hpo.orchestration.stopping import STOP, StopRequest, WorkerStopped
@@ -66,8 +76,6 @@ from gcrl_hpo.training.checkpoint import (
     snapshot_bytes,
 )
 from gcrl_hpo.training.diagnostics import diagnostics_npz_bytes, json_diagnostics
-
-WorkerEvent = Callable[[dict[str, Any]], None]
 
 _logger = logging.getLogger(__name__)
 
@@ -156,7 +164,7 @@ def trial_point(spec: LandscapeSpec, trial: Any, design: dict[int, DesignPoint])
     return DesignPoint(index=index, unit=(), values=values)
 
 
-def work_once(ctx: WorkerContext, landscape: str, on_event: WorkerEvent | None = None) -> int:
+def work_once(ctx: WorkerContext, landscape: str, on_event: EventCallback | None = None) -> int:
     """Claim up to one batch of waiting trials of ``landscape``'s open phase, train and complete them.
 
     Returns the number of trials completed (0 when nothing was waiting). Whatever stops it (a stop request, Ctrl-C,
@@ -168,13 +176,13 @@ def work_once(ctx: WorkerContext, landscape: str, on_event: WorkerEvent | None =
         return 0
     study = optuna.load_study(study_name=study_name(landscape, found), storage=ctx.storage)
     with ctx.stop.deferred():  # failing a stale trial and enqueuing its retry copy are not cut apart by a signal
-        fail_stale(study)
+        fail_stale(ctx.storage, study)
     ctx.stop.check()
     attrs = study.user_attrs
     spec = ctx.spec(attrs[StudyAttr.SPEC])
     # Load (and fingerprint-check) the data before claiming: a machine with the wrong data trains nothing.
     ctx.data(spec, attrs.get(StudyAttr.DATASET_FINGERPRINT))
-    study_id = study._study_id
+    study_id = ctx.storage.get_study_id_from_name(study.study_name)
     # A signal while claiming only records the stop (the claim finishes, then the trials are released below): no
     # trial is ever claimed without being released or trained.
     with ctx.stop.deferred():
@@ -193,7 +201,7 @@ def train_held(
     phase: int,
     held: list[int],
     heartbeat: HeartbeatThread,
-    on_event: WorkerEvent | None = None,
+    on_event: EventCallback | None = None,
 ) -> int:
     """Train and complete trials this process holds RUNNING (claimed WAITING trials, or trials a tuner asked for),
     whose ``heartbeat`` thread was started (within ``ctx.stop.deferred()``) as soon as they became RUNNING.
@@ -207,11 +215,13 @@ def train_held(
     except BaseException as err:
         with ctx.stop.deferred():  # a signal now must not cut the release short
             reason = f"worker stopped ({err.reason})" if isinstance(err, WorkerStopped) else None
-            released = _release(ctx, study._study_id, held, reason or "worker stopped or failed")
+            released = _release(
+                ctx, ctx.storage.get_study_id_from_name(study.study_name), held, reason or "worker stopped or failed"
+            )
             if isinstance(err, WorkerStopped):
                 err.released.extend(released)
             if on_event and released:
-                on_event({"event": "released", "phase": phase, "trials": released, "reason": reason})
+                on_event(TrialsReleased(phase, released, reason or "worker stopped or failed"))
         raise
     finally:
         heartbeat.stop()
@@ -280,7 +290,7 @@ def _load_snapshot(ctx, spec, attrs, phase, trial, point, agent, on_event) -> Tr
     except (ArtifactError, CheckpointError, KeyError, TypeError, ValueError) as err:
         _logger.warning("refused %s; it trains from the phase start: %s", source, err)
         if on_event:
-            on_event({"event": "snapshot_refused", "phase": phase, "trial": trial.number, "reason": str(err)})
+            on_event(SnapshotRefused(phase, trial.number, str(err)))
         return None
     return snapshot
 
@@ -336,16 +346,7 @@ class _SnapshotWriter:
             size += len(blob)
             written.append(trial.number)
         if self.on_event and written:
-            self.on_event(
-                {
-                    "event": "snapshot",
-                    "phase": self.phase,
-                    "step": int(step),
-                    "trials": written,
-                    "bytes": size,
-                    "seconds": time.perf_counter() - start,
-                }
-            )
+            self.on_event(SnapshotWritten(self.phase, int(step), written, size, time.perf_counter() - start))
 
     def discard(self, trial) -> None:
         """Remove every snapshot artifact of ``trial`` (it is complete)."""
@@ -370,7 +371,7 @@ def _train_claimed(ctx, study, spec, attrs, phase, claimed, on_event) -> int:
     cache: dict = {}
     starts = {t.number: _start_checkpoints(ctx, spec, _start_record(attrs, t), cache) for t in trials}
     if on_event:
-        on_event({"event": "claimed", "phase": phase, "trials": [t.number for t in trials]})
+        on_event(TrialsClaimed(phase, [t.number for t in trials]))
     # Trials resume from their snapshots; one training batch per (step to resume from, network structure).
     snapshots: dict[int, TrainingSnapshot] = {}
     groups: dict[tuple[int, Any], list[Any]] = {}
@@ -389,7 +390,7 @@ def _train_claimed(ctx, study, spec, attrs, phase, claimed, on_event) -> int:
             }
             write_trial_attrs(ctx.storage, trial._trial_id, resumed_from=resumed_from)
             if on_event:
-                on_event({"event": "resumed", "phase": phase, "trial": trial.number, **resumed_from})
+                on_event(TrialResumed(phase, trial.number, **resumed_from))
         groups.setdefault((snapshot.step if snapshot is not None else start_step, structure), []).append(trial)
     me = worker_id()
     completed = 0
@@ -399,7 +400,7 @@ def _train_claimed(ctx, study, spec, attrs, phase, claimed, on_event) -> int:
             ctx, spec, attrs, phase, group, points, data, starts, snapshots, on_event, me, resume_step
         )
     if on_event:
-        on_event({"event": "completed", "phase": phase, "trials": [t.number for t in trials]})
+        on_event(TrialsCompleted(phase, [t.number for t in trials]))
     return completed
 
 
@@ -416,9 +417,7 @@ def _train_group(ctx, spec, attrs, phase, trials, points, data, starts, snapshot
 
     def progress(done: int, total: int) -> None:
         if on_event:
-            on_event(
-                {"event": "train", "phase": phase, "done": done, "total": total, "members": len(points) * spec.seeds}
-            )
+            on_event(TrainingProgress(phase, done, total, len(points) * spec.seeds))
 
     result = run_phase_job(
         spec,
@@ -491,7 +490,7 @@ def run_worker(
     ctx: WorkerContext,
     landscape: str,
     poll_seconds: float = 2.0,
-    on_event: WorkerEvent | None = None,
+    on_event: EventCallback | None = None,
     is_finished: Callable[[], bool] | None = None,
 ) -> int:
     """Work until the landscape is complete (or ``is_finished()``); return the number of trials completed.

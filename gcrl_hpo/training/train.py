@@ -41,7 +41,7 @@ from gcrl_hpo.data.sampler import MemberBatchSampler
 CPU_CHUNK_ELEMENTS = 1 << 20
 
 
-def _member_chunk(value: int | str | None, members: int, device: torch.device, agent: Agent) -> int:
+def member_chunk_size(value: int | str | None, members: int, device: torch.device, agent: Agent) -> int:
     if value is None:
         return max(1, members)
     if value == "auto":
@@ -181,7 +181,7 @@ class MemberTrainer:
         self._target_slice = agent.layout.group_slice(agent.target_group) if agent.target_group else None
         self._loss_fn = torch.compile(self._member_losses, dynamic=False) if compile else self._member_losses
         self._update_fn = torch.compile(self._update, dynamic=False) if compile else self._update
-        self.member_chunk = _member_chunk(member_chunk, len(self.members), self.device, agent)
+        self.member_chunk = member_chunk_size(member_chunk, len(self.members), self.device, agent)
         count = -(-len(self.members) // self.member_chunk)
         bounds = np.linspace(0, len(self.members), count + 1).round().astype(int)  # near-equal chunks
         self._chunks = [slice(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]

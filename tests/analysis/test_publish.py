@@ -14,7 +14,7 @@ import optuna
 import pytest
 from optuna.trial import TrialState
 
-from gcrl_hpo.analysis.publish import phase_note, publish_landscape
+from gcrl_hpo.analysis.publish import phase_note, publish_landscape, write_phase_note
 from gcrl_hpo.analysis.synthetic import build_synthetic_landscape
 from gcrl_hpo.orchestration.manager import try_complete_phase
 from gcrl_hpo.storage.artifacts import open_artifact_store
@@ -81,7 +81,7 @@ def _finish_last_config(storage) -> optuna.Study:
     for key, value in attrs.items():
         storage.set_trial_user_attr(waiting._trial_id, key, value)
     storage.set_trial_state_values(waiting._trial_id, TrialState.COMPLETE, [trial_value(values)])
-    best = try_complete_phase(study, 4)
+    best = try_complete_phase(study, 4, on_complete=write_phase_note)  # the callback `run` hands the manager
     assert best is not None and best.user_attrs[TrialAttr.CONFIG_INDEX] == 1
     return study
 

@@ -11,6 +11,7 @@ import time
 import urllib.request
 from pathlib import Path
 
+import optuna
 import pytest
 
 from gcrl_hpo.data.generation import generate_dataset
@@ -60,6 +61,12 @@ def test_run_prints_the_landscape_table_and_uses_the_default_storage(finished_la
     assert "phase 1" in result.stdout and "phase 2" in result.stdout and "★" in result.stdout
     assert (root / "gcrl-hpo-data" / "gcrl_hpo.db").exists() and not (root / "storage").exists()
     assert any((root / "gcrl-hpo-data" / "artifacts").rglob("*")), "checkpoints land in the default artifact store"
+    from optuna_dashboard import get_note
+
+    storage = f"sqlite:///{root / 'gcrl-hpo-data' / 'gcrl_hpo.db'}"
+    for phase in (1, 2):  # `run` hands the manager optuna-dashboard's note: each completed phase has one
+        study = optuna.load_study(study_name=f"clitiny/phase-{phase}", storage=storage)
+        assert "★" in get_note(study) and study.metric_names == ["success"]
     again = cli("run", "spec.toml", cwd=root)  # resuming a finished landscape trains nothing
     assert again.returncode == 0 and "complete" in again.stdout
 

@@ -11,6 +11,7 @@ from optuna.trial import TrialState
 
 from gcrl_hpo.landscape.design import landscape_design
 from gcrl_hpo.landscape.spec import spec_from_dict
+from gcrl_hpo.orchestration.events import TrialsClaimed
 from gcrl_hpo.orchestration.manager import advance, landscape_complete
 from gcrl_hpo.orchestration.phase_job import batch_config, phase_members, point_config
 from gcrl_hpo.orchestration.worker import WorkerContext, work_once
@@ -64,7 +65,7 @@ def test_an_expectile_axis_batches_its_configurations_and_reaches_the_losses(tmp
     store = open_artifact_store(str(tmp_path / "artifacts"))
     events: list[dict] = []
     run_to_end(storage, store, spec, events)
-    claims = [e["trials"] for e in events if e["event"] == "claimed"]
+    claims = [e.trials for e in events if isinstance(e, TrialsClaimed)]
     assert claims and all(len(c) == 4 for c in claims)  # one batch of all 4 configurations per phase
     for phase in (1, 2):
         study = optuna.load_study(study_name=spec.study_name(phase), storage=storage)
@@ -93,7 +94,7 @@ def test_a_width_axis_trains_each_shape_in_its_own_batch_with_its_own_shapes(tmp
     run_to_end(storage, store, spec, events)
     study = optuna.load_study(study_name=spec.study_name(1), storage=storage)
     by_number = {t.number: t for t in study.get_trials(deepcopy=False)}
-    for claim in (e["trials"] for e in events if e["event"] == "claimed"):
+    for claim in (e.trials for e in events if isinstance(e, TrialsClaimed)):
         assert len({by_number[n].params["value_width"] for n in claim}) == 1  # never two shapes in one batch
     for trial in by_number.values():
         assert trial.state == TrialState.COMPLETE

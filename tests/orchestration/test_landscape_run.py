@@ -13,9 +13,9 @@ from pathlib import Path
 import optuna
 import pytest
 import torch
+from factories import tiny_spec as make_tiny_spec
 from optuna.trial import TrialState
 
-from gcrl_hpo.data.generation import generate_dataset
 from gcrl_hpo.data.loading import load_offline_data
 from gcrl_hpo.evaluation import RolloutEvaluator
 from gcrl_hpo.landscape.design import design_from_dicts
@@ -32,28 +32,8 @@ from gcrl_hpo.training.checkpoint import read_member_checkpoint
 NAME = "pointmaze-medium-navigate-v0"
 
 
-@pytest.fixture(scope="module")
-def dataset_dir(tmp_path_factory):
-    directory = tmp_path_factory.mktemp("data")
-    generate_dataset(NAME, episodes=3, dataset_dir=directory, max_episode_steps=200)
-    return directory
-
-
 def tiny_spec(dataset_dir: Path, name: str = "tiny", size: int = 4, steps=(10, 20), members: int = 4, seeds: int = 2):
-    return spec_from_dict(
-        {
-            "name": name,
-            "agent": "gcivl",
-            "dataset": NAME,
-            "dataset_dir": str(dataset_dir),
-            "seeds": seeds,
-            "design": {"size": size},
-            "phases": {"steps": list(steps)},
-            "evaluation": {"episodes_per_task": 1, "max_episode_steps": 30},
-            "agent_config": {"actor_hidden": [8, 8], "value_hidden": [8, 8], "batch_size": 16},
-            "worker": {"members_per_worker": members},
-        }
-    )
+    return make_tiny_spec(dataset_dir, name, size=size, steps=steps, members=members, seeds=seeds)
 
 
 def phase_trials(storage, spec, phase):

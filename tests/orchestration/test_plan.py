@@ -8,11 +8,11 @@ import os
 from pathlib import Path
 
 import pytest
+from factories import tiny_spec as make_tiny_spec
 from typer.testing import CliRunner
 
 from gcrl_hpo.agents.registry import make_agent
 from gcrl_hpo.cli.app import app
-from gcrl_hpo.landscape.spec import spec_from_dict
 from gcrl_hpo.orchestration.plan import MeasurementCache, batch_sizes, plan_landscape
 
 NAME = "pointmaze-medium-navigate-v0"
@@ -46,20 +46,16 @@ members_per_worker = 4
 
 
 def tiny_spec(dataset_dir: Path, **phases) -> object:
-    return spec_from_dict(
-        {
-            "name": "plan",
-            "agent": "gcivl",
-            "dataset": NAME,
-            "dataset_dir": str(dataset_dir),
-            "seeds": SEEDS,
-            "design": {"size": DESIGN},
-            "phases": phases or {"steps": list(STEPS)},
-            "evaluation": {"episodes_per_task": 1, "max_episode_steps": EPISODE_STEPS},
-            "agent_config": {"actor_hidden": [8, 8], "value_hidden": [8, 8], "batch_size": 16},
-            "diagnostics": {"batches": 1, "batch_size": 16, "negatives": 7},
-            "worker": {"members_per_worker": MEMBERS_PER_WORKER},
-        }
+    return make_tiny_spec(
+        dataset_dir,
+        "plan",
+        seeds=SEEDS,
+        size=DESIGN,
+        steps=STEPS,
+        phases=phases or None,
+        max_episode_steps=EPISODE_STEPS,
+        diagnostics={"batches": 1, "batch_size": 16, "negatives": 7},
+        members=MEMBERS_PER_WORKER,
     )
 
 

@@ -16,11 +16,11 @@ import numpy as np
 import optuna
 import pytest
 import torch
+from factories import tiny_spec as make_tiny_spec
 from optuna.trial import TrialState
 
-from gcrl_hpo.data.generation import generate_dataset
 from gcrl_hpo.landscape.execution import Execution
-from gcrl_hpo.landscape.spec import spec_from_dict
+from gcrl_hpo.orchestration.events import SnapshotRefused, SnapshotWritten, TrialResumed
 from gcrl_hpo.orchestration.manager import advance
 from gcrl_hpo.orchestration.stopping import STOP, StopRequest, WorkerStopped, stop_on_signals
 from gcrl_hpo.orchestration.worker import WorkerContext, work_once
@@ -33,28 +33,17 @@ from gcrl_hpo.training.checkpoint import read_member_checkpoint
 NAME = "pointmaze-medium-navigate-v0"
 
 
-@pytest.fixture(scope="module")
-def dataset_dir(tmp_path_factory):
-    directory = tmp_path_factory.mktemp("data")
-    generate_dataset(NAME, episodes=3, dataset_dir=directory, max_episode_steps=200)
-    return directory
-
-
 def tiny_spec(dataset_dir, name="snap", size=4, steps=20, seeds=2, members=4, snapshot_seconds=1e-4):
-    return spec_from_dict(
-        {
-            "name": name,
-            "agent": "gcivl",
-            "dataset": NAME,
-            "dataset_dir": str(dataset_dir),
-            "seeds": seeds,
-            "design": {"size": size},
-            "phases": {"steps": [steps]},
-            "evaluation": {"episodes_per_task": 1, "max_episode_steps": 20},
-            "agent_config": {"actor_hidden": [8, 8], "value_hidden": [8, 8], "batch_size": 16},
-            "diagnostics": {"batches": 2, "batch_size": 16, "negatives": 7},
-            "worker": {"members_per_worker": members, "snapshot_seconds": snapshot_seconds},
-        }
+    return make_tiny_spec(
+        dataset_dir,
+        name,
+        size=size,
+        steps=(steps,),
+        seeds=seeds,
+        members=members,
+        max_episode_steps=20,
+        diagnostics={"batches": 2, "batch_size": 16, "negatives": 7},
+        worker={"snapshot_seconds": snapshot_seconds},
     )
 
 
@@ -76,7 +65,7 @@ def complete_by_config(storage, spec):
 def stop_after(stop: StopRequest, step: int, events: list):
     def on_event(event):
         events.append(event)
-        if event["event"] == "snapshot" and event["step"] >= step:
+        if isinstance(event, SnapshotWritten) and event.step >= step:
             stop.request("test stop")
 
     return on_event
@@ -116,8 +105,8 @@ def test_a_stopped_trial_resumes_from_its_snapshot_with_the_uninterrupted_result
     first.close()
     # The stop is noticed at the next step boundary, where a last snapshot is written before the release.
     assert stopped.value.released == [0, 1]
-    snapshots = [e for e in events if e["event"] == "snapshot"]
-    assert [e["step"] for e in snapshots] == list(range(1, 10)) and all(e["trials"] == [0, 1] for e in snapshots)
+    snapshots = [e for e in events if isinstance(e, SnapshotWritten)]
+    assert [e.step for e in snapshots] == list(range(1, 10)) and all(e.trials == [0, 1] for e in snapshots)
     by_number = {t.number: t for t in trials_of(storage, spec)}
     for number, copy in ((0, 4), (1, 5)):
         assert by_number[number].state == TrialState.FAIL and TrialAttr.RELEASED in by_number[number].user_attrs
@@ -134,8 +123,8 @@ def test_a_stopped_trial_resumes_from_its_snapshot_with_the_uninterrupted_result
     second = WorkerContext(storage, store, execution=Execution(members_per_worker=8))
     assert work_once(second, spec.name, resumer_events.append) == 4
     second.close()
-    resumed = [e for e in resumer_events if e["event"] == "resumed"]
-    assert [(e["trial"], e["trial_number"], e["step"]) for e in resumed] == [(4, 0, 9), (5, 1, 9)]
+    resumed = [e for e in resumer_events if isinstance(e, TrialResumed)]
+    assert [(e.trial, e.trial_number, e.step) for e in resumed] == [(4, 0, 9), (5, 1, 9)]
     done = complete_by_config(storage, spec)
     assert done[0].number == 4 and done[0].user_attrs[TrialAttr.RESUMED_FROM]["step"] == 9
     assert done[1].user_attrs[TrialAttr.RESUMED_FROM] == {
@@ -174,7 +163,7 @@ def test_sighup_stops_a_worker_and_a_tampered_or_foreign_snapshot_is_refused(tmp
     signalled = []
 
     def hang_up(event):
-        if event["event"] == "snapshot" and event["step"] == 2:
+        if isinstance(event, SnapshotWritten) and event.step == 2:
             signalled.append(time.time())
             os.kill(os.getpid(), signal.SIGHUP)  # the real handler: noticed at the next step boundary
 
@@ -198,10 +187,10 @@ def test_sighup_stops_a_worker_and_a_tampered_or_foreign_snapshot_is_refused(tmp
     stop.clear()
     assert work_once(ctx, spec.name, events.append) == 2
     ctx.close()
-    refused = {e["trial"]: e["reason"] for e in events if e["event"] == "snapshot_refused"}
+    refused = {e.trial: e.reason for e in events if isinstance(e, SnapshotRefused)}
     assert "config_index=1" in refused[2] and "0 was expected" in refused[2]
     assert "sha256" in refused[3]
-    assert not [e for e in events if e["event"] == "resumed"]
+    assert not [e for e in events if isinstance(e, TrialResumed)]
     done = complete_by_config(storage, spec)
     assert {t.number for t in done.values()} == {2, 3}
     assert all(
@@ -328,7 +317,7 @@ def test_sigterm_releases_the_trials_within_5_s_and_the_next_worker_resumes_them
     with pytest.raises(WorkerStopped):
         work_once(ctx, spec.name, stop_after(stop, 0, events))
     ctx.close()
-    assert {e["trial"]: e["step"] for e in events if e["event"] == "resumed"} == snapshot_steps
+    assert {e.trial: e.step for e in events if isinstance(e, TrialResumed)} == snapshot_steps
     trials = {t.number: t for t in trials_of(storage, spec)}
     assert all(trials[n].user_attrs[TrialAttr.RESUMED_FROM]["step"] == step for n, step in snapshot_steps.items())
 
@@ -439,7 +428,7 @@ def test_run_stops_on_request_and_releases_its_trials(tmp_path, dataset_dir):
     url = f"sqlite:///{tmp_path / 'gcrl_hpo.db'}"
 
     def on_event(event):
-        if event["event"] == "snapshot":
+        if isinstance(event, SnapshotWritten):
             STOP.request("test stop")
 
     try:

@@ -14,11 +14,11 @@ from pathlib import Path
 import optuna
 import pytest
 import submitit
+from factories import tiny_spec as make_tiny_spec
 from optuna.trial import TrialState
 from typer.testing import CliRunner
 
 from gcrl_hpo.cli.app import app
-from gcrl_hpo.landscape.spec import spec_from_dict
 from gcrl_hpo.orchestration import slurm
 from gcrl_hpo.orchestration.manager import advance
 from gcrl_hpo.orchestration.slurm import (
@@ -66,20 +66,7 @@ members_per_worker = 4
 
 
 def tiny_spec(dataset_dir: Path, name: str = "subtiny", steps=(10, 20)):
-    return spec_from_dict(
-        {
-            "name": name,
-            "agent": "gcivl",
-            "dataset": NAME,
-            "dataset_dir": str(dataset_dir),
-            "seeds": 2,
-            "design": {"size": 4},
-            "phases": {"steps": list(steps)},
-            "evaluation": {"episodes_per_task": 1, "max_episode_steps": 30},
-            "agent_config": {"actor_hidden": [8, 8], "value_hidden": [8, 8], "batch_size": 16},
-            "worker": {"members_per_worker": 4},
-        }
-    )
+    return make_tiny_spec(dataset_dir, name, steps=steps)
 
 
 def phase_trials(storage, spec, phase):

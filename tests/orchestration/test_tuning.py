@@ -19,6 +19,7 @@ from gcrl_hpo.data.loading import load_offline_data
 from gcrl_hpo.errors import GcrlHpoError
 from gcrl_hpo.evaluation import RolloutEvaluator
 from gcrl_hpo.landscape.spec import SpecError, spec_from_dict
+from gcrl_hpo.orchestration.events import TrialsProposed
 from gcrl_hpo.orchestration.manager import advance
 from gcrl_hpo.orchestration.phase_job import run_phase_job
 from gcrl_hpo.orchestration.runner import run_landscape
@@ -97,7 +98,7 @@ def test_halving_keeps_the_top_configurations_each_continuing_its_own_checkpoint
     url, artifacts = f"sqlite:///{tmp_path / 'db.sqlite'}", str(tmp_path / "artifacts")
     events: list[dict] = []
     tune(spec, url, artifacts, on_event=events.append)
-    proposed = [e["trials"] for e in events if e["event"] == "proposed"]
+    proposed = [e.trials for e in events if isinstance(e, TrialsProposed)]
     assert proposed == [[0, 1], [2, 3]]  # batches of members_per_worker / seeds = 2 configurations
     first = complete(phase_trials(url, spec, 1))
     assert sorted(first) == [0, 1, 2, 3]
@@ -164,8 +165,8 @@ TUNER = textwrap.dedent(
     from gcrl_hpo.orchestration.tuning import tune
     spec = spec_from_dict(json.loads(sys.argv[1]))
     def on_event(event):
-        if event["event"] in ("proposed", "claimed"):
-            print(event["event"], flush=True)
+        if type(event).__name__ in ("TrialsProposed", "TrialsClaimed"):
+            print(type(event).__name__, flush=True)
     with stop_on_signals():
         tune(spec, sys.argv[2], sys.argv[3], on_event=on_event, heartbeat_interval=1, grace_period=3)
     """
@@ -191,7 +192,7 @@ def test_a_killed_tuner_resumes_from_the_storage_training_each_configuration_onc
     url, artifacts = f"sqlite:///{tmp_path / 'db.sqlite'}", str(tmp_path / "artifacts")
     process = start_tuner(spec_dict, url, artifacts)
     try:
-        assert process.stdout.readline().strip() == "proposed"
+        assert process.stdout.readline().strip() == "TrialsProposed"
         time.sleep(0.5)
         process.send_signal(signal.SIGKILL)  # no release: its trials must come back through their heartbeats
         process.wait(timeout=30)

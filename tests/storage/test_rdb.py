@@ -330,13 +330,13 @@ def test_stale_trial_is_failed_and_retried_while_a_beating_one_is_not(storage_ur
     _enqueue(other, 1)
     (doomed,) = claim_waiting_trials(no_retry, no_retry.get_study_id_from_name("land/phase-2"), 1)
 
-    assert fail_stale(study) == []  # fresh heartbeats
+    assert fail_stale(storage, study) == []  # fresh heartbeats
     with HeartbeatThread(storage, [alive]) as beating:
         assert beating.interval == 1
         time.sleep(3.6)  # SQLite's now() has 1 s resolution: comfortably past the 2 s grace period
-        assert fail_stale(study) == [0]
-        assert fail_stale(study) == []  # a trial is failed (and retried) once
-        assert fail_stale(other) == [0]
+        assert fail_stale(storage, study) == [0]
+        assert fail_stale(storage, study) == []  # a trial is failed (and retried) once
+        assert fail_stale(no_retry, other) == [0]
     assert beating.last_error is None
 
     trials = study.get_trials(deepcopy=False)

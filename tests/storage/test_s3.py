@@ -17,11 +17,13 @@ from pathlib import Path
 import optuna
 import pytest
 import torch
+from factories import tiny_spec as make_tiny_spec
 from optuna.artifacts import get_all_artifact_meta
 from optuna.trial import TrialState
 
 from gcrl_hpo.agents.gcivl import GCIVL
 from gcrl_hpo.agents.registry import make_agent
+from gcrl_hpo.orchestration.events import SnapshotWritten, TrialResumed
 from gcrl_hpo.storage.artifacts import (
     ArtifactError,
     PrefixedArtifactStore,
@@ -227,22 +229,7 @@ def test_member_checkpoint_through_s3(s3_server, prefix, running_trial, goal_dat
 
 
 def tiny_spec(dataset_dir: Path, name: str):
-    from gcrl_hpo.landscape.spec import spec_from_dict
-
-    return spec_from_dict(
-        {
-            "name": name,
-            "agent": "gcivl",
-            "dataset": NAME,
-            "dataset_dir": str(dataset_dir),
-            "seeds": 2,
-            "design": {"size": 4},
-            "phases": {"steps": [10, 20]},
-            "evaluation": {"episodes_per_task": 1, "max_episode_steps": 30},
-            "agent_config": {"actor_hidden": [8, 8], "value_hidden": [8, 8], "batch_size": 16},
-            "worker": {"members_per_worker": 4},
-        }
-    )
+    return make_tiny_spec(dataset_dir, name)
 
 
 def test_landscape_and_report_with_every_artifact_in_the_bucket(s3_server, dataset_dir, tmp_path, monkeypatch):
@@ -325,7 +312,7 @@ def test_snapshots_live_in_the_bucket_and_a_stopped_trial_resumes_from_there(s3_
 
     def on_event(event):
         events.append(event)
-        if event["event"] == "snapshot" and event["step"] >= 5:
+        if isinstance(event, SnapshotWritten) and event.step >= 5:
             stop.request("test stop")
 
     with pytest.raises(WorkerStopped) as stopped:
@@ -341,7 +328,7 @@ def test_snapshots_live_in_the_bucket_and_a_stopped_trial_resumes_from_there(s3_
 
     resumer: list = []
     assert work_once(WorkerContext(storage, store), spec.name, resumer.append) == 2
-    assert sorted(e["step"] for e in resumer if e["event"] == "resumed") == [step, step]
+    assert sorted(e.step for e in resumer if isinstance(e, TrialResumed)) == [step, step]
     done = [t for t in optuna.load_study(study_name=spec.study_name(1), storage=storage).get_trials()]
     complete = [t for t in done if t.state == optuna.trial.TrialState.COMPLETE]
     assert len(complete) == 2 and all(t.user_attrs[TrialAttr.RESUMED_FROM]["step"] == step for t in complete)

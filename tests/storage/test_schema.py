@@ -11,7 +11,7 @@ from optuna.distributions import FloatDistribution, IntDistribution
 from optuna.trial import TrialState
 
 from gcrl_hpo.landscape import landscape_design, spec_from_dict
-from gcrl_hpo.storage import schema
+from gcrl_hpo.storage import frames, schema
 from gcrl_hpo.storage.rdb import claim_waiting_trials, open_storage, release_trials
 from gcrl_hpo.storage.schema import (
     BestTrial,
@@ -170,7 +170,7 @@ def test_landscape_round_trip(storage_url, spec):
     assert records[2].diagnostics == {"advantage_std": (0.1, 0.2)}
     assert records[0].learning_rate == pytest.approx(landscape_design(spec)[0].learning_rate)
 
-    table = schema.phase_table(storage, "toy-land")
+    table = frames.phase_table(storage, "toy-land")
     assert list(table[["phase", "config_index"]].itertuples(index=False, name=None)) == [(1, 0), (1, 1), (1, 2), (2, 0)]
     row = table.iloc[2]
     assert row.value == pytest.approx(0.8) and row.r_dist_mean == pytest.approx(0.75)
@@ -181,9 +181,9 @@ def test_landscape_round_trip(storage_url, spec):
     design = landscape_design(spec)
     assert table.learning_rate.tolist() == pytest.approx([design[k].learning_rate for k in (0, 1, 2, 0)])
     assert table.awr_temperature.tolist() == pytest.approx([design[k].awr_temperature for k in (0, 1, 2, 0)])
-    assert schema.phase_table(storage, "toy-land", phases=[2]).config_index.tolist() == [0]
+    assert frames.phase_table(storage, "toy-land", phases=[2]).config_index.tolist() == [0]
 
-    members = schema.member_table(storage, "toy-land")
+    members = frames.member_table(storage, "toy-land")
     assert len(members) == 8 and members.columns[6] == "seed"
     diverging_members = members[(members.phase == 1) & (members.config_index == 1)]
     assert diverging_members.diverged_at.iloc[0] == 40 and diverging_members.diverged_at.isna().iloc[1]
@@ -204,7 +204,7 @@ def test_duplicate_results_are_reported(storage_url, spec):
     with pytest.warns(UserWarning, match="more than one COMPLETE"):
         assert schema.completed_configs(study, strict=False)[0].number == 0
     with pytest.raises(DuplicateResultError):
-        schema.phase_table(storage, "dup")
+        frames.phase_table(storage, "dup")
 
 
 def test_writers_refuse_what_the_schema_does_not_hold(tmp_path):
@@ -360,11 +360,11 @@ def test_a_d_dimensional_landscapes_tables_have_a_column_per_axis(tmp_path):
         schema.enqueue_config(study, point.index, point.params, dists, SEEDS)
     for trial_id in claim_waiting_trials(storage, storage.get_study_id_from_name("d3/phase-1"), 2):
         _complete(storage, trial_id, storage.get_trial(trial_id).user_attrs["config_index"], 1)
-    table = schema.phase_table(storage, "d3")
+    table = frames.phase_table(storage, "d3")
     names = ["learning_rate", "awr_temperature", "batch_size", "sampling.value_p_randomgoal"]
     assert list(table.columns[7:12]) == [*names, "value"]
     for _, row in table.iterrows():
         assert [row[n] for n in names] == list(design[row.config_index].params.values())
-    members = schema.member_table(storage, "d3")
+    members = frames.member_table(storage, "d3")
     assert list(members.columns[4:9]) == [*names, "seed"] and len(members) == 4
     assert members["batch_size"].tolist() == [design[k].values["batch_size"] for k in (0, 0, 1, 1)]

@@ -1,0 +1,50 @@
+"""The tiny landscape specs the orchestration, storage and CLI tests train: GCIVL with 8×8 networks on the shared
+tiny ``pointmaze-medium-navigate-v0`` dataset (``dataset_dir`` of ``tests/conftest.py``), a few configurations and
+steps. Import it as ``from factories import tiny_spec`` (``tests/`` is on the import path of every test module)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from gcrl_hpo.landscape.spec import LandscapeSpec, spec_from_dict
+
+NAME = "pointmaze-medium-navigate-v0"
+
+
+def tiny_spec_dict(
+    dataset_dir: Path | str,
+    name: str = "tiny",
+    *,
+    size: int = 4,
+    seeds: int = 2,
+    steps: Sequence[int] = (10, 20),
+    phases: Mapping[str, Any] | None = None,
+    members: int = 4,
+    max_episode_steps: int = 30,
+    diagnostics: Mapping[str, Any] | None = None,
+    worker: Mapping[str, Any] | None = None,
+) -> dict[str, Any]:
+    """The spec as the dict a TOML file would give: ``phases`` replaces ``steps``; ``worker`` adds to
+    ``members_per_worker``; ``diagnostics`` (default: the spec's probe) sets the probe."""
+    data: dict[str, Any] = {
+        "name": name,
+        "agent": "gcivl",
+        "dataset": NAME,
+        "dataset_dir": str(dataset_dir),
+        "seeds": seeds,
+        "design": {"size": size},
+        "phases": dict(phases) if phases else {"steps": list(steps)},
+        "evaluation": {"episodes_per_task": 1, "max_episode_steps": max_episode_steps},
+        "agent_config": {"actor_hidden": [8, 8], "value_hidden": [8, 8], "batch_size": 16},
+        "worker": {"members_per_worker": members, **(worker or {})},
+    }
+    if diagnostics is not None:
+        data["diagnostics"] = dict(diagnostics)
+    return data
+
+
+def tiny_spec(dataset_dir: Path | str, name: str = "tiny", **fields: Any) -> LandscapeSpec:
+    """:func:`tiny_spec_dict` validated into a :class:`~gcrl_hpo.landscape.spec.LandscapeSpec`."""
+    return spec_from_dict(tiny_spec_dict(dataset_dir, name, **fields))
