@@ -16,10 +16,10 @@ Run: ``.venv/bin/python bench/bench_precision.py [--steps 15000] [--out bench/.p
 Chance spread: ``--perturb 1e-6 --perturb-seed N`` scales the initial parameters by ``1 + 1e-6·N(0, 1)`` (generator
 seed N) and stores the run as ``<precision>-perturbed-sN``; several float32 controls give the distribution of how far
 a 4-seed mean moves from the unperturbed float32 run by chaos alone, and ``--report`` places every bfloat16 run in it.
-GCIQL's bfloat16 runs its critic Q in bfloat16 (since 2026-12-18). Runs stored before that as
-``bfloat16-bf16critic[-emulated]`` (the ``--gciql-critic bfloat16`` experiment) are the same computation, and the
-report reads them as GCIQL's bfloat16 run; a GCIQL ``bfloat16`` run stored before then (``"gciql_critic":
-"float32"``, the float32 critic) is reported beside it, not checked.
+GCIQL's bfloat16 runs its critic Q in bfloat16. Runs stored as ``bfloat16-bf16critic[-emulated]`` (the
+``--gciql-critic bfloat16`` experiment) are the same computation, and the report reads them as GCIQL's bfloat16 run;
+a GCIQL ``bfloat16`` run that records ``"gciql_critic": "float32"`` (the float32 critic of numerics revision 1) is
+reported beside it, not checked.
 """
 
 from __future__ import annotations

@@ -1,17 +1,24 @@
-"""``gcrl-hpo analyze / report``: the paper's tables and figures for one landscape or a suite, from the storage."""
+"""``gcrl-hpo analyze / report / diagnose``: the paper's tables and figures for one landscape or a suite, a tuning
+study's report, and the diagnostics recomputed from stored checkpoints; the library computes and writes, this
+renders."""
 
 from __future__ import annotations
 
 import json
 import os
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import typer
 from rich.table import Table as RichTable
 
 from gcrl_hpo.cli.console import console, user_errors
 from gcrl_hpo.cli.landscape import ArtifactsOption, StorageOption
+
+if TYPE_CHECKING:
+    from gcrl_hpo.analysis.diagnose import DiagnoseSettings, DiagnoseSummary
+    from gcrl_hpo.analysis.diagnose_report import DiagnoseRequest
+    from gcrl_hpo.landscape.spec import LandscapeSpec
 
 LandscapesArgument = typer.Argument(
     ...,
@@ -142,6 +149,24 @@ def analyze_command(
                 console.print(f"[dim]note: {line}[/]", highlight=False)
 
 
+AxesOption = typer.Option(
+    None,
+    "--axes",
+    help="The two axes of the landscape figure's 2-D slice, e.g. learning_rate,expectile (the other axes are held "
+    "at each phase's best configuration). Default: (η, α) for an (η, α) landscape, else the two most important "
+    "by fANOVA.",
+    show_default=False,
+)
+CompareOption = typer.Option(
+    None,
+    "--compare",
+    metavar="LANDSCAPE",
+    help="Tuning study only: compare its final incumbent with LANDSCAPE's best of the last phase (a landscape in "
+    "the same storage, e.g. the grid on the same dataset).",
+    show_default=False,
+)
+
+
 def report_command(
     landscapes: list[str] = LandscapesArgument,
     out: Path = typer.Option(..., "--out", "-o", help="Report folder (created); index.md is its entry point."),
@@ -150,23 +175,9 @@ def report_command(
     publish: bool = typer.Option(
         True, "--publish/--no-publish", help="Also write the metrics and figures into the studies (optuna-dashboard)."
     ),
-    axes: str | None = typer.Option(
-        None,
-        "--axes",
-        help="The two axes of the landscape figure's 2-D slice, e.g. learning_rate,expectile (the other axes are held "
-        "at each phase's best configuration). Default: (η, α) for an (η, α) landscape, else the two most important "
-        "by fANOVA.",
-        show_default=False,
-    ),
+    axes: str | None = AxesOption,
     diagnostics: str = DiagnosticsOption,
-    compare: str | None = typer.Option(
-        None,
-        "--compare",
-        metavar="LANDSCAPE",
-        help="Tuning study only: compare its final incumbent with LANDSCAPE's best of the last phase (a landscape in "
-        "the same storage, e.g. the grid on the same dataset).",
-        show_default=False,
-    ),
+    compare: str | None = CompareOption,
     storage: str | None = StorageOption,
     artifacts: str | None = ArtifactsOption,
 ) -> None:
@@ -176,9 +187,10 @@ def report_command(
     the best configuration per phase, the incumbent trajectory against trials, member-steps and seconds, and with
     --compare the comparison with a landscape."""
     from gcrl_hpo.analysis.report import write_report
+    from gcrl_hpo.analysis.tuning import find_tuning_spec
 
     with user_errors():
-        tuning_spec = _tuning_spec(landscapes, storage)
+        tuning_spec = find_tuning_spec(storage, landscapes)
         if tuning_spec is not None:
             _tuning_report(tuning_spec, out, compare, figures, publish, storage, artifacts)
             return
@@ -196,311 +208,49 @@ def report_command(
             analysis, out, figures=figures, artifact_store=_artifact_store(artifacts), landscape_axes=slice_axes
         )
         if publish:
-            from gcrl_hpo.analysis.publish import publish_landscape
-            from gcrl_hpo.storage.artifacts import open_artifact_store
-            from gcrl_hpo.storage.rdb import open_storage
-
-            rdb, store = open_storage(storage, create=False), open_artifact_store(artifacts)
-            for name in landscapes:
-                pngs = sorted(Path(out, "figures").glob(f"*{name}*.png")) if figures else []
-                publish_landscape(rdb, store, name, pngs)
-        main = next(iter(analysis.tables.values()), None)
-        if main is not None and not main.empty:
-            console.print(_rich(main.display, f"Table {main.number}: {main.title}"))
-        for table in analysis.tables.values():
-            for line in table.inputs:
-                console.print(f"table {table.number} ({table.key}) computed from: {line}", highlight=False)
-        tables = sum(1 for f in report.files if f.parts[0] == "tables")
-        drawn = sum(1 for f in report.files if f.parts[0] == "figures")
-        console.print(f"report written to {out}: {tables} table files, {drawn} figure files; open {out / 'index.md'}")
-        missing = analysis.missing + report.missing
-        if missing:
-            console.print(f"[yellow]{len(missing)} missing item(s)[/] (listed in index.md), e.g.:", highlight=False)
-            for line in missing[:5]:
-                console.print(f"  - {line}", highlight=False)
+            _publish_landscapes(landscapes, out, figures, storage, artifacts)
+        _print_landscape_report(analysis, report, out)
 
 
-# ---------------------------------------------------------------------------------------------------------------------
-# The tuning report (`gcrl-hpo report` on a study made by `gcrl-hpo tune`)
-
-TUNING_CONVENTIONS = (
-    "σ_seed is the population standard deviation of the per-seed success over the seeds (ddof = 0).",
-    "Member-steps of a trial = seeds × (end_step − start_step) of its phase; a trial resumed from a mid-phase "
-    "snapshot (or a retry copy of one) still counts its phase's full steps, and a promoted configuration counts only "
-    "its own phase's steps.",
-    "Device-seconds are training wall seconds (train_seconds, evaluation not counted): the trials trained in one "
-    "batch share their batch's time, so each batch, identified by (phase, worker, train_seconds[0]), is counted "
-    "once, at the completion of its first trial; the batch's other trials add 0 s.",
-    "Incumbent: the best (phase, mean success) so far in completion order (datetime_complete): a configuration of a "
-    "later phase (trained longer) beats any earlier-phase value; ties by mean success, then mean R_dist; an equal "
-    "result keeps the earlier incumbent. PRUNED proposals (duplicate_of, surplus) never trained and never count.",
-)
-
-
-def _tuning_spec(landscapes: list[str], storage: str | None) -> Any | None:
-    """The stored spec of LANDSCAPE if it is a tuning study (a ``tuning`` entry), else ``None``: the landscape
-    report (whose own errors name a missing landscape or storage). A tuning study with other names: an error."""
-    from gcrl_hpo.errors import GcrlHpoError
-    from gcrl_hpo.orchestration.manager import load_landscape_spec
+def _publish_landscapes(
+    landscapes: list[str], out: Path, figures: bool, storage: str | None, artifacts: str | None
+) -> None:
+    """Write each landscape's metrics into its phase studies and attach its PNG figures of the report in ``out``."""
+    from gcrl_hpo.analysis.publish import publish_landscape
+    from gcrl_hpo.storage.artifacts import open_artifact_store
     from gcrl_hpo.storage.rdb import open_storage
 
-    try:
-        rdb = open_storage(storage, create=False)
-    except GcrlHpoError:
-        return None
-    tuning = {}
+    rdb, store = open_storage(storage, create=False), open_artifact_store(artifacts)
     for name in landscapes:
-        try:
-            spec = load_landscape_spec(rdb, name)
-        except (GcrlHpoError, KeyError, ValueError, TypeError):
-            continue
-        if spec.tuning is not None:
-            tuning[name] = spec
-    if not tuning:
-        return None
-    if len(landscapes) > 1:
-        raise GcrlHpoError(
-            f"{', '.join(tuning)} is a tuning study (`gcrl-hpo tune`): report it on its own, e.g. "
-            f"`gcrl-hpo report {next(iter(tuning))} --out DIR` (compare it with a landscape by --compare LANDSCAPE)"
-        )
-    return next(iter(tuning.values()))
+        pngs = sorted(Path(out, "figures").glob(f"*{name}*.png")) if figures else []
+        publish_landscape(rdb, store, name, pngs)
 
 
-def _py(value: Any) -> Any:
-    """A numpy / pandas scalar as a plain Python value (for JSON)."""
-    if hasattr(value, "item") and not isinstance(value, (str, bytes)):
-        try:
-            return value.item()
-        except (ValueError, AttributeError):
-            return value
-    return value
+def _print_landscape_report(analysis: Any, report: Any, out: Path) -> None:
+    """The main table of a written landscape report, what each table was computed from, the files and what is
+    missing."""
+    main = next(iter(analysis.tables.values()), None)
+    if main is not None and not main.empty:
+        console.print(_rich(main.display, f"Table {main.number}: {main.title}"))
+    for table in analysis.tables.values():
+        for line in table.inputs:
+            console.print(f"table {table.number} ({table.key}) computed from: {line}", highlight=False)
+    tables = sum(1 for f in report.files if f.parts[0] == "tables")
+    drawn = sum(1 for f in report.files if f.parts[0] == "figures")
+    console.print(f"report written to {out}: {tables} table files, {drawn} figure files; open {out / 'index.md'}")
+    _print_missing(analysis.missing + report.missing)
 
 
-def _num(value: Any, digits: int = 3) -> str:
-    value = _py(value)
-    if value is None:
-        return "–"
-    if isinstance(value, bool):
-        return "yes" if value else "no"
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, float):
-        return "–" if value != value else f"{value:.{digits}f}"
-    return str(value)
-
-
-def _param_text(value: Any) -> str:
-    value = _py(value)
-    if value is None or (isinstance(value, float) and value != value):
-        return "–"
-    if isinstance(value, int) and not isinstance(value, bool):
-        return str(value)
-    if isinstance(value, float):
-        return f"{value:.3g}"
-    return str(value)
-
-
-def _best_display(best: Any, axes: list[str]) -> Any:
-    import pandas as pd
-
-    from gcrl_hpo.analysis.loading import axis_label
-
-    rows = []
-    for _, row in best.iterrows():
-        rows.append(
-            {
-                "Phase": str(int(row["phase"])),
-                "Steps": f"{int(row['start_step'])}→{int(row['end_step'])}",
-                "Configs": str(int(row["configurations"])),
-                "Trial": str(int(row["trial_number"])),
-                "Config": str(int(row["config_index"])),
-                **{axis_label(axis): _param_text(row[axis]) for axis in axes},
-                "S̄": _num(row["value"]),
-                "σ_seed": _num(row["seed_std"]),
-                "R_dist": _num(row["r_dist_mean"]),
-                "Seeds": str(int(row["seeds"])),
-            }
-        )
-    return pd.DataFrame(rows)
-
-
-def _trajectory_display(highlights: Any, axes: list[str]) -> Any:
-    import pandas as pd
-
-    from gcrl_hpo.analysis.loading import axis_label
-
-    rows = []
-    for _, row in highlights.iterrows():
-        rows.append(
-            {
-                "#": str(int(row["order"])),
-                "Trial (phase)": f"{int(row['trial_number'])} ({int(row['phase'])})",
-                "S̄ trial": _num(row["value"]),
-                "Member-steps": str(int(row["cum_member_steps"])),
-                "Seconds": f"{float(row['cum_seconds']):.1f}",
-                "Changed": "★" if bool(row["incumbent_changed"]) else "",
-                "Incumbent (phase)": f"{int(row['incumbent_trial'])} ({int(row['incumbent_phase'])})",
-                "Config": str(int(row["incumbent_config"])),
-                **{axis_label(axis): _param_text(row[f"incumbent_{axis}"]) for axis in axes},
-                "S̄": _num(row["incumbent_value"]),
-                "σ_seed": _num(row["incumbent_seed_std"]),
-                "R_dist": _num(row["incumbent_r_dist"]),
-            }
-        )
-    return pd.DataFrame(rows)
-
-
-def _comparison_display(name: str, comparison: dict[str, Any]) -> Any:
-    import pandas as pd
-
-    def params(values: dict[str, Any]) -> str:
-        from gcrl_hpo.analysis.loading import axis_label
-
-        return ", ".join(f"{axis_label(k)} = {_param_text(v)}" for k, v in values.items())
-
-    c = comparison
-    rows = [
-        {
-            "Study": c["landscape"],
-            "Role": f"landscape, best of phase {c['landscape_phase']}"
-            + ("" if c["landscape_phase_complete"] else " (incomplete)"),
-            "Trial (phase)": f"{c['landscape_trial']} ({c['landscape_phase']})",
-            "S̄": _num(c["landscape_value"]),
-            "σ_seed": _num(c["landscape_seed_std"]),
-            "R_dist": _num(c["landscape_r_dist"]),
-            "Member-steps": str(c["landscape_member_steps"]),
-            "Params": params(c["landscape_params"]),
-        },
-        {
-            "Study": name,
-            "Role": "tuning study, final incumbent",
-            "Trial (phase)": f"{c['tuning_trial']} ({c['tuning_phase']})",
-            "S̄": _num(c["tuning_value"]),
-            "σ_seed": _num(c["tuning_seed_std"]),
-            "R_dist": _num(c["tuning_r_dist"]),
-            "Member-steps": str(c["tuning_member_steps"]),
-            "Params": params(c["tuning_params"]),
-        },
-    ]
-    return pd.DataFrame(rows)
-
-
-def _comparison_sentence(comparison: dict[str, Any]) -> str:
-    c = comparison
-    return (
-        f"Tuner's final incumbent {_num(c['tuning_value'])} vs {c['landscape']}'s best {_num(c['landscape_value'])} "
-        f"± {_num(c['landscape_seed_std'])} (σ_seed): difference {c['difference']:+.3f}, {c['verdict']} "
-        f"(within one seed-std: {'yes' if c['within_one_std'] else 'no'}); member-steps ratio (tuning ÷ landscape, all "
-        f"phases) {c['member_steps_ratio']:.3g} ({c['tuning_member_steps']} ÷ {c['landscape_member_steps']})."
-    )
-
-
-def _incumbent_figure(name: str, trajectory: Any) -> Any:
-    """Incumbent mean success against cumulative member-steps and device-seconds (Agg canvas, no pyplot); the trials
-    are dots per phase, the phase boundaries dotted lines."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    figure = Figure(figsize=(11, 4.2), layout="constrained")
-    FigureCanvasAgg(figure)
-    panels = figure.subplots(1, 2, sharey=True)
-    last_phase = int(trajectory["phase"].max())
-    for ax, column, label in zip(
-        panels,
-        ("cum_member_steps", "cum_seconds"),
-        ("member-steps (cumulative)", "device-seconds, training (cumulative, each batch once)"),
-        strict=True,
-    ):
-        for phase, group in trajectory.groupby("phase", sort=True):
-            ax.scatter(group[column], group["value"], s=16, alpha=0.55, label=f"phase {int(phase)} trials")
-        ax.step(
-            trajectory[column], trajectory["incumbent_value"], where="post", color="black", lw=1.8, label="incumbent"
-        )
-        changed = trajectory[trajectory["incumbent_changed"].astype(bool)]
-        ax.scatter(changed[column], changed["incumbent_value"], marker="*", s=70, color="black", zorder=3)
-        for phase in range(1, last_phase):
-            ended = trajectory[trajectory["phase"] == phase]
-            if ended.empty:
-                continue
-            x = float(ended[column].max())
-            ax.axvline(x, ls=":", color="grey", lw=1)
-            ax.annotate(
-                f"phase {phase + 1} →",
-                (x, 1.0),
-                xycoords=("data", "axes fraction"),
-                xytext=(3, -12),
-                textcoords="offset points",
-                fontsize=8,
-                color="grey",
-            )
-        ax.set_xlabel(label)
-        ax.grid(alpha=0.3)
-    panels[0].set_ylim(-0.03, 1.03)  # success rates
-    panels[0].set_ylabel("mean success (seed mean)")
-    panels[0].legend(fontsize=8, loc="lower right")
-    figure.suptitle(f"Incumbent trajectory: {name}")
-    return figure
-
-
-def _tuning_index(
-    spec: Any,
-    phases: Any,
-    best_display: Any,
-    highlights_display: Any,
-    comparison: dict[str, Any] | None,
-    comparison_display: Any,
-    figure_stem: str | None,
-    missing: list[str],
-    totals: dict[str, Any],
-) -> str:
-    from gcrl_hpo.analysis.report import markdown_table
-
-    t = spec.tuning
-    lines = [f"# gcrl-hpo tuning report: {spec.name}\n"]
-    lines.append(
-        f"Tuning study (`gcrl-hpo tune`) of {spec.agent} on {spec.dataset}: sampler {t.sampler}, promotion "
-        f"{t.promotion}" + (f" (reduction {t.reduction})" if t.promotion == "halving" else "") + f", {t.trials} "
-        f"trials in phase 1, {spec.seeds} seeds, sampler seed {t.sampler_seed}. Generated from the storage alone; "
-        "every number is from the COMPLETE trials.\n"
-    )
-    lines += ["## Phases\n", markdown_table(phases)]
-    lines.append(
-        f"In all: {totals['trials']} COMPLETE trials, {totals['member_steps']} member-steps, "
-        f"{totals['seconds']:.1f} device-seconds of training.\n"
-    )
-    lines.append("## Missing\n")
-    lines.append("".join(f"- {line}\n" for line in missing) if missing else "Nothing: every phase is complete.\n")
-    lines += [
-        "## Best configuration per phase\n",
-        "Highest mean success S̄ of the phase (ties by mean R_dist, then the lowest config index); Configs: the "
-        "configurations the phase trained; σ_seed: per-seed standard deviation (ddof = 0).\n",
-        markdown_table(best_display),
-        "[CSV](tables/best_per_phase.csv) · [Markdown](tables/best_per_phase.md)\n",
-        "## Incumbent trajectory\n",
-        "The first and last trials in completion order and every change of incumbent (★); member-steps and seconds "
-        "are cumulative after the trial. The CSV has every trial.\n",
-        markdown_table(highlights_display),
-        "[CSV](tables/incumbent_trajectory.csv) · [Markdown](tables/incumbent_trajectory.md)\n",
-    ]
-    if figure_stem is not None:
-        lines.append(
-            f"![Incumbent trajectory]({figure_stem}.png)\n\nIncumbent mean success against cumulative member-steps "
-            "(left) and training device-seconds (right); dots are the trials of each phase, stars the changes of "
-            f"incumbent, dotted lines the phase boundaries. [PDF]({figure_stem}.pdf)\n"
-        )
-    if comparison is not None:
-        lines += [
-            f"## Comparison with {comparison['landscape']}\n",
-            markdown_table(comparison_display),
-            _comparison_sentence(comparison) + "\n",
-            "[CSV](tables/landscape_comparison.csv) · [Markdown](tables/landscape_comparison.md)\n",
-        ]
-    lines += ["## Conventions\n", "".join(f"- {line}\n" for line in TUNING_CONVENTIONS)]
-    return "\n".join(lines)
+def _print_missing(missing: list[str]) -> None:
+    """How many items the report misses, and the first five of them."""
+    if missing:
+        console.print(f"[yellow]{len(missing)} missing item(s)[/] (listed in index.md), e.g.:", highlight=False)
+        for line in missing[:5]:
+            console.print(f"  - {line}", highlight=False)
 
 
 def _tuning_report(
-    spec: Any,
+    spec: LandscapeSpec,
     out: Path,
     compare: str | None,
     figures: bool,
@@ -508,232 +258,99 @@ def _tuning_report(
     storage: str | None,
     artifacts: str | None,
 ) -> None:
-    """Write the tuning report of ``spec``'s study into ``out`` and print its summary."""
-    import pandas as pd
-
+    """Write the tuning report of ``spec``'s study into ``out`` (with ``compare``: a landscape to compare it with),
+    attach its figure to the study with ``publish``, and print its summary."""
     from gcrl_hpo.analysis.loading import axis_label
-    from gcrl_hpo.analysis.report import ReportError, json_safe, markdown_table
-    from gcrl_hpo.analysis.tuning import (
-        best_per_phase,
-        compare_with_landscape,
-        incumbent_trajectory,
-        trajectory_highlights,
-        tuning_trials,
-    )
-    from gcrl_hpo.errors import GcrlHpoError
+    from gcrl_hpo.analysis.tuning import tuning_results
+    from gcrl_hpo.analysis.tuning_report import comparison_sentence, format_number, format_param, write_tuning_report
     from gcrl_hpo.storage.rdb import open_storage
-    from gcrl_hpo.storage.schema import read_landscape
 
-    name = spec.name
     rdb = open_storage(storage, create=False)
-    record = read_landscape(rdb, name)
-    trials, axes = tuning_trials(rdb, name)
-    if trials.empty:
-        raise GcrlHpoError(f"tuning study {name!r} has no COMPLETE trial yet: nothing to report (`gcrl-hpo tune`)")
-    best = best_per_phase(trials, axes)
-    trajectory = incumbent_trajectory(trials, axes)
-    highlights = trajectory_highlights(trajectory)
-    comparison = None
-    if compare is not None:
-        if compare == name:
-            raise GcrlHpoError(f"--compare {compare}: compare the tuning study with another landscape")
-        other, other_axes = tuning_trials(rdb, compare)
-        try:
-            comparison = {"landscape": compare, **compare_with_landscape(trials, other, axes, other_axes)}
-        except ValueError as err:
-            raise GcrlHpoError(f"--compare {compare}: {err}") from None
-
-    missing = []
-    phase_rows = []
-    num_phases = spec.num_phases
-    stored = {p.phase: p for p in record.phases}
-    for phase in range(1, num_phases + 1):
-        done = int((trials["phase"] == phase).sum())
-        size = spec.tuning.phase_size(phase)
-        p = stored.get(phase)
-        state = "not started" if p is None else ("complete" if p.complete else "running")
-        phase_rows.append(
-            {
-                "Phase": str(phase),
-                "Steps": "–" if p is None else f"{p.start_step}→{p.end_step}",
-                "Trials": f"{done}/{size}",
-                "Status": state,
-            }
-        )
-        if state != "complete":
-            missing.append(f"phase {phase}: {state}, {done} of {size} configurations COMPLETE")
-    if comparison is not None and not comparison["landscape_phase_complete"]:
-        missing.append(f"{compare}: its last phase with results (phase {comparison['landscape_phase']}) is incomplete")
-    phases = pd.DataFrame(phase_rows)
-    totals = {
-        "trials": int(len(trajectory)),
-        "member_steps": int(trajectory["cum_member_steps"].iloc[-1]),
-        "seconds": float(trajectory["cum_seconds"].iloc[-1]),
-    }
-
-    best_display = _best_display(best, axes)
-    highlights_display = _trajectory_display(highlights, axes)
-    comparison_display = _comparison_display(name, comparison) if comparison is not None else None
-    written: list[Path] = []
-    figure_stem = None
-    try:
-        tables_dir, figures_dir = out / "tables", out / "figures"
-        tables_dir.mkdir(parents=True, exist_ok=True)
-        best.to_csv(tables_dir / "best_per_phase.csv", index=False)
-        (tables_dir / "best_per_phase.md").write_text(
-            f"# Best configuration per phase: {name}\n\n" + markdown_table(best_display), encoding="utf-8"
-        )
-        trajectory.to_csv(tables_dir / "incumbent_trajectory.csv", index=False)
-        (tables_dir / "incumbent_trajectory.md").write_text(
-            f"# Incumbent trajectory: {name}\n\nFirst and last rows and every change of incumbent (★).\n\n"
-            + markdown_table(highlights_display),
-            encoding="utf-8",
-        )
-        written += [tables_dir / f for f in ("best_per_phase.csv", "best_per_phase.md")]
-        written += [tables_dir / f for f in ("incumbent_trajectory.csv", "incumbent_trajectory.md")]
-        if comparison is not None:
-            flat = {k: v for k, v in comparison.items() if not k.endswith("_params")}
-            flat.update({f"landscape_{k}": v for k, v in comparison["landscape_params"].items()})
-            flat.update({f"tuning_{k}": v for k, v in comparison["tuning_params"].items()})
-            pd.DataFrame([flat]).to_csv(tables_dir / "landscape_comparison.csv", index=False)
-            (tables_dir / "landscape_comparison.md").write_text(
-                f"# {name} vs {compare}\n\n"
-                + markdown_table(comparison_display)
-                + "\n"
-                + _comparison_sentence(comparison)
-                + "\n",
-                encoding="utf-8",
-            )
-            written += [tables_dir / "landscape_comparison.csv", tables_dir / "landscape_comparison.md"]
-        if figures:
-            figures_dir.mkdir(parents=True, exist_ok=True)
-            stem = figures_dir / f"incumbent_{_safe_name(name)}"
-            figure = _incumbent_figure(name, trajectory)
-            for fmt in ("png", "pdf"):
-                figure.savefig(stem.with_suffix(f".{fmt}"), dpi=150)
-                written.append(stem.with_suffix(f".{fmt}"))
-            figure_stem = stem.relative_to(out).as_posix()
-        final = trajectory.iloc[-1]
-        document = {
-            "name": name,
-            "kind": "tuning",
-            "tuning": spec.tuning.to_dict(),
-            "axes": axes,
-            "seed_std_ddof": 0,
-            "totals": totals,
-            "best_per_phase": [{k: _py(v) for k, v in row.items()} for row in best.to_dict(orient="records")],
-            "final_incumbent": {
-                k[len("incumbent_") :]: _py(v) for k, v in final.items() if str(k).startswith("incumbent_")
-            },
-            "comparison": {
-                k: (_py(v) if not isinstance(v, dict) else {a: _py(b) for a, b in v.items()})
-                for k, v in comparison.items()
-            }
-            if comparison is not None
-            else None,
-            "missing": missing,
-            "conventions": list(TUNING_CONVENTIONS),
-        }
-        (out / "tuning.json").write_text(
-            json.dumps(json_safe(document), indent=2, ensure_ascii=False, default=str), encoding="utf-8"
-        )
-        (out / "index.md").write_text(
-            _tuning_index(
-                spec,
-                phases,
-                best_display,
-                highlights_display,
-                comparison,
-                comparison_display,
-                figure_stem,
-                missing,
-                totals,
-            ),
-            encoding="utf-8",
-        )
-        written += [out / "tuning.json", out / "index.md"]
-    except OSError as err:
-        raise ReportError(f"cannot write the report into {out}: {err}. Fix: pass a writable --out folder") from None
-
+    results = tuning_results(rdb, spec, compare)
+    report = write_tuning_report(results, out, figures=figures)
     if publish:
         from gcrl_hpo.analysis.publish import publish_landscape
         from gcrl_hpo.storage.artifacts import open_artifact_store
 
-        pngs = [path for path in written if path.suffix == ".png"]
-        publish_landscape(rdb, open_artifact_store(artifacts), name, pngs)
-
-    console.print(_rich(best_display, f"{name}: best configuration per phase (σ_seed: ddof 0)"))
-    labels = ", ".join(f"{axis_label(a)} = {_param_text(final[f'incumbent_{a}'])}" for a in axes)
+        publish_landscape(rdb, open_artifact_store(artifacts), results.name, report.pngs)
+    final, totals = results.final, results.totals
+    console.print(_rich(report.tables.best, f"{results.name}: best configuration per phase (σ_seed: ddof 0)"))
+    labels = ", ".join(f"{axis_label(axis)} = {format_param(value)}" for axis, value in final.params.items())
     console.print(
-        f"final incumbent: trial {int(final['incumbent_trial'])} of phase {int(final['incumbent_phase'])} "
-        f"(config {int(final['incumbent_config'])}; {labels}): S̄ = {_num(final['incumbent_value'])} ± "
-        f"{_num(final['incumbent_seed_std'])}, after {totals['trials']} trials, {totals['member_steps']} member-steps, "
-        f"{totals['seconds']:.1f} s; incumbent changed {int(trajectory['incumbent_changed'].sum())} times",
+        f"final incumbent: trial {final.trial} of phase {final.phase} (config {final.config}; {labels}): "
+        f"S̄ = {format_number(final.value)} ± {format_number(final.seed_std)}, after {totals.trials} trials, "
+        f"{totals.member_steps} member-steps, {totals.seconds:.1f} s; "
+        f"incumbent changed {results.incumbent_changes} times",
         highlight=False,
     )
-    if comparison is not None:
-        console.print(_comparison_sentence(comparison), highlight=False)
-    console.print(f"tuning report written to {out}: {len(written)} files; open {out / 'index.md'}")
-    if missing:
-        console.print(f"[yellow]{len(missing)} missing item(s)[/] (listed in index.md), e.g.:", highlight=False)
-        for line in missing[:5]:
-            console.print(f"  - {line}", highlight=False)
+    if results.comparison is not None:
+        console.print(comparison_sentence(results.comparison), highlight=False)
+    console.print(f"tuning report written to {out}: {len(report.files)} files; open {out / 'index.md'}")
+    _print_missing(results.missing)
 
 
-def _safe_name(name: str) -> str:
-    import re
+# ---------------------------------------------------------------------------------------------------------------------
+# gcrl-hpo diagnose
 
-    return re.sub(r"[^A-Za-z0-9._-]+", "_", name)
+DiagnosePhasesOption = typer.Option(
+    None, "--phase", min=1, help="Only these phases (repeatable); all phases by default.", show_default=False
+)
+BatchesOption = typer.Option(
+    None, "--batches", min=1, help="Validation batches M_b (default: the spec's, paper 10).", show_default=False
+)
+BatchSizeOption = typer.Option(
+    None, "--batch-size", min=1, help="Anchors per batch B (default: the spec's, paper 256).", show_default=False
+)
+NegativesOption = typer.Option(
+    None,
+    "--negatives",
+    min=1,
+    help="Random negatives K per anchor with --negative-kind random (default: the spec's K).",
+    show_default=False,
+)
+NegativeKindOption = typer.Option(
+    "cross",
+    "--negative-kind",
+    help="'cross' (the paper's): the other anchors' matched goals of the batch, K = B − 1; or 'random' valid "
+    "states (K = --negatives).",
+)
+GeometrySizeOption = typer.Option(
+    256, "--geometry-size", min=2, help="n of the n × n state–goal cross-product of the score geometry."
+)
+DatasetDirOption = typer.Option(
+    None,
+    "--dataset-dir",
+    envvar="GCRL_HPO_DATASET_DIR",
+    help="Where the dataset lies on this machine.",
+    show_default=False,
+)
+DiagnoseOutOption = typer.Option(
+    None,
+    "--out",
+    "-o",
+    help="Folder for the score-geometry figure (default reports/<landscape>/diagnose).",
+    show_default=False,
+)
+GeometryOnlyOption = typer.Option(
+    False, "--geometry-only", help="Only compute the score geometry (hexbin); leave the diagnostics as they are."
+)
 
 
 def diagnose_command(
     landscape: str = typer.Argument(..., metavar="LANDSCAPE", help="The landscape whose checkpoints to diagnose."),
-    phases: list[int] | None = typer.Option(
-        None, "--phase", min=1, help="Only these phases (repeatable); all phases by default.", show_default=False
-    ),
-    batches: int | None = typer.Option(
-        None, "--batches", min=1, help="Validation batches M_b (default: the spec's, paper 10).", show_default=False
-    ),
-    batch_size: int | None = typer.Option(
-        None, "--batch-size", min=1, help="Anchors per batch B (default: the spec's, paper 256).", show_default=False
-    ),
-    negatives: int | None = typer.Option(
-        None,
-        "--negatives",
-        min=1,
-        help="Random negatives K per anchor with --negative-kind random (default: the spec's K).",
-        show_default=False,
-    ),
-    negative_kind: str = typer.Option(
-        "cross",
-        "--negative-kind",
-        help="'cross' (the paper's): the other anchors' matched goals of the batch, K = B − 1; or 'random' valid "
-        "states (K = --negatives).",
-    ),
+    phases: list[int] | None = DiagnosePhasesOption,
+    batches: int | None = BatchesOption,
+    batch_size: int | None = BatchSizeOption,
+    negatives: int | None = NegativesOption,
+    negative_kind: str = NegativeKindOption,
     probe_seed: int = typer.Option(0, "--probe-seed", help="Seed of the validation batches and negatives."),
-    geometry_size: int = typer.Option(
-        256, "--geometry-size", min=2, help="n of the n × n state–goal cross-product of the score geometry."
-    ),
+    geometry_size: int = GeometrySizeOption,
     device: str = typer.Option("cpu", "--device", help="Where the members are evaluated: cpu, cuda, cuda:1, …"),
     members: int = typer.Option(64, "--members", min=1, help="Members evaluated together (bounds the memory)."),
-    dataset_dir: Path | None = typer.Option(
-        None,
-        "--dataset-dir",
-        envvar="GCRL_HPO_DATASET_DIR",
-        help="Where the dataset lies on this machine.",
-        show_default=False,
-    ),
-    out: Path | None = typer.Option(
-        None,
-        "--out",
-        "-o",
-        help="Folder for the score-geometry figure (default reports/<landscape>/diagnose).",
-        show_default=False,
-    ),
+    dataset_dir: Path | None = DatasetDirOption,
+    out: Path | None = DiagnoseOutOption,
     force: bool = typer.Option(False, "--force", help="Recompute configurations already done with these settings."),
-    geometry_only: bool = typer.Option(
-        False, "--geometry-only", help="Only compute the score geometry (hexbin); leave the diagnostics as they are."
-    ),
+    geometry_only: bool = GeometryOnlyOption,
     storage: str | None = StorageOption,
     artifacts: str | None = ArtifactsOption,
 ) -> None:
@@ -743,82 +360,85 @@ def diagnose_command(
     analyze and report read them in place of the trial-time diagnostics; the hexbin figure goes into --out and into
     the studies' artifacts (optuna-dashboard).
     """
-    import time
-
-    from rich.table import Table as Rich
-
-    from gcrl_hpo.analysis.diagnose import DiagnoseSettings, diagnose_landscape, score_geometry_plot
-    from gcrl_hpo.analysis.publish import publish_landscape
-    from gcrl_hpo.cli.console import rate_progress
-    from gcrl_hpo.orchestration.manager import load_landscape_spec
+    from gcrl_hpo.analysis.diagnose_report import (
+        DiagnoseRequest,
+        default_diagnose_folder,
+        diagnose_settings,
+        draw_score_geometry,
+    )
     from gcrl_hpo.storage.artifacts import open_artifact_store
     from gcrl_hpo.storage.rdb import open_storage
 
     with user_errors():
         rdb, store = open_storage(storage, create=False), open_artifact_store(artifacts)
-        settings = DiagnoseSettings.from_spec(
-            load_landscape_spec(rdb, landscape),
+        request = DiagnoseRequest(
+            landscape,
+            phases=phases,
             num_batches=batches,
             batch_size=batch_size,
             num_negatives=negatives,
             negatives=negative_kind,
             seed=probe_seed,
             geometry_size=geometry_size,
+            device=device,
+            dataset_dir=str(dataset_dir) if dataset_dir else None,
+            members_per_call=members,
+            force=force,
+            geometry_only=geometry_only,
         )
-        start = time.perf_counter()
-        with rate_progress("members") as progress:
-            task = progress.add_task("diagnostics", total=None, rate=0.0, extra="")
+        settings = diagnose_settings(rdb, request)
+        summary = _diagnose_with_progress(rdb, store, request, settings)
+        _print_diagnose_summary(summary)
+        drawn = draw_score_geometry(rdb, store, summary, out or default_diagnose_folder(landscape))
+        if drawn is not None:
+            console.print(f"score geometry drawn to {drawn.png} (and .pdf); attached to the phase studies")
 
-            def on_progress(done: int, total: int, label: str) -> None:
-                elapsed = max(time.perf_counter() - start, 1e-9)
-                progress.update(task, completed=done, total=total, rate=done / elapsed, extra=label)
 
-            summary = diagnose_landscape(
-                rdb,
-                store,
-                landscape,
-                settings,
-                phases=phases or None,
-                device=device,
-                dataset_dir=str(dataset_dir) if dataset_dir else None,
-                members_per_call=members,
-                force=force,
-                geometry_only=geometry_only,
-                on_progress=on_progress,
-            )
-        table = Rich(title=f"{landscape}: diagnostics recomputed from checkpoints", title_justify="left")
-        for column in ("phase", "recomputed", "kept", "skipped", "score vs distance r", "seconds"):
-            table.add_column(column, justify="right")
-        for phase in summary.phases:
-            geometry = phase.geometry or {}
-            r = geometry.get("pearson_r")
-            table.add_row(
-                str(phase.phase),
-                str(phase.recomputed),
-                str(phase.reused),
-                str(len(phase.skipped)),
-                f"{r:.2f} (config {geometry['config_index']})" if r is not None else "–",
-                f"{phase.seconds:.1f}",
-            )
-        console.print(table)
-        s = summary.settings
-        console.print(
-            f"probe: {s['num_batches']} × {s['batch_size']} anchors, K = {s['num_negatives']} {s['negatives']} "
-            f"negatives, seed {s['seed']}, w_max {s['w_max']:g}",
-            highlight=False,
+def _diagnose_with_progress(
+    rdb: Any, store: Any, request: DiagnoseRequest, settings: DiagnoseSettings
+) -> DiagnoseSummary:
+    """:func:`~gcrl_hpo.analysis.diagnose_report.run_diagnose` under a progress bar of the members diagnosed."""
+    import time
+
+    from gcrl_hpo.analysis.diagnose_report import run_diagnose
+    from gcrl_hpo.cli.console import rate_progress
+
+    start = time.perf_counter()
+    with rate_progress("members") as progress:
+        task = progress.add_task("diagnostics", total=None, rate=0.0, extra="")
+
+        def on_progress(done: int, total: int, label: str) -> None:
+            elapsed = max(time.perf_counter() - start, 1e-9)
+            progress.update(task, completed=done, total=total, rate=done / elapsed, extra=label)
+
+        return run_diagnose(rdb, store, request, settings, on_progress)
+
+
+def _print_diagnose_summary(summary: DiagnoseSummary) -> None:
+    """The per-phase table of a diagnose run, its probe, and the first skipped configurations of each phase."""
+    table = RichTable(title=f"{summary.landscape}: diagnostics recomputed from checkpoints", title_justify="left")
+    for column in ("phase", "recomputed", "kept", "skipped", "score vs distance r", "seconds"):
+        table.add_column(column, justify="right")
+    for phase in summary.phases:
+        geometry = phase.geometry or {}
+        r = geometry.get("pearson_r")
+        table.add_row(
+            str(phase.phase),
+            str(phase.recomputed),
+            str(phase.reused),
+            str(len(phase.skipped)),
+            f"{r:.2f} (config {geometry['config_index']})" if r is not None else "–",
+            f"{phase.seconds:.1f}",
         )
-        for phase in summary.phases:
-            for index, why in sorted(phase.skipped.items())[:3]:
-                console.print(f"[yellow]skipped[/] phase {phase.phase} config {index}: {why}", highlight=False)
-            if len(phase.skipped) > 3:
-                console.print(f"[yellow]skipped[/] phase {phase.phase}: {len(phase.skipped) - 3} more", highlight=False)
-        if summary.geometries:
-            folder = out or Path("reports") / landscape / "diagnose"
-            folder.mkdir(parents=True, exist_ok=True)
-            result = score_geometry_plot(landscape, summary.agent, summary.dataset, summary.geometries)
-            if result.figure is not None:
-                paths = [folder / f"score_geometry_{landscape}.{ext}" for ext in ("png", "pdf")]
-                for path in paths:
-                    result.figure.savefig(path, dpi=150)
-                publish_landscape(rdb, store, landscape, [paths[0]])
-                console.print(f"score geometry drawn to {paths[0]} (and .pdf); attached to the phase studies")
+    console.print(table)
+    s = summary.settings
+    console.print(
+        f"probe: {s['num_batches']} × {s['batch_size']} anchors, K = {s['num_negatives']} {s['negatives']} "
+        f"negatives, seed {s['seed']}, w_max {s['w_max']:g}",
+        highlight=False,
+    )
+    for phase in summary.phases:
+        for index, why in sorted(phase.skipped.items())[:3]:
+            console.print(f"[yellow]skipped[/] phase {phase.phase} config {index}: {why}", highlight=False)
+        if len(phase.skipped) > 3:
+            console.print(f"[yellow]skipped[/] phase {phase.phase}: {len(phase.skipped) - 3} more", highlight=False)

@@ -10,6 +10,7 @@ from gcrl_hpo.cli.data import data_app
 from gcrl_hpo.cli.export import export_command
 from gcrl_hpo.cli.landscape import calibrate_command, dashboard, list_command, run, status, worker
 from gcrl_hpo.cli.plan import plan_command
+from gcrl_hpo.cli.spec import spec_app
 from gcrl_hpo.cli.submit import submit_command
 from gcrl_hpo.cli.train import train
 from gcrl_hpo.cli.tune import tune_command
@@ -21,6 +22,7 @@ app = typer.Typer(
     pretty_exceptions_show_locals=False,
 )
 app.add_typer(data_app, name="data")
+app.add_typer(spec_app, name="spec")
 app.command("train")(train)
 app.command("run")(run)
 app.command("tune")(tune_command)

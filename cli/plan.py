@@ -79,7 +79,21 @@ def plan_command(
 
 def render_plan(plan: Any) -> None:
     """The plan as three rich tables (measured, layout, projection) and its notes."""
-    from gcrl_hpo.orchestration.plan import format_bytes, format_seconds
+    from gcrl_hpo.orchestration.plan import format_seconds
+
+    console.print(_measured_table(plan))
+    console.print(_layout_table(plan))
+    console.print(_projection_table(plan))
+    summary = f"total: {format_seconds(plan.total_seconds)} wall with {plan.workers} worker(s) on {plan.device}"
+    if plan.gpu_hours is not None:
+        summary += f", {plan.gpu_hours:,.1f} GPU-hours"
+    console.print(summary, highlight=False)
+    for note in plan.notes:
+        console.print(f"[dim]note: {note}[/]", highlight=False, soft_wrap=True)
+
+
+def _measured_table(plan: Any) -> Table:
+    from gcrl_hpo.orchestration.plan import format_bytes
 
     t, mem, ev, diag = plan.training, plan.memory, plan.evaluation, plan.diagnostics
     batch = plan.batch_members
@@ -130,8 +144,13 @@ def render_plan(plan: Any) -> None:
         f"{format_bytes(mem.dataset_device_bytes or mem.dataset_host_bytes)}, eval envs "
         f"{format_bytes(mem.eval_env_host_bytes)} (host)",
     )
-    console.print(measured)
+    return measured
 
+
+def _layout_table(plan: Any) -> Table:
+    from gcrl_hpo.orchestration.plan import format_bytes
+
+    mem, batch = plan.memory, plan.batch_members
     layout = Table(title=f"layout with {plan.workers} worker(s)")
     layout.add_column("", justify="left")
     layout.add_column("", justify="right")
@@ -147,7 +166,11 @@ def render_plan(plan: Any) -> None:
             f"{format_bytes(mem.device_memory_bytes)} {mem.device_memory_source}"
         )
     layout.add_row("largest members_per_worker that fits", fits)
-    console.print(layout)
+    return layout
+
+
+def _projection_table(plan: Any) -> Table:
+    from gcrl_hpo.orchestration.plan import format_seconds
 
     projection = Table(title="projected wall time")
     for column in ("phase", "steps", "members", "batches", "rounds", "member-steps", "training", "evaluation",
@@ -179,10 +202,4 @@ def render_plan(plan: Any) -> None:
         format_seconds(plan.eval_seconds), format_seconds(plan.diagnostics_seconds),
         format_seconds(plan.checkpoint_seconds), f"[bold]{format_seconds(plan.total_seconds)}[/]",
     )  # fmt: skip
-    console.print(projection)
-    summary = f"total: {format_seconds(plan.total_seconds)} wall with {plan.workers} worker(s) on {plan.device}"
-    if plan.gpu_hours is not None:
-        summary += f", {plan.gpu_hours:,.1f} GPU-hours"
-    console.print(summary, highlight=False)
-    for note in plan.notes:
-        console.print(f"[dim]note: {note}[/]", highlight=False, soft_wrap=True)
+    return projection

@@ -134,7 +134,7 @@ def submit_command(
     submitted. Workers reaching their time limit snapshot, give their trials back and are requeued."""
     from gcrl_hpo.analysis.publish import write_phase_note
     from gcrl_hpo.landscape.spec import load_spec
-    from gcrl_hpo.orchestration.slurm import Resources, submit_landscape, wait_for_submission
+    from gcrl_hpo.orchestration.slurm import Resources, submit_landscape
     from gcrl_hpo.storage.rdb import open_storage
     from gcrl_hpo.storage.urls import mask_password
 
@@ -177,24 +177,29 @@ def submit_command(
             return
         _print_submission(submission, where)
         if wait:
+            _wait(submission, spec.name)
 
-            def on_status(event: StatusChanged) -> None:
-                status = event.status
-                console.print(
-                    f"phase {status.phase}: {status.configs_done}/{status.design_size} done, {status.running} running,"
-                    f" {status.waiting} waiting, {status.failed} failed"
-                )
 
-            complete = wait_for_submission(submission, poll_seconds=2.0, on_event=on_status)
-            if not complete:
-                from gcrl_hpo.errors import GcrlHpoError
+def _wait(submission: Any, name: str) -> None:
+    """Follow the submitted jobs until the landscape is complete (its table), or until every job ended (an error)."""
+    from gcrl_hpo.errors import GcrlHpoError
+    from gcrl_hpo.orchestration.slurm import wait_for_submission
+    from gcrl_hpo.storage.rdb import open_storage
 
-                raise GcrlHpoError(
-                    f"every job of landscape {spec.name} ended before it was complete: read the logs in "
-                    f"{submission.folder}; submitting again resumes it"
-                )
-            console.print(landscape_table(open_storage(submission.storage_url, create=False), spec.name))
-            console.print(f"landscape {spec.name} complete")
+    def on_status(event: StatusChanged) -> None:
+        status = event.status
+        console.print(
+            f"phase {status.phase}: {status.configs_done}/{status.design_size} done, {status.running} running,"
+            f" {status.waiting} waiting, {status.failed} failed"
+        )
+
+    if not wait_for_submission(submission, poll_seconds=2.0, on_event=on_status):
+        raise GcrlHpoError(
+            f"every job of landscape {name} ended before it was complete: read the logs in "
+            f"{submission.folder}; submitting again resumes it"
+        )
+    console.print(landscape_table(open_storage(submission.storage_url, create=False), name))
+    console.print(f"landscape {name} complete")
 
 
 def _line(text: str) -> None:

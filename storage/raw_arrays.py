@@ -38,7 +38,7 @@ __all__ = [
 ]
 
 #: Version tag stored in every raw-array artifact (key ``format``).
-ARTIFACT_FORMAT = "gcrl_hpo.training.diagnostics/1"
+ARTIFACT_FORMAT = "gcrl_hpo.diagnostics/1"
 
 
 class RawArraysError(GcrlHpoError):

@@ -38,6 +38,7 @@ from optuna.exceptions import ExperimentalWarning, UpdateFinishedTrialError
 from optuna.storages import BaseStorage, RDBStorage, RetryHeartbeatStaleTrialCallback
 from optuna.trial import FrozenTrial, TrialState
 
+from gcrl_hpo.storage.schema.attributes import RELEASED_FROM_ATTR, RESULT_ATTRS, TrialAttr
 from gcrl_hpo.storage.urls import StorageError, mask_password, resolve_storage_url, sqlite_path, storage_kind
 
 __all__ = [
@@ -78,32 +79,15 @@ _CREATE_ATTEMPTS = 3
 #: Seconds a SQLite connection waits for another process's write lock (several local workers share one file).
 SQLITE_BUSY_TIMEOUT = 60
 #: Trial user attribute set on a trial given back by :func:`release_trials` (then FAIL).
-RELEASED_ATTR = "released"
-#: Trial system attribute on the WAITING copy made by :func:`release_trials`: the released trial's number.
-RELEASED_FROM_ATTR = "gcrl_hpo.released_from"
+RELEASED_ATTR = TrialAttr.RELEASED
 
 # System attributes of a trial that belong to that trial only and are never copied to its retry or release copy:
 # Optuna's artifact records (``artifacts:<id>``, see optuna.artifacts.upload_artifact).
 _TRIAL_ONLY_SYSTEM_PREFIXES = ("artifacts:",)
 # User attributes a trial gains while it runs (results, the worker, where it resumed from); a copy starts without
-# them. Kept in step with gcrl_hpo.storage.schema.RESULT_ATTRS (checked by the tests) without importing the schema
-# here. Everything else is carried over: the configuration (config_index, seeds) and the latest training snapshot
+# them. Everything else is carried over: the configuration (config_index, seeds) and the latest training snapshot
 # (``snapshot``, schema.CARRIED_ATTRS), which the copy resumes from.
-_RESULT_USER_ATTRS = (
-    "success",
-    "r_dist",
-    "diverged",
-    "diverged_at",
-    "steps",
-    "train_seconds",
-    "eval_seconds",
-    "checkpoints",
-    "diagnostics",
-    "diagnostics_artifact",
-    "worker",
-    RELEASED_ATTR,
-    "resumed_from",
-)
+_RESULT_USER_ATTRS = RESULT_ATTRS
 
 
 class StorageUnreachableError(StorageError):

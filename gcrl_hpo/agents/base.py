@@ -75,8 +75,8 @@ class Agent:
     def member_value(self, name: str, hyper: dict[str, torch.Tensor] | None) -> float | torch.Tensor:
         """Hyperparameter ``name`` per member: ``hyper[name]`` as ``[M, 1]`` where given, else the config's float.
 
-        The float path is the computation of a batch in which no member carries ``name``, so it stays exactly what
-        it was before per-member values existed."""
+        The float path is the computation of a batch in which no member carries ``name``: one Python float for the
+        whole batch."""
         if hyper is not None and name in hyper:
             return hyper[name].reshape(-1, 1)
         from gcrl_hpo.agents.hyper import config_value

@@ -11,7 +11,7 @@ Names are ``AgentConfig`` field names; goal-sampling probabilities are ``samplin
 Where they are read: ``expectile`` (GCIQL, GCIVL losses), ``discount`` (GCIQL, GCIVL targets and the sampler's
 geometric goal offsets of every agent), ``tau`` (the trainer's target EMA), ``w_max`` (every AWR actor loss),
 ``dual_margin`` (QRL's dual loss), ``sampling.*`` (the goal sampler). A field no member of a batch carries is read as
-the config's Python float, so such a batch computes exactly what it computed before per-member values existed.
+the config's Python float: one value for the whole batch.
 """
 
 from __future__ import annotations

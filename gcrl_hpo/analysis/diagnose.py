@@ -6,7 +6,8 @@ with other probe settings (batches, batch size, K, the negatives' kind, the prob
 **score geometry** of each phase's best configuration: the agent's state–goal score (:meth:`Agent.goal_score`) over
 the ``n × n`` cross-product of the states and goals of one validation batch (the paper: 256 × 256), against their
 distance — the agent's xy distance for mazes, ``‖s − g‖₂`` of the full observation otherwise (the paper's appendix
-figures). A distance-aligned score gives a falling trend.
+figures; :mod:`gcrl_hpo.analysis.score_geometry`). A distance-aligned score gives a falling trend. What the command
+runs around this (the probe from the stored spec, the figure files) is :mod:`gcrl_hpo.analysis.diagnose_report`.
 
 Every trial is recomputed with its own configuration, as its worker trained and diagnosed it: the spec's agent config
 with the trial's design point (a tuning study, which has no design, with its params). Trials of one network structure
@@ -31,7 +32,6 @@ retained (``[checkpoints] keep = "best"`` or ``"none"``) are listed as skipped.
 from __future__ import annotations
 
 import datetime as _dt
-import io
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -40,9 +40,14 @@ from typing import Any
 
 import numpy as np
 import optuna
-import torch
 
 from gcrl_hpo.agents.base import Agent, AgentConfig
+from gcrl_hpo.analysis.score_geometry import (
+    ScoreGeometry,
+    read_score_geometry,
+    score_geometry,
+    score_geometry_filename,
+)
 from gcrl_hpo.data.fingerprint import dataset_fingerprint
 from gcrl_hpo.data.loading import OfflineData, load_offline_data
 from gcrl_hpo.errors import GcrlHpoError
@@ -82,16 +87,9 @@ __all__ = [
     "score_geometry_filename",
 ]
 
-#: Format tag of the score-geometry artifact.
-SCORE_GEOMETRY_FORMAT = "gcrl_hpo.score_geometry/1"
-
 
 def recomputed_diagnostics_filename(landscape: str, phase: int, config_index: int) -> str:
     return f"{landscape}_phase-{phase}_config-{config_index}_diagnostics-recomputed.npz"
-
-
-def score_geometry_filename(landscape: str, phase: int) -> str:
-    return f"{landscape}_phase-{phase}_score-geometry.npz"
 
 
 @dataclass(frozen=True)
@@ -146,94 +144,6 @@ class DiagnoseSettings:
             "seed": self.seed,
             "w_max": float(w_max),
         }
-
-
-@dataclass
-class ScoreGeometry:
-    """The score geometry of one trial's seeds: ``distance [n·n]`` (shared) and ``score [S, n·n]``."""
-
-    trial_number: int
-    config_index: int
-    seeds: tuple[int, ...]
-    distance: np.ndarray
-    score: np.ndarray
-    distance_kind: str  # "xy" or "l2"
-
-    def correlations(self) -> dict[str, float]:
-        """Pearson and Spearman r of score vs. distance, pooled over the seeds (finite pairs only)."""
-        from scipy import stats
-
-        x = np.tile(self.distance, self.score.shape[0])
-        y = self.score.reshape(-1)
-        keep = np.isfinite(x) & np.isfinite(y)
-        if keep.sum() < 3 or np.ptp(y[keep]) == 0 or np.ptp(x[keep]) == 0:
-            return {"pearson_r": math.nan, "spearman_r": math.nan}
-        return {
-            "pearson_r": float(stats.pearsonr(x[keep], y[keep])[0]),
-            "spearman_r": float(stats.spearmanr(x[keep], y[keep])[0]),
-        }
-
-    def npz_bytes(self) -> bytes:
-        buffer = io.BytesIO()
-        np.savez_compressed(
-            buffer,
-            format=np.array(SCORE_GEOMETRY_FORMAT),
-            trial_number=np.array(self.trial_number),
-            config_index=np.array(self.config_index),
-            seeds=np.asarray(self.seeds, dtype=np.int64),
-            distance=self.distance.astype(np.float32),
-            score=self.score.astype(np.float32),
-            distance_kind=np.array(self.distance_kind),
-        )
-        return buffer.getvalue()
-
-
-def read_score_geometry(data: bytes) -> ScoreGeometry:
-    """Decode a score-geometry artifact (no pickles)."""
-    with np.load(io.BytesIO(data), allow_pickle=False) as npz:
-        arrays = {name: npz[name] for name in npz.files}
-    if str(arrays.get("format", "")) != SCORE_GEOMETRY_FORMAT:
-        raise GcrlHpoError(f"not a score-geometry artifact of format {SCORE_GEOMETRY_FORMAT!r}")
-    return ScoreGeometry(
-        trial_number=int(arrays["trial_number"]),
-        config_index=int(arrays["config_index"]),
-        seeds=tuple(int(s) for s in arrays["seeds"]),
-        distance=arrays["distance"],
-        score=arrays["score"],
-        distance_kind=str(arrays["distance_kind"]),
-    )
-
-
-@torch.no_grad()
-def score_geometry(
-    agent: Agent, params: torch.Tensor, probe: DiagnosticBatches, size: int, xy_dims: int | None
-) -> tuple[np.ndarray, np.ndarray, str]:
-    """Scores of the ``size × size`` cross-product of the first validation batch's states and matched goals.
-
-    Returns ``(distance [size²], score [M, size²], kind)``: pair ``(i, j)`` at ``i · size + j`` is state s_i with goal
-    g_j; the distance is that of the xy positions for mazes (``kind = "xy"``), else of the full observations (``"l2"``).
-    """
-    n = min(int(size), probe.batch_size)  # one validation batch
-    states = probe.observations[:n]
-    goals = probe.matched_goals[:n]
-    members = int(params.shape[0])
-    view = agent.layout.unpack(params)
-    s = states.repeat_interleave(n, dim=0)  # s_i repeated for every goal
-    g = goals.repeat(n, 1)
-    scores = []
-    step = max(1, (1 << 22) // max(1, members * 512))
-    for lo in range(0, n * n, step):
-        hi = min(lo + step, n * n)
-        block = agent.goal_score(
-            view,
-            s[lo:hi].unsqueeze(0).expand(members, -1, -1),
-            g[lo:hi].unsqueeze(0).expand(members, -1, -1),
-        )
-        scores.append(block.float())
-    score = torch.cat(scores, dim=1).cpu().numpy()
-    dims = slice(0, xy_dims) if xy_dims is not None else slice(None)
-    distance = torch.linalg.vector_norm(s[:, dims] - g[:, dims], dim=-1).cpu().numpy()
-    return distance, score, "xy" if xy_dims is not None else "l2"
 
 
 @dataclass
@@ -417,89 +327,127 @@ def diagnose_landscape(
         landscape, settings_dict, probe.fingerprint, [], {}, agent=spec.agent, dataset=spec.dataset
     )
     studies = {p.phase: optuna.load_study(study_name=p.study_name, storage=storage) for p in record.phases}
-    todo: dict[int, list[optuna.trial.FrozenTrial]] = {}
-    completed: dict[int, list[optuna.trial.FrozenTrial]] = {}
-    states: dict[int, dict[str, Any]] = {}
-    for phase in wanted:
-        study = studies[phase]
-        configurations.add_design(study)
-        previous = study.user_attrs.get(StudyAttr.RECOMPUTED_DIAGNOSTICS) or {}
-        same = previous.get("settings") == settings_dict and previous.get("fingerprint") == probe.fingerprint
-        trials = completed_configs(study, strict=False)
-        completed[phase] = list(trials.values())
-        if geometry_only:  # the recomputed set (if any) stays as it is
-            state = dict(previous)
-            state.setdefault("settings", settings_dict)
-            state.setdefault("fingerprint", probe.fingerprint)
-            state.setdefault("configs", {})
-            state.setdefault("skipped", {})
-            todo[phase] = []
-        else:
-            state = dict(previous) if same and not force else {}
-            state.update(settings=settings_dict, fingerprint=probe.fingerprint)
-            state.setdefault("configs", {})
-            state["skipped"] = {}
-            todo[phase] = [
-                trial
-                for index, trial in sorted(trials.items())
-                if (state["configs"].get(str(index)) or {}).get("trial_number") != trial.number
-            ]
-        states[phase] = state
-        summary.phases.append(PhaseDiagnoseSummary(phase, reused=len(trials) - len(todo[phase])))
-    total = sum(len(trial_record(t).seeds) for trials in todo.values() for t in trials)
+    plans = [
+        _plan_phase(studies[phase], phase, configurations, settings_dict, probe.fingerprint, force, geometry_only)
+        for phase in wanted
+    ]
+    summary.phases.extend(plan.summary for plan in plans)
+    total = sum(len(trial_record(t).seeds) for plan in plans for t in plan.todo)
+    run = _Run(
+        storage, store, landscape, configurations, probe, settings, xy_dims, device, int(members_per_call), summary
+    )
     progress = _Progress(total, on_progress)
-    for phase_summary in summary.phases:
-        phase = phase_summary.phase
-        study, state = studies[phase], states[phase]
-        start = time.perf_counter()
-        best = pick_best(completed[phase]).number if completed[phase] else None
-        loaded: dict[int, list[MemberCheckpoint]] = {}  # the best trial's checkpoints, also for the geometry
-        # One writer per network structure (its members share one agent), one structure after another.
-        groups: dict[Any, list[tuple[optuna.trial.FrozenTrial, AgentConfig, Agent]]] = {}
-        for trial in todo[phase]:
-            try:
-                config, structure, agent = configurations.of(study, trial)
-            except GcrlHpoError as err:
-                _skip(phase_summary, state, trial, str(err))
+    for plan in plans:
+        _diagnose_phase(run, plan, progress)
+    return summary
+
+
+@dataclass
+class _Run:
+    """What every phase of one :func:`diagnose_landscape` run shares: where to read and write, the configurations,
+    the probe and its settings, the device, the member budget per call, and the summary being filled."""
+
+    storage: Any
+    store: Any
+    landscape: str
+    configurations: _Configurations
+    probe: DiagnosticBatches
+    settings: DiagnoseSettings
+    xy_dims: int | None
+    device: str
+    members_per_call: int
+    summary: DiagnoseSummary
+
+
+@dataclass
+class _PhasePlan:
+    """One phase of a run: its study, its ``diagnostics_recomputed`` state as it will be written, the trials to
+    recompute (``todo``), every COMPLETE trial (``completed``) and its summary."""
+
+    study: optuna.Study
+    state: dict[str, Any]
+    todo: list[optuna.trial.FrozenTrial]
+    completed: list[optuna.trial.FrozenTrial]
+    summary: PhaseDiagnoseSummary
+
+
+def _plan_phase(
+    study: optuna.Study,
+    phase: int,
+    configurations: _Configurations,
+    settings_dict: dict[str, Any],
+    fingerprint: str,
+    force: bool,
+    geometry_only: bool,
+) -> _PhasePlan:
+    """What to recompute in one phase: with the same settings and probe (and no ``force``) the configurations
+    already recomputed are kept; ``geometry_only`` keeps the recomputed set as it is and recomputes nothing."""
+    configurations.add_design(study)
+    previous = study.user_attrs.get(StudyAttr.RECOMPUTED_DIAGNOSTICS) or {}
+    same = previous.get("settings") == settings_dict and previous.get("fingerprint") == fingerprint
+    trials = completed_configs(study, strict=False)
+    if geometry_only:  # the recomputed set (if any) stays as it is
+        state = dict(previous)
+        state.setdefault("settings", settings_dict)
+        state.setdefault("fingerprint", fingerprint)
+        state.setdefault("configs", {})
+        state.setdefault("skipped", {})
+        todo = []
+    else:
+        state = dict(previous) if same and not force else {}
+        state.update(settings=settings_dict, fingerprint=fingerprint)
+        state.setdefault("configs", {})
+        state["skipped"] = {}
+        todo = [
+            trial
+            for index, trial in sorted(trials.items())
+            if (state["configs"].get(str(index)) or {}).get("trial_number") != trial.number
+        ]
+    summary = PhaseDiagnoseSummary(phase, reused=len(trials) - len(todo))
+    return _PhasePlan(study, state, todo, list(trials.values()), summary)
+
+
+def _diagnose_phase(run: _Run, plan: _PhasePlan, progress: _Progress) -> None:
+    """Recompute the diagnostics of ``plan``'s trials, one network structure after another, and its score geometry;
+    write them into the phase study."""
+    phase_summary, study, state = plan.summary, plan.study, plan.state
+    phase = phase_summary.phase
+    start = time.perf_counter()
+    best = pick_best(plan.completed).number if plan.completed else None
+    loaded: dict[int, list[MemberCheckpoint]] = {}  # the best trial's checkpoints, also for the geometry
+    # One writer per network structure (its members share one agent), one structure after another.
+    groups: dict[Any, list[tuple[optuna.trial.FrozenTrial, AgentConfig, Agent]]] = {}
+    for trial in plan.todo:
+        try:
+            config, structure, agent = run.configurations.of(study, trial)
+        except GcrlHpoError as err:
+            _skip(phase_summary, state, trial, str(err))
+            progress.add(len(trial_record(trial).seeds), phase)
+            continue
+        groups.setdefault(structure, []).append((trial, config, agent))
+    for group in groups.values():
+        agent = group[0][2]
+        writer = _PhaseWriter(
+            run.storage, run.store, study, run.landscape, phase, agent, run.probe, run.device, state, phase_summary
+        )
+        for trial, config, _ in group:
+            checkpoints, why = _load_checkpoints(run.store, trial, agent, config)
+            if trial.number == best:
+                loaded[best] = checkpoints
+            if not checkpoints:
+                _skip(phase_summary, state, trial, why)
                 progress.add(len(trial_record(trial).seeds), phase)
                 continue
-            groups.setdefault(structure, []).append((trial, config, agent))
-        for group in groups.values():
-            agent = group[0][2]
-            writer = _PhaseWriter(storage, store, study, landscape, phase, agent, probe, device, state, phase_summary)
-            for trial, config, _ in group:
-                checkpoints, why = _load_checkpoints(store, trial, agent, config)
-                if trial.number == best:
-                    loaded[best] = checkpoints
-                if not checkpoints:
-                    _skip(phase_summary, state, trial, why)
-                    progress.add(len(trial_record(trial).seeds), phase)
-                    continue
-                if writer.members and writer.members + len(checkpoints) > members_per_call:
-                    progress.add(writer.flush(), phase)
-                writer.add(trial, checkpoints, config.w_max)
-            progress.add(writer.flush(), phase)
-        phase_summary.geometry = _phase_geometry(
-            storage,
-            store,
-            study,
-            landscape,
-            phase,
-            configurations,
-            probe,
-            settings,
-            xy_dims,
-            device,
-            summary,
-            completed[phase],
-            loaded,
-        )
-        if phase_summary.geometry is not None:
-            state["score_geometry"] = phase_summary.geometry
-        state["updated"] = _now()
-        write_study_attrs(study, **{StudyAttr.RECOMPUTED_DIAGNOSTICS: state})
-        phase_summary.seconds = time.perf_counter() - start
-    return summary
+            if writer.members and writer.members + len(checkpoints) > run.members_per_call:
+                progress.add(writer.flush(), phase)
+            writer.add(trial, checkpoints, config.w_max)
+        progress.add(writer.flush(), phase)
+    phase_summary.geometry = _phase_geometry(run, study, phase, plan.completed, loaded)
+    if phase_summary.geometry is not None:
+        state["score_geometry"] = phase_summary.geometry
+    state["updated"] = _now()
+    write_study_attrs(study, **{StudyAttr.RECOMPUTED_DIAGNOSTICS: state})
+    phase_summary.seconds = time.perf_counter() - start
 
 
 def _skip(phase_summary: PhaseDiagnoseSummary, state: dict[str, Any], trial: optuna.trial.FrozenTrial, why: str):
@@ -548,7 +496,7 @@ class _PhaseWriter:
             stacked.params,
             self.probe,
             alphas,
-            w_max=float(w_max[0]) if (w_max == w_max[0]).all() else w_max,  # one ceiling: stored as before
+            w_max=float(w_max[0]) if (w_max == w_max[0]).all() else w_max,  # one ceiling for all: a scalar
             active=stacked.diverged_at < 0,
         )
         row = 0
@@ -572,8 +520,12 @@ class _PhaseWriter:
 
 
 def _phase_geometry(
-    storage, store, study, landscape, phase, configurations, probe, settings, xy_dims, device, summary, trials, loaded
-):
+    run: _Run,
+    study: optuna.Study,
+    phase: int,
+    trials: Sequence[optuna.trial.FrozenTrial],
+    loaded: dict[int, list[MemberCheckpoint]],
+) -> dict[str, Any] | None:
     """The score geometry of the phase's best configuration whose checkpoints are still stored (or ``None``).
 
     ``trials``: the phase's COMPLETE trials; ``loaded``: checkpoints already read, by trial number; the scores are
@@ -582,27 +534,27 @@ def _phase_geometry(
     while trials:
         best = pick_best(trials)
         try:
-            config, _, agent = configurations.of(study, best)
+            config, _, agent = run.configurations.of(study, best)
         except GcrlHpoError:
             trials.remove(best)
             continue
         if best.number in loaded:
             checkpoints = loaded[best.number]
         else:
-            checkpoints = _load_checkpoints(store, best, agent, config)[0]
+            checkpoints = _load_checkpoints(run.store, best, agent, config)[0]
         if checkpoints:
             break
         trials.remove(best)
     else:
         return None
-    stacked = stack_checkpoints(checkpoints, device)
-    distance, score, kind = score_geometry(agent, stacked.params, probe, settings.geometry_size, xy_dims)
+    stacked = stack_checkpoints(checkpoints, run.device)
+    distance, score, kind = score_geometry(agent, stacked.params, run.probe, run.settings.geometry_size, run.xy_dims)
     score[(stacked.diverged_at >= 0).cpu().numpy()] = np.nan
     rec = trial_record(best)
     geometry = ScoreGeometry(best.number, int(rec.config_index), tuple(rec.seeds), distance, score, kind)
-    summary.geometries[phase] = geometry
+    run.summary.geometries[phase] = geometry
     artifact_id, digest = upload_bytes(
-        study, store, geometry.npz_bytes(), score_geometry_filename(landscape, phase), storage
+        study, run.store, geometry.npz_bytes(), score_geometry_filename(run.landscape, phase), run.storage
     )
     return {
         "trial_number": best.number,

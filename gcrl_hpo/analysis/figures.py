@@ -93,6 +93,18 @@ class GPCurve:
     std: np.ndarray
 
 
+def _star(ax: Any, x: float, y: float) -> None:
+    """The best configuration's marker (a red star)."""
+    ax.scatter([x], [y], marker="*", s=140, c="red", edgecolors="black", linewidths=0.6, zorder=5)
+
+
+def _phase_title(ax: Any, landscape: LandscapeData, phase: int) -> None:
+    """A panel's title: the phase, and how many configurations are done when it is incomplete."""
+    status = landscape.status(phase)
+    done = "" if status.complete else f" ({status.configs_done}/{status.design_size})"
+    ax.set_title(f"phase {phase}{done}", fontsize=10)
+
+
 def _new_figure(width: float, height: float) -> Figure:
     figure = Figure(figsize=(width, height), layout="constrained")
     FigureCanvasAgg(figure)
@@ -349,19 +361,8 @@ def landscape_figure(
         ax.scatter(x[inside], y[inside], s=16, facecolors="white", edgecolors="black", linewidths=0.6)
         best = best_config(landscape, phase, rows)
         if best is not None:
-            ax.scatter(
-                [math.log10(best["learning_rate"])],
-                [best["awr_temperature"]],
-                marker="*",
-                s=140,
-                c="red",
-                edgecolors="black",
-                linewidths=0.6,
-                zorder=5,
-            )
-        status = landscape.status(phase)
-        done = "" if status.complete else f" ({status.configs_done}/{status.design_size})"
-        ax.set_title(f"phase {phase}{done}", fontsize=10)
+            _star(ax, math.log10(best["learning_rate"]), best["awr_temperature"])
+        _phase_title(ax, landscape, phase)
         ax.set_xlabel("log₁₀ η")
         ax.set_xlim(*bounds[0])
         ax.set_ylim(*bounds[1])
@@ -597,19 +598,8 @@ def _curve_figure(
         ax.scatter(x, z, s=14, c="black", alpha=0.7, linewidths=0, zorder=4)
         best = best_config(landscape, phase, rows)
         if best is not None:
-            ax.scatter(
-                [axis.scaled(float(best[axis.name]))],
-                [float(best[value])],
-                marker="*",
-                s=140,
-                c="red",
-                edgecolors="black",
-                linewidths=0.6,
-                zorder=5,
-            )
-        status = landscape.status(phase)
-        done = "" if status.complete else f" ({status.configs_done}/{status.design_size})"
-        ax.set_title(f"phase {phase}{done}", fontsize=10)
+            _star(ax, axis.scaled(float(best[axis.name])), float(best[value]))
+        _phase_title(ax, landscape, phase)
         ax.set_xlabel(_axis_title(axis, landscape))
         ax.set_xlim(*bounds)
     label = "R_dist" if value == "r_dist_mean" else "success"

@@ -359,8 +359,8 @@ class Probe:
 
 def spec_probe(spec: Mapping[str, Any] | None) -> Probe:
     """The probe of a stored spec's ``diagnostics`` section, read by the rule of
-    :class:`~gcrl_hpo.landscape.spec.DiagnosticsSpec`: ``negative_goals`` when stored; a section stored before that
-    field existed (it carries ``negatives`` = K) is random negatives; none at all is the default, cross-goal."""
+    :class:`~gcrl_hpo.landscape.spec.DiagnosticsSpec`: ``negative_goals`` when stored; a section without it that
+    carries ``negatives`` = K is random negatives; none at all is the default, cross-goal."""
     section = dict((spec or {}).get("diagnostics") or {})
     batch_size = int(section.get("batch_size", 256))
     kind = section.get("negative_goals") or ("random" if section.get("negatives") is not None else "cross")
@@ -587,7 +587,7 @@ class StoredRawArrays:
                 self._study_ids[name], int(row["trial_number"])
             )
             trial = self.storage.get_trial(trial_id)
-            key = getattr(TrialAttr, "DIAGNOSTICS_ARTIFACT", None)  # absent from schemas before the diagnostics
+            key = getattr(TrialAttr, "DIAGNOSTICS_ARTIFACT", None)  # the key, where the schema defines it
             ref = trial.user_attrs.get(key) if key else None
             recomputed = row.get("diagnostics_artifact")
             if row.get("diagnostics_source") == "recomputed" and isinstance(recomputed, Mapping):

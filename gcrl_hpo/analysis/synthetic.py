@@ -213,188 +213,246 @@ def build_synthetic_landscape(
         :class:`SyntheticLandscape` with everything written (and the values of configurations left WAITING).
     """
     rdb = open_storage(storage) if isinstance(storage, str) else storage
+    request = _Request(
+        name=name,
+        agent=agent,
+        dataset=dataset,
+        n_configs=n_configs,
+        n_phases=n_phases,
+        n_seeds=n_seeds,
+        seed=seed,
+        success=success,
+        r_dist=r_dist,
+        diagnostics=diagnostics,
+        completed=completed,
+        raw_batch=raw_batch,
+        phase_length=phase_length,
+        reference_artifact=reference_artifact,
+        adv_matched=adv_matched,
+        oracle_adv=oracle_adv,
+        extractor=extractor,
+        axes=dict(axes or {}),
+    )
     verbosity = optuna.logging.get_verbosity()
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     try:
-        return _build(
-            rdb,
-            storage if isinstance(storage, str) else None,
-            name,
-            agent,
-            dataset,
-            n_configs,
-            n_phases,
-            n_seeds,
-            seed,
-            success,
-            r_dist,
-            diagnostics,
-            completed,
-            artifact_store,
-            raw_batch,
-            phase_length,
-            reference_artifact,
-            adv_matched,
-            oracle_adv,
-            extractor,
-            dict(axes or {}),
-        )
+        return _build(rdb, storage if isinstance(storage, str) else None, request, artifact_store)
     finally:
         optuna.logging.set_verbosity(verbosity)
 
 
-def _build(
-    rdb: BaseStorage,
-    url: str | None,
-    name: str,
-    agent: str,
-    dataset: str,
-    n_configs: int,
-    n_phases: int,
-    n_seeds: int,
-    seed: int | None,
-    success: object | None,
-    r_dist: object | None,
-    diagnostics: bool | Mapping[str, object],
-    completed: Sequence[int] | None,
-    artifact_store: ArtifactStore | None,
-    raw_batch: int,
-    phase_length: int,
-    reference_artifact: bool,
-    adv_matched: object | None,
-    oracle_adv: object | None,
-    extractor: str,
-    axes: dict[str, Mapping[str, Any]],
-) -> SyntheticLandscape:
-    from gcrl_hpo.landscape.design import landscape_design
-    from gcrl_hpo.landscape.spec import DesignSpec, Dimension, LandscapeSpec, PhaseSpec, SearchSpace
-    from gcrl_hpo.orchestration.manager import pick_best, write_phase_attrs
+@dataclass(frozen=True)
+class _Request:
+    """What :func:`build_synthetic_landscape` was asked for (its keyword arguments, see there)."""
 
-    steps = [phase_length * (i + 1) for i in range(n_phases)]
-    spec = LandscapeSpec(
-        name=name,
-        agent=agent,
-        dataset=dataset,
-        phases=PhaseSpec(steps=tuple(steps)),
-        design=DesignSpec(size=n_configs),
-        search_space=SearchSpace.from_dimensions({key: Dimension(**dict(dim)) for key, dim in axes.items()}),
-        seeds=n_seeds,
-        **({"agent_overrides": {"extractor": extractor}} if extractor != "awr" else {}),
+    name: str
+    agent: str
+    dataset: str
+    n_configs: int
+    n_phases: int
+    n_seeds: int
+    seed: int | None
+    success: object | None
+    r_dist: object | None
+    diagnostics: bool | Mapping[str, object]
+    completed: Sequence[int] | None
+    raw_batch: int
+    phase_length: int
+    reference_artifact: bool
+    adv_matched: object | None
+    oracle_adv: object | None
+    extractor: str
+    axes: dict[str, Mapping[str, Any]]
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        """``(P, N, K)``."""
+        return (self.n_phases, self.n_configs, self.n_seeds)
+
+    @property
+    def steps(self) -> list[int]:
+        """The phase end steps t_ls(i) = i · phase_length."""
+        return [self.phase_length * (i + 1) for i in range(self.n_phases)]
+
+
+@dataclass
+class _Values:
+    """The per-seed values written: ``[P, N, K]`` arrays, the raw A⁺ ``[P, N, K, n]`` (or ``None``: made up) and the
+    oracle advantage ``[n]``."""
+
+    success: np.ndarray
+    r_dist: np.ndarray
+    diagnostics: dict[str, np.ndarray]
+    adv_matched: np.ndarray | None
+    oracle: np.ndarray
+    rng: np.random.Generator
+
+
+def _spec(request: _Request) -> Any:
+    from gcrl_hpo.landscape.spec import DesignSpec, Dimension, LandscapeSpec, PhaseSpec, SearchSpace
+
+    return LandscapeSpec(
+        name=request.name,
+        agent=request.agent,
+        dataset=request.dataset,
+        phases=PhaseSpec(steps=tuple(request.steps)),
+        design=DesignSpec(size=request.n_configs),
+        search_space=SearchSpace.from_dimensions({key: Dimension(**dict(dim)) for key, dim in request.axes.items()}),
+        seeds=request.n_seeds,
+        **({"agent_overrides": {"extractor": request.extractor}} if request.extractor != "awr" else {}),
     )
-    design = landscape_design(spec)
-    units = np.array([point.unit for point in design], dtype=float)
+
+
+def _values(request: _Request, spec: Any, units: np.ndarray) -> _Values:
+    """The given values where given, made up elsewhere; shapes checked."""
     # The made-up values see every axis (η, α first): a swept one at its unit coordinate, a pinned one at 0.5.
     swept = spec.search_space.swept_names
     made_units = np.column_stack(
-        [
-            units[:, swept.index(axis)] if axis in swept else np.full(len(design), 0.5)
-            for axis in spec.search_space.names
-        ]
+        [units[:, swept.index(axis)] if axis in swept else np.full(len(units), 0.5) for axis in spec.search_space.names]
     )
-    eta = np.array([point.learning_rate for point in design])
-    alpha = np.array([point.awr_temperature for point in design])
-    rng = np.random.default_rng(seed if seed is not None else zlib.crc32(f"{name}/{agent}".encode()))
-    made_success, made_r_dist, made_diagnostics = synthetic_results(made_units, n_phases, n_seeds, rng)
-    success_array = made_success if success is None else np.asarray(success, dtype=float)
-    if r_dist is None:
-        r_dist_array = made_r_dist if success is None else 0.2 + 0.7 * success_array
+    rng = np.random.default_rng(
+        request.seed if request.seed is not None else zlib.crc32(f"{request.name}/{request.agent}".encode())
+    )
+    made_success, made_r_dist, made_diagnostics = synthetic_results(made_units, request.n_phases, request.n_seeds, rng)
+    success = made_success if request.success is None else np.asarray(request.success, dtype=float)
+    if request.r_dist is None:
+        r_dist = made_r_dist if request.success is None else 0.2 + 0.7 * success
     else:
-        r_dist_array = np.asarray(r_dist, dtype=float)
-    if isinstance(diagnostics, Mapping):
-        diagnostic_arrays = {key: np.asarray(value, dtype=float) for key, value in diagnostics.items()}
+        r_dist = np.asarray(request.r_dist, dtype=float)
+    if isinstance(request.diagnostics, Mapping):
+        diagnostics = {key: np.asarray(value, dtype=float) for key, value in request.diagnostics.items()}
     else:
-        diagnostic_arrays = made_diagnostics if diagnostics else {}
-        if diagnostics and extractor != "awr":  # the AWR weights' diagnostics: NaN for another extractor
+        diagnostics = made_diagnostics if request.diagnostics else {}
+        if request.diagnostics and request.extractor != "awr":  # the AWR weights' diagnostics: NaN for another
             for key in ("ess", "top5", "saturation"):
-                diagnostic_arrays[key] = np.full_like(diagnostic_arrays[key], np.nan)
-    shape = (n_phases, n_configs, n_seeds)
-    for label, array in [("success", success_array), ("r_dist", r_dist_array), *diagnostic_arrays.items()]:
-        if array.shape != shape:
-            raise ValueError(f"{label} must have shape [P, N, K] = {shape}, got {array.shape}")
-    done = tuple(int(c) for c in (completed if completed is not None else [n_configs] * n_phases))
-    if len(done) > n_phases or any(not 0 <= c <= n_configs for c in done):
-        raise ValueError(f"completed={list(done)}: at most {n_phases} counts in 0..{n_configs}")
+                diagnostics[key] = np.full_like(diagnostics[key], np.nan)
+    for label, array in [("success", success), ("r_dist", r_dist), *diagnostics.items()]:
+        if array.shape != request.shape:
+            raise ValueError(f"{label} must have shape [P, N, K] = {request.shape}, got {array.shape}")
+    adv = None if request.adv_matched is None else np.asarray(request.adv_matched, dtype=float)
+    if adv is not None and adv.shape[:3] != request.shape:
+        raise ValueError(f"adv_matched must have shape [P, N, K, n] with [P, N, K] = {request.shape}, got {adv.shape}")
+    oracle = rng.normal(size=request.raw_batch) if request.oracle_adv is None else np.asarray(request.oracle_adv, float)
+    return _Values(success, r_dist, diagnostics, adv, oracle, rng)
 
+
+def _completed_counts(request: _Request) -> tuple[int, ...]:
+    done = tuple(
+        int(c) for c in (request.completed if request.completed is not None else [request.n_configs] * request.n_phases)
+    )
+    if len(done) > request.n_phases or any(not 0 <= c <= request.n_configs for c in done):
+        raise ValueError(f"completed={list(done)}: at most {request.n_phases} counts in 0..{request.n_configs}")
+    return done
+
+
+def _trial_attrs(request: _Request, values: _Values, phase: int, k: int) -> dict[str, Any]:
+    n_seeds, p = request.n_seeds, phase - 1
+    attrs: dict[str, Any] = {
+        TrialAttr.CONFIG_INDEX: k,
+        TrialAttr.SEEDS: list(range(n_seeds)),
+        TrialAttr.SUCCESS: [float(v) for v in values.success[p, k]],
+        TrialAttr.R_DIST: [float(v) for v in values.r_dist[p, k]],
+        TrialAttr.DIVERGED: [False] * n_seeds,
+        TrialAttr.DIVERGED_AT: [None] * n_seeds,
+        TrialAttr.STEPS: [request.steps[p]] * n_seeds,
+        TrialAttr.TRAIN_SECONDS: [12.5] * n_seeds,
+        TrialAttr.EVAL_SECONDS: [3.0] * n_seeds,
+        TrialAttr.CHECKPOINTS: [],
+        TrialAttr.WORKER: "synthetic:0",
+    }
+    if values.diagnostics:
+        attrs[TrialAttr.DIAGNOSTICS] = {  # NaN (a member not evaluated) is stored as null
+            key: [float(v) if np.isfinite(v) else None for v in array[p, k]]
+            for key, array in values.diagnostics.items()
+        }
+    return attrs
+
+
+def _add_trial(rdb, study, request, values, store, phase, point, distributions) -> None:
+    """One COMPLETE trial of ``point`` (with its raw-array artifact when there is a store)."""
+    k, params = point.index, point.params
+    attrs = _trial_attrs(request, values, phase, k)
+    success = attrs[TrialAttr.SUCCESS]
+    state = TrialState.RUNNING if store is not None else TrialState.COMPLETE
+    template = optuna.trial.create_trial(
+        state=state,
+        params=params,
+        distributions=distributions,
+        value=trial_value(success) if state == TrialState.COMPLETE else None,
+        user_attrs=attrs,
+    )
+    study.add_trial(template)
+    if store is None:
+        return
+    trial = study.get_trials(deepcopy=False)[-1]
+    if values.adv_matched is None:
+        data = _raw_arrays_bytes(
+            float(np.mean(success)),
+            float(params["awr_temperature"]),
+            request.n_seeds,
+            request.raw_batch,
+            values.oracle,
+            values.rng,
+        )
+    else:
+        given_oracle = values.oracle if request.oracle_adv is not None else None
+        data = encode_raw_arrays(
+            RawArrays(tuple(range(request.n_seeds)), values.adv_matched[phase - 1, k], given_oracle)
+        )
+    artifact_id, digest = upload_bytes(trial, store, data, diagnostics_filename(request.name, phase, k), storage=rdb)
+    key = getattr(TrialAttr, "DIAGNOSTICS_ARTIFACT", None) if request.reference_artifact else None
+    if key is not None:
+        rdb.set_trial_user_attr(trial._trial_id, key, {"artifact_id": artifact_id, "sha256": digest})
+    rdb.set_trial_state_values(trial._trial_id, TrialState.COMPLETE, [trial_value(success)])
+
+
+def _complete_phase(study: optuna.Study, phase: int) -> dict[str, Any]:
+    """Record the phase's best and status as the manager does; the next phase's lineage."""
+    from gcrl_hpo.orchestration.manager import pick_best
+
+    best = pick_best(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)))
+    r_mean = float(np.mean(best.user_attrs[TrialAttr.R_DIST]))
+    record = BestTrial(best.number, int(best.user_attrs[TrialAttr.CONFIG_INDEX]), float(best.value), r_mean)
+    write_study_attrs(study, best=record, status=STATUS_COMPLETE)
+    return {"from_phase": phase, "trial_number": best.number, "config_index": record.config_index}
+
+
+def _build(rdb: BaseStorage, url: str | None, request: _Request, store: ArtifactStore | None) -> SyntheticLandscape:
+    from gcrl_hpo.landscape.design import landscape_design
+    from gcrl_hpo.orchestration.manager import write_phase_attrs
+
+    spec = _spec(request)
+    design = landscape_design(spec)
+    units = np.array([point.unit for point in design], dtype=float)
+    values = _values(request, spec, units)
+    done = _completed_counts(request)
     distributions = param_distributions(spec.search_space.to_dict())
-    seeds = list(range(n_seeds))
-    given_adv = None if adv_matched is None else np.asarray(adv_matched, dtype=float)
-    if given_adv is not None and given_adv.shape[:3] != shape:
-        raise ValueError(f"adv_matched must have shape [P, N, K, n] with [P, N, K] = {shape}, got {given_adv.shape}")
-    oracle = rng.normal(size=raw_batch) if oracle_adv is None else np.asarray(oracle_adv, dtype=float)
-    diagnostics_key = getattr(TrialAttr, "DIAGNOSTICS_ARTIFACT", None) if reference_artifact else None
+    seeds = list(range(request.n_seeds))
     lineage: dict[str, Any] | None = None
-    for phase_index in range(len(done)):
+    for phase_index, count in enumerate(done):
         phase = phase_index + 1
-        study = optuna.create_study(storage=rdb, study_name=study_name(name, phase), direction="maximize")
-        write_phase_attrs(study, spec, phase, steps, design, lineage)
+        study = optuna.create_study(storage=rdb, study_name=study_name(request.name, phase), direction="maximize")
+        write_phase_attrs(study, spec, phase, request.steps, design, lineage)
         for point in design:
-            k, params = point.index, point.params
-            if k >= done[phase_index]:
-                enqueue_config(study, k, params, distributions, seeds)
-                continue
-            values = [float(v) for v in success_array[phase_index, k]]
-            attrs: dict[str, Any] = {
-                TrialAttr.CONFIG_INDEX: k,
-                TrialAttr.SEEDS: seeds,
-                TrialAttr.SUCCESS: values,
-                TrialAttr.R_DIST: [float(v) for v in r_dist_array[phase_index, k]],
-                TrialAttr.DIVERGED: [False] * n_seeds,
-                TrialAttr.DIVERGED_AT: [None] * n_seeds,
-                TrialAttr.STEPS: [steps[phase - 1]] * n_seeds,
-                TrialAttr.TRAIN_SECONDS: [12.5] * n_seeds,
-                TrialAttr.EVAL_SECONDS: [3.0] * n_seeds,
-                TrialAttr.CHECKPOINTS: [],
-                TrialAttr.WORKER: "synthetic:0",
-            }
-            if diagnostic_arrays:
-                attrs[TrialAttr.DIAGNOSTICS] = {  # NaN (a member not evaluated) is stored as null
-                    key: [float(v) if np.isfinite(v) else None for v in array[phase_index, k]]
-                    for key, array in diagnostic_arrays.items()
-                }
-            state = TrialState.RUNNING if artifact_store is not None else TrialState.COMPLETE
-            template = optuna.trial.create_trial(
-                state=state,
-                params=params,
-                distributions=distributions,
-                value=trial_value(values) if state == TrialState.COMPLETE else None,
-                user_attrs=attrs,
-            )
-            study.add_trial(template)
-            if artifact_store is not None:
-                trial = study.get_trials(deepcopy=False)[-1]
-                if given_adv is None:
-                    data = _raw_arrays_bytes(
-                        float(np.mean(values)), float(params["awr_temperature"]), n_seeds, raw_batch, oracle, rng
-                    )
-                else:
-                    raw = RawArrays(tuple(seeds), given_adv[phase_index, k], oracle if oracle_adv is not None else None)
-                    data = encode_raw_arrays(raw)
-                filename = diagnostics_filename(name, phase, k)
-                artifact_id, digest = upload_bytes(trial, artifact_store, data, filename, storage=rdb)
-                if diagnostics_key is not None:
-                    ref = {"artifact_id": artifact_id, "sha256": digest}
-                    rdb.set_trial_user_attr(trial._trial_id, diagnostics_key, ref)
-                rdb.set_trial_state_values(trial._trial_id, TrialState.COMPLETE, [trial_value(values)])
-        if done[phase_index] == n_configs:
-            trials = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
-            best = pick_best(trials)
-            r_mean = float(np.mean(best.user_attrs[TrialAttr.R_DIST]))
-            record = BestTrial(best.number, int(best.user_attrs[TrialAttr.CONFIG_INDEX]), float(best.value), r_mean)
-            write_study_attrs(study, best=record, status=STATUS_COMPLETE)
-            lineage = {"from_phase": phase, "trial_number": best.number, "config_index": record.config_index}
+            if point.index >= count:
+                enqueue_config(study, point.index, point.params, distributions, seeds)
+            else:
+                _add_trial(rdb, study, request, values, store, phase, point, distributions)
+        if count == request.n_configs:
+            lineage = _complete_phase(study, phase)
         elif phase_index + 1 < len(done):
-            raise ValueError(f"phase {phase} is incomplete ({done[phase_index]}/{n_configs}): no later phase can exist")
+            raise ValueError(f"phase {phase} is incomplete ({count}/{request.n_configs}): no later phase can exist")
     return SyntheticLandscape(
-        name=name,
+        name=request.name,
         url=url,
-        success=success_array,
-        r_dist=r_dist_array,
-        diagnostics=diagnostic_arrays,
-        learning_rate=eta,
-        awr_temperature=alpha,
+        success=values.success,
+        r_dist=values.r_dist,
+        diagnostics=values.diagnostics,
+        learning_rate=np.array([point.learning_rate for point in design]),
+        awr_temperature=np.array([point.awr_temperature for point in design]),
         completed=done,
         seeds=tuple(seeds),
-        raw_arrays=artifact_store is not None,
+        raw_arrays=store is not None,
         design=[point.to_dict() for point in design],
         params={name: np.array([float(point.values[name]) for point in design]) for name in spec.search_space.names},
         units=units,

@@ -131,6 +131,28 @@ class EvaluationResult:
         return out
 
 
+def _checked_active(
+    agent: Any, params: torch.Tensor, episodes_per_task: int, seed: int, active: torch.Tensor | np.ndarray | None
+) -> np.ndarray:
+    """The evaluate call's arguments checked; the active members as a ``[M]`` bool array."""
+    members = int(params.shape[0])
+    if params.ndim != 2 or params.shape[1] != agent.layout.total:
+        raise ValueError(f"params must be [M, {agent.layout.total}], got {tuple(params.shape)}")
+    if episodes_per_task < 1:
+        raise ValueError(f"episodes_per_task must be >= 1, got {episodes_per_task}")
+    if seed < 0:
+        raise ValueError(f"seed must be >= 0, got {seed}")
+    if active is None:
+        active_np = np.ones(members, bool)
+    elif isinstance(active, torch.Tensor):
+        active_np = active.detach().cpu().numpy().astype(bool)
+    else:
+        active_np = np.asarray(active, dtype=bool)
+    if active_np.shape != (members,):
+        raise ValueError(f"active must be [M={members}], got {tuple(active_np.shape)}")
+    return active_np
+
+
 class RolloutEvaluator:
     """A reusable pool of evaluation environments for one dataset (build once, evaluate at every checkpoint).
 
@@ -270,6 +292,16 @@ class RolloutEvaluator:
 
     # -- evaluation --------------------------------------------------------------------------------------------------
 
+    def _checked_tasks(self, task_ids: Sequence[int] | None) -> tuple[int, ...]:
+        """The 1-based task ids to evaluate (every task when ``None``), checked against the environment's."""
+        tasks = tuple(range(1, len(self._task_names) + 1)) if task_ids is None else tuple(int(k) for k in task_ids)
+        for k in tasks:
+            if not 1 <= k <= len(self._task_names):
+                raise ValueError(f"task id {k} out of range 1..{len(self._task_names)}")
+        if not tasks:
+            raise ValueError("task_ids is empty")
+        return tasks
+
     def evaluate(
         self,
         agent: Any,
@@ -283,29 +315,10 @@ class RolloutEvaluator:
         """Roll out every active member on the tasks; see :func:`evaluate_members`."""
         wall_start = time.perf_counter()
         members = int(params.shape[0])
-        if params.ndim != 2 or params.shape[1] != agent.layout.total:
-            raise ValueError(f"params must be [M, {agent.layout.total}], got {tuple(params.shape)}")
-        if episodes_per_task < 1:
-            raise ValueError(f"episodes_per_task must be >= 1, got {episodes_per_task}")
-        if seed < 0:
-            raise ValueError(f"seed must be >= 0, got {seed}")
-        if active is None:
-            active_np = np.ones(members, bool)
-        elif isinstance(active, torch.Tensor):
-            active_np = active.detach().cpu().numpy().astype(bool)
-        else:
-            active_np = np.asarray(active, dtype=bool)
-        if active_np.shape != (members,):
-            raise ValueError(f"active must be [M={members}], got {tuple(active_np.shape)}")
-
+        active_np = _checked_active(agent, params, episodes_per_task, seed, active)
         setup_start = time.perf_counter()
         self._ensure_lanes(1)
-        tasks = tuple(range(1, len(self._task_names) + 1)) if task_ids is None else tuple(int(k) for k in task_ids)
-        for k in tasks:
-            if not 1 <= k <= len(self._task_names):
-                raise ValueError(f"task id {k} out of range 1..{len(self._task_names)}")
-        if not tasks:
-            raise ValueError("task_ids is empty")
+        tasks = self._checked_tasks(task_ids)
         num_tasks, num_eps = len(tasks), episodes_per_task
         member_ids = np.flatnonzero(active_np)
         # Episode order (episode, task, member): lanes refill from this queue, so all members progress together.

@@ -1,7 +1,7 @@
 """The design C = {λ^(1), …, λ^(N)}: N = 2^m scrambled-Sobol points in [0, 1]^d mapped into the search space.
 
 The points are drawn once with ``scipy.stats.qmc.Sobol(d=d, scramble=True, seed=sobol_seed).random_base2(m)``, d the
-number of swept axes (2 for an (η, α) landscape, whose design is exactly what it was before extra axes existed), and
+number of swept axes (2 for an (η, α) landscape), and
 mapped coordinate-wise into the search space (paper, appendix "Hyperparameters"): a log-scaled x ∈ [a, b] is
 x(u) = 10^(log10 a + u (log10 b − log10 a)), a linear one x(u) = a + u (b − a). Coordinate k is swept axis k of
 :attr:`SearchSpace.swept_names <gcrl_hpo.landscape.spec.SearchSpace.swept_names>`: η (``learning_rate``), α
@@ -72,8 +72,7 @@ class DesignPoint:
         return dict(self.values)
 
     def to_dict(self) -> dict[str, Any]:
-        """``{"index", "unit": [u_0, …], **values}``: for an (η, α) design exactly the record stored before extra
-        axes existed."""
+        """``{"index", "unit": [u_0, …], **values}``: the design record a phase study stores."""
         return {"index": self.index, "unit": list(self.unit), **self.values}
 
     @classmethod

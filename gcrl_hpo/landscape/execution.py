@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from gcrl_hpo.errors import GcrlHpoError
-from gcrl_hpo.landscape.spec import LandscapeSpec, SpecError, spec_from_dict
+from gcrl_hpo.landscape.spec import LandscapeSpec, SpecError, execution_paths, spec_from_dict
 
 __all__ = [
     "DEVICE_ENV",
@@ -40,14 +40,9 @@ DEVICE_ENV = "GCRL_HPO_DEVICE"
 #: Environment variable for ``--members-per-worker``.
 MEMBERS_PER_WORKER_ENV = "GCRL_HPO_MEMBERS_PER_WORKER"
 
-#: The spec fields (dotted paths of :meth:`LandscapeSpec.to_dict`) that are per machine, never part of the identity.
-EXECUTION_FIELDS: tuple[str, ...] = (
-    "dataset_dir",
-    "device",
-    "worker.members_per_worker",
-    "worker.compile",
-    "worker.snapshot_seconds",
-)
+#: The spec fields (dotted paths of the spec file) that are per machine, never part of the identity: the fields the
+#: spec declares as execution settings (:func:`~gcrl_hpo.landscape.spec.execution_paths`).
+EXECUTION_FIELDS: tuple[str, ...] = execution_paths()
 
 
 class DeviceUnavailableError(GcrlHpoError):
@@ -66,15 +61,11 @@ def _flatten(data: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
 
 
 def identity_dict(spec: LandscapeSpec | Mapping[str, Any]) -> dict[str, Any]:
-    """The identity of a spec (or of a stored spec dict) as ``{dotted field: value}``, execution fields left out.
-
-    A stored dict is normalised through :func:`spec_from_dict` first, so defaults written by an older version compare
-    equal to the same defaults written now.
-    """
+    """The identity of a spec (or of a stored spec dict, read through :func:`spec_from_dict` so that defaults
+    written by any version compare equal) as ``{dotted field: value}``: :meth:`LandscapeSpec.identity` flattened."""
     if not isinstance(spec, LandscapeSpec):
         spec = spec_from_dict(spec)
-    flat = _flatten(spec.to_dict())
-    return {key: value for key, value in flat.items() if key not in EXECUTION_FIELDS}
+    return _flatten(spec.identity())
 
 
 def identity_differences(stored: LandscapeSpec | Mapping[str, Any], spec: LandscapeSpec) -> list[tuple[str, Any, Any]]:

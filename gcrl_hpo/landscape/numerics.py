@@ -3,9 +3,9 @@
 A landscape's identity (:mod:`gcrl_hpo.landscape.execution`) is its spec. But the code that trains a spec can change
 what it computes: a fix, or a precision rule moving an op from float32 to bfloat16. Trials trained before and after
 such a change must not end up in one landscape. So every stored spec carries ``numerics``, the revision of the code
-that wrote it (:data:`NUMERICS`; a spec stored before the field existed is revision 1). Each revision lists the
+that wrote it (:data:`NUMERICS`; a stored spec without the field is revision 1). Each revision lists the
 change it made and the specs it changes (:data:`CHANGES`). Resuming, joining or extending a landscape whose stored
-revision is older is refused when a later change applies to its spec; specs that no change touches resume as before.
+revision is older is refused when a later change applies to its spec; specs that no change touches resume.
 A stored revision newer than this code's is always refused: this code cannot know what it changed.
 """
 

@@ -69,7 +69,7 @@ __all__ = [
 #: ``diagnostics`` (``{name: [value per seed]}``) that the workers write and the analysis reads.
 DIAGNOSTIC_NAMES: tuple[str, ...] = ("fr_auc", "gap", "mrr", "ess", "top5", "saturation")
 #: The per-seed training-time ESS: of the AWR weights of the member's last training minibatch of the phase, at its full
-#: size (table 3 of landscapes stored before :data:`TRAIN_ESS_256`).
+#: size (table 3 reads it for landscapes whose trials do not store :data:`TRAIN_ESS_256`).
 TRAIN_ESS = "train_ess"
 #: The same ESS on a fixed subset of the minibatch's first 256 samples (all of it when smaller): the paper's B = 256.
 TRAIN_ESS_256 = "train_ess_256"

@@ -35,6 +35,7 @@ import contextlib
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import torch
@@ -90,7 +91,7 @@ def phase_members(spec: LandscapeSpec, phase: int, points: Sequence[DesignPoint]
     """The members of ``points`` in ``phase``: every point × every seed, in that order.
 
     A member carries, besides η and α, every per-member hyperparameter in which its configuration differs from the
-    batch's (:func:`batch_config`); a 2-D (η, α) landscape's members carry none, so they train exactly as before.
+    batch's (:func:`batch_config`); a 2-D (η, α) landscape's members carry none.
     """
     shared = dict(member_hyper(batch_config(spec, points))) if points else {}
     members = []
@@ -283,21 +284,7 @@ def run_phase_job(
     agent = build_agent(spec, data, points)
     seeds = list(range(spec.seeds))
     members = phase_members(spec, phase, points)
-    state = None
-    first_step = start_step
-    if resume:
-        if len(resume) != len(points):
-            raise ValueError(f"{len(resume)} snapshots for {len(points)} points: pass one per point")
-        state = snapshot_state(list(resume), spec.device)
-        first_step = resume[0].step
-        if not start_step <= first_step <= end_step:
-            raise ValueError(f"snapshot step {first_step} lies outside the phase's steps {start_step} … {end_step}")
-    elif start_checkpoints is not None:
-        per_point = start_checkpoints if isinstance(start_checkpoints, Sequence) else [start_checkpoints] * len(points)
-        if len(per_point) != len(points) or any(start is None for start in per_point):
-            raise ValueError("pass one start (seed → checkpoint) per point, or one for all, or None for none")
-        starts = [per_point[position] for position in range(len(points)) for _ in seeds]
-        state = stack_checkpoints([start[m.init_seed] for start, m in zip(starts, members, strict=True)], spec.device)
+    state, first_step = _start_state(spec, points, members, start_step, end_step, start_checkpoints, resume)
     trainer = MemberTrainer(
         agent, data.train, members, device=spec.device, state=state, compile=compile, precision=spec.precision
     )
@@ -318,10 +305,48 @@ def run_phase_job(
         active=trainer.state.active,
     )
     eval_seconds = time.perf_counter() - start
-    # --- extraction diagnostics: all members at once, on one probe built from the -val split for this job.
-    # Each member's AWR weight ceiling (its own where w_max is an axis); the probe's goals follow the spec's sampling.
-    w_max = np.array([member_config_value(trainer, m, "w_max") for m in range(len(members))], dtype=np.float64)
     start = time.perf_counter()
+    diagnostics, training_ess = _diagnose(spec, data, agent, trainer)
+    diagnostics_seconds = time.perf_counter() - start
+    configs = [
+        _config_result(
+            spec, phase, point, config_rows(position, len(seeds)), trainer, evaluation, diagnostics, training_ess
+        )
+        for position, point in enumerate(points)
+    ]
+    return PhaseJobResult(
+        configs=configs,
+        train_seconds=train_seconds,
+        eval_seconds=eval_seconds,
+        diagnostics_seconds=diagnostics_seconds,
+    )
+
+
+def _start_state(spec, points, members, start_step, end_step, start_checkpoints, resume) -> tuple[Any, int]:
+    """The trainer's initial state and first step: from the snapshots (``resume``), from the start checkpoints, or
+    fresh (``None``) at ``start_step``."""
+    if resume:
+        if len(resume) != len(points):
+            raise ValueError(f"{len(resume)} snapshots for {len(points)} points: pass one per point")
+        first_step = resume[0].step
+        if not start_step <= first_step <= end_step:
+            raise ValueError(f"snapshot step {first_step} lies outside the phase's steps {start_step} … {end_step}")
+        return snapshot_state(list(resume), spec.device), first_step
+    if start_checkpoints is None:
+        return None, start_step
+    per_point = start_checkpoints if isinstance(start_checkpoints, Sequence) else [start_checkpoints] * len(points)
+    if len(per_point) != len(points) or any(start is None for start in per_point):
+        raise ValueError("pass one start (seed → checkpoint) per point, or one for all, or None for none")
+    starts = [per_point[position] for position in range(len(points)) for _ in range(spec.seeds)]
+    state = stack_checkpoints([start[m.init_seed] for start, m in zip(starts, members, strict=True)], spec.device)
+    return state, start_step
+
+
+def _diagnose(spec: LandscapeSpec, data: OfflineData, agent: Any, trainer: MemberTrainer) -> tuple[Any, tuple]:
+    """The extraction diagnostics of every member at once, on one probe built from the -val split, and the
+    training-time ESS ``(advantages, ess, ess_256)`` of the last minibatch."""
+    # Each member's AWR weight ceiling (its own where w_max is an axis); the probe's goals follow the spec's sampling.
+    w_max = np.array([member_config_value(trainer, m, "w_max") for m in range(len(trainer.members))], dtype=np.float64)
     probe = DiagnosticBatches.build(
         data.val,
         agent.config.sampling,
@@ -337,46 +362,39 @@ def run_phase_job(
         trainer.state.params,
         probe,
         trainer.temperatures,
-        w_max=float(w_max[0]) if (w_max == w_max[0]).all() else w_max,  # one ceiling: stored as before
+        w_max=float(w_max[0]) if (w_max == w_max[0]).all() else w_max,  # one ceiling: stored as a float
         active=trainer.state.active,
     )
-    diagnostics_seconds = time.perf_counter() - start
-    train_adv, train_ess, train_ess_256 = _training_time_ess(trainer, w_max)
-    # --- end of extraction diagnostics
-    configs = []
-    for position, point in enumerate(points):
-        rows = config_rows(position, len(seeds))
-        config_diagnostics = diagnostics.select(rows)
-        per_seed = config_diagnostics.per_member()
-        arrays = config_diagnostics.arrays(seeds)
-        if train_adv is not None:
-            per_seed["train_ess"] = [float(train_ess[r]) for r in rows]
-            per_seed["train_ess_256"] = [float(train_ess_256[r]) for r in rows]
-            arrays["train_advantage"] = train_adv[rows].astype(np.float32)
-        configs.append(
-            ConfigResult(
-                config_index=point.index,
-                seeds=seeds,
-                success=[float(evaluation.success[r]) for r in rows],
-                r_dist=[float(evaluation.r_dist[r]) for r in rows],
-                diverged=[bool(trainer.state.diverged_at[r] >= 0) for r in rows],
-                diverged_at=[int(trainer.state.diverged_at[r]) for r in rows],
-                steps=[int(trainer.state.steps[r]) for r in rows],
-                checkpoints=[
-                    member_checkpoint_bytes(
-                        trainer,
-                        r,
-                        extra={"landscape": spec.name, "phase": phase, "config_index": point.index, "seed": seeds[k]},
-                    )
-                    for k, r in enumerate(rows)
-                ],
-                diagnostics=per_seed,
-                diagnostic_arrays=arrays,
+    return diagnostics, _training_time_ess(trainer, w_max)
+
+
+def _config_result(spec, phase, point, rows, trainer, evaluation, diagnostics, training_ess) -> ConfigResult:
+    """The results of one configuration: its members ``rows`` of the batch."""
+    seeds = list(range(spec.seeds))
+    train_adv, train_ess, train_ess_256 = training_ess
+    config_diagnostics = diagnostics.select(rows)
+    per_seed = config_diagnostics.per_member()
+    arrays = config_diagnostics.arrays(seeds)
+    if train_adv is not None:
+        per_seed["train_ess"] = [float(train_ess[r]) for r in rows]
+        per_seed["train_ess_256"] = [float(train_ess_256[r]) for r in rows]
+        arrays["train_advantage"] = train_adv[rows].astype(np.float32)
+    return ConfigResult(
+        config_index=point.index,
+        seeds=seeds,
+        success=[float(evaluation.success[r]) for r in rows],
+        r_dist=[float(evaluation.r_dist[r]) for r in rows],
+        diverged=[bool(trainer.state.diverged_at[r] >= 0) for r in rows],
+        diverged_at=[int(trainer.state.diverged_at[r]) for r in rows],
+        steps=[int(trainer.state.steps[r]) for r in rows],
+        checkpoints=[
+            member_checkpoint_bytes(
+                trainer,
+                r,
+                extra={"landscape": spec.name, "phase": phase, "config_index": point.index, "seed": seeds[k]},
             )
-        )
-    return PhaseJobResult(
-        configs=configs,
-        train_seconds=train_seconds,
-        eval_seconds=eval_seconds,
-        diagnostics_seconds=diagnostics_seconds,
+            for k, r in enumerate(rows)
+        ],
+        diagnostics=per_seed,
+        diagnostic_arrays=arrays,
     )

@@ -15,7 +15,8 @@ data that is the same for every member and configuration:
   ``B × B`` cross-goal matrix of the batch, whose negatives are the *other anchors'* matched goals (K = B − 1 = 255;
   :func:`~gcrl_hpo.metrics.extraction.split_cross_goal_matrix`'s layout); with ``negatives="random"``, K uniformly
   random valid states of the ``-val`` split, drawn independently for every anchor from a fixed seed. A landscape's
-  spec names the kind (``[diagnostics] negative_goals``; landscapes stored before it existed are ``"random"``), and
+  spec names the kind (``[diagnostics] negative_goals``; a stored spec without it that carries ``negatives`` is
+  ``"random"``), and
   the raw-array artifact records it (``negatives``, ``num_negatives``).
 
 For every member and batch m this gives ``A⁺ [B]`` and ``A⁻ [B, K]``, reduced by the pure functions of
@@ -434,6 +435,15 @@ def _member_w_max(w_max: float | torch.Tensor | Sequence[float] | np.ndarray, me
     return values
 
 
+def _member_vector(values: Any, members: int, dtype: type, what: str) -> np.ndarray:
+    """``values`` (a tensor, an array or a sequence) as a ``[M]`` numpy vector of ``dtype``, checked for length."""
+    array = np.asarray(values.detach().cpu().numpy() if isinstance(values, torch.Tensor) else values, dtype=dtype)
+    array = array.reshape(-1)
+    if array.shape[0] != members:
+        raise ValueError(f"{array.shape[0]} {what} for {members} members")
+    return array
+
+
 def compute_diagnostics(
     agent: Agent,
     params: torch.Tensor,
@@ -466,19 +476,9 @@ def compute_diagnostics(
     if params.ndim != 2:
         raise ValueError(f"params must be [M, P], got {tuple(params.shape)}")
     members = int(params.shape[0])
-    alpha = np.asarray(
-        temperatures.detach().cpu().numpy() if isinstance(temperatures, torch.Tensor) else temperatures, dtype=float
-    ).reshape(-1)
-    if alpha.shape[0] != members:
-        raise ValueError(f"{alpha.shape[0]} temperatures for {members} members")
+    alpha = _member_vector(temperatures, members, float, "temperatures")
     clip = _member_w_max(w_max, members)
-    if active is None:
-        mask = np.ones(members, dtype=bool)
-    else:
-        mask = np.asarray(active.detach().cpu().numpy() if isinstance(active, torch.Tensor) else active, dtype=bool)
-        mask = mask.reshape(-1)
-        if mask.shape[0] != members:
-            raise ValueError(f"{mask.shape[0]} active flags for {members} members")
+    mask = np.ones(members, dtype=bool) if active is None else _member_vector(active, members, bool, "active flags")
     nb, b, k = batches.num_batches, batches.batch_size, batches.num_negatives
     n = batches.num_anchors
     scalars_pb = {name: np.full((members, nb), math.nan) for name in DIAGNOSTIC_NAMES}

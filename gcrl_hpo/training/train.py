@@ -198,7 +198,7 @@ class MemberTrainer:
     ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         target_views = self.agent.target_layout.unpack(target) if target is not None else None
         views = self.agent.layout.unpack(params)
-        if hyper is None:  # the call of a batch without per-member values, exactly as before they existed
+        if hyper is None:  # a batch in which no member carries its own hyperparameters
             return self.compute_agent.losses(views, target_views, batch, temperatures)
         return self.compute_agent.losses(views, target_views, batch, temperatures, hyper=hyper)
 

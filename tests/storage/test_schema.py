@@ -265,7 +265,7 @@ def test_newer_schema_is_refused(tmp_path):
 
 
 def test_keys_are_documented():
-    doc = (Path(schema.__file__).parent / "SCHEMA.md").read_text(encoding="utf-8")
+    doc = (Path(schema.__file__).parents[1] / "SCHEMA.md").read_text(encoding="utf-8")  # storage/SCHEMA.md
     for key in (*schema.STUDY_ATTRS, *schema.TRIAL_ATTRS, *schema.PARAM_NAMES):
         assert f"`{key}`" in doc, key
     assert TrialAttr.CONFIG_INDEX in schema.CONFIG_ATTRS and not math.isnan(schema.trial_value([0.5, 1.0]))
