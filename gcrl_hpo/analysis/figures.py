@@ -93,6 +93,18 @@ class GPCurve:
     std: np.ndarray
 
 
+def _drawable_phases(
+    landscape: LandscapeData, phases: Sequence[int] | None, what: str
+) -> tuple[list[int], list[int], list[str]]:
+    """``(phases, drawable, missing)``: the phases asked for (default: those with results), those with the 3
+    configurations a ``what`` (surface, curve) needs, and what the figure lacks (incomplete phases, too few points)."""
+    phases = list(phases) if phases is not None else landscape.phases_with_results()
+    missing = [status.describe() for status in landscape.phases if status.phase in phases and not status.complete]
+    drawable = [p for p in phases if len(landscape.phase_results(p)) >= 3]
+    missing.extend(f"phase {p}: fewer than 3 configurations, no {what}" for p in phases if p not in drawable)
+    return phases, drawable, missing
+
+
 def _star(ax: Any, x: float, y: float) -> None:
     """The best configuration's marker (a red star)."""
     ax.scatter([x], [y], marker="*", s=140, c="red", edgecolors="black", linewidths=0.6, zorder=5)
@@ -326,12 +338,7 @@ def landscape_figure(
         return _curve_figure(landscape, phases, value, grid, seed)
     if (axes is not None and tuple(axes) != tuple(PARAM_NAMES)) or not landscape.plane:
         return _slice_figure(landscape, phases, value, grid, seed, None if axes is None else tuple(axes))
-    phases = list(phases) if phases is not None else landscape.phases_with_results()
-    missing = [status.describe() for status in landscape.phases if status.phase in phases and not status.complete]
-    drawable = [p for p in phases if len(landscape.phase_results(p)) >= 3]
-    for p in phases:
-        if p not in drawable:
-            missing.append(f"phase {p}: fewer than 3 configurations, no surface")
+    phases, drawable, missing = _drawable_phases(landscape, phases, "surface")
     if not drawable:
         return FigureResult(None, missing)
     results = landscape.results
@@ -485,12 +492,7 @@ def _slice_figure(
     chosen: tuple[str, str] | None,
 ) -> FigureResult:
     """:func:`landscape_figure` on a 2-D slice of any two axes (the others held at each phase's best configuration)."""
-    phases = list(phases) if phases is not None else landscape.phases_with_results()
-    missing = [status.describe() for status in landscape.phases if status.phase in phases and not status.complete]
-    drawable = [p for p in phases if len(landscape.phase_results(p)) >= 3]
-    for p in phases:
-        if p not in drawable:
-            missing.append(f"phase {p}: fewer than 3 configurations, no surface")
+    phases, drawable, missing = _drawable_phases(landscape, phases, "surface")
     if not drawable:
         return FigureResult(None, missing)
     axes = landscape.axes
@@ -573,12 +575,7 @@ def _curve_figure(
 ) -> FigureResult:
     """:func:`landscape_figure` of a landscape with one swept axis: per phase the GP mean ± one standard deviation
     over that axis (:func:`fit_gp_curve`), the configurations as dots and the best one starred."""
-    phases = list(phases) if phases is not None else landscape.phases_with_results()
-    missing = [status.describe() for status in landscape.phases if status.phase in phases and not status.complete]
-    drawable = [p for p in phases if len(landscape.phase_results(p)) >= 3]
-    for p in phases:
-        if p not in drawable:
-            missing.append(f"phase {p}: fewer than 3 configurations, no curve")
+    phases, drawable, missing = _drawable_phases(landscape, phases, "curve")
     if not drawable:
         return FigureResult(None, missing)
     (axis,) = landscape.axes

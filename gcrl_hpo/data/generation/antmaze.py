@@ -32,6 +32,7 @@ import numpy as np
 import ogbench  # noqa: F401  (importing ogbench registers its gymnasium environments)
 
 from gcrl_hpo.data.generation.maze import Cell, cells_at_distance, free_cells, vertex_cells
+from gcrl_hpo.data.generation.steps import record_step
 from gcrl_hpo.data.names import DatasetName, parse_dataset_name
 from gcrl_hpo.expert.policy import ExpertPolicy, load_expert
 
@@ -188,11 +189,7 @@ class AntMazeCollector:
             if info["success"] and self._dataset_type == "navigate":
                 self.goals_reached += 1
                 self._set_goal(self._choose(rng, self._vertex_cells))
-            steps["observations"].append(ob)
-            steps["actions"].append(action)
-            steps["terminals"].append(np.bool_(done))
-            steps["qpos"].append(info["prev_qpos"])
-            steps["qvel"].append(info["prev_qvel"])
+            record_step(steps, ob, action, done, info)
             ob = next_ob
             step += 1
         return {

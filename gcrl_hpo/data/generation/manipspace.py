@@ -22,6 +22,7 @@ from ogbench.manipspace.oracles.plan.cube_plan import CubePlanOracle
 from ogbench.manipspace.oracles.plan.drawer_plan import DrawerPlanOracle
 from ogbench.manipspace.oracles.plan.window_plan import WindowPlanOracle
 
+from gcrl_hpo.data.generation.steps import record_step
 from gcrl_hpo.data.names import DatasetName
 
 PLAN_NOISE = 0.1
@@ -135,11 +136,7 @@ class ManipspaceCollector:
             action = np.clip(action, -1.0, 1.0)
             next_ob, _, terminated, truncated, info = self.env.step(action)
             done = bool(terminated or truncated)
-            steps["observations"].append(ob)
-            steps["actions"].append(action)
-            steps["terminals"].append(np.bool_(done))
-            steps["qpos"].append(info["prev_qpos"])
-            steps["qvel"].append(info["prev_qvel"])
+            record_step(steps, ob, action, done, info)
             if self._has_buttons:
                 steps["button_states"].append(info["prev_button_states"])
             ob = next_ob

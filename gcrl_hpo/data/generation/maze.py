@@ -14,6 +14,7 @@ import gymnasium
 import numpy as np
 import ogbench  # noqa: F401  (importing ogbench registers its gymnasium environments)
 
+from gcrl_hpo.data.generation.steps import record_step
 from gcrl_hpo.data.names import DatasetName
 
 Cell = tuple[int, int]
@@ -126,11 +127,7 @@ class MazeCollector:
             action = self._oracle_action()
             next_ob, _, terminated, truncated, info = self.env.step(action)
             done = bool(terminated or truncated)
-            steps["observations"].append(ob)
-            steps["actions"].append(action)
-            steps["terminals"].append(np.bool_(done))
-            steps["qpos"].append(info["prev_qpos"])
-            steps["qvel"].append(info["prev_qvel"])
+            record_step(steps, ob, action, done, info)
             ob = next_ob
             if info["success"] and self._navigate:
                 self.goals_reached += 1
