@@ -96,51 +96,34 @@ def _status_table(spec_name: str, status: Any, train: Any | None) -> Table:
 
 def landscape_table(storage: Any, landscape: str, top: int | None = None) -> Table:
     """Every configuration's seed-mean success (and R_dist) per phase; the best of each phase marked."""
-    import optuna
+    from gcrl_hpo.analysis.overview import landscape_overview
 
-    from gcrl_hpo.orchestration.manager import completed_by_config, load_landscape_spec
-    from gcrl_hpo.storage.schema import StudyAttr, TrialAttr
-
-    spec = load_landscape_spec(storage, landscape)
-    rows: dict[int, dict[str, Any]] = {}
-    best: dict[int, int] = {}
-    phases = []
-    for phase in range(1, spec.num_phases + 1):
-        try:
-            study = optuna.load_study(study_name=spec.study_name(phase), storage=storage)
-        except KeyError:
-            break
-        phases.append(phase)
-        if StudyAttr.BEST in study.user_attrs:
-            best[phase] = study.user_attrs[StudyAttr.BEST]["config_index"]
-        for index, trial in completed_by_config(study).items():
-            row = rows.setdefault(index, {"params": trial.params})
-            r_dist = trial.user_attrs.get(TrialAttr.R_DIST) or [0.0]
-            row[phase] = (float(trial.value), sum(r_dist) / len(r_dist))
-    table = Table(title=f"{landscape}: {spec.agent} on {spec.dataset}, seed-mean success (R_dist)")
+    overview = landscape_overview(storage, landscape)
+    phases = [p.phase for p in overview.phases if p.started]
+    table = Table(title=f"{landscape}: {overview.agent} on {overview.dataset}, seed-mean success (R_dist)")
     table.add_column("config", justify="right")
     table.add_column("η", justify="right")
     table.add_column("α", justify="right")
-    extra = list(spec.search_space.names[2:])
+    extra = list(overview.axes[2:])
     for name in extra:
         table.add_column(name.removeprefix("sampling."), justify="right")
     for phase in phases:
         table.add_column(f"phase {phase}", justify="right")
-    last = phases[-1] if phases else None
-    order = sorted(rows, key=lambda i: -(rows[i].get(last, (0.0, 0.0))[0])) if last else []
-    for index in order[:top] if top else order:
-        row = rows[index]
+    ranked = overview.ranked()
+    for row in ranked[:top] if top else ranked:
         cells = []
         for phase in phases:
-            if phase not in row:
+            if phase not in row.results:
                 cells.append("")
                 continue
-            success, r_dist = row[phase]
-            mark = " ★" if best.get(phase) == index else ""
+            success, r_dist = row.results[phase]
+            mark = " ★" if overview.best_index(phase) == row.index else ""
             cells.append(f"{success:.2f} ({r_dist:.2f}){mark}")
-        params = row["params"]
+        params = row.params
         axes = [f"{params[name]:.4g}" if name in params else "" for name in extra]
-        table.add_row(str(index), f"{params['learning_rate']:.2e}", f"{params['awr_temperature']:.1f}", *axes, *cells)
+        table.add_row(
+            str(row.index), f"{params['learning_rate']:.2e}", f"{params['awr_temperature']:.1f}", *axes, *cells
+        )
     return table
 
 
@@ -280,11 +263,10 @@ def status(
     storage: str | None = StorageOption,
 ) -> None:
     """Show where landscapes stand: per phase configurations done / running / waiting / failed, and the table."""
-    import optuna
 
-    from gcrl_hpo.orchestration.manager import load_landscape_spec, phase_counts, phase_size
+    from gcrl_hpo.analysis.overview import landscape_overview
     from gcrl_hpo.storage.rdb import open_storage
-    from gcrl_hpo.storage.schema import StudyAttr, list_landscapes
+    from gcrl_hpo.storage.schema import list_landscapes
 
     with user_errors():
         rdb = open_storage(storage, create=False)
@@ -292,38 +274,38 @@ def status(
         if not names:
             console.print("no landscapes in this storage yet (`gcrl-hpo run SPEC` creates one)")
         for name in names:
-            spec = load_landscape_spec(rdb, name)
-            first = optuna.load_study(study_name=spec.study_name(1), storage=rdb)
-            fingerprint = first.user_attrs.get(StudyAttr.DATASET_FINGERPRINT)
-            table = Table(title=f"{name}: {spec.agent} on {spec.dataset}")
-            table.caption = (
-                f"data: {fingerprint['train']['file']} sha256 {fingerprint['train']['sha256'][:12]}…"
-                if fingerprint
-                else "data: no fingerprint stored (created before fingerprints; workers do not check their files)"
-            )
-            for column in ("phase", "end step", "configs done", "running", "waiting", "failed", "best"):
-                table.add_column(column, justify="right")
-            for phase in range(1, spec.num_phases + 1):
-                try:
-                    study = optuna.load_study(study_name=spec.study_name(phase), storage=rdb)
-                except KeyError:
-                    end = str(spec.phases.steps[phase - 1]) if spec.phases.steps else "calibrated"
-                    table.add_row(str(phase), end, "not started", "", "", "", "")
-                    continue
-                counts = phase_counts(study)
-                best = study.user_attrs.get(StudyAttr.BEST)
-                table.add_row(
-                    str(phase),
-                    str(study.user_attrs.get(StudyAttr.END_STEP, "")),
-                    f"{counts['configs_done']}/{phase_size(spec, phase)}",
-                    str(counts["running"]),
-                    str(counts["waiting"]),
-                    str(counts["failed"]),
-                    f"config {best['config_index']}: {best['value']:.2f}" if best else "",
-                )
-            console.print(table)
+            console.print(_phase_table(landscape_overview(rdb, name)))
             if landscape:
                 console.print(landscape_table(rdb, name, top=10))
+
+
+def _phase_table(overview: Any) -> Table:
+    """Per phase: end step, configurations done / running / waiting / failed, the best."""
+    fingerprint = overview.fingerprint
+    table = Table(title=f"{overview.name}: {overview.agent} on {overview.dataset}")
+    table.caption = (
+        f"data: {fingerprint['train']['file']} sha256 {fingerprint['train']['sha256'][:12]}…"
+        if fingerprint
+        else "data: no fingerprint stored (workers do not check their files)"
+    )
+    for column in ("phase", "end step", "configs done", "running", "waiting", "failed", "best"):
+        table.add_column(column, justify="right")
+    for phase in overview.phases:
+        if not phase.started:
+            end = str(phase.end_step) if phase.end_step is not None else "calibrated"
+            table.add_row(str(phase.phase), end, "not started", "", "", "", "")
+            continue
+        best = phase.best
+        table.add_row(
+            str(phase.phase),
+            str(phase.end_step if phase.end_step is not None else ""),
+            f"{phase.configs_done}/{phase.size}",
+            str(phase.running),
+            str(phase.waiting),
+            str(phase.failed),
+            f"config {best.config_index}: {best.value:.2f}" if best else "",
+        )
+    return table
 
 
 def list_command(storage: str | None = StorageOption) -> None:

@@ -1,73 +1,13 @@
 """What a landscape is: its spec (identity and execution), the Sobol design, its axes, phases and numerics revisions.
 
-``load_spec(path)`` reads a landscape TOML into a :class:`LandscapeSpec`; ``landscape_design(spec)`` draws its
-configuration set C; ``spec.phases.end_steps(...)`` gives the phase end steps t_ls(i).
+Import from the modules (importing this package loads none of them):
+
+* :mod:`gcrl_hpo.landscape.spec` — ``load_spec(path)`` / ``spec_from_dict(data)`` validate a spec into a
+  :class:`~gcrl_hpo.landscape.spec.LandscapeSpec`;
+* :mod:`gcrl_hpo.landscape.design` — ``landscape_design(spec)`` draws its configuration set C;
+* :mod:`gcrl_hpo.landscape.axes` — the searchable fields and how a configuration's values enter an agent config;
+* :mod:`gcrl_hpo.landscape.phases` — the paper's phase steps and the calibration rule; ``spec.phases.end_steps(...)``
+  gives the phase end steps t_ls(i);
+* :mod:`gcrl_hpo.landscape.numerics` — the revisions of what the code computes;
+* :mod:`gcrl_hpo.landscape.execution` — identity vs execution, and this machine's execution settings.
 """
-
-from __future__ import annotations
-
-from gcrl_hpo.landscape.design import (
-    DesignPoint,
-    design_from_dicts,
-    landscape_design,
-    map_unit,
-    sobol_design,
-    sobol_unit_points,
-)
-from gcrl_hpo.landscape.phases import (
-    PAPER_DATASETS,
-    PAPER_EVAL_STEPS_THOUSANDS,
-    PAPER_PHASE_STEPS,
-    CalibrationError,
-    PhaseError,
-    calibrated_phase_steps,
-    paper_eval_steps,
-    paper_phase_steps,
-    progress_step,
-    split_phases,
-)
-from gcrl_hpo.landscape.spec import (
-    PARAM_NAMES,
-    CheckpointSpec,
-    DesignSpec,
-    Dimension,
-    EvaluationSpec,
-    LandscapeSpec,
-    PhaseSpec,
-    SearchSpace,
-    SpecError,
-    WorkerSpec,
-    load_spec,
-    spec_from_dict,
-)
-
-__all__ = [
-    "PAPER_DATASETS",
-    "PAPER_EVAL_STEPS_THOUSANDS",
-    "PAPER_PHASE_STEPS",
-    "PARAM_NAMES",
-    "CalibrationError",
-    "CheckpointSpec",
-    "DesignPoint",
-    "DesignSpec",
-    "Dimension",
-    "EvaluationSpec",
-    "LandscapeSpec",
-    "PhaseError",
-    "PhaseSpec",
-    "SearchSpace",
-    "SpecError",
-    "WorkerSpec",
-    "calibrated_phase_steps",
-    "design_from_dicts",
-    "landscape_design",
-    "load_spec",
-    "map_unit",
-    "paper_eval_steps",
-    "paper_phase_steps",
-    "progress_step",
-    "sobol_design",
-    "sobol_unit_points",
-    "spec_from_dict",
-    "split_phases",
-]

@@ -22,6 +22,7 @@ from collections.abc import Sequence
 from gcrl_hpo.errors import GcrlHpoError
 
 __all__ = [
+    "halving_size",
     "PAPER_DATASETS",
     "PAPER_EVAL_STEPS_THOUSANDS",
     "PAPER_MAX_STEPS",
@@ -222,3 +223,12 @@ def calibrated_phase_steps(
     cases (dips, a curve above target from the first evaluation, a flat zero curve → :class:`CalibrationError`).
     """
     return split_phases(progress_step(eval_steps, success, threshold), count)
+
+
+def halving_size(trials: int, reduction: int, phase: int) -> int:
+    """Successive halving's configurations in phase ``phase`` (1-based): n_1 = ``trials``,
+    n_(i+1) = ⌈n_i / reduction⌉."""
+    size = trials
+    for _ in range(phase - 1):
+        size = -(-size // reduction)
+    return size

@@ -179,7 +179,7 @@ def read_landscape(storage: BaseStorage, name: str) -> LandscapeRecord:
     if not phases:
         have = ", ".join(sorted(others)) or "none"
         raise LandscapeNotFoundError(
-            f"the storage holds no landscape {name!r} (landscapes there: {have}). Fix: check the name, or pass the "
+            f"no landscape named {name!r} in this storage (landscapes: {have}). Fix: check the name, or pass the "
             "--storage the landscape was created in (or set GCRL_HPO_STORAGE)"
         )
     return LandscapeRecord(name=name, phases=tuple(sorted(phases, key=lambda p: p.phase)))

@@ -10,7 +10,8 @@ import pytest
 from optuna.distributions import FloatDistribution, IntDistribution
 from optuna.trial import TrialState
 
-from gcrl_hpo.landscape import landscape_design, spec_from_dict
+from gcrl_hpo.landscape.design import landscape_design
+from gcrl_hpo.landscape.spec import spec_from_dict
 from gcrl_hpo.storage import frames, schema
 from gcrl_hpo.storage.rdb import claim_waiting_trials, open_storage, release_trials
 from gcrl_hpo.storage.schema import (

@@ -13,6 +13,7 @@ from gcrl_hpo.landscape.phases import (
     PAPER_THRESHOLD,
     PhaseError,
     calibrated_phase_steps,
+    halving_size,
     paper_eval_steps,
 )
 from gcrl_hpo.landscape.spec.errors import SpecError, invalid
@@ -296,11 +297,7 @@ class TuningSpec:
     def phase_size(self, phase: int) -> int:
         """How many configurations phase ``phase`` (1-based) trains: ``trials``, or under halving
         n_1 = ``trials``, n_(i+1) = ⌈n_i / reduction⌉."""
-        size = self.trials
-        if self.promotion == "halving":
-            for _ in range(phase - 1):
-                size = -(-size // self.reduction)
-        return size
+        return halving_size(self.trials, self.reduction, phase) if self.promotion == "halving" else self.trials
 
     def to_dict(self) -> dict[str, Any]:
         return dump(self)
