@@ -13,6 +13,10 @@ measured in the same run:
 * ``gcrl-hpo export quickstart --out results.csv``.
 
 Goals: ``status`` within 1.0 s of the bare interpreter on a missing storage, within 1.5 s on the quickstart.
+
+``--baseline DIR`` also runs every command with another checkout's CLI (``DIR/.venv/bin/gcrl-hpo``, e.g. a clone at an
+older commit, set up with ``make install``), in turns with this one, and prints both and their ratio: the machine's
+speed drifts, so a before/after comparison comes from one run.
 """
 
 from __future__ import annotations
@@ -49,10 +53,8 @@ def measure(command: list[str], cwd: Path) -> tuple[float, float, int]:
     return wall, usage.ru_maxrss / 1024, process.returncode
 
 
-def commands(root: Path, url: str, missing: str) -> dict[str, list[str]]:
-    cli = str(Path(sys.executable).with_name("gcrl-hpo"))
+def commands(root: Path, url: str, missing: str, cli: str) -> dict[str, list[str]]:
     return {
-        "python -c pass": [sys.executable, "-c", "pass"],
         "--help": [cli, "--help"],
         "status (missing storage)": [cli, "status", "--storage", missing],
         "status quickstart": [cli, "status", "quickstart", "--storage", url],
@@ -64,33 +66,52 @@ def commands(root: Path, url: str, missing: str) -> dict[str, list[str]]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--repeats", type=int, default=5, help="runs of each command (the median is printed)")
+    parser.add_argument("--baseline", type=Path, help="another checkout whose .venv/bin/gcrl-hpo to measure beside")
     args = parser.parse_args()
+    clis = {"this": str(Path(sys.executable).with_name("gcrl-hpo"))}
+    if args.baseline is not None:
+        baseline = args.baseline / ".venv" / "bin" / "gcrl-hpo"
+        if not baseline.exists():
+            parser.error(f"--baseline {args.baseline}: no {baseline} (run `make install` there first)")
+        clis["baseline"] = str(baseline)
     with tempfile.TemporaryDirectory(prefix="bench-cli-") as folder:
         root = Path(folder)
         url = f"sqlite:///{root / 'gcrl_hpo.db'}"
         subprocess.run([sys.executable, "-c", BUILD, url], check=True)
-        runs = commands(root, url, f"sqlite:///{root / 'missing' / 'gcrl_hpo.db'}")
-        walls: dict[str, list[float]] = {name: [] for name in runs}
-        peaks: dict[str, list[float]] = {name: [] for name in runs}
-        codes: dict[str, set[int]] = {name: set() for name in runs}
+        missing = f"sqlite:///{root / 'missing' / 'gcrl_hpo.db'}"
+        runs = {("bare", "python -c pass"): [sys.executable, "-c", "pass"]}
+        listed = {who: commands(root, url, missing, cli) for who, cli in clis.items()}
+        for name in listed["this"]:  # each command with every CLI in turn
+            runs.update({(who, name): listed[who][name] for who in clis})
+        walls: dict[tuple[str, str], list[float]] = {key: [] for key in runs}
+        peaks: dict[tuple[str, str], list[float]] = {key: [] for key in runs}
+        codes: dict[tuple[str, str], set[int]] = {key: set() for key in runs}
         for _ in range(args.repeats):
-            for name, command in runs.items():
+            for key, command in runs.items():
                 wall, peak, code = measure(command, root)
-                walls[name].append(wall)
-                peaks[name].append(peak)
-                codes[name].add(code)
-    base_wall = statistics.median(walls["python -c pass"])
-    base_peak = statistics.median(peaks["python -c pass"])
-    print(f"{'command':<26} {'wall s':>7} {'+bare s':>8} {'peak MiB':>9} {'+bare MiB':>10}  exit  goal")
-    for name in runs:
-        wall, peak = statistics.median(walls[name]), statistics.median(peaks[name])
+                walls[key].append(wall)
+                peaks[key].append(peak)
+                codes[key].add(code)
+    wall = {key: statistics.median(values) for key, values in walls.items()}
+    peak = {key: statistics.median(values) for key, values in peaks.items()}
+    base_wall, base_peak = wall[("bare", "python -c pass")], peak[("bare", "python -c pass")]
+    print(f"python -c pass: {base_wall:.2f} s, {base_peak:.0f} MiB; below, each command's excess over it")
+    header = f"{'command':<26} {'+s':>6} {'+MiB':>6}  exit  goal"
+    if "baseline" in clis:
+        header = f"{'command':<26} {'+s':>6} {'+MiB':>6} {'base +s':>8} {'base +MiB':>9} {'s ratio':>7}  exit  goal"
+    print(header)
+    for name in commands(Path("."), "", "", "").keys():
+        this = ("this", name)
+        extra_s, extra_mib = wall[this] - base_wall, peak[this] - base_peak
         goal = GOALS.get(name)
-        verdict = "" if goal is None else f"≤ +{goal:.1f} s: {'met' if wall - base_wall <= goal else 'NOT met'}"
-        exits = ",".join(str(code) for code in sorted(codes[name]))
-        print(
-            f"{name:<26} {wall:>7.2f} {wall - base_wall:>+8.2f} {peak:>9.0f} {peak - base_peak:>+10.0f}  {exits:>4}  "
-            f"{verdict}"
-        )
+        verdict = "" if goal is None else f"≤ +{goal:.1f} s: {'met' if extra_s <= goal else 'NOT met'}"
+        exits = ",".join(str(code) for code in sorted(codes[this]))
+        line = f"{name:<26} {extra_s:>+6.2f} {extra_mib:>+6.0f}"
+        if "baseline" in clis:
+            base = ("baseline", name)
+            base_s, base_mib = wall[base] - base_wall, peak[base] - base_peak
+            line += f" {base_s:>+8.2f} {base_mib:>+9.0f} {wall[this] / wall[base]:>7.2f}"
+        print(f"{line}  {exits:>4}  {verdict}")
     print(f"median of {args.repeats} runs each, in turns; machine: {os.cpu_count()} CPUs")
 
 

@@ -50,10 +50,10 @@ def root(
     version: bool = typer.Option(False, "--version", callback=_version, is_eager=True, help="Print the version."),
 ) -> None:
     """Trainability landscapes for offline goal-conditioned RL on OGBench."""
+    import optuna  # here rather than at start-up: `gcrl-hpo --help` needs no Optuna
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
 
 
 def main() -> None:
-    import optuna
-
-    optuna.logging.set_verbosity(optuna.logging.WARNING)
     app()

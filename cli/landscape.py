@@ -98,7 +98,11 @@ def landscape_table(storage: Any, landscape: str, top: int | None = None) -> Tab
     """Every configuration's seed-mean success (and R_dist) per phase; the best of each phase marked."""
     from gcrl_hpo.analysis.overview import landscape_overview
 
-    overview = landscape_overview(storage, landscape)
+    return _config_table(landscape_overview(storage, landscape), top)
+
+
+def _config_table(overview: Any, top: int | None = None) -> Table:
+    landscape = overview.name
     phases = [p.phase for p in overview.phases if p.started]
     table = Table(title=f"{landscape}: {overview.agent} on {overview.dataset}, seed-mean success (R_dist)")
     table.add_column("config", justify="right")
@@ -274,9 +278,10 @@ def status(
         if not names:
             console.print("no landscapes in this storage yet (`gcrl-hpo run SPEC` creates one)")
         for name in names:
-            console.print(_phase_table(landscape_overview(rdb, name)))
+            overview = landscape_overview(rdb, name)
+            console.print(_phase_table(overview))
             if landscape:
-                console.print(landscape_table(rdb, name, top=10))
+                console.print(_config_table(overview, top=10))
 
 
 def _phase_table(overview: Any) -> Table:
