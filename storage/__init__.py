@@ -4,8 +4,8 @@ Everything a later command or another machine needs lives in the storage (``stor
 
 * :mod:`gcrl_hpo.storage.urls`: ``resolve_storage_url`` (``--storage`` > ``$GCRL_HPO_STORAGE`` > the SQLite file
   ``gcrl-hpo-data/gcrl_hpo.db``), ``resolve_artifact_uri`` (``--artifacts`` > ``$GCRL_HPO_ARTIFACTS`` >
-  ``gcrl-hpo-data/artifacts``; the earlier ``storage/`` defaults where only they exist), ``mask_password``,
-  ``storage_kind``.
+  ``gcrl-hpo-data/artifacts``; ``storage/gcrl_hpo.db`` / ``storage/artifacts`` where only they exist),
+  ``mask_password``, ``storage_kind``.
 * :mod:`gcrl_hpo.storage.rdb`: ``open_storage`` (a checked, heartbeat-enabled ``optuna.storages.RDBStorage``;
   ``StorageUnreachableError``), and the multi-worker trial queue: ``claim_waiting_trials``, ``HeartbeatThread``,
   ``record_heartbeats``, ``fail_stale``, ``release_trials``.

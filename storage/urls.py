@@ -10,11 +10,11 @@ artifacts     ``--artifacts URI``         ``GCRL_HPO_ARTIFACTS``        ``<cwd>/
 ============  ==========================  ============================  ===============================================
 
 The default data folder ``gcrl-hpo-data/`` of the working directory is a data folder, never a source folder: the
-earlier default ``storage/`` is, inside the repository, the storage layer's own package (``storage/schema/``). A
+folder ``storage/`` is, inside the repository, the storage layer's own package (``storage/schema/``). A
 landscape lives with the project it was run from (``gcrl-hpo run`` again in the same folder resumes it), which a
-per-user folder such as ``$XDG_DATA_HOME`` would not give. Where the earlier default exists and the new one does not
-(``storage/gcrl_hpo.db``, ``storage/artifacts``), it is still used, each path on its own, so existing landscapes keep
-resuming and reading as before (:data:`LEGACY_SQLITE_FILE`, :data:`LEGACY_ARTIFACT_DIR`).
+per-user folder such as ``$XDG_DATA_HOME`` would not give. Where only
+``storage/gcrl_hpo.db`` or ``storage/artifacts`` exists (:data:`LEGACY_SQLITE_FILE`, :data:`LEGACY_ARTIFACT_DIR`), that
+path is used instead, each on its own, so landscapes stored there resume and read.
 
 Accepted RDB URLs:
 

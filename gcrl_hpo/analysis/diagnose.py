@@ -1,7 +1,7 @@
 """``gcrl-hpo diagnose``: recompute a stored landscape's extraction diagnostics from its checkpoints.
 
 Workers compute the diagnostics at the end of every trial (:mod:`gcrl_hpo.training.diagnostics`). This recomputes them
-afterwards, from the checkpoints in the artifact store, for landscapes trained before the diagnostics existed or
+afterwards, from the checkpoints in the artifact store, for trials stored without diagnostics or
 with other probe settings (batches, batch size, K, the negatives' kind, the probe seed), and draws the state–goal
 **score geometry** of each phase's best configuration: the agent's state–goal score (:meth:`Agent.goal_score`) over
 the ``n × n`` cross-product of the states and goals of one validation batch (the paper: 256 × 256), against their

@@ -58,7 +58,7 @@ members share the batch, on the lane that runs it, on ``max_envs`` or on ``num_w
 
 Layout: :mod:`~gcrl_hpo.evaluation.distances` (R_dist, goal distances), :mod:`~gcrl_hpo.evaluation.lanes` (env
 instances and per-episode seeding), :mod:`~gcrl_hpo.evaluation.pool` (worker processes),
-:mod:`~gcrl_hpo.evaluation.rollout` (the evaluator and its result).
+:mod:`~gcrl_hpo.evaluation.rollout` (the evaluator), :mod:`~gcrl_hpo.evaluation.result` (its result).
 """
 
 from __future__ import annotations
@@ -66,10 +66,10 @@ from __future__ import annotations
 from gcrl_hpo.evaluation.distances import BUTTON_DISTANCE, MAZE_FAMILIES, goal_distance_fn, normalized_distance_return
 from gcrl_hpo.evaluation.lanes import EpisodeOutcome, episode_seeds
 from gcrl_hpo.evaluation.pool import WorkerError
+from gcrl_hpo.evaluation.result import EvaluationResult
 from gcrl_hpo.evaluation.rollout import (
     DEFAULT_MAX_ENVS_MANIPULATION,
     DEFAULT_MAX_ENVS_MAZE,
-    EvaluationResult,
     RolloutEvaluator,
     evaluate_members,
 )

@@ -65,7 +65,7 @@ def check_numerics_value(value: Any) -> int:
 
 
 def stored_numerics(stored: Mapping[str, Any]) -> int:
-    """The revision a stored spec dict was written with (1 when it predates the field)."""
+    """The revision a stored spec dict was written with (1 when the dict has no ``numerics``)."""
     return check_numerics_value(stored.get("numerics", 1))
 
 

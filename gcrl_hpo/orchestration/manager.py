@@ -111,7 +111,7 @@ def check_fingerprint(stored: dict[str, Any] | None, found: dict[str, Any], wher
 
 
 def stored_fingerprint(storage: Any, landscape: str) -> tuple[bool, dict[str, Any] | None]:
-    """``(exists, fingerprint)`` of the landscape's phase 1 (``(True, None)``: created before fingerprints)."""
+    """``(exists, fingerprint)`` of the landscape's phase 1 (``(True, None)``: a landscape stored without one)."""
     try:
         study = optuna.load_study(study_name=study_name(landscape, 1), storage=storage)
     except KeyError:
@@ -312,7 +312,7 @@ def advance(
 
         ``store`` (the artifact store) lets phase completion apply the spec's checkpoint retention. ``fingerprint``, the
         fingerprint of the data this machine loaded, is stored when the landscape is created; later phases carry phase
-        1's (a landscape created before fingerprints has none and keeps none). ``on_phase_complete`` is handed to
+        1's (a landscape stored without one keeps none). ``on_phase_complete`` is handed to
     :func:`try_complete_phase`.
 
         Returns ``(open_phase, finished)``: the phase workers should work on, and whether the whole landscape is done.

@@ -68,7 +68,7 @@ class MemberCheckpoint:
 
     @property
     def member(self) -> Member:
-        """The member (files written before ``Member.hyper`` existed have none: ``hyper = ()``)."""
+        """The member (a file without ``hyper`` in its member record reads as ``hyper = ()``)."""
         return Member(**self.metadata["member"])
 
     @property
@@ -133,7 +133,7 @@ def _member_metadata(
 
 
 def _normalised_config(stored: dict[str, Any]) -> dict[str, Any] | None:
-    """A stored ``agent_config`` read back through :class:`AgentConfig` (defaults for fields it predates); ``None``
+    """A stored ``agent_config`` read back through :class:`AgentConfig` (defaults for the fields it lacks); ``None``
     if it is not a valid config."""
     from gcrl_hpo.agents.config import AgentConfig
 
@@ -393,7 +393,7 @@ def read_snapshot(
             for key, value in wanted.items():
                 stored = checkpoint.metadata.get(key)
                 if key == "agent_config" and isinstance(stored, dict):
-                    stored = _normalised_config(stored)  # files written before a field existed hold its default
+                    stored = _normalised_config(stored)  # a field the file lacks takes its default
                 if stored != value:
                     raise SnapshotError(
                         f"{source} holds members of {key}={checkpoint.metadata.get(key)!r}, but {value!r} was "

@@ -13,7 +13,8 @@ import pandas as pd
 import pytest
 
 from gcrl_hpo.analysis.export import RESULT_COLUMNS, results_frame
-from gcrl_hpo.analysis.figures import default_slice_axes, fit_gp_slice, landscape_figure
+from gcrl_hpo.analysis.figures import default_slice_axes, landscape_figure
+from gcrl_hpo.analysis.gp_fits import fit_gp_slice
 from gcrl_hpo.analysis.loading import load_landscape
 from gcrl_hpo.analysis.publish import phase_note
 from gcrl_hpo.analysis.synthetic import build_synthetic_landscape
@@ -455,7 +456,7 @@ def test_fanova_is_over_the_swept_axes_only(pinned):
 
 
 def test_the_figure_slices_swept_axes_and_draws_one_swept_axis_as_a_curve(pinned):
-    from gcrl_hpo.analysis.figures import fit_gp_curve
+    from gcrl_hpo.analysis.gp_fits import fit_gp_curve
 
     _, made, analysis = pinned
     pin3, pin1, planepin = (_land(analysis, n) for n in ("pin3", "pin1", "planepin"))
@@ -493,7 +494,7 @@ def test_the_figure_slices_swept_axes_and_draws_one_swept_axis_as_a_curve(pinned
 
 
 def test_the_gp_curve_follows_a_known_function_and_is_unsure_away_from_the_data():
-    from gcrl_hpo.analysis.figures import fit_gp_curve
+    from gcrl_hpo.analysis.gp_fits import fit_gp_curve
 
     x = np.concatenate([np.linspace(0.0, 0.4, 12), np.linspace(0.8, 1.0, 6)])  # a gap in (0.4, 0.8)
     curve = fit_gp_curve(x, np.sin(3 * x), (0.0, 1.0), grid=11)
