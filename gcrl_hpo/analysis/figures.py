@@ -82,6 +82,19 @@ def _drawable_phases(
     return phases, drawable, missing
 
 
+def _draw_regions(ax: Any, surface: Any, z: np.ndarray, levels: np.ndarray) -> tuple[Any, np.ndarray]:
+    """The GP surface filled on ``levels`` and the top-20/10/5 % outlines of the best observed value of ``z``;
+    returns the filled contour (for the colour bar) and which configurations lie in the top-20 % region."""
+    clipped = np.clip(surface.z, levels[0], levels[-1])
+    contour = ax.contourf(surface.x, surface.y, clipped, levels=levels, cmap="viridis")
+    best_observed = float(z.max())
+    for fraction, _label, color, width in REGION_LEVELS:
+        level = fraction * best_observed
+        if surface.z.min() < level < surface.z.max():
+            ax.contour(surface.x, surface.y, surface.z, levels=[level], colors=[color], linewidths=width)
+    return contour, z >= REGION_LEVELS[0][0] * best_observed
+
+
 def _star(ax: Any, x: float, y: float) -> None:
     """The best configuration's marker (a red star)."""
     ax.scatter([x], [y], marker="*", s=140, c="red", edgecolors="black", linewidths=0.6, zorder=5)
@@ -195,14 +208,7 @@ def landscape_figure(
         y = rows["awr_temperature"].to_numpy(float)
         z = rows[value].to_numpy(float)
         surface = fit_gp_surface(x, y, z, bounds=bounds, grid=grid, seed=seed)
-        clipped = np.clip(surface.z, levels[0], levels[-1])
-        contour = ax.contourf(surface.x, surface.y, clipped, levels=levels, cmap="viridis")
-        best_observed = float(z.max())
-        for fraction, _label, color, width in REGION_LEVELS:
-            level = fraction * best_observed
-            if surface.z.min() < level < surface.z.max():
-                ax.contour(surface.x, surface.y, surface.z, levels=[level], colors=[color], linewidths=width)
-        inside = z >= REGION_LEVELS[0][0] * best_observed
+        contour, inside = _draw_regions(ax, surface, z, levels)
         ax.scatter(x[~inside], y[~inside], s=10, c="black", alpha=0.6, linewidths=0)
         ax.scatter(x[inside], y[inside], s=16, facecolors="white", edgecolors="black", linewidths=0.6)
         best = best_config(landscape, phase, rows)
@@ -360,14 +366,7 @@ def _slice_figure(
             else bounds.mean(axis=1)
         )
         surface = fit_gp_slice(points, z, bounds, (i, j), fixed, grid=grid, seed=seed)
-        clipped = np.clip(surface.z, levels[0], levels[-1])
-        contour = ax.contourf(surface.x, surface.y, clipped, levels=levels, cmap="viridis")
-        best_observed = float(z.max())
-        for fraction, _label, color, width in REGION_LEVELS:
-            level = fraction * best_observed
-            if surface.z.min() < level < surface.z.max():
-                ax.contour(surface.x, surface.y, surface.z, levels=[level], colors=[color], linewidths=width)
-        inside = z >= REGION_LEVELS[0][0] * best_observed
+        contour, inside = _draw_regions(ax, surface, z, levels)
         x, y = points[:, i], points[:, j]
         ax.scatter(x[~inside], y[~inside], s=10, c="black", alpha=0.6, linewidths=0)
         ax.scatter(x[inside], y[inside], s=16, facecolors="white", edgecolors="black", linewidths=0.6)

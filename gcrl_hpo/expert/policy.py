@@ -20,7 +20,6 @@ import hashlib
 import json
 import math
 import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -31,6 +30,7 @@ from safetensors.numpy import load as load_safetensors_bytes
 from safetensors.numpy import save as save_safetensors_bytes
 
 from gcrl_hpo.errors import GcrlHpoError
+from gcrl_hpo.storage.files import write_atomic
 
 FORMAT_VERSION = 1
 METADATA_KEY = "gcrl_hpo_expert"
@@ -71,17 +71,7 @@ def _digest(tensors: dict[str, np.ndarray], metadata: dict[str, Any]) -> str:
 
 
 def _write_atomic(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".partial", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            handle.write(data)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp_name, path)
-    except BaseException:
-        Path(tmp_name).unlink(missing_ok=True)
-        raise
+    write_atomic(path, lambda handle: handle.write(data))
 
 
 def expert_bytes(tensors: dict[str, np.ndarray], metadata: dict[str, Any]) -> bytes:
