@@ -66,7 +66,7 @@ def test_several_landscapes_and_partial_phases(stored):
     frame = gcrl_hpo.load_results(url, ["ex-a", "ex-b", "ex-a"])
     assert frame.groupby("landscape").size().to_dict() == {"ex-a": P * N * K, "ex-b": (N + 2) * K}
     assert frame[frame["landscape"] == "ex-b"]["fr_auc"].isna().all()  # no diagnostics stored there
-    with pytest.raises(GcrlHpoError, match="no landscape 'nope'"):
+    with pytest.raises(GcrlHpoError, match="no landscape named 'nope'"):
         gcrl_hpo.load_results(url, "nope")
     with pytest.raises(GcrlHpoError, match=".csv or a .parquet"):
         write_results(frame, Path("out.xlsx"))

@@ -306,7 +306,7 @@ def test_analyze_an_unknown_landscape_exits_2_with_a_clear_message(tiny, tmp_pat
     url, _ = tiny
     result = _cli("analyze", "nope", "--storage", url, cwd=tmp_path)
     assert result.returncode == 2
-    assert "no landscape 'nope'" in result.stderr and "tiny" in result.stderr
+    assert "no landscape named 'nope'" in result.stderr and "tiny" in result.stderr
     assert "Traceback" not in result.stderr
 
 
