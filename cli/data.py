@@ -6,23 +6,21 @@ import shlex
 import sys
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import numpy as np
 import typer
 from rich.table import Table
 
 from gcrl_hpo.cli.console import console, rate_progress, user_errors
-from gcrl_hpo.data.loading import (
-    DATASET_DIR_ENV,
-    ensure_dataset_files,
-    env_observation_dim,
-    load_dataset_file,
-    resolve_dataset_dir,
-)
+from gcrl_hpo.data.folder import DATASET_DIR_ENV, resolve_dataset_dir
 from gcrl_hpo.data.names import KNOWN_DATASETS, parse_dataset_name
-from gcrl_hpo.data.summary import DatasetSummary, summarize
-from gcrl_hpo.data.writer import dataset_paths, refuse_overwrite
-from gcrl_hpo.expert.policy import default_expert_path
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from gcrl_hpo.data.summary import DatasetSummary
+
+# The commands import numpy, the loader and the expert's module when they run: `gcrl-hpo status` loads this module too.
 
 data_app = typer.Typer(help="List, generate and inspect OGBench datasets.", no_args_is_help=True)
 expert_app = typer.Typer(
@@ -42,6 +40,9 @@ DatasetDirOption = typer.Option(
 @data_app.command("list")
 def list_datasets(dataset_dir: Path | None = DatasetDirOption) -> None:
     """List OGBench's state-based datasets: which can be generated offline and which are in the dataset folder."""
+    from gcrl_hpo.data.writer import dataset_paths
+    from gcrl_hpo.expert.policy import default_expert_path
+
     directory = resolve_dataset_dir(dataset_dir)
     table = Table(title=f"OGBench datasets (folder: {directory})")
     table.add_column("dataset")
@@ -84,6 +85,7 @@ def generate(
 ) -> None:
     """Write NAME.npz and NAME-val.npz with OGBench's environments and scripted oracles (antmaze: the ant expert)."""
     from gcrl_hpo.data.generation import check_generatable, generate_dataset
+    from gcrl_hpo.data.writer import dataset_paths, refuse_overwrite
 
     with user_errors():
         check_generatable(name, expert)
@@ -167,6 +169,9 @@ def inspect(
     dims: bool = typer.Option(False, "--dims", help="Also print each observation dimension's range."),
 ) -> None:
     """Validate a dataset and print its sizes and ranges (both splits for a name; the one file for a path)."""
+    from gcrl_hpo.data.loading import ensure_dataset_files, env_observation_dim, load_dataset_file
+    from gcrl_hpo.data.summary import summarize
+
     with user_errors():
         path = Path(name_or_path).expanduser()
         if path.suffix == ".npz" or path.exists():
@@ -311,6 +316,7 @@ def evaluate_expert(
     """Success of the navigate controller (the expert steered by the maze's oracle subgoal direction, no noise) in
     each maze's 5 evaluation tasks: the real test of an ant expert before it collects antmaze data."""
     from gcrl_hpo.data.generation.antmaze import evaluate_navigate_controller, load_ant_expert
+    from gcrl_hpo.expert.policy import default_expert_path
 
     with user_errors():
         policy = load_ant_expert(expert or default_expert_path("ant"))

@@ -9,7 +9,7 @@ import typer
 from rich.table import Table
 
 from gcrl_hpo.cli.console import console, rate_progress, user_errors
-from gcrl_hpo.data.loading import DATASET_DIR_ENV
+from gcrl_hpo.data.folder import DATASET_DIR_ENV
 from gcrl_hpo.errors import GcrlHpoError
 
 

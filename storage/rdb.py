@@ -39,6 +39,7 @@ from optuna.storages import BaseStorage, RDBStorage, RetryHeartbeatStaleTrialCal
 from optuna.trial import FrozenTrial, TrialState
 
 from gcrl_hpo.storage.schema.attributes import RELEASED_FROM_ATTR, RESULT_ATTRS, TrialAttr
+from gcrl_hpo.storage.trial_ids import storage_trial_id
 from gcrl_hpo.storage.urls import StorageError, mask_password, resolve_storage_url, sqlite_path, storage_kind
 
 __all__ = [
@@ -530,7 +531,7 @@ def claim_waiting_trials(
             key = group(trial) if group is not None else None
             if claimed and key != first_key:
                 continue
-            trial_id = trial._trial_id
+            trial_id = storage_trial_id(trial)
             if heartbeat:
                 storage.record_heartbeat(trial_id)  # type: ignore[attr-defined]
             try:

@@ -50,6 +50,7 @@ from gcrl_hpo.storage.schema import (
     trial_value,
     write_study_attrs,
 )
+from gcrl_hpo.storage.trial_ids import storage_trial_id
 
 __all__ = ["SyntheticLandscape", "build_synthetic_landscape", "synthetic_results"]
 
@@ -402,8 +403,8 @@ def _add_trial(rdb, study, request, values, store, phase, point, distributions) 
     artifact_id, digest = upload_bytes(trial, store, data, diagnostics_filename(request.name, phase, k), storage=rdb)
     key = getattr(TrialAttr, "DIAGNOSTICS_ARTIFACT", None) if request.reference_artifact else None
     if key is not None:
-        rdb.set_trial_user_attr(trial._trial_id, key, {"artifact_id": artifact_id, "sha256": digest})
-    rdb.set_trial_state_values(trial._trial_id, TrialState.COMPLETE, [trial_value(success)])
+        rdb.set_trial_user_attr(storage_trial_id(trial), key, {"artifact_id": artifact_id, "sha256": digest})
+    rdb.set_trial_state_values(storage_trial_id(trial), TrialState.COMPLETE, [trial_value(success)])
 
 
 def _complete_phase(study: optuna.Study, phase: int) -> dict[str, Any]:

@@ -1,7 +1,6 @@
 """Loading OGBench datasets by name with OGBench's own loader, validating them, and making their environments.
 
-The dataset directory is, in order: the ``dataset_dir`` argument (CLI ``--dataset-dir``), the environment variable
-``GCRL_HPO_DATASET_DIR``, OGBench's default ``~/.ogbench/data``. A missing file is downloaded by OGBench's downloader
+The dataset directory comes from :mod:`gcrl_hpo.data.folder`. A missing file is downloaded by OGBench's downloader
 when the network allows; otherwise the error names the missing file and the command that generates it.
 """
 
@@ -19,23 +18,12 @@ import numpy as np
 
 from gcrl_hpo.data.dataset import GoalDataset
 from gcrl_hpo.data.errors import DatasetMissingError, DatasetValidationError, UnknownDatasetError
+from gcrl_hpo.data.folder import resolve_dataset_dir
 from gcrl_hpo.data.names import DatasetName, parse_dataset_name
 from gcrl_hpo.data.writer import dataset_paths
 
-DATASET_DIR_ENV = "GCRL_HPO_DATASET_DIR"
 REQUIRED_KEYS = ("observations", "actions", "terminals")
 DOWNLOAD_TIMEOUT_S = 10.0
-
-
-def default_dataset_dir() -> Path:
-    """``$GCRL_HPO_DATASET_DIR`` if set, else OGBench's default dataset directory (``~/.ogbench/data``)."""
-    from ogbench.utils import DEFAULT_DATASET_DIR
-
-    return Path(os.environ.get(DATASET_DIR_ENV) or DEFAULT_DATASET_DIR).expanduser()
-
-
-def resolve_dataset_dir(dataset_dir: str | os.PathLike | None) -> Path:
-    return Path(dataset_dir).expanduser() if dataset_dir is not None else default_dataset_dir()
 
 
 @dataclass
@@ -227,7 +215,7 @@ def load_offline_data(
 
     Args:
         name: OGBench dataset name, e.g. ``pointmaze-medium-navigate-v0``.
-        dataset_dir: where the ``.npz`` files live (default: see :func:`default_dataset_dir`).
+        dataset_dir: where the ``.npz`` files live (default: see :func:`~gcrl_hpo.data.folder.default_dataset_dir`).
         download: let OGBench download missing files (needs the network; fails within seconds without it).
         check_env: compare the observation size with the evaluation environment's.
     """

@@ -49,6 +49,7 @@ from gcrl_hpo.orchestration.manager import (
 from gcrl_hpo.orchestration.worker import WorkerContext, train_held, work_once
 from gcrl_hpo.storage.rdb import HeartbeatThread, fail_stale
 from gcrl_hpo.storage.schema import StudyAttr, TrialAttr, enqueue_config, write_trial_attrs
+from gcrl_hpo.storage.trial_ids import storage_trial_id
 
 #: Trial user attributes of proposals that never train.
 DUPLICATE_OF = "duplicate_of"
@@ -208,11 +209,13 @@ def propose(ctx: WorkerContext, spec: LandscapeSpec, phase: int) -> tuple[optuna
                 # The heartbeat is ours (recorded below, then a HeartbeatThread), not Study.optimize's.
                 warnings.filterwarnings("ignore", message="Heartbeat of storage is supposed to be used")
                 trial = seeded.ask(fixed_distributions=distributions)
-            _beat(storage, trial._trial_id)  # at once: a RUNNING trial without a heartbeat is never failed as stale
+            _beat(
+                storage, storage_trial_id(trial)
+            )  # at once: a RUNNING trial without a heartbeat is never failed as stale
             asked.append(trial)
     except BaseException:
         for trial in asked:
-            storage.set_trial_state_values(trial._trial_id, TrialState.FAIL)
+            storage.set_trial_state_values(storage_trial_id(trial), TrialState.FAIL)
         raise
     held = _keep_new_and_within_budget(storage, study, asked, budget, spec)
     heartbeat = HeartbeatThread(storage, held)
@@ -234,7 +237,7 @@ def _keep_new_and_within_budget(
     """Give the asked trials their config index and seeds; prune duplicates and those beyond the budget."""
     seeds = list(range(spec.seeds))
     for trial in asked:
-        write_trial_attrs(storage, trial._trial_id, config_index=trial.number, seeds=seeds)
+        write_trial_attrs(storage, storage_trial_id(trial), config_index=trial.number, seeds=seeds)
     live = _live_configs(study)
     counted: list[int] = []
     seen: dict[tuple, int] = {}
@@ -253,10 +256,10 @@ def _keep_new_and_within_budget(
     for trial in asked:
         if trial.number in verdict:
             attr, value = verdict[trial.number]
-            storage.set_trial_user_attr(trial._trial_id, attr, value)
-            storage.set_trial_state_values(trial._trial_id, TrialState.PRUNED)
+            storage.set_trial_user_attr(storage_trial_id(trial), attr, value)
+            storage.set_trial_state_values(storage_trial_id(trial), TrialState.PRUNED)
         else:
-            held.append(trial._trial_id)
+            held.append(storage_trial_id(trial))
     return held
 
 

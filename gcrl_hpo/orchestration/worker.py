@@ -68,6 +68,7 @@ from gcrl_hpo.storage.schema import (
     worker_id,
     write_trial_attrs,
 )
+from gcrl_hpo.storage.trial_ids import storage_trial_id
 from gcrl_hpo.training.checkpoint import (
     CheckpointError,
     TrainingSnapshot,
@@ -326,7 +327,7 @@ class _SnapshotWriter:
                     "trial_number": trial.number,
                     "bytes": len(blob),
                 }
-                write_trial_attrs(self.ctx.storage, trial._trial_id, snapshot=record)
+                write_trial_attrs(self.ctx.storage, storage_trial_id(trial), snapshot=record)
             except UpdateFinishedTrialError:
                 self.lost.add(trial.number)
                 if artifact_id is not None:
@@ -388,7 +389,7 @@ def _train_claimed(ctx, study, spec, attrs, phase, claimed, on_event) -> int:
                 "step": snapshot.step,
                 "artifact_id": record["artifact_id"],
             }
-            write_trial_attrs(ctx.storage, trial._trial_id, resumed_from=resumed_from)
+            write_trial_attrs(ctx.storage, storage_trial_id(trial), resumed_from=resumed_from)
             if on_event:
                 on_event(TrialResumed(phase, trial.number, **resumed_from))
         groups.setdefault((snapshot.step if snapshot is not None else start_step, structure), []).append(trial)
@@ -437,7 +438,7 @@ def _train_group(ctx, spec, attrs, phase, trials, points, data, starts, snapshot
     )
     completed = 0
     for trial, config in zip(trials, result.configs, strict=True):
-        if ctx.storage.get_trial(trial._trial_id).state != TrialState.RUNNING:
+        if ctx.storage.get_trial(storage_trial_id(trial)).state != TrialState.RUNNING:
             continue  # failed as stale meanwhile (e.g. a long pause): its retry copy becomes the result
         try:
             done = _store_result(ctx, spec, phase, trial, config, result, me)
@@ -468,7 +469,7 @@ def _store_result(ctx, spec, phase, trial, config, result, me) -> int:
     seeds = len(config.seeds)
     write_trial_attrs(
         ctx.storage,
-        trial._trial_id,
+        storage_trial_id(trial),
         seeds=config.seeds,
         success=config.success,
         r_dist=config.r_dist,
@@ -482,7 +483,7 @@ def _store_result(ctx, spec, phase, trial, config, result, me) -> int:
         worker=me,
         **diagnostics,
     )
-    ctx.storage.set_trial_state_values(trial._trial_id, TrialState.COMPLETE, values=[config.mean_success])
+    ctx.storage.set_trial_state_values(storage_trial_id(trial), TrialState.COMPLETE, values=[config.mean_success])
     return 1
 
 

@@ -30,6 +30,7 @@ from gcrl_hpo.storage.schema.attributes import (
 from gcrl_hpo.storage.schema.errors import DuplicateResultError, LandscapeNotFoundError, SchemaError
 from gcrl_hpo.storage.schema.names import parse_study_name
 from gcrl_hpo.storage.schema.values import BestTrial, CheckpointRef, Lineage, checkpoint_refs, float_or_nan, is_int
+from gcrl_hpo.storage.trial_ids import storage_trial_id
 
 __all__ = [
     "LandscapeRecord",
@@ -317,7 +318,7 @@ def trial_record(trial: FrozenTrial) -> TrialRecord:
     released_from = trial.system_attrs.get(RELEASED_FROM_ATTR)
     return TrialRecord(
         number=trial.number,
-        trial_id=trial._trial_id,
+        trial_id=storage_trial_id(trial),
         state=trial.state.name,
         config_index=config_index,
         learning_rate=None if params["learning_rate"] is None else float(params["learning_rate"]),

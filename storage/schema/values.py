@@ -1,11 +1,16 @@
 """The structured values of the schema's attributes (:class:`CheckpointRef`, :class:`Lineage`, :class:`BestTrial`)
-and the scalar checks and conversions that the attribute writers and the record readers share."""
+and the scalar checks and conversions that the attribute writers and the record readers share.
+
+The structured values are dataclasses that pydantic validates when they are read from the storage and dumps when they
+are written (:meth:`from_dict`, :meth:`to_dict`)."""
 
 from __future__ import annotations
 
-from collections.abc import Callable, Collection, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, TypeVar
+
+from pydantic import TypeAdapter, ValidationError
 
 from gcrl_hpo.storage.schema.errors import SchemaError
 
@@ -24,38 +29,45 @@ def float_or_nan(value: Any) -> float:
     return float("nan") if value is None else float(value)
 
 
-def _from_fields(
-    cls: Callable[..., _T],
-    what: str,
-    needs: str,
-    data: Any,
-    convert: Mapping[str, Callable[[Any], Any]],
-    optional: Collection[str] = (),
-) -> _T:
-    """``cls(**{name: convert[name](data[name])})``, in the order of ``convert``; a name in ``optional`` is read with
-    ``data.get``. A missing key or a value a converter refuses raises :class:`SchemaError` naming ``what``, ``data`` and
-    the keys it ``needs``."""
+def _adapter(cls: type[_T]) -> TypeAdapter[_T]:
+    """Pydantic's validator and serialiser of the dataclass ``cls`` (built once per class)."""
+    adapter = _ADAPTERS.get(cls)
+    if adapter is None:
+        adapter = _ADAPTERS[cls] = TypeAdapter(cls)
+    return adapter
+
+
+_ADAPTERS: dict[type, TypeAdapter] = {}
+
+
+def _read(cls: type[_T], what: str, needs: str, data: Any) -> _T:
+    """``data`` (a stored JSON object) as ``cls``, its fields validated by pydantic; a missing key or a value of the
+    wrong type raises :class:`SchemaError` naming ``what``, ``data`` and the keys it ``needs``."""
     try:
-        return cls(**{name: fn(data.get(name) if name in optional else data[name]) for name, fn in convert.items()})
-    except (KeyError, TypeError, ValueError) as err:
-        raise SchemaError(f"{what} {data!r}: needs {needs} ({err})") from None
+        return _adapter(cls).validate_python(data)
+    except ValidationError as err:
+        problems = "; ".join(f"{'.'.join(map(str, e['loc'])) or 'value'}: {e['msg']}" for e in err.errors())
+        raise SchemaError(f"{what} {data!r}: needs {needs} ({problems})") from None
+
+
+class _Stored:
+    """A value stored as a JSON object: :meth:`to_dict` is pydantic's plain-Python dump of the dataclass."""
+
+    def to_dict(self) -> dict[str, Any]:
+        return _adapter(type(self)).dump_python(self)
 
 
 @dataclass(frozen=True)
-class CheckpointRef:
+class CheckpointRef(_Stored):
     """One member checkpoint in the artifact store: the seed it belongs to, its artifact id and the bytes' sha256."""
 
     seed: int
     artifact_id: str
     sha256: str
 
-    def to_dict(self) -> dict[str, Any]:
-        return {"seed": self.seed, "artifact_id": self.artifact_id, "sha256": self.sha256}
-
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> CheckpointRef:
-        convert = {"seed": int, "artifact_id": str, "sha256": str}
-        return _from_fields(cls, "checkpoint reference", "seed, artifact_id and sha256", data, convert)
+        return _read(cls, "checkpoint reference", "seed, artifact_id and sha256", data)
 
 
 def checkpoint_refs(value: Any, where: str) -> tuple[CheckpointRef, ...]:
@@ -68,12 +80,8 @@ def checkpoint_refs(value: Any, where: str) -> tuple[CheckpointRef, ...]:
     return tuple(v if isinstance(v, CheckpointRef) else CheckpointRef.from_dict(v) for v in value)
 
 
-def _lineage_checkpoints(value: Any) -> tuple[CheckpointRef, ...]:
-    return checkpoint_refs(value, "lineage")
-
-
 @dataclass(frozen=True)
-class Lineage:
+class Lineage(_Stored):
     """Where phase i > 1 starts: seed s of every configuration continues seed s of trial ``trial_number``
     (configuration ``config_index``) of phase ``from_phase`` = i − 1."""
 
@@ -92,23 +100,15 @@ class Lineage:
             f"lineage (phase {self.from_phase}, trial {self.trial_number}) has no checkpoint of seed {seed} ({seeds})"
         )
 
-    def to_dict(self) -> dict[str, Any]:
-        return {
-            "from_phase": self.from_phase,
-            "trial_number": self.trial_number,
-            "config_index": self.config_index,
-            "checkpoints": [ref.to_dict() for ref in self.checkpoints],
-        }
-
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> Lineage:
-        convert = {"from_phase": int, "trial_number": int, "config_index": int, "checkpoints": _lineage_checkpoints}
-        needs = "from_phase, trial_number, config_index"
-        return _from_fields(cls, "lineage", needs, data, convert, optional=("checkpoints",))
+        if isinstance(data, Mapping) and data.get("checkpoints", ()) is None:  # a stored null: no checkpoints
+            data = {**data, "checkpoints": ()}
+        return _read(cls, "lineage", "from_phase, trial_number, config_index (and checkpoints)", data)
 
 
 @dataclass(frozen=True)
-class BestTrial:
+class BestTrial(_Stored):
     """The best trial of a complete phase (highest mean success; ties by mean R_dist, then config index)."""
 
     trial_number: int
@@ -116,15 +116,6 @@ class BestTrial:
     value: float
     r_dist: float
 
-    def to_dict(self) -> dict[str, Any]:
-        return {
-            "trial_number": self.trial_number,
-            "config_index": self.config_index,
-            "value": self.value,
-            "r_dist": self.r_dist,
-        }
-
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> BestTrial:
-        convert = {"trial_number": int, "config_index": int, "value": float, "r_dist": float}
-        return _from_fields(cls, "best", "trial_number, config_index, value, r_dist", data, convert)
+        return _read(cls, "best", "trial_number, config_index, value, r_dist", data)

@@ -20,6 +20,7 @@ from gcrl_hpo.orchestration.manager import try_complete_phase
 from gcrl_hpo.storage.artifacts import open_artifact_store
 from gcrl_hpo.storage.rdb import open_storage
 from gcrl_hpo.storage.schema import TrialAttr, study_name, trial_value
+from gcrl_hpo.storage.trial_ids import storage_trial_id
 
 # success[phase, config, seed]: phase 1 seed means (0.7, 0.3, 0.6, 0.1) → best config 0; phase 2 (0.4, 0.8, 0.7, 0.4).
 SUCCESS = np.array(
@@ -67,7 +68,7 @@ def _finish_last_config(storage) -> optuna.Study:
     study = optuna.load_study(study_name=study_name("dash", 2), storage=storage)
     (waiting,) = study.get_trials(deepcopy=False, states=(TrialState.WAITING,))
     values = [float(v) for v in SUCCESS[1, 3]]
-    storage.set_trial_state_values(waiting._trial_id, TrialState.RUNNING)
+    storage.set_trial_state_values(storage_trial_id(waiting), TrialState.RUNNING)
     attrs = {
         TrialAttr.SUCCESS: values,
         TrialAttr.R_DIST: [0.5, 0.4],
@@ -79,8 +80,8 @@ def _finish_last_config(storage) -> optuna.Study:
         TrialAttr.CHECKPOINTS: [],
     }
     for key, value in attrs.items():
-        storage.set_trial_user_attr(waiting._trial_id, key, value)
-    storage.set_trial_state_values(waiting._trial_id, TrialState.COMPLETE, [trial_value(values)])
+        storage.set_trial_user_attr(storage_trial_id(waiting), key, value)
+    storage.set_trial_state_values(storage_trial_id(waiting), TrialState.COMPLETE, [trial_value(values)])
     best = try_complete_phase(study, 4, on_complete=write_phase_note)  # the callback `run` hands the manager
     assert best is not None and best.user_attrs[TrialAttr.CONFIG_INDEX] == 1
     return study

@@ -1,5 +1,5 @@
 """The read-only commands load only what they need: no torch and no scipy for --help, status, list and export, and no
-pandas but for export (each command runs in a fresh interpreter, as a user's would)."""
+pandas but for export; --help not even numpy (each command runs in a fresh interpreter, as a user's would)."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ import sys
 from typer.testing import CliRunner
 from gcrl_hpo.cli.app import app
 result = CliRunner().invoke(app, sys.argv[1:])
-loaded = [m for m in ("torch", "scipy", "pandas", "sklearn", "matplotlib") if m in sys.modules]
+loaded = [m for m in ("torch", "scipy", "pandas", "sklearn", "matplotlib", "numpy") if m in sys.modules]
 print(result.exit_code, ",".join(loaded))
 """
 
@@ -38,10 +38,14 @@ def loaded_by(*args: str) -> tuple[int, set[str]]:
 
 def test_help_status_and_list_load_neither_torch_scipy_nor_pandas(stored, tmp_path):
     assert loaded_by("--help") == (0, set())
-    assert loaded_by("status", "--storage", f"sqlite:///{tmp_path / 'missing.db'}") == (2, set())
-    assert loaded_by("status", "quickstart", "--storage", stored) == (0, set())
-    assert loaded_by("list", "--storage", stored) == (0, set())
+    # Optuna itself imports numpy.
+    assert loaded_by("status", "--storage", f"sqlite:///{tmp_path / 'missing.db'}") == (2, {"numpy"})
+    assert loaded_by("status", "quickstart", "--storage", stored) == (0, {"numpy"})
+    assert loaded_by("list", "--storage", stored) == (0, {"numpy"})
 
 
 def test_export_loads_pandas_but_neither_torch_nor_scipy(stored, tmp_path):
-    assert loaded_by("export", "quickstart", "--storage", stored, "--out", str(tmp_path / "r.csv")) == (0, {"pandas"})
+    assert loaded_by("export", "quickstart", "--storage", stored, "--out", str(tmp_path / "r.csv")) == (
+        0,
+        {"pandas", "numpy"},
+    )

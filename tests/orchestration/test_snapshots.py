@@ -28,6 +28,7 @@ from gcrl_hpo.storage.artifacts import download_bytes, open_artifact_store
 from gcrl_hpo.storage.raw_arrays import read_diagnostics_npz
 from gcrl_hpo.storage.rdb import open_storage
 from gcrl_hpo.storage.schema import TrialAttr
+from gcrl_hpo.storage.trial_ids import storage_trial_id
 from gcrl_hpo.training.checkpoint import read_member_checkpoint
 
 NAME = "pointmaze-medium-navigate-v0"
@@ -181,8 +182,8 @@ def test_sighup_stops_a_worker_and_a_tampered_or_foreign_snapshot_is_refused(tmp
     data[-3] ^= 0xFF
     path.write_bytes(bytes(data))
     # Config 0's copy now points at config 1's (intact) snapshot, config 1's at config 0's tampered one.
-    storage.set_trial_user_attr(by_number[2]._trial_id, TrialAttr.SNAPSHOT, record_1)
-    storage.set_trial_user_attr(by_number[3]._trial_id, TrialAttr.SNAPSHOT, record_0)
+    storage.set_trial_user_attr(storage_trial_id(by_number[2]), TrialAttr.SNAPSHOT, record_1)
+    storage.set_trial_user_attr(storage_trial_id(by_number[3]), TrialAttr.SNAPSHOT, record_0)
     events: list = []
     stop.clear()
     assert work_once(ctx, spec.name, events.append) == 2
@@ -418,7 +419,7 @@ def test_retry_and_release_copies_carry_the_snapshot_but_not_the_results(tmp_pat
         assert copy.user_attrs[TrialAttr.SNAPSHOT] == record
         assert TrialAttr.RESUMED_FROM not in copy.user_attrs and TrialAttr.WORKER not in copy.user_attrs
     with pytest.raises(ValueError, match="snapshot"):
-        write_trial_attrs(storage, copies[0]._trial_id, snapshot={"artifact_id": "a", "step": -1})
+        write_trial_attrs(storage, storage_trial_id(copies[0]), snapshot={"artifact_id": "a", "step": -1})
 
 
 def test_run_stops_on_request_and_releases_its_trials(tmp_path, dataset_dir):

@@ -29,6 +29,7 @@ from gcrl_hpo.storage.rdb import (
     open_storage,
     release_trials,
 )
+from gcrl_hpo.storage.trial_ids import storage_trial_id
 from gcrl_hpo.storage.urls import (
     StorageUrlError,
     mask_password,
@@ -274,7 +275,7 @@ def test_concurrent_workers_claim_each_trial_exactly_once(storage_url):
     counts = collections.Counter(claimed)
     trials = study.get_trials(deepcopy=False)
     assert len(trials) == 20  # nothing was created
-    assert sorted(counts) == sorted(t._trial_id for t in trials)
+    assert sorted(counts) == sorted(storage_trial_id(t) for t in trials)
     assert set(counts.values()) == {1}
     assert all(t.state == TrialState.RUNNING for t in trials)
 

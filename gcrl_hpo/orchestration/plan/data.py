@@ -27,7 +27,7 @@ SYNTHETIC_EPISODE_STATES = 1001
 
 def dataset_files_missing(spec: LandscapeSpec) -> list[Path]:
     """The spec's dataset files (``NAME.npz``, ``NAME-val.npz``) that are not in its dataset folder."""
-    from gcrl_hpo.data.loading import resolve_dataset_dir
+    from gcrl_hpo.data.folder import resolve_dataset_dir
     from gcrl_hpo.data.writer import dataset_paths
 
     return [p for p in dataset_paths(resolve_dataset_dir(spec.dataset_dir), spec.dataset) if not p.exists()]
