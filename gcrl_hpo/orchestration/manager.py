@@ -28,6 +28,7 @@ from gcrl_hpo.landscape.design import DesignPoint, landscape_design
 from gcrl_hpo.landscape.execution import identity_differences
 from gcrl_hpo.landscape.numerics import check_numerics
 from gcrl_hpo.landscape.spec import LandscapeSpec, spec_from_dict
+from gcrl_hpo.storage.locks import landscape_lock
 from gcrl_hpo.storage.schema import (
     STATUS_COMPLETE,
     STATUS_RUNNING,
@@ -310,12 +311,14 @@ def advance(
 ) -> tuple[int, bool]:
     """Bring the storage up to date: create/enqueue the open phase, complete finished phases, chain the next.
 
-        ``store`` (the artifact store) lets phase completion apply the spec's checkpoint retention. ``fingerprint``, the
-        fingerprint of the data this machine loaded, is stored when the landscape is created; later phases carry phase
-        1's (a landscape stored without one keeps none). ``on_phase_complete`` is handed to
-    :func:`try_complete_phase`.
+    ``store`` (the artifact store) lets phase completion apply the spec's checkpoint retention. ``fingerprint``, the
+    fingerprint of the data this machine loaded, is stored when the landscape is created; later phases carry phase 1's
+    (a landscape stored without one keeps none). ``on_phase_complete`` is handed to :func:`try_complete_phase`.
 
-        Returns ``(open_phase, finished)``: the phase workers should work on, and whether the whole landscape is done.
+    One manager at a time does this per landscape (:func:`~gcrl_hpo.storage.locks.landscape_lock`): two managers
+    started together enqueue each configuration once.
+
+    Returns ``(open_phase, finished)``: the phase workers should work on, and whether the whole landscape is done.
     """
     if spec.tuning is not None:
         raise GcrlHpoError(
@@ -323,16 +326,17 @@ def advance(
             "(run it on every machine that should help), not by the landscape manager (run, submit)"
         )
     design = landscape_design(spec)
-    exists, stored = stored_fingerprint(storage, spec.name)
-    if exists:
-        fingerprint = stored
-    lineage = None
-    for phase in range(1, spec.num_phases + 1):
-        study = ensure_phase_study(storage, spec, phase, design, lineage, fingerprint)
-        best = try_complete_phase(study, len(design), spec, store, on_phase_complete)
-        if best is None:
-            return phase, False
-        lineage = lineage_from(best, phase)
+    with landscape_lock(storage, spec.name):
+        exists, stored = stored_fingerprint(storage, spec.name)
+        if exists:
+            fingerprint = stored
+        lineage = None
+        for phase in range(1, spec.num_phases + 1):
+            study = ensure_phase_study(storage, spec, phase, design, lineage, fingerprint)
+            best = try_complete_phase(study, len(design), spec, store, on_phase_complete)
+            if best is None:
+                return phase, False
+            lineage = lineage_from(best, phase)
     return spec.num_phases, True
 
 

@@ -47,6 +47,7 @@ from gcrl_hpo.orchestration.manager import (
     write_phase_attrs,
 )
 from gcrl_hpo.orchestration.worker import WorkerContext, train_held, work_once
+from gcrl_hpo.storage.locks import landscape_lock
 from gcrl_hpo.storage.rdb import HeartbeatThread, fail_stale
 from gcrl_hpo.storage.schema import StudyAttr, TrialAttr, enqueue_config, write_trial_attrs
 from gcrl_hpo.storage.trial_ids import storage_trial_id
@@ -159,15 +160,16 @@ def advance_tuning(
 
     Returns ``(open_phase, finished)``, like :func:`~gcrl_hpo.orchestration.manager.advance`."""
     tuning = _check_tuning(spec)
-    exists, stored = stored_fingerprint(storage, spec.name)
-    if exists:
-        fingerprint = stored
-    previous = None
-    for phase in range(1, spec.num_phases + 1):
-        study = ensure_tuning_phase(storage, spec, phase, previous, fingerprint)
-        if try_complete_phase(study, tuning.phase_size(phase), spec, store, on_phase_complete) is None:
-            return phase, False
-        previous = study
+    with landscape_lock(storage, spec.name):  # one tuner at a time promotes: each configuration is enqueued once
+        exists, stored = stored_fingerprint(storage, spec.name)
+        if exists:
+            fingerprint = stored
+        previous = None
+        for phase in range(1, spec.num_phases + 1):
+            study = ensure_tuning_phase(storage, spec, phase, previous, fingerprint)
+            if try_complete_phase(study, tuning.phase_size(phase), spec, store, on_phase_complete) is None:
+                return phase, False
+            previous = study
     return spec.num_phases, True
 
 

@@ -1,0 +1,102 @@
+"""One manager at a time: two managers' phase transitions released at the same instant enqueue every configuration
+exactly once (on PostgreSQL and on SQLite), and the lock is freed when its holder dies."""
+
+from __future__ import annotations
+
+import collections
+import contextlib
+import multiprocessing
+import os
+import signal
+import time
+
+import optuna
+import pytest
+from factories import tiny_spec
+
+from gcrl_hpo.orchestration.manager import advance
+from gcrl_hpo.storage.locks import LandscapeLockTimeout, landscape_lock
+from gcrl_hpo.storage.rdb import open_storage
+from gcrl_hpo.storage.schema import TrialAttr
+
+REPEATS = 50
+DESIGN = 8
+
+
+def _manager(url: str, dataset_dir: str, barrier, repeats: int) -> None:
+    """One manager process: per repetition, wait for the other at the barrier, then advance a new landscape."""
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    storage = open_storage(url)
+    for i in range(repeats):
+        spec = tiny_spec(dataset_dir, name=f"race-{i}", size=DESIGN)
+        barrier.wait(timeout=120)
+        advance(storage, spec)
+
+
+def _trials_per_config(url: str, name: str) -> collections.Counter:
+    study = optuna.load_study(study_name=f"{name}/phase-1", storage=open_storage(url, create=False))
+    return collections.Counter(int(t.user_attrs[TrialAttr.CONFIG_INDEX]) for t in study.get_trials(deepcopy=False))
+
+
+@pytest.fixture(params=["postgresql", "sqlite"])
+def race_url(request, tmp_path) -> str:
+    if request.param == "sqlite":
+        return f"sqlite:///{tmp_path / 'gcrl_hpo.db'}"
+    return request.getfixturevalue("fresh_postgres_url")
+
+
+def test_two_managers_at_the_same_instant_enqueue_each_configuration_once(race_url, dataset_dir):
+    open_storage(race_url)  # the tables exist before the race: the race is about the enqueue, not table creation
+    context = multiprocessing.get_context("spawn")
+    barrier = context.Barrier(2)
+    managers = [context.Process(target=_manager, args=(race_url, str(dataset_dir), barrier, REPEATS)) for _ in range(2)]
+    for process in managers:
+        process.start()
+    for process in managers:
+        process.join(timeout=600)
+    assert [p.exitcode for p in managers] == [0, 0]
+    duplicated = {}
+    for i in range(REPEATS):
+        counts = _trials_per_config(race_url, f"race-{i}")
+        assert sorted(counts) == list(range(DESIGN)), f"race-{i}: configurations {sorted(counts)}"
+        if max(counts.values()) > 1:
+            duplicated[f"race-{i}"] = dict(counts)
+    first = dict(list(duplicated.items())[:3])
+    assert duplicated == {}, f"configurations enqueued twice in {len(duplicated)} of {REPEATS} races, e.g. {first}"
+
+
+def _hold(url: str, ready) -> None:
+    storage = open_storage(url)
+    with landscape_lock(storage, "held"):
+        ready.set()
+        time.sleep(600)
+
+
+def test_a_second_manager_waits_and_times_out_with_a_clear_error_and_a_dead_holder_frees_the_lock(race_url):
+    open_storage(race_url)
+    context = multiprocessing.get_context("spawn")
+    ready = context.Event()
+    holder = context.Process(target=_hold, args=(race_url, ready))
+    holder.start()
+    try:
+        assert ready.wait(timeout=120)
+        storage = open_storage(race_url)
+        start = time.monotonic()
+        with pytest.raises(LandscapeLockTimeout, match=r"landscape 'held' .*another manager has held its lock"):
+            with landscape_lock(storage, "held", wait=0.5):
+                pass
+        assert 0.5 <= time.monotonic() - start < 5
+        with (
+            landscape_lock(storage, "another landscape", wait=0.5)
+            if "postgresql" in race_url
+            else contextlib.nullcontext()
+        ):
+            pass  # PostgreSQL's locks are per landscape; SQLite's one lock file is per database
+        os.kill(holder.pid, signal.SIGKILL)
+        holder.join(timeout=30)
+        with landscape_lock(storage, "held", wait=30):
+            pass  # the server (PostgreSQL) or the kernel (SQLite's flock) released the dead holder's lock
+    finally:
+        if holder.is_alive():
+            holder.kill()
+            holder.join()
