@@ -20,12 +20,13 @@ USER_ERROR_EXIT_CODE = 2
 
 @contextmanager
 def user_errors() -> Iterator[None]:
-    """Print a :class:`GcrlHpoError` as one red line on stderr and exit with code 2; Ctrl-C exits with 130."""
+    """Print a :class:`GcrlHpoError` as one red line on stderr and exit with code 2 (or the error's own
+    ``exit_code``: 75 for a storage that stayed unreachable); Ctrl-C exits with 130."""
     try:
         yield
     except GcrlHpoError as exc:
         error_console.print(Text.assemble(("error: ", "bold red"), str(exc)), highlight=False, soft_wrap=True)
-        raise typer.Exit(USER_ERROR_EXIT_CODE) from None
+        raise typer.Exit(getattr(exc, "exit_code", USER_ERROR_EXIT_CODE)) from None
     except KeyboardInterrupt:
         error_console.print("[yellow]interrupted[/]: nothing half-written was kept")
         raise typer.Exit(130) from None

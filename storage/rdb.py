@@ -20,13 +20,16 @@ could both read WAITING and both "win"; :func:`open_storage` therefore makes eve
 from __future__ import annotations
 
 import copy
+import functools
 import logging
 import sqlite3
 import threading
 import time
+import urllib.parse
 import warnings
 from collections.abc import Callable, Hashable, Iterable, Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
 from typing import Any
@@ -38,6 +41,7 @@ from optuna.exceptions import ExperimentalWarning, UpdateFinishedTrialError
 from optuna.storages import BaseStorage, RDBStorage, RetryHeartbeatStaleTrialCallback
 from optuna.trial import FrozenTrial, TrialState
 
+from gcrl_hpo.storage.outages import DEFAULT_OUTAGE_SECONDS, cause_text, ride_out
 from gcrl_hpo.storage.schema.attributes import RELEASED_FROM_ATTR, RESULT_ATTRS, TrialAttr
 from gcrl_hpo.storage.trial_ids import storage_trial_id
 from gcrl_hpo.storage.urls import StorageError, mask_password, resolve_storage_url, sqlite_path, storage_kind
@@ -99,14 +103,6 @@ class StorageMissingError(StorageUnreachableError):
     """``open_storage(create=False)`` found no storage at the URL (no SQLite file, no Optuna tables)."""
 
 
-def _one_line(error: BaseException) -> str:
-    cause: BaseException = error
-    if isinstance(error, sqlalchemy.exc.DBAPIError) and error.orig is not None:
-        cause = error.orig
-    text = " ".join(str(cause).split()) or type(cause).__name__
-    return text
-
-
 _FIX_POSTGRES = (
     "start the PostgreSQL server (or check that it runs), check host, port, user, password and database name in the "
     "URL, or pass another --storage URL / set GCRL_HPO_STORAGE"
@@ -140,7 +136,7 @@ def _check_sqlite_file(url: str, path: Path, create: bool = True) -> None:
     try:
         parent.mkdir(parents=True, exist_ok=True)
     except OSError as err:
-        raise _unreachable(url, f"cannot create the folder {parent} ({_one_line(err)})", _FIX_SQLITE) from None
+        raise _unreachable(url, f"cannot create the folder {parent} ({cause_text(err)})", _FIX_SQLITE) from None
     if not parent.is_dir():
         raise _unreachable(url, f"{parent} is not a folder", _FIX_SQLITE)
     if path.is_dir():
@@ -153,7 +149,7 @@ def _check_sqlite_file(url: str, path: Path, create: bool = True) -> None:
                 raise _unreachable(url, f"{path} is an empty file, not an Optuna storage", _FIX_MISSING)
             return
     except OSError as err:
-        raise _unreachable(url, f"cannot read {path} ({_one_line(err)})", _FIX_SQLITE) from None
+        raise _unreachable(url, f"cannot read {path} ({cause_text(err)})", _FIX_SQLITE) from None
     # Only SQLite itself touches the file. Opening and closing it with plain file I/O (e.g. to read the magic header)
     # would drop this process's POSIX locks on it while its own SQLite connections are open: another process could
     # then take itself for the last user of the WAL and delete it under those connections, and the next connection
@@ -170,9 +166,9 @@ def _check_sqlite_file(url: str, path: Path, create: bool = True) -> None:
             raise _unreachable(
                 url, f"{path} exists but is not a SQLite database", "point --storage at another file, or move it away"
             ) from None
-        raise _unreachable(url, f"{path} is not a readable SQLite database ({_one_line(err)})", _FIX_SQLITE) from None
+        raise _unreachable(url, f"{path} is not a readable SQLite database ({cause_text(err)})", _FIX_SQLITE) from None
     except sqlite3.Error as err:
-        raise _unreachable(url, f"{path} is not a readable SQLite database ({_one_line(err)})", _FIX_SQLITE) from None
+        raise _unreachable(url, f"{path} is not a readable SQLite database ({cause_text(err)})", _FIX_SQLITE) from None
     if tables and not {"studies", "version_info"} & tables:
         raise _unreachable(
             url,
@@ -189,7 +185,7 @@ def _check_postgres_tables(url: str, engine_kwargs: dict[str, Any], password: st
     try:
         found = sqlalchemy.inspect(engine).has_table("version_info")
     except sqlalchemy.exc.SQLAlchemyError as err:
-        raise _unreachable(url, _one_line(err), _FIX_POSTGRES, password) from None
+        raise _unreachable(url, cause_text(err), _FIX_POSTGRES, password) from None
     finally:
         engine.dispose()
     if not found:
@@ -207,6 +203,26 @@ def _sqlite_on_connect(dbapi_connection: Any, connection_record: Any) -> None:
         cursor.close()
 
 
+@dataclass(frozen=True)
+class _OpenExistingSqlite:
+    """Connect to the SQLite file at ``path`` without ever creating it (URI ``mode=rw``): a storage file deleted
+    under a running process makes its next storage call fail ("unable to open database file"), never a new empty
+    storage. A dataclass, not a lambda, so the storage still pickles."""
+
+    path: str
+
+    def __call__(self) -> sqlite3.Connection:
+        # isolation_level=None: the driver opens no transactions of its own; _sqlite_on_begin opens them.
+        # check_same_thread=False: pooled connections serve the heartbeat thread too (SQLAlchemy's default for files).
+        return sqlite3.connect(
+            f"file:{urllib.parse.quote(self.path)}?mode=rw",
+            uri=True,
+            timeout=SQLITE_BUSY_TIMEOUT,
+            isolation_level=None,
+            check_same_thread=False,
+        )
+
+
 def _sqlite_on_begin(connection: sqlalchemy.Connection) -> None:
     # Take the write lock before the first read, so Optuna's read-check-write steps (claiming a WAITING trial, failing
     # a stale one) are atomic across processes, as SELECT … FOR UPDATE makes them on PostgreSQL.
@@ -222,12 +238,49 @@ def _install_sqlite_hooks(engine: sqlalchemy.Engine) -> None:
 
 
 class _Storage(RDBStorage):
-    """An :class:`optuna.storages.RDBStorage` that keeps the SQLite transaction hooks when it is pickled."""
+    """An :class:`optuna.storages.RDBStorage` that rides out outages and keeps the SQLite transaction hooks when it is
+    pickled.
+
+    Every storage method Optuna's studies, the trial queue and the heartbeats call (:data:`_RIDDEN_OUT`) is retried
+    through a lost connection for up to :attr:`outage_seconds` (:func:`~gcrl_hpo.storage.outages.ride_out`); any other
+    error is raised at once.
+    """
+
+    outage_seconds: float = DEFAULT_OUTAGE_SECONDS
 
     def __setstate__(self, state: dict[Any, Any]) -> None:
         super().__setstate__(state)
         if self.engine.dialect.name == "sqlite":
             _install_sqlite_hooks(self.engine)
+
+
+# BaseStorage's methods, RDBStorage's heartbeat methods and the stale-trial query optuna.storages.fail_stale_trials
+# makes. A write whose commit reached the server just before the connection dropped can be repeated; the queue is
+# built for that (a repeated claim finds its trial RUNNING and moves on; the readers use a configuration's earliest
+# COMPLETE trial).
+_RIDDEN_OUT = (
+    "create_new_study", "delete_study", "set_study_user_attr", "set_study_system_attr", "get_study_id_from_name",
+    "get_study_name_from_id", "get_study_directions", "get_study_user_attrs", "get_study_system_attrs",
+    "get_all_studies", "create_new_trial", "set_trial_param", "get_trial_id_from_study_id_trial_number",
+    "get_trial_number_from_id", "get_trial_param", "set_trial_state_values", "set_trial_intermediate_value",
+    "set_trial_user_attr", "set_trial_system_attr", "get_trial", "get_all_trials", "get_n_trials", "get_best_trial",
+    "get_trial_params", "get_trial_user_attrs", "get_trial_system_attrs", "check_trial_is_updatable",
+    "record_heartbeat", "_get_stale_trial_ids",
+)  # fmt: skip
+
+
+def _ridden_out(name: str) -> Callable[..., Any]:
+    method = getattr(RDBStorage, name)
+
+    @functools.wraps(method)
+    def call(self: _Storage, *args: Any, **kwargs: Any) -> Any:
+        return ride_out(lambda: method(self, *args, **kwargs), self.url, self.outage_seconds, name)
+
+    return call
+
+
+for _name in _RIDDEN_OUT:
+    setattr(_Storage, _name, _ridden_out(_name))
 
 
 class RetryStaleTrial(RetryHeartbeatStaleTrialCallback):
@@ -289,6 +342,7 @@ def open_storage(
     grace_period: int | None = None,
     max_retry: int = DEFAULT_MAX_RETRY,
     create: bool = True,
+    outage_seconds: float = DEFAULT_OUTAGE_SECONDS,
 ) -> RDBStorage:
     """Open the Optuna RDB at ``url`` (resolved by :func:`~gcrl_hpo.storage.urls.resolve_storage_url`).
 
@@ -301,6 +355,9 @@ def open_storage(
         grace_period: seconds without a heartbeat after which a RUNNING trial is stale; default
             ``DEFAULT_GRACE_FACTOR × heartbeat_interval``. Must exceed ``heartbeat_interval``.
         max_retry: how many times a stale trial's configuration is re-enqueued (:class:`RetryStaleTrial`).
+        outage_seconds: how long each later storage call is retried through a lost connection before it raises
+            :class:`~gcrl_hpo.storage.outages.StorageOutageError` (the attribute ``outage_seconds`` of the storage
+            returned; 0: never retried). Opening itself is not retried: an unreachable storage is an error at once.
 
     The storage is checked before anything is written: PostgreSQL must answer within
     :data:`POSTGRES_CONNECT_TIMEOUT` seconds; a SQLite file's folder must exist or be creatable and an existing file
@@ -326,10 +383,13 @@ def open_storage(
     password: str | None = None
     if kind == "sqlite":
         path = sqlite_path(resolved)
-        if path is not None:
-            _check_sqlite_file(resolved, path, create)
         # isolation_level=None: the driver opens no transactions of its own; _sqlite_on_begin opens them.
         engine_kwargs: dict[str, Any] = {"connect_args": {"timeout": SQLITE_BUSY_TIMEOUT, "isolation_level": None}}
+        if path is not None:
+            _check_sqlite_file(resolved, path, create)
+            if not path.exists():
+                sqlite3.connect(path).close()  # the new, empty file; from here on it is only ever opened, not created
+            engine_kwargs = {"creator": _OpenExistingSqlite(str(path.resolve()))}
         fix = _FIX_SQLITE
     else:
         password = sqlalchemy.engine.make_url(resolved).password
@@ -365,14 +425,15 @@ def open_storage(
                     raise
                 time.sleep(0.2 * (attempt + 1))
     except RuntimeError as err:  # Optuna's table-schema version check
-        raise StorageError(f"the Optuna storage {mask_password(resolved)} cannot be used: {_one_line(err)}") from None
+        raise StorageError(f"the Optuna storage {mask_password(resolved)} cannot be used: {cause_text(err)}") from None
     except ImportError as err:
-        raise _unreachable(resolved, _one_line(err), "pip install 'psycopg[binary]'", password) from None
+        raise _unreachable(resolved, cause_text(err), "pip install 'psycopg[binary]'", password) from None
     except (sqlalchemy.exc.SQLAlchemyError, optuna.exceptions.StorageInternalError, OSError) as err:
         cause = err.__cause__ if isinstance(err, optuna.exceptions.StorageInternalError) and err.__cause__ else err
-        raise _unreachable(resolved, _one_line(cause), fix, password) from None
+        raise _unreachable(resolved, cause_text(cause), fix, password) from None
     if kind == "sqlite":
         _install_sqlite_hooks(storage.engine)
+    storage.outage_seconds = outage_seconds
     return storage
 
 
@@ -436,7 +497,7 @@ class HeartbeatThread:
             self.last_error = None
         except Exception as err:  # noqa: BLE001 - a heartbeat must never kill training
             self.last_error = err
-            _logger.warning("heartbeat failed (retrying in %s s): %s", self.interval, _one_line(err))
+            _logger.warning("heartbeat failed (retrying in %s s): %s", self.interval, cause_text(err))
 
     def _run(self) -> None:
         assert self.interval is not None
@@ -549,7 +610,7 @@ def claim_waiting_trials(
             try:
                 release_trials(storage, study_id, claimed, reason="claim interrupted")
             except Exception as err:  # noqa: BLE001 - the original error matters more; fail_stale recovers them
-                _logger.warning("could not release %d claimed trials: %s", len(claimed), _one_line(err))
+                _logger.warning("could not release %d claimed trials: %s", len(claimed), cause_text(err))
         raise
     return claimed
 

@@ -62,99 +62,28 @@ def dataset_dir(tmp_path_factory):
 
 
 # ---------------------------------------------------------------------------------------------------------------------
-# PostgreSQL: a throwaway cluster for the storage tests (initdb + pg_ctl on a free loopback port, trust auth).
+# PostgreSQL: a throwaway cluster for the storage tests (tests/postgres.py).
 
-import glob  # noqa: E402
-import shutil  # noqa: E402
-import socket  # noqa: E402
-import subprocess  # noqa: E402
-import tempfile  # noqa: E402
 import uuid  # noqa: E402
 
-POSTGRES_INSTALL_HINT = "apt-get update && apt-get install -y postgresql"
-
-
-def _postgres_binary(name: str) -> str | None:
-    """``name`` (initdb, pg_ctl) on PATH, else from the newest /usr/lib/postgresql/<version>/bin."""
-    found = shutil.which(name)
-    if found:
-        return found
-    candidates = glob.glob(f"/usr/lib/postgresql/*/bin/{name}")
-
-    def version(path: str) -> tuple[int, ...]:
-        text = Path(path).parent.parent.name
-        return tuple(int(part) for part in text.split(".") if part.isdigit())
-
-    return max(candidates, key=version) if candidates else None
-
-
-def _postgres_unavailable(reason: str) -> None:
-    """Fail loudly on CI (which installs PostgreSQL), skip elsewhere with the install command."""
-    message = f"PostgreSQL tests need a local PostgreSQL server: {reason}. Install it with: {POSTGRES_INSTALL_HINT}"
-    if os.environ.get("CI", "").lower() in ("1", "true", "yes"):
-        pytest.fail(message, pytrace=False)
-    pytest.skip(message)
-
-
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
-
-
-def _run_as_postgres(command: list[str], cwd: str) -> subprocess.CompletedProcess:
-    """Run a server command as the ``postgres`` OS user when we are root (the server refuses to run as root)."""
-    if os.geteuid() == 0:
-        command = ["runuser", "-u", "postgres", "--", *command]
-    return subprocess.run(command, cwd=cwd, capture_output=True, text=True, timeout=120)
-
-
-def _postgres_admin(port: int):
-    import psycopg
-
-    return psycopg.connect(host="127.0.0.1", port=port, user="postgres", dbname="postgres", autocommit=True)
+from postgres import PostgresCluster, postgres_admin  # noqa: E402
 
 
 @pytest.fixture(scope="session")
 def postgres_server():
     """A running throwaway PostgreSQL cluster: yields its port; stopped and deleted at the end of the session."""
-    initdb, pg_ctl = _postgres_binary("initdb"), _postgres_binary("pg_ctl")
-    if initdb is None or pg_ctl is None:
-        _postgres_unavailable("initdb and pg_ctl were not found on PATH or in /usr/lib/postgresql/*/bin")
-    root = tempfile.mkdtemp(prefix="gcrl-hpo-pg-")
-    if os.geteuid() == 0:
-        import pwd
-
-        try:
-            user = pwd.getpwnam("postgres")
-        except KeyError:
-            shutil.rmtree(root, ignore_errors=True)
-            _postgres_unavailable("running as root, but there is no 'postgres' OS user to run the server as")
-        os.chown(root, user.pw_uid, user.pw_gid)
-    data, log = os.path.join(root, "data"), os.path.join(root, "server.log")
-    port = _free_port()
-    started = False
+    cluster = PostgresCluster()
     try:
-        result = _run_as_postgres([initdb, "-D", data, "-U", "postgres", "--auth=trust", "-E", "UTF8", "-N"], root)
-        if result.returncode != 0:
-            pytest.fail(f"initdb failed:\n{result.stdout}\n{result.stderr}", pytrace=False)
-        options = f"-p {port} -k {root} -c listen_addresses=127.0.0.1 -c fsync=off -c full_page_writes=off"
-        result = _run_as_postgres([pg_ctl, "-D", data, "-o", options, "-l", log, "-w", "-t", "60", "start"], root)
-        if result.returncode != 0:
-            server_log = Path(log).read_text(errors="replace") if os.path.exists(log) else ""
-            pytest.fail(f"pg_ctl start failed:\n{result.stdout}\n{result.stderr}\n{server_log}", pytrace=False)
-        started = True
-        yield port
+        cluster.start()
+        yield cluster.port
     finally:
-        if started:
-            _run_as_postgres([pg_ctl, "-D", data, "-m", "fast", "-w", "stop"], root)
-        shutil.rmtree(root, ignore_errors=True)
+        cluster.remove()
 
 
 @pytest.fixture(scope="session")
 def postgres_url(postgres_server):
     """``postgresql+psycopg://postgres@127.0.0.1:<port>/gcrl_hpo_test``: a database on the throwaway cluster."""
-    with _postgres_admin(postgres_server) as connection:
+    with postgres_admin(postgres_server) as connection:
         connection.execute("CREATE DATABASE gcrl_hpo_test")
     return f"postgresql+psycopg://postgres@127.0.0.1:{postgres_server}/gcrl_hpo_test"
 
@@ -163,8 +92,8 @@ def postgres_url(postgres_server):
 def fresh_postgres_url(postgres_server):
     """A new, empty database for one test (dropped afterwards, closing any connections left open)."""
     name = f"t_{uuid.uuid4().hex[:12]}"
-    with _postgres_admin(postgres_server) as connection:
+    with postgres_admin(postgres_server) as connection:
         connection.execute(f'CREATE DATABASE "{name}"')
     yield f"postgresql+psycopg://postgres@127.0.0.1:{postgres_server}/{name}"
-    with _postgres_admin(postgres_server) as connection:
+    with postgres_admin(postgres_server) as connection:
         connection.execute(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')

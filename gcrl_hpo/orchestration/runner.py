@@ -183,6 +183,7 @@ def run_landscape(
     storage_url = resolve_storage_url(storage_url)
     artifact_uri = resolve_artifact_uri(artifact_uri)
     storage, local, fingerprint = prepare_landscape(spec, storage_url, execution, grace_period, heartbeat_interval)
+    storage.outage_seconds = local.worker.storage_outage_seconds
     execution = Execution.of(local)
     heartbeat = {"grace_period": grace_period}
     if heartbeat_interval is not None:

@@ -311,6 +311,7 @@ class ManagerJob(Checkpointable):
         if self.on_event is not None:
             self.on_event(JobStarted("manager", spec.name, os.getpid()))
         storage = open_storage(self.storage_url, create=False, **self.heartbeat)
+        storage.outage_seconds = spec.worker.storage_outage_seconds
         store = open_artifact_store(self.artifact_uri)
         if spec.phases.calibrate:
             from gcrl_hpo.orchestration.calibration import calibrate

@@ -181,6 +181,7 @@ def work_once(ctx: WorkerContext, landscape: str, on_event: EventCallback | None
     ctx.stop.check()
     attrs = study.user_attrs
     spec = ctx.spec(attrs[StudyAttr.SPEC])
+    ctx.storage.outage_seconds = spec.worker.storage_outage_seconds
     # Load (and fingerprint-check) the data before claiming: a machine with the wrong data trains nothing.
     ctx.data(spec, attrs.get(StudyAttr.DATASET_FINGERPRINT))
     study_id = ctx.storage.get_study_id_from_name(study.study_name)

@@ -120,7 +120,7 @@ def test_identity_ignores_exactly_the_execution_fields_and_names_every_differenc
         spec_dict(
             tmp_path / "elsewhere",
             device="cuda:1",
-            worker={"members_per_worker": 2, "compile": True, "snapshot_seconds": 5},
+            worker={"members_per_worker": 2, "compile": True, "snapshot_seconds": 5, "storage_outage_seconds": 9},
         )
     )
     assert identity_differences(base, moved) == []
@@ -130,12 +130,14 @@ def test_identity_ignores_exactly_the_execution_fields_and_names_every_differenc
         "worker.members_per_worker",
         "worker.compile",
         "worker.snapshot_seconds",
+        "worker.storage_outage_seconds",
     }
     other = spec_from_dict(spec_dict(tmp_path, seeds=3, design={"size": 2, "sobol_seed": 7}))
     assert identity_differences(base, other) == [("design.sobol_seed", 0, 7), ("seeds", 2, 3)]
-    # A stored dict of an older version (no snapshot_seconds, defaults left out) has the same identity.
+    # A stored dict of an older version (no snapshot_seconds or storage_outage_seconds) has the same identity.
     stored = base.to_dict()
     del stored["worker"]["snapshot_seconds"]
+    del stored["worker"]["storage_outage_seconds"]
     assert identity_differences(stored, base) == []
 
 

@@ -200,15 +200,21 @@ class WorkerSpec:
     batched step through ``torch.compile`` (worth it for long phases; tens of seconds of compilation per worker).
     ``snapshot_seconds``: every this many seconds a worker uploads its whole batched training state as a snapshot
     artifact of the trials it trains, so a preempted or released trial resumes from there (0: no snapshots).
-    All three are execution settings (:mod:`gcrl_hpo.landscape.execution`): each machine may choose its own.
+    ``storage_outage_seconds``: how long a worker or manager retries its storage calls through a lost connection (a
+    database restart, a failover) before it gives up with exit code 75 (0: at the first failure).
+    All four are execution settings (:mod:`gcrl_hpo.landscape.execution`): each machine may choose its own.
     """
 
     members_per_worker: Annotated[StrictInt, execution("must be an integer ≥ 1", ge=1)] = 64
     compile: Annotated[StrictBool, execution("must be true or false")] = False
     snapshot_seconds: Annotated[FiniteFloat, execution("must be ≥ 0 (seconds; 0 turns snapshots off)", ge=0)] = 600.0
+    storage_outage_seconds: Annotated[
+        FiniteFloat, execution("must be ≥ 0 (seconds; 0 gives up at the first lost connection)", ge=0)
+    ] = 300.0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "snapshot_seconds", float(self.snapshot_seconds))
+        object.__setattr__(self, "storage_outage_seconds", float(self.storage_outage_seconds))
 
     def to_dict(self) -> dict[str, Any]:
         return dump(self)
