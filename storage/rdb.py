@@ -266,7 +266,10 @@ _RIDDEN_OUT = (
     "set_trial_user_attr", "set_trial_system_attr", "get_trial", "get_all_trials", "get_n_trials", "get_best_trial",
     "get_trial_params", "get_trial_user_attrs", "get_trial_system_attrs", "check_trial_is_updatable",
     "record_heartbeat", "_get_stale_trial_ids",
+    # What Optuna's _CachedStorage (the wrapper optuna.load_study puts around it) calls directly:
+    "_get_trials", "_create_new_trial", "_get_best_trial_id", "_set_trial_param",
 )  # fmt: skip
+_riding = threading.local()  # set while this thread is inside a ridden-out call: nested calls are not retried twice
 
 
 def _ridden_out(name: str) -> Callable[..., Any]:
@@ -274,7 +277,17 @@ def _ridden_out(name: str) -> Callable[..., Any]:
 
     @functools.wraps(method)
     def call(self: _Storage, *args: Any, **kwargs: Any) -> Any:
-        return ride_out(lambda: method(self, *args, **kwargs), self.url, self.outage_seconds, name)
+        if getattr(_riding, "active", False):
+            return method(self, *args, **kwargs)
+
+        def once() -> Any:
+            _riding.active = True
+            try:
+                return method(self, *args, **kwargs)
+            finally:
+                _riding.active = False
+
+        return ride_out(once, self.url, self.outage_seconds, name)
 
     return call
 

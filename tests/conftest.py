@@ -97,3 +97,17 @@ def fresh_postgres_url(postgres_server):
     yield f"postgresql+psycopg://postgres@127.0.0.1:{postgres_server}/{name}"
     with postgres_admin(postgres_server) as connection:
         connection.execute(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
+
+
+@pytest.fixture
+def restartable_postgres():
+    """``(cluster, url)``: a PostgreSQL cluster of this test's own, which it may stop and start (a database restart
+    disturbs no other test), and the URL of its database ``outage``, with a password (trust auth ignores it)."""
+    cluster = PostgresCluster()
+    cluster.start()
+    with postgres_admin(cluster.port) as connection:
+        connection.execute("CREATE DATABASE outage")
+    try:
+        yield cluster, f"postgresql+psycopg://postgres:s3cret@127.0.0.1:{cluster.port}/outage"
+    finally:
+        cluster.remove()

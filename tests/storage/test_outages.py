@@ -10,28 +10,14 @@ import time
 import optuna
 import pytest
 import sqlalchemy.exc
-from postgres import PostgresCluster, postgres_admin
 
 from gcrl_hpo.storage.outages import StorageOutageError, cause_text, is_outage
 from gcrl_hpo.storage.rdb import HeartbeatThread, open_storage
 from gcrl_hpo.storage.trial_ids import storage_trial_id
 
 
-@pytest.fixture
-def restartable():
-    """A PostgreSQL cluster of this test's own (stopping it disturbs no other test) and a URL with a password."""
-    cluster = PostgresCluster()
-    cluster.start()
-    with postgres_admin(cluster.port) as connection:
-        connection.execute("CREATE DATABASE outage")
-    try:
-        yield cluster, f"postgresql+psycopg://postgres:s3cret@127.0.0.1:{cluster.port}/outage"
-    finally:
-        cluster.remove()
-
-
-def test_a_storage_call_rides_out_a_database_restart(restartable, caplog):
-    cluster, url = restartable
+def test_a_storage_call_rides_out_a_database_restart(restartable_postgres, caplog):
+    cluster, url = restartable_postgres
     storage = open_storage(url)
     optuna.create_study(study_name="weather", storage=storage)
     cluster.stop()
@@ -49,8 +35,8 @@ def test_a_storage_call_rides_out_a_database_restart(restartable, caplog):
     assert "An exception is raised during the commit" not in text
 
 
-def test_past_its_bound_a_call_fails_naming_the_driver_error_and_the_masked_url(restartable):
-    cluster, url = restartable
+def test_past_its_bound_a_call_fails_naming_the_driver_error_and_the_masked_url(restartable_postgres):
+    cluster, url = restartable_postgres
     storage = open_storage(url, outage_seconds=3)
     optuna.create_study(study_name="weather", storage=storage)
     cluster.stop()
@@ -91,8 +77,8 @@ def test_a_deleted_sqlite_file_is_an_error_and_is_not_created_again(tmp_path):
 
 
 @pytest.mark.filterwarnings("ignore:Heartbeat of storage")
-def test_a_heartbeat_failure_names_the_real_cause(restartable, caplog):
-    cluster, url = restartable
+def test_a_heartbeat_failure_names_the_real_cause(restartable_postgres, caplog):
+    cluster, url = restartable_postgres
     storage = open_storage(url, outage_seconds=0)
     study = optuna.create_study(study_name="beats", storage=storage)
     trial = study.ask()

@@ -1,0 +1,64 @@
+"""A database restart under a running landscape: PostgreSQL stopped for a while and started again under
+``run --workers 2`` (its manager, a worker polling between claims, a worker training). Everything carries on by
+itself: the run ends with exit code 0, and each configuration of each phase is COMPLETE exactly once."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import optuna
+from optuna.trial import TrialState
+from test_landscape_run import assert_each_config_once, tiny_spec
+
+from gcrl_hpo.storage.rdb import StorageMissingError, open_storage
+
+OUTAGE_SECONDS = 12.0
+
+RUN = """
+import sys
+from factories import tiny_spec
+from gcrl_hpo.orchestration.runner import run_landscape
+spec = tiny_spec(sys.argv[1], size=4, steps=(300, 600), members=2)
+run_landscape(spec, sys.argv[2], sys.argv[3], workers=2)
+"""
+
+
+def _completed(url: str, name: str) -> int:
+    try:
+        study = optuna.load_study(study_name=f"{name}/phase-1", storage=open_storage(url, create=False))
+    except (KeyError, StorageMissingError):  # not created yet
+        return 0
+    return sum(t.state == TrialState.COMPLETE for t in study.get_trials(deepcopy=False))
+
+
+def test_run_with_two_workers_carries_on_through_a_database_restart(restartable_postgres, dataset_dir, tmp_path):
+    cluster, url = restartable_postgres
+    tests = str(Path(__file__).parents[1])
+    run = subprocess.Popen(
+        [sys.executable, "-c", RUN, str(dataset_dir), url, str(tmp_path / "artifacts")],
+        env={**os.environ, "MUJOCO_GL": "egl", "PYTHONPATH": tests},
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    try:
+        deadline = time.monotonic() + 300
+        while _completed(url, "tiny") < 1 and run.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.5)
+        assert run.poll() is None, f"the run ended before the outage:\n{run.stdout.read()}"
+        cluster.stop()
+        time.sleep(OUTAGE_SECONDS)
+        cluster.start()
+        output, _ = run.communicate(timeout=600)
+    finally:
+        if run.poll() is None:
+            run.kill()
+    assert run.returncode == 0, output
+    assert "unreachable" in output and "is back after" in output, output
+    assert "s3cret" not in output
+    spec = tiny_spec(dataset_dir, size=4, steps=(300, 600), members=2)
+    assert_each_config_once(open_storage(url), spec, allow_failed=True)
