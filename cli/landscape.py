@@ -212,6 +212,7 @@ def worker(
 
     The stored spec says what to train; --dataset-dir, --device and --members-per-worker say how on this machine.
     The dataset files are checked against the landscape's fingerprint before anything is claimed."""
+    from gcrl_hpo.landscape.execution import check_device_available
     from gcrl_hpo.orchestration.manager import load_landscape_spec
     from gcrl_hpo.orchestration.stopping import WorkerStopped, stop_on_signals
     from gcrl_hpo.orchestration.worker import WorkerContext, run_worker
@@ -219,9 +220,11 @@ def worker(
     from gcrl_hpo.storage.rdb import open_storage
 
     with user_errors():
+        execution = execution_from_options(dataset_dir, device, members_per_worker, compile)
+        if execution.device is not None:  # checked first: also on a landscape with nothing left to train
+            check_device_available(execution.device)
         rdb = open_storage(storage, create=False)
         load_landscape_spec(rdb, landscape)  # a clear error for an unknown name
-        execution = execution_from_options(dataset_dir, device, members_per_worker, compile)
         ctx = WorkerContext(rdb, open_artifact_store(artifacts), execution=execution)
 
         def on_event(event: Event) -> None:

@@ -81,6 +81,14 @@ def test_status_and_list(finished_landscape):
     assert missing.returncode == 2 and "no landscape named 'nope'" in missing.stderr
 
 
+def test_worker_checks_its_device_even_on_a_complete_landscape(finished_landscape):
+    root, _ = finished_landscape
+    result = cli("worker", "clitiny", "--device", "cuda:7", cwd=root)
+    assert result.returncode == 2, result.stdout + result.stderr
+    assert "cuda:7" in result.stderr and "--device cpu" in result.stderr
+    assert cli("worker", "clitiny", "--device", "cpu", cwd=root).returncode == 0
+
+
 def test_dashboard_serves_the_phase_studies_trials_metrics_and_figures(finished_landscape):
     root, _ = finished_landscape
     report = cli("report", "clitiny", "--out", "report", cwd=root)
