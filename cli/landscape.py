@@ -10,7 +10,7 @@ import typer
 from rich.live import Live
 from rich.table import Table
 
-from gcrl_hpo.cli.console import console, error_console, user_errors
+from gcrl_hpo.cli.console import console, error_console, exit_at_once, user_errors
 from gcrl_hpo.orchestration.events import (
     Event,
     SnapshotRefused,
@@ -183,7 +183,7 @@ def run(
                 )
         except WorkerStopped as stopped:
             _report_stopped(stopped)
-            raise typer.Exit(stopped.exit_code) from None
+            exit_at_once(stopped.exit_code)
         console.print()
         console.print(landscape_table(open_storage(storage, create=False), spec.name))
         console.print(f"landscape {spec.name} complete in {time.perf_counter() - start:.0f} s")
@@ -261,7 +261,7 @@ def worker(
                     ctx.close()
         except WorkerStopped as stopped:
             _report_stopped(stopped)
-            raise typer.Exit(stopped.exit_code) from None
+            exit_at_once(stopped.exit_code)
         console.print(f"worker done: {done} trials completed")
 
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import typer
 
-from gcrl_hpo.cli.console import console, user_errors
+from gcrl_hpo.cli.console import console, exit_at_once, user_errors
 from gcrl_hpo.cli.landscape import (
     ArtifactsOption,
     DatasetDirOption,
@@ -71,7 +71,7 @@ def tune_command(
                 )
         except WorkerStopped as stopped:
             _report_stopped(stopped)
-            raise typer.Exit(stopped.exit_code) from None
+            exit_at_once(stopped.exit_code)
         console.print()
         console.print(landscape_table(open_storage(storage, create=False), spec.name))
         console.print(

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import contextlib
 import multiprocessing
+import time
 import traceback
 from typing import Any
 
@@ -71,15 +72,22 @@ class WorkerPool:
             replies[worker] = payload
         return replies
 
-    def close(self) -> None:
+    def close(self, wait: float = 1.0) -> None:
+        """Ask every worker to close its lanes and exit; one still busy after ``wait`` seconds in all (mid-round, or
+        blocked sending a reply nobody will read after an interrupted request) is terminated, then killed."""
         for conn in self.conns:
             with contextlib.suppress(OSError, BrokenPipeError):
                 conn.send(("close", ()))
+        deadline = time.monotonic() + wait
         for process in self.processes:
-            process.join(timeout=10)
+            process.join(timeout=max(0.0, deadline - time.monotonic()))
+        for process in self.processes:
             if process.is_alive():
                 process.terminate()
-                process.join(timeout=5)
+                process.join(timeout=1.0)
+            if process.is_alive():
+                process.kill()
+                process.join()
         for conn in self.conns:
             conn.close()
         self.conns, self.processes = [], []

@@ -271,7 +271,10 @@ def _cli() -> str:
     return str(Path(sys.executable).with_name("gcrl-hpo"))
 
 
-def test_sigterm_releases_the_trials_within_5_s_and_the_next_worker_resumes_them(tmp_path, dataset_dir):
+@pytest.mark.parametrize(("signum", "exit_code"), [(signal.SIGTERM, 143), (signal.SIGHUP, 129)])
+def test_a_signal_releases_the_trials_the_worker_exits_within_1_s_and_the_next_worker_resumes_them(
+    tmp_path, dataset_dir, signum, exit_code
+):
     spec = tiny_spec(dataset_dir, name="cli", steps=100_000, snapshot_seconds=0.05)
     storage, store = open_landscape(tmp_path, spec)
     url = f"sqlite:///{tmp_path / 'gcrl_hpo.db'}"
@@ -291,24 +294,31 @@ def test_sigterm_releases_the_trials_within_5_s_and_the_next_worker_resumes_them
             time.sleep(0.05)
         assert running, "the worker never wrote a snapshot"
         signalled = time.time()
-        worker.send_signal(signal.SIGTERM)
+        worker.send_signal(signum)
         _, err = worker.communicate(timeout=60)
+        ended = time.time()
     finally:
         if worker.poll() is None:
             worker.kill()
-    assert worker.returncode == 143, err.decode()[-2000:]
+    assert worker.returncode == exit_code, err.decode()[-2000:]
     claimed = sorted(t.number for t in running)
     assert f"released trials {', '.join(map(str, claimed))}" in err.decode(), err.decode()[-2000:]
     trials = {t.number: t for t in trials_of(storage, spec)}
     latency = max(trials[n].datetime_complete.timestamp() for n in claimed) - signalled
     assert all(trials[n].state == TrialState.FAIL and TrialAttr.RELEASED in trials[n].user_attrs for n in claimed)
-    assert latency < 5.0, f"released {latency:.2f} s after SIGTERM"
+    assert latency < 5.0, f"released {latency:.2f} s after the signal"
+    after_release = ended - (signalled + latency)
+    print(
+        f"{signum.name}: the process ended {ended - signalled:.2f} s after the signal, "
+        f"{after_release:.2f} s after the release"
+    )
+    assert after_release < 1.0, f"the process ended {after_release:.2f} s after the release"
     copies = {
         t.number: t.user_attrs[TrialAttr.SNAPSHOT]
         for t in trials.values()
         if t.state == TrialState.WAITING and TrialAttr.SNAPSHOT in t.user_attrs
     }
-    print(f"SIGTERM: trials {claimed} released {latency:.2f} s after the signal; snapshots {copies}")
+    print(f"{signum.name}: trials {claimed} released {latency:.2f} s after the signal; snapshots {copies}")
     snapshot_steps = {n: record["step"] for n, record in copies.items()}
     assert len(snapshot_steps) == len(claimed) and min(snapshot_steps.values()) >= 1
     # The next worker resumes the released trials from their snapshots' step (and is stopped at its first snapshot:
