@@ -14,6 +14,7 @@ needed; messages name the bucket and the endpoint that was asked). Bytes go in t
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
 import shutil
@@ -31,7 +32,9 @@ from optuna.trial import FrozenTrial
 from gcrl_hpo.storage.urls import StorageError, resolve_artifact_uri
 
 __all__ = [
+    "PARTIAL_PREFIX",
     "ArtifactError",
+    "AtomicFileSystemArtifactStore",
     "ArtifactStore",
     "PrefixedArtifactStore",
     "download_bytes",
@@ -49,6 +52,28 @@ class ArtifactStore(Protocol):
     def write(self, artifact_id: str, content_body: BinaryIO) -> None: ...
 
     def remove(self, artifact_id: str) -> None: ...
+
+
+PARTIAL_PREFIX = ".partial-"
+"""The name prefix of a file being written to a folder store; it is renamed to its artifact id once complete."""
+
+
+class AtomicFileSystemArtifactStore(FileSystemArtifactStore):
+    """Optuna's folder store, except that an artifact appears only whole: it is written to ``.partial-<id>-<random>``
+    in the same folder and renamed to its id when complete, so a full disk or a killed process leaves no truncated
+    artifact under a real id (``gcrl-hpo gc`` removes the ``.partial-`` files)."""
+
+    def write(self, artifact_id: str, content_body: BinaryIO) -> None:
+        final = self._get_filepath(artifact_id)
+        partial = final.with_name(f"{PARTIAL_PREFIX}{final.name}-{os.urandom(4).hex()}")
+        try:
+            with open(partial, "wb") as handle:
+                shutil.copyfileobj(content_body, handle)
+            os.replace(partial, final)
+        except BaseException:
+            with contextlib.suppress(OSError):
+                partial.unlink()
+            raise
 
 
 class ArtifactError(StorageError):
@@ -83,7 +108,8 @@ class PrefixedArtifactStore:
 def open_artifact_store(uri: str | None = None) -> ArtifactStore:
     """The artifact store at ``uri`` (resolved by :func:`~gcrl_hpo.storage.urls.resolve_artifact_uri`).
 
-    A folder becomes a :class:`~optuna.artifacts.FileSystemArtifactStore` (the folder is created); ``s3://bucket`` a
+    A folder becomes an :class:`AtomicFileSystemArtifactStore` (Optuna's folder store, writing through a temporary
+    name; the folder is created); ``s3://bucket`` a
     :class:`~optuna.artifacts.Boto3ArtifactStore`, with ``s3://bucket/prefix`` keeping the objects under ``prefix/``.
     Raises :class:`ArtifactError` when the folder cannot be created or boto3 is missing.
     """
@@ -111,7 +137,7 @@ def open_artifact_store(uri: str | None = None) -> ArtifactStore:
         ) from None
     if not os.access(path, os.W_OK):
         raise ArtifactError(f"the artifact folder {path} is not writable. Fix: pass a writable folder as --artifacts")
-    return FileSystemArtifactStore(path)
+    return AtomicFileSystemArtifactStore(path)
 
 
 def upload_bytes(

@@ -336,3 +336,26 @@ def test_snapshots_live_in_the_bucket_and_a_stopped_trial_resumes_from_there(s3_
     kept = {ref["artifact_id"] for t in complete for ref in t.user_attrs[TrialAttr.CHECKPOINTS]}
     kept |= {t.user_attrs[TrialAttr.DIAGNOSTICS_ARTIFACT]["artifact_id"] for t in complete}
     assert keys(s3_server, prefix) == {f"{prefix}/{artifact_id}" for artifact_id in kept}
+
+
+def test_gc_finds_and_removes_the_orphans_in_a_bucket_and_keeps_what_is_referenced(s3_server, prefix, tmp_path):
+    import io
+
+    from test_artifact_gc import leaky_landscape
+
+    from gcrl_hpo.storage.artifact_gc import find_orphans, remove_orphans
+
+    url, uri = f"sqlite:///{tmp_path / 'gcrl_hpo.db'}", f"s3://{BUCKET}/{prefix}"
+    store = open_artifact_store(uri)
+    ids = leaky_landscape(url, store, "leaky")
+    store.write("0b1d2c3e-unrecorded", io.BytesIO(b"uploaded, but its record failed"))
+    put(s3_server, f"{prefix}-elsewhere/not-ours", b"another prefix")  # outside the store: never looked at
+    before = keys(s3_server, f"{prefix}/")
+    orphans = find_orphans(open_storage(url), "leaky", uri, min_age=0)
+    expected = {("unreferenced", ids["superseded"]), ("unreferenced", ids["failed_record"])}
+    assert {(o.kind, o.artifact_id) for o in orphans} == expected | {("unrecorded", "0b1d2c3e-unrecorded")}
+    assert remove_orphans(store, orphans) == sum(o.size for o in orphans)
+    gone = {f"{prefix}/{o.artifact_id}" for o in orphans}
+    assert keys(s3_server, f"{prefix}/") == before - gone
+    assert f"{prefix}/{ids['latest']}" in keys(s3_server, f"{prefix}/")
+    assert f"{prefix}-elsewhere/not-ours" in keys(s3_server)
