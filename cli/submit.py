@@ -207,6 +207,8 @@ def _line(text: str) -> None:
 
 
 def _print_submission(submission: Any, where: str) -> None:
+    from gcrl_hpo.storage.urls import without_password
+
     name = submission.landscape
     ids = submission.worker_ids
     _line(f"submitted landscape {name} with submitit's {submission.executor} executor")
@@ -217,11 +219,14 @@ def _print_submission(submission: Any, where: str) -> None:
         _line(f"  worker jobs   {', '.join(ids)}")
     _line(f"  log folder    {submission.folder}")
     _line("follow it:")
-    _line(f"  gcrl-hpo status {name} --storage '{where}'")
+    url, had_password = without_password(submission.storage_url)
+    _line(f"  gcrl-hpo status {name} --storage '{url}'")
+    if had_password:
+        _line("  (with the password in PGPASSWORD or ~/.pgpass, or pass the full URL / set GCRL_HPO_STORAGE)")
     _line(f"  tail -f {submission.manager.paths.stdout}")
     if submission.workers:
         _line(f"  tail -f {submission.workers[0].paths.stdout}")
     if submission.executor == "slurm":
         array = submission.array_id or ids[0].split("_")[0]
         _line(f"  squeue -j {submission.manager_id},{array}")
-        _line(f"stop the workers, their trials going back to the queue at once: scancel --signal=INT {array}")
+        _line(f"stop the workers (each snapshots and releases its trials, which go back to the queue): scancel {array}")

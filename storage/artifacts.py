@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import importlib.util
 import os
 import shutil
 import tempfile
@@ -35,6 +36,7 @@ __all__ = [
     "PARTIAL_PREFIX",
     "ArtifactError",
     "AtomicFileSystemArtifactStore",
+    "check_artifact_uri",
     "ArtifactStore",
     "PrefixedArtifactStore",
     "download_bytes",
@@ -138,6 +140,31 @@ def open_artifact_store(uri: str | None = None) -> ArtifactStore:
     if not os.access(path, os.W_OK):
         raise ArtifactError(f"the artifact folder {path} is not writable. Fix: pass a writable folder as --artifacts")
     return AtomicFileSystemArtifactStore(path)
+
+
+def check_artifact_uri(uri: str | None = None) -> str:
+    """Check, creating nothing, that the artifact store at ``uri`` could be opened and written; return the resolved
+    URI. A folder must be a writable folder, or not exist yet below a writable one; ``s3://`` needs boto3. Raises
+    :class:`ArtifactError` naming the problem and the fix (so a command can refuse before it creates its storage)."""
+    resolved = resolve_artifact_uri(uri)
+    if resolved.startswith("s3://"):
+        if importlib.util.find_spec("boto3") is None:
+            raise ArtifactError(
+                f"artifact store {resolved} needs boto3, which is not installed: pip install 'gcrl-hpo[s3]' "
+                "(or pass a shared folder as --artifacts)"
+            )
+        return resolved
+    path = Path(resolved).expanduser().absolute()
+    existing = path
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    fix = "Fix: pass a writable folder (or s3://bucket/prefix) as --artifacts or set GCRL_HPO_ARTIFACTS"
+    if not existing.is_dir():
+        raise ArtifactError(f"the artifact folder {path} cannot be created: {existing} is not a folder. {fix}")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        what = "is not writable" if existing == path else f"cannot be created: {existing} is not writable"
+        raise ArtifactError(f"the artifact folder {path} {what}. {fix}")
+    return resolved
 
 
 def upload_bytes(

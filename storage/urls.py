@@ -94,6 +94,13 @@ def mask_password(url: str) -> str:
     return _PASSWORD.sub(lambda m: f"{m.group('head')}:***@", url)
 
 
+def without_password(url: str) -> tuple[str, bool]:
+    """``(url without its password, whether it had one)``: a URL to print in a command that can be pasted (the
+    PostgreSQL driver then reads the password from ``PGPASSWORD`` or ``~/.pgpass``)."""
+    stripped = _PASSWORD.sub(lambda m: f"{m.group('head')}@", url)
+    return stripped, stripped != url
+
+
 def _sqlite_url(path: str) -> str:
     if path == ":memory:":
         return "sqlite:///:memory:"

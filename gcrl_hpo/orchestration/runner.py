@@ -33,10 +33,10 @@ from gcrl_hpo.orchestration.manager import (
 )
 from gcrl_hpo.orchestration.stopping import STOP, WorkerStopped, stop_on_signals
 from gcrl_hpo.orchestration.worker import WorkerContext, run_worker, work_once
-from gcrl_hpo.storage.artifacts import open_artifact_store
+from gcrl_hpo.storage.artifacts import check_artifact_uri, open_artifact_store
 from gcrl_hpo.storage.rdb import StorageMissingError, fail_stale, open_storage
 from gcrl_hpo.storage.schema import StudyAttr, TrialAttr
-from gcrl_hpo.storage.urls import resolve_artifact_uri, resolve_storage_url
+from gcrl_hpo.storage.urls import resolve_storage_url
 
 
 def phase_status(storage: Any, spec: LandscapeSpec, phase: int, started: float) -> PhaseStatus:
@@ -181,7 +181,7 @@ def run_landscape(
             "sampler proposes the configurations); `run` trains a landscape's fixed design. Fix: gcrl-hpo tune SPEC"
         )
     storage_url = resolve_storage_url(storage_url)
-    artifact_uri = resolve_artifact_uri(artifact_uri)
+    artifact_uri = check_artifact_uri(artifact_uri)  # before the storage is created
     storage, local, fingerprint = prepare_landscape(spec, storage_url, execution, grace_period, heartbeat_interval)
     storage.outage_seconds = local.worker.storage_outage_seconds
     execution = Execution.of(local)

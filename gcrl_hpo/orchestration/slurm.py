@@ -40,7 +40,7 @@ from gcrl_hpo.orchestration.events import (
 from gcrl_hpo.orchestration.manager import PhaseCompleted, advance, landscape_complete
 from gcrl_hpo.orchestration.runner import phase_status, prepare_landscape
 from gcrl_hpo.orchestration.slurm_jobs import ManagerJob, WorkerJob, manage_landscape
-from gcrl_hpo.storage.artifacts import open_artifact_store
+from gcrl_hpo.storage.artifacts import check_artifact_uri, open_artifact_store
 from gcrl_hpo.storage.rdb import open_storage
 from gcrl_hpo.storage.urls import (
     ARTIFACTS_ENV,
@@ -429,6 +429,7 @@ def submit_landscape(
     _check_device_name(str(wanted.device), resources.gpus_per_worker, executor)
     # The submitting machine (a login node) need not have the workers' device: its device is checked by each worker.
     here = execution if executor == "local" else dataclasses.replace(execution, device="cpu")
+    check_artifact_uri(artifact_uri)  # before the storage is created; the store is probed once it is
     storage, _, fingerprint = prepare_landscape(
         spec, storage_url, here, grace_period, heartbeat_interval, create=not dry_run
     )

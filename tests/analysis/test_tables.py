@@ -266,6 +266,8 @@ def test_table_selection_and_unknown_landscapes(tiny):
         resolve_table_keys(["12"])
     with pytest.raises(LandscapeNotFoundError, match="tiny"):
         analyze(open_storage(url), ["nope"])
+    with pytest.raises(GcrlHpoError, match=r"--phase 9: landscape 'tiny' has phases 1–2\. Fix"):
+        analyze(open_storage(url), ["tiny"], AnalysisOptions(phase=9))
 
 
 def test_every_table_builds_on_the_tiny_landscape(tiny):

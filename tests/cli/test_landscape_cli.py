@@ -139,3 +139,17 @@ def test_unreachable_storage_and_bad_spec_give_clear_errors(tmp_path):
     assert unreachable.returncode == 2 and time.perf_counter() - start < 30
     assert "127.0.0.1:9" in unreachable.stderr and "secret" not in unreachable.stderr
     assert "Traceback" not in unreachable.stderr
+
+
+def test_an_unusable_artifact_store_is_refused_before_the_storage_is_created(tmp_path):
+    generate_dataset(NAME, episodes=2, dataset_dir=tmp_path, max_episode_steps=20)
+    (tmp_path / "spec.toml").write_text(SPEC.format(data=tmp_path))
+    (tmp_path / "blocker").write_text("a file where the artifact folder's parent should be")
+    database = tmp_path / "new" / "gcrl_hpo.db"
+    result = cli(
+        "run", "spec.toml", "--storage", f"sqlite:///{database}", "--artifacts", str(tmp_path / "blocker" / "a"),
+        cwd=tmp_path,
+    )  # fmt: skip
+    assert result.returncode == 2, result.stdout + result.stderr
+    assert "blocker" in result.stderr and "is not a folder" in result.stderr and "--artifacts" in result.stderr
+    assert not database.exists() and not database.parent.exists()

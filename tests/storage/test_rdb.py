@@ -36,6 +36,7 @@ from gcrl_hpo.storage.urls import (
     resolve_artifact_uri,
     resolve_storage_url,
     storage_kind,
+    without_password,
 )
 
 optuna.logging.set_verbosity(optuna.logging.WARNING)
@@ -117,6 +118,15 @@ def test_mask_password():
     assert mask_password("postgresql://me:pw@h/db") == "postgresql://me:***@h/db"
     assert mask_password("postgresql://me@h/db") == "postgresql://me@h/db"
     assert mask_password("sqlite:////a/b.db") == "sqlite:////a/b.db"
+
+
+def test_without_password_gives_a_url_that_can_be_pasted():
+    assert without_password("postgresql+psycopg://gc:pw@db.example:5432/gc") == (
+        "postgresql+psycopg://gc@db.example:5432/gc",
+        True,
+    )
+    assert without_password("postgresql://gc@h/db") == ("postgresql://gc@h/db", False)
+    assert without_password("sqlite:////a/b.db") == ("sqlite:////a/b.db", False)
 
 
 # ---------------------------------------------------------------------------------------------------------------------

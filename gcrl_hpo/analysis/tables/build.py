@@ -102,6 +102,12 @@ def analyze(
     start = time.perf_counter()
     landscapes = [load_landscape(storage, name, options.diagnostics) for name in unique]
     timings["load"] = time.perf_counter() - start
+    for land in landscapes:
+        if options.phase is not None and options.phase > land.num_phases:
+            raise GcrlHpoError(
+                f"--phase {options.phase}: landscape {land.name!r} has phases 1–{land.num_phases}. Fix: pass a phase "
+                "in that range, or leave --phase out (the last complete phase)"
+            )
     targets, notes = {}, []
     for land in landscapes:
         targets[land.name], why = land.target_phase(options.phase)
