@@ -26,8 +26,10 @@ from gcrl_hpo.storage.urls import StorageError, mask_password
 __all__ = [
     "DEFAULT_OUTAGE_SECONDS",
     "STORAGE_OUTAGE_EXIT_CODE",
+    "StorageBrokenError",
     "StorageOutageError",
     "cause_text",
+    "is_broken_storage",
     "is_outage",
     "ride_out",
 ]
@@ -52,6 +54,10 @@ class StorageOutageError(StorageError):
     """The storage stayed unreachable for longer than the outage bound."""
 
     exit_code = STORAGE_OUTAGE_EXIT_CODE
+
+
+class StorageBrokenError(StorageError):
+    """The storage answers, but is broken: its SQLite file was deleted, truncated or corrupted, its tables are gone."""
 
 
 def _chain(error: BaseException) -> list[BaseException]:
@@ -80,6 +86,12 @@ def is_outage(error: BaseException) -> bool:
     if type(dbapi.orig).__module__.startswith("sqlite3"):
         return any(text in str(dbapi.orig) for text in _SQLITE_TRANSIENT)
     return True  # psycopg's OperationalError: refused, closed, terminated by the administrator, timed out
+
+
+def is_broken_storage(error: BaseException) -> bool:
+    """Whether ``error`` (or what it wraps) is the database's own error that is not an outage: a missing table, a
+    corrupt or deleted SQLite file. Retrying cannot fix it."""
+    return _driver_error(error) is not None and not is_outage(error)
 
 
 def cause_text(error: BaseException) -> str:

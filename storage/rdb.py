@@ -22,6 +22,7 @@ from __future__ import annotations
 import copy
 import functools
 import logging
+import os
 import sqlite3
 import threading
 import time
@@ -229,8 +230,40 @@ def _sqlite_on_begin(connection: sqlalchemy.Connection) -> None:
     connection.exec_driver_sql("BEGIN IMMEDIATE")
 
 
+def _file_identity(path: str) -> tuple[int, int] | None:
+    try:
+        stat = os.stat(path)
+    except OSError:
+        return None
+    return stat.st_dev, stat.st_ino
+
+
+def _sqlite_on_connect_record(dbapi_connection: Any, connection_record: Any) -> None:
+    path = connection_record.info.get("gcrl_hpo_path")
+    if path is not None:
+        connection_record.info["gcrl_hpo_file"] = _file_identity(path)
+
+
+def _sqlite_on_checkout(dbapi_connection: Any, connection_record: Any, connection_proxy: Any) -> None:
+    # A pooled connection keeps a deleted (or replaced) file's inode open, and would go on writing into it unseen:
+    # hand out a connection only while its file is still the one at the path. Otherwise the pool opens a new one,
+    # which fails (the file is opened mode=rw, never created), and the caller gets the error.
+    path = connection_record.info.get("gcrl_hpo_path")
+    if path is not None and _file_identity(path) != connection_record.info.get("gcrl_hpo_file"):
+        raise sqlalchemy.exc.DisconnectionError(f"the SQLite file {path} was deleted or replaced")
+
+
 def _install_sqlite_hooks(engine: sqlalchemy.Engine) -> None:
     if not sqlalchemy.event.contains(engine, "begin", _sqlite_on_begin):
+        path = engine.url.database
+        if path and path != ":memory:":
+
+            def remember_path(dbapi_connection: Any, connection_record: Any) -> None:
+                connection_record.info["gcrl_hpo_path"] = os.path.abspath(path)
+                _sqlite_on_connect_record(dbapi_connection, connection_record)
+
+            sqlalchemy.event.listen(engine, "connect", remember_path)
+            sqlalchemy.event.listen(engine, "checkout", _sqlite_on_checkout)
         sqlalchemy.event.listen(engine, "connect", _sqlite_on_connect)
         sqlalchemy.event.listen(engine, "begin", _sqlite_on_begin)
     # Connections opened while Optuna set the tables up lack the hooks: start over with fresh ones.
@@ -272,12 +305,24 @@ _RIDDEN_OUT = (
 _riding = threading.local()  # set while this thread is inside a ridden-out call: nested calls are not retried twice
 
 
+@contextmanager
+def storage_fail_fast() -> Iterator[None]:
+    """Within the ``with``, this thread's storage calls are tried once, not ridden out (a snapshot write that should
+    not hold training up through an outage); other threads (the heartbeats) go on riding out."""
+    previous = getattr(_riding, "fail_fast", False)
+    _riding.fail_fast = True
+    try:
+        yield
+    finally:
+        _riding.fail_fast = previous
+
+
 def _ridden_out(name: str) -> Callable[..., Any]:
     method = getattr(RDBStorage, name)
 
     @functools.wraps(method)
     def call(self: _Storage, *args: Any, **kwargs: Any) -> Any:
-        if getattr(_riding, "active", False):
+        if getattr(_riding, "active", False) or getattr(_riding, "fail_fast", False):
             return method(self, *args, **kwargs)
 
         def once() -> Any:

@@ -25,8 +25,8 @@ the trials given back).
 
 from __future__ import annotations
 
+import contextlib
 import logging
-import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -45,8 +45,6 @@ from gcrl_hpo.landscape.numerics import check_numerics
 from gcrl_hpo.landscape.spec import LandscapeSpec, spec_from_dict
 from gcrl_hpo.orchestration.events import (
     EventCallback,
-    SnapshotRefused,
-    SnapshotWritten,
     TrainingProgress,
     TrialResumed,
     TrialsClaimed,
@@ -54,27 +52,25 @@ from gcrl_hpo.orchestration.events import (
     TrialsReleased,
 )
 from gcrl_hpo.orchestration.manager import check_fingerprint, landscape_complete, open_phase
-from gcrl_hpo.orchestration.phase_job import build_agent, config_rows, phase_members, point_config, run_phase_job
+from gcrl_hpo.orchestration.phase_job import build_agent, point_config, run_phase_job
+from gcrl_hpo.orchestration.snapshots import SnapshotWriter, load_snapshot, start_record
 from gcrl_hpo.orchestration.stopping import STOP, StopRequest, WorkerStopped
-from gcrl_hpo.storage.artifacts import ArtifactError, download_bytes, upload_bytes
-from gcrl_hpo.storage.rdb import HeartbeatThread, claim_waiting_trials, fail_stale, release_trials
+from gcrl_hpo.storage.artifacts import download_bytes, upload_bytes
+from gcrl_hpo.storage.outages import StorageBrokenError, StorageOutageError, cause_text
+from gcrl_hpo.storage.rdb import HeartbeatThread, claim_waiting_trials, fail_stale, release_trials, storage_fail_fast
 from gcrl_hpo.storage.schema import (
     StudyAttr,
     TrialAttr,
     checkpoint_filename,
     diagnostics_filename,
-    snapshot_filename,
     study_name,
     worker_id,
     write_trial_attrs,
 )
 from gcrl_hpo.storage.trial_ids import storage_trial_id
 from gcrl_hpo.training.checkpoint import (
-    CheckpointError,
     TrainingSnapshot,
     read_member_checkpoint,
-    read_snapshot,
-    snapshot_bytes,
 )
 from gcrl_hpo.training.diagnostics import diagnostics_npz_bytes, json_diagnostics
 
@@ -133,12 +129,6 @@ class WorkerContext:
         for evaluator in self._evaluators.values():
             evaluator.close()
         self._evaluators.clear()
-
-
-def _start_record(attrs: dict[str, Any], trial: Any) -> dict[str, Any] | None:
-    """Where a trial starts: its own ``start_from`` (a tuning study's promoted configuration continues its own
-    checkpoints), else the phase's lineage (every configuration continues the previous phase's best), else nothing."""
-    return trial.user_attrs.get(TrialAttr.START_FROM) or attrs.get(StudyAttr.LINEAGE) or None
 
 
 def _start_checkpoints(ctx: WorkerContext, spec: LandscapeSpec, record: dict[str, Any] | None, cache: dict):
@@ -217,9 +207,19 @@ def train_held(
     except BaseException as err:
         with ctx.stop.deferred():  # a signal now must not cut the release short
             reason = f"worker stopped ({err.reason})" if isinstance(err, WorkerStopped) else None
-            released = _release(
-                ctx, ctx.storage.get_study_id_from_name(study.study_name), held, reason or "worker stopped or failed"
-            )
+            # A storage that already failed is tried once, not waited for: the trials then go stale and return to
+            # the queue after the grace period.
+            lost = isinstance(err, (StorageBrokenError, StorageOutageError))
+            try:
+                with storage_fail_fast() if lost else contextlib.nullcontext():
+                    study_id = ctx.storage.get_study_id_from_name(study.study_name)
+                    released = _release(ctx, study_id, held, reason or "worker stopped or failed")
+            except Exception as release_error:  # noqa: BLE001 - the error that stopped training is the one to raise
+                _logger.warning(
+                    "could not release trials %s (%s): they return to the queue after the grace period",
+                    held, cause_text(release_error),
+                )  # fmt: skip
+                released = []
             if isinstance(err, WorkerStopped):
                 err.released.extend(released)
             if on_event and released:
@@ -257,113 +257,6 @@ def _release(ctx: WorkerContext, study_id: int, claimed: list[int], reason: str)
     return released
 
 
-def _snapshot_identity(spec: LandscapeSpec, attrs: dict[str, Any], phase: int, trial: Any) -> dict[str, Any]:
-    """What a trial's snapshot must match to continue it (stored in the snapshot's ``extra``)."""
-    lineage = _start_record(attrs, trial)
-    config_index = int(trial.user_attrs[TrialAttr.CONFIG_INDEX])
-    return {
-        "landscape": spec.name,
-        "phase": phase,
-        "config_index": config_index,
-        "seeds": list(range(spec.seeds)),
-        "start_step": int(attrs[StudyAttr.START_STEP]),
-        "end_step": int(attrs[StudyAttr.END_STEP]),
-        "lineage_trial": None if not lineage else int(lineage["trial_number"]),
-    }
-
-
-def _load_snapshot(ctx, spec, attrs, phase, trial, point, agent, on_event) -> TrainingSnapshot | None:
-    """The verified snapshot a claimed trial resumes from, or ``None`` (none, or refused: trained from the start)."""
-    record = trial.user_attrs.get(TrialAttr.SNAPSHOT)
-    if not record:
-        return None
-    source = f"snapshot {record.get('artifact_id')} of trial {trial.number}"
-    try:
-        data = download_bytes(ctx.store, str(record["artifact_id"]), str(record["sha256"]))
-        snapshot = read_snapshot(
-            data,
-            source=source,
-            expected=_snapshot_identity(spec, attrs, phase, trial),
-            members=phase_members(spec, phase, [point]),
-            agent=agent,
-        )
-        if snapshot.step != int(record["step"]):
-            raise CheckpointError(f"{source} holds step {snapshot.step}, but its record says {record['step']}")
-    except (ArtifactError, CheckpointError, KeyError, TypeError, ValueError) as err:
-        _logger.warning("refused %s; it trains from the phase start: %s", source, err)
-        if on_event:
-            on_event(SnapshotRefused(phase, trial.number, str(err)))
-        return None
-    return snapshot
-
-
-class _SnapshotWriter:
-    """Uploads one snapshot per trial of a training batch, records it, and removes the trial's previous one."""
-
-    def __init__(self, ctx, spec, attrs, phase, trials, points, resumed, on_event) -> None:
-        self.ctx, self.spec, self.attrs, self.phase = ctx, spec, attrs, phase
-        self.trials, self.points, self.on_event = trials, points, on_event
-        # The snapshot each trial holds now (the one it resumed from, if any), and every snapshot artifact it owns.
-        self.records = {t.number: resumed.get(t.number) for t in trials}
-        self.owned = {t.number: [r["artifact_id"]] if (r := resumed.get(t.number)) else [] for t in trials}
-        self.lost: set[int] = set()  # trials that finished elsewhere (failed as stale meanwhile)
-
-    def __call__(self, trainer, step: int) -> None:
-        start = time.perf_counter()
-        size = 0
-        written = []
-        for position, (trial, point) in enumerate(zip(self.trials, self.points, strict=True)):
-            if trial.number in self.lost:
-                continue
-            extra = {**_snapshot_identity(self.spec, self.attrs, self.phase, trial), "trial": trial.number}
-            blob = snapshot_bytes(trainer, config_rows(position, self.spec.seeds), step, extra=extra)
-            filename = snapshot_filename(self.spec.name, self.phase, point.index, step)
-            artifact_id = None
-            try:
-                artifact_id, digest = upload_bytes(trial, self.ctx.store, blob, filename, self.ctx.storage)
-                record = {
-                    "artifact_id": artifact_id,
-                    "sha256": digest,
-                    "step": int(step),
-                    "trial_number": trial.number,
-                    "bytes": len(blob),
-                }
-                write_trial_attrs(self.ctx.storage, storage_trial_id(trial), snapshot=record)
-            except UpdateFinishedTrialError:
-                self.lost.add(trial.number)
-                if artifact_id is not None:
-                    _remove_artifact(self.ctx.store, artifact_id)
-                continue
-            except Exception as err:  # noqa: BLE001 - a snapshot saves time; failing one must not stop training
-                _logger.warning("snapshot of trial %d at step %d failed: %s", trial.number, step, err)
-                if artifact_id is not None:
-                    _remove_artifact(self.ctx.store, artifact_id)
-                continue
-            previous = self.records[trial.number]
-            self.records[trial.number] = record
-            self.owned[trial.number].append(artifact_id)
-            if previous is not None:
-                _remove_artifact(self.ctx.store, previous["artifact_id"])
-                self.owned[trial.number].remove(previous["artifact_id"])
-            size += len(blob)
-            written.append(trial.number)
-        if self.on_event and written:
-            self.on_event(SnapshotWritten(self.phase, int(step), written, size, time.perf_counter() - start))
-
-    def discard(self, trial) -> None:
-        """Remove every snapshot artifact of ``trial`` (it is complete)."""
-        for artifact_id in self.owned.get(trial.number, []):
-            _remove_artifact(self.ctx.store, artifact_id)
-        self.owned[trial.number] = []
-
-
-def _remove_artifact(store: Any, artifact_id: str) -> None:
-    try:
-        store.remove(artifact_id)
-    except Exception as err:  # noqa: BLE001 - already gone, or the store is unreachable: only space is lost
-        _logger.debug("could not remove artifact %s: %s", artifact_id, err)
-
-
 def _train_claimed(ctx, study, spec, attrs, phase, claimed, on_event) -> int:
     design = {point.index: point for point in design_from_dicts(attrs.get(StudyAttr.DESIGN) or [])}
     trials = [ctx.storage.get_trial(trial_id) for trial_id in claimed]
@@ -371,7 +264,7 @@ def _train_claimed(ctx, study, spec, attrs, phase, claimed, on_event) -> int:
     start_step = int(attrs[StudyAttr.START_STEP])
     points = {t.number: trial_point(spec, t, design) for t in trials}
     cache: dict = {}
-    starts = {t.number: _start_checkpoints(ctx, spec, _start_record(attrs, t), cache) for t in trials}
+    starts = {t.number: _start_checkpoints(ctx, spec, start_record(attrs, t), cache) for t in trials}
     if on_event:
         on_event(TrialsClaimed(phase, [t.number for t in trials]))
     # Trials resume from their snapshots; one training batch per (step to resume from, network structure).
@@ -381,7 +274,7 @@ def _train_claimed(ctx, study, spec, attrs, phase, claimed, on_event) -> int:
         point = points[trial.number]
         structure = structure_key(point_config(spec, point))
         agent = build_agent(spec, data, [point])
-        snapshot = _load_snapshot(ctx, spec, attrs, phase, trial, point, agent, on_event)
+        snapshot = load_snapshot(ctx, spec, attrs, phase, trial, point, agent, on_event)
         if snapshot is not None:
             snapshots[trial.number] = snapshot
             record = trial.user_attrs[TrialAttr.SNAPSHOT]
@@ -415,7 +308,7 @@ def _train_group(ctx, spec, attrs, phase, trials, points, data, starts, snapshot
     start_step, end_step = int(attrs[StudyAttr.START_STEP]), int(attrs[StudyAttr.END_STEP])
     resume = [snapshots[t.number] for t in trials] if step != start_step else None
     resumed = {t.number: t.user_attrs[TrialAttr.SNAPSHOT] for t in trials if t.number in snapshots}
-    writer = _SnapshotWriter(ctx, spec, attrs, phase, trials, points, resumed, on_event)
+    writer = SnapshotWriter(ctx, spec, attrs, phase, trials, points, resumed, on_event)
 
     def progress(done: int, total: int) -> None:
         if on_event:

@@ -1,6 +1,7 @@
 """A database restart under a running landscape: PostgreSQL stopped for a while and started again under
 ``run --workers 2`` (its manager, a worker polling between claims, a worker training). Everything carries on by
-itself: the run ends with exit code 0, and each configuration of each phase is COMPLETE exactly once."""
+itself: the run ends with exit code 0, each configuration of each phase is COMPLETE exactly once, and the snapshots
+taken during the outage waited on local disk while training went on."""
 
 from __future__ import annotations
 
@@ -22,7 +23,7 @@ RUN = """
 import sys
 from factories import tiny_spec
 from gcrl_hpo.orchestration.runner import run_landscape
-spec = tiny_spec(sys.argv[1], size=4, steps=(300, 600), members=2)
+spec = tiny_spec(sys.argv[1], size=4, steps=(300, 600), members=2, worker={"snapshot_seconds": 0.2})
 run_landscape(spec, sys.argv[2], sys.argv[3], workers=2)
 """
 
@@ -41,6 +42,7 @@ def test_run_with_two_workers_carries_on_through_a_database_restart(restartable_
     run = subprocess.Popen(
         [sys.executable, "-c", RUN, str(dataset_dir), url, str(tmp_path / "artifacts")],
         env={**os.environ, "MUJOCO_GL": "egl", "PYTHONPATH": tests},
+        cwd=tmp_path,
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,
@@ -60,5 +62,8 @@ def test_run_with_two_workers_carries_on_through_a_database_restart(restartable_
     assert run.returncode == 0, output
     assert "unreachable" in output and "is back after" in output, output
     assert "s3cret" not in output
+    # Snapshots taken during the outage waited on local disk (training went on) and are gone once their trial is done.
+    assert "until the storage is back" in output, output
+    assert not list((tmp_path / "gcrl-hpo-data" / "pending-snapshots").glob("*"))
     spec = tiny_spec(dataset_dir, size=4, steps=(300, 600), members=2)
     assert_each_config_once(open_storage(url), spec, allow_failed=True)

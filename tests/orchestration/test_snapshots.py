@@ -333,6 +333,43 @@ def test_a_signal_releases_the_trials_the_worker_exits_within_1_s_and_the_next_w
     assert all(trials[n].user_attrs[TrialAttr.RESUMED_FROM]["step"] == step for n, step in snapshot_steps.items())
 
 
+def test_a_worker_whose_sqlite_file_is_deleted_stops_with_a_clear_error_and_keeps_its_snapshot(tmp_path, dataset_dir):
+    spec = tiny_spec(dataset_dir, name="gone", steps=100_000, snapshot_seconds=0.05)
+    storage, _ = open_landscape(tmp_path, spec)
+    database = tmp_path / "gcrl_hpo.db"
+    worker = subprocess.Popen(
+        [_cli(), "worker", spec.name, "--storage", f"sqlite:///{database}", "--artifacts", str(tmp_path / "artifacts")],
+        cwd=tmp_path,
+        env={**os.environ, "MUJOCO_GL": "egl"},
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
+    try:
+        deadline = time.time() + 120
+        running = []
+        while time.time() < deadline and not running:
+            running = [t for t in trials_of(storage, spec) if TrialAttr.SNAPSHOT in t.user_attrs]
+            time.sleep(0.05)
+        assert running, "the worker never wrote a snapshot"
+        storage.engine.dispose()
+        for leftover in tmp_path.glob("gcrl_hpo.db*"):
+            leftover.unlink()
+        deleted = time.time()
+        _, err = worker.communicate(timeout=60)
+        stopped_after = time.time() - deleted
+    finally:
+        if worker.poll() is None:
+            worker.kill()
+    message = err.decode()
+    assert worker.returncode == 2, message[-3000:]
+    assert "error:" in message and "failed while trial" in message and "unable to open database file" in message
+    assert "Traceback" not in message
+    assert stopped_after < 10.0, f"the worker went on for {stopped_after:.1f} s"
+    kept = list((tmp_path / "gcrl-hpo-data" / "pending-snapshots").glob("gone_*"))
+    assert kept and f"kept at gcrl-hpo-data/pending-snapshots/{kept[0].name}" in message
+    assert not database.exists()
+
+
 def _children(pid: int) -> list[int]:
     found = []
     for entry in os.listdir("/proc"):

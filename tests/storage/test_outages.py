@@ -64,7 +64,7 @@ def test_a_deleted_sqlite_file_is_an_error_and_is_not_created_again(tmp_path):
     path = tmp_path / "gcrl_hpo.db"
     storage = open_storage(f"sqlite:///{path}")
     optuna.create_study(study_name="kept", storage=storage)
-    storage.engine.dispose()  # no pooled connection keeps the deleted file open
+    storage.get_all_studies()  # a pooled connection holds the file open: it must not go on writing into it unseen
     for leftover in tmp_path.glob("gcrl_hpo.db*"):
         leftover.unlink()
     start = time.monotonic()
