@@ -474,12 +474,13 @@ def open_storage(
                     )
                 break
             except (sqlalchemy.exc.IntegrityError, optuna.exceptions.StorageInternalError) as err:
-                # Two processes creating one new storage at once: the second one's table creation collides with the
-                # first's (alembic_version's unique row). The tables exist now; open it again.
+                # Two processes opening one new storage at once (two creators, or a reader while the creator is still
+                # at it): Optuna's table set-up and alembic stamp in one collide with the other's (alembic_version's
+                # unique row, or its table's type). The tables exist now; open it again.
                 collided = isinstance(err, sqlalchemy.exc.IntegrityError) or isinstance(
                     err.__cause__, sqlalchemy.exc.IntegrityError
                 )
-                if not create or not collided or attempt == _CREATE_ATTEMPTS - 1:
+                if not collided or attempt == _CREATE_ATTEMPTS - 1:
                     raise
                 time.sleep(0.2 * (attempt + 1))
     except RuntimeError as err:  # Optuna's table-schema version check

@@ -9,6 +9,7 @@ import pickle
 import socket
 import sqlite3
 import time
+import uuid
 from pathlib import Path
 
 import optuna
@@ -402,3 +403,42 @@ def test_release_puts_the_configuration_back(storage_url, tmp_path):
 def test_copies_drop_exactly_the_schema_result_attrs():
     assert set(rdb._RESULT_USER_ATTRS) == set(schema.RESULT_ATTRS)
     assert not set(schema.CONFIG_ATTRS) & set(schema.RESULT_ATTRS)
+
+
+def _open_at_once(urls: list[str], barrier, create: bool, results) -> None:
+    from gcrl_hpo.storage.rdb import StorageMissingError
+
+    for url in urls:
+        barrier.wait(timeout=120)
+        deadline = time.monotonic() + 60
+        while True:
+            try:
+                open_storage(url, create=create)
+                break
+            except StorageMissingError:  # a reader before the creator made the tables: look again
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.01)
+    results.put(create)
+
+
+def test_a_new_postgres_storage_opened_by_creators_and_readers_at_once_opens_for_all(postgres_server):
+    from postgres import postgres_admin
+
+    names = [f"race_{uuid.uuid4().hex[:8]}" for _ in range(8)]
+    with postgres_admin(postgres_server) as connection:
+        for name in names:
+            connection.execute(f'CREATE DATABASE "{name}"')
+    urls = [f"postgresql+psycopg://postgres@127.0.0.1:{postgres_server}/{name}" for name in names]
+    context = multiprocessing.get_context("spawn")
+    barrier, results = context.Barrier(4), context.Queue()
+    processes = [
+        context.Process(target=_open_at_once, args=(urls, barrier, create, results))
+        for create in (True, True, False, False)
+    ]
+    for process in processes:
+        process.start()
+    for process in processes:
+        process.join(timeout=300)
+    assert [p.exitcode for p in processes] == [0, 0, 0, 0]
+    assert sorted(results.get(timeout=5) for _ in processes) == [False, False, True, True]
