@@ -28,7 +28,15 @@ from gcrl_hpo.storage.trial_ids import storage_trial_id
 from gcrl_hpo.storage.urls import mask_password
 from gcrl_hpo.training.checkpoint import CheckpointError, TrainingSnapshot, read_snapshot, snapshot_bytes
 
-__all__ = ["PENDING_DIR", "SnapshotWriter", "load_snapshot", "remove_artifact", "snapshot_identity", "start_record"]
+__all__ = [
+    "PENDING_DIR",
+    "SnapshotWriter",
+    "load_snapshot",
+    "remove_artifact",
+    "snapshot_identity",
+    "start_record",
+    "trained_before",
+]
 
 _logger = logging.getLogger("gcrl_hpo.orchestration.worker")
 
@@ -93,6 +101,10 @@ class SnapshotWriter:
         self.owned = {t.number: [r["artifact_id"]] if (r := resumed.get(t.number)) else [] for t in trials}
         self.lost: set[int] = set()  # trials that finished elsewhere (failed as stale meanwhile)
         self.pending: dict[int, Path] = {}  # snapshots kept on local disk while the storage was unreachable
+        # Training seconds before this run (the resumed snapshot's), and when this run started: a snapshot records
+        # the trial's training time so far, so a trial resumed any number of times reports all of it.
+        self.started = time.perf_counter()
+        self.prior_seconds = {n: trained_before(r) for n, r in self.records.items()}
 
     def __call__(self, trainer, step: int) -> None:
         start = time.perf_counter()
@@ -136,6 +148,7 @@ class SnapshotWriter:
                     "step": int(step),
                     "trial_number": trial.number,
                     "bytes": len(blob),
+                    "train_seconds": self.prior_seconds[trial.number] + time.perf_counter() - self.started,
                 }
                 write_trial_attrs(self.ctx.storage, storage_trial_id(trial), snapshot=record)
         except UpdateFinishedTrialError:
@@ -184,6 +197,12 @@ class SnapshotWriter:
             remove_artifact(self.ctx.store, artifact_id)
         self.owned[trial.number] = []
         self._forget(trial)
+
+
+def trained_before(record: dict[str, Any] | None) -> float:
+    """The training seconds a snapshot record says its trial had trained when it was taken (0 without a record, or
+    for a record written before snapshots kept them)."""
+    return float((record or {}).get("train_seconds") or 0.0)
 
 
 def remove_artifact(store: Any, artifact_id: str) -> None:

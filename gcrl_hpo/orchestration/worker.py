@@ -53,7 +53,7 @@ from gcrl_hpo.orchestration.events import (
 )
 from gcrl_hpo.orchestration.manager import check_fingerprint, landscape_complete, open_phase
 from gcrl_hpo.orchestration.phase_job import build_agent, point_config, run_phase_job
-from gcrl_hpo.orchestration.snapshots import SnapshotWriter, load_snapshot, start_record
+from gcrl_hpo.orchestration.snapshots import SnapshotWriter, load_snapshot, start_record, trained_before
 from gcrl_hpo.orchestration.stopping import STOP, StopRequest, WorkerStopped
 from gcrl_hpo.storage.artifacts import download_bytes, upload_bytes
 from gcrl_hpo.storage.outages import StorageBrokenError, StorageOutageError, cause_text
@@ -335,7 +335,8 @@ def _train_group(ctx, spec, attrs, phase, trials, points, data, starts, snapshot
         if ctx.storage.get_trial(storage_trial_id(trial)).state != TrialState.RUNNING:
             continue  # failed as stale meanwhile (e.g. a long pause): its retry copy becomes the result
         try:
-            done = _store_result(ctx, spec, phase, trial, config, result, me)
+            before = trained_before(resumed.get(trial.number))
+            done = _store_result(ctx, spec, phase, trial, config, result, me, before)
         except UpdateFinishedTrialError:
             continue
         completed += done
@@ -343,8 +344,11 @@ def _train_group(ctx, spec, attrs, phase, trials, points, data, starts, snapshot
     return completed
 
 
-def _store_result(ctx, spec, phase, trial, config, result, me) -> int:
-    """Upload one configuration's checkpoints and diagnostic arrays, write its results, complete its trial."""
+def _store_result(ctx, spec, phase, trial, config, result, me, seconds_before: float = 0.0) -> int:
+    """Upload one configuration's checkpoints and diagnostic arrays, write its results, complete its trial.
+
+    ``seconds_before``: the seconds the trial had trained before this run resumed it (its snapshot's), added to
+    this run's ``train_seconds``."""
     records = []
     for seed, blob in zip(config.seeds, config.checkpoints, strict=True):
         filename = checkpoint_filename(spec.name, phase, config.config_index, seed)
@@ -371,7 +375,7 @@ def _store_result(ctx, spec, phase, trial, config, result, me) -> int:
         diverged_at=config.diverged_at,
         steps=config.steps,
         # Members of one batch train and evaluate together: each seed records the batch's wall time.
-        train_seconds=[result.train_seconds] * seeds,
+        train_seconds=[seconds_before + result.train_seconds] * seeds,
         eval_seconds=[result.eval_seconds] * seeds,
         checkpoints=records,
         worker=me,

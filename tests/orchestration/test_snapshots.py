@@ -133,6 +133,15 @@ def test_a_stopped_trial_resumes_from_its_snapshot_with_the_uninterrupted_result
         "step": 9,
         "artifact_id": by_number[5].user_attrs[TrialAttr.SNAPSHOT]["artifact_id"],
     }
+    # train_seconds adds up across the resume: the released run's (its snapshot records them), then the resumed run's.
+    before = by_number[5].user_attrs[TrialAttr.SNAPSHOT]["train_seconds"]
+    assert before > 0
+    assert (
+        done[1].user_attrs[TrialAttr.TRAIN_SECONDS]
+        == [pytest.approx(done[1].user_attrs[TrialAttr.TRAIN_SECONDS][0])] * 2
+    )
+    assert done[1].user_attrs[TrialAttr.TRAIN_SECONDS][0] > before
+    assert done[1].user_attrs[TrialAttr.SNAPSHOT]["train_seconds"] > before
     # It snapshotted on its own after resuming (its record is the last one it wrote, at the phase's end step).
     assert done[1].user_attrs[TrialAttr.SNAPSHOT]["trial_number"] == 5
     assert done[1].user_attrs[TrialAttr.SNAPSHOT]["step"] == spec.phases.steps[-1]
