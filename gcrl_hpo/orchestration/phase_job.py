@@ -49,7 +49,7 @@ from gcrl_hpo.landscape.axes import PER_MEMBER_FIELDS, apply_point, member_hyper
 from gcrl_hpo.landscape.design import DesignPoint
 from gcrl_hpo.landscape.spec import LandscapeSpec
 from gcrl_hpo.metrics.extraction import awr_concentration
-from gcrl_hpo.orchestration.stopping import StopRequest
+from gcrl_hpo.orchestration.stopping import StopRequest, WorkerStopped
 from gcrl_hpo.training.checkpoint import (
     MemberCheckpoint,
     TrainingSnapshot,
@@ -296,18 +296,26 @@ def run_phase_job(
     if spec.device.startswith("cuda"):
         torch.cuda.synchronize()
     train_seconds = time.perf_counter() - start
-    start = time.perf_counter()
-    evaluation = evaluator.evaluate(
-        agent,
-        trainer.state.params,
-        episodes_per_task=spec.evaluation.episodes_per_task,
-        seed=spec.evaluation.eval_seed,
-        active=trainer.state.active,
-    )
-    eval_seconds = time.perf_counter() - start
-    start = time.perf_counter()
-    diagnostics, training_ess = _diagnose(spec, data, agent, trainer)
-    diagnostics_seconds = time.perf_counter() - start
+    try:
+        start = time.perf_counter()
+        evaluation = evaluator.evaluate(
+            agent,
+            trainer.state.params,
+            episodes_per_task=spec.evaluation.episodes_per_task,
+            seed=spec.evaluation.eval_seed,
+            active=trainer.state.active,
+        )
+        eval_seconds = time.perf_counter() - start
+        start = time.perf_counter()
+        diagnostics, training_ess = _diagnose(spec, data, agent, trainer)
+        diagnostics_seconds = time.perf_counter() - start
+    except WorkerStopped:
+        # Stopped after training: keep the finished training (a snapshot at the end step, when it fits in the
+        # release budget), so the trial's next worker only evaluates.
+        if clock is not None and stop is not None and clock.fits(stop):
+            with stop.deferred():
+                clock.take(trainer, end_step)
+        raise
     configs = [
         _config_result(
             spec, phase, point, config_rows(position, len(seeds)), trainer, evaluation, diagnostics, training_ess

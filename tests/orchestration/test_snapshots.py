@@ -165,6 +165,43 @@ def test_a_stopped_trial_resumes_from_its_snapshot_with_the_uninterrupted_result
     assert kept == recorded
 
 
+def test_a_worker_stopped_while_evaluating_keeps_its_finished_training(tmp_path, dataset_dir):
+    spec = tiny_spec(dataset_dir, snapshot_seconds=3600)  # no snapshot while training: only the stop's
+    storage, store = open_landscape(tmp_path / "a", spec)
+    stop = StopRequest()
+    first = WorkerContext(storage, store, stop=stop)
+    evaluator = first.evaluator(spec)
+
+    def stopped_while_evaluating(*args, **kwargs):  # a signal arriving once training is over
+        stop.request("SIGTERM during evaluation")
+        stop.check()
+
+    evaluator.evaluate = stopped_while_evaluating
+    with pytest.raises(WorkerStopped) as stopped:
+        work_once(first, spec.name)
+    first.close()
+    assert stopped.value.released == [0, 1]
+    copies = [
+        t for t in trials_of(storage, spec) if t.state == TrialState.WAITING and TrialAttr.SNAPSHOT in t.user_attrs
+    ]
+    assert sorted(t.user_attrs[TrialAttr.SNAPSHOT]["step"] for t in copies) == [20, 20]
+    events: list = []
+    second = WorkerContext(storage, store, execution=Execution(members_per_worker=8))
+    while work_once(second, spec.name, events.append):
+        pass
+    second.close()
+    assert sorted(e.step for e in events if isinstance(e, TrialResumed)) == [20, 20]  # it only evaluated them
+    plain = tiny_spec(dataset_dir, snapshot_seconds=0)
+    storage_b, store_b = open_landscape(tmp_path / "b", plain)
+    uninterrupted = WorkerContext(storage_b, store_b)
+    while work_once(uninterrupted, plain.name):
+        pass
+    uninterrupted.close()
+    done, reference = complete_by_config(storage, spec), complete_by_config(storage_b, plain)
+    for index in range(spec.design.size):
+        assert_same_result(done[index], reference[index], store, store_b)
+
+
 def test_sighup_stops_a_worker_and_a_tampered_or_foreign_snapshot_is_refused(tmp_path, dataset_dir):
     spec = tiny_spec(dataset_dir, size=2, seeds=1, steps=6, members=2)
     storage, store = open_landscape(tmp_path, spec)
