@@ -76,8 +76,10 @@ def _job_line(event: Event) -> str | None:
             return f"phase {event.phase}: trial {event.trial} resumes from step {event.step}"
         case SnapshotRefused():
             return f"phase {event.phase}: snapshot refused, trial {event.trial} starts over: {event.reason}"
+        case JobStopped(role="manager"):
+            return f"manager stopped ({event.reason}); a manager started again resumes where the storage stands"
         case JobStopped():
-            return f"stopped ({event.reason}): claimed trials released; not requeued"
+            return f"stopped ({event.reason}): claimed trials released (requeued only if SLURM requeues this job)"
         case JobRequeued():
             return f"stopping ({event.reason}): its claimed trials go back to the queue; submitit requeues this job"
         case CalibrationProgress():

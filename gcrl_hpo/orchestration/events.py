@@ -155,7 +155,8 @@ class JobStarted:
 
 @dataclass(frozen=True)
 class JobStopped:
-    """A worker job was stopped (``reason``) and released its trials; it is not requeued."""
+    """A worker job was stopped (``reason``: SIGTERM or SIGHUP) and released its trials. gcrl-hpo does not requeue
+    it; SLURM does when the stop was its own ``scontrol requeue`` (a ``scancel`` ends the job)."""
 
     role: str
     reason: str

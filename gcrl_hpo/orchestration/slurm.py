@@ -128,8 +128,9 @@ class Resources:
             raise SubmitError(f"--max-requeues {self.max_requeues}: must be ≥ 0")
         if not 0 < self.signal_delay_s < 60 * self.time_minutes:
             raise SubmitError(
-                f"signal delay {self.signal_delay_s} s: must be > 0 and shorter than the time limit "
-                f"({60 * self.time_minutes} s), so a worker is warned before it is killed"
+                f"--signal-delay {self.signal_delay_s}: must be > 0 and shorter than the time limit (--time "
+                f"{self.time_minutes} = {60 * self.time_minutes} s), so a worker is warned before it is killed. Fix: "
+                "pass a longer --time or a shorter --signal-delay"
             )
 
 

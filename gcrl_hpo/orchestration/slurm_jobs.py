@@ -270,7 +270,7 @@ class WorkerJob(Checkpointable):
         except _stopped_types() as stopped:
             # Its claimed trials are released (after a snapshot, when it stopped at a step boundary).
             done = int(getattr(stopped, "completed", done) or 0)
-            if self.stop_reason is None:  # SIGTERM / SIGHUP: cancelled, not requeued
+            if self.stop_reason is None:  # SIGTERM / SIGHUP: scancel (or SLURM's own scontrol requeue)
                 self.emit(JobStopped("worker", getattr(stopped, "reason", "")))
                 raise SystemExit(getattr(stopped, "exit_code", 143)) from None
         finally:
@@ -307,29 +307,44 @@ class ManagerJob(Checkpointable):
     on_phase_complete: PhaseCompleted | None = None
 
     def __call__(self) -> bool:
+        """Manage the landscape until it is complete. SIGTERM / SIGHUP (``scancel``) end the job at once, exit code
+        128 + the signal: a phase transition cut short is finished by the next manager, and the manager lock goes
+        with the process."""
         spec = spec_from_dict(self.spec)
         if self.on_event is not None:
             self.on_event(JobStarted("manager", spec.name, os.getpid()))
         storage = open_storage(self.storage_url, create=False, **self.heartbeat)
         storage.outage_seconds = spec.worker.storage_outage_seconds
         store = open_artifact_store(self.artifact_uri)
-        if spec.phases.calibrate:
-            from gcrl_hpo.orchestration.calibration import calibrate
+        try:
+            with _stop_on_termination():
+                if spec.phases.calibrate:
+                    self._calibrate(spec, storage)
+                return manage_landscape(
+                    storage,
+                    spec,
+                    store,
+                    self.fingerprint,
+                    self.poll_seconds,
+                    self.on_event,
+                    on_phase_complete=self.on_phase_complete,
+                )
+        except _stopped_types() as stopped:
+            self.emit(JobStopped("manager", getattr(stopped, "reason", "")))
+            raise SystemExit(getattr(stopped, "exit_code", 143)) from None
 
-            def progress(step: int, total: int, success: float) -> None:
-                if self.on_event is not None:
-                    self.on_event(CalibrationProgress(step, total, success))
+    def _calibrate(self, spec: LandscapeSpec, storage: Any) -> None:
+        from gcrl_hpo.orchestration.calibration import calibrate
 
-            calibrate(self.execution.over(Execution.of(spec)).apply(spec), storage, progress)
-        return manage_landscape(
-            storage,
-            spec,
-            store,
-            self.fingerprint,
-            self.poll_seconds,
-            self.on_event,
-            on_phase_complete=self.on_phase_complete,
-        )
+        def progress(step: int, total: int, success: float) -> None:
+            if self.on_event is not None:
+                self.on_event(CalibrationProgress(step, total, success))
+
+        calibrate(self.execution.over(Execution.of(spec)).apply(spec), storage, progress)
+
+    def emit(self, event: Event) -> None:
+        if self.on_event is not None:
+            self.on_event(event)
 
     def checkpoint(self, *args: Any, **kwargs: Any) -> DelayedSubmission:
         """Requeue as is: the storage says where the work stands."""

@@ -321,6 +321,41 @@ def test_the_time_limit_signal_releases_the_claimed_trials_and_requeues_the_work
         _wait_for(lambda: job.done(), 120, "the job to end")
 
 
+def test_sigterm_ends_the_manager_job_at_once(tmp_path, dataset_dir, fresh_postgres_url):
+    from gcrl_hpo.orchestration.slurm import ManagerJob
+
+    spec = tiny_spec(dataset_dir, name="submanager")  # no worker: the manager waits on phase 1 until stopped
+    storage = open_storage(fresh_postgres_url)
+    resources = Resources(time_minutes=10)
+    executor = make_executor("local", tmp_path / "logs", manager_parameters(resources, spec.name), resources)
+    job = executor.submit(
+        ManagerJob(
+            spec.to_dict(), fresh_postgres_url, str(tmp_path / "art"), poll_seconds=0.2, on_event=slurm_job_log()
+        )
+    )
+    try:
+
+        def enqueued() -> bool:
+            try:
+                return len(phase_trials(storage, spec, 1)) == spec.design.size
+            except KeyError:  # the manager has not created the phase yet
+                return False
+
+        _wait_for(enqueued, 90, "the manager to enqueue")
+        (task,) = _children(job._process.pid)
+        signalled = time.monotonic()
+        os.kill(task, signal.SIGTERM)  # scancel
+        _wait_for(lambda: task not in _children(job._process.pid), 30, "the manager to exit")
+        ended = time.monotonic() - signalled
+    finally:
+        job.cancel()
+        _wait_for(lambda: job.done(), 120, "the job to end")
+    log = Path(job.paths.stdout).read_text() + Path(job.paths.stderr).read_text()
+    assert ended < 5.0, f"the manager took {ended:.1f} s to exit after SIGTERM"
+    assert "manager stopped (SIGTERM)" in log, log[-3000:]
+    assert len(phase_trials(storage, spec, 1)) == spec.design.size  # nothing enqueued twice by the restart
+
+
 def slurm_job_log():
     from gcrl_hpo.cli.submit import job_log
 
