@@ -96,7 +96,19 @@ def job_log(event: Event) -> None:
 
 def submit_command(
     spec_path: Path = typer.Argument(..., help="Landscape spec (TOML), e.g. studies/paper/<dataset>/<agent>.toml."),
-    workers: int = typer.Option(..., "--workers", min=1, help="Worker jobs (one SLURM job array of this size)."),
+    workers: int | None = typer.Option(
+        None, "--workers", min=1, help="Worker jobs (one SLURM job array of this size), beside the manager job."
+    ),
+    manager_only: bool = typer.Option(
+        False, "--manager-only", help="Submit the manager job alone (to replace one that died)."
+    ),
+    workers_only: int | None = typer.Option(
+        None,
+        "--workers-only",
+        min=1,
+        help="Submit this many worker jobs alone, to join a landscape whose manager runs already.",
+        show_default=False,
+    ),
     slurm_partition: str | None = typer.Option(None, "--slurm-partition", help="SLURM partition (sbatch -p)."),
     time_minutes: int = typer.Option(
         240, "--time", min=1, help="Time limit of each job in minutes; a worker reaching it is requeued."
@@ -135,12 +147,20 @@ def submit_command(
     and the spec, the dataset files and the execution settings are validated here before anything is written or
     submitted. Workers reaching their time limit snapshot, give their trials back and are requeued."""
     from gcrl_hpo.analysis.publish import write_phase_note
+    from gcrl_hpo.errors import GcrlHpoError
     from gcrl_hpo.landscape.spec import load_spec
     from gcrl_hpo.orchestration.slurm import Resources, submit_landscape
     from gcrl_hpo.storage.rdb import open_storage
     from gcrl_hpo.storage.urls import mask_password
 
     with user_errors():
+        chosen = [name for name, given in (("--workers", workers), ("--manager-only", manager_only),
+                                           ("--workers-only", workers_only)) if given]  # fmt: skip
+        if len(chosen) != 1:
+            raise GcrlHpoError(
+                f"pass exactly one of --workers N (manager and workers), --manager-only or --workers-only N"
+                f"{' (got ' + ', '.join(chosen) + ')' if chosen else ''}"
+            )
         spec = load_spec(spec_path)
         resources = Resources(
             partition=slurm_partition,
@@ -155,7 +175,7 @@ def submit_command(
         )
         submission = submit_landscape(
             spec,
-            workers,
+            workers or workers_only or 0,
             resources,
             storage,
             artifacts,
@@ -165,6 +185,7 @@ def submit_command(
             dry_run=dry_run,
             on_event=job_log,
             on_phase_complete=write_phase_note,
+            manager=not workers_only,
         )
         where = mask_password(submission.storage_url)
         if dry_run:
@@ -214,10 +235,11 @@ def _print_submission(submission: Any, where: str) -> None:
     name = submission.landscape
     ids = submission.worker_ids
     _line(f"submitted landscape {name} with submitit's {submission.executor} executor")
-    _line(f"  manager job   {submission.manager_id}")
+    if submission.manager is not None:
+        _line(f"  manager job   {submission.manager_id}")
     if submission.array_id is not None:
         _line(f"  worker array  {submission.array_id} ({ids[0]} … {ids[-1]}: {len(ids)} workers)")
-    else:
+    elif ids:
         _line(f"  worker jobs   {', '.join(ids)}")
     _line(f"  log folder    {submission.folder}")
     _line("follow it:")
@@ -225,10 +247,12 @@ def _print_submission(submission: Any, where: str) -> None:
     _line(f"  gcrl-hpo status {name} --storage '{url}'")
     if had_password:
         _line("  (with the password in PGPASSWORD or ~/.pgpass, or pass the full URL / set GCRL_HPO_STORAGE)")
-    _line(f"  tail -f {submission.manager.paths.stdout}")
+    if submission.manager is not None:
+        _line(f"  tail -f {submission.manager.paths.stdout}")
     if submission.workers:
         _line(f"  tail -f {submission.workers[0].paths.stdout}")
     if submission.executor == "slurm":
-        array = submission.array_id or ids[0].split("_")[0]
-        _line(f"  squeue -j {submission.manager_id},{array}")
-        _line(f"stop the workers (each snapshots and releases its trials, which go back to the queue): scancel {array}")
+        array = submission.array_id or (ids[0].split("_")[0] if ids else None)
+        _line(f"  squeue -j {','.join(i for i in (submission.manager_id, array) if i)}")
+        if array:
+            _line(f"stop the workers (each snapshots and gives its trials back to the queue): scancel {array}")

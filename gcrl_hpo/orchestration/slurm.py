@@ -37,7 +37,7 @@ from gcrl_hpo.orchestration.events import (
     EventCallback,
     StatusChanged,
 )
-from gcrl_hpo.orchestration.manager import PhaseCompleted, advance, landscape_complete
+from gcrl_hpo.orchestration.manager import PhaseCompleted, advance, landscape_complete, stored_fingerprint
 from gcrl_hpo.orchestration.runner import phase_status, prepare_landscape
 from gcrl_hpo.orchestration.slurm_jobs import ManagerJob, WorkerJob, manage_landscape
 from gcrl_hpo.storage.artifacts import check_artifact_uri, open_artifact_store
@@ -405,8 +405,12 @@ def submit_landscape(
     dry_run: bool = False,
     on_event: EventCallback | None = None,
     on_phase_complete: PhaseCompleted | None = None,
+    manager: bool = True,
 ) -> Submission:
     """Validate, create or resume the landscape, and submit its manager and ``workers`` worker jobs.
+
+    ``manager=False`` submits the workers only (to join a landscape whose manager runs already: the storage must hold
+    it); ``workers=0`` the manager only (to replace a dead one).
 
     Order: the URLs (required; SQLite only with ``executor="local"``), the resources and device, then
     :func:`~gcrl_hpo.orchestration.runner.prepare_landscape` (spec, execution, dataset files and fingerprint; storage
@@ -423,8 +427,8 @@ def submit_landscape(
     resources = resources or Resources()
     execution = execution or Execution()
     resources.check(executor)
-    if not isinstance(workers, int) or workers < 1:
-        raise SubmitError(f"--workers {workers!r}: must be ≥ 1")
+    if not isinstance(workers, int) or workers < 0 or (workers == 0 and not manager):
+        raise SubmitError(f"--workers {workers!r}: must be ≥ 1 (or 0 with the manager only: --manager-only)")
     storage_url, artifact_uri = check_submit_urls(storage_url, artifact_uri, executor)
     wanted = execution.over(Execution.of(spec))
     _check_device_name(str(wanted.device), resources.gpus_per_worker, executor)
@@ -432,8 +436,14 @@ def submit_landscape(
     here = execution if executor == "local" else dataclasses.replace(execution, device="cpu")
     check_artifact_uri(artifact_uri)  # before the storage is created; the store is probed once it is
     storage, _, fingerprint = prepare_landscape(
-        spec, storage_url, here, grace_period, heartbeat_interval, create=not dry_run
+        spec, storage_url, here, grace_period, heartbeat_interval, create=not dry_run and manager
     )
+    if not manager and (storage is None or not stored_fingerprint(storage, spec.name)[0]):
+        raise SubmitError(
+            f"--workers-only: landscape {spec.name!r} is not in the storage {mask_password(storage_url)} yet, so "
+            "there is nothing to join. Fix: submit its manager first (gcrl-hpo submit SPEC --manager-only), or the "
+            "whole landscape (gcrl-hpo submit SPEC --workers N)"
+        )
     store = _check_artifact_store(artifact_uri)
 
     folder = Path(folder).expanduser().absolute()
@@ -456,10 +466,10 @@ def submit_landscape(
         finished=False,
     )
     if executor == "slurm":
-        submission.scripts = {
-            "manager": preview_sbatch_script(folder, manager_params),
-            "workers": preview_sbatch_script(folder, worker_params, array_size=workers),
-        }
+        if manager:
+            submission.scripts["manager"] = preview_sbatch_script(folder, manager_params)
+        if workers:
+            submission.scripts["workers"] = preview_sbatch_script(folder, worker_params, array_size=workers)
     if dry_run:
         return submission
     if not calibrates:
@@ -469,10 +479,11 @@ def submit_landscape(
 
     jobs = _Jobs(spec, storage_url, artifact_uri, execution, heartbeat, fingerprint, poll_seconds, on_event)
     manager_job, worker_jobs = jobs.build(resources, executor, workers, on_phase_complete)
-    manager_executor = make_executor(executor, folder, manager_params, resources)
-    worker_executor = make_executor(executor, folder, worker_params, resources)
-    submission.manager = manager_executor.submit(manager_job)
-    submission.workers = list(worker_executor.submit_array(worker_jobs))
+    if manager:
+        submission.manager = make_executor(executor, folder, manager_params, resources).submit(manager_job)
+    if worker_jobs:
+        worker_executor = make_executor(executor, folder, worker_params, resources)
+        submission.workers = list(worker_executor.submit_array(worker_jobs))
     return submission
 
 

@@ -136,6 +136,34 @@ def test_submit_local_runs_the_manager_and_two_workers_to_completion(
     assert "landscape complete" in manager_log
 
 
+def test_the_manager_and_the_workers_can_be_submitted_on_their_own(
+    tmp_path, dataset_dir, fresh_postgres_url, submissions
+):
+    spec_file = tmp_path / "spec.toml"
+    spec_file.write_text(SPEC_TOML.format(name="subparts", dataset=NAME, data=dataset_dir, steps="10, 20"))
+    common = ["--executor", "local", "--storage", fresh_postgres_url, "--artifacts", str(tmp_path / "artifacts")]
+    common += ["--folder", str(tmp_path / "logs"), "--cpus-per-worker", "1", "--time", "10"]
+
+    def submit(*args: str):
+        return CliRunner().invoke(app, ["submit", str(spec_file), *args, *common], env={"COLUMNS": "200"})
+
+    both = submit("--manager-only", "--workers-only", "2")
+    assert both.exit_code == 2 and "exactly one of --workers N" in both.output
+    early = submit("--workers-only", "2")  # nothing to join yet
+    assert early.exit_code == 2 and "--manager-only" in early.output and "not in the storage" in early.output
+    assert submissions == []
+    manager = submit("--manager-only")
+    assert manager.exit_code == 0, manager.output + repr(manager.exception)
+    assert submissions[0].manager is not None and submissions[0].workers == []
+    assert "worker jobs" not in manager.output and "worker array" not in manager.output
+    joined = submit("--workers-only", "2", "--wait")
+    assert joined.exit_code == 0, joined.output + repr(joined.exception)
+    assert submissions[1].manager is None and len(submissions[1].workers) == 2
+    assert "landscape subparts complete" in joined.output
+    assert submissions[0].manager.result() is True  # the manager submitted first saw the workers finish it
+    assert_each_config_once(open_storage(fresh_postgres_url, create=False), tiny_spec(dataset_dir, name="subparts"))
+
+
 def test_sqlite_and_missing_urls_are_refused_for_the_slurm_executor(tmp_path, dataset_dir, no_submission, monkeypatch):
     monkeypatch.delenv("GCRL_HPO_STORAGE", raising=False)
     monkeypatch.delenv("GCRL_HPO_ARTIFACTS", raising=False)
