@@ -40,6 +40,7 @@ from gcrl_hpo.orchestration.events import (
 from gcrl_hpo.orchestration.manager import PhaseCompleted, advance, landscape_complete, stored_fingerprint
 from gcrl_hpo.orchestration.runner import phase_status, prepare_landscape
 from gcrl_hpo.orchestration.slurm_jobs import ManagerJob, WorkerJob, manage_landscape
+from gcrl_hpo.orchestration.slurm_queue import job_ended
 from gcrl_hpo.storage.artifacts import check_artifact_uri, open_artifact_store
 from gcrl_hpo.storage.rdb import open_storage
 from gcrl_hpo.storage.urls import (
@@ -507,7 +508,7 @@ def wait_for_submission(
         except KeyError:  # Optuna's "Record does not exist": a study or trial being created as we read; poll again
             time.sleep(poll_seconds)
             continue
-        jobs_done = all(job.done() for job in submission.jobs)
+        jobs_done = all(job_ended(job) for job in submission.jobs)
         if on_event is not None:
             from gcrl_hpo.orchestration.manager import load_landscape_spec, open_phase
 
