@@ -66,48 +66,105 @@ def measured_times(storage_url: str, spec) -> tuple[float, float]:
     return sum(t for t, _ in batches.values()), sum(e for _, e in batches.values())
 
 
-def real_landscape(steps: tuple[int, ...], episodes: int) -> None:
+SHAPES = {
+    "A": ({}, 1, "2 batches of 8 members per phase, 1 worker"),
+    "B": (
+        {
+            "agent_config": {"actor_hidden": [32, 32], "value_hidden": [32, 32], "batch_size": 128},
+            "worker": {"members_per_worker": 2},
+        },
+        2,
+        "8 batches of 2 members per phase, 2 workers",
+    ),
+}
+
+
+def projected_sums(plan) -> tuple[float, float]:
+    """(Σ training seconds, Σ evaluation seconds) over the plan's worker batches (what the storage's timings sum: each
+    worker builds its env lanes once, in its first evaluation)."""
+    rate = plan.training.member_steps_per_s
+    train = sum(m * (p.end_step - p.start_step) / rate for p in plan.phases for m in p.batches)
+    evaluation = sum(plan.evaluation.seconds(m) for p in plan.phases for m in p.batches)
+    return train, evaluation + plan.workers * plan.eval_setup_seconds
+
+
+def where_the_rest_goes(storage_url: str, spec, run_start: float) -> tuple[float, float, int]:
+    """(seconds from the run's start to its first claim, mean seconds per batch outside training and evaluation,
+    batches), from the trials' claim and completion times."""
+    import optuna
+
+    from gcrl_hpo.storage.rdb import open_storage
+    from gcrl_hpo.storage.schema import TrialAttr
+
+    storage = open_storage(storage_url)
+    batches: dict[tuple, list[float]] = {}
+    first = None
+    for phase in range(1, spec.num_phases + 1):
+        for trial in optuna.load_study(study_name=spec.study_name(phase), storage=storage).get_trials():
+            if trial.state != optuna.trial.TrialState.COMPLETE:
+                continue
+            attrs = trial.user_attrs
+            key = (phase, attrs[TrialAttr.WORKER], attrs[TrialAttr.TRAIN_SECONDS][0])
+            started, done = trial.datetime_start.timestamp(), trial.datetime_complete.timestamp()
+            first = started if first is None else min(first, started)
+            span = batches.setdefault(
+                key, [started, done, attrs[TrialAttr.TRAIN_SECONDS][0] + attrs[TrialAttr.EVAL_SECONDS][0]]
+            )
+            span[0], span[1] = min(span[0], started), max(span[1], done)
+    rest = [done - started - busy for started, done, busy in batches.values()]
+    return (first or run_start) - run_start, sum(rest) / max(1, len(rest)), len(rest)
+
+
+def real_landscape(shape: str, steps: tuple[int, ...], episodes: int) -> None:
     from gcrl_hpo.data.generation import generate_dataset
     from gcrl_hpo.landscape.spec import spec_from_dict
     from gcrl_hpo.orchestration.plan import format_seconds, plan_landscape
     from gcrl_hpo.orchestration.runner import run_landscape
 
+    overrides, workers, what = SHAPES[shape]
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
         start = time.perf_counter()
         generate_dataset(SPEC["dataset"], episodes=episodes, dataset_dir=root / "data")
-        print(f"generated {SPEC['dataset']} ({episodes} episodes) in {time.perf_counter() - start:.0f} s")
-        spec = spec_from_dict({**SPEC, "dataset_dir": str(root / "data"), "phases": {"steps": list(steps)}})
         print(
-            f"small landscape: {spec.agent}, 64×64, batch 256, {spec.design.size} configs × {spec.seeds} seeds, "
-            f"phases {list(steps)}, {spec.worker.members_per_worker} members per worker, episodes of "
-            f"{spec.evaluation.max_episode_steps} steps"
+            f"\nshape {shape}: generated {SPEC['dataset']} ({episodes} episodes) in {time.perf_counter() - start:.0f} s"
         )
-        plan = plan_landscape(spec, workers=1, measure_seconds=2.0)
+        spec = spec_from_dict(
+            {**SPEC, **overrides, "dataset_dir": str(root / "data"), "phases": {"steps": list(steps)}}
+        )
+        hidden = spec.agent_config().actor_hidden
         print(
-            f"plan measured in {plan.measure_seconds:.1f} s: {plan.training.member_steps_per_s:,.0f} member-steps/s at "
-            f"M = {plan.training.members}, {plan.evaluation.env_steps_per_s(plan.batch_members):,.0f} env steps/s "
-            f"for a batch of {plan.batch_members}"
+            f"shape {shape}: {spec.agent}, {hidden[0]}×{len(hidden)}, {spec.design.size} configs × {spec.seeds} seeds, "
+            f"phases {list(steps)}, {what}, episodes of {spec.evaluation.max_episode_steps} steps"
+        )
+        start = time.perf_counter()
+        plan = plan_landscape(spec, workers=workers, measure_seconds=2.0)
+        planned = time.perf_counter() - start
+        print(
+            f"plan took {planned:.1f} s (measured {plan.measure_seconds:.1f} s): "
+            f"{plan.training.member_steps_per_s:,.0f} member-steps/s at M = {plan.training.members}, "
+            f"{plan.evaluation.env_steps_per_s(plan.batch_members):,.0f} env steps/s for a batch of "
+            f"{plan.batch_members}"
         )
         url = f"sqlite:///{root / 'storage' / 'gcrl_hpo.db'}"
-        start = time.perf_counter()
-        run_landscape(spec, url, str(root / "storage" / "artifacts"))
+        start, started_at = time.perf_counter(), time.time()
+        run_landscape(spec, url, str(root / "storage" / "artifacts"), workers=workers)
         wall = time.perf_counter() - start
+        to_first_claim, rest_per_batch, n_batches = where_the_rest_goes(url, spec, started_at)
+        print(
+            f"measured: {to_first_claim:.1f} s from the run's start to the first claim; {rest_per_batch:.2f} s per "
+            f"batch (of {n_batches}) outside training and evaluation"
+        )
         train, evaluation = measured_times(url, spec)
-        other_projected = plan.diagnostics_seconds + plan.checkpoint_seconds
-        print(f"\n{'':30} {'projected':>10} {'measured':>10} {'proj÷meas':>10}")
+        projected_train, projected_eval = projected_sums(plan)
+        print(f"\n{'shape ' + shape:30} {'projected':>10} {'measured':>10} {'proj÷meas':>10}")
         for label, projected, measured in (
-            ("training (Σ batches)", plan.train_seconds, train),
-            ("evaluation (Σ batches)", plan.eval_seconds, evaluation),
-            ("diagnostics, checkpoints, rest", other_projected, wall - train - evaluation),
+            ("training (Σ batches)", projected_train, train),
+            ("evaluation (Σ batches)", projected_eval, evaluation),
             ("total (run_landscape wall)", plan.total_seconds, wall),
         ):
             ratio = projected / measured
             print(f"{label:30} {format_seconds(projected):>10} {format_seconds(measured):>10} {ratio:10.2f}")
-        print(
-            "(the rest, measured, also holds what the plan does not project: storage, artifacts, the manager, "
-            "process start-up)"
-        )
 
 
 def paper_landscapes() -> None:
@@ -167,6 +224,7 @@ def main() -> None:
     parser.add_argument("--steps", default="300,600", help="phase end steps of the small landscape")
     parser.add_argument("--episodes", type=int, default=10, help="generated training episodes")
     parser.add_argument("--skip-real", action="store_true")
+    parser.add_argument("--shapes", default="A,B", help="which small landscapes to plan and run (A, B)")
     parser.add_argument("--skip-paper", action="store_true")
     parser.add_argument(
         "--threads", type=int, default=1, help="torch threads for the plan and the run (0: torch's default)"
@@ -181,7 +239,8 @@ def main() -> None:
         "stall each other: the plan and the run use the same setting)"
     )
     if not args.skip_real:
-        real_landscape(tuple(int(s) for s in args.steps.split(",")), args.episodes)
+        for shape in args.shapes.split(","):
+            real_landscape(shape.strip(), tuple(int(s) for s in args.steps.split(",")), args.episodes)
     if not args.skip_paper:
         paper_landscapes()
 

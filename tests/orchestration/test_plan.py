@@ -84,7 +84,7 @@ def test_plan_measures_positive_rates_on_the_real_dataset(plan):
     assert any(label == "total" for label, _ in plan.rows())
 
 
-def test_projection_matches_the_arithmetic_done_by_hand(plan):
+def test_projection_matches_the_arithmetic_done_by_hand(plan, cache, dataset_dir):
     # 8 configs × 3 seeds = 24 members; a worker claims ⌊9 / 3⌋ = 3 configs (9 members): batches 9, 9, 6 —
     # ceil(24 / 9) = 3 (floor would give 2); 2 workers: ceil(3 / 2) = 2 rounds, [9, 9] then [6].
     members = DESIGN * SEEDS
@@ -114,8 +114,13 @@ def test_projection_matches_the_arithmetic_done_by_hand(plan):
         total += phase.seconds
     lanes = min(9 * episodes_per_member, 256)  # the first batch builds its lanes once per worker
     assert plan.eval_setup_seconds == pytest.approx(lanes * plan.evaluation.setup_seconds_per_lane)
-    assert plan.total_seconds == pytest.approx(total + plan.eval_setup_seconds)
+    # Two worker processes start together: their start-up (a fresh interpreter's imports, measured, plus loading the
+    # data) counts once; one in-process worker has none.
+    assert plan.startup_seconds > cache.worker_import_seconds > 0
+    assert plan.total_seconds == pytest.approx(total + plan.eval_setup_seconds + plan.startup_seconds)
     assert plan.member_steps == members * STEPS[-1]
+    alone = plan_landscape(tiny_spec(dataset_dir), workers=1, measure_steps=2, measure_seconds=0.2, cache=cache)
+    assert alone.startup_seconds == 0.0
 
 
 def test_batches_hold_whole_configurations():

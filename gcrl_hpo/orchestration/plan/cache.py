@@ -21,6 +21,7 @@ class MeasurementCache:
         self.evaluation: dict[str, tuple[EvaluationRate, int]] = {}
         self.diagnostics: dict[str, DiagnosticsCost] = {}
         self.datasets: dict[tuple[int, int, int], tuple[GoalDataset, GoalDataset]] = {}
+        self.worker_import_seconds: float | None = None
 
 
 def cache_key(*parts: Any) -> str:

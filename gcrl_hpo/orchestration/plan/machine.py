@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
+import time
 
 import torch
 
 from gcrl_hpo.orchestration.plan.errors import PlanError
 
-__all__ = ["available_ram", "check_device", "device_name", "rss_bytes", "synchronize"]
+__all__ = ["available_ram", "check_device", "device_name", "rss_bytes", "synchronize", "worker_import_seconds"]
 
 
 def check_device(device: str) -> torch.device:
@@ -65,3 +68,16 @@ def available_ram() -> int | None:
         return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
     except (OSError, ValueError):
         return None
+
+
+def worker_import_seconds() -> float:
+    """Wall seconds a fresh worker process takes to import what it trains with (torch, the worker, the agents): a
+    worker process's start-up before it loads its data, timed in a child interpreter as a worker starts."""
+    start = time.perf_counter()
+    subprocess.run(
+        [sys.executable, "-c", "import gcrl_hpo.orchestration.worker, gcrl_hpo.agents.registry"],
+        check=True,
+        capture_output=True,
+        timeout=300,
+    )
+    return time.perf_counter() - start

@@ -29,7 +29,7 @@ from gcrl_hpo.orchestration.plan.data import (
 )
 from gcrl_hpo.orchestration.plan.errors import PlanError
 from gcrl_hpo.orchestration.plan.formatting import structure_text
-from gcrl_hpo.orchestration.plan.machine import available_ram, check_device, device_name
+from gcrl_hpo.orchestration.plan.machine import available_ram, check_device, device_name, worker_import_seconds
 from gcrl_hpo.orchestration.plan.measure_diagnostics import measure_diagnostics
 from gcrl_hpo.orchestration.plan.measure_evaluation import measure_evaluation
 from gcrl_hpo.orchestration.plan.measure_training import CPU_MEASURE_MEMBERS, TrainingMeasurement, measure_training
@@ -65,6 +65,7 @@ class _Setup:
     episode_steps: int
     batches: tuple[int, ...]
     synthetic_data: bool
+    load_seconds: float = 0.0
 
     @property
     def batch(self) -> int:
@@ -110,14 +111,16 @@ def _datasets(
     action_dim: int,
     cache: MeasurementCache,
     progress: Progress,
-) -> tuple[GoalDataset, GoalDataset, list[str]]:
-    """The training and validation data (loaded, or synthetic of the env's sizes) and the notes they call for."""
+) -> tuple[GoalDataset, GoalDataset, list[str], float]:
+    """The training and validation data (loaded, or synthetic of the env's sizes), the notes they call for, and the
+    seconds loading them took (0 for synthetic data)."""
     if not synthetic_data:
         from gcrl_hpo.data.loading import load_offline_data
 
         progress(f"loading {spec.dataset}")
+        start = time.perf_counter()
         data = load_offline_data(spec.dataset, spec.dataset_dir, download=False)
-        return data.train, data.val, []
+        return data.train, data.val, [], time.perf_counter() - start
     key = (obs_dim, action_dim, synthetic_states)
     if key not in cache.datasets:
         progress(f"synthetic data: {synthetic_states:,} states of {obs_dim} / {action_dim} dims")
@@ -130,7 +133,7 @@ def _datasets(
         f"synthetic data: update steps measured on random data of {spec.dataset_name.env_name}'s sizes (obs "
         f"{obs_dim}, action {action_dim}; {train.num_states:,} training states), not on {spec.dataset}"
     )
-    return train, val, [note]
+    return train, val, [note], 0.0
 
 
 def _setup(
@@ -143,7 +146,9 @@ def _setup(
 ) -> tuple[_Setup, list[str]]:
     """The plan's :class:`_Setup` and the data's notes."""
     obs_dim, action_dim, env_limit = env_info(spec.dataset_name)
-    train, val, notes = _datasets(spec, synthetic_data, synthetic_states, obs_dim, action_dim, cache, progress)
+    train, val, notes, load_seconds = _datasets(
+        spec, synthetic_data, synthetic_states, obs_dim, action_dim, cache, progress
+    )
     # Structural axes: measure the costliest structure (an upper bound for the others); batches hold one structure.
     config, structure = costliest_config(spec)
     agent = make_agent(spec.agent, config, train.obs_dim, train.action_dim)
@@ -160,6 +165,7 @@ def _setup(
         episode_steps=spec.evaluation.max_episode_steps or env_limit,
         batches=tuple(structure_batches(spec)),
         synthetic_data=synthetic_data,
+        load_seconds=load_seconds,
     )
     return setup, notes
 
@@ -273,6 +279,7 @@ def _landscape_plan(
     diagnostics: DiagnosticsCost,
     notes: list[str],
     started: float,
+    startup_seconds: float = 0.0,
 ) -> LandscapePlan:
     """The plan: the measurements, every phase projected (and a calibrated spec's calibration run), the notes."""
     spec, batch = setup.spec, setup.batch
@@ -302,6 +309,7 @@ def _landscape_plan(
         measure_seconds=time.perf_counter() - started,
         notes=tuple(notes),
         structure=tuple(setup.structure.items()),
+        startup_seconds=startup_seconds,
     )
 
 
@@ -354,4 +362,11 @@ def plan_landscape(
         spec, setup.agent, tm, setup.train, setup.val, evaluation, rss_lane, diagnostics, torch_device, setup.batch, ram
     )
     notes += _notes(setup, tm, workers)
-    return _landscape_plan(setup, workers, tm, memory, evaluation, diagnostics, notes, started)
+    startup = 0.0
+    if workers > 1:  # N worker processes start together: each imports torch and the worker, then loads its data
+        if cache.worker_import_seconds is None:
+            progress("worker start-up: importing the worker in a fresh interpreter")
+            cache.worker_import_seconds = worker_import_seconds()
+        startup = cache.worker_import_seconds + setup.load_seconds
+        notes.append(f"worker start-up: {startup:.1f} s measured (imports and loading the data), counted once")
+    return _landscape_plan(setup, workers, tm, memory, evaluation, diagnostics, notes, started, startup)

@@ -244,6 +244,9 @@ class LandscapePlan:
     #: ``((axis, value), ...)`` of the costliest structure measured (:func:`costliest_config`); empty without
     #: structural axes.
     structure: tuple[tuple[str, int], ...] = ()
+    #: Seconds before the first claim: worker processes starting (imports, loading the data), counted once (they
+    #: start together); 0 for one in-process worker.
+    startup_seconds: float = 0.0
 
     # -- derived ------------------------------------------------------------------------------------------------------
 
@@ -288,7 +291,8 @@ class LandscapePlan:
 
     @property
     def total_seconds(self) -> float:
-        return self.train_seconds + self.eval_seconds + self.diagnostics_seconds + self.checkpoint_seconds
+        parts = self.train_seconds + self.eval_seconds + self.diagnostics_seconds + self.checkpoint_seconds
+        return self.startup_seconds + parts
 
     @property
     def member_steps(self) -> int:
@@ -365,7 +369,9 @@ class LandscapePlan:
             (
                 "total",
                 f"{format_seconds(self.total_seconds)} (training {format_seconds(self.train_seconds)}, evaluation "
-                f"{format_seconds(self.eval_seconds)}); {self.member_steps:,} member-steps",
+                f"{format_seconds(self.eval_seconds)}"
+                + (f", worker start-up {format_seconds(self.startup_seconds)}" if self.startup_seconds else "")
+                + f"); {self.member_steps:,} member-steps",
             )
         )
         if self.gpu_hours is not None:
@@ -408,6 +414,7 @@ class LandscapePlan:
                 "eval_seconds": self.eval_seconds,
                 "diagnostics_seconds": self.diagnostics_seconds,
                 "checkpoint_seconds": self.checkpoint_seconds,
+                "startup_seconds": self.startup_seconds,
                 "member_steps": self.member_steps,
                 "gpu_hours": self.gpu_hours,
             },
