@@ -17,7 +17,7 @@ from test_landscape_run import assert_each_config_once, tiny_spec
 
 from gcrl_hpo.storage.rdb import StorageMissingError, open_storage
 
-OUTAGE_SECONDS = 12.0
+OUTAGE_SECONDS = 20.0  # as long as the restart the cluster operator saw
 
 RUN = """
 import sys
