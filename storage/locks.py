@@ -13,7 +13,9 @@ twice. :func:`landscape_lock` makes that read-then-write exclusive:
   the process's SQLite (POSIX) locks on it. An in-memory database needs no lock (one process).
 
 A second manager waits for the first (polling with a short, jittered sleep) for up to ``wait`` seconds, then gets a
-:class:`LandscapeLockTimeout` naming the landscape and what to do.
+:class:`LandscapeLockTimeout` naming the landscape and what to do. Workers take the same lock to release a trial or
+fail a stale one (both set a trial FAIL and then enqueue its copy: a manager must not look in between). The lock is
+re-entrant within a thread.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ import fcntl
 import hashlib
 import os
 import random
+import threading
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -58,16 +61,36 @@ def landscape_lock(storage: Any, landscape: str, wait: float = DEFAULT_LOCK_WAIT
     if url is None or engine is None:
         yield
         return
-    if storage_kind(url) == "sqlite":
-        path = sqlite_path(url)
-        if path is None:
-            yield
-            return
-        with _file_lock(path.with_name(path.name + ".lock"), landscape, url, wait):
-            yield
-        return
-    with _advisory_lock(engine, landscape, url, wait):
+    sqlite = storage_kind(url) == "sqlite"
+    path = sqlite_path(url) if sqlite else None
+    if sqlite and path is None:
         yield
+        return
+    key = str(path) if path is not None else f"{url} {landscape}"
+    held = _held_here()
+    if key in held:  # this thread holds it already (a release inside a phase transition): re-entrant
+        yield
+        return
+    held.add(key)
+    try:
+        if path is not None:
+            with _file_lock(path.with_name(path.name + ".lock"), landscape, url, wait):
+                yield
+        else:
+            with _advisory_lock(engine, landscape, url, wait):
+                yield
+    finally:
+        held.discard(key)
+
+
+_thread = threading.local()
+
+
+def _held_here() -> set[str]:
+    """The locks this thread holds (by database file or by URL and landscape)."""
+    if not hasattr(_thread, "held"):
+        _thread.held = set()
+    return _thread.held
 
 
 def _until_taken(try_take: Callable[[], bool], landscape: str, url: str, wait: float) -> None:

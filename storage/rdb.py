@@ -19,6 +19,7 @@ could both read WAITING and both "win"; :func:`open_storage` therefore makes eve
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import functools
 import logging
@@ -42,8 +43,10 @@ from optuna.exceptions import ExperimentalWarning, UpdateFinishedTrialError
 from optuna.storages import BaseStorage, RDBStorage, RetryHeartbeatStaleTrialCallback
 from optuna.trial import FrozenTrial, TrialState
 
+from gcrl_hpo.storage.locks import landscape_lock
 from gcrl_hpo.storage.outages import DEFAULT_OUTAGE_SECONDS, cause_text, ride_out
 from gcrl_hpo.storage.schema.attributes import RELEASED_FROM_ATTR, RESULT_ATTRS, TrialAttr
+from gcrl_hpo.storage.schema.names import parse_study_name
 from gcrl_hpo.storage.trial_ids import storage_trial_id
 from gcrl_hpo.storage.urls import StorageError, mask_password, resolve_storage_url, sqlite_path, storage_kind
 
@@ -604,7 +607,9 @@ def fail_stale(storage: BaseStorage, study: optuna.Study) -> list[int]:
     failed (and copied) by exactly one of them. Returns the numbers of the trials this call failed.
     """
     callback = storage.get_heartbeat_stale_trial_callback() if _heartbeat_enabled(storage) else None
-    with warnings.catch_warnings():
+    # Under the landscape's lock: between failing a trial and enqueuing its copy, a manager must not see the
+    # configuration without a live trial (and enqueue it a second time).
+    with _study_lock(storage, study.study_name), warnings.catch_warnings():
         warnings.simplefilter("ignore", ExperimentalWarning)
         if isinstance(callback, RetryStaleTrial):
             with callback.collect() as numbers:
@@ -612,6 +617,13 @@ def fail_stale(storage: BaseStorage, study: optuna.Study) -> list[int]:
             return sorted(numbers)
         optuna.storages.fail_stale_trials(study)
     return []
+
+
+def _study_lock(storage: BaseStorage, study_name: str) -> Any:
+    """The manager lock of the landscape ``study_name`` belongs to (:func:`~gcrl_hpo.storage.locks.landscape_lock`);
+    no lock for a study of no landscape."""
+    parsed = parse_study_name(study_name)
+    return landscape_lock(storage, parsed[0]) if parsed is not None else contextlib.nullcontext()
 
 
 # ---------------------------------------------------------------------------------------------------------------------
@@ -687,25 +699,38 @@ def release_trials(
     (it completed, or another worker already failed it as stale and enqueued its copy) is left alone, so a
     configuration is never queued twice.
     """
+    trial_ids = list(trial_ids)
+    if not trial_ids:
+        return []
     copies: list[int] = []
-    for trial_id in trial_ids:
-        trial = storage.get_trial(trial_id)
-        if trial.state != TrialState.RUNNING:
-            continue
-        try:
-            storage.set_trial_user_attr(trial_id, RELEASED_ATTR, {"reason": reason})
-            if not storage.set_trial_state_values(trial_id, TrialState.FAIL):
-                continue
-        except UpdateFinishedTrialError:
-            continue
-        system_attrs = _copyable_system_attrs(trial.system_attrs)
-        system_attrs[RELEASED_FROM_ATTR] = trial.number
-        template = optuna.trial.create_trial(
-            state=TrialState.WAITING,
-            params=trial.params,
-            distributions=trial.distributions,
-            user_attrs=_config_user_attrs(trial.user_attrs),
-            system_attrs=system_attrs,
-        )
-        copies.append(storage.create_new_trial(study_id, template_trial=template))
+    # Under the landscape's lock, as in fail_stale: no manager sees a released configuration before its copy exists.
+    with _study_lock(storage, storage.get_study_name_from_id(study_id)):
+        for trial_id in trial_ids:
+            copy = _release_one(storage, study_id, trial_id, reason)
+            if copy is not None:
+                copies.append(copy)
     return copies
+
+
+def _release_one(storage: BaseStorage, study_id: int, trial_id: int, reason: str) -> int | None:
+    """Release one trial (see :func:`release_trials`); the WAITING copy's trial id, or ``None`` when it was no
+    longer RUNNING."""
+    trial = storage.get_trial(trial_id)
+    if trial.state != TrialState.RUNNING:
+        return None
+    try:
+        storage.set_trial_user_attr(trial_id, RELEASED_ATTR, {"reason": reason})
+        if not storage.set_trial_state_values(trial_id, TrialState.FAIL):
+            return None
+    except UpdateFinishedTrialError:
+        return None
+    system_attrs = _copyable_system_attrs(trial.system_attrs)
+    system_attrs[RELEASED_FROM_ATTR] = trial.number
+    template = optuna.trial.create_trial(
+        state=TrialState.WAITING,
+        params=trial.params,
+        distributions=trial.distributions,
+        user_attrs=_config_user_attrs(trial.user_attrs),
+        system_attrs=system_attrs,
+    )
+    return storage.create_new_trial(study_id, template_trial=template)

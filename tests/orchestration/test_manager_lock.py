@@ -1,5 +1,6 @@
 """One manager at a time: two managers' phase transitions released at the same instant enqueue every configuration
-exactly once (on PostgreSQL and on SQLite), and the lock is freed when its holder dies."""
+exactly once (on PostgreSQL and on SQLite), a worker's release beside a manager leaves each configuration queued once,
+and the lock is freed when its holder dies."""
 
 from __future__ import annotations
 
@@ -18,6 +19,7 @@ from gcrl_hpo.orchestration.manager import advance
 from gcrl_hpo.storage.locks import LandscapeLockTimeout, landscape_lock
 from gcrl_hpo.storage.rdb import open_storage
 from gcrl_hpo.storage.schema import TrialAttr
+from gcrl_hpo.storage.trial_ids import storage_trial_id
 
 REPEATS = 50
 DESIGN = 8
@@ -100,3 +102,60 @@ def test_a_second_manager_waits_and_times_out_with_a_clear_error_and_a_dead_hold
         if holder.is_alive():
             holder.kill()
             holder.join()
+
+
+def _releaser(url: str, names: list[str], barrier) -> None:
+    """A worker giving back every trial it holds, in each landscape, as a manager looks."""
+    from gcrl_hpo.storage.rdb import release_trials
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    storage = open_storage(url)
+    for name in names:
+        study_id = storage.get_study_id_from_name(f"{name}/phase-1")
+        running = optuna.trial.TrialState.RUNNING
+        held = [storage_trial_id(t) for t in storage.get_all_trials(study_id) if t.state == running]
+        barrier.wait(timeout=120)
+        release_trials(storage, study_id, held)
+
+
+def _looker(url: str, dataset_dir: str, names: list[str], barrier) -> None:
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    storage = open_storage(url)
+    for name in names:
+        spec = tiny_spec(dataset_dir, name=name, size=DESIGN)
+        barrier.wait(timeout=120)
+        advance(storage, spec)
+
+
+def test_a_release_beside_a_manager_leaves_each_configuration_queued_once(fresh_postgres_url, dataset_dir):
+    # Without the lock around the release (FAIL, then the copy), 13 of 30 such races queued a configuration twice.
+    from gcrl_hpo.storage.rdb import claim_waiting_trials
+
+    race_url = fresh_postgres_url
+    storage = open_storage(race_url)
+    names = [f"release-{i}" for i in range(20)]
+    for name in names:
+        advance(storage, tiny_spec(dataset_dir, name=name, size=DESIGN))
+        claim_waiting_trials(storage, storage.get_study_id_from_name(f"{name}/phase-1"), DESIGN)
+    context = multiprocessing.get_context("spawn")
+    barrier = context.Barrier(2)
+    processes = [
+        context.Process(target=_releaser, args=(race_url, names, barrier)),
+        context.Process(target=_looker, args=(race_url, str(dataset_dir), names, barrier)),
+    ]
+    for process in processes:
+        process.start()
+    for process in processes:
+        process.join(timeout=600)
+    assert [p.exitcode for p in processes] == [0, 0]
+    live = (optuna.trial.TrialState.WAITING, optuna.trial.TrialState.RUNNING, optuna.trial.TrialState.COMPLETE)
+    twice = {}
+    for name in names:
+        study = optuna.load_study(study_name=f"{name}/phase-1", storage=open_storage(race_url, create=False))
+        counts = collections.Counter(
+            int(t.user_attrs[TrialAttr.CONFIG_INDEX]) for t in study.get_trials(deepcopy=False, states=live)
+        )
+        assert sorted(counts) == list(range(DESIGN)), f"{name}: {sorted(counts)}"
+        if max(counts.values()) > 1:
+            twice[name] = dict(counts)
+    assert twice == {}, f"configurations queued twice in {len(twice)} of {len(names)} races"

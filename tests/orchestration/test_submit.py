@@ -327,11 +327,14 @@ def test_the_time_limit_signal_releases_the_claimed_trials_and_requeues_the_work
             return all(trials[n].state == TrialState.FAIL and RELEASED_ATTR in trials[n].user_attrs for n in claimed)
 
         _wait_for(released, 30, "the claimed trials to be released")
-        snapshot = getattr(TrialAttr, "SNAPSHOT", None)
-        if snapshot is not None:  # the worker snapshots at the step boundary where it stops; the copies resume there
-            copies = [t for t in phase_trials(storage, spec, 1) if t.system_attrs.get(RELEASED_FROM_ATTR) in claimed]
-            assert len(copies) == len(claimed)
-            assert all((t.user_attrs.get(snapshot) or {}).get("step", 0) > 0 for t in copies), copies
+
+        def copies():  # each released trial is set FAIL, then its WAITING copy is enqueued
+            found = [t for t in phase_trials(storage, spec, 1) if t.system_attrs.get(RELEASED_FROM_ATTR) in claimed]
+            return found if len(found) == len(claimed) else None
+
+        # The worker snapshots at the step boundary where it stops; the copies resume there.
+        made = _wait_for(copies, 30, "a copy of each released trial")
+        assert all((t.user_attrs.get(TrialAttr.SNAPSHOT) or {}).get("step", 0) > 0 for t in made), made
         # submitit requeued it (the local controller restarts the task) from the checkpoint's fresh copy.
         restarted = _wait_for(lambda: [p for p in _children(job._process.pid) if p != task], 30, "the requeued task")
         assert restarted
