@@ -316,19 +316,27 @@ class ManagerJob(Checkpointable):
         storage = open_storage(self.storage_url, create=False, **self.heartbeat)
         storage.outage_seconds = spec.worker.storage_outage_seconds
         store = open_artifact_store(self.artifact_uri)
+        stop = _stop_request()
         try:
             with _stop_on_termination():
                 if spec.phases.calibrate:
                     self._calibrate(spec, storage)
-                return manage_landscape(
-                    storage,
-                    spec,
-                    store,
-                    self.fingerprint,
-                    self.poll_seconds,
-                    self.on_event,
-                    on_phase_complete=self.on_phase_complete,
-                )
+                # The signal only records the stop while the manager works (a storage call is never cut in half);
+                # the loop checks it after each poll.
+                with stop.deferred() if stop is not None else contextlib.nullcontext():
+                    finished = manage_landscape(
+                        storage,
+                        spec,
+                        store,
+                        self.fingerprint,
+                        self.poll_seconds,
+                        self.on_event,
+                        should_stop=(lambda: stop.requested) if stop is not None else None,
+                        on_phase_complete=self.on_phase_complete,
+                    )
+                if stop is not None and stop.requested:
+                    raise stop.error()
+                return finished
         except _stopped_types() as stopped:
             self.emit(JobStopped("manager", getattr(stopped, "reason", "")))
             raise SystemExit(getattr(stopped, "exit_code", 143)) from None
