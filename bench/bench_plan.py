@@ -18,16 +18,22 @@ Both parts use one torch thread by default (``--threads``): on a small machine s
 that wait for a descheduled sibling make every step several times slower at random moments, which no short
 measurement can predict; the plan and the run always use the same setting.
 
-Run: ``.venv/bin/python bench/bench_plan.py [--steps 300,600] [--threads 1] [--skip-paper] [--skip-real]``.
+``--load N`` starts N busy processes beside the plan and the run of each small landscape: the same loaded machine for
+both.
+
+Run: ``.venv/bin/python bench/bench_plan.py [--steps 300,600] [--threads 1] [--load 0] [--skip-paper] [--skip-real]``.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
+import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -115,7 +121,22 @@ def where_the_rest_goes(storage_url: str, spec, run_start: float) -> tuple[float
     return (first or run_start) - run_start, sum(rest) / max(1, len(rest)), len(rest)
 
 
-def real_landscape(shape: str, steps: tuple[int, ...], episodes: int) -> None:
+@contextlib.contextmanager
+def cpu_load(processes: int) -> Iterator[None]:
+    """``processes`` busy processes beside the plan and the run (other work on a shared machine), stopped after."""
+    hogs = [
+        subprocess.Popen([sys.executable, "-c", "while True: sum(i * i for i in range(10_000))"])
+        for _ in range(processes)
+    ]
+    try:
+        yield
+    finally:
+        for hog in hogs:
+            hog.kill()
+            hog.wait()
+
+
+def real_landscape(shape: str, steps: tuple[int, ...], episodes: int, load: int = 0) -> None:
     from gcrl_hpo.data.generation import generate_dataset
     from gcrl_hpo.landscape.spec import spec_from_dict
     from gcrl_hpo.orchestration.plan import format_seconds, plan_landscape
@@ -137,19 +158,22 @@ def real_landscape(shape: str, steps: tuple[int, ...], episodes: int) -> None:
             f"shape {shape}: {spec.agent}, {hidden[0]}×{len(hidden)}, {spec.design.size} configs × {spec.seeds} seeds, "
             f"phases {list(steps)}, {what}, episodes of {spec.evaluation.max_episode_steps} steps"
         )
-        start = time.perf_counter()
-        plan = plan_landscape(spec, workers=workers, measure_seconds=2.0)
-        planned = time.perf_counter() - start
-        print(
-            f"plan took {planned:.1f} s (measured {plan.measure_seconds:.1f} s): "
-            f"{plan.training.member_steps_per_s:,.0f} member-steps/s at M = {plan.training.members}, "
-            f"{plan.evaluation.env_steps_per_s(plan.batch_members):,.0f} env steps/s for a batch of "
-            f"{plan.batch_members}"
-        )
-        url = f"sqlite:///{root / 'storage' / 'gcrl_hpo.db'}"
-        start, started_at = time.perf_counter(), time.time()
-        run_landscape(spec, url, str(root / "storage" / "artifacts"), workers=workers)
-        wall = time.perf_counter() - start
+        with cpu_load(load):
+            if load:
+                print(f"shape {shape}: {load} busy processes beside the plan and the run")
+            start = time.perf_counter()
+            plan = plan_landscape(spec, workers=workers, measure_seconds=2.0)
+            planned = time.perf_counter() - start
+            print(
+                f"plan took {planned:.1f} s (measured {plan.measure_seconds:.1f} s): "
+                f"{plan.training.member_steps_per_s:,.0f} member-steps/s at M = {plan.training.members}, "
+                f"{plan.evaluation.env_steps_per_s(plan.batch_members):,.0f} env steps/s for a batch of "
+                f"{plan.batch_members}"
+            )
+            url = f"sqlite:///{root / 'storage' / 'gcrl_hpo.db'}"
+            start, started_at = time.perf_counter(), time.time()
+            run_landscape(spec, url, str(root / "storage" / "artifacts"), workers=workers)
+            wall = time.perf_counter() - start
         to_first_claim, rest_per_batch, n_batches = where_the_rest_goes(url, spec, started_at)
         print(
             f"measured: {to_first_claim:.1f} s from the run's start to the first claim; {rest_per_batch:.2f} s per "
@@ -226,6 +250,7 @@ def main() -> None:
     parser.add_argument("--skip-real", action="store_true")
     parser.add_argument("--shapes", default="A,B", help="which small landscapes to plan and run (A, B)")
     parser.add_argument("--skip-paper", action="store_true")
+    parser.add_argument("--load", type=int, default=0, help="busy processes beside the plan and the run (0: none)")
     parser.add_argument(
         "--threads", type=int, default=1, help="torch threads for the plan and the run (0: torch's default)"
     )
@@ -240,7 +265,7 @@ def main() -> None:
     )
     if not args.skip_real:
         for shape in args.shapes.split(","):
-            real_landscape(shape.strip(), tuple(int(s) for s in args.steps.split(",")), args.episodes)
+            real_landscape(shape.strip(), tuple(int(s) for s in args.steps.split(",")), args.episodes, args.load)
     if not args.skip_paper:
         paper_landscapes()
 

@@ -2,11 +2,8 @@
 
 from __future__ import annotations
 
-import os
-import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
-from typing import NoReturn
 
 import typer
 from rich.console import Console
@@ -33,15 +30,6 @@ def user_errors() -> Iterator[None]:
     except KeyboardInterrupt:
         error_console.print("[yellow]interrupted[/]: nothing half-written was kept")
         raise typer.Exit(130) from None
-
-
-def exit_at_once(code: int) -> NoReturn:
-    """End the process now with exit ``code``, its output flushed and the interpreter's teardown skipped (with torch
-    loaded that teardown takes seconds, which a scheduler's stop budget pays for). For a command stopped by a signal,
-    once its trials are released and everything is written."""
-    sys.stdout.flush()
-    sys.stderr.flush()
-    os._exit(code)
 
 
 def rate_progress(unit: str) -> Progress:

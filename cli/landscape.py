@@ -10,7 +10,7 @@ import typer
 from rich.live import Live
 from rich.table import Table
 
-from gcrl_hpo.cli.console import console, error_console, exit_at_once, user_errors
+from gcrl_hpo.cli.console import console, error_console, user_errors
 from gcrl_hpo.orchestration.events import (
     Event,
     SnapshotRefused,
@@ -149,7 +149,7 @@ def run(
     from gcrl_hpo.analysis.publish import write_phase_note
     from gcrl_hpo.landscape.spec import load_spec
     from gcrl_hpo.orchestration.runner import run_landscape
-    from gcrl_hpo.orchestration.stopping import WorkerStopped, stop_on_signals
+    from gcrl_hpo.orchestration.stopping import WorkerStopped, exit_at_once, stop_on_signals
     from gcrl_hpo.storage.rdb import open_storage
 
     with user_errors():
@@ -214,7 +214,7 @@ def worker(
     The dataset files are checked against the landscape's fingerprint before anything is claimed."""
     from gcrl_hpo.landscape.execution import check_device_available
     from gcrl_hpo.orchestration.manager import load_landscape_spec
-    from gcrl_hpo.orchestration.stopping import WorkerStopped, stop_on_signals
+    from gcrl_hpo.orchestration.stopping import WorkerStopped, exit_at_once, stop_on_signals
     from gcrl_hpo.orchestration.worker import WorkerContext, run_worker
     from gcrl_hpo.storage.artifacts import open_artifact_store
     from gcrl_hpo.storage.rdb import open_storage

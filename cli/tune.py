@@ -7,7 +7,7 @@ from pathlib import Path
 
 import typer
 
-from gcrl_hpo.cli.console import console, exit_at_once, user_errors
+from gcrl_hpo.cli.console import console, user_errors
 from gcrl_hpo.cli.landscape import (
     ArtifactsOption,
     DatasetDirOption,
@@ -39,7 +39,7 @@ def tune_command(
     a killed tuner's trials return to the queue and resume from their snapshots."""
     from gcrl_hpo.analysis.publish import write_phase_note
     from gcrl_hpo.landscape.spec import load_spec
-    from gcrl_hpo.orchestration.stopping import WorkerStopped, stop_on_signals
+    from gcrl_hpo.orchestration.stopping import WorkerStopped, exit_at_once, stop_on_signals
     from gcrl_hpo.orchestration.tuning import tune
     from gcrl_hpo.storage.rdb import open_storage
 

@@ -107,8 +107,15 @@ def _delays(seed: float) -> Callable[[int], float]:
     return lambda attempt: min(cap, first * 2**attempt) * rng.uniform(0.75, 1.25)
 
 
-def ride_out(call: Callable[[], _T], url: str, seconds: float, what: str = "a storage call") -> _T:
-    """``call()``, retried while it fails with an outage (:func:`is_outage`) for up to ``seconds`` seconds.
+def ride_out(
+    call: Callable[[], _T],
+    url: str,
+    seconds: float,
+    what: str = "a storage call",
+    between: Callable[[], None] | None = None,
+) -> _T:
+    """``call()``, retried while it fails with an outage (:func:`is_outage`) for up to ``seconds`` seconds;
+    ``between()`` before each wait (it may raise, e.g. a stop requested meanwhile).
 
     Raises:
         StorageOutageError: still failing after ``seconds`` (its message names the URL, the cause and the retries).
@@ -130,6 +137,8 @@ def ride_out(call: Callable[[], _T], url: str, seconds: float, what: str = "a st
     )
     attempt = 0
     while True:
+        if between is not None:
+            between()
         wait = delay(attempt)
         if time.monotonic() - start + wait >= seconds:
             break

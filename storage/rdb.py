@@ -43,6 +43,7 @@ from optuna.exceptions import ExperimentalWarning, UpdateFinishedTrialError
 from optuna.storages import BaseStorage, RDBStorage, RetryHeartbeatStaleTrialCallback
 from optuna.trial import FrozenTrial, TrialState
 
+from gcrl_hpo.storage.interruption import interrupt_point, storage_call
 from gcrl_hpo.storage.locks import landscape_lock
 from gcrl_hpo.storage.outages import DEFAULT_OUTAGE_SECONDS, cause_text, ride_out
 from gcrl_hpo.storage.schema.attributes import RELEASED_FROM_ATTR, RESULT_ATTRS, TrialAttr
@@ -325,17 +326,18 @@ def _ridden_out(name: str) -> Callable[..., Any]:
 
     @functools.wraps(method)
     def call(self: _Storage, *args: Any, **kwargs: Any) -> Any:
-        if getattr(_riding, "active", False) or getattr(_riding, "fail_fast", False):
-            return method(self, *args, **kwargs)
-
-        def once() -> Any:
-            _riding.active = True
-            try:
+        with storage_call():  # a stop signal is raised after the call, not inside it
+            if getattr(_riding, "active", False) or getattr(_riding, "fail_fast", False):
                 return method(self, *args, **kwargs)
-            finally:
-                _riding.active = False
 
-        return ride_out(once, self.url, self.outage_seconds, name)
+            def once() -> Any:
+                _riding.active = True
+                try:
+                    return method(self, *args, **kwargs)
+                finally:
+                    _riding.active = False
+
+            return ride_out(once, self.url, self.outage_seconds, name, between=interrupt_point)
 
     return call
 

@@ -8,7 +8,7 @@ request at its next step boundary, snapshots its trials' training state, release
 anywhere else (idle, evaluating, uploading) ``WorkerStopped`` is raised at once and the claimed trials are released on
 the way out. Then the job hands over to submitit's own handler, which calls :meth:`WorkerJob.checkpoint` (a fresh copy
 of the job), writes it as the job's new pickle and requeues the job (``scontrol requeue``; ``--requeue`` is in the
-script), at most ``max_requeues`` times. Without a stop mechanism, on a second signal, or when the worker has not
+script), at most ``max_requeues`` times. On a second signal, or when the worker has not
 stopped ``stop_deadline_s`` seconds after the signal, submitit's handler runs at once: the ``SystemExit`` it raises
 unwinds the worker, and :func:`~gcrl_hpo.orchestration.worker.work_once` releases the claimed trials on its way out.
 SIGTERM / SIGHUP (``scancel``, SLURM's kill at the limit) stop the worker the same way but end the job without a
@@ -46,6 +46,7 @@ from gcrl_hpo.orchestration.events import (
 )
 from gcrl_hpo.orchestration.manager import PhaseCompleted, advance
 from gcrl_hpo.orchestration.runner import phase_status
+from gcrl_hpo.orchestration.stopping import STOP, WorkerStopped, exit_at_once, stop_on_signals
 from gcrl_hpo.storage.artifacts import open_artifact_store
 from gcrl_hpo.storage.rdb import fail_stale, open_storage
 
@@ -107,40 +108,11 @@ def manage_landscape(
 # The jobs
 
 
-def _stopping_module() -> Any:
-    """``gcrl_hpo.orchestration.stopping`` (the worker's step-boundary stop request), or ``None`` where it is absent."""
-    try:
-        from gcrl_hpo.orchestration import stopping
-    except ImportError:
-        return None
-    return stopping
-
-
-def _stop_request() -> Any:
-    """The process's stop request (``stopping.STOP``), or ``None`` where there is no stop mechanism."""
-    stop = getattr(_stopping_module(), "STOP", None)
-    return stop if callable(getattr(stop, "request", None)) else None
-
-
-def _request_stop(reason: str, signum: int | None = None) -> bool:
-    """Ask this process's worker to stop at its next step boundary; ``False`` when there is no stop mechanism."""
-    stop = _stop_request()
-    if stop is None:
-        return False
-    stop.request(reason, signum)
-    return True
-
-
-def _stopped_types() -> tuple[type[BaseException], ...]:
-    stopped = getattr(_stopping_module(), "WorkerStopped", None)
-    return (stopped,) if isinstance(stopped, type) and issubclass(stopped, BaseException) else ()
-
-
 def _stop_on_termination() -> contextlib.AbstractContextManager[Any]:
     """SIGTERM / SIGHUP (``scancel``, SLURM's kill at the limit) stop the worker and give its trials back at once
-    (``stopping.stop_on_signals``; submitit itself only logs SIGTERM). No requeue: a cancelled job stays cancelled."""
-    stop_on_signals = getattr(_stopping_module(), "stop_on_signals", None)
-    if stop_on_signals is None or threading.current_thread() is not threading.main_thread():
+    (``stopping.stop_on_signals``; submitit itself only logs SIGTERM). No requeue: a cancelled job stays cancelled.
+    Signal handlers can only be installed from the main thread: elsewhere (a job run in a thread) nothing is."""
+    if threading.current_thread() is not threading.main_thread():
         return contextlib.nullcontext()
     return stop_on_signals((signal.SIGTERM, signal.SIGHUP))
 
@@ -151,7 +123,7 @@ class _TimeLimitGuard:
     On the signal the worker is asked to stop: while it trains (the stop request's deferred section) it snapshots and
     raises ``WorkerStopped`` at its next step boundary; anywhere else (idle, evaluating, uploading) ``WorkerStopped``
     is raised at once and the claimed trials are released on the way out. Once the worker has stopped,
-    :meth:`hand_over` runs submitit's own handler (checkpoint, requeue, exit). Without a stop mechanism, on a second
+    :meth:`hand_over` runs submitit's own handler (checkpoint, requeue, exit). On a second
     signal, or when the worker has not stopped within ``deadline_s``, submitit's handler runs at once from the signal
     handler (its ``SystemExit`` unwinds the worker, which releases its trials).
     """
@@ -186,17 +158,12 @@ class _TimeLimitGuard:
             return
         self.signalled_at = time.monotonic()
         self.job.stop_reason = f"SLURM signal {signal.Signals(signum).name}: time limit or preemption"
-        stop = _stop_request()
-        if stop is None:
-            self.job.emit(JobRequeued("worker", self.job.stop_reason))
-            self.hand_over(frame)
-            return
-        already = bool(getattr(stop, "requested", False))
-        stop.request(self.job.stop_reason, signum)
+        already = STOP.requested
+        STOP.request(self.job.stop_reason, signum)
         signal.signal(signal.SIGALRM, self._on_deadline)
         signal.setitimer(signal.ITIMER_REAL, self.deadline_s)
-        if not already and not getattr(stop, "deferring", False):
-            raise stop.error()  # not training: stop now (work_once releases the claimed trials)
+        if not already and not STOP.deferring:
+            raise STOP.error()  # not training: stop now (work_once releases the claimed trials)
 
     def _on_deadline(self, signum: int, frame: Any) -> None:
         self.hand_over(frame)
@@ -257,7 +224,7 @@ class WorkerJob(Checkpointable):
 
         storage = open_storage(self.storage_url, create=False, **self.heartbeat)
         ctx = WorkerContext(storage, open_artifact_store(self.artifact_uri), execution=self.execution)
-        done = 0
+        done, exit_code = 0, None
         try:
             with _stop_on_termination():
                 done = run_worker(
@@ -267,17 +234,24 @@ class WorkerJob(Checkpointable):
                     on_event=self.on_event,
                     is_finished=lambda: self.stop_reason is not None,
                 )
-        except _stopped_types() as stopped:
+        except WorkerStopped as stopped:
             # Its claimed trials are released (after a snapshot, when it stopped at a step boundary).
-            done = int(getattr(stopped, "completed", done) or 0)
+            done = stopped.completed or 0
             if self.stop_reason is None:  # SIGTERM / SIGHUP: scancel (or SLURM's own scontrol requeue)
-                self.emit(JobStopped("worker", getattr(stopped, "reason", "")))
-                raise SystemExit(getattr(stopped, "exit_code", 143)) from None
+                self.emit(JobStopped("worker", stopped.reason))
+                exit_code = stopped.exit_code
         finally:
             ctx.close()
+        # Stopped, with everything released and written: end now, without the interpreter's teardown (seconds, with
+        # torch loaded), which the job's stop budget would pay for.
+        if exit_code is not None:
+            exit_at_once(exit_code)
         if guard.signalled:
             self.emit(JobRequeued("worker", self.stop_reason))
-            guard.hand_over()  # checkpoint() → requeue → exit
+            try:
+                guard.hand_over()  # checkpoint() → requeue → SystemExit
+            except SystemExit as requeued:
+                exit_at_once(requeued.code if isinstance(requeued.code, int) else 1)
         return done
 
     def checkpoint(self, *args: Any, **kwargs: Any) -> DelayedSubmission:
@@ -285,7 +259,7 @@ class WorkerJob(Checkpointable):
         next step boundary) and return the submission the requeued job runs: a fresh copy of this job."""
         if self.stop_reason is None:
             self.stop_reason = "checkpoint requested (time limit or preemption)"
-        _request_stop(self.stop_reason)
+        STOP.request(self.stop_reason)
         return DelayedSubmission(self.fresh())
 
 
@@ -316,14 +290,13 @@ class ManagerJob(Checkpointable):
         storage = open_storage(self.storage_url, create=False, **self.heartbeat)
         storage.outage_seconds = spec.worker.storage_outage_seconds
         store = open_artifact_store(self.artifact_uri)
-        stop = _stop_request()
         try:
             with _stop_on_termination():
                 if spec.phases.calibrate:
                     self._calibrate(spec, storage)
                 # The signal only records the stop while the manager works (a storage call is never cut in half);
                 # the loop checks it after each poll.
-                with stop.deferred() if stop is not None else contextlib.nullcontext():
+                with STOP.deferred():
                     finished = manage_landscape(
                         storage,
                         spec,
@@ -331,15 +304,15 @@ class ManagerJob(Checkpointable):
                         self.fingerprint,
                         self.poll_seconds,
                         self.on_event,
-                        should_stop=(lambda: stop.requested) if stop is not None else None,
+                        should_stop=lambda: STOP.requested,
                         on_phase_complete=self.on_phase_complete,
                     )
-                if stop is not None and stop.requested:
-                    raise stop.error()
+                if STOP.requested:
+                    raise STOP.error()
                 return finished
-        except _stopped_types() as stopped:
-            self.emit(JobStopped("manager", getattr(stopped, "reason", "")))
-            raise SystemExit(getattr(stopped, "exit_code", 143)) from None
+        except WorkerStopped as stopped:
+            self.emit(JobStopped("manager", stopped.reason))
+            exit_at_once(stopped.exit_code)  # it holds nothing; the manager lock goes with the process
 
     def _calibrate(self, spec: LandscapeSpec, storage: Any) -> None:
         from gcrl_hpo.orchestration.calibration import calibrate

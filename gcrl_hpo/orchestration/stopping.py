@@ -12,6 +12,8 @@ snapshot of their training state, so the trials' next worker resumes from there 
   :class:`WorkerStopped` in the main thread at once (idle polling, evaluation, uploads: the claimed trials are then
   released by the code that claimed them); inside one (the training loop, a release in progress) it only records the
   request, and the training loop notices it at its next step boundary, snapshots, and raises :class:`WorkerStopped`.
+  Inside a storage call it also only records the request: the storage raises it right after the call (or between
+  the retries of an outage), never inside the database driver (:mod:`gcrl_hpo.storage.interruption`).
 - A request made from another thread while the main thread is outside a deferred section is delivered to the main
   thread as one of the handled signals (``signal.pthread_kill``) when :func:`stop_on_signals` is active, so it also
   stops an evaluation at once; without handlers it is seen at the next step boundary or poll.
@@ -25,11 +27,14 @@ from __future__ import annotations
 
 import os
 import signal
+import sys
 import threading
 import time
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
-from typing import Any
+from typing import Any, NoReturn
+
+from gcrl_hpo.storage.interruption import in_storage_call, set_interrupt_point
 
 __all__ = [
     "DEFAULT_SIGNALS",
@@ -38,6 +43,7 @@ __all__ = [
     "STOP",
     "StopRequest",
     "WorkerStopped",
+    "exit_at_once",
     "stop_on_signals",
 ]
 
@@ -178,7 +184,20 @@ class StopRequest:
         self.request(signal.Signals(signum).name, signum)
         if self.deferring or self._raised:
             return  # the deferred code checks the request itself; or already on the way out (releasing)
+        if in_storage_call():
+            return  # raised by the storage at its next interrupt point, not inside the driver
         raise self.error()
+
+    def _interrupt_point(self) -> None:
+        """The storage's interrupt point (``storage.interruption``): raise a stop recorded during a storage call,
+        outside deferred sections, in the main thread (where the signal handlers would have raised it)."""
+        if (
+            self.requested
+            and not self.deferring
+            and not self._raised
+            and threading.current_thread() is threading.main_thread()
+        ):
+            raise self.error()
 
 
 def _release_within_from_env() -> float:
@@ -206,6 +225,7 @@ def stop_on_signals(signals: Iterable[int] = DEFAULT_SIGNALS, stop: StopRequest 
         yield stop
         return
     previous = {}
+    previous_point = set_interrupt_point(stop._interrupt_point)
     try:
         for signum in signals:
             previous[signum] = signal.signal(signum, stop._on_signal)
@@ -215,3 +235,13 @@ def stop_on_signals(signals: Iterable[int] = DEFAULT_SIGNALS, stop: StopRequest 
         for signum, handler in previous.items():
             stop._installed.remove(signum)
             signal.signal(signum, handler if handler is not None else signal.SIG_DFL)
+        set_interrupt_point(previous_point)
+
+
+def exit_at_once(code: int) -> NoReturn:
+    """End the process now with exit ``code``, its output flushed and the interpreter's teardown skipped (with torch
+    loaded that teardown takes seconds, which a scheduler's stop budget pays for). For a process stopped by a signal,
+    once its trials are released and everything is written."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import socket
@@ -79,6 +80,20 @@ def test_status_and_list(finished_landscape):
     assert status.returncode == 0 and "4/4" in status.stdout
     missing = cli("status", "nope", cwd=root)
     assert missing.returncode == 2 and "no landscape named 'nope'" in missing.stderr
+
+
+def test_read_only_commands_leave_the_sqlite_storage_as_it_was(finished_landscape):
+    # They open the file read-write but write nothing: SQLite removes the -wal/-shm files when its last read-write
+    # connection closes, which a mode=ro connection cannot do (it would leave them behind).
+    root, _ = finished_landscape
+    db = root / "gcrl-hpo-data" / "gcrl_hpo.db"
+    before = hashlib.sha256(db.read_bytes()).hexdigest()
+    for args in (["status", "clitiny"], ["list"], ["analyze", "clitiny"], ["export", "clitiny", "--out", "rows.csv"]):
+        result = cli(*args, cwd=root)
+        assert result.returncode == 0, (args, result.stderr)
+        leftovers = sorted(p.name for p in db.parent.glob("gcrl_hpo.db-*"))
+        assert leftovers == [], (args, leftovers)
+        assert hashlib.sha256(db.read_bytes()).hexdigest() == before, f"{args[0]} changed the storage file"
 
 
 def test_worker_checks_its_device_even_on_a_complete_landscape(finished_landscape):

@@ -16,6 +16,7 @@ from optuna.trial import TrialState
 from test_landscape_run import assert_each_config_once, tiny_spec
 
 from gcrl_hpo.storage.rdb import StorageMissingError, open_storage
+from gcrl_hpo.storage.schema import TrialAttr
 
 OUTAGE_SECONDS = 20.0  # as long as the restart the cluster operator saw
 
@@ -23,17 +24,25 @@ RUN = """
 import sys
 from factories import tiny_spec
 from gcrl_hpo.orchestration.runner import run_landscape
-spec = tiny_spec(sys.argv[1], size=4, steps=(300, 600), members=2, worker={"snapshot_seconds": 0.2})
+spec = tiny_spec(sys.argv[1], size=4, steps=(800, 1000), members=2, worker={"snapshot_seconds": 0.2})
 run_landscape(spec, sys.argv[2], sys.argv[3], workers=2)
 """
 
 
-def _completed(url: str, name: str) -> int:
+def _a_batch_done_and_one_early_in_training(url: str, name: str) -> bool:
+    """Phase 1 has a COMPLETE trial, and a RUNNING one snapshotted less than half-way: its worker trains on through
+    the outage (so it snapshots during it), while the other is between claims."""
     try:
         study = optuna.load_study(study_name=f"{name}/phase-1", storage=open_storage(url, create=False))
     except (KeyError, StorageMissingError):  # not created yet
-        return 0
-    return sum(t.state == TrialState.COMPLETE for t in study.get_trials(deepcopy=False))
+        return False
+    trials = study.get_trials(deepcopy=False)
+    early = [
+        t
+        for t in trials
+        if t.state == TrialState.RUNNING and t.user_attrs.get(TrialAttr.SNAPSHOT, {"step": 1e9})["step"] < 400
+    ]
+    return any(t.state == TrialState.COMPLETE for t in trials) and bool(early)
 
 
 def test_run_with_two_workers_carries_on_through_a_database_restart(restartable_postgres, dataset_dir, tmp_path):
@@ -49,8 +58,12 @@ def test_run_with_two_workers_carries_on_through_a_database_restart(restartable_
     )
     try:
         deadline = time.monotonic() + 300
-        while _completed(url, "tiny") < 1 and run.poll() is None and time.monotonic() < deadline:
-            time.sleep(0.5)
+        while (
+            not _a_batch_done_and_one_early_in_training(url, "tiny")
+            and run.poll() is None
+            and time.monotonic() < deadline
+        ):
+            time.sleep(0.05)
         assert run.poll() is None, f"the run ended before the outage:\n{run.stdout.read()}"
         cluster.stop()
         time.sleep(OUTAGE_SECONDS)
@@ -65,5 +78,5 @@ def test_run_with_two_workers_carries_on_through_a_database_restart(restartable_
     # Snapshots taken during the outage waited on local disk (training went on) and are gone once their trial is done.
     assert "until the storage is back" in output, output
     assert not list((tmp_path / "gcrl-hpo-data" / "pending-snapshots").glob("*"))
-    spec = tiny_spec(dataset_dir, size=4, steps=(300, 600), members=2)
+    spec = tiny_spec(dataset_dir, size=4, steps=(800, 1000), members=2)
     assert_each_config_once(open_storage(url), spec, allow_failed=True)

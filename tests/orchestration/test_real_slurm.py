@@ -62,13 +62,13 @@ def _squeue() -> dict[str, str]:
     return {line.split()[0]: line.split()[1] for line in out.stdout.splitlines() if line.strip()}
 
 
-def _wait_for(predicate, timeout: float, what: str):
+def _wait_for(predicate, timeout: float, what: str, interval: float = 0.5):
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         value = predicate()
         if value:
             return value
-        time.sleep(0.5)
+        time.sleep(interval)
     raise AssertionError(f"timed out after {timeout} s waiting for {what}; queue: {_squeue()}")
 
 
@@ -78,6 +78,30 @@ def _trials(url: str, name: str, phase: int) -> list:
     except (KeyError, StorageMissingError):
         return []
     return study.get_trials(deepcopy=False)
+
+
+def _job_pid(job_id: str) -> int | None:
+    """The process (on this one node) that runs the submitit job ``job_id`` (``123`` or an array task ``123_4``)."""
+    for proc in Path("/proc").iterdir():
+        try:
+            argv = (proc / "cmdline").read_bytes().split(b"\0")
+            if b"submitit.core._submit" not in argv or Path(argv[0].decode()).name == "srun":
+                continue
+            env = dict(v.split("=", 1) for v in (proc / "environ").read_text().split("\0") if "=" in v)
+        except OSError:
+            continue
+        ids = {env.get("SLURM_JOB_ID"), f"{env.get('SLURM_ARRAY_JOB_ID')}_{env.get('SLURM_ARRAY_TASK_ID')}"}
+        if job_id in ids:
+            return int(proc.name)
+    return None
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return True
 
 
 def _submit(spec_file: Path, url: str, tmp_path: Path, *args: str, wait: bool = False) -> subprocess.Popen:
@@ -130,9 +154,17 @@ def test_faults_on_a_real_slurm_leave_each_configuration_trained_once(
         (manager,), (worker_a, worker_b) = ids["manager"], ids["workers"]
         _wait_for(lambda: [t for t in _trials(url, "onslurm", 1) if t.state == TrialState.RUNNING], 180, "a claim")
         time.sleep(1.0)
+        pid = _wait_for(lambda: _job_pid(worker_a), 10, "the process of the first worker job")
         # The time-limit signal: the worker snapshots, gives its trials back and submitit requeues the job.
+        signalled = time.time()
         subprocess.run(["scancel", "--signal=USR2", worker_a], check=True)
+        _wait_for(lambda: not _alive(pid), 30, "the signalled worker to end", 0.02)
+        ended = time.time()
+        pid_b = _wait_for(lambda: _job_pid(worker_b), 30, "the process of the second worker job")
+        cancelled = time.time()
         subprocess.run(["scancel", worker_b], check=True)  # an operator cancels a worker
+        _wait_for(lambda: not _alive(pid_b), 30, "the cancelled worker to end", 0.02)
+        ended_b = time.time()
         subprocess.run(["scancel", manager], check=True)  # and the manager, mid-phase
         _wait_for(lambda: manager not in _squeue() and worker_b not in _squeue(), 60, "the cancelled jobs to end")
         # SLURM holds a requeued job for 120 s (BeginTime); let it start at once, as an operator would.
@@ -153,6 +185,21 @@ def test_faults_on_a_real_slurm_leave_each_configuration_trained_once(
         assert complete == [0, 1, 2, 3], f"phase {phase}: {complete}"
     released = [t for t in _trials(url, "onslurm", 1) if TrialAttr.RELEASED in t.user_attrs]
     assert released, "the signalled worker gave its trials back"
+    by_usr2 = [t for t in released if "USR2" in t.user_attrs[TrialAttr.RELEASED]["reason"]]
+    assert by_usr2, [t.user_attrs[TrialAttr.RELEASED] for t in released]
+    for name, trials, start, end in (
+        ("USR2", by_usr2, signalled, ended),
+        (
+            "scancel",
+            [t for t in released if "SIGTERM" in t.user_attrs[TrialAttr.RELEASED]["reason"]],
+            cancelled,
+            ended_b,
+        ),
+    ):
+        release = max((t.datetime_complete.timestamp() for t in trials), default=start)  # an idle worker: none
+        print(f"{name}: {len(trials)} trials released {release - start:.2f} s after the signal, ", end="")
+        print(f"the process ended {end - release:.2f} s later")
+        assert end - release < 1.0, f"{name}: the job ended {end - release:.2f} s after the release"
     logs = "".join(p.read_text(errors="replace") for p in (tmp_path / "logs").glob("*.out"))
     assert "submitit requeues this job" in logs
 

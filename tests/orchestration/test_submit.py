@@ -393,16 +393,6 @@ def slurm_job_log():
     return job_log
 
 
-def _worker_checks_the_stop_request() -> bool:
-    from gcrl_hpo.orchestration.worker import WorkerContext
-
-    return any("stop" in f.name for f in dataclasses.fields(WorkerContext))
-
-
-@pytest.mark.skipif(
-    not _worker_checks_the_stop_request(),
-    reason="the worker-side stop (gcrl_hpo.orchestration.stopping) has not landed",
-)
 def test_checkpoint_while_training_releases_the_trials_and_returns_the_requeue_submission(
     tmp_path, dataset_dir, fresh_postgres_url
 ):
