@@ -185,7 +185,9 @@ def report_command(
 
     For a tuning study (`gcrl-hpo tune`: its stored spec has a [tuning] table) it writes the tuning report instead:
     the best configuration per phase, the incumbent trajectory against trials, member-steps and seconds, and with
-    --compare the comparison with a landscape."""
+    --compare the comparison with a landscape.
+
+    Example: gcrl-hpo report quickstart --out report"""
     from gcrl_hpo.analysis.report import write_report
     from gcrl_hpo.analysis.tuning import find_tuning_spec
 
@@ -401,7 +403,7 @@ def _diagnose_with_progress(
     import time
 
     from gcrl_hpo.analysis.diagnose_report import run_diagnose
-    from gcrl_hpo.cli.console import rate_progress
+    from gcrl_hpo.cli.progress import rate_progress
 
     start = time.perf_counter()
     with rate_progress("members") as progress:

@@ -17,6 +17,7 @@ from gcrl_hpo.cli.train import train
 from gcrl_hpo.cli.tune import tune_command
 
 app = typer.Typer(
+    rich_markup_mode=None,
     name="gcrl-hpo",
     help="Trainability landscapes for offline goal-conditioned RL (GCIQL, GCIVL, QRL, CRL) on OGBench datasets.",
     no_args_is_help=True,
@@ -57,5 +58,12 @@ def root(
     optuna.logging.set_verbosity(optuna.logging.WARNING)
 
 
+def command() -> typer.core.TyperGroup:
+    """The ``gcrl-hpo`` click command, with one metavar style across its commands (:mod:`gcrl_hpo.cli.help_style`)."""
+    from gcrl_hpo.cli.help_style import uniform_metavars
+
+    return uniform_metavars(typer.main.get_command(app))
+
+
 def main() -> None:
-    app()
+    command()(prog_name="gcrl-hpo")

@@ -1,19 +1,39 @@
-"""Rendering shared by the commands: one console, user errors without tracebacks, progress bars."""
+"""Rendering shared by the commands: one console (tables fold instead of cutting), user errors without tracebacks."""
 
 from __future__ import annotations
 
 from collections.abc import Iterator
 from contextlib import contextmanager
+from typing import Any
 
 import typer
 from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+from rich.table import Table
 from rich.text import Text
 
 from gcrl_hpo.errors import GcrlHpoError
 
-console = Console()
-error_console = Console(stderr=True)
+
+class _FoldingConsole(Console):
+    """Rich's console, whose tables fold a cell that does not fit instead of cutting it to ``…``: in a log file (80
+    columns unless ``COLUMNS`` says otherwise) a dataset name or a header that must be read whole stays whole."""
+
+    def print(self, *objects: Any, **kwargs: Any) -> None:
+        for item in objects:
+            if isinstance(item, Table):
+                fold_table(item)
+        super().print(*objects, **kwargs)
+
+
+def fold_table(table: Table) -> Table:
+    """Make every column of ``table`` fold what does not fit (headers included) rather than cut it; return it."""
+    for column in table.columns:
+        column.overflow = "fold"
+    return table
+
+
+console = _FoldingConsole()
+error_console = _FoldingConsole(stderr=True)
 
 USER_ERROR_EXIT_CODE = 2
 
@@ -30,19 +50,3 @@ def user_errors() -> Iterator[None]:
     except KeyboardInterrupt:
         error_console.print("[yellow]interrupted[/]: nothing half-written was kept")
         raise typer.Exit(130) from None
-
-
-def rate_progress(unit: str) -> Progress:
-    """A progress bar: done/total, ``<rate> <unit>/s`` (task field ``rate``), a text field ``extra``, elapsed, ETA."""
-    return Progress(
-        TextColumn("[bold]{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("{task.fields[rate]:.1f} " + unit + "/s"),
-        TextColumn("{task.fields[extra]}"),
-        TimeElapsedColumn(),
-        TextColumn("ETA"),
-        TimeRemainingColumn(),
-        console=console,
-        transient=False,
-    )

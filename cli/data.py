@@ -11,7 +11,8 @@ from typing import TYPE_CHECKING
 import typer
 from rich.table import Table
 
-from gcrl_hpo.cli.console import console, rate_progress, user_errors
+from gcrl_hpo.cli.console import console, user_errors
+from gcrl_hpo.cli.progress import rate_progress
 from gcrl_hpo.data.folder import DATASET_DIR_ENV, resolve_dataset_dir
 from gcrl_hpo.data.names import KNOWN_DATASETS, parse_dataset_name
 
@@ -22,9 +23,11 @@ if TYPE_CHECKING:
 
 # The commands import numpy, the loader and the expert's module when they run: `gcrl-hpo status` loads this module too.
 
-data_app = typer.Typer(help="List, generate and inspect OGBench datasets.", no_args_is_help=True)
+data_app = typer.Typer(rich_markup_mode=None, help="List, generate and inspect OGBench datasets.", no_args_is_help=True)
 expert_app = typer.Typer(
-    help="Train the expert locomotion policies that collect OGBench's antmaze datasets.", no_args_is_help=True
+    rich_markup_mode=None,
+    help="Train the expert locomotion policies that collect OGBench's antmaze datasets.",
+    no_args_is_help=True,
 )
 data_app.add_typer(expert_app, name="expert")
 
@@ -45,7 +48,9 @@ def list_datasets(dataset_dir: Path | None = DatasetDirOption) -> None:
 
     directory = resolve_dataset_dir(dataset_dir)
     table = Table(title=f"OGBench datasets (folder: {directory})")
-    table.add_column("dataset")
+    # The names are what a user types: whole, on one line, at any width (the other columns fold).
+    longest = max(len(name.name) for name in KNOWN_DATASETS.values() if not name.visual)
+    table.add_column("dataset", no_wrap=True, min_width=longest)
     table.add_column("environment")
     table.add_column("generate offline")
     table.add_column("present", justify="center")

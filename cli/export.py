@@ -7,7 +7,7 @@ from pathlib import Path
 import typer
 
 from gcrl_hpo.cli.console import console, user_errors
-from gcrl_hpo.cli.landscape import StorageOption
+from gcrl_hpo.cli.landscape import StorageOption, StoredOnlyArtifactsOption
 
 
 def export_command(
@@ -20,6 +20,7 @@ def export_command(
         "trial, or recomputed.",
     ),
     storage: str | None = StorageOption,
+    artifacts: str | None = StoredOnlyArtifactsOption,
 ) -> None:
     """Write one row per (landscape, phase, configuration, seed) of LANDSCAPE… to --out.
 
@@ -28,6 +29,8 @@ def export_command(
     diagnostics_source, then one column per extra axis of a d-dimensional landscape (by its name), then every
     diagnostic by its name (ESS, Top-5 and saturation empty for a DDPG+BC landscape: they apply only to AWR). The same
     frame in Python: gcrl_hpo.load_results.
+
+    Example: gcrl-hpo export quickstart --out quickstart.csv
     """
     from gcrl_hpo.analysis.export import load_results, write_results
     from gcrl_hpo.analysis.loading import DIAGNOSTIC_SOURCES

@@ -7,15 +7,13 @@ from pathlib import Path
 from typing import Any
 
 import typer
-from rich.live import Live
 from rich.table import Table
 
 from gcrl_hpo.cli.console import console, error_console, user_errors
+from gcrl_hpo.cli.progress import LandscapeProgress
 from gcrl_hpo.orchestration.events import (
     Event,
     SnapshotRefused,
-    StatusChanged,
-    TrainingProgress,
     TrialResumed,
     TrialsClaimed,
     TrialsCompleted,
@@ -66,32 +64,6 @@ def execution_from_options(dataset_dir: str | None, device: str | None, members:
     from gcrl_hpo.landscape.execution import Execution
 
     return Execution(dataset_dir=dataset_dir, device=device, members_per_worker=members, compile=compile or None)
-
-
-def _eta(seconds: float | None) -> str:
-    if seconds is None:
-        return "–"
-    minutes, secs = divmod(int(seconds), 60)
-    return f"{minutes}:{secs:02d}"
-
-
-def _status_table(spec_name: str, status: Any, train: Any | None) -> Table:
-    table = Table(title=f"landscape {spec_name}")
-    for column in ("phase", "configs done", "running", "waiting", "failed", "member-steps/s", "ETA", "training"):
-        table.add_column(column, justify="right")
-    rate = f"{status.member_steps_per_s:,.0f}" if status.member_steps_per_s else "–"
-    training = f"{train.done}/{train.total} steps × {train.members} members" if train is not None else ""
-    table.add_row(
-        str(status.phase),
-        f"{status.configs_done}/{status.design_size}",
-        str(status.running),
-        str(status.waiting),
-        str(status.failed),
-        rate,
-        _eta(status.eta_seconds),
-        training,
-    )
-    return table
 
 
 def landscape_table(storage: Any, landscape: str, top: int | None = None) -> Table:
@@ -145,7 +117,9 @@ def run(
 
     Everything is checked before the storage is touched: the spec, the device, the dataset files (present, valid,
     and the same data as the stored landscape's), and, when the landscape exists, that SPEC has its identity
-    (dataset_dir, device and [worker] settings may differ per machine; the refusal names every other field)."""
+    (dataset_dir, device and [worker] settings may differ per machine; the refusal names every other field).
+
+    Example: gcrl-hpo run studies/quickstart.toml --workers 2"""
     from gcrl_hpo.analysis.publish import write_phase_note
     from gcrl_hpo.landscape.spec import load_spec
     from gcrl_hpo.orchestration.runner import run_landscape
@@ -154,30 +128,17 @@ def run(
 
     with user_errors():
         spec = load_spec(spec_path)
-        train = None
         start = time.perf_counter()
         try:
             # SIGTERM / SIGHUP (a scheduler's stop): the claimed trials are snapshotted and released, then exit 143/129.
-            with stop_on_signals(), Live(console=console, refresh_per_second=2, transient=False) as live:
-                last_status = None
-
-                def on_event(event: Event) -> None:
-                    nonlocal last_status, train
-                    if isinstance(event, TrainingProgress):
-                        train = event
-                    elif isinstance(event, StatusChanged):
-                        last_status = event.status
-                        train = None
-                    if last_status is not None:
-                        live.update(_status_table(spec.name, last_status, train))
-
+            with stop_on_signals(), LandscapeProgress(spec.name) as progress:
                 execution = execution_from_options(dataset_dir, device, members_per_worker, compile)
                 run_landscape(
                     spec,
                     storage,
                     artifacts,
                     workers=workers,
-                    on_event=on_event,
+                    on_event=progress.on_event,
                     execution=execution,
                     on_phase_complete=write_phase_note,
                 )
@@ -211,7 +172,9 @@ def worker(
     """Join a landscape from any machine: claim waiting trials, train them, until the landscape is complete.
 
     The stored spec says what to train; --dataset-dir, --device and --members-per-worker say how on this machine.
-    The dataset files are checked against the landscape's fingerprint before anything is claimed."""
+    The dataset files are checked against the landscape's fingerprint before anything is claimed.
+
+    Example: gcrl-hpo worker quickstart --storage postgresql://user@db/gcrl --artifacts s3://bucket/gcrl"""
     from gcrl_hpo.landscape.execution import check_device_available
     from gcrl_hpo.orchestration.manager import load_landscape_spec
     from gcrl_hpo.orchestration.stopping import WorkerStopped, exit_at_once, stop_on_signals
@@ -265,11 +228,25 @@ def worker(
         console.print(f"worker done: {done} trials completed")
 
 
+JsonOption = typer.Option(False, "--json", help="Print JSON (one object per landscape) instead of tables.")
+StoredOnlyArtifactsOption = typer.Option(
+    None,
+    "--artifacts",
+    envvar="GCRL_HPO_ARTIFACTS",
+    help="Accepted as by every command; this one reads the storage only.",
+    show_default=False,
+)
+
+
 def status(
     landscape: str | None = typer.Argument(None, help="A landscape name; all landscapes when left out."),
     storage: str | None = StorageOption,
+    artifacts: str | None = StoredOnlyArtifactsOption,
+    as_json: bool = JsonOption,
 ) -> None:
-    """Show where landscapes stand: per phase configurations done / running / waiting / failed, and the table."""
+    """Show where landscapes stand: per phase configurations done / running / waiting / failed, and the table.
+
+    Example: gcrl-hpo status quickstart --json"""
 
     from gcrl_hpo.analysis.overview import landscape_overview
     from gcrl_hpo.storage.rdb import open_storage
@@ -278,13 +255,23 @@ def status(
     with user_errors():
         rdb = open_storage(storage, create=False)
         names = [landscape] if landscape else list_landscapes(rdb)
+        overviews = [landscape_overview(rdb, name) for name in names]
+        if as_json:
+            views = [o.to_dict() for o in overviews]
+            _print_json(views[0] if landscape else views)
+            return
         if not names:
             console.print("no landscapes in this storage yet (`gcrl-hpo run SPEC` creates one)")
-        for name in names:
-            overview = landscape_overview(rdb, name)
+        for overview in overviews:
             console.print(_phase_table(overview))
             if landscape:
                 console.print(_config_table(overview, top=10))
+
+
+def _print_json(data: Any) -> None:
+    import json
+
+    print(json.dumps(data, indent=2))
 
 
 def _phase_table(overview: Any) -> Table:
@@ -316,14 +303,35 @@ def _phase_table(overview: Any) -> Table:
     return table
 
 
-def list_command(storage: str | None = StorageOption) -> None:
-    """List the landscapes in the storage."""
+def list_command(
+    storage: str | None = StorageOption,
+    artifacts: str | None = StoredOnlyArtifactsOption,
+    as_json: bool = JsonOption,
+) -> None:
+    """List the landscapes in the storage: agent, dataset, phases done, design size, first trial's start."""
+    from gcrl_hpo.analysis.overview import landscape_overview
     from gcrl_hpo.storage.rdb import open_storage
     from gcrl_hpo.storage.schema import list_landscapes
 
     with user_errors():
-        for name in list_landscapes(open_storage(storage, create=False)):
-            console.print(name)
+        rdb = open_storage(storage, create=False)
+        summaries = [landscape_overview(rdb, name).summary() for name in list_landscapes(rdb)]
+        if as_json:
+            _print_json(summaries)
+            return
+        if not summaries:
+            console.print("no landscapes in this storage yet (`gcrl-hpo run SPEC` creates one)")
+            return
+        table = Table(title="landscapes")
+        for column in ("landscape", "agent", "dataset", "phases done", "configs", "first trial started"):
+            table.add_column(column, justify="left" if column in ("landscape", "agent", "dataset") else "right")
+        for item in summaries:
+            started = item["first_start"][:19].replace("T", " ") if item["first_start"] else "–"
+            table.add_row(
+                item["name"], item["agent"], item["dataset"], f"{item['phases_done']}/{item['phases']}",
+                str(item["design_size"]), started,
+            )  # fmt: skip
+        console.print(table)
 
 
 def dashboard(
@@ -347,6 +355,7 @@ def dashboard(
 def calibrate_command(
     spec_path: Path = typer.Argument(..., help="Landscape spec (TOML) with [phases] calibrate = true."),
     storage: str | None = StorageOption,
+    artifacts: str | None = StoredOnlyArtifactsOption,
 ) -> None:
     """Calibrate the phases: train the default configuration, take the last 95 %-of-final step, split it."""
     from gcrl_hpo.errors import GcrlHpoError

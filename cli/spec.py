@@ -9,7 +9,7 @@ import typer
 
 from gcrl_hpo.cli.console import console, user_errors
 
-spec_app = typer.Typer(help="The landscape spec's file format.", no_args_is_help=True)
+spec_app = typer.Typer(rich_markup_mode=None, help="The landscape spec's file format.", no_args_is_help=True)
 
 
 @spec_app.command("schema")

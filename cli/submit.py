@@ -145,7 +145,10 @@ def submit_command(
 
     The storage (PostgreSQL) and the artifact store (a shared folder or s3://) are required and checked reachable,
     and the spec, the dataset files and the execution settings are validated here before anything is written or
-    submitted. Workers reaching their time limit snapshot, give their trials back and are requeued."""
+    submitted. Workers reaching their time limit snapshot, give their trials back and are requeued.
+
+    Example: gcrl-hpo submit studies/paper/antmaze-medium-navigate-v0/gcivl.toml --workers 8 --storage
+    postgresql://user@db/gcrl --artifacts s3://bucket/gcrl --slurm-partition gpu --time 240"""
     from gcrl_hpo.analysis.publish import write_phase_note
     from gcrl_hpo.errors import GcrlHpoError
     from gcrl_hpo.landscape.spec import load_spec

@@ -8,7 +8,8 @@ from pathlib import Path
 import typer
 from rich.table import Table
 
-from gcrl_hpo.cli.console import console, rate_progress, user_errors
+from gcrl_hpo.cli.console import console, user_errors
+from gcrl_hpo.cli.progress import rate_progress
 from gcrl_hpo.data.folder import DATASET_DIR_ENV
 from gcrl_hpo.errors import GcrlHpoError
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
+from datetime import datetime
 from typing import Any
 
 from optuna.storages import BaseStorage
@@ -41,6 +42,31 @@ class PhaseOverview:
     waiting: int = 0
     failed: int = 0
     best: BestTrial | None = None
+    first_start: datetime | None = None  # when its first trial started training
+
+    @property
+    def complete(self) -> bool:
+        return self.started and self.configs_done >= self.size
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON view (``status --json``)."""
+        best = self.best
+        return {
+            "phase": self.phase,
+            "started": self.started,
+            "complete": self.complete,
+            "end_step": self.end_step,
+            "size": self.size,
+            "configs_done": self.configs_done,
+            "running": self.running,
+            "waiting": self.waiting,
+            "failed": self.failed,
+            "best": None
+            if best is None
+            else {"config_index": best.config_index, "trial_number": best.trial_number, "success": best.value,
+                  "r_dist": best.r_dist},
+            "first_start": self.first_start.isoformat() if self.first_start else None,
+        }  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -63,6 +89,47 @@ class LandscapeOverview:
     fingerprint: dict[str, Any] | None
     phases: tuple[PhaseOverview, ...]
     configs: tuple[ConfigRow, ...]
+
+    @property
+    def phases_done(self) -> int:
+        return sum(p.complete for p in self.phases)
+
+    @property
+    def first_start(self) -> datetime | None:
+        """When its first trial started training (``None``: not yet)."""
+        return next((p.first_start for p in self.phases if p.first_start is not None), None)
+
+    def summary(self) -> dict[str, Any]:
+        """What ``list`` shows of it (``list --json``)."""
+        return {
+            "name": self.name,
+            "agent": self.agent,
+            "dataset": self.dataset,
+            "phases_done": self.phases_done,
+            "phases": len(self.phases),
+            "design_size": self.phases[0].size if self.phases else 0,
+            "first_start": self.first_start.isoformat() if self.first_start else None,
+        }
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON view (``status --json``): the summary, the axes, every phase, every configuration's results."""
+        return {
+            **self.summary(),
+            "axes": list(self.axes),
+            "complete": self.phases_done == len(self.phases),
+            "phase_status": [p.to_dict() for p in self.phases],
+            "configs": [
+                {
+                    "config_index": row.index,
+                    "params": row.params,
+                    "results": {
+                        str(phase): {"success": success, "r_dist": r_dist}
+                        for phase, (success, r_dist) in sorted(row.results.items())
+                    },
+                }
+                for row in self.configs
+            ],
+        }
 
     def best_index(self, phase: int) -> int | None:
         """The config index of phase ``phase``'s recorded best, if it has one."""
@@ -117,6 +184,7 @@ def _read_phase(storage: BaseStorage, record: PhaseRecord, size: int, rows: dict
         waiting=counts[TrialState.WAITING],
         failed=failed,
         best=record.best,
+        first_start=min((t.datetime_start for t in trials if t.datetime_start is not None), default=None),
     )
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
 import socket
 import subprocess
 import sys
@@ -41,7 +42,7 @@ members_per_worker = 8
 
 
 def cli(*args: str, cwd: Path, timeout: float = 300) -> subprocess.CompletedProcess:
-    env = {**os.environ, "MUJOCO_GL": "egl", "COLUMNS": "200"}
+    env = {**os.environ, "MUJOCO_GL": "egl", "COLUMNS": "200", "GCRL_HPO_PROGRESS_SECONDS": "0"}
     env.pop("GCRL_HPO_STORAGE", None)
     script = Path(sys.executable).with_name("gcrl-hpo")
     return subprocess.run([str(script), *args], capture_output=True, text=True, env=env, cwd=cwd, timeout=timeout)
@@ -60,6 +61,11 @@ def finished_landscape(tmp_path_factory):
 def test_run_prints_the_landscape_table_and_uses_the_default_storage(finished_landscape):
     root, result = finished_landscape
     assert "phase 1" in result.stdout and "phase 2" in result.stdout and "★" in result.stdout
+    # Its output goes to a pipe, as to a log: timestamped progress lines, no control codes.
+    stamp = r"^\[\d{4}-\d\d-\d\d \d\d:\d\d:\d\d\] "
+    assert re.search(stamp + r"phase 1: claimed trials \[", result.stdout, re.M), result.stdout[:3000]
+    assert re.search(stamp + r"phase 2: \d/4 configs done", result.stdout, re.M), result.stdout[:3000]
+    assert "\x1b[" not in result.stdout
     assert (root / "gcrl-hpo-data" / "gcrl_hpo.db").exists() and not (root / "storage").exists()
     assert any((root / "gcrl-hpo-data" / "artifacts").rglob("*")), "checkpoints land in the default artifact store"
     from optuna_dashboard import get_note
@@ -78,6 +84,15 @@ def test_status_and_list(finished_landscape):
     assert listed.returncode == 0 and "clitiny" in listed.stdout
     status = cli("status", "clitiny", cwd=root)
     assert status.returncode == 0 and "4/4" in status.stdout
+    summaries = json.loads(cli("list", "--json", cwd=root).stdout)
+    assert [(x["name"], x["agent"], x["phases_done"], x["phases"], x["design_size"]) for x in summaries] == [
+        ("clitiny", "gcivl", 2, 2, 4)
+    ]
+    assert summaries[0]["first_start"].startswith("20")
+    view = json.loads(cli("status", "clitiny", "--json", "--artifacts", "elsewhere", cwd=root).stdout)
+    assert view["complete"] and [p["configs_done"] for p in view["phase_status"]] == [4, 4]
+    best = view["phase_status"][1]["best"]["config_index"]
+    assert re.search(rf"│\s+{best} │.*★", status.stdout), "the JSON best is the table's ★"
     missing = cli("status", "nope", cwd=root)
     assert missing.returncode == 2 and "no landscape named 'nope'" in missing.stderr
 
