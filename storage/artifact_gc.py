@@ -5,9 +5,10 @@ study or trial of the storage (checkpoints, snapshots, diagnostics, lineages, st
 ``storage/SCHEMA.md``), or when Optuna's artifact record (``artifacts:<id>``) of it is on a *study* (the report
 figures). What is left in the store falls in three kinds:
 
-* ``unreferenced`` — recorded by Optuna on a trial of the landscape but referenced by no attribute: a snapshot
-  superseded by a newer one whose worker was killed before it removed the old one, or an upload whose record could
-  not be written (a database outage, a full disk).
+* ``unreferenced`` — recorded by Optuna on a trial of the landscape, or a snapshot of the landscape (snapshots have
+  no Optuna record; their ids name their landscape, ``schema.snapshot_artifact_id``), but referenced by no
+  attribute: a snapshot superseded by a newer one whose worker was killed before it removed the old one, or an upload
+  whose record could not be written (a database outage, a full disk).
 * ``unrecorded`` — an object that no study or trial of this storage records at all: the upload succeeded but Optuna's
   record of it failed. It cannot be traced to a landscape; if another storage shares this artifact store, these may
   be its artifacts.
@@ -32,7 +33,7 @@ from optuna.artifacts import get_all_artifact_meta
 from optuna.storages import BaseStorage
 
 from gcrl_hpo.storage.artifacts import PARTIAL_PREFIX, ArtifactError
-from gcrl_hpo.storage.schema.names import parse_study_name
+from gcrl_hpo.storage.schema.names import parse_snapshot_artifact_id, parse_study_name, study_name
 from gcrl_hpo.storage.urls import resolve_artifact_uri
 
 __all__ = ["DEFAULT_MIN_AGE", "Orphan", "StoredObject", "find_orphans", "list_stored_objects", "remove_orphans"]
@@ -146,6 +147,11 @@ def find_orphans(
             orphans.append(Orphan("partial", item.artifact_id, item.size, age))
         elif item.artifact_id in referenced:
             continue
+        elif (snapshot := parse_snapshot_artifact_id(item.artifact_id)) is not None:
+            name, phase, config_index, step = snapshot
+            if name == landscape:  # another landscape's snapshots are its own collection's
+                where = f"{study_name(name, phase)} config {config_index}: snapshot at step {step}"
+                orphans.append(Orphan("unreferenced", item.artifact_id, item.size, age, where))
         elif item.artifact_id in trial_uploads:
             orphans.append(Orphan("unreferenced", item.artifact_id, item.size, age, trial_uploads[item.artifact_id]))
         elif item.artifact_id not in recorded:

@@ -17,9 +17,11 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import importlib.util
+import io
 import os
 import shutil
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, BinaryIO, Protocol
 from urllib.parse import urlsplit
@@ -39,6 +41,7 @@ __all__ = [
     "check_artifact_uri",
     "ArtifactStore",
     "PrefixedArtifactStore",
+    "put_bytes",
     "download_bytes",
     "open_artifact_store",
     "sha256_hex",
@@ -189,21 +192,36 @@ def upload_bytes(
         file_path = os.path.join(folder, filename)
         with open(file_path, "wb") as handle:
             handle.write(data)
-        try:
+        with _store_errors(filename, store):
             artifact_id = upload_artifact(
                 artifact_store=store, file_path=file_path, study_or_trial=study_or_trial, storage=storage
             )
-        except Exception as err:
-            if not _is_store_error(err):
-                raise  # e.g. the RDB's own errors, reported by the storage layer
-            reason = " ".join(str(err).split()) or type(err).__name__
-            raise ArtifactError(
-                f"{filename} cannot be written to the artifact store {_describe(store)}: {reason}. Fix: check that "
-                "the folder is writable, or that the bucket exists and the credentials may write to it"
-            ) from None
     finally:
         shutil.rmtree(folder, ignore_errors=True)
     return artifact_id, digest
+
+
+def put_bytes(store: ArtifactStore, artifact_id: str, data: bytes) -> str:
+    """Write ``data`` under ``artifact_id`` with no Optuna record (the caller records the id and the returned sha256,
+    e.g. a snapshot's ``snapshot`` attribute); :class:`ArtifactError` as :func:`upload_bytes`."""
+    with _store_errors(artifact_id, store):
+        store.write(artifact_id, io.BytesIO(data))
+    return sha256_hex(data)
+
+
+@contextlib.contextmanager
+def _store_errors(what: str, store: ArtifactStore) -> Iterator[None]:
+    """The artifact store's own errors (not the RDB's) as one :class:`ArtifactError` naming ``what`` and the fix."""
+    try:
+        yield
+    except Exception as err:
+        if not _is_store_error(err):
+            raise  # e.g. the RDB's own errors, reported by the storage layer
+        reason = " ".join(str(err).split()) or type(err).__name__
+        raise ArtifactError(
+            f"{what} cannot be written to the artifact store {_describe(store)}: {reason}. Fix: check that "
+            "the folder is writable, or that the bucket exists and the credentials may write to it"
+        ) from None
 
 
 def download_bytes(store: ArtifactStore, artifact_id: str, expected_sha256: str) -> bytes:

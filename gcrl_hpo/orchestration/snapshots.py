@@ -19,11 +19,11 @@ from optuna.exceptions import UpdateFinishedTrialError
 from gcrl_hpo.landscape.spec import LandscapeSpec
 from gcrl_hpo.orchestration.events import SnapshotRefused, SnapshotWritten
 from gcrl_hpo.orchestration.phase_job import config_rows, phase_members
-from gcrl_hpo.storage.artifacts import ArtifactError, download_bytes, upload_bytes
+from gcrl_hpo.storage.artifacts import ArtifactError, download_bytes, put_bytes
 from gcrl_hpo.storage.files import write_atomic
 from gcrl_hpo.storage.outages import StorageBrokenError, StorageOutageError, cause_text, is_broken_storage, is_outage
 from gcrl_hpo.storage.rdb import storage_fail_fast
-from gcrl_hpo.storage.schema import StudyAttr, TrialAttr, snapshot_filename, write_trial_attrs
+from gcrl_hpo.storage.schema import StudyAttr, TrialAttr, snapshot_artifact_id, write_trial_attrs
 from gcrl_hpo.storage.trial_ids import storage_trial_id
 from gcrl_hpo.storage.urls import mask_password
 from gcrl_hpo.training.checkpoint import CheckpointError, TrainingSnapshot, read_snapshot, snapshot_bytes
@@ -115,8 +115,8 @@ class SnapshotWriter:
                 continue
             extra = {**snapshot_identity(self.spec, self.attrs, self.phase, trial), "trial": trial.number}
             blob = snapshot_bytes(trainer, config_rows(position, self.spec.seeds), step, extra=extra)
-            filename = snapshot_filename(self.spec.name, self.phase, point.index, step)
-            record = self._write(trial, blob, filename, step)
+            artifact_id = snapshot_artifact_id(self.spec.name, self.phase, point.index, step)
+            record = self._write(trial, blob, artifact_id, step)
             if record is None:
                 continue
             previous = self.records[trial.number]
@@ -130,18 +130,20 @@ class SnapshotWriter:
         if self.on_event and written:
             self.on_event(SnapshotWritten(self.phase, int(step), written, size, time.perf_counter() - start))
 
-    def _write(self, trial, blob: bytes, filename: str, step: int) -> dict[str, Any] | None:
-        """Upload and record one snapshot, trying the storage once (no waiting through an outage: training goes on).
+    def _write(self, trial, blob: bytes, artifact_id: str, step: int) -> dict[str, Any] | None:
+        """Write one snapshot under ``artifact_id`` (no Optuna artifact record: it is removed once superseded) and
+        record it, trying the storage once (no waiting through an outage: training goes on).
 
         Returns the record, or ``None`` when it was not written: the trial finished elsewhere, the artifact store
         failed (logged), or the storage is unreachable (the snapshot is kept in :data:`PENDING_DIR` until a later one
         reaches the storage). A storage that is broken, not just unreachable (its SQLite file deleted or corrupt),
         stops training here with :class:`StorageBrokenError`, the snapshot kept on local disk.
         """
-        artifact_id = None
+        written = False
         try:
             with storage_fail_fast():
-                artifact_id, digest = upload_bytes(trial, self.ctx.store, blob, filename, self.ctx.storage)
+                digest = put_bytes(self.ctx.store, artifact_id, blob)
+                written = True
                 record = {
                     "artifact_id": artifact_id,
                     "sha256": digest,
@@ -153,21 +155,21 @@ class SnapshotWriter:
                 write_trial_attrs(self.ctx.storage, storage_trial_id(trial), snapshot=record)
         except UpdateFinishedTrialError:
             self.lost.add(trial.number)
-            if artifact_id is not None:
+            if written:
                 remove_artifact(self.ctx.store, artifact_id)
             return None
         except Exception as err:  # noqa: BLE001 - a snapshot saves time; failing one must not stop training
-            if artifact_id is not None:
+            if written:
                 remove_artifact(self.ctx.store, artifact_id)
             if is_outage(err) or isinstance(err, StorageOutageError):
-                kept = self._keep(trial, blob, filename)
+                kept = self._keep(trial, blob, artifact_id)
                 _logger.warning(
                     "snapshot of trial %d at step %d kept at %s until the storage is back: %s",
                     trial.number, step, kept, cause_text(err),
                 )  # fmt: skip
                 return None
             if is_broken_storage(err):
-                kept = self._keep(trial, blob, filename)
+                kept = self._keep(trial, blob, artifact_id)
                 raise StorageBrokenError(
                     f"the storage {mask_password(self.ctx.storage.url)} failed while trial {trial.number} trained: "
                     f"{cause_text(err)}. Its snapshot at step {step} is kept at {kept}. Fix: restore the storage (a "
@@ -178,10 +180,10 @@ class SnapshotWriter:
         self._forget(trial)
         return record
 
-    def _keep(self, trial, blob: bytes, filename: str) -> Path:
+    def _keep(self, trial, blob: bytes, artifact_id: str) -> Path:
         """Write ``blob`` to the local pending folder (replacing this trial's earlier pending snapshot)."""
         self._forget(trial)
-        path = PENDING_DIR / filename
+        path = PENDING_DIR / f"{artifact_id}.safetensors"
         write_atomic(path, lambda handle: handle.write(blob))
         self.pending[trial.number] = path
         return path

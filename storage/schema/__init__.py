@@ -51,8 +51,9 @@ from gcrl_hpo.storage.schema.errors import DuplicateResultError, LandscapeNotFou
 from gcrl_hpo.storage.schema.names import (
     checkpoint_filename,
     diagnostics_filename,
+    parse_snapshot_artifact_id,
     parse_study_name,
-    snapshot_filename,
+    snapshot_artifact_id,
     study_name,
     worker_id,
 )
@@ -104,7 +105,8 @@ __all__ = [
     "parse_study_name",
     "read_landscape",
     "read_phase",
-    "snapshot_filename",
+    "parse_snapshot_artifact_id",
+    "snapshot_artifact_id",
     "study_name",
     "trial_record",
     "trial_value",

@@ -1,11 +1,12 @@
 """Names in the storage: the phase studies ``<landscape>/phase-<i>``, the file names artifacts are uploaded under,
-and the worker id a trial records."""
+the snapshots' artifact ids, and the worker id a trial records."""
 
 from __future__ import annotations
 
 import os
 import re
 import socket
+import uuid
 from typing import Any
 
 from gcrl_hpo.storage.schema.errors import SchemaError
@@ -15,7 +16,8 @@ __all__ = [
     "diagnostics_filename",
     "is_landscape_name",
     "parse_study_name",
-    "snapshot_filename",
+    "parse_snapshot_artifact_id",
+    "snapshot_artifact_id",
     "study_name",
     "worker_id",
 ]
@@ -59,9 +61,23 @@ def diagnostics_filename(landscape: str, phase: int, config_index: int) -> str:
     return f"{landscape}_phase-{phase}_config-{config_index}_diagnostics.npz"
 
 
-def snapshot_filename(landscape: str, phase: int, config_index: int, step: int) -> str:
-    """The file name a trial's training snapshot at phase step ``step`` is uploaded under."""
-    return f"{landscape}_phase-{phase}_config-{config_index}_snapshot-step-{step}.safetensors"
+def snapshot_artifact_id(landscape: str, phase: int, config_index: int, step: int) -> str:
+    """A new artifact id for a trial's training snapshot at phase step ``step``:
+    ``snapshot_<landscape>_phase-<i>_config-<k>_step-<t>_<uuid4 hex>``. Snapshots are written under their own ids,
+    with no Optuna artifact record (they are removed once superseded: a record would outlive its file in the
+    dashboard); the id says whose snapshot it is (:func:`parse_snapshot_artifact_id`)."""
+    return f"snapshot_{landscape}_phase-{phase}_config-{config_index}_step-{step}_{uuid.uuid4().hex}"
+
+
+_SNAPSHOT_ID = re.compile(r"^snapshot_(?P<landscape>.+)_phase-(\d+)_config-(\d+)_step-(\d+)_[0-9a-f]{32}$")
+
+
+def parse_snapshot_artifact_id(artifact_id: str) -> tuple[str, int, int, int] | None:
+    """``(landscape, phase, config_index, step)`` of a snapshot's artifact id; ``None`` for any other id."""
+    found = _SNAPSHOT_ID.match(artifact_id)
+    if found is None:
+        return None
+    return found["landscape"], int(found[2]), int(found[3]), int(found[4])
 
 
 def worker_id() -> str:

@@ -38,6 +38,7 @@ value_hidden = [8, 8]
 batch_size = 16
 [worker]
 members_per_worker = 8
+snapshot_seconds = 0.0001
 """
 
 
@@ -150,6 +151,14 @@ def test_dashboard_serves_the_phase_studies_trials_metrics_and_figures(finished_
         assert params == {"learning_rate", "awr_temperature"}
         artifacts = [a for t in detail["trials"] for a in t.get("artifacts", [])]
         assert any(a["filename"].endswith(".safetensors") for a in artifacts), "checkpoints are browsable artifacts"
+        # Every artifact a trial lists is served (snapshots, removed once their trial is done, are not Optuna
+        # artifacts: they leave no dead entry behind).
+        for trial in detail["trials"]:
+            for artifact in trial.get("artifacts", []):
+                url = f"http://127.0.0.1:{port}/artifacts/{names['clitiny/phase-1']}/{trial['trial_id']}/"
+                with urllib.request.urlopen(url + artifact["artifact_id"]) as response:
+                    assert response.status == 200, artifact["filename"]
+        assert not any("snapshot" in a["filename"] for a in artifacts)
         attrs = {a["key"]: a["value"] for a in detail["user_attrs"]}
         assert "max_success" in attrs["landscape_metrics"] and "rho_0.9" in attrs["landscape_metrics"]
         assert any(a["filename"] == "landscape_clitiny.png" for a in detail["artifacts"]), "figures are study artifacts"

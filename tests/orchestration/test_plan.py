@@ -5,15 +5,20 @@ from __future__ import annotations
 import json
 import math
 import os
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import pytest
+import torch
 from factories import tiny_spec as make_tiny_spec
 from typer.testing import CliRunner
 
 from gcrl_hpo.agents.registry import make_agent
 from gcrl_hpo.cli.app import app
 from gcrl_hpo.orchestration.plan import MeasurementCache, batch_sizes, plan_landscape
+from gcrl_hpo.orchestration.plan.contention import background_cpus, cpu_slowdown
 
 NAME = "pointmaze-medium-navigate-v0"
 SEEDS, DESIGN, MEMBERS_PER_WORKER, WORKERS = 3, 8, 9, 2
@@ -96,6 +101,9 @@ def test_projection_matches_the_arithmetic_done_by_hand(plan, cache, dataset_dir
     assert sorted(env_rates) == [6, 9]
     diag, ckpt = plan.diagnostics, plan.checkpoint.seconds_per_member
     episodes_per_member = 1 * 5
+    # Two local CPU workers share this machine's cores with the other work measured: every cost is scaled by it.
+    s = plan.cpu_slowdown
+    assert s == cpu_slowdown(WORKERS, torch.get_num_threads(), plan.background_cpus) >= 1.0
 
     def eval_seconds(m: int) -> float:  # members × episodes_per_task × 5 tasks × episode length / env steps/s
         return m * episodes_per_member * EPISODE_STEPS / env_rates[m]
@@ -106,11 +114,11 @@ def test_projection_matches_the_arithmetic_done_by_hand(plan, cache, dataset_dir
         assert (phase.start_step, phase.end_step, phase.steps) == (start, end, steps)
         assert phase.batches == (9, 9, 6) and phase.rounds == 2
         assert phase.member_steps == members * steps
-        assert phase.train_seconds == pytest.approx(9 * steps / rate + 6 * steps / rate)
-        assert phase.eval_seconds == pytest.approx(eval_seconds(9) + eval_seconds(6))
+        assert phase.train_seconds == pytest.approx(s * (9 * steps / rate + 6 * steps / rate))
+        assert phase.eval_seconds == pytest.approx(s * (eval_seconds(9) + eval_seconds(6)))
         build, per = diag.build_seconds, diag.seconds_per_member
-        assert phase.diagnostics_seconds == pytest.approx((build + 9 * per) + (build + 6 * per))
-        assert phase.checkpoint_seconds == pytest.approx(15 * ckpt)
+        assert phase.diagnostics_seconds == pytest.approx(s * ((build + 9 * per) + (build + 6 * per)))
+        assert phase.checkpoint_seconds == pytest.approx(s * 15 * ckpt)
         total += phase.seconds
     lanes = min(9 * episodes_per_member, 256)  # the first batch builds its lanes once per worker
     assert plan.eval_setup_seconds == pytest.approx(lanes * plan.evaluation.setup_seconds_per_lane)
@@ -121,6 +129,32 @@ def test_projection_matches_the_arithmetic_done_by_hand(plan, cache, dataset_dir
     assert plan.member_steps == members * STEPS[-1]
     alone = plan_landscape(tiny_spec(dataset_dir), workers=1, measure_steps=2, measure_seconds=0.2, cache=cache)
     assert alone.startup_seconds == 0.0
+
+
+@pytest.mark.parametrize(
+    ("workers", "plan_threads", "background", "expected"),
+    [
+        (1, 1, 2.0, 1.0),  # one worker is the measuring process itself: beside the same load, the same speed
+        (2, 1, 0.0, 1.0),  # two single-thread workers on two idle cores: a core each, as measured
+        (2, 1, 2.0, (2 / 3) / (2 / 4)),  # beside 2 busy cores: 4 threads share 2 cores (measured: 3 threads)
+        (2, 1, 1.0, (2 / 2) / (2 / 3)),
+        (4, 1, 0.0, 2.0),  # 4 workers of max(1, 2 // 4) = 1 thread on 2 cores
+        (2, 2, 0.0, 1.0),  # measured with 2 threads on 2 cores (share 1); run: 2 × 1 thread (share 1)
+    ],
+)
+def test_cpu_slowdown_by_hand(workers, plan_threads, background, expected):
+    assert cpu_slowdown(workers, plan_threads, background, cores=2) == pytest.approx(expected)
+
+
+def test_background_cpus_sees_a_busy_process():
+    hog = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    try:
+        time.sleep(0.3)
+        busy = background_cpus(1.0)
+    finally:
+        hog.kill()
+        hog.wait()
+    assert 0.7 <= busy <= (os.cpu_count() or 1) + 0.1, busy
 
 
 def test_batches_hold_whole_configurations():

@@ -411,7 +411,7 @@ def test_a_worker_whose_sqlite_file_is_deleted_stops_with_a_clear_error_and_keep
     assert "error:" in message and "failed while trial" in message and "unable to open database file" in message
     assert "Traceback" not in message
     assert stopped_after < 10.0, f"the worker went on for {stopped_after:.1f} s"
-    kept = list((tmp_path / "gcrl-hpo-data" / "pending-snapshots").glob("gone_*"))
+    kept = list((tmp_path / "gcrl-hpo-data" / "pending-snapshots").glob("snapshot_gone_*"))
     assert kept and f"kept at gcrl-hpo-data/pending-snapshots/{kept[0].name}" in message
     assert not database.exists()
 

@@ -20,10 +20,11 @@ from gcrl_hpo.storage.artifacts import (
     AtomicFileSystemArtifactStore,
     download_bytes,
     open_artifact_store,
+    put_bytes,
     upload_bytes,
 )
 from gcrl_hpo.storage.rdb import open_storage
-from gcrl_hpo.storage.schema import TrialAttr, write_trial_attrs
+from gcrl_hpo.storage.schema import TrialAttr, snapshot_artifact_id, write_trial_attrs
 from gcrl_hpo.storage.trial_ids import storage_trial_id
 
 pytestmark = pytest.mark.filterwarnings("ignore:Heartbeat of storage")
@@ -41,8 +42,9 @@ def leaky_landscape(url: str, store, name: str) -> dict[str, str]:
     # A worker's trial: two snapshots (the first superseded; its worker was killed before removing it) and a
     # checkpoint upload whose record failed. The trial was then failed as stale; a copy carries its snapshot on.
     trial = study.ask()
-    superseded, _ = upload_bytes(trial, store, b"snapshot at step 5", f"{name}-p2-c0-s5.snapshot", rdb)
-    latest, digest = upload_bytes(trial, store, b"snapshot at step 9", f"{name}-p2-c0-s9.snapshot", rdb)
+    superseded, latest = snapshot_artifact_id(name, 2, 0, 5), snapshot_artifact_id(name, 2, 0, 9)
+    put_bytes(store, superseded, b"snapshot at step 5")
+    digest = put_bytes(store, latest, b"snapshot at step 9")
     failed_record, _ = upload_bytes(trial, store, b"checkpoint", f"{name}-p2-c0-seed0.safetensors", rdb)
     record = {"artifact_id": latest, "sha256": digest, "step": 9, "trial_number": trial.number, "bytes": 18}
     write_trial_attrs(rdb, storage_trial_id(trial), snapshot=record)

@@ -22,6 +22,7 @@ class MeasurementCache:
         self.diagnostics: dict[str, DiagnosticsCost] = {}
         self.datasets: dict[tuple[int, int, int], tuple[GoalDataset, GoalDataset]] = {}
         self.worker_import_seconds: float | None = None
+        self.background_cpus: float | None = None
 
 
 def cache_key(*parts: Any) -> str:

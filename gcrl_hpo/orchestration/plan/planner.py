@@ -8,6 +8,7 @@ projects every phase and writes the notes. It writes nothing: no storage is open
 from __future__ import annotations
 
 import dataclasses
+import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -21,6 +22,7 @@ from gcrl_hpo.data.dataset import GoalDataset
 from gcrl_hpo.landscape.axes import STRUCTURAL_FIELDS
 from gcrl_hpo.landscape.spec import LandscapeSpec
 from gcrl_hpo.orchestration.plan.cache import MeasurementCache, cache_key
+from gcrl_hpo.orchestration.plan.contention import background_cpus, cpu_slowdown
 from gcrl_hpo.orchestration.plan.data import (
     SYNTHETIC_EPISODE_STATES,
     SYNTHETIC_STATES,
@@ -245,10 +247,6 @@ def _notes(setup: _Setup, tm: TrainingMeasurement, workers: int) -> list[str]:
     )
     if spec.worker.compile:
         notes.append(f"compilation: {tm.rate.warmup_seconds:.0f} s measured, counted once per worker")
-    if setup.device.type == "cpu" and workers > 1:
-        notes.append(
-            f"{workers} workers are projected as {workers} machines like this one; local CPU workers share its cores"
-        )
     if structure:
         where = "the search space's upper bound" if spec.tuning is not None else "the largest in the design"
         member_axes = [name for name in spec.search_space.names if name not in STRUCTURAL_FIELDS]
@@ -280,6 +278,8 @@ def _landscape_plan(
     notes: list[str],
     started: float,
     startup_seconds: float = 0.0,
+    background: float = 0.0,
+    slowdown: float = 1.0,
 ) -> LandscapePlan:
     """The plan: the measurements, every phase projected (and a calibrated spec's calibration run), the notes."""
     spec, batch = setup.spec, setup.batch
@@ -302,7 +302,9 @@ def _landscape_plan(
         evaluation=evaluation,
         diagnostics=diagnostics,
         checkpoint=tm.checkpoint,
-        phases=tuple(project_phases(spec, list(setup.batches), workers, rate, evaluation, diagnostics, tm.checkpoint)),
+        phases=tuple(
+            project_phases(spec, list(setup.batches), workers, rate, evaluation, diagnostics, tm.checkpoint, slowdown)
+        ),
         calibration=calibration_phase(spec, rate, evaluation),
         eval_setup_seconds=evaluation.setup_seconds(batch),
         compile_seconds=tm.rate.warmup_seconds if spec.worker.compile else 0.0,
@@ -310,6 +312,8 @@ def _landscape_plan(
         notes=tuple(notes),
         structure=tuple(setup.structure.items()),
         startup_seconds=startup_seconds,
+        background_cpus=background,
+        cpu_slowdown=slowdown,
     )
 
 
@@ -369,4 +373,18 @@ def plan_landscape(
             cache.worker_import_seconds = worker_import_seconds()
         startup = cache.worker_import_seconds + setup.load_seconds
         notes.append(f"worker start-up: {startup:.1f} s measured (imports and loading the data), counted once")
-    return _landscape_plan(setup, workers, tm, memory, evaluation, diagnostics, notes, started, startup)
+    background, slowdown = 0.0, 1.0
+    if torch_device.type == "cpu":  # the workers are this machine's processes, beside its other work
+        if cache.background_cpus is None:
+            progress("other work on this machine: its busy cores over 1 s")
+            cache.background_cpus = background_cpus()
+        background = cache.background_cpus
+        slowdown = cpu_slowdown(workers, torch.get_num_threads(), background)
+        notes.append(
+            f"local CPU workers: {workers} process(es) of {max(1, (os.cpu_count() or 1) // workers)} torch thread(s) "
+            f"on {os.cpu_count()} cores beside {background:.1f} busy with other work (measured): projected "
+            f"{slowdown:.2f}× the measured times"
+        )
+    return _landscape_plan(
+        setup, workers, tm, memory, evaluation, diagnostics, notes, started, startup, background, slowdown
+    )

@@ -32,13 +32,15 @@ def project_phase(
     eval_seconds: Callable[[int], float],
     diagnostics_seconds: Callable[[int], float],
     checkpoint_seconds_per_member: float,
+    slowdown: float = 1.0,
 ) -> PhasePlan:
-    """One phase's wall times: batches in rounds of ``workers``, each round as long as its largest batch."""
+    """One phase's wall times: batches in rounds of ``workers``, each round as long as its largest batch, every cost
+    ``slowdown`` times what was measured (local workers sharing the cores: :mod:`.contention`)."""
     steps = end_step - start_step
     rounds = [batches[i : i + workers] for i in range(0, len(batches), workers)]
 
     def wall(cost: Callable[[int], float]) -> float:
-        return sum(max(cost(m) for m in group) for group in rounds)
+        return slowdown * sum(max(cost(m) for m in group) for group in rounds)
 
     return PhasePlan(
         phase=phase,
@@ -89,6 +91,7 @@ def project_phases(
     evaluation: EvaluationRate,
     diagnostics: DiagnosticsCost,
     checkpoint: CheckpointCost,
+    slowdown: float = 1.0,
 ) -> list[PhasePlan]:
     """Every phase of the spec (:func:`phase_ends`), each from the previous one's end step, of these batches."""
     phases = []
@@ -105,6 +108,7 @@ def project_phases(
                 evaluation.seconds,
                 diagnostics.seconds,
                 checkpoint.seconds_per_member,
+                slowdown,
             )
         )
         start = end

@@ -247,6 +247,10 @@ class LandscapePlan:
     #: Seconds before the first claim: worker processes starting (imports, loading the data), counted once (they
     #: start together); 0 for one in-process worker.
     startup_seconds: float = 0.0
+    #: Local CPU workers beside other work: the busy cores measured (other work) and how many times longer each
+    #: worker's work takes than measured (:mod:`gcrl_hpo.orchestration.plan.contention`); 1 elsewhere.
+    background_cpus: float = 0.0
+    cpu_slowdown: float = 1.0
 
     # -- derived ------------------------------------------------------------------------------------------------------
 
@@ -415,6 +419,8 @@ class LandscapePlan:
                 "diagnostics_seconds": self.diagnostics_seconds,
                 "checkpoint_seconds": self.checkpoint_seconds,
                 "startup_seconds": self.startup_seconds,
+                "background_cpus": self.background_cpus,
+                "cpu_slowdown": self.cpu_slowdown,
                 "member_steps": self.member_steps,
                 "gpu_hours": self.gpu_hours,
             },
