@@ -313,7 +313,9 @@ def evaluate_expert(
         None, "--expert", help="The expert (.safetensors; default: the shipped one).", show_default=False
     ),
     episodes: int = typer.Option(10, "--episodes", min=1, help="Episodes per evaluation task (5 tasks)."),
-    seed: int = typer.Option(0, "--seed", min=0, help="Seeds the episodes' resets."),
+    seed: int = typer.Option(
+        0, "--seed", min=0, help="Seeds every episode: its reset and the maze's start and goal jitter (reproducible)."
+    ),
     max_episode_steps: int | None = typer.Option(
         None, "--max-episode-steps", min=1, help="Shorter episodes than the env's 1000 (for quick checks)."
     ),

@@ -25,10 +25,11 @@ def export_command(
     """Write one row per (landscape, phase, configuration, seed) of LANDSCAPE… to --out.
 
     Columns: landscape, agent, extractor, dataset, phase, config_index, seed, learning_rate, awr_temperature,
-    success, r_dist, diverged, steps, trial_number, diverged_at, start_step, end_step, train_seconds, eval_seconds,
-    diagnostics_source, then one column per extra axis of a d-dimensional landscape (by its name), then every
-    diagnostic by its name (ESS, Top-5 and saturation empty for a DDPG+BC landscape: they apply only to AWR). The same
-    frame in Python: gcrl_hpo.load_results.
+    success, r_dist, diverged, steps, trial_number, diverged_at, start_step, end_step, train_seconds (the batch's
+    wall time, on each of its members), member_train_seconds (a member's share of it: sums to the training time),
+    eval_seconds, diagnostics_source, then one column per extra axis of a d-dimensional landscape (by its name), then
+    every diagnostic by its name (ESS, Top-5 and saturation empty for a DDPG+BC landscape: they apply only to AWR).
+    The same frame in Python: gcrl_hpo.load_results.
 
     Example: gcrl-hpo export quickstart --out quickstart.csv
     """

@@ -45,6 +45,7 @@ _PHASE_COLUMNS = [
     "steps",
     "train_seconds",
     "eval_seconds",
+    "batch_members",
     "diagnostics",
     "worker",
 ]
@@ -138,6 +139,7 @@ def phase_table(
                 "steps": trial.steps,
                 "train_seconds": trial.train_seconds,
                 "eval_seconds": trial.eval_seconds,
+                "batch_members": trial.batch_members,
                 "diagnostics": trial.diagnostics,
                 "worker": trial.worker,
             }

@@ -4,14 +4,16 @@
 :func:`~gcrl_hpo.analysis.loading.load_landscape` and returns a :class:`pandas.DataFrame` with the columns of
 :data:`RESULT_COLUMNS` — ``landscape``, ``agent``, ``extractor`` (``awr`` or ``ddpgbc``), ``dataset``, ``phase``,
 ``config_index``, ``seed``, ``learning_rate`` (η), ``awr_temperature`` (α), ``success``, ``r_dist``, ``diverged``,
-``steps``, ``trial_number``, then ``diverged_at`` (nullable integer), ``start_step``, ``end_step``,
-``train_seconds``, ``eval_seconds`` and ``diagnostics_source`` (``trial``, ``recomputed`` or empty) — then, for a
-d-dimensional landscape, one column per axis beyond η and α, pinned ones included (by its name: ``expectile``,
-``batch_size``, …; NaN in the rows of a landscape without that axis), followed by one column per diagnostic, by
-its name (``fr_auc``, ``gap``, ``mrr``, ``ess``, ``top5``, ``saturation``, ``train_ess``, ``train_ess_256``, …;
-NaN where a seed has none, and ESS, Top-5 and saturation NaN throughout a DDPG+BC landscape, to which they do not
-apply). Only COMPLETE trials count (a configuration's one result per phase); rows are sorted by landscape, phase,
-configuration and seed.
+``steps``, ``trial_number``, then ``diverged_at`` (nullable integer), ``start_step``, ``end_step``, ``train_seconds``
+(the wall seconds of the batch the member trained in, the same on every member of the batch: do not sum it over
+members), ``member_train_seconds`` (``train_seconds`` ÷ the batch's members: sums to the training time; NaN for trials
+stored before batches recorded their size), ``eval_seconds`` and ``diagnostics_source`` (``trial``, ``recomputed`` or
+empty) — then, for a d-dimensional landscape, one column per axis beyond η and α, pinned ones included (by its name:
+``expectile``, ``batch_size``, …; NaN in the rows of a landscape without that axis), followed by one column per
+diagnostic, by its name (``fr_auc``, ``gap``, ``mrr``, ``ess``, ``top5``, ``saturation``, ``train_ess``,
+``train_ess_256``, …; NaN where a seed has none, and ESS, Top-5 and saturation NaN throughout a DDPG+BC landscape, to
+which they do not apply). Only COMPLETE trials count (a configuration's one result per phase); rows are sorted by
+landscape, phase, configuration and seed.
 :func:`write_results` writes the frame as CSV or Parquet (by the file's suffix); ``gcrl-hpo export`` is the command.
 """
 
@@ -50,11 +52,19 @@ RESULT_COLUMNS: tuple[str, ...] = (
     "start_step",
     "end_step",
     "train_seconds",
+    "member_train_seconds",
     "eval_seconds",
     "diagnostics_source",
 )
 #: File suffixes :func:`write_results` writes.
 EXPORT_FORMATS: tuple[str, ...] = (".csv", ".parquet")
+
+
+def _member_share(train_seconds: float, batch_members: Any) -> float:
+    """A member's share of its batch's training seconds (NaN for a trial stored without its batch size)."""
+    if batch_members is None or batch_members != batch_members or int(batch_members) < 1:
+        return math.nan
+    return float(train_seconds) / int(batch_members)
 
 
 def _diagnostic_columns(names: set[str]) -> list[str]:
@@ -98,6 +108,7 @@ def results_frame(landscapes: Sequence[LandscapeData]) -> pd.DataFrame:
                     "start_step": result["start_step"],
                     "end_step": result["end_step"],
                     "train_seconds": float(result["train_seconds"][k]),
+                    "member_train_seconds": _member_share(result["train_seconds"][k], result.get("batch_members")),
                     "eval_seconds": float(result["eval_seconds"][k]),
                     "diagnostics_source": result.get("diagnostics_source") or "",
                     **{name: float(result[name]) for name in own},

@@ -377,6 +377,7 @@ def _store_result(ctx, spec, phase, trial, config, result, me, seconds_before: f
         # Members of one batch train and evaluate together: each seed records the batch's wall time.
         train_seconds=[seconds_before + result.train_seconds] * seeds,
         eval_seconds=[result.eval_seconds] * seeds,
+        batch_members=sum(len(c.seeds) for c in result.configs),
         checkpoints=records,
         worker=me,
         **diagnostics,

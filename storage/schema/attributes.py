@@ -102,6 +102,7 @@ class TrialAttr:
     STEPS = "steps"
     TRAIN_SECONDS = "train_seconds"
     EVAL_SECONDS = "eval_seconds"
+    BATCH_MEMBERS = "batch_members"
     CHECKPOINTS = "checkpoints"
     DIAGNOSTICS = "diagnostics"
     DIAGNOSTICS_ARTIFACT = "diagnostics_artifact"
@@ -132,6 +133,7 @@ CARRIED_ATTRS: tuple[str, ...] = (TrialAttr.SNAPSHOT,)
 #: Trial attributes a trial gains while it runs (never carried to a retry or release copy).
 RESULT_ATTRS: tuple[str, ...] = (
     *PER_SEED_ATTRS,
+    TrialAttr.BATCH_MEMBERS,
     TrialAttr.CHECKPOINTS,
     TrialAttr.DIAGNOSTICS,
     TrialAttr.DIAGNOSTICS_ARTIFACT,
@@ -263,6 +265,8 @@ def _check_trial_attrs(values: Mapping[str, Any], seeds: Sequence[int] | None) -
             or not all(isinstance(v, str) and v for v in value.values())
         ):
             raise SchemaError(f"{where}: must be {{artifact_id, sha256}} (two non-empty strings)")
+        if key == TrialAttr.BATCH_MEMBERS and not (is_int(value) and value >= 1):
+            raise SchemaError(f"{where}: must be a positive integer (the members of the batch the trial trained in)")
         if key == TrialAttr.WORKER and not isinstance(value, str):
             raise SchemaError(f"{where}: must be a string <host>:<pid>")
         if key == TrialAttr.SNAPSHOT and not (

@@ -221,6 +221,7 @@ class TrialRecord:
     steps: tuple[int, ...] = ()
     train_seconds: tuple[float, ...] = ()
     eval_seconds: tuple[float, ...] = ()
+    batch_members: int | None = None
     checkpoints: tuple[CheckpointRef, ...] = ()
     diagnostics: dict[str, tuple[float, ...]] = field(default_factory=dict)
     diagnostics_artifact: dict[str, str] | None = None
@@ -329,6 +330,7 @@ def trial_record(trial: FrozenTrial) -> TrialRecord:
         diagnostics=diagnostics,
         diagnostics_artifact=_diagnostics_artifact(attrs.get(TrialAttr.DIAGNOSTICS_ARTIFACT), where),
         worker=attrs.get(TrialAttr.WORKER),
+        batch_members=attrs.get(TrialAttr.BATCH_MEMBERS),
         retried_from=trial.system_attrs.get("failed_trial"),
         released_from=None if released_from is None else int(released_from),
         released=TrialAttr.RELEASED in attrs,

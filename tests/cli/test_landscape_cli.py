@@ -110,6 +110,14 @@ def test_read_only_commands_leave_the_sqlite_storage_as_it_was(finished_landscap
         leftovers = sorted(p.name for p in db.parent.glob("gcrl_hpo.db-*"))
         assert leftovers == [], (args, leftovers)
         assert hashlib.sha256(db.read_bytes()).hexdigest() == before, f"{args[0]} changed the storage file"
+    # One batch of 4 configurations × 2 seeds per phase: each member's share is an eighth of the batch's wall time,
+    # and the shares add up to it.
+    import pandas as pd
+
+    rows = pd.read_csv(root / "rows.csv")
+    assert list(rows["member_train_seconds"]) == pytest.approx(list(rows["train_seconds"] / 8))
+    for _, phase in rows.groupby("phase"):
+        assert phase["member_train_seconds"].sum() == pytest.approx(phase["train_seconds"].iloc[0])
 
 
 def test_worker_checks_its_device_even_on_a_complete_landscape(finished_landscape):

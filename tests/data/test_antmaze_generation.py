@@ -267,3 +267,25 @@ def test_expert_evaluate_runs_the_navigate_controller_per_task(expert):
     # Five steps cannot reach any task's goal from its start cell: every task's rate is 0.
     row = next(line for line in result.output.splitlines() if "antmaze-medium-v0" in line and "0.00" in line)
     assert row.count("0.00") == 6
+
+
+def test_a_seeded_reset_gives_the_same_start_and_goal_whatever_numpy_drew_before():
+    import gymnasium
+
+    from gcrl_hpo.data.generation.antmaze import seeded_reset
+
+    env = gymnasium.make("antmaze-medium-v0")
+    try:
+        first = seeded_reset(env, 1003, 2)
+        goal = np.array(env.unwrapped.cur_goal_xy)
+        np.random.seed(12345)  # another draw of the global generator in between
+        again = seeded_reset(env, 1003, 2)
+        assert np.array_equal(first, again) and np.array_equal(goal, env.unwrapped.cur_goal_xy)
+        # The reset seed alone does not pin the start: OGBench's jitter draws from NumPy's global generator.
+        np.random.seed(1)
+        ob_a, _ = env.reset(seed=1003, options=dict(task_id=2))
+        np.random.seed(2)
+        ob_b, _ = env.reset(seed=1003, options=dict(task_id=2))
+        assert not np.array_equal(ob_a, ob_b)
+    finally:
+        env.close()

@@ -26,6 +26,7 @@ import queue as queue_module
 import traceback
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import gymnasium
 import numpy as np
@@ -76,6 +77,15 @@ def oracle_direction(maze, cache: dict[tuple[Cell, Cell], np.ndarray]) -> np.nda
     return offset / (np.linalg.norm(offset) + 1e-6)
 
 
+def seeded_reset(env: Any, seed: int, task_id: int) -> np.ndarray:
+    """Reset an OGBench maze env to evaluation task ``task_id`` reproducibly: ``seed`` seeds the env's reset and
+    NumPy's global generator, from which OGBench's maze draws the start and goal jitter (the global state is put back
+    by :func:`evaluate_navigate_controller`). Returns the first observation."""
+    np.random.seed(seed)
+    ob, _ = env.reset(seed=seed, options=dict(task_id=task_id))
+    return ob
+
+
 def evaluate_navigate_controller(
     env_name: str,
     expert: ExpertPolicy,
@@ -88,18 +98,20 @@ def evaluate_navigate_controller(
     without noise, on an antmaze env's 5 tasks (``reset(options=dict(task_id=k))``, success = ``info['success']``
     at the episode's last step, the env ending at the goal as OGBench's evaluation does).
 
-    ``on_episode(task, episode, success)`` after every episode. Returns ``{task_id: success rate}``.
+    Episode ``e`` of task ``k`` is seeded ``seed + 1000 k + e`` (:func:`seeded_reset`): the same seed gives the same
+    numbers. ``on_episode(task, episode, success)`` after every episode. Returns ``{task_id: success rate}``.
     """
     kwargs = {} if max_episode_steps is None else {"max_episode_steps": max_episode_steps}
     env = gymnasium.make(env_name, **kwargs)
     maze = env.unwrapped
     cache: dict[tuple[Cell, Cell], np.ndarray] = {}
     rates: dict[int, float] = {}
+    global_rng = np.random.get_state()
     try:
         for task in range(1, 6):
             successes = 0
             for episode in range(episodes_per_task):
-                ob, _ = env.reset(seed=seed + 1000 * task + episode, options=dict(task_id=task))
+                ob = seeded_reset(env, seed + 1000 * task + episode, task)
                 done, success = False, False
                 while not done:
                     expert_ob = np.concatenate([maze.get_ob(ob_type="states")[2:], oracle_direction(maze, cache)])
@@ -111,6 +123,7 @@ def evaluate_navigate_controller(
                     on_episode(task, episode, success)
             rates[task] = successes / episodes_per_task
     finally:
+        np.random.set_state(global_rng)
         env.close()
     return rates
 
