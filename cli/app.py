@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import sys
+
 import typer
 
 from gcrl_hpo import __version__
@@ -43,14 +45,27 @@ app.command("plan")(plan_command)
 
 
 def _version(value: bool) -> None:
-    if value:
+    if not value:
+        return
+    if "--verbose" in sys.argv[1:]:  # --version is eager: it runs before --verbose is parsed
+        import json
+
+        from gcrl_hpo.landscape.provenance import provenance
+
+        typer.echo(json.dumps(provenance(), indent=2))
+    else:
         typer.echo(f"gcrl-hpo {__version__}")
-        raise typer.Exit()
+    raise typer.Exit()
 
 
 @app.callback()
 def root(
-    version: bool = typer.Option(False, "--version", callback=_version, is_eager=True, help="Print the version."),
+    version: bool = typer.Option(
+        False, "--version", callback=_version, is_eager=True, help="Print the version (with --verbose: provenance)."
+    ),
+    verbose: bool = typer.Option(
+        False, "--verbose", help="With --version: the code revision, library versions and machine, as JSON."
+    ),
 ) -> None:
     """Trainability landscapes for offline goal-conditioned RL on OGBench."""
     import optuna  # here rather than at start-up: `gcrl-hpo --help` needs no Optuna

@@ -41,12 +41,14 @@ import sqlalchemy
 import sqlalchemy.exc
 from optuna.exceptions import ExperimentalWarning, UpdateFinishedTrialError
 from optuna.storages import BaseStorage, RDBStorage, RetryHeartbeatStaleTrialCallback
+from optuna.study import StudyDirection
 from optuna.trial import FrozenTrial, TrialState
 
 from gcrl_hpo.storage.interruption import interrupt_point, storage_call
 from gcrl_hpo.storage.locks import landscape_lock
 from gcrl_hpo.storage.outages import DEFAULT_OUTAGE_SECONDS, cause_text, ride_out
 from gcrl_hpo.storage.schema.attributes import RELEASED_FROM_ATTR, RESULT_ATTRS, TrialAttr
+from gcrl_hpo.storage.schema.best import pick_best
 from gcrl_hpo.storage.schema.names import parse_study_name
 from gcrl_hpo.storage.trial_ids import storage_trial_id
 from gcrl_hpo.storage.urls import StorageError, mask_password, resolve_storage_url, sqlite_path, storage_kind
@@ -290,6 +292,18 @@ class _Storage(RDBStorage):
         if self.engine.dialect.name == "sqlite":
             _install_sqlite_hooks(self.engine)
 
+    def _get_best_trial_id(self, study_id: int, direction: StudyDirection) -> int:
+        """What ``study.best_trial`` (and optuna-dashboard) asks for: in a study of gcrl-hpo's trials, the best by
+        gcrl-hpo's rule (``schema.best``: ties by mean R_dist, then config index); in any other, Optuna's."""
+        complete = self.get_all_trials(study_id, deepcopy=False, states=(TrialState.COMPLETE,))
+        if (
+            direction == StudyDirection.MAXIMIZE
+            and complete
+            and all(TrialAttr.CONFIG_INDEX in trial.user_attrs for trial in complete)
+        ):
+            return storage_trial_id(pick_best(complete))
+        return super()._get_best_trial_id(study_id, direction)
+
 
 # BaseStorage's methods, RDBStorage's heartbeat methods and the stale-trial query optuna.storages.fail_stale_trials
 # makes. A write whose commit reached the server just before the connection dropped can be repeated; the queue is
@@ -322,7 +336,7 @@ def storage_fail_fast() -> Iterator[None]:
 
 
 def _ridden_out(name: str) -> Callable[..., Any]:
-    method = getattr(RDBStorage, name)
+    method = _Storage.__dict__.get(name) or getattr(RDBStorage, name)  # _Storage's own override, else Optuna's
 
     @functools.wraps(method)
     def call(self: _Storage, *args: Any, **kwargs: Any) -> Any:

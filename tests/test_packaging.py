@@ -1,4 +1,6 @@
-"""pyproject.toml lists every package of the source tree, so an installed (not editable) gcrl-hpo has them all."""
+"""pyproject.toml lists every package of the source tree, so an installed (not editable) gcrl-hpo has them all: the
+code packages (folders with an ``__init__.py``) and the data packages (folders of package data, e.g. the shipped
+expert's ``gcrl_hpo.expert.assets``)."""
 
 from __future__ import annotations
 
@@ -16,4 +18,7 @@ def test_every_package_folder_is_listed_in_pyproject():
         for init in (ROOT / folder).rglob("__init__.py"):
             parts = init.parent.relative_to(ROOT / folder).parts
             found.add(".".join((package, *parts)))
-    assert found == set(setuptools["packages"])
+    data_packages = set(setuptools.get("package-data", {}))
+    for package in data_packages:
+        assert (ROOT / package.replace(".", "/")).is_dir(), f"package-data names {package}, which is not a folder"
+    assert found | data_packages == set(setuptools["packages"])

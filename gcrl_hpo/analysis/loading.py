@@ -204,6 +204,11 @@ class LandscapeData:
         return all(p.complete for p in self.phases)
 
     @property
+    def provenance(self) -> dict[str, Any] | None:
+        """The first phase's provenance (the code, libraries and machine that created it), if recorded."""
+        return next((p.provenance for p in self.record.phases if p.provenance), None)
+
+    @property
     def agent_config(self) -> dict[str, Any]:
         """The resolved agent config stored with the landscape (a phase's ``agent_config``), else the spec's
         ``[agent_config]`` overrides; ``{}`` when neither is stored."""

@@ -416,6 +416,17 @@ def _index(analysis: Analysis, report: Report, figures: list[tuple[str, str, Pat
         ]
     )
     lines += ["## Landscapes\n", markdown_table(status)]
+    recorded = [(land.name, land.provenance) for land in analysis.landscapes if land.provenance]
+    if recorded:
+        lines.append("## Provenance\n")
+        for name, where in recorded:
+            libraries = ", ".join(f"{k} {v}" for k, v in (where.get("libraries") or {}).items() if v)
+            revision = where.get("git_revision") or "not a checkout"
+            device = where.get("device_name") or where.get("device") or "?"
+            lines.append(
+                f"- {name}: gcrl-hpo {where.get('gcrl_hpo')} ({revision}), Python {where.get('python')}, {libraries}; "
+                f"{where.get('cpu')} × {where.get('cpu_count')}, device {device}\n"
+            )
     missing = analysis.missing + report.missing
     lines.append("## Missing\n")
     lines.append("".join(f"- {line}\n" for line in missing) if missing else "Nothing: every table is complete.\n")

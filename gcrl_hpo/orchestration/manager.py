@@ -27,6 +27,7 @@ from gcrl_hpo.errors import GcrlHpoError
 from gcrl_hpo.landscape.design import DesignPoint, landscape_design
 from gcrl_hpo.landscape.execution import identity_differences
 from gcrl_hpo.landscape.numerics import check_numerics
+from gcrl_hpo.landscape.provenance import provenance
 from gcrl_hpo.landscape.spec import LandscapeSpec, spec_from_dict
 from gcrl_hpo.storage.locks import landscape_lock
 from gcrl_hpo.storage.schema import (
@@ -38,6 +39,7 @@ from gcrl_hpo.storage.schema import (
     completed_configs,
     enqueue_config,
     name_objective,
+    pick_best,
     study_name,
     write_study_attrs,
 )
@@ -182,6 +184,7 @@ def write_phase_attrs(
         end_step=steps[phase - 1],
         lineage=lineage,
         status=STATUS_RUNNING,
+        provenance=provenance(str(spec.device)),
     )
     name_objective(study)
     write_study_attrs(study, spec=spec.to_dict())
@@ -205,16 +208,6 @@ def _enqueue_missing(study: optuna.Study, spec: LandscapeSpec, design: list[Desi
 def completed_by_config(study: optuna.Study) -> dict[int, FrozenTrial]:
     """config index → its COMPLETE trial (the first, if the storage somehow holds two)."""
     return completed_configs(study, strict=False)
-
-
-def pick_best(trials: list[FrozenTrial]) -> FrozenTrial:
-    """Highest mean success; ties by mean R_dist; then the lowest config index."""
-
-    def key(trial: FrozenTrial) -> tuple[float, float, int]:
-        r_dist = trial.user_attrs.get(TrialAttr.R_DIST) or [0.0]
-        return (-float(trial.value), -sum(r_dist) / len(r_dist), int(trial.user_attrs[TrialAttr.CONFIG_INDEX]))
-
-    return min(trials, key=key)
 
 
 def phase_counts(study: optuna.Study) -> dict[str, int]:

@@ -50,6 +50,7 @@ from gcrl_hpo.landscape.design import DesignPoint
 from gcrl_hpo.landscape.spec import LandscapeSpec
 from gcrl_hpo.metrics.extraction import awr_concentration
 from gcrl_hpo.orchestration.stopping import StopRequest, WorkerStopped
+from gcrl_hpo.storage.schema import trial_value
 from gcrl_hpo.training.checkpoint import (
     MemberCheckpoint,
     TrainingSnapshot,
@@ -199,8 +200,8 @@ class ConfigResult:
 
     @property
     def mean_success(self) -> float:
-        """S̄_t(λ): the trial's value."""
-        return float(np.mean(self.success))
+        """S̄_t(λ): the trial's value (``schema.trial_value``: rounded to the fraction it is)."""
+        return trial_value(self.success)
 
     @property
     def mean_r_dist(self) -> float:

@@ -31,7 +31,7 @@ from gcrl_hpo.orchestration.manager import (
     stored_fingerprint,
     stored_spec_dict,
 )
-from gcrl_hpo.orchestration.stopping import STOP, WorkerStopped, stop_on_signals
+from gcrl_hpo.orchestration.stopping import STOP, WorkerStopped, exit_at_once, stop_on_signals
 from gcrl_hpo.orchestration.worker import WorkerContext, run_worker, work_once
 from gcrl_hpo.storage.artifacts import check_artifact_uri, open_artifact_store
 from gcrl_hpo.storage.rdb import StorageMissingError, fail_stale, open_storage
@@ -109,12 +109,8 @@ def _worker_process(
         stopped = True
     finally:
         ctx.close()
-    if stopped:
-        # Everything is released and written; skip the interpreter's teardown (seconds of garbage collection with
-        # torch loaded), so a stopped worker is gone at once.
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(0)
+    if stopped:  # everything is released and written: gone at once, without the interpreter's teardown
+        exit_at_once(0)
 
 
 def prepare_landscape(

@@ -1,4 +1,4 @@
-"""Stopping a worker cleanly: a process-wide stop request, and SIGTERM / SIGHUP turned into one.
+"""Stopping a worker cleanly: a process-wide stop request, and SIGTERM / SIGHUP / SIGINT turned into one.
 
 A batch scheduler stops a job with a signal (SLURM sends SIGTERM at preemption and at the time limit, or earlier with
 ``#SBATCH --signal=TERM@120``; a closed terminal sends SIGHUP). A worker that is stopped gives its claimed trials back
@@ -7,7 +7,8 @@ snapshot of their training state, so the trials' next worker resumes from there 
 
 - :data:`STOP` is the process's :class:`StopRequest`. Anything may call ``STOP.request(reason)`` (a signal handler,
   a launcher thread that sees the time limit coming): the request is recorded once, with the time it was made.
-- :func:`stop_on_signals` installs handlers (default SIGTERM and SIGHUP) that request the stop, and restores the
+- :func:`stop_on_signals` installs handlers (default SIGTERM, SIGHUP and SIGINT: Ctrl-C stops as cleanly; a second
+  Ctrl-C raises :class:`KeyboardInterrupt` at once) that request the stop, and restores the
   previous handlers afterwards. Outside a :meth:`StopRequest.deferred` section the handler also raises
   :class:`WorkerStopped` in the main thread at once (idle polling, evaluation, uploads: the claimed trials are then
   released by the code that claimed them); inside one (the training loop, a release in progress) it only records the
@@ -20,7 +21,7 @@ snapshot of their training state, so the trials' next worker resumes from there 
 
 :class:`WorkerStopped` derives from :class:`BaseException` (like :class:`KeyboardInterrupt`): ``except Exception``
 blocks never swallow it. Its :attr:`~WorkerStopped.exit_code` is 128 + the signal number (143 for SIGTERM, 129 for
-SIGHUP; 143 for a request without a signal), what a shell reports for a process killed by that signal.
+SIGHUP, 130 for SIGINT; 143 for a request without a signal), what a shell reports for a process killed by that signal.
 """
 
 from __future__ import annotations
@@ -48,7 +49,7 @@ __all__ = [
 ]
 
 #: The signals :func:`stop_on_signals` turns into a stop request by default.
-DEFAULT_SIGNALS: tuple[signal.Signals, ...] = (signal.SIGTERM, signal.SIGHUP)
+DEFAULT_SIGNALS: tuple[signal.Signals, ...] = (signal.SIGTERM, signal.SIGHUP, signal.SIGINT)
 #: Seconds after a stop request within which a worker has given its trials back (a snapshot written on the way out
 #: must fit in what is left of them).
 RELEASE_WITHIN_SECONDS = 5.0
@@ -180,6 +181,8 @@ class StopRequest:
         return self._defer_depth > 0
 
     def _on_signal(self, signum: int, frame: Any) -> None:
+        if signum == signal.SIGINT and self.requested:
+            raise KeyboardInterrupt  # Ctrl-C a second time: stop now, whatever is half done
         # A programmatic request from another thread arrives here too (pthread_kill): it keeps its own reason.
         self.request(signal.Signals(signum).name, signum)
         if self.deferring or self._raised:

@@ -12,6 +12,7 @@ here (``from gcrl_hpo.storage.schema import read_landscape``). Its modules, each
 * :mod:`~gcrl_hpo.storage.schema.attributes`: the attribute keys (:class:`StudyAttr`, :class:`TrialAttr` and their
   groups), their validation, and the writers that refuse unknown keys and malformed values
   (:func:`write_study_attrs`, :func:`write_trial_attrs`, :func:`enqueue_config`, :func:`param_distributions`).
+* :mod:`~gcrl_hpo.storage.schema.best`: the one rule for a phase's best trial (:func:`pick_best`).
 * :mod:`~gcrl_hpo.storage.schema.records`: the typed records and the readers analysis uses (:func:`read_landscape`,
   :func:`list_landscapes`, :func:`trial_record`, :func:`completed_configs`; as pandas frames:
   :mod:`gcrl_hpo.storage.frames`).
@@ -35,6 +36,7 @@ from gcrl_hpo.storage.schema.attributes import (
     STATUSES,
     STUDY_ATTRS,
     TRIAL_ATTRS,
+    VALUE_DIGITS,
     StudyAttr,
     TrialAttr,
     enqueue_config,
@@ -47,6 +49,7 @@ from gcrl_hpo.storage.schema.attributes import OBJECTIVE_NAMES as OBJECTIVE_NAME
 from gcrl_hpo.storage.schema.attributes import RELEASED_FROM_ATTR as RELEASED_FROM_ATTR
 from gcrl_hpo.storage.schema.attributes import name_objective as name_objective
 from gcrl_hpo.storage.schema.attributes import recomputed_diagnostics as recomputed_diagnostics
+from gcrl_hpo.storage.schema.best import best_key, pick_best
 from gcrl_hpo.storage.schema.errors import DuplicateResultError, LandscapeNotFoundError, SchemaError
 from gcrl_hpo.storage.schema.names import (
     checkpoint_filename,
@@ -83,6 +86,7 @@ __all__ = [
     "STATUS_RUNNING",
     "STUDY_ATTRS",
     "TRIAL_ATTRS",
+    "VALUE_DIGITS",
     "BestTrial",
     "CheckpointRef",
     "DuplicateResultError",
@@ -94,6 +98,7 @@ __all__ = [
     "StudyAttr",
     "TrialAttr",
     "TrialRecord",
+    "best_key",
     "checkpoint_filename",
     "completed_trials_by_config",
     "completed_configs",
@@ -106,6 +111,7 @@ __all__ = [
     "read_landscape",
     "read_phase",
     "parse_snapshot_artifact_id",
+    "pick_best",
     "snapshot_artifact_id",
     "study_name",
     "trial_record",

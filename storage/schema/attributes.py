@@ -88,6 +88,7 @@ class StudyAttr:
     LANDSCAPE_METRICS = "landscape_metrics"
     RECOMPUTED_DIAGNOSTICS = "diagnostics_recomputed"
     DATASET_FINGERPRINT = "dataset_fingerprint"
+    PROVENANCE = "provenance"
 
 
 class TrialAttr:
@@ -184,6 +185,9 @@ def check_study_attr(key: str, value: Any) -> None:
         )
         if not splits_ok or not isinstance(value.get("algorithm"), str):
             raise fail("must be {algorithm, train: {file, sha256}, val: {file, sha256}}")
+    elif key == StudyAttr.PROVENANCE:
+        if not isinstance(value, Mapping) or not isinstance(value.get("gcrl_hpo"), str):
+            raise fail("must be a dict with at least gcrl_hpo (the version), as landscape.provenance writes it")
     elif key == StudyAttr.LINEAGE:
         if value is not None:
             Lineage.from_dict(value)
@@ -338,11 +342,16 @@ def write_trial_attrs(storage: BaseStorage, trial_id: int, **attrs: Any) -> None
         storage.set_trial_user_attr(trial_id, key, value)
 
 
+#: Decimals a trial value is stored (and compared) at: its seeds' successes are fractions of episodes, and their mean
+#: is stored as the fraction it is (0.3, not 0.30000000000000004).
+VALUE_DIGITS = 12
+
+
 def trial_value(success: Sequence[float]) -> float:
-    """A trial's value S̄_t(λ): the mean success over its seeds."""
+    """A trial's value S̄_t(λ): the mean success over its seeds, rounded to :data:`VALUE_DIGITS` decimals."""
     if not success:
         raise SchemaError("a trial's value needs at least one seed's success")
-    return float(sum(float(s) for s in success) / len(success))
+    return round(float(sum(float(s) for s in success) / len(success)), VALUE_DIGITS)
 
 
 def enqueue_config(

@@ -74,6 +74,11 @@ class PhaseRecord:
     def complete(self) -> bool:
         return self.status == STATUS_COMPLETE
 
+    @property
+    def provenance(self) -> dict[str, Any] | None:
+        """The code, libraries and machine of the process that created the phase (absent in older phases)."""
+        return self.user_attrs.get(StudyAttr.PROVENANCE)
+
     @classmethod
     def from_study(cls, name: str, user_attrs: Mapping[str, Any]) -> PhaseRecord:
         """Parse a phase study's name and user attributes; :class:`SchemaError` if they break the schema."""

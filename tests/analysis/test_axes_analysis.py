@@ -34,6 +34,7 @@ from gcrl_hpo.metrics.robustness import (
     unit_coordinates,
 )
 from gcrl_hpo.storage.rdb import open_storage
+from gcrl_hpo.storage.schema import VALUE_DIGITS
 
 AXES = {"expectile": {"low": 0.5, "high": 0.99}, "batch_size": {"low": 64, "high": 1024, "log": True, "type": "int"}}
 NAMES = ("learning_rate", "awr_temperature", "batch_size", "expectile")  # canonical order: batch_size first
@@ -43,6 +44,11 @@ OPTIONS = AnalysisOptions(r2_boot=50, n_trees=30, pd_grid=6)
 
 # ---------------------------------------------------------------------------------------------------------------------
 # Pure functions
+
+
+def _values(made) -> np.ndarray:
+    """Phase 2's trial values as stored: seed-mean success rounded to the fraction it is (schema.trial_value)."""
+    return np.round(made.success[1].mean(axis=1), VALUE_DIGITS)
 
 
 def test_axis_unit_coordinates_scale_log_axes_on_their_log():
@@ -208,7 +214,7 @@ def test_final_table_names_the_best_configuration_on_every_axis(stored):
     _, made, analysis = stored
     row = _row(analysis, "final_landscape", "d4")
     best = row["best_config"]
-    means = made.success[1].mean(axis=1)
+    means = _values(made)
     assert means[best] == means.max()
     assert row["best_expectile"] == pytest.approx(made.params["expectile"][best])
     assert row["best_batch_size"] == made.params["batch_size"][best]
@@ -234,7 +240,7 @@ def test_mobility_drift_is_over_every_axis_min_max_scaled_with_log_axes_logged(s
 def test_sampled_space_has_an_r2_and_a_pd_range_per_axis(stored):
     _, made, analysis = stored
     row = _row(analysis, "sampled_space", "d4")
-    y = made.success[1].mean(axis=1)
+    y = _values(made)
     positive = made.params["awr_temperature"] > 0
     y = y[positive]
     x = {n: made.params[n][positive] for n in NAMES}
@@ -250,7 +256,7 @@ def test_sampled_space_has_an_r2_and_a_pd_range_per_axis(stored):
 
 def test_fanova_table_covers_every_axis_and_pair(stored):
     _, made, analysis = stored
-    y = made.success[1].mean(axis=1)
+    y = _values(made)
     frame = pd.DataFrame({n: made.params[n] for n in NAMES})
     optuna = fanova_importances(frame, y, seed=0, log_params=LOGGED, normalize=False)
     rows = [r for r in analysis.tables["fanova"].frame.to_dict("records") if r["landscape"] == "d4"]
@@ -276,7 +282,7 @@ def test_landscape_figure_draws_a_named_slice_or_the_two_most_important_axes(sto
     assert "(η, expectile)" in result.caption and "α, batch_size held at each phase's best" in result.caption
     assert "other axes at the best configuration" in result.figure.get_suptitle()
     frame = pd.DataFrame({n: made.params[n] for n in NAMES})
-    importance = fanova_importances(frame, made.success[1].mean(axis=1), seed=0, log_params=LOGGED, normalize=False)
+    importance = fanova_importances(frame, _values(made), seed=0, log_params=LOGGED, normalize=False)
     top = sorted(sorted(importance, key=lambda n: -importance[n])[:2], key=NAMES.index)
     assert default_slice_axes(land, 2) == tuple(top)
     assert "most important by fANOVA" in landscape_figure(land, grid=8).caption
@@ -400,7 +406,7 @@ def test_mobility_drift_is_over_the_swept_axes(pinned):
 def test_sampled_space_fits_the_swept_axes_only(pinned):
     _, made, analysis = pinned
     m = made["pin3"]
-    y = m.success[1].mean(axis=1)
+    y = _values(m)
     x = {a: _z(np.log(m.params[a])) if a in LOGGED else _z(m.params[a]) for a in PIN3}
     row = _row(analysis, "sampled_space", "pin3")
     assert row["n_configs"] == 16  # no α = 0 filter: α is pinned, not a (log) predictor
@@ -410,7 +416,7 @@ def test_sampled_space_fits_the_swept_axes_only(pinned):
     assert row["r2_batch_size"] == pytest.approx(_ols_r2([x["batch_size"]], y))
     assert not {"r2_alpha", "pd_range_alpha"} & _filled(row)  # the frame is shared: other rows' columns are NaN
     m1, row1 = made["pin1"], _row(analysis, "sampled_space", "pin1")
-    y1 = m1.success[1].mean(axis=1)
+    y1 = _values(m1)
     r2 = _ols_r2([_z(m1.params["expectile"])], y1)
     assert (
         row1["n_configs"] == 16
@@ -428,7 +434,7 @@ def test_sampled_space_fits_the_swept_axes_only(pinned):
     paper = log_linear_r2(
         mp.params["learning_rate"][positive],
         mp.params["awr_temperature"][positive],
-        mp.success[1].mean(axis=1)[positive],
+        _values(mp)[positive],
         n_boot=OPTIONS.r2_boot,
         seed=OPTIONS.seed,
     )
@@ -442,7 +448,7 @@ def test_fanova_is_over_the_swept_axes_only(pinned):
     for name, axes, log in (("pin3", PIN3, LOGGED), ("pin1", ("expectile",), ()), ("planepin", NAMES[:2], LOGGED)):
         m = made[name]
         frame = pd.DataFrame({a: m.params[a] for a in axes})
-        expected = fanova_importances(frame, m.success[1].mean(axis=1), seed=0, log_params=log, normalize=False)
+        expected = fanova_importances(frame, _values(m), seed=0, log_params=log, normalize=False)
         row = next(r for r in rows if r["landscape"] == name and r["phase"] == 2)
         assert {k.removeprefix("importance_") for k in _filled(row) if k.startswith("importance_")} == set(axes), name
         for axis in axes:
@@ -462,7 +468,7 @@ def test_the_figure_slices_swept_axes_and_draws_one_swept_axis_as_a_curve(pinned
     pin3, pin1, planepin = (_land(analysis, n) for n in ("pin3", "pin1", "planepin"))
     m = made["pin3"]
     frame = pd.DataFrame({a: m.params[a] for a in PIN3})
-    importance = fanova_importances(frame, m.success[1].mean(axis=1), seed=0, log_params=LOGGED, normalize=False)
+    importance = fanova_importances(frame, _values(m), seed=0, log_params=LOGGED, normalize=False)
     top = sorted(sorted(importance, key=lambda n: -importance[n])[:2], key=PIN3.index)
     assert default_slice_axes(pin3, 2) == tuple(top)
     result = landscape_figure(pin3, grid=8, axes=("learning_rate", "expectile"))

@@ -24,6 +24,7 @@ from gcrl_hpo.landscape.design import sobol_unit_points
 from gcrl_hpo.metrics.robustness import fanova_importances
 from gcrl_hpo.storage.artifacts import open_artifact_store
 from gcrl_hpo.storage.rdb import open_storage
+from gcrl_hpo.storage.schema import VALUE_DIGITS
 
 P, N, K, n = 3, 16, 3, 40
 T = P - 1  # the final phase, 0-based
@@ -52,7 +53,8 @@ def _arrays(rng: np.random.Generator) -> dict[str, np.ndarray]:
 
 
 def _means(success: np.ndarray) -> np.ndarray:
-    return success.mean(axis=-1)
+    """Trial values as stored: seed-mean success rounded to the fraction it is (schema.trial_value)."""
+    return np.round(success.mean(axis=-1), VALUE_DIGITS)
 
 
 def _best(success: np.ndarray, r_dist: np.ndarray) -> int:

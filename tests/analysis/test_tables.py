@@ -20,7 +20,7 @@ from gcrl_hpo.metrics.robustness import phase_resolved_correlation, subsampling_
 from gcrl_hpo.storage.artifacts import open_artifact_store
 from gcrl_hpo.storage.raw_arrays import RawArrays, RawArraysError, decode_raw_arrays, encode_raw_arrays
 from gcrl_hpo.storage.rdb import open_storage
-from gcrl_hpo.storage.schema import LandscapeNotFoundError
+from gcrl_hpo.storage.schema import LandscapeNotFoundError, trial_value
 
 # success[phase, config, seed]; seed means: phase 1 (0.7, 0.3, 0.6, 0.1), phase 2 (0.4, 0.8, 0.7, 0.4).
 SUCCESS = np.array(
@@ -208,7 +208,7 @@ def test_a_suite_has_one_row_per_agent_and_environment(tmp_path):
     table = analysis.tables["subsampling"]
     assert any("cube-single-play-v0" in line and "≥ 2 algorithms" in line for line in table.missing)
     means = {
-        label: np.array([np.mean(s) for s in frame["success"]])
+        label: np.array([trial_value(s) for s in frame["success"]])
         for label, frame in (
             ("QRL", analysis.landscapes[0].phase_results(2)),
             ("CRL", analysis.landscapes[1].phase_results(2)),

@@ -133,6 +133,9 @@ def test_dashboard_serves_the_phase_studies_trials_metrics_and_figures(finished_
     report = cli("report", "clitiny", "--out", "report", cwd=root)
     assert report.returncode == 0, report.stderr
     assert (root / "report" / "index.md").exists() and (root / "report" / "figures" / "landscape_clitiny.png").exists()
+    (landscape,) = json.loads((root / "report" / "analysis.json").read_text())["landscapes"]
+    assert landscape["provenance"]["libraries"]["torch"]
+    assert "## Provenance" in (root / "report" / "index.md").read_text()
     with socket.socket() as sock:
         sock.bind(("127.0.0.1", 0))
         port = sock.getsockname()[1]
@@ -155,6 +158,10 @@ def test_dashboard_serves_the_phase_studies_trials_metrics_and_figures(finished_
         with urllib.request.urlopen(f"http://127.0.0.1:{port}/api/studies/{names['clitiny/phase-1']}") as response:
             detail = json.load(response)
         assert len(detail["trials"]) == 4
+        # The dashboard's best trial is the phase's recorded best (gcrl-hpo's tie-break), the trial starred ★.
+        db = f"sqlite:///{root / 'gcrl-hpo-data' / 'gcrl_hpo.db'}"
+        recorded = optuna.load_study(study_name="clitiny/phase-1", storage=db).user_attrs["best"]["trial_number"]
+        assert [t["number"] for t in detail["best_trials"]] == [recorded]
         params = {p["name"] for p in detail["trials"][0]["params"]}
         assert params == {"learning_rate", "awr_temperature"}
         artifacts = [a for t in detail["trials"] for a in t.get("artifacts", [])]

@@ -5,6 +5,7 @@ query and Optuna into a ``StorageInternalError`` (5 of 60 signals did, before)."
 from __future__ import annotations
 
 import collections
+import os
 import random
 import signal
 import threading
@@ -64,3 +65,15 @@ def test_a_signal_during_an_outage_stops_at_the_next_retry_not_at_its_bound(rest
         elapsed = time.monotonic() - start
         timer.join()
     assert 1.5 < elapsed < 10.0, f"stopped {elapsed:.1f} s into the outage"
+
+
+def test_ctrl_c_stops_like_sigterm_and_a_second_ctrl_c_interrupts_at_once():
+    stop = StopRequest()
+    with stop_on_signals(stop=stop), stop.deferred():  # e.g. training: the first Ctrl-C is noticed at a boundary
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.05)
+        assert stop.requested and stop.error().exit_code == 130
+        with pytest.raises(KeyboardInterrupt):
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(1.0)
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler

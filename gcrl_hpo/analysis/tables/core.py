@@ -240,6 +240,7 @@ class Analysis:
                     ],
                     "missing": land.missing(),
                     "warnings": land.warnings,
+                    "provenance": land.provenance,
                 }
                 for land in self.landscapes
             ],
