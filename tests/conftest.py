@@ -1,9 +1,10 @@
-"""Shared test fixtures: synthetic compact datasets (fast, no simulator)."""
+"""Shared test fixtures: synthetic compact datasets (fast, no simulator); SIGINT as in a terminal."""
 
 from __future__ import annotations
 
 import importlib.util
 import os
+import signal
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +13,12 @@ import pytest
 from gcrl_hpo.data.dataset import GoalDataset
 
 os.environ.setdefault("MUJOCO_GL", "egl")
+
+# A test run started in the background (`make test &`, `nohup`) ignores SIGINT, and every process it starts would
+# inherit that: Ctrl-C tests and submitit's local cancel (a SIGINT to its controller) would hang. The tests stop
+# processes as a terminal would, so SIGINT is given back its default here.
+if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def _load_bench(name: str):

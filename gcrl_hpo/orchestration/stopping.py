@@ -220,8 +220,9 @@ STOP = StopRequest(_release_within_from_env())
 def stop_on_signals(signals: Iterable[int] = DEFAULT_SIGNALS, stop: StopRequest | None = None) -> Iterator[StopRequest]:
     """Within the block, ``signals`` request ``stop`` (default :data:`STOP`); see the module docstring.
 
-    The previous handlers are restored on exit. Handlers can be installed from the main thread only; elsewhere this
-    is a no-op that still yields the request (a thread's worker then stops at programmatic requests only).
+    The previous handlers are restored on exit. A signal the process ignores (``nohup``'s SIGHUP, SIGINT in a job
+    started in the background) stays ignored. Handlers can be installed from the main thread only; elsewhere this is
+    a no-op that still yields the request (a thread's worker then stops at programmatic requests only).
     """
     stop = STOP if stop is None else stop
     if threading.current_thread() is not threading.main_thread():
@@ -231,6 +232,8 @@ def stop_on_signals(signals: Iterable[int] = DEFAULT_SIGNALS, stop: StopRequest 
     previous_point = set_interrupt_point(stop._interrupt_point)
     try:
         for signum in signals:
+            if signal.getsignal(signum) == signal.SIG_IGN:
+                continue  # started ignoring it (nohup's SIGHUP, a background job's SIGINT): it stays ignored
             previous[signum] = signal.signal(signum, stop._on_signal)
             stop._installed.append(signum)
         yield stop

@@ -68,6 +68,7 @@ def test_a_signal_during_an_outage_stops_at_the_next_retry_not_at_its_bound(rest
 
 
 def test_ctrl_c_stops_like_sigterm_and_a_second_ctrl_c_interrupts_at_once():
+    before = signal.getsignal(signal.SIGINT)
     stop = StopRequest()
     with stop_on_signals(stop=stop), stop.deferred():  # e.g. training: the first Ctrl-C is noticed at a boundary
         os.kill(os.getpid(), signal.SIGINT)
@@ -76,4 +77,18 @@ def test_ctrl_c_stops_like_sigterm_and_a_second_ctrl_c_interrupts_at_once():
         with pytest.raises(KeyboardInterrupt):
             os.kill(os.getpid(), signal.SIGINT)
             time.sleep(1.0)
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert signal.getsignal(signal.SIGINT) is before
+
+
+def test_a_signal_the_process_ignores_stays_ignored():
+    before = signal.signal(signal.SIGHUP, signal.SIG_IGN)  # as under nohup
+    try:
+        stop = StopRequest()
+        with stop_on_signals(stop=stop):
+            assert signal.getsignal(signal.SIGHUP) == signal.SIG_IGN
+            assert signal.getsignal(signal.SIGTERM) == stop._on_signal
+            os.kill(os.getpid(), signal.SIGHUP)
+            time.sleep(0.05)
+            assert not stop.requested
+    finally:
+        signal.signal(signal.SIGHUP, before)

@@ -1,6 +1,6 @@
 """One manager at a time: two managers' phase transitions released at the same instant enqueue every configuration
-exactly once (on PostgreSQL and on SQLite), a worker's release beside a manager leaves each configuration queued once,
-and the lock is freed when its holder dies."""
+exactly once (on PostgreSQL and on SQLite), so do two whole `run`s started together, a worker's release beside a
+manager leaves each configuration queued once, and the lock is freed when its holder dies."""
 
 from __future__ import annotations
 
@@ -38,6 +38,39 @@ def _manager(url: str, dataset_dir: str, barrier, repeats: int) -> None:
 def _trials_per_config(url: str, name: str) -> collections.Counter:
     study = optuna.load_study(study_name=f"{name}/phase-1", storage=open_storage(url, create=False))
     return collections.Counter(int(t.user_attrs[TrialAttr.CONFIG_INDEX]) for t in study.get_trials(deepcopy=False))
+
+
+RUN_REPEATS = 3
+
+
+def _run(url: str, dataset_dir: str, artifacts: str, barrier, repeats: int) -> None:
+    """One `run` per repetition, started at the same instant as the other process's, of a new landscape."""
+    from gcrl_hpo.orchestration.runner import run_landscape
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    for i in range(repeats):
+        spec = tiny_spec(dataset_dir, name=f"runs-{i}", size=DESIGN, steps=(5, 10), members=4)
+        barrier.wait(timeout=300)
+        run_landscape(spec, url, artifacts, workers=1)
+
+
+def test_two_runs_started_together_train_each_configuration_once(fresh_postgres_url, dataset_dir, tmp_path):
+    from test_landscape_run import assert_each_config_once
+
+    open_storage(fresh_postgres_url)
+    context = multiprocessing.get_context("spawn")
+    barrier = context.Barrier(2)
+    args = (fresh_postgres_url, str(dataset_dir), str(tmp_path / "artifacts"), barrier, RUN_REPEATS)
+    runs = [context.Process(target=_run, args=args) for _ in range(2)]
+    for process in runs:
+        process.start()
+    for process in runs:
+        process.join(timeout=600)
+    assert [p.exitcode for p in runs] == [0, 0]
+    storage = open_storage(fresh_postgres_url, create=False)
+    for i in range(RUN_REPEATS):
+        # Both phases: every configuration enqueued, trained and COMPLETE exactly once, and nothing else.
+        assert_each_config_once(storage, tiny_spec(dataset_dir, name=f"runs-{i}", size=DESIGN, steps=(5, 10)))
 
 
 @pytest.fixture(params=["postgresql", "sqlite"])
