@@ -14,11 +14,14 @@ from gcrl_hpo.data.dataset import GoalDataset
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-# A test run started in the background (`make test &`, `nohup`) ignores SIGINT, and every process it starts would
-# inherit that: Ctrl-C tests and submitit's local cancel (a SIGINT to its controller) would hang. The tests stop
-# processes as a terminal would, so SIGINT is given back its default here.
+# A test run started in the background (`make test &`) ignores SIGINT, one under `nohup` SIGHUP, and every process it
+# starts inherits that (gcrl-hpo leaves an ignored signal ignored): the Ctrl-C and SIGHUP tests and submitit's local
+# cancel (a SIGINT to its controller) would hang or fail. The tests stop processes as a terminal would, so both
+# signals get their defaults back here.
 if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
     signal.signal(signal.SIGINT, signal.default_int_handler)
+if signal.getsignal(signal.SIGHUP) == signal.SIG_IGN:
+    signal.signal(signal.SIGHUP, signal.SIG_DFL)
 
 
 def _load_bench(name: str):
