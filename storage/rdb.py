@@ -413,6 +413,13 @@ def _copyable_system_attrs(system_attrs: dict[str, Any]) -> dict[str, Any]:
     return {key: value for key, value in system_attrs.items() if not key.startswith(_TRIAL_ONLY_SYSTEM_PREFIXES)}
 
 
+def _setup_collision(err: BaseException | None) -> bool:
+    """Whether ``err`` is one process's table set-up colliding with another's on a new storage."""
+    if isinstance(err, sqlalchemy.exc.IntegrityError):
+        return True
+    return isinstance(err, sqlalchemy.exc.ProgrammingError) and "already exists" in str(err.orig)
+
+
 def open_storage(
     url: str | None = None,
     heartbeat_interval: int = DEFAULT_HEARTBEAT_INTERVAL,
@@ -492,13 +499,16 @@ def open_storage(
                         skip_table_creation=not create,
                     )
                 break
-            except (sqlalchemy.exc.IntegrityError, optuna.exceptions.StorageInternalError) as err:
+            except (
+                sqlalchemy.exc.IntegrityError,
+                sqlalchemy.exc.ProgrammingError,
+                optuna.exceptions.StorageInternalError,
+            ) as err:
                 # Two processes opening one new storage at once (two creators, or a reader while the creator is still
                 # at it): Optuna's table set-up and alembic stamp in one collide with the other's (alembic_version's
-                # unique row, or its table's type). The tables exist now; open it again.
-                collided = isinstance(err, sqlalchemy.exc.IntegrityError) or isinstance(
-                    err.__cause__, sqlalchemy.exc.IntegrityError
-                )
+                # unique row, its table's type, or a table the other created first: "relation ... already exists").
+                # The tables exist now; open it again.
+                collided = _setup_collision(err) or _setup_collision(err.__cause__)
                 if not collided or attempt == _CREATE_ATTEMPTS - 1:
                     raise
                 time.sleep(0.2 * (attempt + 1))
