@@ -21,12 +21,18 @@ $(STAMP): pyproject.toml constraints.txt
 	touch $(STAMP)
 
 # The quickstart landscape: a small real dataset (generated once), then the landscape, resumable from gcrl-hpo-data/.
+# Each step is timed (tools/timed.sh); the split is printed at the end.
 demo: $(STAMP)
-	@test -f data/pointmaze-medium-navigate-v0.npz || \
+	@rm -f .demo-times
+	@test -f data/pointmaze-medium-navigate-v0.npz || tools/timed.sh .demo-times data \
 		$(BIN)/gcrl-hpo data generate pointmaze-medium-navigate-v0 --episodes 40 --seed 0 --dataset-dir data
-	$(BIN)/gcrl-hpo run studies/quickstart.toml
-	$(BIN)/gcrl-hpo diagnose quickstart --geometry-only --out reports/quickstart/figures
-	$(BIN)/gcrl-hpo report quickstart --out reports/quickstart
+	@tools/timed.sh .demo-times landscape $(BIN)/gcrl-hpo run studies/quickstart.toml
+	@tools/timed.sh .demo-times diagnose \
+		$(BIN)/gcrl-hpo diagnose quickstart --geometry-only --out reports/quickstart/figures
+	@tools/timed.sh .demo-times report $(BIN)/gcrl-hpo report quickstart --out reports/quickstart
+	@awk '{ total += $$2; line = line sprintf("%s %.0f s, ", $$1, $$2) } \
+		END { printf "demo time split: %stotal %.0f s\n", line, total }' .demo-times
+	@rm -f .demo-times
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

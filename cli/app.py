@@ -9,6 +9,7 @@ import typer
 from gcrl_hpo import __version__
 from gcrl_hpo.cli.analysis import analyze_command, diagnose_command, report_command
 from gcrl_hpo.cli.data import data_app
+from gcrl_hpo.cli.delete import delete_command
 from gcrl_hpo.cli.export import export_command
 from gcrl_hpo.cli.gc import gc_command
 from gcrl_hpo.cli.landscape import calibrate_command, dashboard, list_command, run, status, worker
@@ -41,6 +42,7 @@ app.command("report")(report_command)
 app.command("diagnose")(diagnose_command)
 app.command("export")(export_command)
 app.command("gc")(gc_command)
+app.command("delete")(delete_command)
 app.command("plan")(plan_command)
 
 

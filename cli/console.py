@@ -50,3 +50,12 @@ def user_errors() -> Iterator[None]:
     except KeyboardInterrupt:
         error_console.print("[yellow]interrupted[/]: nothing half-written was kept")
         raise typer.Exit(130) from None
+
+
+def format_bytes(n: float) -> str:
+    """A size for people: ``512 B``, ``3.4 KiB``, ``1.2 MiB``, ``2.0 GiB``."""
+    for unit in ("B", "KiB", "MiB", "GiB"):
+        if n < 1024 or unit == "GiB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1024
+    return f"{n} B"

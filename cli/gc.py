@@ -5,16 +5,8 @@ from __future__ import annotations
 import typer
 from rich.table import Table
 
-from gcrl_hpo.cli.console import console, user_errors
+from gcrl_hpo.cli.console import console, format_bytes, user_errors
 from gcrl_hpo.cli.landscape import ArtifactsOption, StorageOption
-
-
-def _size(n: int) -> str:
-    for unit in ("B", "KiB", "MiB", "GiB"):
-        if n < 1024 or unit == "GiB":
-            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
-        n /= 1024
-    return f"{n} B"
 
 
 def _age(seconds: float) -> str:
@@ -53,9 +45,11 @@ def gc_command(
         for column in ("kind", "artifact id", "size", "age", "recorded on"):
             table.add_column(column, justify="right" if column in ("size", "age") else "left")
         for orphan in orphans:
-            table.add_row(orphan.kind, orphan.artifact_id, _size(orphan.size), _age(orphan.age_seconds), orphan.where)
+            table.add_row(
+                orphan.kind, orphan.artifact_id, format_bytes(orphan.size), _age(orphan.age_seconds), orphan.where
+            )
         total = sum(o.size for o in orphans)
-        table.caption = f"{len(orphans)} objects, {_size(total)}"
+        table.caption = f"{len(orphans)} objects, {format_bytes(total)}"
         console.print(table)
         if any(o.kind == "unrecorded" for o in orphans):
             console.print(
@@ -68,4 +62,4 @@ def gc_command(
             console.print("nothing removed (dry run): add --delete to remove them")
             return
         freed = remove_orphans(open_artifact_store(artifacts), orphans)
-        console.print(f"removed {len(orphans)} objects, {_size(freed)} freed")
+        console.print(f"removed {len(orphans)} objects, {format_bytes(freed)} freed")

@@ -66,6 +66,20 @@ def execution_from_options(dataset_dir: str | None, device: str | None, members:
     return Execution(dataset_dir=dataset_dir, device=device, members_per_worker=members, compile=compile or None)
 
 
+def time_split_text(overview: Any) -> str:
+    """Where the landscape's batch time went, per part and per phase (from the trials' records)."""
+    totals: dict[str, float] = {}
+    per_phase = []
+    for phase in overview.phases:
+        seconds = phase.seconds or {}
+        for part, value in seconds.items():
+            totals[part] = totals.get(part, 0.0) + value
+        if seconds:
+            per_phase.append(f"phase {phase.phase} " + " + ".join(f"{v:.0f}" for v in seconds.values()) + " s")
+    parts = ", ".join(f"{part} {value:.0f} s" for part, value in totals.items())
+    return f"batch time, summed over its phases: {parts} ({'; '.join(per_phase)})"
+
+
 def landscape_table(storage: Any, landscape: str, top: int | None = None) -> Table:
     """Every configuration's seed-mean success (and R_dist) per phase; the best of each phase marked."""
     from gcrl_hpo.analysis.overview import landscape_overview
@@ -120,7 +134,8 @@ def run(
     (dataset_dir, device and [worker] settings may differ per machine; the refusal names every other field).
 
     Example: gcrl-hpo run studies/quickstart.toml --workers 2"""
-    from gcrl_hpo.analysis.publish import write_phase_note
+    from gcrl_hpo.analysis.overview import landscape_overview
+    from gcrl_hpo.analysis.publish import PhasePublisher
     from gcrl_hpo.landscape.spec import load_spec
     from gcrl_hpo.orchestration.runner import run_landscape
     from gcrl_hpo.orchestration.stopping import WorkerStopped, exit_at_once, stop_on_signals
@@ -140,14 +155,16 @@ def run(
                     workers=workers,
                     on_event=progress.on_event,
                     execution=execution,
-                    on_phase_complete=write_phase_note,
+                    on_phase_complete=PhasePublisher(artifacts),
                 )
         except WorkerStopped as stopped:
             _report_stopped(stopped)
             exit_at_once(stopped.exit_code)
         console.print()
-        console.print(landscape_table(open_storage(storage, create=False), spec.name))
-        console.print(f"landscape {spec.name} complete in {time.perf_counter() - start:.0f} s")
+        overview = landscape_overview(open_storage(storage, create=False), spec.name)
+        console.print(_config_table(overview))
+        console.print(f"landscape {spec.name} complete in {time.perf_counter() - start:.0f} s", highlight=False)
+        console.print(time_split_text(overview), highlight=False, soft_wrap=True)
 
 
 def _report_stopped(stopped: Any) -> None:

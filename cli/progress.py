@@ -16,7 +16,7 @@ import os
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 from rich.console import Console
@@ -176,6 +176,7 @@ class LandscapeProgress:
         self._live: Live | None = None
         self._last_line = time.monotonic()
         self._last_key: tuple[Any, ...] | None = None
+        self._batch_start: tuple[float, int] | None = None  # (time, steps done) at a batch's first progress event
 
     @contextmanager
     def _display(self) -> Iterator[None]:
@@ -208,9 +209,19 @@ class LandscapeProgress:
         )
 
         if isinstance(event, TrainingProgress):
+            if self.train is None or event.done < self.train.done:
+                self._batch_start = (time.monotonic(), event.done)
             self.train = event
-        elif isinstance(event, StatusChanged):
-            self.status, self.train = event.status, None
+        elif isinstance(event, StatusChanged | TrialsCompleted | TrialsReleased):
+            self.train = None
+            if isinstance(event, StatusChanged):
+                self.status = event.status
+        elif isinstance(event, TrialsClaimed) and self.status is not None and self.status.phase == event.phase:
+            # The manager's counts are of its last pass; this worker's claim moves trials from waiting to running.
+            claimed = min(len(event.trials), self.status.waiting)
+            self.status = replace(
+                self.status, running=self.status.running + claimed, waiting=self.status.waiting - claimed
+            )
         if self._live is not None:
             if self.status is not None:
                 self._live.update(_status_table(self.name, self.status, self.train))
@@ -229,6 +240,8 @@ class LandscapeProgress:
                 self._line(f"phase {event.phase}: completed trials {event.trials}")
             case TrialsReleased():
                 self._line(f"phase {event.phase}: released trials {event.trials} ({event.reason})")
+            case TrainingProgress(done=done, total=total) if done >= total:
+                self._line(f"phase {event.phase}: {self._training_text()}; evaluating the {event.members} members")
             case TrainingProgress() if time.monotonic() - self._last_line >= self.every:
                 self._line(self._status_line())
 
@@ -242,9 +255,22 @@ class LandscapeProgress:
                 f"{s.waiting} waiting, {s.failed} failed, {rate}, ETA {format_eta(s.eta_seconds)}"
             )
         if self.train is not None:
-            t = self.train
-            parts.append(f"training step {t.done:,}/{t.total:,} × {t.members} members")
+            parts.append(self._training_text())
         return "; ".join(parts) or f"landscape {self.name}: starting"
+
+    def _training_text(self) -> str:
+        """The training batch's step, its measured member-steps/s and its ETA (from this batch's progress events)."""
+        t = self.train
+        where = f"step {t.done:,}/{t.total:,} × {t.members} members"
+        started, first = self._batch_start or (time.monotonic(), t.done)
+        seconds, done = time.monotonic() - started, t.done - first
+        if seconds <= 0 or done <= 0:
+            return f"training {where}"
+        rate = done / seconds  # steps/s of this batch since its first progress event
+        if t.done >= t.total:
+            return f"trained {where} in {format_eta(seconds)}, {rate * t.members:,.0f} member-steps/s"
+        eta = format_eta((t.total - t.done) / rate)
+        return f"training {where}, {rate * t.members:,.0f} member-steps/s, batch ETA {eta}"
 
     def _line(self, text: str) -> None:
         self._last_line = time.monotonic()

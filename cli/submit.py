@@ -149,7 +149,7 @@ def submit_command(
 
     Example: gcrl-hpo submit studies/paper/antmaze-medium-navigate-v0/gcivl.toml --workers 8 --storage
     postgresql://user@db/gcrl --artifacts s3://bucket/gcrl --slurm-partition gpu --time 240"""
-    from gcrl_hpo.analysis.publish import write_phase_note
+    from gcrl_hpo.analysis.publish import PhasePublisher
     from gcrl_hpo.errors import GcrlHpoError
     from gcrl_hpo.landscape.spec import load_spec
     from gcrl_hpo.orchestration.slurm import Resources, submit_landscape
@@ -187,7 +187,7 @@ def submit_command(
             executor=executor.value,
             dry_run=dry_run,
             on_event=job_log,
-            on_phase_complete=write_phase_note,
+            on_phase_complete=PhasePublisher(artifacts),
             manager=not workers_only,
         )
         where = mask_password(submission.storage_url)

@@ -37,7 +37,7 @@ def tune_command(
     phase continues the top 1/reduction configurations from their own checkpoints; with "best" it proposes new ones
     from the best trial's checkpoints. Run the same command on other machines (same --storage) to tune in parallel;
     a killed tuner's trials return to the queue and resume from their snapshots."""
-    from gcrl_hpo.analysis.publish import write_phase_note
+    from gcrl_hpo.analysis.publish import PhasePublisher
     from gcrl_hpo.landscape.spec import load_spec
     from gcrl_hpo.orchestration.stopping import WorkerStopped, exit_at_once, stop_on_signals
     from gcrl_hpo.orchestration.tuning import tune
@@ -67,7 +67,12 @@ def tune_command(
             with stop_on_signals():
                 execution = execution_from_options(dataset_dir, device, members_per_worker, compile)
                 tune(
-                    spec, storage, artifacts, on_event=on_event, execution=execution, on_phase_complete=write_phase_note
+                    spec,
+                    storage,
+                    artifacts,
+                    on_event=on_event,
+                    execution=execution,
+                    on_phase_complete=PhasePublisher(artifacts),
                 )
         except WorkerStopped as stopped:
             _report_stopped(stopped)

@@ -36,7 +36,15 @@ from gcrl_hpo.storage.artifacts import PARTIAL_PREFIX, ArtifactError
 from gcrl_hpo.storage.schema.names import parse_snapshot_artifact_id, parse_study_name, study_name
 from gcrl_hpo.storage.urls import resolve_artifact_uri
 
-__all__ = ["DEFAULT_MIN_AGE", "Orphan", "StoredObject", "find_orphans", "list_stored_objects", "remove_orphans"]
+__all__ = [
+    "DEFAULT_MIN_AGE",
+    "Orphan",
+    "StoredObject",
+    "attribute_artifact_ids",
+    "find_orphans",
+    "list_stored_objects",
+    "remove_orphans",
+]
 
 DEFAULT_MIN_AGE = 3600.0
 """Seconds an object must have existed before it can be collected."""
@@ -93,17 +101,17 @@ def _s3_objects(uri: str) -> Iterator[StoredObject]:
                 yield StoredObject(key, int(item["Size"]), item["LastModified"].timestamp())
 
 
-def _attribute_ids(value: Any, out: set[str]) -> None:
+def attribute_artifact_ids(value: Any, out: set[str]) -> None:
     """Every string under an ``artifact_id`` key, at any depth of ``value`` (a JSON attribute value)."""
     if isinstance(value, dict):
         for key, item in value.items():
             if key == "artifact_id" and isinstance(item, str):
                 out.add(item)
             else:
-                _attribute_ids(item, out)
+                attribute_artifact_ids(item, out)
     elif isinstance(value, (list, tuple)):
         for item in value:
-            _attribute_ids(item, out)
+            attribute_artifact_ids(item, out)
 
 
 def _references(storage: BaseStorage, landscape: str) -> tuple[set[str], set[str], dict[str, str]]:
@@ -114,7 +122,7 @@ def _references(storage: BaseStorage, landscape: str) -> tuple[set[str], set[str
     trial_uploads: dict[str, str] = {}
     for frozen in storage.get_all_studies():
         study_id = storage.get_study_id_from_name(frozen.study_name)
-        _attribute_ids(storage.get_study_user_attrs(study_id), referenced)
+        attribute_artifact_ids(storage.get_study_user_attrs(study_id), referenced)
         for key in storage.get_study_system_attrs(study_id):
             if key.startswith("artifacts:"):
                 artifact_id = key.removeprefix("artifacts:")
@@ -123,7 +131,7 @@ def _references(storage: BaseStorage, landscape: str) -> tuple[set[str], set[str
         parsed = parse_study_name(frozen.study_name)
         ours = parsed is not None and parsed[0] == landscape
         for trial in storage.get_all_trials(study_id, deepcopy=False):
-            _attribute_ids(trial.user_attrs, referenced)
+            attribute_artifact_ids(trial.user_attrs, referenced)
             for meta in get_all_artifact_meta(trial, storage=storage):
                 recorded.add(meta.artifact_id)
                 if ours:

@@ -46,7 +46,9 @@ _PHASE_COLUMNS = [
     "train_seconds",
     "eval_seconds",
     "batch_members",
+    "diagnostics_seconds",
     "diagnostics",
+    "curves_artifact",
     "worker",
 ]
 _MEMBER_COLUMNS = [
@@ -140,7 +142,9 @@ def phase_table(
                 "train_seconds": trial.train_seconds,
                 "eval_seconds": trial.eval_seconds,
                 "batch_members": trial.batch_members,
+                "diagnostics_seconds": trial.diagnostics_seconds,
                 "diagnostics": trial.diagnostics,
+                "curves_artifact": trial.curves_artifact,
                 "worker": trial.worker,
             }
         )

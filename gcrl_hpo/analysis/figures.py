@@ -2,13 +2,16 @@
 
 * :func:`landscape_figure` — one landscape's response surfaces, a row of phases (the row shows mobility): a Gaussian
   process regressor over (log₁₀ η, α) fitted to the seed-mean R_dist of the evaluated configurations, drawn as a
-  filled contour, with the configurations on top, the best one starred, and the regions reaching 80 %, 90 % and 95 %
-  of the best observed R_dist (top-20/10/5 %) outlined. The surface is for the eye only: every number in the tables
-  comes from the raw evaluations. A landscape with more axes is drawn as the 2-D slice of two of them (``axes=``;
-  by default the two most important by fANOVA): the GP is fitted over every axis and drawn with the others held at
-  each phase's best configuration, as the title and the caption say. Pinned axes (``low == high``) are no axes of
-  the figure (the caption names their values); a landscape with one swept axis is drawn as a curve per phase: the GP
-  mean ± one standard deviation over that axis, with the configurations as dots.
+  filled contour, with the configurations on top, the best one by that same R_dist starred, and the regions reaching
+  80 %, 90 % and 95 % of the best observed R_dist outlined (``value="value"`` draws all of it on the seed-mean
+  success, the star then the phase's best trial). The outlines are thresholds on the value; "top-10 %" elsewhere
+  (table 6) is a count of configurations, so the figure never uses those words. The surface is for the eye only:
+  every number in the tables comes from the raw evaluations. A landscape with more axes is drawn as the 2-D slice of
+  two of them (``axes=``; by default the two most important by fANOVA): the GP is fitted over every axis and drawn
+  with the others held at each phase's best configuration by the measure drawn, as the title and the caption say.
+  Pinned axes (``low == high``) are no axes of the figure (the caption names their values); a landscape with one
+  swept axis is drawn as a curve per phase: the GP mean ± one standard deviation over that axis, with the
+  configurations as dots.
 * :func:`score_geometry_figure` — hexbin density of the state–goal score against the goal distance over the
   n × n state–goal cross-product of a validation batch, one panel per phase (``gcrl-hpo diagnose`` computes it).
 * :func:`diagnostic_scatter_figure` — per environment, one panel per diagnostic: the per-configuration diagnostic
@@ -49,11 +52,11 @@ __all__ = [
     "score_geometry_figure",
 ]
 
-#: Fractions of the best observed R_dist outlined on the surfaces (top-20 %, top-10 %, top-5 %) and their styles.
-REGION_LEVELS: tuple[tuple[float, str, str, float], ...] = (
-    (0.80, "top-20 %", "deepskyblue", 1.0),
-    (0.90, "top-10 %", "orange", 1.4),
-    (0.95, "top-5 %", "red", 1.8),
+#: Fractions of the best observed value outlined on the surfaces, with their colours and line widths.
+REGION_LEVELS: tuple[tuple[float, str, float], ...] = (
+    (0.80, "deepskyblue", 1.0),
+    (0.90, "orange", 1.4),
+    (0.95, "red", 1.8),
 )
 #: The diagnostics of the scatter figure (the five columns of the compact diagnostic table).
 SCATTER_DIAGNOSTICS: tuple[str, ...] = ("fr_auc", "gap", "mrr", "ess", "top5")
@@ -83,16 +86,43 @@ def _drawable_phases(
 
 
 def _draw_regions(ax: Any, surface: Any, z: np.ndarray, levels: np.ndarray) -> tuple[Any, np.ndarray]:
-    """The GP surface filled on ``levels`` and the top-20/10/5 % outlines of the best observed value of ``z``;
-    returns the filled contour (for the colour bar) and which configurations lie in the top-20 % region."""
+    """The GP surface filled on ``levels`` and the 80/90/95 %-of-best outlines of the best observed value of ``z``;
+    returns the filled contour (for the colour bar) and which configurations reach 80 % of the best."""
     clipped = np.clip(surface.z, levels[0], levels[-1])
     contour = ax.contourf(surface.x, surface.y, clipped, levels=levels, cmap="viridis")
     best_observed = float(z.max())
-    for fraction, _label, color, width in REGION_LEVELS:
+    for fraction, color, width in REGION_LEVELS:
         level = fraction * best_observed
         if surface.z.min() < level < surface.z.max():
             ax.contour(surface.x, surface.y, surface.z, levels=[level], colors=[color], linewidths=width)
     return contour, z >= REGION_LEVELS[0][0] * best_observed
+
+
+def _measure_label(value: str) -> str:
+    return "R_dist" if value == "r_dist_mean" else "success"
+
+
+def _best_row(landscape: LandscapeData, phase: int, rows: Any, value: str) -> Any:
+    """The configuration a panel stars: the phase's best trial when the figure draws the success (``value``), else
+    the highest ``value`` (ties: the lower configuration index), so the star is best by the measure drawn."""
+    if value == "value" or rows.empty:
+        return best_config(landscape, phase, rows)
+    order = rows.assign(_v=-rows[value].to_numpy(float))
+    return order.sort_values(["_v", "config_index"], kind="stable").iloc[0].drop("_v")
+
+
+def _surface_legend(figure: Figure, value: str) -> None:
+    """The legend of a surface figure: every outline and every marker, all on the measure drawn."""
+    label = _measure_label(value)
+    handles = [Line2D([], [], color=c, linewidth=w, label=f"≥ {f:.0%} of best {label}") for f, c, w in REGION_LEVELS]
+    handles += [
+        Line2D([], [], marker="o", color="black", markerfacecolor="white", linestyle="", markersize=5,
+               label=f"configuration ≥ {REGION_LEVELS[0][0]:.0%} of best"),
+        Line2D([], [], marker="o", color="black", alpha=0.6, linestyle="", markersize=4, label="other configuration"),
+        Line2D([], [], marker="*", color="red", markeredgecolor="black", linestyle="", markersize=10,
+               label=f"best {label}"),
+    ]  # fmt: skip
+    figure.legend(handles=handles, loc="outside lower center", ncol=3, fontsize=8, frameon=False)
 
 
 def _star(ax: Any, x: float, y: float) -> None:
@@ -211,7 +241,7 @@ def landscape_figure(
         contour, inside = _draw_regions(ax, surface, z, levels)
         ax.scatter(x[~inside], y[~inside], s=10, c="black", alpha=0.6, linewidths=0)
         ax.scatter(x[inside], y[inside], s=16, facecolors="white", edgecolors="black", linewidths=0.6)
-        best = best_config(landscape, phase, rows)
+        best = _best_row(landscape, phase, rows, value)
         if best is not None:
             _star(ax, math.log10(best["learning_rate"]), best["awr_temperature"])
         _phase_title(ax, landscape, phase)
@@ -219,13 +249,9 @@ def landscape_figure(
         ax.set_xlim(*bounds[0])
         ax.set_ylim(*bounds[1])
     axes[0].set_ylabel("α (AWR temperature)")
-    label = "R_dist" if value == "r_dist_mean" else "success"
+    label = _measure_label(value)
     figure.colorbar(contour, ax=list(axes), label=f"GP mean of {label} (visualisation only)", shrink=0.9, format="%.2f")
-    handles = [
-        Line2D([], [], color=c, linewidth=w, label=f"{lab} (≥ {f:.0%} of best)") for f, lab, c, w in REGION_LEVELS
-    ]
-    handles.append(Line2D([], [], marker="*", color="red", linestyle="", markersize=10, label="best configuration"))
-    figure.legend(handles=handles, loc="outside lower center", ncol=len(handles), fontsize=8, frameon=False)
+    _surface_legend(figure, value)
     figure.suptitle(f"{landscape.name}: {landscape.algorithm} on {landscape.environment}", fontsize=11)
     caption = f"Axes (η, α); {landscape.pinned_text}." if landscape.pinned_axes else ""
     return FigureResult(figure, missing, caption=caption)
@@ -259,8 +285,14 @@ def diagnostic_scatter_figure(
     drawable = [name for name in diagnostics if points[name]]
     if not drawable:
         return FigureResult(None, missing)
-    figure = _new_figure(2.8 * len(drawable), 3.0)
-    axes = figure.subplots(1, len(drawable), squeeze=False, sharey=True)[0]
+    # A grid of at most three columns (two rows for the default five diagnostics: it fits a paper's column).
+    columns = min(3, len(drawable))
+    rows_count = math.ceil(len(drawable) / columns)
+    figure = _new_figure(2.3 * columns, 2.2 * rows_count + 0.6)
+    grid_axes = figure.subplots(rows_count, columns, squeeze=False, sharey=True)
+    axes = list(grid_axes.reshape(-1)[: len(drawable)])
+    for spare in grid_axes.reshape(-1)[len(drawable) :]:
+        spare.set_axis_off()
     colors = {}
     palette = ["tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink", "tab:gray"]
     stats: dict[str, float] = {}
@@ -278,12 +310,11 @@ def diagnostic_scatter_figure(
             slope, intercept = np.polyfit(x_all, y_all, 1)
             grid = np.linspace(x_all.min(), x_all.max(), 20)
             ax.plot(grid, slope * grid + intercept, linestyle="--", color="black", linewidth=1)
-        ax.set_title(
-            f"{DIAGNOSTIC_LABELS[name]} (pooled r = {r:.2f})" if math.isfinite(r) else DIAGNOSTIC_LABELS[name],
-            fontsize=9,
-        )
-        ax.set_xlabel(DIAGNOSTIC_LABELS[name])
-    axes[0].set_ylabel("seed-mean success S̄_T(λ)")
+        ax.set_title(f"pooled r = {r:.2f}" if math.isfinite(r) else "pooled r: n/a", fontsize=8)
+        ax.set_xlabel(DIAGNOSTIC_LABELS[name], fontsize=8)
+        ax.tick_params(labelsize=7)
+    for row in grid_axes:
+        row[0].set_ylabel("success S̄_T(λ)", fontsize=8)
     handles = [Line2D([], [], marker="o", color=c, linestyle="", label=label) for label, c in colors.items()]
     figure.legend(handles=handles, loc="outside lower center", ncol=max(1, len(handles)), fontsize=8, frameon=False)
     environments = sorted({land.environment for land, _ in members})
@@ -359,7 +390,7 @@ def _slice_figure(
         rows = rows[np.isfinite(rows[value].to_numpy(float))]
         points = np.column_stack([axes[k].scaled(rows[names[k]].to_numpy(float)) for k in range(len(axes))])
         z = rows[value].to_numpy(float)
-        best = best_config(landscape, phase, rows)
+        best = _best_row(landscape, phase, rows, value)
         fixed = (
             np.array([axes[k].scaled(float(best[names[k]])) for k in range(len(axes))])
             if best is not None
@@ -382,14 +413,10 @@ def _slice_figure(
         ax.set_xlim(*bounds[i])
         ax.set_ylim(*bounds[j])
     panels[0].set_ylabel(_axis_title(axes[j], landscape))
-    label = "R_dist" if value == "r_dist_mean" else "success"
+    label = _measure_label(value)
     colorbar = f"GP mean of {label} (visualisation only)"
     figure.colorbar(contour, ax=list(panels), label=colorbar, shrink=0.9, format="%.2f")
-    handles = [
-        Line2D([], [], color=c, linewidth=w, label=f"{lab} (≥ {f:.0%} of best)") for f, lab, c, w in REGION_LEVELS
-    ]
-    handles.append(Line2D([], [], marker="*", color="red", linestyle="", markersize=10, label="best configuration"))
-    figure.legend(handles=handles, loc="outside lower center", ncol=len(handles), fontsize=8, frameon=False)
+    _surface_legend(figure, value)
     pair = f"({axes[i].label}, {axes[j].label})"
     suptitle = f"{landscape.name}: {landscape.algorithm} on {landscape.environment}"
     if held:
@@ -431,18 +458,18 @@ def _curve_figure(
         ax.fill_between(curve.x, curve.mean - curve.std, curve.mean + curve.std, color="tab:blue", alpha=0.25)
         ax.plot(curve.x, curve.mean, color="tab:blue", linewidth=1.5)
         ax.scatter(x, z, s=14, c="black", alpha=0.7, linewidths=0, zorder=4)
-        best = best_config(landscape, phase, rows)
+        best = _best_row(landscape, phase, rows, value)
         if best is not None:
             _star(ax, axis.scaled(float(best[axis.name])), float(best[value]))
         _phase_title(ax, landscape, phase)
         ax.set_xlabel(_axis_title(axis, landscape))
         ax.set_xlim(*bounds)
-    label = "R_dist" if value == "r_dist_mean" else "success"
+    label = _measure_label(value)
     panels[0].set_ylabel(label)
     handles = [
         Line2D([], [], color="tab:blue", linewidth=1.5, label="GP mean ± 1 std (visualisation only)"),
         Line2D([], [], marker="o", color="black", linestyle="", markersize=4, label="configurations"),
-        Line2D([], [], marker="*", color="red", linestyle="", markersize=10, label="best configuration"),
+        Line2D([], [], marker="*", color="red", linestyle="", markersize=10, label=f"best {label}"),
     ]
     figure.legend(handles=handles, loc="outside lower center", ncol=len(handles), fontsize=8, frameon=False)
     figure.suptitle(f"{landscape.name}: {landscape.algorithm} on {landscape.environment}; {axis.label}", fontsize=10)

@@ -43,6 +43,9 @@ class PhaseOverview:
     failed: int = 0
     best: BestTrial | None = None
     first_start: datetime | None = None  # when its first trial started training
+    #: Wall seconds its batches spent in ``training``, ``evaluation`` and ``diagnostics``: each complete trial's
+    #: share of its batch (its seeds ÷ the batch's members), summed; a trial stored before a part was recorded adds 0.
+    seconds: Mapping[str, float] | None = None
 
     @property
     def complete(self) -> bool:
@@ -66,6 +69,7 @@ class PhaseOverview:
             else {"config_index": best.config_index, "trial_number": best.trial_number, "success": best.value,
                   "r_dist": best.r_dist},
             "first_start": self.first_start.isoformat() if self.first_start else None,
+            "seconds": dict(self.seconds or {}),
         }  # fmt: skip
 
 
@@ -185,7 +189,30 @@ def _read_phase(storage: BaseStorage, record: PhaseRecord, size: int, rows: dict
         failed=failed,
         best=record.best,
         first_start=min((t.datetime_start for t in trials if t.datetime_start is not None), default=None),
+        seconds=_batch_seconds(done.values()),
     )
+
+
+#: The parts of a batch's wall time a trial records, by their trial attributes.
+_TIME_PARTS = {
+    "training": TrialAttr.TRAIN_SECONDS,
+    "evaluation": TrialAttr.EVAL_SECONDS,
+    "diagnostics": TrialAttr.DIAGNOSTICS_SECONDS,
+}
+
+
+def _batch_seconds(trials: Any) -> dict[str, float]:
+    """The phase's batch seconds per part (see :attr:`PhaseOverview.seconds`)."""
+    totals = dict.fromkeys(_TIME_PARTS, 0.0)
+    for trial in trials:
+        attrs = trial.user_attrs
+        seeds = len(attrs.get(TrialAttr.SEEDS) or []) or 1
+        members = attrs.get(TrialAttr.BATCH_MEMBERS) or seeds  # before batch sizes were recorded: its own batch
+        for part, key in _TIME_PARTS.items():
+            values = attrs.get(key) or []
+            if values and values[0] is not None:
+                totals[part] += float(values[0]) * seeds / members
+    return totals
 
 
 def landscape_overview(storage: BaseStorage, name: str) -> LandscapeOverview:

@@ -21,16 +21,19 @@ it); ``gcrl-hpo report`` refreshes it with the figures
 
 from __future__ import annotations
 
+import io
 import math
 import warnings
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import optuna
 from optuna.artifacts import get_all_artifact_meta
 
+from gcrl_hpo.analysis.curves import CURVES_PREFIX, curves_figure_name
 from gcrl_hpo.metrics.breadth import landscape_breadth
-from gcrl_hpo.storage.artifacts import sha256_hex, upload_bytes
+from gcrl_hpo.storage.artifacts import open_artifact_store, sha256_hex, upload_bytes
 from gcrl_hpo.storage.schema import (
     PARAM_NAMES,
     PhaseRecord,
@@ -41,7 +44,15 @@ from gcrl_hpo.storage.schema import (
     trial_record,
 )
 
-__all__ = ["phase_metrics", "phase_note", "publish_landscape", "write_phase_note"]
+__all__ = [
+    "attach_figures",
+    "phase_curves_png",
+    "phase_metrics",
+    "phase_note",
+    "PhasePublisher",
+    "publish_landscape",
+    "write_phase_note",
+]
 
 
 def phase_metrics(study: optuna.Study) -> dict[str, Any] | None:
@@ -149,6 +160,57 @@ def write_phase_note(study: optuna.Study, figures: list[str] | None = None) -> b
     return True
 
 
+def attach_figures(study: optuna.Study, store: Any, storage: Any, figures: dict[str, bytes]) -> None:
+    """Attach ``figures`` (file name → PNG bytes) to ``study`` and record their sha256 in ``landscape_metrics``
+    (refreshed too); a figure already attached with the same bytes is not uploaded again."""
+    metrics = phase_metrics(study) or {}
+    published = dict((study.user_attrs.get(StudyAttr.LANDSCAPE_METRICS) or {}).get("figures", {}))
+    attached = {meta.filename for meta in get_all_artifact_meta(study, storage=storage)}
+    for name, data in figures.items():
+        digest = sha256_hex(data)
+        if name in attached and published.get(name) == digest:
+            continue
+        upload_bytes(study, store, data, name, storage)
+        published[name] = digest
+    study.set_user_attr(StudyAttr.LANDSCAPE_METRICS, {**metrics, "figures": published})
+
+
+def phase_curves_png(storage: Any, store: Any, landscape: str, phase: int) -> bytes | None:
+    """The PNG of ``phase``'s learning curves (:func:`~gcrl_hpo.analysis.curves.curves_figure`), ``None`` when no
+    trial of it has curves."""
+    from gcrl_hpo.analysis.curves import curves_figure, load_phase_curves
+    from gcrl_hpo.analysis.loading import load_landscape
+
+    figure = curves_figure(load_phase_curves(load_landscape(storage, landscape), phase, store))
+    if figure is None:
+        return None
+    buffer = io.BytesIO()
+    figure.savefig(buffer, format="png", dpi=110)
+    return buffer.getvalue()
+
+
+@dataclass(frozen=True)
+class PhasePublisher:
+    """The ``on_phase_complete`` of ``run``, ``submit`` and ``tune``: attach the completed phase's learning-curves
+    figure to its study (read from the artifact store ``artifact_uri``), then write its note
+    (:func:`write_phase_note`). A failure only warns: the storage's records are written before, and a view of them
+    never stops the manager. Plain data, so a SLURM manager job can carry it."""
+
+    artifact_uri: str | None = None
+
+    def __call__(self, study: optuna.Study) -> None:
+        record = PhaseRecord.from_study(study.study_name, study.user_attrs)
+        storage = study._storage  # the manager's storage (Optuna has no public accessor)
+        try:
+            store = open_artifact_store(self.artifact_uri)
+            png = phase_curves_png(storage, store, record.landscape, record.phase)
+            if png is not None:
+                attach_figures(study, store, storage, {curves_figure_name(record.landscape, record.phase): png})
+        except Exception as err:  # noqa: BLE001 - a view of the storage, never a reason to stop the manager
+            warnings.warn(f"no learning-curves figure for {study.study_name}: {err}", stacklevel=2)
+        write_phase_note(study)
+
+
 def publish_landscape(storage: Any, store: Any, landscape: str, figures: list[Path]) -> list[str]:
     """Write ``landscape_metrics`` and the note into every phase study of ``landscape`` and attach ``figures`` (PNG
     paths).
@@ -162,17 +224,11 @@ def publish_landscape(storage: Any, store: Any, landscape: str, figures: list[Pa
             study = optuna.load_study(study_name=study_name(landscape, phase), storage=storage)
         except KeyError:
             break
-        metrics = phase_metrics(study) or {}
-        published = dict((study.user_attrs.get(StudyAttr.LANDSCAPE_METRICS) or {}).get("figures", {}))
-        attached = {meta.filename for meta in get_all_artifact_meta(study, storage=storage)}
-        for figure in figures:
-            data = figure.read_bytes()
-            digest = sha256_hex(data)
-            if figure.name in attached and published.get(figure.name) == digest:
-                continue
-            upload_bytes(study, store, data, figure.name, storage)
-            published[figure.name] = digest
-        study.set_user_attr(StudyAttr.LANDSCAPE_METRICS, {**metrics, "figures": published})
+        # Every figure of the report, but of the per-phase learning curves only this phase's.
+        mine = [
+            f for f in figures if not f.name.startswith(CURVES_PREFIX) or f.name == curves_figure_name(landscape, phase)
+        ]
+        attach_figures(study, store, storage, {figure.name: figure.read_bytes() for figure in mine})
         write_phase_note(study)
         updated.append(study.study_name)
         phase += 1

@@ -14,6 +14,7 @@ Layout of ``write_report(analysis, out)``::
                                            a landscape with more axes)
       figures/scatter_<environment>.png|pdf  diagnostics vs. success per configuration (one per environment)
       figures/score_geometry_<name>.png|pdf  score vs. goal distance hexbins (after ``gcrl-hpo diagnose``)
+      figures/learning_curves_<name>_phase-<i>.png|pdf  each phase's training scalars per configuration
 
 A table with no rows is still written (its missing items say why); a figure with nothing to draw is not, and the
 index says why. Nothing is printed.
@@ -358,6 +359,40 @@ def _figures(
         report.timings[f"figure scatter {env}"] = time.perf_counter() - start
     for land in analysis.landscapes:
         drawn.extend(_score_geometry(land, folder, report, formats, store))
+        drawn.extend(_learning_curves(land, folder, report, formats, store))
+    return drawn
+
+
+def _learning_curves(
+    land: LandscapeData, folder: Path, report: Report, formats: Sequence[str], store: Any | None
+) -> list[tuple[str, str, Path]]:
+    """One learning-curves figure per phase with results, from the trials' curves artifacts."""
+    from gcrl_hpo.analysis.curves import curves_figure, curves_figure_name, load_phase_curves
+
+    drawn = []
+    for phase in land.phases_with_results():
+        key = f"figure {curves_figure_name(land.name, phase)}"
+        if store is None:
+            report.missing.append(f"{key}: no artifact store given (--artifacts)")
+            continue
+        start = time.perf_counter()
+        curves = load_phase_curves(land, phase, store)
+        report.missing.extend(f"{key}: {line}" for line in curves.missing)
+        figure = curves_figure(curves)
+        if figure is None:
+            continue
+        stem = folder / Path(curves_figure_name(_safe(land.name), phase)).stem
+        for fmt in formats:
+            figure.savefig(stem.with_suffix(f".{fmt}"), dpi=150)
+            report.files.append(stem.with_suffix(f".{fmt}"))
+        report.timings[key] = time.perf_counter() - start
+        median = curves.median()
+        caption = (
+            f"Training scalars of phase {phase}, seed means per configuration: the best (config {curves.best}) in "
+            f"red, the median by success (config {median.config_index if median else '–'}) dashed, the others grey; "
+            "× marks a diverged member's last finite point. The y range is the 1st–99th percentile of the values."
+        )
+        drawn.append((f"Learning curves: {land.name}, phase {phase}", caption, stem))
     return drawn
 
 

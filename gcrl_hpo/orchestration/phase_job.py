@@ -59,6 +59,7 @@ from gcrl_hpo.training.checkpoint import (
     snapshot_state,
     stack_checkpoints,
 )
+from gcrl_hpo.training.curves import curve_every
 from gcrl_hpo.training.diagnostics import DiagnosticBatches, compute_diagnostics, maze_xy_dims
 from gcrl_hpo.training.train import Member, MemberTrainer
 
@@ -162,13 +163,16 @@ def _train(
     if steps <= 0:
         return
     log_every = max(1, min(100, total // 50))
+    every = curve_every(total)
     with stop.deferred() if stop is not None else contextlib.nullcontext():
         if stop is not None:
             stop.check()
         for k in range(1, steps + 1):
-            trainer.step()
+            info = trainer.step()
             step = first_step + k
             done = step - start_step
+            if done % every == 0 or step == end_step:
+                trainer.curves.record(step, info)
             if on_progress is not None and (done % log_every == 0 or step == end_step):
                 on_progress(done, total)
             if stop is not None and stop.requested:
@@ -184,7 +188,8 @@ class ConfigResult:
     """Results of one configuration (one trial) over its seeds, and its members' checkpoints (bytes).
 
     ``diagnostics`` is ``{name: [value per seed]}`` of :data:`gcrl_hpo.training.diagnostics.DIAGNOSTIC_NAMES` (NaN for a
-    diverged seed) and ``diagnostic_arrays`` the raw per-seed arrays (:meth:`MemberDiagnostics.arrays`).
+    diverged seed), ``diagnostic_arrays`` the raw per-seed arrays (:meth:`MemberDiagnostics.arrays`) and ``curves``
+    each seed's learning curve of the phase (:meth:`~gcrl_hpo.training.curves.TrainingCurves.member`).
     """
 
     config_index: int
@@ -197,6 +202,7 @@ class ConfigResult:
     checkpoints: list[bytes]
     diagnostics: dict[str, list[float]] = field(default_factory=dict)
     diagnostic_arrays: dict[str, np.ndarray] = field(default_factory=dict)
+    curves: list[dict[str, Any]] = field(default_factory=list)
 
     @property
     def mean_success(self) -> float:
@@ -406,4 +412,5 @@ def _config_result(spec, phase, point, rows, trainer, evaluation, diagnostics, t
         ],
         diagnostics=per_seed,
         diagnostic_arrays=arrays,
+        curves=[trainer.curves.member(r) for r in rows],
     )

@@ -62,6 +62,7 @@ from gcrl_hpo.storage.schema import (
     StudyAttr,
     TrialAttr,
     checkpoint_filename,
+    curves_filename,
     diagnostics_filename,
     study_name,
     worker_id,
@@ -72,6 +73,7 @@ from gcrl_hpo.training.checkpoint import (
     TrainingSnapshot,
     read_member_checkpoint,
 )
+from gcrl_hpo.training.curves import curves_json_bytes, intermediate_values
 from gcrl_hpo.training.diagnostics import diagnostics_npz_bytes, json_diagnostics
 
 _logger = logging.getLogger(__name__)
@@ -116,12 +118,14 @@ class WorkerContext:
         return self._data[key]
 
     def evaluator(self, spec: LandscapeSpec) -> RolloutEvaluator:
-        key = f"{spec.dataset}:{spec.evaluation.max_episode_steps}:{spec.evaluation.policy_dtype}"
+        evaluation = spec.evaluation
+        key = f"{spec.dataset}:{evaluation.max_episode_steps}:{evaluation.policy_dtype}:{spec.worker.env_workers}"
         if key not in self._evaluators:
             self._evaluators[key] = RolloutEvaluator(
                 spec.dataset,
-                max_episode_steps=spec.evaluation.max_episode_steps,
-                policy_dtype=spec.evaluation.torch_policy_dtype,
+                num_workers=spec.worker.env_workers,
+                max_episode_steps=evaluation.max_episode_steps,
+                policy_dtype=evaluation.torch_policy_dtype,
             )
         return self._evaluators[key]
 
@@ -345,7 +349,8 @@ def _train_group(ctx, spec, attrs, phase, trials, points, data, starts, snapshot
 
 
 def _store_result(ctx, spec, phase, trial, config, result, me, seconds_before: float = 0.0) -> int:
-    """Upload one configuration's checkpoints and diagnostic arrays, write its results, complete its trial.
+    """Upload one configuration's checkpoints, diagnostic arrays and learning curves (also reported as its
+    intermediate values), write its results, complete its trial.
 
     ``seconds_before``: the seconds the trial had trained before this run resumed it (its snapshot's), added to
     this run's ``train_seconds``."""
@@ -364,6 +369,14 @@ def _store_result(ctx, spec, phase, trial, config, result, me, seconds_before: f
         artifact_id, digest = upload_bytes(trial, ctx.store, blob, filename, ctx.storage)
         diagnostics[TrialAttr.DIAGNOSTICS_ARTIFACT] = {"artifact_id": artifact_id, "sha256": digest}
     # --- end of extraction diagnostics
+    if config.curves:
+        identity = {"landscape": spec.name, "phase": phase, "config_index": config.config_index}
+        blob = curves_json_bytes(config.seeds, config.curves, **identity)
+        filename = curves_filename(spec.name, phase, config.config_index)
+        artifact_id, digest = upload_bytes(trial, ctx.store, blob, filename, ctx.storage)
+        diagnostics[TrialAttr.CURVES_ARTIFACT] = {"artifact_id": artifact_id, "sha256": digest}
+        for step, value in intermediate_values(config.curves):
+            ctx.storage.set_trial_intermediate_value(storage_trial_id(trial), step, value)
     seeds = len(config.seeds)
     write_trial_attrs(
         ctx.storage,
@@ -377,6 +390,7 @@ def _store_result(ctx, spec, phase, trial, config, result, me, seconds_before: f
         # Members of one batch train and evaluate together: each seed records the batch's wall time.
         train_seconds=[seconds_before + result.train_seconds] * seeds,
         eval_seconds=[result.eval_seconds] * seeds,
+        diagnostics_seconds=[result.diagnostics_seconds] * seeds,
         batch_members=sum(len(c.seeds) for c in result.configs),
         checkpoints=records,
         worker=me,

@@ -318,7 +318,8 @@ def snapshot_bytes(trainer: MemberTrainer, rows: list[int], step: int, extra: di
     Member ``k`` (the ``k``-th of ``rows``) is stored as the tensors of its member checkpoint under ``member-<k>/``
     (``params``, ``target``, ``adam/exp_avg``, ``adam/exp_avg_sq``, ``counters``) plus
     ``member-<k>/last_actor_advantages`` ``[B]``; the metadata holds ``kind = "snapshot"``, the ``step``, one member
-    checkpoint metadata per member (``members``, with its sampler state) and ``extra``. Nothing is pickled.
+    checkpoint metadata per member (``members``, with its sampler state and its learning curve so far, ``curve``) and
+    ``extra``. Nothing is pickled.
     """
     if not rows:
         raise ValueError("a snapshot needs at least one member row")
@@ -332,6 +333,7 @@ def snapshot_bytes(trainer: MemberTrainer, rows: list[int], step: int, extra: di
         if advantages is not None:
             tensors[f"member-{k}/last_actor_advantages"] = advantages[row].detach().cpu().clone()
         members.append(_member_metadata(trainer, row, None, sampler_states))
+        members[-1]["curve"] = trainer.curves.member(row)
     metadata: dict[str, Any] = {
         "format": FORMAT_VERSION,
         "kind": SNAPSHOT_KIND,
@@ -419,10 +421,13 @@ def snapshot_state(snapshots: list[TrainingSnapshot], device: torch.device | str
 
 def resume_from_snapshots(trainer: MemberTrainer, snapshots: list[TrainingSnapshot]) -> None:
     """Give ``trainer`` (built with ``state=snapshot_state(snapshots)`` and the snapshots' members) the rest of the
-    snapshots' state: every member's sampler generator and the last step's actor advantages."""
+    snapshots' state: every member's sampler generator, the last step's actor advantages and the learning curves
+    (a snapshot written before curves were recorded continues with an empty curve)."""
     members = [m for snapshot in snapshots for m in snapshot.members]
     if members != trainer.members:
         raise SnapshotError(f"the snapshots hold the members {members}, but the trainer trains {trainer.members}")
     trainer.sampler.set_state([c.metadata["sampler_state"] for s in snapshots for c in s.checkpoints])
     if all(s.last_actor_advantages is not None for s in snapshots):
         trainer.last_actor_advantages = torch.cat([s.last_actor_advantages for s in snapshots]).to(trainer.device)
+    empty = {"steps": [], "scalars": {}}
+    trainer.curves.resume([c.metadata.get("curve", empty) for s in snapshots for c in s.checkpoints])

@@ -33,6 +33,7 @@ from gcrl_hpo.agents.optim import AdamState, BatchedAdam
 from gcrl_hpo.agents.precision import matmul_precision, warn_if_slow
 from gcrl_hpo.data.dataset import GoalDataset
 from gcrl_hpo.data.sampler import MemberBatchSampler
+from gcrl_hpo.training.curves import TrainingCurves
 
 #: Activation elements (members × batch rows × widest layer) per forward/backward chunk on a CPU
 #: (``member_chunk="auto"``). Measured on a 2-core VM: 16 members at B 256 and width 256 (2^20) run at the M = 1 rate
@@ -187,6 +188,8 @@ class MemberTrainer:
         self._chunks = [slice(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
         #: ``[M, B]`` the AWR advantages of the last step's actor minibatch (``None`` before the first step).
         self.last_actor_advantages: torch.Tensor | None = None
+        #: The members' learning curves: the scalars of the steps the training loop records.
+        self.curves = TrainingCurves(len(self.members))
 
     def _member_losses(
         self,

@@ -27,6 +27,7 @@ from __future__ import annotations
 from gcrl_hpo.storage.schema.attributes import (
     CARRIED_ATTRS,
     CONFIG_ATTRS,
+    OPTIONAL_PER_SEED_ATTRS,
     PARAM_NAMES,
     PER_SEED_ATTRS,
     RESULT_ATTRS,
@@ -53,6 +54,7 @@ from gcrl_hpo.storage.schema.best import best_key, pick_best
 from gcrl_hpo.storage.schema.errors import DuplicateResultError, LandscapeNotFoundError, SchemaError
 from gcrl_hpo.storage.schema.names import (
     checkpoint_filename,
+    curves_filename,
     diagnostics_filename,
     parse_snapshot_artifact_id,
     parse_study_name,
@@ -78,6 +80,7 @@ __all__ = [
     "CARRIED_ATTRS",
     "CONFIG_ATTRS",
     "PARAM_NAMES",
+    "OPTIONAL_PER_SEED_ATTRS",
     "PER_SEED_ATTRS",
     "RESULT_ATTRS",
     "SCHEMA_VERSION",
@@ -102,6 +105,7 @@ __all__ = [
     "checkpoint_filename",
     "completed_trials_by_config",
     "completed_configs",
+    "curves_filename",
     "diagnostics_filename",
     "enqueue_config",
     "list_landscapes",

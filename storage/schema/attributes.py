@@ -28,6 +28,7 @@ __all__ = [
     "CONFIG_ATTRS",
     "OBJECTIVE_NAMES",
     "PARAM_NAMES",
+    "OPTIONAL_PER_SEED_ATTRS",
     "PER_SEED_ATTRS",
     "RELEASED_FROM_ATTR",
     "RESULT_ATTRS",
@@ -103,10 +104,12 @@ class TrialAttr:
     STEPS = "steps"
     TRAIN_SECONDS = "train_seconds"
     EVAL_SECONDS = "eval_seconds"
+    DIAGNOSTICS_SECONDS = "diagnostics_seconds"
     BATCH_MEMBERS = "batch_members"
     CHECKPOINTS = "checkpoints"
     DIAGNOSTICS = "diagnostics"
     DIAGNOSTICS_ARTIFACT = "diagnostics_artifact"
+    CURVES_ARTIFACT = "curves_artifact"
     WORKER = "worker"
     RELEASED = "released"
     SNAPSHOT = "snapshot"
@@ -127,7 +130,10 @@ PER_SEED_ATTRS: tuple[str, ...] = (
     TrialAttr.STEPS,
     TrialAttr.TRAIN_SECONDS,
     TrialAttr.EVAL_SECONDS,
+    TrialAttr.DIAGNOSTICS_SECONDS,
 )
+#: Per-seed trial attributes that trials stored before they were recorded lack (every other one a COMPLETE trial has).
+OPTIONAL_PER_SEED_ATTRS: tuple[str, ...] = (TrialAttr.DIAGNOSTICS_SECONDS,)
 #: Trial attributes a trial gains while it runs that are carried to its retry or release copy: the latest training
 #: snapshot, which the copy resumes from.
 CARRIED_ATTRS: tuple[str, ...] = (TrialAttr.SNAPSHOT,)
@@ -138,6 +144,7 @@ RESULT_ATTRS: tuple[str, ...] = (
     TrialAttr.CHECKPOINTS,
     TrialAttr.DIAGNOSTICS,
     TrialAttr.DIAGNOSTICS_ARTIFACT,
+    TrialAttr.CURVES_ARTIFACT,
     TrialAttr.WORKER,
     TrialAttr.RELEASED,
     TrialAttr.RESUMED_FROM,
@@ -263,7 +270,7 @@ def _check_trial_attrs(values: Mapping[str, Any], seeds: Sequence[int] | None) -
             not isinstance(value, Mapping) or not all(isinstance(v, list) for v in value.values())
         ):
             raise SchemaError(f"{where}: must be a dict of per-seed lists ({{name: [value per seed]}})")
-        if key == TrialAttr.DIAGNOSTICS_ARTIFACT and (
+        if key in (TrialAttr.DIAGNOSTICS_ARTIFACT, TrialAttr.CURVES_ARTIFACT) and (
             not isinstance(value, Mapping)
             or set(value) != {"artifact_id", "sha256"}
             or not all(isinstance(v, str) and v for v in value.values())

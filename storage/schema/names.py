@@ -13,6 +13,7 @@ from gcrl_hpo.storage.schema.errors import SchemaError
 
 __all__ = [
     "checkpoint_filename",
+    "curves_filename",
     "diagnostics_filename",
     "is_landscape_name",
     "parse_study_name",
@@ -59,6 +60,11 @@ def checkpoint_filename(landscape: str, phase: int, config_index: int, seed: int
 def diagnostics_filename(landscape: str, phase: int, config_index: int) -> str:
     """The file name a trial's raw diagnostic arrays are uploaded under (one ``.npz`` per trial, all its seeds)."""
     return f"{landscape}_phase-{phase}_config-{config_index}_diagnostics.npz"
+
+
+def curves_filename(landscape: str, phase: int, config_index: int) -> str:
+    """The file name a trial's learning curves are uploaded under (one JSON per trial, all its seeds)."""
+    return f"{landscape}_phase-{phase}_config-{config_index}_curves.json"
 
 
 def snapshot_artifact_id(landscape: str, phase: int, config_index: int, step: int) -> str:

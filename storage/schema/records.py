@@ -17,6 +17,7 @@ from optuna.storages import BaseStorage
 from optuna.trial import FrozenTrial, TrialState
 
 from gcrl_hpo.storage.schema.attributes import (
+    OPTIONAL_PER_SEED_ATTRS,
     PARAM_NAMES,
     PER_SEED_ATTRS,
     RELEASED_FROM_ATTR,
@@ -226,10 +227,12 @@ class TrialRecord:
     steps: tuple[int, ...] = ()
     train_seconds: tuple[float, ...] = ()
     eval_seconds: tuple[float, ...] = ()
+    diagnostics_seconds: tuple[float, ...] = ()
     batch_members: int | None = None
     checkpoints: tuple[CheckpointRef, ...] = ()
     diagnostics: dict[str, tuple[float, ...]] = field(default_factory=dict)
     diagnostics_artifact: dict[str, str] | None = None
+    curves_artifact: dict[str, str] | None = None
     worker: str | None = None
     retried_from: int | None = None
     released_from: int | None = None
@@ -256,11 +259,11 @@ def _diverged_at(value: Any) -> int | None:
     return None if step < 0 else step
 
 
-def _diagnostics_artifact(value: Any, where: str) -> dict[str, str] | None:
+def _artifact_ref(value: Any, where: str, key: str) -> dict[str, str] | None:
     if value is None:
         return None
     if not isinstance(value, Mapping) or not {"artifact_id", "sha256"} <= set(value):
-        raise SchemaError(f"{where}: diagnostics_artifact={value!r} must be {{artifact_id, sha256}}")
+        raise SchemaError(f"{where}: {key}={value!r} must be {{artifact_id, sha256}}")
     return {"artifact_id": str(value["artifact_id"]), "sha256": str(value["sha256"])}
 
 
@@ -286,7 +289,8 @@ def trial_record(trial: FrozenTrial) -> TrialRecord:
     config_index = attrs.get(TrialAttr.CONFIG_INDEX)
     seeds = attrs.get(TrialAttr.SEEDS)
     if complete:
-        missing = [key for key in (TrialAttr.CONFIG_INDEX, TrialAttr.SEEDS, *PER_SEED_ATTRS) if key not in attrs]
+        required = (TrialAttr.CONFIG_INDEX, TrialAttr.SEEDS, *PER_SEED_ATTRS)
+        missing = [key for key in required if key not in attrs and key not in OPTIONAL_PER_SEED_ATTRS]
         if missing:
             raise SchemaError(f"{where} lacks the user attribute(s) {missing}")
     if config_index is not None and (not is_int(config_index) or config_index < 0):
@@ -302,6 +306,7 @@ def trial_record(trial: FrozenTrial) -> TrialRecord:
         TrialAttr.STEPS: int,
         TrialAttr.TRAIN_SECONDS: float_or_nan,
         TrialAttr.EVAL_SECONDS: float_or_nan,
+        TrialAttr.DIAGNOSTICS_SECONDS: float_or_nan,
     }
     for key, convert in converters.items():
         value = attrs.get(key)
@@ -333,7 +338,8 @@ def trial_record(trial: FrozenTrial) -> TrialRecord:
         seeds=tuple(seeds or ()),
         checkpoints=checkpoint_refs(attrs.get(TrialAttr.CHECKPOINTS), where),
         diagnostics=diagnostics,
-        diagnostics_artifact=_diagnostics_artifact(attrs.get(TrialAttr.DIAGNOSTICS_ARTIFACT), where),
+        diagnostics_artifact=_artifact_ref(attrs.get(TrialAttr.DIAGNOSTICS_ARTIFACT), where, "diagnostics_artifact"),
+        curves_artifact=_artifact_ref(attrs.get(TrialAttr.CURVES_ARTIFACT), where, "curves_artifact"),
         worker=attrs.get(TrialAttr.WORKER),
         batch_members=attrs.get(TrialAttr.BATCH_MEMBERS),
         retried_from=trial.system_attrs.get("failed_trial"),

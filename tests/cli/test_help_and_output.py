@@ -99,3 +99,24 @@ def test_a_run_in_a_log_prints_a_line_at_each_milestone_and_none_for_unchanged_s
         "phase 1: 0/8 configs done, 2 running, 6 waiting, 0 failed, 1,234 member-steps/s, ETA 1:35",
         "phase 1: claimed trials [0, 1]",
     ]
+
+
+def test_a_training_line_gives_the_batch_rate_and_eta_and_says_when_evaluation_starts(monkeypatch):
+    out, buffer = _log_console()
+    now = [0.0]
+    monkeypatch.setattr("gcrl_hpo.cli.progress.time.monotonic", lambda: now[0])
+    status = PhaseStatus(1, 0, 0, 8, 0, 0, 8, None, None)
+    with LandscapeProgress("demo", out, every=5) as progress:
+        progress.on_event(StatusChanged(status, False))
+        progress.on_event(TrialsClaimed(1, [0, 1, 2]))  # 3 of the 8 waiting now run here
+        progress.on_event(TrainingProgress(1, 100, 600, 6))  # the batch's first progress, at t = 0: no line yet
+        now[0] = 10.0
+        progress.on_event(TrainingProgress(1, 300, 600, 6))  # 200 steps in 10 s: 20 steps/s × 6 members
+        now[0] = 20.0
+        progress.on_event(TrainingProgress(1, 600, 600, 6))  # done: 500 steps in 20 s
+    lines = [line.split("] ", 1)[1] for line in buffer.getvalue().splitlines()]
+    assert lines[2:] == [
+        "phase 1: 0/8 configs done, 3 running, 5 waiting, 0 failed, member-steps/s –, ETA –; "
+        "training step 300/600 × 6 members, 120 member-steps/s, batch ETA 0:15",
+        "phase 1: trained step 600/600 × 6 members in 0:20, 150 member-steps/s; evaluating the 6 members",
+    ]

@@ -6,6 +6,7 @@ import hashlib
 import json
 import os
 import re
+import shutil
 import socket
 import subprocess
 import sys
@@ -15,6 +16,7 @@ from pathlib import Path
 
 import optuna
 import pytest
+from optuna.artifacts import get_all_artifact_meta
 
 from gcrl_hpo.data.generation import generate_dataset
 
@@ -75,6 +77,14 @@ def test_run_prints_the_landscape_table_and_uses_the_default_storage(finished_la
     for phase in (1, 2):  # `run` hands the manager optuna-dashboard's note: each completed phase has one
         study = optuna.load_study(study_name=f"clitiny/phase-{phase}", storage=storage)
         assert "★" in get_note(study) and study.metric_names == ["success"]
+        # ... and its learning-curves figure, and every trial its curve's intermediate values (the training loss).
+        figures = [m.filename for m in get_all_artifact_meta(study)]
+        assert figures == [f"learning_curves_clitiny_phase-{phase}.png"]
+        assert f"`learning_curves_clitiny_phase-{phase}.png`" in get_note(study)
+        for trial in study.trials:
+            assert sorted(trial.intermediate_values) == list(range(5 * phase - 4, 5 * phase + 1))  # 5 steps a phase
+    split = r"batch time, summed over its phases: training \d+ s, evaluation \d+ s, diagnostics"
+    assert re.search(split, result.stdout), result.stdout[-2000:]
     again = cli("run", "spec.toml", cwd=root)  # resuming a finished landscape trains nothing
     assert again.returncode == 0 and "complete" in again.stdout
 
@@ -177,6 +187,14 @@ def test_dashboard_serves_the_phase_studies_trials_metrics_and_figures(finished_
         attrs = {a["key"]: a["value"] for a in detail["user_attrs"]}
         assert "max_success" in attrs["landscape_metrics"] and "rho_0.9" in attrs["landscape_metrics"]
         assert any(a["filename"] == "landscape_clitiny.png" for a in detail["artifacts"]), "figures are study artifacts"
+        shown = {a["filename"] for a in detail["artifacts"]}
+        assert "learning_curves_clitiny_phase-1.png" in shown and "learning_curves_clitiny_phase-2.png" not in shown
+        for artifact in detail["artifacts"]:  # every study artifact is served too
+            url = f"http://127.0.0.1:{port}/artifacts/{names['clitiny/phase-1']}/{artifact['artifact_id']}"
+            with urllib.request.urlopen(url) as response:
+                assert response.status == 200, artifact["filename"]
+        assert any(a["filename"].endswith("_curves.json") for a in artifacts)
+        assert all(t["intermediate_values"] for t in detail["trials"])
     finally:
         server.terminate()
         server.wait(timeout=10)
@@ -207,3 +225,18 @@ def test_an_unusable_artifact_store_is_refused_before_the_storage_is_created(tmp
     assert result.returncode == 2, result.stdout + result.stderr
     assert "blocker" in result.stderr and "is not a folder" in result.stderr and "--artifacts" in result.stderr
     assert not database.exists() and not database.parent.exists()
+
+
+def test_delete_asks_and_then_removes_the_landscape(finished_landscape, tmp_path):
+    root, _ = finished_landscape
+    copy = tmp_path / "copy"
+    shutil.copytree(root / "gcrl-hpo-data", copy / "gcrl-hpo-data")  # the other tests keep theirs
+    asked = cli("delete", "clitiny", cwd=copy)  # no terminal to answer on
+    assert asked.returncode == 2 and "--yes" in asked.stderr
+    assert "clitiny: 2 studies (clitiny/phase-1, clitiny/phase-2), 8 trials" in asked.stdout
+    assert json.loads(cli("list", "--json", cwd=copy).stdout)[0]["name"] == "clitiny"  # nothing removed
+    removed = cli("delete", "clitiny", "--yes", cwd=copy)
+    assert removed.returncode == 0, removed.stderr
+    assert "removed landscape clitiny: 2 studies" in removed.stdout
+    assert json.loads(cli("list", "--json", cwd=copy).stdout) == []
+    assert not any((copy / "gcrl-hpo-data" / "artifacts").iterdir())

@@ -30,6 +30,7 @@ from gcrl_hpo.storage.rdb import open_storage
 from gcrl_hpo.storage.schema import TrialAttr
 from gcrl_hpo.storage.trial_ids import storage_trial_id
 from gcrl_hpo.training.checkpoint import read_member_checkpoint
+from gcrl_hpo.training.curves import read_curves_json
 
 NAME = "pointmaze-medium-navigate-v0"
 
@@ -94,6 +95,12 @@ def assert_same_result(a, b, store_a, store_b):
     assert arrays_a.keys() == arrays_b.keys()
     for name in arrays_a:
         np.testing.assert_array_equal(arrays_a[name], arrays_b[name], err_msg=name)
+    # The learning curves too: a resumed trial's curve holds the points before its snapshot and after, as one run's.
+    ra, rb = (t.user_attrs[TrialAttr.CURVES_ARTIFACT] for t in (a, b))
+    curves_a = read_curves_json(download_bytes(store_a, ra["artifact_id"], ra["sha256"]))
+    curves_b = read_curves_json(download_bytes(store_b, rb["artifact_id"], rb["sha256"]))
+    assert curves_a == curves_b and curves_a["curves"][0]["steps"]
+    assert a.intermediate_values == b.intermediate_values and a.intermediate_values
 
 
 def test_a_stopped_trial_resumes_from_its_snapshot_with_the_uninterrupted_result(tmp_path, dataset_dir):
@@ -158,10 +165,11 @@ def test_a_stopped_trial_resumes_from_its_snapshot_with_the_uninterrupted_result
     for index in range(spec.design.size):
         assert_same_result(done[index], reference[index], store, store_b)
 
-    # Completed trials leave no snapshot behind: only checkpoints (2 per trial) and diagnostics (1 per trial) remain.
+    # Completed trials leave no snapshot behind: only checkpoints (2 per trial), diagnostics and curves remain.
     kept = set(os.listdir(tmp_path / "a" / "artifacts"))
     recorded = {ref["artifact_id"] for t in done.values() for ref in t.user_attrs[TrialAttr.CHECKPOINTS]}
     recorded |= {t.user_attrs[TrialAttr.DIAGNOSTICS_ARTIFACT]["artifact_id"] for t in done.values()}
+    recorded |= {t.user_attrs[TrialAttr.CURVES_ARTIFACT]["artifact_id"] for t in done.values()}
     assert kept == recorded
 
 

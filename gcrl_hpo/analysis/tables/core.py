@@ -86,8 +86,7 @@ _CAPTIONS: dict[str, str] = {
     "final_landscape": "ρ_0.9 and ρ_0.8 are relative to each method's best sampled configuration; mean and maximum "
     "success (over configurations of the seed-mean success) give the absolute scale.",
     "compact_diagnostics": "Seed means of the stored per-seed diagnostics of the best configuration of the phase "
-    "(highest mean success), each the mean over the probe's validation batches. Random MRR over 256 candidates ≈ "
-    "0.024.",
+    "(highest mean success), each the mean over the probe's validation batches.",
     "phase_ess": "Mean ± std of ESS_t(λ, k) over configurations × seeds, the ESS of the AWR weights on B = 256 "
     "samples of the actor minibatch of the phase's last training step (as the paper logs them: a fixed subset of the "
     "first 256 of the 1,024-sample minibatch; all of it when smaller); Pearson r with R̃_t(λ, k) = "

@@ -36,7 +36,7 @@ from gcrl_hpo.analysis.tables.formatting import (
     sorted_landscapes,
     sorted_targets,
 )
-from gcrl_hpo.metrics.extraction import DIAGNOSTIC_NAMES, TRAIN_ESS, TRAIN_ESS_256
+from gcrl_hpo.metrics.extraction import DIAGNOSTIC_NAMES, TRAIN_ESS, TRAIN_ESS_256, random_mrr
 from gcrl_hpo.metrics.robustness import phase_resolved_correlation
 from gcrl_hpo.storage.schema import TrialAttr
 
@@ -50,6 +50,7 @@ def compact_diagnostics_table(ctx: TableContext) -> Table:
     """Table 2: the seed means of the best configuration's diagnostics, one row per landscape."""
     rows, display, missing, inputs = [], [], no_target(ctx), []
     described: list[str] = []
+    probes: list[Probe] = []
     for land, phase in sorted_targets(ctx.with_target()):
         results = land.phase_results(phase)
         best = best_config(land, phase, results)
@@ -74,6 +75,7 @@ def compact_diagnostics_table(ctx: TableContext) -> Table:
                 f"{TrialAttr.DIAGNOSTICS!r})"
             )
         probe = best["probe"]
+        probes.append(probe)
         inputs.append(_probe_input(land, probe))
         described.append(probe.describe())
         rows.append(
@@ -106,8 +108,15 @@ def compact_diagnostics_table(ctx: TableContext) -> Table:
         extra = "FR-AUC, Gap and MRR rank each matched goal against the negatives named in the column Negatives."
     else:
         extra = ""
+    extra = join_text(extra, _random_mrr_text(sorted({probe.num_negatives for probe in probes})))
     extra = join_text(extra, awr_footnote(land for land, _ in ctx.with_target()))
     return make_table("compact_diagnostics", rows, display, missing=missing, inputs=inputs, caption_extra=extra)
+
+
+def _random_mrr_text(negatives: list[int]) -> str:
+    """The MRR of a random score for each negative count K of the probes (K + 1 candidates), the caption's scale."""
+    parts = [f"over {k + 1} candidates (K = {k}) ≈ {random_mrr(k):.3f}" for k in negatives]
+    return f"Random MRR {' and '.join(parts)}." if parts else ""
 
 
 def _probe_input(land: LandscapeData, probe: Probe) -> str:

@@ -202,7 +202,9 @@ class WorkerSpec:
     artifact of the trials it trains, so a preempted or released trial resumes from there (0: no snapshots).
     ``storage_outage_seconds``: how long a worker or manager retries its storage calls through a lost connection (a
     database restart, a failover) before it gives up with exit code 75 (0: at the first failure).
-    All four are execution settings (:mod:`gcrl_hpo.landscape.execution`): each machine may choose its own.
+    ``env_workers``: processes that step the evaluation environments (0: the worker's own process; 2 on an idle
+    2-core machine steps a maze's episodes about 1.4× faster, after a few seconds of start-up once per worker).
+    All five are execution settings (:mod:`gcrl_hpo.landscape.execution`): each machine may choose its own.
     """
 
     members_per_worker: Annotated[StrictInt, execution("must be an integer ≥ 1", ge=1)] = 64
@@ -211,13 +213,14 @@ class WorkerSpec:
     storage_outage_seconds: Annotated[
         FiniteFloat, execution("must be ≥ 0 (seconds; 0 gives up at the first lost connection)", ge=0)
     ] = 300.0
+    env_workers: Annotated[StrictInt, execution("must be an integer ≥ 0 (0: in the worker's own process)", ge=0)] = 0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "snapshot_seconds", float(self.snapshot_seconds))
         object.__setattr__(self, "storage_outage_seconds", float(self.storage_outage_seconds))
 
     def to_dict(self) -> dict[str, Any]:
-        return dump(self)
+        return dump(self, omit_defaults=("env_workers",))
 
 
 @spec_section
