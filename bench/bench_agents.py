@@ -13,6 +13,11 @@
    fraction of matmul peak, plus the training state and the peak resident memory per member; with two precisions
    also bfloat16 ÷ float32 at each M — where bfloat16 pays and where it does not.
 
+3. With ``--profile``: per agent, precision and mode at the default size, where one step's time goes (``torch.profiler``
+   events sorted by ``bench/step_profile.py`` into matrix products, elementwise / normalisation, casts, optimiser,
+   target update, sampling and other / Python), the matrix products' share of the step, and for compiled steps the
+   graph breaks torch.compile reported.
+
 Each measurement runs in a fresh subprocess (clean peak-memory numbers, no allocator state carried over).
 Run: ``.venv/bin/python bench/bench_agents.py [--agents gcivl,gciql] [--precision float32,bfloat16]
 [--modes eager,compiled] [--quick] [--device cuda]``.
@@ -91,8 +96,10 @@ def measure(
     device: str,
     compile: bool,
     precision: str = "float32",
+    profile: bool = False,
 ) -> dict:
-    """One configuration, in this process: steps/s, FLOPs per step, memory."""
+    """One configuration, in this process: steps/s, FLOPs per step, memory; with ``profile``, the step's time by
+    category (:func:`step_profile.profile_step`) and torch.compile's graph breaks."""
     import numpy as np
     import torch
     from torch.utils.flop_counter import FlopCounterMode
@@ -150,6 +157,15 @@ def measure(
         times.append((time.perf_counter() - start) / steps)
     step_time = sorted(times)[1]
     rss_after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    extra = {}
+    if profile:
+        from step_profile import profile_step
+
+        extra["profile"] = profile_step(trainer.step, steps=max(3, min(steps, 5)), sync=sync)
+        if compile:
+            from torch._dynamo.utils import counters
+
+            extra["graph_breaks"] = sum(counters["graph_break"].values())
     state_floats = trainer.state.params.numel() * 3 + (
         trainer.state.target.numel() if trainer.state.target is not None else 0
     )
@@ -164,6 +180,7 @@ def measure(
         "peak_gpu_mb_per_member": torch.cuda.max_memory_allocated() / 2**20 / members
         if device.startswith("cuda")
         else None,
+        **extra,
     }
 
 
@@ -174,8 +191,9 @@ def run_subprocess(*args: str) -> dict:
     return json.loads(result.stdout.strip().splitlines()[-1])
 
 
-def child_flags(device: str, mode: str, precision: str) -> list[str]:
-    return ["--device", device, "--precision", precision, *(["--compile"] if mode == "compiled" else [])]
+def child_flags(device: str, mode: str, precision: str, profile: bool = False) -> list[str]:
+    flags = ["--device", device, "--precision", precision, *(["--compile"] if mode == "compiled" else [])]
+    return flags + (["--profile"] if profile else [])
 
 
 def main() -> None:
@@ -190,6 +208,7 @@ def main() -> None:
     parser.add_argument("--modes", default="eager", help="comma-separated: eager, compiled (compilation not timed)")
     parser.add_argument("--compile", action="store_true", help="the same as --modes compiled")
     parser.add_argument("--sizes", default=None, help="which parts to run: default,small (both by default)")
+    parser.add_argument("--profile", action="store_true", help="where one step's time goes, at the default size")
     parser.add_argument("--child", nargs=5, metavar=("AGENT", "M", "B", "HIDDEN", "STEPS"))
     args = parser.parse_args()
     precisions = [p.strip() for p in args.precision.split(",") if p.strip()]
@@ -200,7 +219,9 @@ def main() -> None:
     if args.child:
         agent, members, batch, hidden, steps = args.child
         dims = tuple(int(d) for d in hidden.split(","))
-        result = measure(agent, int(members), int(batch), dims, int(steps), args.device, args.compile, precisions[0])
+        result = measure(
+            agent, int(members), int(batch), dims, int(steps), args.device, args.compile, precisions[0], args.profile
+        )
         print(json.dumps(result))
         return
 
@@ -214,6 +235,9 @@ def main() -> None:
         f"matmul peak on {args.device} (2048²): float32 {peak:.1f} GFLOP/s, bfloat16 {peak_bf16:.1f} GFLOP/s "
         f"({peak_bf16 / peak:.2f}×)"
     )
+    if args.profile:
+        profile_table(agents, args, precisions, modes)
+        return
     if "default" in parts:
         default_size(agents, peak, peak_bf16, args, precisions, modes)
     if "small" in parts:
@@ -254,6 +278,29 @@ def default_size(
                     f"{agent:6} {precision:9} {mode:8} {m:>3} {r['steps_per_s']:8.2f} {ref:6.2f} {ratio:6.2f} "
                     f"{goal if goal is not None else '—':>5} {r['gflops_per_s']:8.1f} {r['gflops_per_s'] / peak:9.1%} "
                     f"{r['gflops_per_s'] / peak_bf16:10.1%} {r.get('bf16_flop_share', 0.0):10.1%}{verdict}",
+                    flush=True,
+                )
+
+
+def profile_table(agents: list[str], args: argparse.Namespace, precisions: list[str], modes: list[str]) -> None:
+    """Milliseconds of one step by category, per agent, precision and mode (B 1024, 512×3, M = --large-members)."""
+    from step_profile import CATEGORIES
+
+    short = {"matrix products": "matmul", "elementwise / normalisation": "elemwise", "other / Python": "other"}
+    names = [short.get(c, c.split()[0]) for c in CATEGORIES]
+    print(f"\nprofile: ms per step by category, B 1024, 512×3, M {args.large_members} (torch.profiler, self CPU time)")
+    print(f"{'agent':6} {'precision':9} {'mode':8} " + " ".join(f"{n:>9}" for n in names) + "   total  matmul%  breaks")
+    for agent in agents:
+        for precision in precisions:
+            for mode in modes:
+                flags = child_flags(args.device, mode, precision, profile=True)
+                r = run_subprocess(agent, str(args.large_members), "1024", "512,512,512", "5", *flags)
+                p = r["profile"]
+                cells = " ".join(f"{1e3 * p[c]:9.2f}" for c in CATEGORIES)
+                breaks = r.get("graph_breaks")
+                print(
+                    f"{agent:6} {precision:9} {mode:8} {cells} {1e3 * p['total']:7.1f} "
+                    f"{p['matrix products'] / p['total']:7.1%} {'—' if breaks is None else breaks:>7}",
                     flush=True,
                 )
 

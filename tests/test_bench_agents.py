@@ -47,3 +47,43 @@ def test_a_bfloat16_mlp_runs_only_its_middle_layer_in_bfloat16(bench):
     )
     # backward: ∂W for every layer (the same size as its forward), ∂x for all but the input layer (x needs none)
     assert both == {"float32": 2048 + 512 + 2048 + 2 * 512, "bfloat16": 3 * 8192}
+
+
+@pytest.fixture(scope="module")
+def profiler(load_bench):
+    return load_bench("step_profile")
+
+
+def test_each_operator_goes_to_the_category_of_its_region(profiler):
+    fb, update, sample = ["step/forward_backward"], ["step/update"], ["step/sample"]
+    assert profiler.category_of("aten::addmm", ["aten::linear", *fb]) == "matrix products"
+    assert profiler.category_of("aten::gelu", fb) == "elementwise / normalisation"
+    assert profiler.category_of("aten::copy_", ["aten::_to_copy", "aten::to", *fb]) == "casts"
+    assert profiler.category_of("aten::copy_", ["aten::clone", *fb]) == "elementwise / normalisation"
+    assert profiler.category_of("aten::lerp_", update) == "target update"
+    assert profiler.category_of("aten::mul_", update) == "optimiser"
+    assert profiler.category_of("aten::mm", update) == "optimiser"  # the region decides first
+    assert profiler.category_of("aten::index", ["aten::something", *sample]) == "sampling"
+    assert profiler.category_of("aten::mm", []) is None  # outside the step
+    assert profiler.category_of("step/update", []) is None
+
+
+def test_a_profiled_step_splits_its_wall_time_over_the_categories(profiler):
+    from torch.profiler import record_function
+
+    a, b, target = torch.randn(256, 256), torch.randn(256, 256), torch.zeros(256, 256)
+
+    def step():
+        with record_function("step/sample"):
+            a[torch.randint(0, 256, (256,))]
+        with record_function("step/forward_backward"):
+            torch.nn.functional.gelu(a @ b).to(torch.bfloat16)
+        with record_function("step/update"):
+            target.lerp_(a, 0.01)
+            b.mul_(1.0)
+
+    result = profiler.profile_step(step, steps=3)
+    parts = [result[name] for name in profiler.CATEGORIES]
+    assert sum(parts) == pytest.approx(result["total"])
+    for name in ("matrix products", "elementwise / normalisation", "casts", "target update", "optimiser", "sampling"):
+        assert result[name] > 0, name

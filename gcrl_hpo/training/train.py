@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
+from torch.profiler import record_function
 
 from gcrl_hpo.agents.awr import ADVANTAGES_KEY
 from gcrl_hpo.agents.base import Agent
@@ -227,16 +228,19 @@ class MemberTrainer:
         """One gradient step for every active member; returns logged scalars ``[M]`` (on the device).
 
         The step's actor advantages ``[M, B]`` are kept as :attr:`last_actor_advantages`. With member chunks, the
-        forward and backward passes run chunk by chunk (their activations never coexist) and one update follows."""
-        batch = self.sampler.sample(self.agent.config.batch_size)
-        with matmul_precision(self.precision, self.device):
+        forward and backward passes run chunk by chunk (their activations never coexist) and one update follows. The
+        three parts are marked for ``torch.profiler`` (``step/sample``, ``step/forward_backward``, ``step/update``;
+        ``bench/step_profile.py`` sorts a step's time by them)."""
+        with record_function("step/sample"):
+            batch = self.sampler.sample(self.agent.config.batch_size)
+        with record_function("step/forward_backward"), matmul_precision(self.precision, self.device):
             grads, losses, infos = self._forward_backward(batch)
-        if len(self._chunks) == 1:
-            grads, loss, info = grads[0], losses[0], infos[0]
-        else:
-            grads, loss = torch.cat(grads), torch.cat(losses)
-            info = {key: torch.cat([i[key] for i in infos]) for key in infos[0]}
-        with torch.no_grad():
+            if len(self._chunks) == 1:
+                grads, loss, info = grads[0], losses[0], infos[0]
+            else:
+                grads, loss = torch.cat(grads), torch.cat(losses)
+                info = {key: torch.cat([i[key] for i in infos]) for key in infos[0]}
+        with record_function("step/update"), torch.no_grad():
             self._update_fn(grads, loss)
         info["loss"] = loss
         self.last_actor_advantages = info.pop(ADVANTAGES_KEY, None)
