@@ -72,6 +72,40 @@ def test_batched_adam_equals_torch_adam_per_member_and_skips_inactive():
     assert torch.all(state.exp_avg[2] == 0) and torch.all(state.exp_avg_sq[2] == 0)
 
 
+def _whole_tensor_adam(adam, params, grads, state, active):
+    """The update as one pass per operation over the whole [M, P] tensors (the arithmetic BatchedAdam had before it
+    worked in cache-sized blocks)."""
+    mask = active.to(params.dtype).unsqueeze(1)
+    grads = torch.where(active.unsqueeze(1), grads, 0.0)
+    state.exp_avg.add_(mask * (1 - adam.beta1) * (grads - state.exp_avg))
+    state.exp_avg_sq.add_(mask * (1 - adam.beta2) * (grads * grads - state.exp_avg_sq))
+    state.count.add_(active.to(torch.int64))
+    count = state.count.clamp(min=1).to(params.dtype)
+    step_size = (adam.learning_rates * active.to(params.dtype) / (1 - adam.beta1**count)).unsqueeze(1)
+    denom = (state.exp_avg_sq / (1 - adam.beta2**count).unsqueeze(1)).sqrt_().add_(adam.eps)
+    params.addcdiv_(state.exp_avg * step_size, denom, value=-1.0)
+
+
+def test_the_blocked_cpu_update_is_bit_identical_to_the_whole_tensor_one():
+    from gcrl_hpo.agents.optim import CPU_BLOCK_ELEMENTS
+
+    torch.manual_seed(1)
+    members, width = 3, CPU_BLOCK_ELEMENTS // 3 * 2 + 17  # two whole blocks and a ragged third
+    adam = BatchedAdam(torch.tensor([1e-2, 3e-4, 1e-3]))
+    blocked = torch.randn(members, width)
+    whole = blocked.clone()
+    state_b, state_w = AdamState.zeros_like(blocked), AdamState.zeros_like(whole)
+    active = torch.tensor([True, False, True])
+    for _ in range(4):
+        grads = torch.randn(members, width) * 10
+        grads[1] = float("nan")
+        adam.step(blocked, grads, state_b, active)
+        _whole_tensor_adam(adam, whole, grads, state_w, active)
+    assert torch.equal(blocked, whole)
+    assert torch.equal(state_b.exp_avg, state_w.exp_avg) and torch.equal(state_b.exp_avg_sq, state_w.exp_avg_sq)
+    assert torch.equal(state_b.count, state_w.count)
+
+
 def test_awr_weights_and_clipping_by_hand():
     advantages = torch.tensor([[0.0, 0.5, -1.0, 2.0]])
     weights = awr_weights(advantages, torch.tensor([3.0]), w_max=100.0)

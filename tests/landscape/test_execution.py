@@ -131,6 +131,7 @@ def test_identity_ignores_exactly_the_execution_fields_and_names_every_differenc
         "worker.compile",
         "worker.snapshot_seconds",
         "worker.storage_outage_seconds",
+        "worker.env_workers",
     }
     other = spec_from_dict(spec_dict(tmp_path, seeds=3, design={"size": 2, "sobol_seed": 7}))
     assert identity_differences(base, other) == [("design.sobol_seed", 0, 7), ("seeds", 2, 3)]

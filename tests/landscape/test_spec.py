@@ -323,12 +323,14 @@ def test_quickstart_is_small_and_matches_its_description():
         "pointmaze-medium-navigate-v0",
         "data",
     )
-    assert spec.design.size == 16 and spec.seeds == 2 and spec.phases.steps == (1500, 3000)
-    assert spec.evaluation.episodes_per_task == 2 and spec.worker.members_per_worker == 32 and spec.device == "cpu"
+    assert spec.design.size == 16 and spec.seeds == 2 and spec.phases.steps == (1000, 2000)
+    assert spec.worker.members_per_worker == 32 and spec.worker.env_workers == 2 and spec.device == "cpu"
+    evaluation = spec.evaluation  # what the spec's comments and the README say it trades for a 3-minute demo
+    assert (evaluation.episodes_per_task, evaluation.max_episode_steps, evaluation.policy_dtype) == (1, 600, "float32")
     config = spec.agent_config()
-    assert config.actor_hidden == (64, 64) and config.value_hidden == (64, 64) and config.batch_size == 256
+    assert config.actor_hidden == (64, 64) and config.value_hidden == (64, 64) and config.batch_size == 64
     assert spec.trials_per_claim == spec.design.size  # one worker trains the whole design as one batch
-    assert (spec.diagnostics.negative_goals, spec.diagnostics.negatives) == ("cross", 127)
+    assert (spec.diagnostics.negative_goals, spec.diagnostics.negatives) == ("cross", 63)
 
 
 def test_new_specs_default_to_cross_goal_negatives_and_stored_old_ones_read_as_random():

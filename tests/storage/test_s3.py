@@ -257,7 +257,11 @@ def test_landscape_and_report_with_every_artifact_in_the_bucket(s3_server, datas
         for trial in trials:
             records = trial.user_attrs[TrialAttr.CHECKPOINTS]
             assert sorted(r["seed"] for r in records) == [0, 1]
-            refs = [*records, trial.user_attrs[TrialAttr.DIAGNOSTICS_ARTIFACT]]
+            refs = [
+                *records,
+                trial.user_attrs[TrialAttr.DIAGNOSTICS_ARTIFACT],
+                trial.user_attrs[TrialAttr.CURVES_ARTIFACT],
+            ]
             for ref in refs:
                 assert f"landscape/{ref['artifact_id']}" in in_bucket
                 assert sha256_hex(download_bytes(store, ref["artifact_id"], ref["sha256"])) == ref["sha256"]
@@ -332,9 +336,10 @@ def test_snapshots_live_in_the_bucket_and_a_stopped_trial_resumes_from_there(s3_
     done = [t for t in optuna.load_study(study_name=spec.study_name(1), storage=storage).get_trials()]
     complete = [t for t in done if t.state == optuna.trial.TrialState.COMPLETE]
     assert len(complete) == 2 and all(t.user_attrs[TrialAttr.RESUMED_FROM]["step"] == step for t in complete)
-    # The completed trials' snapshots are gone from the bucket: checkpoints and diagnostics remain.
+    # The completed trials' snapshots are gone from the bucket: checkpoints, diagnostics and curves remain.
     kept = {ref["artifact_id"] for t in complete for ref in t.user_attrs[TrialAttr.CHECKPOINTS]}
     kept |= {t.user_attrs[TrialAttr.DIAGNOSTICS_ARTIFACT]["artifact_id"] for t in complete}
+    kept |= {t.user_attrs[TrialAttr.CURVES_ARTIFACT]["artifact_id"] for t in complete}
     assert keys(s3_server, prefix) == {f"{prefix}/{artifact_id}" for artifact_id in kept}
 
 
