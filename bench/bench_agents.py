@@ -4,10 +4,11 @@
    precision (``--precision``) and mode (``--modes``): update steps/s; achieved GFLOP/s (matrix-product FLOPs of one
    step counted by torch's FlopCounterMode); the share of those FLOPs the precision runs in bfloat16 (one eager step,
    :func:`matmul_flops_by_dtype`: the float32 input and output layers, GCIQL's critic before 2026-12-18, QRL's IQE
-   latent products, are what is left); the fraction of this machine's float32 and bfloat16 matmul peaks (2048²
-   matmuls timed in the same run); and OGBench's JAX reference steps/s *for this run*: the JAX agents reach a fixed
-   fraction of the float32 matmul peak (:data:`REFERENCE_PEAK_FRACTION`), so their steps/s here are that fraction ×
-   the peak measured now ÷ the FLOPs of one step.
+   latent products, are what is left); the fraction of this machine's float32 and bfloat16 matmul peaks (the faster
+   of a 2048² product and the networks' own 1024×512·512×512, best of 7 timings, in the same run); and OGBench's
+   JAX reference steps/s *for this run*: the JAX agents reach a fixed fraction of the float32 2048² matmul rate
+   (:data:`REFERENCE_PEAK_FRACTION`, measured against that rate), so their steps/s here are that fraction × the
+   2048² float32 rate measured now ÷ the FLOPs of one step (derived, not timed: JAX is no dependency).
 2. At a small size (B 256, 256×2): aggregate member-steps/s for M = 1, 4, 16, 64 per precision (first mode), as the
    gain over training the M members one after another (member-steps/s at M ÷ member-steps/s at M = 1) and as a
    fraction of matmul peak, plus the training state and the peak resident memory per member; with two precisions
@@ -42,22 +43,38 @@ GOAL_VS_REFERENCE = {("bfloat16", "compiled"): 2.5, ("bfloat16", "eager"): 1.5}
 PRECISIONS = ("float32", "bfloat16", "tf32")
 
 
-def matmul_peak_gflops(device: str, dtype: str = "float32") -> float:
-    """GFLOP/s of a 2048² matmul in ``dtype`` (best of 5 × 4)."""
+#: The products the peak is timed on, (m, k, n): the classic 2048² square and the networks' own hidden layer at
+#: OGBench's default size (a 1024 × 512 minibatch times a 512 × 512 weight).
+PEAK_SHAPES: tuple[tuple[int, int, int], ...] = ((2048, 2048, 2048), (1024, 512, 512))
+
+
+def matmul_rates(device: str, dtype: str = "float32", repeats: int = 7) -> dict[tuple[int, int, int], float]:
+    """GFLOP/s of each :data:`PEAK_SHAPES` product in ``dtype``: the best of ``repeats`` timings of 4 products (a
+    machine's speed drifts, and the best is the least disturbed)."""
     import torch
 
-    a = torch.randn(2048, 2048, device=device, dtype=getattr(torch, dtype))
-    best = float("inf")
-    for _ in range(5):
-        if device.startswith("cuda"):
-            torch.cuda.synchronize()
-        start = time.perf_counter()
-        for _ in range(4):
-            a @ a
-        if device.startswith("cuda"):
-            torch.cuda.synchronize()
-        best = min(best, (time.perf_counter() - start) / 4)
-    return 2 * 2048**3 / best / 1e9
+    rates = {}
+    for m, k, n in PEAK_SHAPES:
+        a = torch.randn(m, k, device=device, dtype=getattr(torch, dtype))
+        b = torch.randn(k, n, device=device, dtype=getattr(torch, dtype))
+        a @ b  # warm-up
+        best = float("inf")
+        for _ in range(repeats):
+            if device.startswith("cuda"):
+                torch.cuda.synchronize()
+            start = time.perf_counter()
+            for _ in range(4):
+                a @ b
+            if device.startswith("cuda"):
+                torch.cuda.synchronize()
+            best = min(best, (time.perf_counter() - start) / 4)
+        rates[(m, k, n)] = 2 * m * k * n / best / 1e9
+    return rates
+
+
+def matmul_peak_gflops(device: str, dtype: str = "float32") -> float:
+    """This machine's matmul peak in ``dtype``: the fastest of :func:`matmul_rates`' shapes."""
+    return max(matmul_rates(device, dtype).values())
 
 
 def matmul_flops_by_dtype(fn) -> dict[str, int]:
@@ -229,17 +246,20 @@ def main() -> None:
 
     agents = [a for a in args.agents.split(",") if a in AGENTS]
     parts = set((args.sizes or "default,small").split(","))
-    peak = matmul_peak_gflops(args.device)
-    peak_bf16 = matmul_peak_gflops(args.device, "bfloat16")
-    print(
-        f"matmul peak on {args.device} (2048²): float32 {peak:.1f} GFLOP/s, bfloat16 {peak_bf16:.1f} GFLOP/s "
-        f"({peak_bf16 / peak:.2f}×)"
+    rates = {dtype: matmul_rates(args.device, dtype) for dtype in ("float32", "bfloat16")}
+    peak, peak_bf16 = (max(rates[dtype].values()) for dtype in ("float32", "bfloat16"))
+    shapes = "; ".join(
+        f"{m}×{k}·{k}×{n}: float32 {rates['float32'][(m, k, n)]:.0f}, bfloat16 {rates['bfloat16'][(m, k, n)]:.0f}"
+        for m, k, n in PEAK_SHAPES
     )
+    print(f"matmul GFLOP/s on {args.device}, best of 7: {shapes}")
+    print(f"peak (the faster shape): float32 {peak:.1f}, bfloat16 {peak_bf16:.1f} GFLOP/s ({peak_bf16 / peak:.2f}×)")
+    reference_rate = rates["float32"][PEAK_SHAPES[0]]
     if args.profile:
         profile_table(agents, args, precisions, modes)
         return
     if "default" in parts:
-        default_size(agents, peak, peak_bf16, args, precisions, modes)
+        default_size(agents, peak, peak_bf16, args, precisions, modes, reference_rate)
     if "small" in parts:
         small_size(agents, peak, args, precisions, modes[0])
     # A shared machine's speed drifts: the peak again at the end, so a fraction above can be read against both.
@@ -254,11 +274,12 @@ def default_size(
     args: argparse.Namespace,
     precisions: list[str],
     modes: list[str],
+    reference_rate: float,
 ) -> None:
     print("\ndefault size: B 1024, hidden 512×3, obs 29 / act 8")
     print(
-        "ref = the JAX reference here: its fraction of the float32 peak (REFERENCE_PEAK_FRACTION) × "
-        f"{peak:.1f} GFLOP/s ÷ the FLOPs of one step"
+        "ref = the JAX reference here, derived: its fraction of the float32 2048² rate (REFERENCE_PEAK_FRACTION) × "
+        f"{reference_rate:.1f} GFLOP/s ÷ the FLOPs of one step"
     )
     print(
         f"{'agent':6} {'precision':9} {'mode':8} {'M':>3} {'steps/s':>8} {'ref':>6} {'×ref':>6} {'goal':>5} "
@@ -270,7 +291,7 @@ def default_size(
             for mode in modes:
                 flags = child_flags(args.device, mode, precision)
                 r = run_subprocess(agent, str(m), "1024", "512,512,512", "3" if args.quick else "8", *flags)
-                ref = REFERENCE_PEAK_FRACTION[agent] * peak / (r["gflops_per_s"] / r["steps_per_s"])
+                ref = REFERENCE_PEAK_FRACTION[agent] * reference_rate / (r["gflops_per_s"] / r["steps_per_s"])
                 goal = GOAL_VS_REFERENCE.get((precision, mode))
                 ratio = r["steps_per_s"] / ref
                 verdict = "" if goal is None else (" ok" if ratio >= goal else " BELOW")
