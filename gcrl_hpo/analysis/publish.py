@@ -43,6 +43,7 @@ from gcrl_hpo.storage.schema import (
     study_name,
     trial_record,
 )
+from gcrl_hpo.storage.urls import StorageError, resolve_artifact_uri
 
 __all__ = [
     "attach_figures",
@@ -197,6 +198,13 @@ class PhasePublisher:
     never stops the manager. Plain data, so a SLURM manager job can carry it."""
 
     artifact_uri: str | None = None
+
+    def __post_init__(self) -> None:
+        # Resolved where the command runs: a SLURM manager job may start in another folder than the default store's.
+        try:
+            object.__setattr__(self, "artifact_uri", resolve_artifact_uri(self.artifact_uri))
+        except StorageError:
+            pass  # the command refuses the URI itself, with its own message
 
     def __call__(self, study: optuna.Study) -> None:
         record = PhaseRecord.from_study(study.study_name, study.user_attrs)
