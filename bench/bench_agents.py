@@ -8,7 +8,10 @@
    of a 2048² product and the networks' own 1024×512·512×512, best of 7 timings, in the same run); and OGBench's
    JAX reference steps/s *for this run*: the JAX agents reach a fixed fraction of the float32 2048² matmul rate
    (:data:`REFERENCE_PEAK_FRACTION`, measured against that rate), so their steps/s here are that fraction × the
-   2048² float32 rate measured now ÷ the FLOPs of one step (derived, not timed: JAX is no dependency).
+   2048² float32 rate measured now ÷ the FLOPs of one step (*derived*). With ``--jax-python`` (a scratch venv's
+   Python with ``jax flax optax distrax ml_collections``) and ``--ogbench-impls`` (OGBench's ``impls/`` folder) the
+   reference is *timed* instead: ``bench/jax_reference.py`` runs OGBench's own agents in that Python just before and
+   just after each of ours, and the mean of the two is the reference (JAX is never one of our dependencies).
 2. At a small size (B 256, 256×2): aggregate member-steps/s for M = 1, 4, 16, 64 per precision (first mode), as the
    gain over training the M members one after another (member-steps/s at M ÷ member-steps/s at M = 1) and as a
    fraction of matmul peak, plus the training state and the peak resident memory per member; with two precisions
@@ -32,6 +35,7 @@ import resource
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 #: OGBench's JAX agents (JAX 0.10.2 jit, AWR actor, B 1024, 512×3, M = 1) timed on this machine kind beside ours:
 #: GCIQL 6.4, GCIVL 8.2, QRL 2.7, CRL 2.3 update steps/s at a measured float32 matmul peak of 330 GFLOP/s. As the
@@ -188,6 +192,7 @@ def measure(
     )
     return {
         "steps_per_s": 1 / step_time,
+        "member_chunk": trainer.member_chunk,
         "member_steps_per_s": members / step_time,
         "gflops_per_s": flops / step_time / 1e9,
         "bf16_flop_share": bf16_share,
@@ -208,6 +213,19 @@ def run_subprocess(*args: str) -> dict:
     return json.loads(result.stdout.strip().splitlines()[-1])
 
 
+def jax_reference(args: argparse.Namespace, agent: str, batch: int, hidden: str) -> float | None:
+    """OGBench's JAX ``agent`` timed now (update steps/s, ``bench/jax_reference.py`` under ``--jax-python``), or
+    ``None`` without ``--jax-python``."""
+    if not args.jax_python:
+        return None
+    script = str(Path(__file__).with_name("jax_reference.py"))
+    command = [args.jax_python, script, "--impls", args.ogbench_impls, "--agents", agent, "--batch", str(batch)]
+    result = subprocess.run([*command, "--hidden", hidden], capture_output=True, text=True)
+    if result.returncode != 0:
+        raise RuntimeError(f"the JAX reference failed:\n{result.stderr[-3000:]}")
+    return json.loads(result.stdout.strip().splitlines()[-1])[agent]
+
+
 def child_flags(device: str, mode: str, precision: str, profile: bool = False) -> list[str]:
     flags = ["--device", device, "--precision", precision, *(["--compile"] if mode == "compiled" else [])]
     return flags + (["--profile"] if profile else [])
@@ -226,8 +244,12 @@ def main() -> None:
     parser.add_argument("--compile", action="store_true", help="the same as --modes compiled")
     parser.add_argument("--sizes", default=None, help="which parts to run: default,small (both by default)")
     parser.add_argument("--profile", action="store_true", help="where one step's time goes, at the default size")
+    parser.add_argument("--jax-python", default=None, help="a scratch venv's python with jax, flax, optax, distrax")
+    parser.add_argument("--ogbench-impls", default=None, help="OGBench's impls/ folder (with --jax-python)")
     parser.add_argument("--child", nargs=5, metavar=("AGENT", "M", "B", "HIDDEN", "STEPS"))
     args = parser.parse_args()
+    if (args.jax_python is None) != (args.ogbench_impls is None):
+        parser.error("--jax-python and --ogbench-impls go together: the scratch Python and OGBench's impls/ folder")
     precisions = [p.strip() for p in args.precision.split(",") if p.strip()]
     modes = ["compiled"] if args.compile else [m.strip() for m in args.modes.split(",") if m.strip()]
     for name, values, allowed in (("--precision", precisions, PRECISIONS), ("--modes", modes, ("eager", "compiled"))):
@@ -277,10 +299,13 @@ def default_size(
     reference_rate: float,
 ) -> None:
     print("\ndefault size: B 1024, hidden 512×3, obs 29 / act 8")
-    print(
-        "ref = the JAX reference here, derived: its fraction of the float32 2048² rate (REFERENCE_PEAK_FRACTION) × "
-        f"{reference_rate:.1f} GFLOP/s ÷ the FLOPs of one step"
-    )
+    if args.jax_python:
+        print("ref = OGBench's JAX agent timed in this run (bench/jax_reference.py), mean of just before and after")
+    else:
+        print(
+            "ref = the JAX reference here, derived: its fraction of the float32 2048² rate (REFERENCE_PEAK_FRACTION) "
+            f"× {reference_rate:.1f} GFLOP/s ÷ the FLOPs of one step"
+        )
     print(
         f"{'agent':6} {'precision':9} {'mode':8} {'M':>3} {'steps/s':>8} {'ref':>6} {'×ref':>6} {'goal':>5} "
         f"{'GFLOP/s':>8} {'of f32 pk':>9} {'of bf16 pk':>10} {'bf16 FLOPs':>10}"
@@ -290,8 +315,12 @@ def default_size(
         for precision in precisions:
             for mode in modes:
                 flags = child_flags(args.device, mode, precision)
+                before = jax_reference(args, agent, 1024, "512,512,512")
                 r = run_subprocess(agent, str(m), "1024", "512,512,512", "3" if args.quick else "8", *flags)
-                ref = REFERENCE_PEAK_FRACTION[agent] * reference_rate / (r["gflops_per_s"] / r["steps_per_s"])
+                if before is None:
+                    ref = REFERENCE_PEAK_FRACTION[agent] * reference_rate / (r["gflops_per_s"] / r["steps_per_s"])
+                else:
+                    ref = (before + jax_reference(args, agent, 1024, "512,512,512")) / 2
                 goal = GOAL_VS_REFERENCE.get((precision, mode))
                 ratio = r["steps_per_s"] / ref
                 verdict = "" if goal is None else (" ok" if ratio >= goal else " BELOW")
@@ -333,11 +362,14 @@ def small_size(agents: list[str], peak: float, args: argparse.Namespace, precisi
     )
     print(
         f"{'agent':6} {'precision':9} {'M':>3} {'member-steps/s':>15} {'gain':>6} {'÷(M·r1)':>8} {'vs f32':>7} "
-        f"{'of f32 pk':>9} {'state MB/m':>10} {'RSS MB/m':>9}"
+        f"{'of f32 pk':>9} {'state MB/m':>10} {'RSS MB/m':>9} {'chunk':>5}"
     )
     sizes = (1, 4, 16) if args.quick else (1, 4, 16, 64)
     for agent in agents:
         float32_rates: dict[int, float] = {}
+        jax_rate = jax_reference(args, agent, 256, "256,256")
+        if jax_rate is not None:
+            print(f"{agent:6} OGBench's JAX agent, one member, timed now: {jax_rate:.1f} steps/s")
         for precision in precisions:
             base = None
             for m in sizes:
@@ -351,7 +383,7 @@ def small_size(agents: list[str], peak: float, args: argparse.Namespace, precisi
                 print(
                     f"{agent:6} {precision:9} {m:>3} {rate:15.1f} {rate / base:6.2f} {rate / base / m:8.3f} {versus} "
                     f"{r['gflops_per_s'] / peak:9.1%} {r['state_mb_per_member']:10.2f} "
-                    f"{r['peak_rss_mb_per_member']:9.1f}",
+                    f"{r['peak_rss_mb_per_member']:9.1f} {r['member_chunk']:>5}",
                     flush=True,
                 )
 

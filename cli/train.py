@@ -27,7 +27,7 @@ def _dims(text: str | None, option: str) -> tuple[int, ...] | None:
 
 
 def train(
-    agent: str = typer.Option(..., "--agent", help="gciql, gcivl, qrl or crl."),
+    agent: str = typer.Option(..., "--agent", help="gciql, gcivl, qrl, crl or gcbc."),
     dataset: str = typer.Option(..., "--dataset", help="OGBench dataset name, e.g. pointmaze-medium-navigate-v0."),
     steps: int = typer.Option(..., "--steps", min=1, help="Gradient steps per member."),
     learning_rate: float = typer.Option(3e-4, "--learning-rate", min=0.0, help="η, one for every optimiser."),
@@ -63,6 +63,8 @@ def train(
             overrides["latent_dim"] = latent
         if batch_size is not None:
             overrides["batch_size"] = batch_size
+        if awr_temperature is not None and not agent_class(agent).uses_temperature:
+            raise GcrlHpoError(f"{agent} has no α (AWR temperature): leave out --awr-temperature")
         alpha = awr_temperature if awr_temperature is not None else agent_class(agent).default_config().awr_temperature
         request = TrainingRequest(
             agent=agent,
@@ -99,7 +101,8 @@ def train(
                 progress.update(eval_task, completed=done)
 
             result = run_training(request, on_train, on_eval)
-        table = Table(title=f"{agent} on {dataset}: η={learning_rate:g}, α={alpha:g}, {steps} steps")
+        point = f"η={learning_rate:g}" + (f", α={alpha:g}" if agent_class(agent).uses_temperature else "")
+        table = Table(title=f"{agent} on {dataset}: {point}, {steps} steps")
         for column in ("seed", "success", "R_dist", "diverged", "steps", "checkpoint"):
             table.add_column(column, justify="right" if column != "checkpoint" else "left")
         evaluation = result.evaluation

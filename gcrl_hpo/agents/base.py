@@ -19,6 +19,10 @@ Params = dict[str, torch.Tensor]
 Batch = dict[str, torch.Tensor]
 
 
+class NoValueError(NotImplementedError):
+    """The agent learns no value function (GCBC): it has no advantage and no goal score."""
+
+
 class Agent:
     """Base class: a layout over groups (the actor is group ``actor``) and batched loss functions.
 
@@ -28,6 +32,10 @@ class Agent:
 
     name: ClassVar[str]
     target_group: ClassVar[str | None] = None
+    #: Whether the agent learns a value (or critic) that scores goals and gives advantages (GCBC: no).
+    has_value: ClassVar[bool] = True
+    #: Whether the members' α enters the losses (GCBC: no, so a GCBC landscape cannot sweep it).
+    uses_temperature: ClassVar[bool] = True
 
     def __init__(self, config: AgentConfig, obs_dim: int, action_dim: int):
         self.config = config

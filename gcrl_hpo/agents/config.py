@@ -18,9 +18,14 @@ from gcrl_hpo.data.goal_sampling import GoalSamplingConfig
 from gcrl_hpo.errors import GcrlHpoError
 
 #: The agents, by name (each is one module of :mod:`gcrl_hpo.agents`).
-AGENT_NAMES: tuple[str, ...] = ("gciql", "gcivl", "qrl", "crl")
-#: OGBench's default AWR temperature α per agent.
-DEFAULT_AWR_TEMPERATURE: dict[str, float] = {"gciql": 3.0, "gcivl": 10.0, "qrl": 3.0, "crl": 3.0}
+AGENT_NAMES: tuple[str, ...] = ("gciql", "gcivl", "qrl", "crl", "gcbc")
+#: OGBench's default AWR temperature α per agent (GCBC has none: its α is pinned at 0, AWR with every weight 1).
+DEFAULT_AWR_TEMPERATURE: dict[str, float] = {"gciql": 3.0, "gcivl": 10.0, "qrl": 3.0, "crl": 3.0, "gcbc": 0.0}
+#: The agents a landscape (or a tuning study) can be built of: its diagnostics and analysis cover these.
+LANDSCAPE_AGENTS: tuple[str, ...] = ("gciql", "gcivl", "qrl", "crl")
+#: The agents that learn no value (no advantage, no goal score, no α): the landscape and the analysis leave out what
+#: needs one (the classes say it too: :attr:`~gcrl_hpo.agents.base.Agent.has_value`).
+VALUE_FREE_AGENTS: frozenset[str] = frozenset({"gcbc"})
 
 
 class UnknownAgentError(GcrlHpoError, ValueError):

@@ -6,11 +6,12 @@ from __future__ import annotations
 from gcrl_hpo.agents.base import Agent
 from gcrl_hpo.agents.config import AgentConfig, UnknownAgentError, check_agent_name
 from gcrl_hpo.agents.crl import CRL
+from gcrl_hpo.agents.gcbc import GCBC
 from gcrl_hpo.agents.gciql import GCIQL
 from gcrl_hpo.agents.gcivl import GCIVL
 from gcrl_hpo.agents.qrl import QRL
 
-AGENTS: dict[str, type[Agent]] = {cls.name: cls for cls in (GCIQL, GCIVL, QRL, CRL)}
+AGENTS: dict[str, type[Agent]] = {cls.name: cls for cls in (GCIQL, GCIVL, QRL, CRL, GCBC)}
 
 
 def agent_class(name: str) -> type[Agent]:

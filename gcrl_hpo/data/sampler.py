@@ -40,7 +40,7 @@ import torch
 from gcrl_hpo.data.dataset import GoalDataset
 from gcrl_hpo.data.goal_sampling import GoalSamplingConfig
 
-__all__ = ["GoalSamplingConfig", "MemberBatchSampler", "validation_batches"]
+__all__ = ["GoalSamplingConfig", "MemberBatchSampler", "batch_shapes", "validation_batches"]
 
 #: Spawn key that separates the sampler's streams from any other use of the same member seed.
 _STREAM_TAG = 0x5A3D_0001
@@ -49,6 +49,37 @@ _NUM_STREAMS = 9
 _ROW_INDEX = 0
 _VALUE_ROWS = (1, 2, 3, 4)
 _ACTOR_ROWS = (5, 6, 7, 8)
+
+
+#: The observation-sized tensors of a batch; a hierarchical batch (``subgoal_steps``) has the last two as well.
+OBSERVATION_KEYS = ("observations", "next_observations", "value_goals", "actor_goals")
+HIERARCHICAL_KEYS = ("low_actor_goals", "high_actor_targets")
+
+
+def batch_shapes(
+    members: int, batch_size: int, obs_dim: int, action_dim: int, hierarchical: bool = False
+) -> dict[str, tuple[int, ...]]:
+    """The shape of every tensor of :meth:`MemberBatchSampler.sample`'s batch (all float32)."""
+    rows = (members, batch_size)
+    keys = OBSERVATION_KEYS + (HIERARCHICAL_KEYS if hierarchical else ())
+    return {**{key: (*rows, obs_dim) for key in keys}, "actions": (*rows, action_dim), "rewards": rows, "masks": rows}
+
+
+def _check_subgoal_steps(
+    subgoal_steps: int | None, config: GoalSamplingConfig, member_configs: Sequence[GoalSamplingConfig] | None
+) -> int | None:
+    """``subgoal_steps`` as an int ≥ 1 (or ``None``); hierarchical goals need ``actor_p_curgoal = 0`` everywhere."""
+    if subgoal_steps is None:
+        return None
+    if isinstance(subgoal_steps, bool) or not isinstance(subgoal_steps, (int, np.integer)) or subgoal_steps < 1:
+        raise ValueError(f"subgoal_steps = {subgoal_steps!r}: must be a positive integer (HIQL's default is 25)")
+    for c in (config, *(member_configs or ())):
+        if c.actor_p_curgoal != 0.0:
+            raise ValueError(
+                f"actor_p_curgoal = {c.actor_p_curgoal!r} with hierarchical goals: OGBench's high-level goals are "
+                "trajectory or random goals only; set sampling.actor_p_curgoal = 0"
+            )
+    return int(subgoal_steps)
 
 
 def _traj_given_not_cur(p_cur: float, p_traj: float) -> float:
@@ -120,6 +151,11 @@ class MemberBatchSampler:
             ``gc_negative`` must be ``config``'s. A member's uniforms are drawn as without them (the layout of the
             module docstring does not depend on the configuration), so its batches depend only on its seed and its
             own config: the same as a one-member sampler with that config.
+        subgoal_steps: ``k`` of the hierarchical goals (HIQL), or ``None`` for none. With it the batch also holds
+            ``low_actor_goals`` (the state ``min(i + k, f(i))``) and ``high_actor_targets`` (``min(i + k, j_π)``
+            when ``j_π`` is a trajectory goal, ``min(i + k, f(i))`` when it is a random one), and ``actor_goals`` is
+            the high-level goal (OGBench's ``HGCDataset``; its high-level goals have no current-state branch, so
+            ``actor_p_curgoal`` must be 0). No uniform is drawn for them: every member's stream is unchanged.
     """
 
     def __init__(
@@ -129,6 +165,7 @@ class MemberBatchSampler:
         member_seeds: Sequence[int],
         device: str | torch.device = "cpu",
         member_configs: Sequence[GoalSamplingConfig] | None = None,
+        subgoal_steps: int | None = None,
     ) -> None:
         seeds = [int(s) for s in member_seeds]
         if not seeds:
@@ -140,6 +177,7 @@ class MemberBatchSampler:
             raise ValueError(f"dataset {dataset.source or '<in memory>'} has no valid transitions (valids all 0)")
         self.dataset = dataset
         self.config = config
+        self.subgoal_steps = _check_subgoal_steps(subgoal_steps, config, member_configs)
         self.member_seeds: tuple[int, ...] = tuple(seeds)
         self.device = torch.device(device)
         self._generators = [_member_generator(s) for s in seeds]
@@ -218,7 +256,8 @@ class MemberBatchSampler:
         return idx[0], idx[2], idx[3]
 
     def _draw_indices(self, batch_size: int, members: Sequence[int] | None) -> np.ndarray:
-        """``[4, M', B]`` int64 rows ``i``, ``i + 1``, ``j_v``, ``j_π`` (the generators advance by one batch)."""
+        """``[4, M', B]`` int64 rows ``i``, ``i + 1``, ``j_v``, ``j_π`` (the generators advance by one batch); with
+        ``subgoal_steps``, ``[6, M', B]`` with the low-level goal and the high-level target after them."""
         if isinstance(batch_size, bool) or not isinstance(batch_size, (int, np.integer)) or batch_size < 1:
             raise ValueError(f"batch_size = {batch_size!r}: must be a positive integer")
         positions = self._positions(members)
@@ -227,7 +266,7 @@ class MemberBatchSampler:
         u = np.empty((m, _NUM_STREAMS, b), dtype=np.float64)
         for row, pos in enumerate(positions):
             self._generators[pos].random(out=u[row])
-        out = np.empty((4, m, b), dtype=np.int64)
+        out = np.empty((4 if self.subgoal_steps is None else 6, m, b), dtype=np.int64)
         i = out[0]
         # u ∈ [0, 1) and N_valid < 2**52, so floor(u · N_valid) ≤ N_valid − 1 exactly (no clipping needed).
         # mode="clip" skips bounds checks and the output buffering that mode="raise" does; every index is in range.
@@ -237,7 +276,22 @@ class MemberBatchSampler:
         rows = None if members is None else np.asarray(positions, dtype=np.int64)
         self._goal_indices(self._value_rule, u, i, f_i, out[2], rows)
         self._goal_indices(self._actor_rule, u, i, f_i, out[3], rows)
+        if self.subgoal_steps is not None:
+            self._hierarchical_goals(u, i, f_i, out, rows)
         return out
+
+    def _hierarchical_goals(
+        self, u: np.ndarray, i: np.ndarray, f_i: np.ndarray, out: np.ndarray, rows: np.ndarray | None
+    ) -> None:
+        """Rows 4 and 5 of ``out``: ``min(i + k, f(i))``, and ``min(i + k, j_π)`` where the actor rule took its
+        trajectory branch (``u < p_traj / (1 − p_cur)`` with ``p_cur = 0``), ``min(i + k, f(i))`` where it took the
+        random one."""
+        np.add(i, self.subgoal_steps, out=out[4])
+        np.minimum(out[4], f_i, out=out[4])
+        np.minimum(i + self.subgoal_steps, out[3], out=out[5])
+        r_choice = self._actor_rule.rows[0]
+        random_goal = u[:, r_choice] >= _rows_of(self._actor_rule.p_traj_given_not_cur, rows)
+        np.copyto(out[5], out[4], where=random_goal)
 
     def _goal_indices(
         self,
@@ -303,15 +357,15 @@ class MemberBatchSampler:
         return x.astype(np.int64)
 
     def _gather(self, idx: np.ndarray) -> dict[str, torch.Tensor]:
-        """Batch tensors from ``[4, M', B]`` indices: one ``index_select`` per data table, on ``device``."""
-        _, m, b = idx.shape
+        """Batch tensors from ``[4, M', B]`` (or ``[6, M', B]``) indices: one ``index_select`` per data table."""
+        rows, m, b = idx.shape
         idx_t = torch.from_numpy(idx).to(self.device, non_blocking=True)
-        obs = self._observations.index_select(0, idx_t.view(-1)).view(4, m, b, -1)
+        obs = self._observations.index_select(0, idx_t.view(-1)).view(rows, m, b, -1)
         actions = self._actions.index_select(0, idx_t[0].view(-1)).view(m, b, -1)
         success = (idx_t[2] == idx_t[0]).to(torch.float32)
         masks = 1.0 - success
         rewards = success - 1.0 if self.config.gc_negative else success
-        return {
+        batch = {
             "observations": obs[0],
             "actions": actions,
             "next_observations": obs[1],
@@ -320,6 +374,9 @@ class MemberBatchSampler:
             "rewards": rewards,
             "masks": masks,
         }
+        if rows == 6:
+            batch.update(low_actor_goals=obs[4], high_actor_targets=obs[5])
+        return batch
 
     def _positions(self, members: Sequence[int] | None) -> list[int]:
         if members is None:

@@ -34,26 +34,8 @@ from gcrl_hpo.agents.optim import AdamState, BatchedAdam
 from gcrl_hpo.agents.precision import matmul_precision, warn_if_slow
 from gcrl_hpo.data.dataset import GoalDataset
 from gcrl_hpo.data.sampler import MemberBatchSampler
+from gcrl_hpo.training.chunks import member_chunk_size
 from gcrl_hpo.training.curves import TrainingCurves
-
-#: Activation elements (members × batch rows × widest layer) per forward/backward chunk on a CPU
-#: (``member_chunk="auto"``). Measured on a 2-core VM: 16 members at B 256 and width 256 (2^20) run at the M = 1 rate
-#: per member while 64 at once lose 25–50 %; at B 1024 and width 512, chunks of 2 members beat 4 at once by 13 %;
-#: at width 64 chunking makes no difference (bench/bench_agents.py).
-CPU_CHUNK_ELEMENTS = 1 << 20
-
-
-def member_chunk_size(value: int | str | None, members: int, device: torch.device, agent: Agent) -> int:
-    if value is None:
-        return max(1, members)
-    if value == "auto":
-        if device.type != "cpu":
-            return max(1, members)
-        width = max(spec.shape[-1] for spec in agent.layout.specs if spec.shape)
-        return max(1, CPU_CHUNK_ELEMENTS // (agent.config.batch_size * width))
-    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-        raise ValueError(f"member_chunk = {value!r}: a positive number of members, 'auto' or None")
-    return value
 
 
 @dataclass(frozen=True)
@@ -132,8 +114,8 @@ class MemberTrainer:
             CPU and GPU — at a one-off compilation cost of tens of seconds per agent and member count.
         member_chunk: run the forward and backward passes over at most this many members at a time (one update for
             all): on a CPU, the activations of many members spill out of the caches and every element-wise pass slows
-            down, while a chunk's stay close. ``"auto"``: :data:`CPU_CHUNK_ELEMENTS` activation elements on a CPU,
-            no chunking on a GPU;
+            down, while a chunk's stay close. ``"auto"``: on a CPU, chunks whose largest intermediate tensor is
+            about :data:`~gcrl_hpo.training.chunks.CPU_CHUNK_ELEMENTS` elements; no chunking on a GPU;
             ``None``: no chunking. A member's result does not depend on it (up to float rounding).
         precision: ``"float32"``, ``"bfloat16"`` or ``"tf32"`` (:mod:`gcrl_hpo.agents.precision`). Parameters,
             gradients, optimiser state and targets are float32 whatever it is; with bfloat16 the losses' hidden

@@ -44,3 +44,17 @@ def test_train_rejects_bad_hidden_and_unknown_agent(tmp_path):
     result = run_cli("train", "--agent", "gcivl", "--dataset", NAME, "--steps", "5", "--precision", "fp16")
     assert result.returncode == 2
     assert "precision 'fp16' is unknown: choose one of float32, bfloat16, tf32" in result.stderr
+
+
+def test_train_gcbc_has_no_alpha_and_trains_and_evaluates(tmp_path):
+    generate_dataset(NAME, episodes=3, dataset_dir=tmp_path / "data", max_episode_steps=200)
+    common = ["--dataset", NAME, "--dataset-dir", str(tmp_path / "data"), "--steps", "20", "--hidden", "16,16"]
+    result = run_cli("train", "--agent", "gcbc", *common, "--awr-temperature", "3")
+    assert result.returncode == 2 and "gcbc has no α" in result.stderr
+    out = tmp_path / "runs"
+    result = run_cli("train", "--agent", "gcbc", *common, "--seeds", "2", "--batch-size", "32", "--episodes", "1",
+                     "--out", str(out))  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    assert "gcbc on pointmaze-medium-navigate-v0: η=0.0003, 20 steps" in result.stdout and "α" not in result.stdout
+    checkpoint = load_member_checkpoint(sorted(out.glob("*.safetensors"))[0], agent="gcbc", obs_dim=2, action_dim=2)
+    assert checkpoint.step == 20

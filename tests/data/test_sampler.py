@@ -466,3 +466,40 @@ def test_member_configs_validation() -> None:
     with pytest.raises(ValueError, match="gc_negative"):
         MemberBatchSampler(ds, config, [0], member_configs=[dataclasses.replace(config, gc_negative=False)])
     assert MemberBatchSampler(ds, config, [0]).member_configs is None
+
+
+@pytest.mark.parametrize("p_random", [0.0, 0.5, 1.0])
+def test_hierarchical_goals_are_ogbench_s_and_leave_the_streams_unchanged(p_random: float) -> None:
+    ds = make_dataset([30, 7, 50])
+    k = 5
+    config = GoalSamplingConfig(actor_p_curgoal=0.0, actor_p_trajgoal=1 - p_random, actor_p_randomgoal=p_random)
+    flat = MemberBatchSampler(ds, config, [3, 8]).sample(4000)
+    batch = MemberBatchSampler(ds, config, [3, 8], subgoal_steps=k).sample(4000)
+    for key in KEYS:  # the same draws: hierarchical goals take no uniform of their own
+        assert torch.equal(batch[key], flat[key]), key
+    index = lambda key: batch[key][..., 2].numpy().astype(np.int64)  # noqa: E731 (observation n is [t, τ, n])
+    i, j_actor = index("observations"), index("actor_goals")
+    last_valid = np.array([28, 35, 85])[traj_of(ds, i)]  # f(i): each trajectory's last stored state is invalid
+    assert np.array_equal(index("low_actor_goals"), np.minimum(i + k, last_valid))
+    target = index("high_actor_targets")
+    from_trajectory = np.minimum(i + k, j_actor)
+    from_random = np.minimum(i + k, last_valid)
+    assert np.all((target == from_trajectory) | (target == from_random))
+    in_future = (traj_of(ds, j_actor) == traj_of(ds, i)) & (j_actor > i)
+    if p_random == 0.0:  # uniform trajectory goals only: every target is min(i + k, j_π)
+        assert in_future[i < last_valid].all() and np.array_equal(target, from_trajectory)
+    if p_random == 1.0:
+        assert np.array_equal(target, from_random)
+    if p_random == 0.5:  # a goal outside i's future is a random one; both branches occur where they differ
+        assert np.array_equal(target[~in_future], from_random[~in_future])
+        assert (~in_future).mean() == pytest.approx(0.5 * (1 - 50 / 84 * 0.5), abs=0.1)
+        differ = from_trajectory != from_random
+        assert (target[differ & in_future] == from_trajectory[differ & in_future]).mean() > 0.8
+
+
+def test_hierarchical_goals_refuse_a_current_state_actor_goal_and_bad_steps() -> None:
+    ds = make_dataset([30, 7])
+    with pytest.raises(ValueError, match="actor_p_curgoal = 0.2 with hierarchical goals"):
+        MemberBatchSampler(ds, GoalSamplingConfig(actor_p_curgoal=0.2, actor_p_trajgoal=0.8), [0], subgoal_steps=25)
+    with pytest.raises(ValueError, match="subgoal_steps = 0"):
+        MemberBatchSampler(ds, GoalSamplingConfig(), [0], subgoal_steps=0)

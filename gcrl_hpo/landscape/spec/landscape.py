@@ -9,6 +9,7 @@ from typing import Annotated, Any
 
 from gcrl_hpo.agents.config import (
     AGENT_NAMES,
+    LANDSCAPE_AGENTS,
     PRECISIONS,
     AgentConfig,
     PrecisionError,
@@ -73,7 +74,7 @@ class LandscapeSpec:
     """
 
     name: Annotated[StrictStr, rule(_NAME_RULE, pattern=r"^[A-Za-z0-9][A-Za-z0-9._-]*$", max_length=_MAX_NAME_LENGTH)]
-    agent: Annotated[StrictStr, rule(f"must be one of {', '.join(sorted(AGENT_NAMES))}")]
+    agent: Annotated[StrictStr, rule(f"must be one of {', '.join(sorted(LANDSCAPE_AGENTS))}")]
     dataset: Annotated[StrictStr, rule(_DATASET_RULE)]
     phases: Annotated[PhaseSpec, rule("must be a PhaseSpec")]
     dataset_dir: Annotated[
@@ -94,8 +95,14 @@ class LandscapeSpec:
     tuning: Annotated[TuningSpec | None, rule("must be a TuningSpec (a [tuning] table)")] = None
 
     def __post_init__(self) -> None:
-        if self.agent.lower() not in AGENT_NAMES:
-            raise invalid("agent", self.agent, f"must be one of {', '.join(sorted(AGENT_NAMES))}")
+        if self.agent.lower() not in LANDSCAPE_AGENTS:
+            rule_text = f"must be one of {', '.join(sorted(LANDSCAPE_AGENTS))}"
+            if self.agent.lower() in AGENT_NAMES:
+                rule_text += (
+                    f" ({self.agent.lower()} trains one configuration with `gcrl-hpo train --agent "
+                    f"{self.agent.lower()}`; landscapes of it, with the analysis it needs, are not built yet)"
+                )
+            raise invalid("agent", self.agent, rule_text)
         object.__setattr__(self, "agent", self.agent.lower())
         try:
             parse_dataset_name(self.dataset)

@@ -17,10 +17,10 @@ Measured (each on the real code path a worker runs)
   (parameters, target, both Adam moments, counters), the dataset arrays, and the tensors one eager step allocates
   (activations, gradients, the batch), **measured** by tracking every tensor the step's operators allocate and free
   (a ``TorchDispatchMode``; numpy index arrays and the allocator's caching are not counted), at M = 1 and at the
-  measured M. A worker batch beyond the measured M is extrapolated as ``A·min(M, chunk) + G·M`` (member chunks bound
-  the activations on a CPU; see :data:`gcrl_hpo.training.train.CPU_CHUNK_ELEMENTS`). The diagnostics afterwards need ``M
-  ×
-  pairs`` float32 advantages; the evaluation environments live in host RAM (the RSS growth while building them).
+  measured M. A worker batch beyond the measured M is extrapolated as ``A·min(M, chunk) + G·M`` (member chunks
+  bound the activations on a CPU; see :data:`gcrl_hpo.training.chunks.CPU_CHUNK_ELEMENTS`). The diagnostics
+  afterwards need ``M × pairs`` float32 advantages; the evaluation environments live in host RAM (the RSS growth
+  while building them).
 - **evaluation**: a :class:`~gcrl_hpo.evaluation.RolloutEvaluator` (in-process, as a worker builds it) runs short
   rollouts of freshly initialised members twice (two episode lengths, two member counts, policy inference not
   overlapped, so env time and policy time come apart): env seconds per step and per episode (reset), and the batched

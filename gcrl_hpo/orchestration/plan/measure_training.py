@@ -224,7 +224,7 @@ def _measure_training_at(
     progress: Callable[[str], None],
     precision: str = "float32",
 ) -> TrainingMeasurement:
-    from gcrl_hpo.training.train import member_chunk_size
+    from gcrl_hpo.training.chunks import member_chunk_size
 
     cuda = device.type == "cuda"
     mode = "compiled" if compile else "eager"
