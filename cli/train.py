@@ -27,7 +27,7 @@ def _dims(text: str | None, option: str) -> tuple[int, ...] | None:
 
 
 def train(
-    agent: str = typer.Option(..., "--agent", help="gciql, gcivl, qrl, crl or gcbc."),
+    agent: str = typer.Option(..., "--agent", help="gciql, gcivl, qrl, crl, gcbc or hiql."),
     dataset: str = typer.Option(..., "--dataset", help="OGBench dataset name, e.g. pointmaze-medium-navigate-v0."),
     steps: int = typer.Option(..., "--steps", min=1, help="Gradient steps per member."),
     learning_rate: float = typer.Option(3e-4, "--learning-rate", min=0.0, help="η, one for every optimiser."),

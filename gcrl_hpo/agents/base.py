@@ -36,6 +36,9 @@ class Agent:
     has_value: ClassVar[bool] = True
     #: Whether the members' α enters the losses (GCBC: no, so a GCBC landscape cannot sweep it).
     uses_temperature: ClassVar[bool] = True
+    #: Whether the losses read the sampler's hierarchical goals (HIQL: ``low_actor_goals``, ``high_actor_targets``,
+    #: ``subgoal_steps`` of the config ahead).
+    hierarchical: ClassVar[bool] = False
 
     def __init__(self, config: AgentConfig, obs_dim: int, action_dim: int):
         self.config = config

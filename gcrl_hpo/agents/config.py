@@ -18,9 +18,18 @@ from gcrl_hpo.data.goal_sampling import GoalSamplingConfig
 from gcrl_hpo.errors import GcrlHpoError
 
 #: The agents, by name (each is one module of :mod:`gcrl_hpo.agents`).
-AGENT_NAMES: tuple[str, ...] = ("gciql", "gcivl", "qrl", "crl", "gcbc")
+AGENT_NAMES: tuple[str, ...] = ("gciql", "gcivl", "qrl", "crl", "gcbc", "hiql")
 #: OGBench's default AWR temperature α per agent (GCBC has none: its α is pinned at 0, AWR with every weight 1).
-DEFAULT_AWR_TEMPERATURE: dict[str, float] = {"gciql": 3.0, "gcivl": 10.0, "qrl": 3.0, "crl": 3.0, "gcbc": 0.0}
+DEFAULT_AWR_TEMPERATURE: dict[str, float] = {
+    "gciql": 3.0,
+    "gcivl": 10.0,
+    "qrl": 3.0,
+    "crl": 3.0,
+    "gcbc": 0.0,
+    "hiql": 3.0,  # both levels' (OGBench's low_alpha = high_alpha = 3.0)
+}
+#: OGBench's defaults that differ from :class:`AgentConfig`'s, per agent.
+DEFAULT_OVERRIDES: dict[str, dict[str, Any]] = {"hiql": {"expectile": 0.7}}
 #: The agents a landscape (or a tuning study) can be built of: its diagnostics and analysis cover these.
 LANDSCAPE_AGENTS: tuple[str, ...] = ("gciql", "gcivl", "qrl", "crl")
 #: The agents that learn no value (no advantage, no goal score, no α): the landscape and the analysis leave out what
@@ -70,6 +79,8 @@ class AgentConfig:
     dual_margin: float = 0.05
     extractor: str = "awr"
     sampling: GoalSamplingConfig = field(default_factory=GoalSamplingConfig)
+    rep_dim: int = 10
+    subgoal_steps: int = 25
 
     def __post_init__(self) -> None:
         for name in ("actor_hidden", "value_hidden"):
@@ -91,6 +102,8 @@ class AgentConfig:
             "latent_dim": self.latent_dim >= 1,
             "dual_margin": self.dual_margin > 0,
             "extractor": self.extractor in EXTRACTORS,
+            "rep_dim": isinstance(self.rep_dim, int) and self.rep_dim >= 1,
+            "subgoal_steps": isinstance(self.subgoal_steps, int) and self.subgoal_steps >= 1,
         }
         allowed = {
             "batch_size": "an integer >= 2",
@@ -103,6 +116,8 @@ class AgentConfig:
             "latent_dim": ">= 1",
             "dual_margin": "> 0",
             "extractor": "one of " + ", ".join(repr(name) for name in EXTRACTORS),
+            "rep_dim": "an integer >= 1",
+            "subgoal_steps": "an integer >= 1",
         }
         for name, ok in checks.items():
             if not ok:
@@ -111,9 +126,14 @@ class AgentConfig:
                 )
 
     def to_dict(self) -> dict[str, Any]:
+        """The fields as JSON-ready values; HIQL's ``rep_dim`` and ``subgoal_steps`` only where they differ from the
+        defaults (so the dict of every other configuration, stored before they existed, is unchanged)."""
         out = dataclasses.asdict(self)
         out["actor_hidden"] = list(self.actor_hidden)
         out["value_hidden"] = list(self.value_hidden)
+        for name in _OMITTED_AT_DEFAULT:
+            if out[name] == _FIELD_DEFAULTS[name]:
+                del out[name]
         return out
 
     @classmethod
@@ -133,10 +153,19 @@ class AgentConfig:
         return dataclasses.replace(self, **changes)
 
 
+_OMITTED_AT_DEFAULT = ("rep_dim", "subgoal_steps")
+_FIELD_DEFAULTS = {f.name: f.default for f in dataclasses.fields(AgentConfig) if f.name in _OMITTED_AT_DEFAULT}
+
+
 def default_agent_config(agent: str) -> AgentConfig:
-    """OGBench's defaults for ``agent``: its α (:data:`DEFAULT_AWR_TEMPERATURE`) and goal sampling, 512×3 networks."""
+    """OGBench's defaults for ``agent``: its α (:data:`DEFAULT_AWR_TEMPERATURE`), goal sampling and other differing
+    fields (:data:`DEFAULT_OVERRIDES`), 512×3 networks."""
     key = check_agent_name(agent)
-    return AgentConfig(awr_temperature=DEFAULT_AWR_TEMPERATURE[key], sampling=GoalSamplingConfig.for_agent(key))
+    return AgentConfig(
+        awr_temperature=DEFAULT_AWR_TEMPERATURE[key],
+        sampling=GoalSamplingConfig.for_agent(key),
+        **DEFAULT_OVERRIDES.get(key, {}),
+    )
 
 
 PRECISIONS = ("float32", "bfloat16", "tf32")

@@ -9,9 +9,10 @@ from gcrl_hpo.agents.crl import CRL
 from gcrl_hpo.agents.gcbc import GCBC
 from gcrl_hpo.agents.gciql import GCIQL
 from gcrl_hpo.agents.gcivl import GCIVL
+from gcrl_hpo.agents.hiql import HIQL
 from gcrl_hpo.agents.qrl import QRL
 
-AGENTS: dict[str, type[Agent]] = {cls.name: cls for cls in (GCIQL, GCIVL, QRL, CRL, GCBC)}
+AGENTS: dict[str, type[Agent]] = {cls.name: cls for cls in (GCIQL, GCIVL, QRL, CRL, GCBC, HIQL)}
 
 
 def agent_class(name: str) -> type[Agent]:

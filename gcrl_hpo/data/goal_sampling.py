@@ -71,14 +71,15 @@ class GoalSamplingConfig:
 
     @classmethod
     def for_agent(cls, agent: str, **overrides: Any) -> GoalSamplingConfig:
-        """OGBench's default sampling configuration of ``agent`` (``gciql``, ``gcivl``, ``qrl``, ``crl``, ``gcbc``;
-        spec §5)."""
+        """OGBench's default sampling configuration of ``agent`` (``gciql``, ``gcivl``, ``qrl``, ``crl``, ``gcbc``,
+        ``hiql``; spec §5)."""
         defaults: dict[str, dict[str, Any]] = {
             "gciql": {},
             "gcivl": {},
             "qrl": dict(value_p_curgoal=0.0, value_p_trajgoal=0.0, value_p_randomgoal=1.0, gc_negative=False),
             "crl": dict(value_p_curgoal=0.0, value_p_trajgoal=1.0, value_p_randomgoal=0.0, gc_negative=False),
             "gcbc": {},  # only the actor goals are read: uniform from the rest of the trajectory
+            "hiql": {},  # HGCDataset's: GCIVL's value goals, uniform high-level goals in the trajectory
         }
         key = agent.lower()
         if key not in defaults:

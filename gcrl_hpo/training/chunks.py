@@ -61,7 +61,9 @@ def forward_elements(agent: Agent) -> int:
     meta = torch.device("meta")
     batch = {
         key: torch.empty(shape, device=meta)
-        for key, shape in batch_shapes(1, agent.config.batch_size, agent.obs_dim, agent.action_dim).items()
+        for key, shape in batch_shapes(
+            1, agent.config.batch_size, agent.obs_dim, agent.action_dim, agent.hierarchical
+        ).items()
     }
     params = torch.empty(1, agent.layout.total, device=meta, requires_grad=True)
     target = None

@@ -157,6 +157,7 @@ class MemberTrainer:
             [m.data_seed for m in self.members],
             device=self.device,
             member_configs=[c.sampling for c in configs] if per_member_sampling else None,
+            subgoal_steps=agent.config.subgoal_steps if agent.hierarchical else None,
         )
         self.state = state if state is not None else TrainState.initial(agent, [m.init_seed for m in members], device)
         self.learning_rates = torch.tensor([m.learning_rate for m in members], device=self.device)

@@ -58,3 +58,16 @@ def test_train_gcbc_has_no_alpha_and_trains_and_evaluates(tmp_path):
     assert "gcbc on pointmaze-medium-navigate-v0: η=0.0003, 20 steps" in result.stdout and "α" not in result.stdout
     checkpoint = load_member_checkpoint(sorted(out.glob("*.safetensors"))[0], agent="gcbc", obs_dim=2, action_dim=2)
     assert checkpoint.step == 20
+
+
+def test_train_hiql_acts_through_both_levels(tmp_path):
+    generate_dataset(NAME, episodes=3, dataset_dir=tmp_path / "data", max_episode_steps=200)
+    out = tmp_path / "runs"
+    result = run_cli(
+        "train", "--agent", "hiql", "--dataset", NAME, "--dataset-dir", str(tmp_path / "data"), "--steps", "20",
+        "--hidden", "16,16", "--batch-size", "32", "--episodes", "1", "--out", str(out),
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    assert "hiql on pointmaze-medium-navigate-v0: η=0.0003, α=3, 20 steps" in result.stdout
+    checkpoint = load_member_checkpoint(sorted(out.glob("*.safetensors"))[0], agent="hiql", obs_dim=2, action_dim=2)
+    assert checkpoint.step == 20
