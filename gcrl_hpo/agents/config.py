@@ -30,10 +30,9 @@ DEFAULT_AWR_TEMPERATURE: dict[str, float] = {
 }
 #: OGBench's defaults that differ from :class:`AgentConfig`'s, per agent.
 DEFAULT_OVERRIDES: dict[str, dict[str, Any]] = {"hiql": {"expectile": 0.7}}
-#: The agents a landscape (or a tuning study) can be built of: its diagnostics and analysis cover these.
-LANDSCAPE_AGENTS: tuple[str, ...] = ("gciql", "gcivl", "qrl", "crl")
-#: The agents that learn no value (no advantage, no goal score, no α): the landscape and the analysis leave out what
-#: needs one (the classes say it too: :attr:`~gcrl_hpo.agents.base.Agent.has_value`).
+#: The agents that learn no value (no advantage, no goal score) and take no α: a landscape of one pins α, its
+#: diagnostics are not computed and the analysis prints them n/a (the classes say it too:
+#: :attr:`~gcrl_hpo.agents.base.Agent.has_value`, :attr:`~gcrl_hpo.agents.base.Agent.uses_temperature`).
 VALUE_FREE_AGENTS: frozenset[str] = frozenset({"gcbc"})
 
 

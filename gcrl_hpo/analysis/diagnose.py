@@ -42,6 +42,7 @@ import numpy as np
 import optuna
 
 from gcrl_hpo.agents.base import Agent, AgentConfig
+from gcrl_hpo.agents.config import VALUE_FREE_AGENTS
 from gcrl_hpo.analysis.score_geometry import (
     ScoreGeometry,
     read_score_geometry,
@@ -292,6 +293,11 @@ def diagnose_landscape(
     if record.spec is None:
         raise GcrlHpoError(f"landscape {landscape!r} carries no spec in its phase studies; nothing to diagnose")
     spec = spec_from_dict(record.spec)
+    if spec.agent in VALUE_FREE_AGENTS:
+        raise GcrlHpoError(
+            f"landscape {landscape!r} is of {spec.agent}, which learns no value: it has no advantage and no goal "
+            "score, so there is nothing to diagnose (its tables show the diagnostics as n/a)"
+        )
     settings = settings or DiagnoseSettings.from_spec(spec)
     settings.validate()
     if isinstance(members_per_call, bool) or int(members_per_call) < 1:

@@ -274,6 +274,8 @@ def diagnostic_scatter_figure(
     for land, phase in members:
         rows = land.phase_results(phase)
         for name in diagnostics:
+            if not land.has_value:
+                continue  # GCBC: no value, no diagnostic (the caption says so)
             if name in AWR_ONLY_DIAGNOSTICS and not land.awr:
                 continue  # ESS, Top-5, Sat: not applicable to a DDPG+BC landscape (the caption says so)
             values, has = diagnostic_matrix(rows, name)
@@ -319,11 +321,18 @@ def diagnostic_scatter_figure(
     figure.legend(handles=handles, loc="outside lower center", ncol=max(1, len(handles)), fontsize=8, frameon=False)
     environments = sorted({land.environment for land, _ in members})
     figure.suptitle(f"{', '.join(environments)}: success vs. diagnostics per configuration", fontsize=10)
-    skipped = sorted({land.algorithm for land, _ in members if not land.awr})
-    caption = ""
+    skipped = sorted({land.algorithm for land, _ in members if land.has_value and not land.awr})
+    captions = []
     if skipped and any(name in AWR_ONLY_DIAGNOSTICS for name in drawable):
-        caption = f"The ESS and Top-5 panels leave out {', '.join(skipped)}: they apply only to AWR (n/a for DDPG+BC)."
-    return FigureResult(figure, missing, stats, caption)
+        captions.append(
+            f"The ESS and Top-5 panels leave out {', '.join(skipped)}: they apply only to AWR (n/a for DDPG+BC)."
+        )
+    value_free = sorted({land.algorithm for land, _ in members if not land.has_value})
+    if value_free:
+        captions.append(
+            f"Every panel leaves out {', '.join(value_free)}: it learns no value (its diagnostics are n/a)."
+        )
+    return FigureResult(figure, missing, stats, " ".join(captions))
 
 
 def score_geometry_figure(

@@ -21,6 +21,7 @@ import numpy as np
 import pandas as pd
 from optuna.storages import BaseStorage
 
+from gcrl_hpo.agents.config import VALUE_FREE_AGENTS
 from gcrl_hpo.errors import GcrlHpoError
 from gcrl_hpo.metrics.extraction import TRAINING_DIAGNOSTIC_NAMES
 from gcrl_hpo.storage.frames import phase_table
@@ -56,7 +57,14 @@ __all__ = [
 ]
 
 #: Display names of the agents.
-AGENT_LABELS: dict[str, str] = {"gciql": "GCIQL", "gcivl": "GCIVL", "qrl": "QRL", "crl": "CRL"}
+AGENT_LABELS: dict[str, str] = {
+    "gciql": "GCIQL",
+    "gcivl": "GCIVL",
+    "qrl": "QRL",
+    "crl": "CRL",
+    "gcbc": "GCBC",
+    "hiql": "HIQL",
+}
 #: Display names of the policy extractors (``AgentConfig.extractor``).
 EXTRACTOR_LABELS: dict[str, str] = {"awr": "AWR", "ddpgbc": "DDPG+BC"}
 #: Short display names of the axes (any other axis is shown by its name).
@@ -197,7 +205,7 @@ class LandscapeData:
     def algorithm(self) -> str:
         """The agent's display name; with the extractor in brackets when it is not AWR (``GCIQL (DDPG+BC)``)."""
         label = AGENT_LABELS.get(self.agent, self.agent.upper())
-        return label if self.awr else f"{label} ({self.extractor_label})"
+        return label if self.extractor == "awr" else f"{label} ({self.extractor_label})"
 
     @property
     def complete(self) -> bool:
@@ -222,10 +230,15 @@ class LandscapeData:
         return str(self.agent_config.get("extractor") or "awr")
 
     @property
+    def has_value(self) -> bool:
+        """Whether the agent learns a value (GCBC does not: none of the extraction diagnostics applies to it)."""
+        return self.agent not in VALUE_FREE_AGENTS
+
+    @property
     def awr(self) -> bool:
-        """Whether the policy is extracted by AWR, the only extractor the AWR-weight diagnostics (ESS, Top-5, Sat)
-        apply to."""
-        return self.extractor == "awr"
+        """Whether the policy is extracted by AWR weights, the only extraction the AWR-weight diagnostics (ESS, Top-5,
+        Sat) apply to (GCBC clones every sample alike: no)."""
+        return self.extractor == "awr" and self.has_value
 
     @property
     def extractor_label(self) -> str:

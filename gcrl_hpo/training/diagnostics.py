@@ -43,7 +43,9 @@ the Euclidean oracle advantage A*(s, s', g⁺) = ‖p(s) − p(g⁺)‖ − ‖p
 xy position, ``obs[:2]``: a pointmaze observation *is* the xy, an antmaze / humanoidmaze observation starts with the
 torso's xy (qpos[:2]). Other datasets (manipulation, antsoccer, pixels) have no oracle.
 
-Diverged (inactive) members are not evaluated: their diagnostics are NaN and their raw arrays NaN rows.
+Diverged (inactive) members are not evaluated: their diagnostics are NaN and their raw arrays NaN rows. Neither are
+the members of an agent that learns no value (GCBC, :attr:`~gcrl_hpo.agents.base.Agent.has_value`): there is no
+advantage to probe, and every diagnostic is NaN (the analysis prints them n/a).
 
 Cost: at most M · N · (K + 1) = M · 655 360 advantage evaluations (the distinct (anchor, goal) pairs), batched over
 members and chunked over pairs.
@@ -486,7 +488,7 @@ def compute_diagnostics(
     ranks = np.full((members, n), np.nan, dtype=np.float32)
     win_rate = np.full((members, n), np.nan, dtype=np.float32)
     mean_delta = np.full((members, n), np.nan, dtype=np.float32)
-    rows = np.flatnonzero(mask)
+    rows = np.flatnonzero(mask) if agent.has_value else np.zeros(0, dtype=np.int64)
     evaluated = np.zeros(members, dtype=bool)
     awr = getattr(agent.config, "extractor", "awr") == "awr"
     if rows.size:

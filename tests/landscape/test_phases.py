@@ -6,7 +6,6 @@ import math
 
 import pytest
 
-from gcrl_hpo.agents.registry import AGENTS
 from gcrl_hpo.data.names import KNOWN_DATASETS
 from gcrl_hpo.errors import GcrlHpoError
 from gcrl_hpo.landscape.phases import (
@@ -22,6 +21,8 @@ from gcrl_hpo.landscape.phases import (
 )
 from gcrl_hpo.landscape.spec import PhaseSpec
 
+PAPER_AGENTS = ("gciql", "gcivl", "qrl", "crl")  # the paper's four (its phase table has no HIQL or GCBC row)
+
 STEPS = [1000, 2000, 3000, 4000, 5000]
 
 
@@ -32,7 +33,7 @@ def test_paper_table_covers_four_agents_by_four_datasets_with_real_names():
         "cube-single-play-v0",
         "scene-play-v0",
     }
-    assert set(PAPER_PHASE_STEPS) == {(a, d) for a in AGENTS for d in PAPER_DATASETS.values()}
+    assert set(PAPER_PHASE_STEPS) == {(a, d) for a in PAPER_AGENTS for d in PAPER_DATASETS.values()}
     assert all(dataset in KNOWN_DATASETS for _, dataset in PAPER_PHASE_STEPS)
     assert PAPER_PHASE_STEPS[("crl", "cube-single-play-v0")] == (78879, 157758, 236637, 315517)
     assert PAPER_PHASE_STEPS[("gcivl", "antmaze-large-navigate-v0")] == (10741, 21482, 32223, 42964)

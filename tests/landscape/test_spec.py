@@ -153,8 +153,8 @@ BAD_FIELDS = [
     (with_changes("name", "my landscape"), "name", "letters, digits, '-', '_' and '.'"),
     (with_changes("name", "../escape"), "name", "starting with a letter or digit"),
     (with_changes("name", "x" * 129), "name", "1–128 characters"),
-    (without("agent"), "agent", "crl, gciql, gcivl, qrl"),
-    (with_changes("agent", "sac"), "agent", "must be one of crl, gciql, gcivl, qrl"),
+    (without("agent"), "agent", "crl, gcbc, gciql, gcivl, hiql, qrl"),
+    (with_changes("agent", "sac"), "agent", "must be one of crl, gcbc, gciql, gcivl, hiql, qrl"),
     (without("dataset"), "dataset", "OGBench dataset name"),
     (with_changes("dataset", "antmaze-medum-navigate-v0"), "dataset", "Did you mean antmaze-medium-navigate-v0"),
     (with_changes("dataset_dir", 3), "dataset_dir", "non-empty path string"),
@@ -578,3 +578,23 @@ def test_axes_that_are_fine():
     assert spec.search_space.extra_names == ("actor_width", "sampling.actor_p_curgoal")
     # Per-member axes may span several phases.
     assert spec_from_dict(_axis("expectile", {"low": 0.6, "high": 0.9}, MINIMAL)).num_phases == 2
+
+
+def test_gcbc_pins_alpha_and_refuses_it_as_an_axis():
+    spec = spec_from_dict(with_changes("agent", "gcbc"))
+    alpha = spec.search_space.awr_temperature
+    assert (alpha.low, alpha.high) == (0.0, 0.0) and spec.search_space.swept_names == ("learning_rate",)
+    assert spec_from_dict(spec.to_dict()) == spec  # the pinned α round-trips
+    swept = with_changes("search_space", {"awr_temperature": {"low": 0.0, "high": 10.0}}, with_changes("agent", "gcbc"))
+    with pytest.raises(SpecError, match=r"search_space.awr_temperature: gcbc has no α .* leave out"):
+        spec_from_dict(swept)
+    pinned = with_changes("search_space", {"awr_temperature": {"low": 1.0, "high": 1.0}}, with_changes("agent", "gcbc"))
+    assert spec_from_dict(pinned).search_space.awr_temperature.low == 1.0  # pinned elsewhere: allowed, unused
+
+
+def test_hiql_takes_its_ogbench_defaults_and_its_own_fields():
+    spec = spec_from_dict(with_changes("agent_config", {"subgoal_steps": 10}, with_changes("agent", "hiql")))
+    config = spec.agent_config()
+    assert (config.expectile, config.awr_temperature, config.rep_dim, config.subgoal_steps) == (0.7, 3.0, 10, 10)
+    with pytest.raises(SpecError, match="subgoal_steps"):
+        spec_from_dict(with_changes("agent_config", {"subgoal_steps": 0}, with_changes("agent", "hiql")))

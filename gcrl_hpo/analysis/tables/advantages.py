@@ -19,7 +19,14 @@ import numpy as np
 
 from gcrl_hpo.analysis.loading import LandscapeData, best_config
 from gcrl_hpo.analysis.tables.core import NOT_APPLICABLE, Table, TableContext, make_table, no_target
-from gcrl_hpo.analysis.tables.formatting import awr_footnote, fmt, ident, ident_display, sorted_targets
+from gcrl_hpo.analysis.tables.formatting import (
+    awr_footnote,
+    fmt,
+    ident,
+    ident_display,
+    sorted_targets,
+    value_footnote,
+)
 from gcrl_hpo.metrics.extraction import (
     NORMALIZATIONS,
     PAPER_W_MAX,
@@ -44,6 +51,11 @@ def advantage_rank_table(ctx: TableContext) -> Table:
     for land, phase in sorted_targets(ctx.with_target()):
         best = best_config(land, phase)
         if best is None:  # no finite result (target_phase rules this out)
+            continue
+        if not land.has_value:  # no advantage to rank (GCBC)
+            rows.append({**ident(land, phase), "config": int(best["config_index"]), "seed_spearman": math.nan,
+                         "oracle_spearman": math.nan, "n_transitions": 0})  # fmt: skip
+            display.append({**ident_display(land, phase), "Seed r": NOT_APPLICABLE, "Oracle r": NOT_APPLICABLE})
             continue
         raw = ctx.raw_arrays(land, phase, best)
         if raw is None:
@@ -70,7 +82,7 @@ def advantage_rank_table(ctx: TableContext) -> Table:
             }
         )
         display.append({**ident_display(land, phase), "Seed r": fmt(seed_r, 3), "Oracle r": fmt(oracle_r, 3)})
-    return make_table("advantage_rank", rows, display, missing=missing)
+    return make_table("advantage_rank", rows, display, missing=missing, caption_extra=value_footnote(ctx.landscapes))
 
 
 # -- 8, 9 --------------------------------------------------------------------------------------------------------------

@@ -24,6 +24,7 @@ from gcrl_hpo.storage.raw_arrays import RawArrays
 
 __all__ = [
     "AWR_ONLY_FOOTNOTE",
+    "VALUE_FREE_FOOTNOTE",
     "DIAGNOSTIC_LABELS",
     "NOT_APPLICABLE",
     "TABLE_KEYS",
@@ -54,6 +55,11 @@ AWR_ONLY_FOOTNOTE = (
     "n/a: ESS, Top-5 and Sat (and every number derived from the AWR weights w = min{exp(α A), w_max}) apply only to "
     "AWR policy extraction; a DDPG+BC landscape weighs no samples, so they are not applicable there (FR-AUC, Gap and "
     "MRR apply to both)."
+)
+#: The footnote of a table with a landscape of an agent that learns no value (GCBC).
+VALUE_FREE_FOOTNOTE = (
+    "n/a: GCBC learns no value, so it has no advantage to probe: FR-AUC, Gap, MRR, ESS, Top-5 and Sat (and every "
+    "number derived from them) do not apply to it."
 )
 #: The tables, in the issue's order (table number = position + 1).
 TABLE_KEYS: tuple[str, ...] = (

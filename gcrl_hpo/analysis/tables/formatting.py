@@ -10,12 +10,13 @@ from collections.abc import Iterable, Sequence
 from typing import Any
 
 from gcrl_hpo.analysis.loading import Axis, LandscapeData
-from gcrl_hpo.analysis.tables.core import AWR_ONLY_FOOTNOTE
+from gcrl_hpo.analysis.tables.core import AWR_ONLY_FOOTNOTE, VALUE_FREE_FOOTNOTE
 from gcrl_hpo.metrics.extraction import AWR_ONLY_DIAGNOSTICS
 
 __all__ = [
     "awr_footnote",
     "awr_only",
+    "value_footnote",
     "axes_caption",
     "axes_text",
     "axis_text",
@@ -86,13 +87,26 @@ def ident_display(land: LandscapeData, phase: int | None = None) -> dict[str, An
 
 
 def awr_only(name: str, land: LandscapeData) -> bool:
-    """Whether diagnostic ``name`` does not apply to ``land`` (an AWR-weight diagnostic of a non-AWR landscape)."""
-    return name in AWR_ONLY_DIAGNOSTICS and not land.awr
+    """Whether diagnostic ``name`` does not apply to ``land``: an AWR-weight diagnostic of a landscape not extracted
+    by AWR weights, or any diagnostic of an agent with no value (GCBC)."""
+    return (name in AWR_ONLY_DIAGNOSTICS and not land.awr) or not land.has_value
 
 
 def awr_footnote(lands: Iterable[LandscapeData]) -> str:
-    """:data:`AWR_ONLY_FOOTNOTE` when one of ``lands`` is not extracted by AWR (its AWR diagnostics show n/a)."""
-    return AWR_ONLY_FOOTNOTE if any(not land.awr for land in lands) else ""
+    """The footnotes of the n/a cells ``lands`` give: :data:`AWR_ONLY_FOOTNOTE` for a DDPG+BC landscape,
+    :data:`VALUE_FREE_FOOTNOTE` for an agent with no value."""
+    lands = list(lands)
+    notes = [
+        AWR_ONLY_FOOTNOTE if any(land.has_value and not land.awr for land in lands) else "",
+        VALUE_FREE_FOOTNOTE if any(not land.has_value for land in lands) else "",
+    ]
+    return " ".join(note for note in notes if note)
+
+
+def value_footnote(lands: Iterable[LandscapeData]) -> str:
+    """:data:`VALUE_FREE_FOOTNOTE` when one of ``lands`` is of an agent with no value (a table whose numbers all need
+    one, but none of the AWR weights)."""
+    return VALUE_FREE_FOOTNOTE if any(not land.has_value for land in lands) else ""
 
 
 def join_text(*parts: str) -> str:

@@ -9,7 +9,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from gcrl_hpo.agents.config import LANDSCAPE_AGENTS
+from gcrl_hpo.agents.config import AGENT_NAMES
 from gcrl_hpo.landscape.axes import SEARCHABLE_FIELDS, field_type
 from gcrl_hpo.landscape.numerics import check_numerics_value
 from gcrl_hpo.landscape.spec.errors import SpecError, check_keys, invalid, show_value, table, under, unknown_key
@@ -64,7 +64,7 @@ _SECTIONS = (
 )
 _REQUIRED_HINT = {
     "name": "letters, digits, '-', '_', '.'",
-    "agent": f"one of {', '.join(sorted(LANDSCAPE_AGENTS))}",
+    "agent": f"one of {', '.join(sorted(AGENT_NAMES))}",
     "dataset": "an OGBench dataset name, e.g. 'cube-single-play-v0'",
 }
 

@@ -3,14 +3,15 @@ checks across sections, and its identity (every field not marked as an execution
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping
 from dataclasses import field, fields
 from typing import Annotated, Any
 
 from gcrl_hpo.agents.config import (
     AGENT_NAMES,
-    LANDSCAPE_AGENTS,
     PRECISIONS,
+    VALUE_FREE_AGENTS,
     AgentConfig,
     PrecisionError,
     check_precision,
@@ -23,7 +24,7 @@ from gcrl_hpo.landscape.numerics import NUMERICS
 from gcrl_hpo.landscape.spec.agent_config import AGENT_FIELDS, apply_overrides, checked_overrides, config_rule
 from gcrl_hpo.landscape.spec.errors import SpecError, invalid
 from gcrl_hpo.landscape.spec.model import StrictInt, StrictStr, execution, is_execution, json_name, rule, spec_section
-from gcrl_hpo.landscape.spec.search_space import SearchSpace
+from gcrl_hpo.landscape.spec.search_space import DEFAULT_DIMENSIONS, Dimension, SearchSpace
 from gcrl_hpo.landscape.spec.sections import (
     CheckpointSpec,
     DesignSpec,
@@ -74,7 +75,7 @@ class LandscapeSpec:
     """
 
     name: Annotated[StrictStr, rule(_NAME_RULE, pattern=r"^[A-Za-z0-9][A-Za-z0-9._-]*$", max_length=_MAX_NAME_LENGTH)]
-    agent: Annotated[StrictStr, rule(f"must be one of {', '.join(sorted(LANDSCAPE_AGENTS))}")]
+    agent: Annotated[StrictStr, rule(f"must be one of {', '.join(sorted(AGENT_NAMES))}")]
     dataset: Annotated[StrictStr, rule(_DATASET_RULE)]
     phases: Annotated[PhaseSpec, rule("must be a PhaseSpec")]
     dataset_dir: Annotated[
@@ -95,14 +96,8 @@ class LandscapeSpec:
     tuning: Annotated[TuningSpec | None, rule("must be a TuningSpec (a [tuning] table)")] = None
 
     def __post_init__(self) -> None:
-        if self.agent.lower() not in LANDSCAPE_AGENTS:
-            rule_text = f"must be one of {', '.join(sorted(LANDSCAPE_AGENTS))}"
-            if self.agent.lower() in AGENT_NAMES:
-                rule_text += (
-                    f" ({self.agent.lower()} trains one configuration with `gcrl-hpo train --agent "
-                    f"{self.agent.lower()}`; landscapes of it, with the analysis it needs, are not built yet)"
-                )
-            raise invalid("agent", self.agent, rule_text)
+        if self.agent.lower() not in AGENT_NAMES:
+            raise invalid("agent", self.agent, f"must be one of {', '.join(sorted(AGENT_NAMES))}")
         object.__setattr__(self, "agent", self.agent.lower())
         try:
             parse_dataset_name(self.dataset)
@@ -120,6 +115,7 @@ class LandscapeSpec:
                 f"must be ≥ seeds = {self.seeds}: a worker trains all seeds of a configuration in one batch",
             )
         object.__setattr__(self, "agent_overrides", checked_overrides(self.agent, self.agent_overrides))
+        _pin_alpha_of_value_free_agents(self)
         _check_axes(self)
 
     # -- derived ------------------------------------------------------------------------------------------------------
@@ -197,6 +193,22 @@ def execution_paths() -> tuple[str, ...]:
         else:
             paths.append(json_name(LandscapeSpec, f.name))
     return tuple(paths)
+
+
+def _pin_alpha_of_value_free_agents(spec: LandscapeSpec) -> None:
+    """An agent with no α (GCBC): α pinned at 0 where the spec leaves the default domain, refused as an axis."""
+    if spec.agent not in VALUE_FREE_AGENTS:
+        return
+    alpha = spec.search_space.awr_temperature
+    if alpha == DEFAULT_DIMENSIONS["awr_temperature"]:
+        pinned = Dimension(low=0.0, high=0.0, log=False)
+        object.__setattr__(spec, "search_space", dataclasses.replace(spec.search_space, awr_temperature=pinned))
+    elif not alpha.pinned:
+        raise SpecError(
+            "search_space.awr_temperature",
+            f"{spec.agent} has no α (it learns no value and weighs no samples), so α cannot be an axis. Fix: leave "
+            "out [search_space.awr_temperature] (α is then pinned at 0), and sweep learning_rate or another axis",
+        )
 
 
 def _check_axes(spec: LandscapeSpec) -> None:
