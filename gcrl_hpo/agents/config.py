@@ -61,7 +61,9 @@ class AgentConfig:
     (OGBench's default for GCIQL, QRL and CRL; GCIVL has no Q function and supports only AWR). α is the extractor's:
     the AWR temperature for ``"awr"``, the behaviour-cloning coefficient for ``"ddpgbc"`` (the field keeps its name,
     so stored configurations load unchanged; OGBench's DDPG+BC defaults are α = 0.3 GCIQL, 0.003 QRL, 0.1 CRL).
-    Fields an agent does not use are ignored by it.
+    Fields an agent does not use are ignored by it. HIQL's: ``rep_dim`` (φ's size), ``subgoal_steps`` (k of the
+    low-level goals) and ``high_alpha`` / ``low_alpha``, the temperature of one level where it is not the member's α
+    (``None``, the default: both levels take α).
     """
 
     actor_hidden: tuple[int, ...] = (512, 512, 512)
@@ -80,6 +82,8 @@ class AgentConfig:
     sampling: GoalSamplingConfig = field(default_factory=GoalSamplingConfig)
     rep_dim: int = 10
     subgoal_steps: int = 25
+    high_alpha: float | None = None
+    low_alpha: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("actor_hidden", "value_hidden"):
@@ -103,6 +107,8 @@ class AgentConfig:
             "extractor": self.extractor in EXTRACTORS,
             "rep_dim": isinstance(self.rep_dim, int) and self.rep_dim >= 1,
             "subgoal_steps": isinstance(self.subgoal_steps, int) and self.subgoal_steps >= 1,
+            "high_alpha": self.high_alpha is None or self.high_alpha >= 0,
+            "low_alpha": self.low_alpha is None or self.low_alpha >= 0,
         }
         allowed = {
             "batch_size": "an integer >= 2",
@@ -117,6 +123,8 @@ class AgentConfig:
             "extractor": "one of " + ", ".join(repr(name) for name in EXTRACTORS),
             "rep_dim": "an integer >= 1",
             "subgoal_steps": "an integer >= 1",
+            "high_alpha": ">= 0, or left out (the member's α)",
+            "low_alpha": ">= 0, or left out (the member's α)",
         }
         for name, ok in checks.items():
             if not ok:
@@ -125,8 +133,9 @@ class AgentConfig:
                 )
 
     def to_dict(self) -> dict[str, Any]:
-        """The fields as JSON-ready values; HIQL's ``rep_dim`` and ``subgoal_steps`` only where they differ from the
-        defaults (so the dict of every other configuration, stored before they existed, is unchanged)."""
+        """The fields as JSON-ready values; HIQL's ``rep_dim``, ``subgoal_steps``, ``high_alpha`` and ``low_alpha`` only
+        where they differ from the defaults (so the dict of every other configuration, stored before they existed, is
+        unchanged)."""
         out = dataclasses.asdict(self)
         out["actor_hidden"] = list(self.actor_hidden)
         out["value_hidden"] = list(self.value_hidden)
@@ -152,7 +161,7 @@ class AgentConfig:
         return dataclasses.replace(self, **changes)
 
 
-_OMITTED_AT_DEFAULT = ("rep_dim", "subgoal_steps")
+_OMITTED_AT_DEFAULT = ("rep_dim", "subgoal_steps", "high_alpha", "low_alpha")
 _FIELD_DEFAULTS = {f.name: f.default for f in dataclasses.fields(AgentConfig) if f.name in _OMITTED_AT_DEFAULT}
 
 

@@ -19,7 +19,8 @@ Losses (batch from the sampler's hierarchical goals: ``w`` = ``low_actor_goals``
   log π_l(a | s, sg(φ([s; w]))))``;
 * high-level AWR: ``A_h = V(t, g_h) − V(s, g_h)``, ``L_h = −mean(min(exp(α_h·A_h), w_max) · log π_h(sg(φ([s; t])) | s,
   g_h))``;
-* total ``L_V + L_l + L_h``. Both temperatures are the member's α (OGBench ties them at 3.0); w_max is 100.
+* total ``L_V + L_l + L_h``. Both temperatures are the member's α (OGBench ties them at 3.0) unless the config or the
+  member sets ``low_alpha`` (α_l) or ``high_alpha`` (α_h) apart (:meth:`HIQL.level_temperature`); w_max is 100.
 
 Acting (evaluation temperature 0): ``z = ℓ(μ_h([s, g]))``, action ``clip(μ_l([s, z]), −1, 1)``.
 
@@ -135,10 +136,10 @@ class HIQL(Agent):
             low_adv, high_adv = v[:, b : 2 * b] - v[:, :b], v[:, 3 * b :] - v[:, 2 * b : 3 * b]
             reps = self.goal_rep(params, torch.cat([obs, obs], 1), torch.cat([low_goals, targets], 1))
             low_reps, high_targets = reps[:, :b], reps[:, b:]
-        low_weights = awr_weights(low_adv, temperature, w_max)
+        low_weights = awr_weights(low_adv, self.level_temperature("low_alpha", temperature, hyper), w_max)
         low_log_prob = gaussian_log_prob(self.low_mean(params, obs, low_reps), actions)
         low_loss = -(low_weights * low_log_prob).mean(dim=1)
-        high_weights = awr_weights(high_adv, temperature, w_max)
+        high_weights = awr_weights(high_adv, self.level_temperature("high_alpha", temperature, hyper), w_max)
         high_log_prob = gaussian_log_prob(self.high_mean(params, obs, high_goals), high_targets)
         high_loss = -(high_weights * high_log_prob).mean(dim=1)
         info.update(
@@ -155,6 +156,15 @@ class HIQL(Agent):
             }
         )
         return value_loss + low_loss + high_loss, info
+
+    def level_temperature(self, name: str, temperature: torch.Tensor, hyper: dict[str, torch.Tensor] | None):
+        """The AWR temperature ``[M]`` of one level (``name``: ``low_alpha`` or ``high_alpha``): the member's own
+        value where it carries one, else the config's where it sets one, else the member's α."""
+        value = self.member_value(name, hyper)  # [M, 1] per member (NaN: the member's α), or the config's (NaN: α)
+        if isinstance(value, torch.Tensor):
+            value = value.reshape(-1).to(temperature.dtype)
+            return torch.where(torch.isnan(value), temperature, value)
+        return temperature if math.isnan(value) else torch.full_like(temperature, value)
 
     def _value_loss(self, params: Params, target: Params, batch: Batch, hyper) -> tuple[torch.Tensor, dict]:
         discount = self.member_value("discount", hyper)

@@ -10,13 +10,15 @@ Names are ``AgentConfig`` field names; goal-sampling probabilities are ``samplin
 
 Where they are read: ``expectile`` (GCIQL, GCIVL losses), ``discount`` (GCIQL, GCIVL targets and the sampler's
 geometric goal offsets of every agent), ``tau`` (the trainer's target EMA), ``w_max`` (every AWR actor loss),
-``dual_margin`` (QRL's dual loss), ``sampling.*`` (the goal sampler). A field no member of a batch carries is read as
-the config's Python float: one value for the whole batch.
+``dual_margin`` (QRL's dual loss), ``sampling.*`` (the goal sampler), ``high_alpha`` / ``low_alpha`` (HIQL's two AWR
+temperatures; NaN, a config's ``None``, is the member's α). A field no member of a batch carries is read as the
+config's Python float: one value for the whole batch.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Iterable, Mapping
 from typing import TYPE_CHECKING, Any
 
@@ -36,7 +38,11 @@ MEMBER_HYPER_FIELDS: tuple[str, ...] = (
     "sampling.actor_p_curgoal",
     "sampling.actor_p_trajgoal",
     "sampling.actor_p_randomgoal",
+    "high_alpha",
+    "low_alpha",
 )
+#: Member fields whose config value may be ``None`` ("the member's α"): :func:`config_value` reads it as NaN.
+_ALPHA_LEVELS = ("high_alpha", "low_alpha")
 
 #: The prefix of goal-sampling fields.
 SAMPLING_PREFIX = "sampling."
@@ -86,7 +92,10 @@ def config_value(config: AgentConfig, name: str) -> float:
         raise ValueError(f"unknown member hyperparameter {name!r}: expected one of {', '.join(MEMBER_HYPER_FIELDS)}")
     if name.startswith(SAMPLING_PREFIX):
         return float(getattr(config.sampling, name[len(SAMPLING_PREFIX) :]))
-    return float(getattr(config, name))
+    value = getattr(config, name)
+    if value is None and name in _ALPHA_LEVELS:
+        return math.nan  # the member's own α
+    return float(value)
 
 
 def member_config(config: AgentConfig, hyper: Mapping[str, Any] | Iterable[tuple[str, Any]] | None) -> AgentConfig:

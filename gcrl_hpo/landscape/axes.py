@@ -9,6 +9,7 @@ tables.
   (int), ``w_max``, ``discount``, ``tau``, ``expectile``, ``latent_dim`` (int), ``dual_margin``;
 * ``actor_width`` / ``value_width`` (int): the width of every hidden layer of ``actor_hidden`` / ``value_hidden``
   (the depth is the base configuration's);
+* ``high_alpha`` / ``low_alpha`` (HIQL only): the AWR temperature of one level, the other keeping α;
 * ``sampling.<p>``: a goal-relabelling probability of :class:`~gcrl_hpo.data.goal_sampling.GoalSamplingConfig`. The
   three probabilities of one goal (value or actor) sum to 1, so sweeping one sets it to p and rescales the other two to
   sum 1 − p, keeping their ratio: base (0.2, 0.5, 0.3) with ``sampling.value_p_randomgoal`` = 0.5 gives
@@ -31,6 +32,7 @@ from gcrl_hpo.agents.config import AgentConfig
 from gcrl_hpo.agents.hyper import MEMBER_HYPER_FIELDS
 
 __all__ = [
+    "HIQL_FIELDS",
     "INT_FIELDS",
     "MAX_AXES",
     "PER_MEMBER_FIELDS",
@@ -67,7 +69,11 @@ SEARCHABLE_FIELDS: tuple[str, ...] = (
     "value_width",
     *SAMPLING_GOALS["value"],
     *SAMPLING_GOALS["actor"],
+    "high_alpha",
+    "low_alpha",
 )
+#: HIQL's own axes: the temperature of one level (the other level keeps α).
+HIQL_FIELDS: tuple[str, ...] = ("high_alpha", "low_alpha")
 #: The integer-valued axes (their dimensions must be ``type = "int"``); every other axis is a float.
 INT_FIELDS: tuple[str, ...] = ("batch_size", "latent_dim", "actor_width", "value_width")
 #: Axes that change parameter shapes: a phase's configurations continue one checkpoint, so these need one phase.
@@ -105,6 +111,8 @@ def axis_value(config: AgentConfig, name: str) -> float | int:
         return getattr(config, _WIDTHS[name])[0]
     if name.startswith("sampling."):
         return getattr(config.sampling, name.removeprefix("sampling."))
+    if name in HIQL_FIELDS and getattr(config, name) is None:
+        return config.awr_temperature  # the level takes α
     return getattr(config, name)
 
 

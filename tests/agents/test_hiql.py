@@ -163,3 +163,26 @@ def test_training_smoke_with_hierarchical_goals(walk_dataset_factory):
     bf16 = MemberTrainer(agent, walk_dataset_factory(OBS, ACT), [Member(0, 0, 1e-3, 3.0)], precision="bfloat16")
     bf16.train(3)
     assert torch.isfinite(bf16.state.params).all()
+
+
+def test_each_level_takes_its_own_temperature_where_a_member_or_the_config_sets_one():
+    agent, flat, target, batch, temperature = setup()
+    views, target_views = agent.layout.unpack(flat), agent.target_layout.unpack(target)
+    # member 0 sets α_l = 5 (its α is 0), member 2 sets α_h = 1 (its α is 10); NaN: the member's α
+    hyper = {
+        "low_alpha": torch.tensor([5.0, math.nan, math.nan]),
+        "high_alpha": torch.tensor([math.nan, math.nan, 1.0]),
+    }
+    _, info = agent.losses(views, target_views, batch, temperature, hyper=hyper)
+    expected = {"low": [5.0, 3.0, 10.0], "high": [0.0, 3.0, 1.0]}
+    for level in ("low", "high"):
+        for m, alpha in enumerate(expected[level]):
+            _, ref = agent.losses(views, target_views, batch, torch.full((3,), alpha, dtype=flat.dtype))
+            torch.testing.assert_close(info[f"{level}_actor/loss"][m], ref[f"{level}_actor/loss"][m])
+    # the config's value, for every member that carries none
+    config_level = HIQL(CONFIG.replace(high_alpha=2.0), OBS, ACT)
+    _, info = config_level.losses(views, target_views, batch, temperature)
+    _, ref = agent.losses(views, target_views, batch, torch.full((3,), 2.0, dtype=flat.dtype))
+    torch.testing.assert_close(info["high_actor/loss"], ref["high_actor/loss"])
+    _, same_alpha = agent.losses(views, target_views, batch, temperature)
+    torch.testing.assert_close(info["low_actor/loss"], same_alpha["low_actor/loss"])

@@ -84,7 +84,7 @@ def test_member_hyper_is_normalised_and_validated():
     with pytest.raises(ValueError, match="real number"):
         Member(0, 0, 1e-3, 3.0, hyper=(("tau", "0.1"),))
     assert normalise_hyper(None) == ()
-    assert len(MEMBER_HYPER_FIELDS) == 11
+    assert len(MEMBER_HYPER_FIELDS) == 13  # … and HIQL's high_alpha, low_alpha
 
 
 def test_member_values_are_validated_like_config_values(dataset):

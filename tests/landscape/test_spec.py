@@ -598,3 +598,24 @@ def test_hiql_takes_its_ogbench_defaults_and_its_own_fields():
     assert (config.expectile, config.awr_temperature, config.rep_dim, config.subgoal_steps) == (0.7, 3.0, 10, 10)
     with pytest.raises(SpecError, match="subgoal_steps"):
         spec_from_dict(with_changes("agent_config", {"subgoal_steps": 0}, with_changes("agent", "hiql")))
+
+
+@pytest.mark.parametrize("dataset", sorted({dataset for _, dataset in PAPER_PHASE_STEPS}))
+@pytest.mark.parametrize("agent", ["hiql", "gcbc"])
+def test_hiql_and_gcbc_paper_style_files_calibrate_their_phases(agent, dataset):
+    spec = load_spec(STUDIES / "paper" / dataset / f"{agent}.toml")
+    assert spec.agent == agent and spec.dataset == dataset and spec.name == f"paper-{agent}-{dataset}"
+    assert spec.phases.calibrate and spec.phases.count == 4 and spec.phases.max_steps == 1_000_000
+    assert spec.phases.threshold == 0.95 and spec.phases.eval_steps == tuple(paper_eval_steps())
+    assert spec.design.size == 64 and spec.seeds == 5 and spec.evaluation.episodes_per_member == 10
+    assert spec.agent_overrides == {} and spec.agent_config() == AGENTS[agent].default_config()
+    swept = ("learning_rate", "awr_temperature") if agent == "hiql" else ("learning_rate",)
+    assert spec.search_space.swept_names == swept and spec.worker.compile
+
+
+def test_hiql_sweeps_its_levels_temperatures_and_the_others_may_not():
+    levels = {"high_alpha": {"low": 0.0, "high": 10.0}, "low_alpha": {"low": 1.0, "high": 1.0}}
+    spec = spec_from_dict(with_changes("search_space", levels, with_changes("agent", "hiql")))
+    assert spec.search_space.swept_names == ("learning_rate", "awr_temperature", "high_alpha")
+    with pytest.raises(SpecError, match=r"search_space.high_alpha: is HIQL's .* gcivl has one α"):
+        spec_from_dict(with_changes("search_space", levels, with_changes("agent", "gcivl")))

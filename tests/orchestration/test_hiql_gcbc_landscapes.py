@@ -39,10 +39,12 @@ def _run(tmp_path, dataset_dir, agent: str, **changes):
     return spec, storage, trials
 
 
-def test_a_hiql_landscape_trains_and_diagnoses_both_phases(tmp_path, dataset_dir):
+def test_a_hiql_landscape_with_a_high_level_temperature_axis_trains_and_diagnoses(tmp_path, dataset_dir):
     config = {"actor_hidden": [8, 8], "value_hidden": [8, 8], "batch_size": 16, "subgoal_steps": 5, "rep_dim": 4}
-    spec, storage, trials = _run(tmp_path, dataset_dir, "hiql", agent_config=config)
+    space = {"high_alpha": {"low": 0.0, "high": 10.0}}  # the high level's own temperature, a third axis
+    spec, storage, trials = _run(tmp_path, dataset_dir, "hiql", agent_config=config, search_space=space)
     assert spec.agent_config().expectile == 0.7 and spec.agent_config().subgoal_steps == 5
+    assert len({t.params["high_alpha"] for t in trials}) == 4  # each configuration its own α_h
     for trial in trials:
         assert all(math.isfinite(v) for v in diag(trial, "fr_auc") + diag(trial, "mrr"))
         assert all(math.isfinite(v) for v in diag(trial, "ess"))

@@ -19,7 +19,7 @@ from gcrl_hpo.agents.config import (
 )
 from gcrl_hpo.data.errors import UnknownDatasetError
 from gcrl_hpo.data.names import DatasetName, parse_dataset_name
-from gcrl_hpo.landscape.axes import SHAPE_FIELDS, apply_point, axis_value, sampling_partners
+from gcrl_hpo.landscape.axes import HIQL_FIELDS, SHAPE_FIELDS, apply_point, axis_value, sampling_partners
 from gcrl_hpo.landscape.numerics import NUMERICS
 from gcrl_hpo.landscape.spec.agent_config import AGENT_FIELDS, apply_overrides, checked_overrides, config_rule
 from gcrl_hpo.landscape.spec.errors import SpecError, invalid
@@ -217,6 +217,12 @@ def _check_axes(spec: LandscapeSpec) -> None:
     for name, dim in spec.search_space.extra:
         path = f"search_space.{name}"
         _check_not_overridden(spec.agent_overrides, name, path)
+        if name in HIQL_FIELDS and spec.agent != "hiql":
+            raise SpecError(
+                path,
+                f"is HIQL's (the AWR temperature of one of its two levels); {spec.agent} has one α: sweep "
+                "[search_space.awr_temperature] instead",
+            )
         own_checkpoints = spec.tuning is not None and spec.tuning.promotion == "halving"
         if name in SHAPE_FIELDS and spec.num_phases > 1 and not own_checkpoints and not dim.pinned:
             raise SpecError(
