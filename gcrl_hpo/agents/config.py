@@ -34,6 +34,9 @@ DEFAULT_OVERRIDES: dict[str, dict[str, Any]] = {"hiql": {"expectile": 0.7}}
 #: diagnostics are not computed and the analysis prints them n/a (the classes say it too:
 #: :attr:`~gcrl_hpo.agents.base.Agent.has_value`, :attr:`~gcrl_hpo.agents.base.Agent.uses_temperature`).
 VALUE_FREE_AGENTS: frozenset[str] = frozenset({"gcbc"})
+#: The agents with two AWR levels (HIQL): their trials carry each level's ESS, Top-5 and Sat as well
+#: (:attr:`~gcrl_hpo.agents.base.Agent.hierarchical`).
+HIERARCHICAL_AGENTS: frozenset[str] = frozenset({"hiql"})
 
 
 class UnknownAgentError(GcrlHpoError, ValueError):

@@ -25,8 +25,9 @@ Losses (batch from the sampler's hierarchical goals: ``w`` = ``low_actor_goals``
 Acting (evaluation temperature 0): ``z = ℓ(μ_h([s, g]))``, action ``clip(μ_l([s, z]), −1, 1)``.
 
 Diagnostics: :meth:`HIQL.goal_score` is ``V(s, g)``; :meth:`HIQL.advantage` is the low level's ``V(s', g) − V(s, g)``
-(the step's logged advantage vector is the low level's as well; the high level's scalars are logged as
-``high_actor/*``).
+and :meth:`HIQL.high_advantage` the high level's ``V(t, g) − V(s, g)`` (both levels' AWR diagnostics:
+:mod:`gcrl_hpo.training.level_diagnostics`). The step's logged advantage vector is the low level's; the high level's
+scalars are logged as ``high_actor/*``.
 
 Precision (bfloat16): the hidden layers of φ, V, V̄ and both actors run in bfloat16 after their float32 input layer; the
 output layers (φ's representation, the values, both means), the normalisation, the log-probabilities, the AWR weights
@@ -194,6 +195,13 @@ class HIQL(Agent):
     def advantage(self, params, observations, actions, next_observations, goals) -> torch.Tensor:
         b = observations.shape[1]
         v = self._v(params, torch.cat([next_observations, observations], 1), torch.cat([goals, goals], 1))
+        return v[:, :b] - v[:, b:]
+
+    @torch.no_grad()
+    def high_advantage(self, params, observations, targets, goals) -> torch.Tensor:
+        """The high level's ``V(t, g) − V(s, g)`` ``[M, B]`` (t: the subgoal targets)."""
+        b = observations.shape[1]
+        v = self._v(params, torch.cat([targets, observations], 1), torch.cat([goals, goals], 1))
         return v[:, :b] - v[:, b:]
 
     @torch.no_grad()

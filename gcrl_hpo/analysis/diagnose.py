@@ -489,6 +489,18 @@ class _PhaseWriter:
         """Collect ``trial``'s checkpoints (one per seed); ``w_max``: its configuration's AWR weight ceiling."""
         self.batch.append((trial, checkpoints, float(w_max)))
 
+    def _level_temperatures(self) -> dict[str, list[float]]:
+        """HIQL's α_l and α_h per member: the trial's axis value, else the agent config's, else the trial's α."""
+        out: dict[str, list[float]] = {"low": [], "high": []}
+        for trial, checkpoints, _ in self.batch:
+            alpha = float(trial_record(trial).awr_temperature)
+            for level in out:
+                name = f"{level}_alpha"
+                configured = getattr(self.agent.config, name)
+                value = trial.params.get(name, configured if configured is not None else alpha)
+                out[level].extend([float(value)] * len(checkpoints))
+        return out
+
     def flush(self) -> int:
         """Diagnose the collected members, upload and record their results; return how many members that was."""
         if not self.batch:
@@ -504,6 +516,7 @@ class _PhaseWriter:
             alphas,
             w_max=float(w_max[0]) if (w_max == w_max[0]).all() else w_max,  # one ceiling for all: a scalar
             active=stacked.diverged_at < 0,
+            level_temperatures=self._level_temperatures() if self.agent.hierarchical else None,
         )
         row = 0
         for trial, checkpoints, _ in self.batch:

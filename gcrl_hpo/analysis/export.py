@@ -28,7 +28,7 @@ import pandas as pd
 
 from gcrl_hpo.analysis.loading import Axis, LandscapeData, load_landscape
 from gcrl_hpo.errors import GcrlHpoError
-from gcrl_hpo.metrics.extraction import DIAGNOSTIC_NAMES, TRAINING_DIAGNOSTIC_NAMES
+from gcrl_hpo.metrics.extraction import DIAGNOSTIC_NAMES, LEVEL_DIAGNOSTIC_NAMES, TRAINING_DIAGNOSTIC_NAMES
 
 __all__ = ["EXPORT_FORMATS", "RESULT_COLUMNS", "load_results", "results_frame", "write_results"]
 
@@ -68,7 +68,7 @@ def _member_share(train_seconds: float, batch_members: Any) -> float:
 
 
 def _diagnostic_columns(names: set[str]) -> list[str]:
-    known = [n for n in (*DIAGNOSTIC_NAMES, *TRAINING_DIAGNOSTIC_NAMES) if n in names]
+    known = [n for n in (*DIAGNOSTIC_NAMES, *LEVEL_DIAGNOSTIC_NAMES, *TRAINING_DIAGNOSTIC_NAMES) if n in names]
     return known + sorted(names - set(known))
 
 

@@ -21,7 +21,7 @@ import numpy as np
 import pandas as pd
 from optuna.storages import BaseStorage
 
-from gcrl_hpo.agents.config import VALUE_FREE_AGENTS
+from gcrl_hpo.agents.config import HIERARCHICAL_AGENTS, VALUE_FREE_AGENTS
 from gcrl_hpo.errors import GcrlHpoError
 from gcrl_hpo.metrics.extraction import TRAINING_DIAGNOSTIC_NAMES
 from gcrl_hpo.storage.frames import phase_table
@@ -229,6 +229,11 @@ class LandscapeData:
         """The policy extractor, ``AgentConfig.extractor``: ``"awr"`` (the paper's; also when none is stored) or
         ``"ddpgbc"``."""
         return str(self.agent_config.get("extractor") or "awr")
+
+    @property
+    def hierarchical(self) -> bool:
+        """Whether the agent has two AWR levels (HIQL): its trials carry ``low_*`` and ``high_*`` diagnostics."""
+        return self.agent in HIERARCHICAL_AGENTS
 
     @property
     def has_value(self) -> bool:

@@ -260,6 +260,17 @@ def member_config_value(trainer: MemberTrainer, member: int, name: str) -> float
     return float(config_value(trainer.agent.config, name))
 
 
+def level_temperatures(trainer: MemberTrainer) -> dict[str, np.ndarray]:
+    """HIQL's ``{"low": [M], "high": [M]}`` temperatures: each member's ``low_alpha`` / ``high_alpha`` where it or
+    the batch agent sets one, else its α."""
+    alpha = trainer.temperatures.detach().cpu().double().numpy()
+    out = {}
+    for level in ("low", "high"):
+        values = np.array([member_config_value(trainer, m, f"{level}_alpha") for m in range(alpha.size)])
+        out[level] = np.where(np.isnan(values), alpha, values)
+    return out
+
+
 def run_phase_job(
     spec: LandscapeSpec,
     data: OfflineData,
@@ -379,6 +390,7 @@ def _diagnose(spec: LandscapeSpec, data: OfflineData, agent: Any, trainer: Membe
         trainer.temperatures,
         w_max=float(w_max[0]) if (w_max == w_max[0]).all() else w_max,  # one ceiling: stored as a float
         active=trainer.state.active,
+        level_temperatures=level_temperatures(trainer) if agent.hierarchical else None,
     )
     return diagnostics, _training_time_ess(trainer, w_max)
 

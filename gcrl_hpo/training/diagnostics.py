@@ -69,6 +69,7 @@ from gcrl_hpo.data.names import DatasetName, parse_dataset_name
 from gcrl_hpo.data.sampler import GoalSamplingConfig, MemberBatchSampler
 from gcrl_hpo.metrics.extraction import (
     DIAGNOSTIC_NAMES,
+    LEVEL_DIAGNOSTIC_NAMES,
     PAPER_K,
     PAPER_W_MAX,
     awr_concentration,
@@ -83,6 +84,7 @@ from gcrl_hpo.storage.raw_arrays import (
     json_diagnostics,
     read_diagnostics_npz,
 )
+from gcrl_hpo.training.level_diagnostics import level_concentrations
 
 __all__ = [
     "ARTIFACT_FORMAT",
@@ -148,6 +150,8 @@ class DiagnosticBatches:
         num_batches: M_b. batch_size: B. negatives: ``"random"`` or ``"cross"``. seed: the probe's seed.
         oracle_advantage: ``[N]`` float64 A*(s, s', g⁺) for mazes, else ``None``.
         fingerprint: sha256 of (s, a, s', g⁺) and the negatives' states: equal fingerprints, same probe.
+        trajectory_end: ``[N]`` int64 f(i_n), the last valid state of each anchor's trajectory (HIQL's subgoals,
+            :mod:`gcrl_hpo.training.level_diagnostics`).
     """
 
     states: torch.Tensor
@@ -163,6 +167,7 @@ class DiagnosticBatches:
     seed: int
     oracle_advantage: np.ndarray | None
     fingerprint: str
+    trajectory_end: np.ndarray | None = None
 
     @property
     def num_anchors(self) -> int:
@@ -288,6 +293,7 @@ class DiagnosticBatches:
             seed=int(seed),
             oracle_advantage=oracle,
             fingerprint=fingerprint,
+            trajectory_end=np.asarray(val_dataset.trajectory_end, dtype=np.int64)[anchors],
         )
 
 
@@ -296,7 +302,8 @@ class MemberDiagnostics:
     """Diagnostics of M members (rows follow the ``params`` rows given to :func:`compute_diagnostics`).
 
     Attributes:
-        scalars: ``{name: [M] float64}`` for :data:`DIAGNOSTIC_NAMES`, the mean over the M_b batches.
+        scalars: ``{name: [M] float64}`` for :data:`DIAGNOSTIC_NAMES` (and for HIQL
+            :data:`~gcrl_hpo.metrics.extraction.LEVEL_DIAGNOSTIC_NAMES`), the mean over the M_b batches.
         per_batch: ``{name: [M, M_b] float64}``, D(λ, k, T, m).
         adv_matched: A⁺ ``[M, N]`` float32 (anchor n = m · B + i).
         matched_rank: r_n ``[M, N]`` float32, rank of g_n⁺ among its K + 1 candidates (1 = best, ties averaged).
@@ -344,7 +351,7 @@ class MemberDiagnostics:
 
     def per_member(self) -> dict[str, list[float]]:
         """``{name: [value per member]}`` as Python floats (NaN for members not evaluated)."""
-        return {name: [float(v) for v in self.scalars[name]] for name in DIAGNOSTIC_NAMES}
+        return {name: [float(v) for v in values] for name, values in self.scalars.items()}
 
     def arrays(self, seeds: Sequence[int] | None = None) -> dict[str, np.ndarray]:
         """Every array as a flat ``{name: ndarray}`` (no object dtypes), the content of the raw-array artifact.
@@ -366,8 +373,8 @@ class MemberDiagnostics:
         else:
             out["w_max"] = np.array(float(self.w_max))
         out["evaluated"] = self.evaluated.astype(bool)
-        for name in DIAGNOSTIC_NAMES:
-            out[name] = self.scalars[name].astype(np.float64)
+        for name, values in self.scalars.items():
+            out[name] = values.astype(np.float64)
             out[f"{name}_per_batch"] = self.per_batch[name].astype(np.float64)
         out["adv_matched"] = self.adv_matched.astype(np.float32)
         out["matched_rank"] = self.matched_rank.astype(np.float32)
@@ -454,6 +461,7 @@ def compute_diagnostics(
     w_max: float | torch.Tensor | Sequence[float] | np.ndarray = PAPER_W_MAX,
     active: torch.Tensor | Sequence[bool] | np.ndarray | None = None,
     chunk: int | None = None,
+    level_temperatures: dict[str, Any] | None = None,
 ) -> MemberDiagnostics:
     """FR-AUC, Gap, MRR, ESS, Top-5 and saturation mass of every member, and the raw arrays behind them.
 
@@ -468,6 +476,9 @@ def compute_diagnostics(
         temperatures: α ``[M]``, each member's AWR temperature.
         w_max: the AWR weight ceiling (100 in the paper; the trained clip): one float, or ``[M]`` (an array or a
             tensor) for members trained with their own w_max (e.g. ``trainer.hyper["w_max"]``).
+        level_temperatures: HIQL only, ``{"low": [M], "high": [M]}`` the levels' temperatures α_l, α_h (default:
+            ``temperatures`` for both); with them the result also holds
+            :data:`~gcrl_hpo.metrics.extraction.LEVEL_DIAGNOSTIC_NAMES` (:mod:`gcrl_hpo.training.level_diagnostics`).
         active: ``[M]`` bool, False for diverged members (NaN diagnostics, not evaluated); default all.
         chunk: (anchor, goal) pairs per forward call (per member); default from a memory budget (~32 MiB per
             activation tensor).
@@ -483,7 +494,8 @@ def compute_diagnostics(
     mask = np.ones(members, dtype=bool) if active is None else _member_vector(active, members, bool, "active flags")
     nb, b, k = batches.num_batches, batches.batch_size, batches.num_negatives
     n = batches.num_anchors
-    scalars_pb = {name: np.full((members, nb), math.nan) for name in DIAGNOSTIC_NAMES}
+    names = DIAGNOSTIC_NAMES + (LEVEL_DIAGNOSTIC_NAMES if agent.hierarchical else ())
+    scalars_pb = {name: np.full((members, nb), math.nan) for name in names}
     adv_matched = np.full((members, n), np.nan, dtype=np.float32)
     ranks = np.full((members, n), np.nan, dtype=np.float32)
     win_rate = np.full((members, n), np.nan, dtype=np.float32)
@@ -493,8 +505,17 @@ def compute_diagnostics(
     awr = getattr(agent.config, "extractor", "awr") == "awr"
     if rows.size:
         views = agent.layout.unpack(params[torch.as_tensor(rows, device=params.device)])
-        pairs = _pair_advantages(agent, views, batches, int(rows.size), _pairs_per_call(agent, int(rows.size), chunk))
+        per_call = _pairs_per_call(agent, int(rows.size), chunk)
+        pairs = _pair_advantages(agent, views, batches, int(rows.size), per_call)
         finite = torch.isfinite(pairs).all(dim=1).cpu().numpy()
+        if agent.hierarchical:
+            levels = {
+                level: _member_vector((level_temperatures or {}).get(level, alpha), members, float, f"{level} α")
+                for level in ("low", "high")
+            }
+            found = level_concentrations(agent, views, batches, rows, levels, clip, members, per_call)
+            for name, values in found.items():
+                scalars_pb[name][rows[finite]] = values[rows[finite]]
         inverse = torch.from_numpy(batches.pair_inverse).to(pairs.device)
         # A finite network with non-finite advantages is reported as not evaluated (NaN) too.
         evaluated[rows[finite]] = True

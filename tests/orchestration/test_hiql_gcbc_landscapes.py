@@ -48,6 +48,8 @@ def test_a_hiql_landscape_with_a_high_level_temperature_axis_trains_and_diagnose
     for trial in trials:
         assert all(math.isfinite(v) for v in diag(trial, "fr_auc") + diag(trial, "mrr"))
         assert all(math.isfinite(v) for v in diag(trial, "ess"))
+        levels = [v for name in ("low_ess", "high_ess", "low_top5", "high_saturation") for v in diag(trial, name)]
+        assert len(levels) == 8 and all(math.isfinite(v) for v in levels)
     table = analyze(storage, [spec.name], tables=["2"]).tables["compact_diagnostics"]
     (row,) = table.display.to_dict("records")
     assert row["Algorithm"] == "HIQL" and NOT_APPLICABLE not in row.values()

@@ -378,3 +378,46 @@ def test_training_time_ess_at_full_size_and_on_the_first_256_samples():
         assert subset[m] == pytest.approx(first.sum() ** 2 / (256 * np.sum(first**2)))
     assert abs(full[0] - subset[0]) > 0.05
     assert np.isnan(full[2]) and np.isnan(subset[2]) and np.isnan(stored[2]).all()  # a diverged member
+
+
+class TwoLevelAgent(DistanceAgent):
+    """A hierarchical :class:`DistanceAgent`: the high level's A_h(s, t, g) = c_m (‖g − s‖ − ‖g − t‖)."""
+
+    name = "two-level"
+    hierarchical = True
+
+    @torch.no_grad()
+    def high_advantage(self, params, observations, targets, goals) -> torch.Tensor:
+        far = torch.linalg.vector_norm(goals - observations, dim=-1) - torch.linalg.vector_norm(goals - targets, dim=-1)
+        return params["value/scale"] * far
+
+
+def test_hiql_level_diagnostics_weigh_the_subgoal_and_target_advantages_with_each_level_s_alpha(separated):
+    probe = DiagnosticBatches.build(separated, SAMPLING, batch_size=64, num_batches=3)
+    agent = TwoLevelAgent(AgentConfig(subgoal_steps=7), 3, 2)
+    params = member_params((0.3, 0.5), (2.0, -1.0), (1.0, 0.0))
+    alpha, low, high = np.array([2.0, 0.5, 1.0]), np.array([1.0, 4.0, 0.0]), np.array([3.0, 0.25, 8.0])
+    result = compute_diagnostics(agent, params, probe, alpha, w_max=20.0, chunk=50, active=[True, True, False],
+                                 level_temperatures={"low": low, "high": high})  # fmt: skip
+    states = separated.observations.astype(np.float64)
+    i, matched = probe.anchor_index, probe.goal_index[:, 0]
+    last_valid = (i // 100) * 100 + 98  # episodes of 100 states, the last one invalid
+    assert np.array_equal(probe.trajectory_end, last_valid)
+    subgoal, target = np.minimum(i + 7, last_valid), np.minimum(i + 7, matched)
+    s, g = states[i], states[matched]
+    for m, (scale, bias) in enumerate(params.tolist()[:2]):
+        adv_low = -scale * np.linalg.norm(states[subgoal] - states[i + 1], axis=-1) + bias
+        adv_high = scale * (np.linalg.norm(g - s, axis=-1) - np.linalg.norm(g - states[target], axis=-1))
+        for batch in range(3):
+            span = slice(batch * 64, (batch + 1) * 64)
+            for level, adv, temperature in (("low", adv_low, low[m]), ("high", adv_high, high[m])):
+                conc = awr_concentration(adv[span], temperature, 20.0)
+                for key, value in (("ess", conc.ess), ("top5", conc.top5), ("saturation", conc.saturation)):
+                    got = result.per_batch[f"{level}_{key}"][m, batch]
+                    assert got == pytest.approx(value, rel=1e-4, abs=1e-6), (level, key, m)
+    assert all(np.isnan(result.scalars[name][2]) for name in result.scalars)  # the inactive member
+    assert set(result.per_member()) == {*DIAGNOSTIC_NAMES, "low_ess", "low_top5", "low_saturation", "high_ess",
+                                        "high_top5", "high_saturation"}  # fmt: skip
+    # a flat agent's result has none of them
+    flat = compute_diagnostics(distance_agent(3), params, probe, alpha, w_max=20.0)
+    assert set(flat.per_member()) == set(DIAGNOSTIC_NAMES)

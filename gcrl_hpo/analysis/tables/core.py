@@ -24,6 +24,7 @@ from gcrl_hpo.storage.raw_arrays import RawArrays
 
 __all__ = [
     "AWR_ONLY_FOOTNOTE",
+    "LEVELS_FOOTNOTE",
     "VALUE_FREE_FOOTNOTE",
     "DIAGNOSTIC_LABELS",
     "NOT_APPLICABLE",
@@ -47,7 +48,20 @@ DIAGNOSTIC_LABELS: dict[str, str] = {
     TRAIN_ESS: "ESS (training)",
     "top5": "Top-5",
     "saturation": "Sat",
+    "low_ess": "ESS_l",
+    "low_top5": "Top-5_l",
+    "low_saturation": "Sat_l",
+    "high_ess": "ESS_h",
+    "high_top5": "Top-5_h",
+    "high_saturation": "Sat_h",
 }
+#: The caption's note on HIQL's level columns (table 2, where a landscape is HIQL's).
+LEVELS_FOOTNOTE = (
+    "ESS_l, Top-5_l, Sat_l and ESS_h, Top-5_h, Sat_h: HIQL's two AWR levels on the probe, the low level's weights "
+    "min{exp(α_l A_l), w_max} with A_l = V(s', w) − V(s, w) towards the subgoal w k steps ahead, the high level's "
+    "with A_h = V(t, g⁺) − V(s, g⁺) from the subgoal target t towards the matched goal (n/a for one-level agents; "
+    "HIQL's ESS, Top-5 and Sat are those of A = V(s', g⁺) − V(s, g⁺), as for GCIVL)."
+)
 #: What a table shows for a diagnostic that does not apply to the landscape (ESS, Top-5, Sat of a DDPG+BC landscape).
 NOT_APPLICABLE = "n/a"
 #: The footnote of every table that shows :data:`NOT_APPLICABLE` (appended once to its caption).

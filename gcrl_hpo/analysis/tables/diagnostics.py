@@ -17,6 +17,7 @@ import numpy as np
 from gcrl_hpo.analysis.loading import LandscapeData, Probe, best_config, diagnostic_matrix, per_seed_matrix
 from gcrl_hpo.analysis.tables.core import (
     DIAGNOSTIC_LABELS,
+    LEVELS_FOOTNOTE,
     NOT_APPLICABLE,
     Table,
     TableContext,
@@ -36,7 +37,13 @@ from gcrl_hpo.analysis.tables.formatting import (
     sorted_landscapes,
     sorted_targets,
 )
-from gcrl_hpo.metrics.extraction import DIAGNOSTIC_NAMES, TRAIN_ESS, TRAIN_ESS_256, random_mrr
+from gcrl_hpo.metrics.extraction import (
+    DIAGNOSTIC_NAMES,
+    LEVEL_DIAGNOSTIC_NAMES,
+    TRAIN_ESS,
+    TRAIN_ESS_256,
+    random_mrr,
+)
 from gcrl_hpo.metrics.robustness import phase_resolved_correlation
 from gcrl_hpo.storage.schema import TrialAttr
 
@@ -51,6 +58,8 @@ def compact_diagnostics_table(ctx: TableContext) -> Table:
     rows, display, missing, inputs = [], [], no_target(ctx), []
     described: list[str] = []
     probes: list[Probe] = []
+    # HIQL's two levels get columns of their own where one of the landscapes is HIQL's (n/a for the others).
+    levels = LEVEL_DIAGNOSTIC_NAMES if any(land.hierarchical for land, _ in ctx.with_target()) else ()
     for land, phase in sorted_targets(ctx.with_target()):
         results = land.phase_results(phase)
         best = best_config(land, phase, results)
@@ -59,8 +68,8 @@ def compact_diagnostics_table(ctx: TableContext) -> Table:
         diag = best["diagnostics"] or {}
         values = {}
         absent = []
-        for name in DIAGNOSTIC_NAMES:
-            if awr_only(name, land):  # stored as NaN: not missing, not applicable
+        for name in DIAGNOSTIC_NAMES + levels:
+            if awr_only(name, land) or (name in LEVEL_DIAGNOSTIC_NAMES and not land.hierarchical):
                 values[name] = math.nan
                 continue
             series = diag.get(name)
@@ -96,6 +105,7 @@ def compact_diagnostics_table(ctx: TableContext) -> Table:
                     DIAGNOSTIC_LABELS[n]: NOT_APPLICABLE if awr_only(n, land) else fmt(values[n], 3)
                     for n in DIAGNOSTIC_NAMES
                 },
+                **{DIAGNOSTIC_LABELS[n]: fmt(values[n], 3) if land.hierarchical else NOT_APPLICABLE for n in levels},
                 "Max success": fmt(best["value"]),
                 "Negatives": f"{probe.negatives} (K = {probe.num_negatives})",
             }
@@ -110,6 +120,8 @@ def compact_diagnostics_table(ctx: TableContext) -> Table:
         extra = ""
     extra = join_text(extra, _random_mrr_text(sorted({probe.num_negatives for probe in probes})))
     extra = join_text(extra, awr_footnote(land for land, _ in ctx.with_target()))
+    if levels:
+        extra = join_text(extra, LEVELS_FOOTNOTE)
     return make_table("compact_diagnostics", rows, display, missing=missing, inputs=inputs, caption_extra=extra)
 
 
