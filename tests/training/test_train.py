@@ -7,7 +7,7 @@ import torch
 
 from gcrl_hpo.agents.gcivl import GCIVL
 from gcrl_hpo.agents.registry import make_agent
-from gcrl_hpo.training.chunks import count_created_elements, forward_elements, member_chunk_size
+from gcrl_hpo.training.chunks import member_chunk_size, saved_elements
 from gcrl_hpo.training.train import Member, MemberTrainer
 
 TINY = GCIVL.default_config().replace(actor_hidden=(16, 16), value_hidden=(16, 16), batch_size=32)
@@ -46,8 +46,8 @@ def test_member_chunks_give_the_same_training_as_one_pass(goal_dataset_factory):
     torch.testing.assert_close(chunked.state.params, whole.state.params, rtol=1e-4, atol=1e-5)
     torch.testing.assert_close(chunked.state.target, whole.state.target, rtol=1e-4, atol=1e-5)
     assert logged[0]["loss"].shape == (5,) and chunked.last_actor_advantages.shape == (5, TINY.batch_size)
-    # "auto" on a CPU: chunks of about 3·2^23 elements the losses create, never more than M
-    assert MemberTrainer(agent, dataset, members).member_chunk == min(5, (3 << 23) // forward_elements(agent))
+    # "auto" on a CPU: chunks of about 9·2^20 elements the losses save, never more than M
+    assert MemberTrainer(agent, dataset, members).member_chunk == min(5, (9 << 20) // saved_elements(agent))
     with pytest.raises(ValueError, match="member_chunk"):
         MemberTrainer(agent, dataset, members, member_chunk=0)
 
@@ -129,23 +129,17 @@ def test_compiled_step_matches_the_eager_step(goal_dataset_factory):
     assert compiled.state.steps.tolist() == [3, 3]
 
 
-def test_created_elements_count_every_new_tensor_and_no_view():
-    meta = torch.device("meta")
-    x, w = torch.empty(3, 4, device=meta), torch.empty(4, 5, device=meta)
-    # x @ w: 15; .relu(): 15; .t() and [0:3] are views (0); + 1: 15; x @ w again: 15; cat of two [3, 5]: 30;
-    # .relu_() in place (0)
-    created = count_created_elements(lambda: torch.cat([(x @ w).relu().t().t() + 1, (x @ w)[0:3]]).relu_())
-    assert created == 15 + 15 + 15 + 15 + 30
-
-
-def test_auto_chunks_hold_about_3_times_2_to_the_23_created_elements_and_at_least_two_members():
+def test_saved_elements_are_what_autograd_keeps_of_one_member_and_auto_chunks_hold_9_times_2_to_the_20():
     config = GCIVL.default_config().replace(value_hidden=(256, 256), actor_hidden=(256, 256), batch_size=256)
     agent = make_agent("gcivl", config, 29, 8)
-    per_member = forward_elements(agent)
-    assert 5_000_000 < per_member < 6_500_000  # two-headed V and V̄ on 2B rows of 256 dominate
+    per_member = saved_elements(agent)
+    assert 1_400_000 < per_member < 1_800_000  # V's two heads on B rows and the actor, with their inputs
     cpu = torch.device("cpu")
-    assert member_chunk_size("auto", 16, cpu, agent) == (3 << 23) // per_member == 4
+    assert member_chunk_size("auto", 16, cpu, agent) == (9 << 20) // per_member == 5
     assert member_chunk_size("auto", 3, cpu, agent) == 3 and member_chunk_size("auto", 1, cpu, agent) == 1
-    wide = make_agent("gcivl", config.replace(batch_size=4096), 29, 8)
+    wide = make_agent("gcivl", config.replace(batch_size=8192), 29, 8)
     assert member_chunk_size("auto", 16, cpu, wide) == 2  # 1 by the elements, but never below two members
     assert member_chunk_size("auto", 16, torch.device("cuda"), agent) == 16
+    # the flat parameters (one storage, P elements) and activations that grow with the batch, exactly
+    double = saved_elements(make_agent("gcivl", config.replace(batch_size=512), 29, 8))
+    assert double - agent.layout.total == 2 * (per_member - agent.layout.total)

@@ -1,0 +1,117 @@
+"""Learning beside OGBench's own JAX agents, trained side by side on one generated dataset in one sitting.
+
+For each agent (``--agents``, default ``hiql,gcbc``): OGBench's JAX agent (``bench/jax_fidelity.py`` under
+``--jax-python``, one process, the seeds one after another) and ours (the seeds as members of one batched model,
+float32 eager), both at ``--hidden`` widths and batch ``--batch`` with OGBench's other defaults and the agent's
+default η and α, trained on the same ``pointmaze-medium-navigate-v0`` files (generated here with ``--episodes``
+episodes if ``--dataset-dir`` holds none) and evaluated at each of ``--eval-steps`` on OGBench's 5 tasks,
+``--eval-episodes`` episodes each, deterministic actions. Prints, per agent and step, the seed mean ± std of the
+success rate and of the final goal distance (xy, last state to goal) of both, their differences, and whether they
+are within the issue's tolerances (success 0.1, final distance 1.5).
+
+    .venv/bin/python bench/bench_fidelity.py --jax-python /tmp/jaxvenv/bin/python --ogbench-impls /tmp/ogbench/impls
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+
+NAME = "pointmaze-medium-navigate-v0"
+TOLERANCE = {"success": 0.1, "final_distance": 1.5}
+
+
+def ours(agent_name: str, dataset_dir: Path, seeds: list[int], batch: int, hidden: tuple[int, ...],
+         eval_steps: list[int], episodes: int) -> dict[int, dict[str, list[float]]]:  # fmt: skip
+    """Our agent's ``{step: {"success": [per seed], "final_distance": [per seed]}}``."""
+    from gcrl_hpo.agents.registry import agent_class, make_agent
+    from gcrl_hpo.data.loading import load_offline_data
+    from gcrl_hpo.evaluation.rollout import evaluate_members
+    from gcrl_hpo.training.train import Member, MemberTrainer
+
+    data = load_offline_data(NAME, str(dataset_dir), download=False)
+    config = agent_class(agent_name).default_config()
+    config = config.replace(actor_hidden=hidden, value_hidden=hidden, batch_size=batch)
+    agent = make_agent(agent_name, config, data.train.obs_dim, data.train.action_dim)
+    members = [Member(s, s, config.learning_rate, config.awr_temperature) for s in seeds]
+    trainer = MemberTrainer(agent, data.train, members)
+    out, done = {}, 0
+    for step in eval_steps:
+        trainer.train(step - done, log_every=10**9)
+        done = step
+        result = evaluate_members(agent, trainer.state.params, NAME, episodes_per_task=episodes, seed=0,
+                                  active=trainer.state.active)  # fmt: skip
+        final = np.asarray(result.final_distance, dtype=float)  # [M, tasks, episodes]
+        out[step] = {
+            "success": [float(v) for v in np.asarray(result.success).reshape(len(seeds), -1).mean(axis=1)],
+            "final_distance": [float(v) for v in final.reshape(len(seeds), -1).mean(axis=1)],
+        }
+    return out
+
+
+def jax(args: argparse.Namespace, agent: str, dataset_dir: Path) -> dict[int, dict[str, list[float]]]:
+    script = str(Path(__file__).with_name("jax_fidelity.py"))
+    command = [args.jax_python, script, "--impls", args.ogbench_impls, "--agent", agent, "--dataset-dir",
+               str(dataset_dir), "--seeds", args.seeds, "--batch", str(args.batch), "--hidden", args.hidden,
+               "--eval-steps", args.eval_steps, "--episodes", str(args.eval_episodes)]  # fmt: skip
+    result = subprocess.run(command, capture_output=True, text=True, env={"MUJOCO_GL": "egl", **_env()})
+    if result.returncode != 0:
+        raise RuntimeError(f"the JAX run failed:\n{result.stderr[-3000:]}")
+    return {int(k): v for k, v in json.loads(result.stdout.strip().splitlines()[-1]).items()}
+
+
+def _env() -> dict[str, str]:
+    import os
+
+    return dict(os.environ)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--jax-python", required=True)
+    parser.add_argument("--ogbench-impls", required=True)
+    parser.add_argument("--agents", default="hiql,gcbc")
+    parser.add_argument("--dataset-dir", default="/tmp/fidelity-data")
+    parser.add_argument("--episodes", type=int, default=200, help="episodes of the generated dataset")
+    parser.add_argument("--seeds", default="0,1,2,3,4,5,6,7")
+    parser.add_argument("--batch", type=int, default=256)
+    parser.add_argument("--hidden", default="256,256")
+    parser.add_argument("--eval-steps", default="2000,10000")
+    parser.add_argument("--eval-episodes", type=int, default=2)
+    args = parser.parse_args()
+    dataset_dir = Path(args.dataset_dir)
+    if not (dataset_dir / f"{NAME}.npz").exists():
+        from gcrl_hpo.data.generation import generate_dataset
+
+        start = time.perf_counter()
+        generate_dataset(NAME, episodes=args.episodes, dataset_dir=dataset_dir)
+        print(f"generated {NAME} ({args.episodes} episodes) in {time.perf_counter() - start:.0f} s", flush=True)
+    seeds = [int(s) for s in args.seeds.split(",")]
+    hidden = tuple(int(h) for h in args.hidden.split(","))
+    steps = [int(s) for s in args.eval_steps.split(",")]
+    print(f"B {args.batch}, {args.hidden}, {len(seeds)} seeds, {args.eval_episodes} episodes per task; "
+          "mean ± std over seeds", flush=True)  # fmt: skip
+    print(f"{'agent':5} {'step':>6} {'measure':14} {'JAX':>13} {'ours':>13} {'|diff|':>7} {'ok':>3}  time JAX/ours")
+    for agent in args.agents.split(","):
+        start = time.perf_counter()
+        reference = jax(args, agent, dataset_dir)
+        jax_seconds = time.perf_counter() - start
+        start = time.perf_counter()
+        mine = ours(agent, dataset_dir, seeds, args.batch, hidden, steps, args.eval_episodes)
+        our_seconds = time.perf_counter() - start
+        for step in steps:
+            for measure, tolerance in TOLERANCE.items():
+                a, b = np.asarray(reference[step][measure]), np.asarray(mine[step][measure])
+                diff = abs(a.mean() - b.mean())
+                print(f"{agent:5} {step:>6} {measure:14} {a.mean():6.3f} ± {a.std():4.2f} {b.mean():6.3f} ± "
+                      f"{b.std():4.2f} {diff:7.3f} {'yes' if diff <= tolerance else 'NO':>3}  "
+                      f"{jax_seconds:.0f}/{our_seconds:.0f} s", flush=True)  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,77 @@
+"""OGBench's own JAX agent trained and evaluated as OGBench's ``impls/main.py`` does: the learning reference of
+``bench_fidelity.py``.
+
+Runs under a scratch Python with ``jax flax optax distrax ml_collections ogbench`` (never gcrl-hpo's dependencies)
+and imports OGBench's ``impls/`` from ``--impls``; imports neither torch nor gcrl_hpo. For each seed: OGBench's
+default config of the agent with ``--hidden`` widths and ``--batch``, its dataset class (``GCDataset`` or
+``HGCDataset``) on the dataset files in ``--dataset-dir`` (loaded offline), ``agent.update`` on sampled batches, and
+at every ``--eval-steps`` step OGBench's ``evaluate`` on the 5 tasks (temperature 0). Prints one JSON line:
+``{step: {"success": [per seed], "final_distance": [per seed]}}``, the means over tasks and episodes; the final
+distance is the xy distance of the episode's last state to its goal.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+import numpy as np
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--impls", required=True)
+    parser.add_argument("--agent", required=True)
+    parser.add_argument("--dataset", default="pointmaze-medium-navigate-v0")
+    parser.add_argument("--dataset-dir", required=True)
+    parser.add_argument("--seeds", default="0,1,2,3,4,5,6,7")
+    parser.add_argument("--batch", type=int, default=256)
+    parser.add_argument("--hidden", default="256,256")
+    parser.add_argument("--eval-steps", default="2000,10000")
+    parser.add_argument("--episodes", type=int, default=2, help="evaluation episodes per task")
+    args = parser.parse_args()
+    sys.path.insert(0, args.impls)
+    import importlib
+
+    import jax
+    import ogbench
+    from utils.datasets import Dataset, GCDataset, HGCDataset
+    from utils.evaluation import evaluate
+
+    module = importlib.import_module(f"agents.{args.agent}")
+    agent_class = importlib.import_module("agents").agents[args.agent]
+    hidden = tuple(int(h) for h in args.hidden.split(","))
+    eval_steps = [int(s) for s in args.eval_steps.split(",")]
+    env, train, _ = ogbench.make_env_and_datasets(args.dataset, dataset_dir=args.dataset_dir, compact_dataset=False)
+    out: dict[int, dict[str, list[float]]] = {s: {"success": [], "final_distance": []} for s in eval_steps}
+    for seed in (int(s) for s in args.seeds.split(",")):
+        np.random.seed(seed)
+        config = module.get_config()
+        config.batch_size = args.batch
+        for key in ("actor_hidden_dims", "value_hidden_dims"):
+            if key in config:
+                setattr(config, key, hidden)
+        dataset_class = {"GCDataset": GCDataset, "HGCDataset": HGCDataset}[config["dataset_class"]]
+        dataset = dataset_class(Dataset.create(**train), config)
+        example = dataset.sample(1)
+        agent = agent_class.create(seed, example["observations"], example["actions"], config)
+        for step in range(1, eval_steps[-1] + 1):
+            agent, _ = agent.update(dataset.sample(config["batch_size"]))
+            if step in out:
+                successes, distances = [], []
+                for task_id in range(1, 6):
+                    stats, trajs, _ = evaluate(agent, env, task_id=task_id, config=config,
+                                               num_eval_episodes=args.episodes)  # fmt: skip
+                    successes.append(float(np.mean(stats["success"])))
+                    for traj in trajs:
+                        goal = np.asarray(traj["info"][-1].get("goal", env.unwrapped.cur_goal_xy))[:2]
+                        distances.append(float(np.linalg.norm(np.asarray(traj["next_observation"][-1])[:2] - goal)))
+                out[step]["success"].append(float(np.mean(successes)))
+                out[step]["final_distance"].append(float(np.mean(distances)))
+        jax.clear_caches()
+    print(json.dumps(out))
+
+
+if __name__ == "__main__":
+    main()
