@@ -46,6 +46,7 @@ __all__ = [
     "REGION_LEVELS",
     "SCATTER_DIAGNOSTICS",
     "FigureResult",
+    "new_figure",
     "default_slice_axes",
     "diagnostic_scatter_figure",
     "landscape_figure",
@@ -137,7 +138,7 @@ def _phase_title(ax: Any, landscape: LandscapeData, phase: int) -> None:
     ax.set_title(f"phase {phase}{done}", fontsize=10)
 
 
-def _new_figure(width: float, height: float) -> Figure:
+def new_figure(width: float, height: float) -> Figure:
     figure = Figure(figsize=(width, height), layout="constrained")
     FigureCanvasAgg(figure)
     return figure
@@ -227,7 +228,7 @@ def landscape_figure(
     x_all = np.log10(results["learning_rate"].to_numpy(float))
     y_all = results["awr_temperature"].to_numpy(float)
     bounds = ((float(x_all.min()), float(x_all.max())), (float(y_all.min()), float(y_all.max())))
-    figure = _new_figure(3.2 * len(drawable) + 0.9, 3.2)
+    figure = new_figure(3.2 * len(drawable) + 0.9, 3.2)
     axes = figure.subplots(1, len(drawable), squeeze=False, sharey=True)[0]
     levels = _contour_levels(results[value].to_numpy(float))
     contour = None
@@ -290,7 +291,7 @@ def diagnostic_scatter_figure(
     # A grid of at most three columns (two rows for the default five diagnostics: it fits a paper's column).
     columns = min(3, len(drawable))
     rows_count = math.ceil(len(drawable) / columns)
-    figure = _new_figure(2.3 * columns, 2.2 * rows_count + 0.6)
+    figure = new_figure(2.3 * columns, 2.2 * rows_count + 0.6)
     grid_axes = figure.subplots(rows_count, columns, squeeze=False, sharey=True)
     axes = list(grid_axes.reshape(-1)[: len(drawable)])
     for spare in grid_axes.reshape(-1)[len(drawable) :]:
@@ -354,7 +355,7 @@ def score_geometry_figure(
         drawable.append((label, x[keep], y[keep]))
     if not drawable:
         return FigureResult(None, missing)
-    figure = _new_figure(3.2 * len(drawable), 3.2)
+    figure = new_figure(3.2 * len(drawable), 3.2)
     axes = figure.subplots(1, len(drawable), squeeze=False)[0]
     for ax, (label, x, y) in zip(axes, drawable, strict=True):
         image = ax.hexbin(x, y, gridsize=gridsize, bins="log", cmap="viridis", mincnt=1, linewidths=0)
@@ -390,7 +391,7 @@ def _slice_figure(
     results = landscape.results
     scaled_all = np.column_stack([axes[k].scaled(results[names[k]].to_numpy(float)) for k in range(len(axes))])
     bounds = np.column_stack([np.nanmin(scaled_all, axis=0), np.nanmax(scaled_all, axis=0)])
-    figure = _new_figure(3.2 * len(drawable) + 0.9, 3.5 if held else 3.2)
+    figure = new_figure(3.2 * len(drawable) + 0.9, 3.5 if held else 3.2)
     panels = figure.subplots(1, len(drawable), squeeze=False, sharey=True)[0]
     levels = _contour_levels(results[value].to_numpy(float))
     contour = None
@@ -456,7 +457,7 @@ def _curve_figure(
     results = landscape.results
     scaled_all = axis.scaled(results[axis.name].to_numpy(float))
     bounds = (float(np.nanmin(scaled_all)), float(np.nanmax(scaled_all)))
-    figure = _new_figure(3.2 * len(drawable) + 0.4, 3.2)
+    figure = new_figure(3.2 * len(drawable) + 0.4, 3.2)
     panels = figure.subplots(1, len(drawable), squeeze=False, sharey=True)[0]
     for ax, phase in zip(panels, drawable, strict=True):
         rows = landscape.phase_results(phase)

@@ -13,6 +13,8 @@ Layout of ``write_report(analysis, out)``::
       figures/landscape_<name>.png|pdf     response surfaces per phase (one figure per landscape; a 2-D slice of
                                            a landscape with more axes)
       figures/scatter_<environment>.png|pdf  diagnostics vs. success per configuration (one per environment)
+      figures/agents_<environment>.png|pdf   the landscapes of one environment side by side: breadth ρ_ε and the
+                                            success profile (with two landscapes or more there)
       figures/score_geometry_<name>.png|pdf  score vs. goal distance hexbins (after ``gcrl-hpo diagnose``)
       figures/learning_curves_<name>_phase-<i>.png|pdf  each phase's training scalars per configuration
 
@@ -357,10 +359,37 @@ def _figures(
             report.missing.append(f"figure scatter_{env}: nothing to draw (no per-seed diagnostics)")
         report.missing.extend(f"figure scatter_{env}: {line}" for line in result.missing)
         report.timings[f"figure scatter {env}"] = time.perf_counter() - start
+    for env, members in sorted(by_env.items()):
+        if len(members) >= 2:
+            drawn.extend(_agents_comparison(env, members, folder, report, formats))
     for land in analysis.landscapes:
         drawn.extend(_score_geometry(land, folder, report, formats, store))
         drawn.extend(_learning_curves(land, folder, report, formats, store))
     return drawn
+
+
+def _agents_comparison(
+    env: str, members: list[tuple[LandscapeData, int]], folder: Path, report: Report, formats: Sequence[str]
+) -> list[tuple[str, str, Path]]:
+    """The agents' breadth and success profiles on one environment (two landscapes or more)."""
+    from gcrl_hpo.analysis.comparison import agents_comparison_figure
+
+    start = time.perf_counter()
+    result = agents_comparison_figure(members)
+    report.missing.extend(f"figure agents_{env}: {line}" for line in result.missing)
+    report.timings[f"figure agents {env}"] = time.perf_counter() - start
+    if result.figure is None:
+        return []
+    stem = folder / f"agents_{_safe(env)}"
+    for fmt in formats:
+        result.figure.savefig(stem.with_suffix(f".{fmt}"), dpi=150)
+        report.files.append(stem.with_suffix(f".{fmt}"))
+    areas = ", ".join(f"{k.removeprefix('rho_area ')} {v:.2f}" for k, v in result.stats.items() if k.startswith("rho_"))
+    caption = (
+        "Left: ρ_ε, the share of configurations within ε of the landscape's best, for ε from 0 to 1; right: the "
+        f"configurations' seed-mean success, best first. Area under ρ_ε: {areas}. Table 1 gives the same as numbers."
+    )
+    return [(f"The agents' landscapes on {env}", caption, stem)]
 
 
 def _learning_curves(
