@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import resource
 import subprocess
 import sys
@@ -317,13 +318,15 @@ def default_size(
                 flags = child_flags(args.device, mode, precision)
                 before = jax_reference(args, agent, 1024, "512,512,512")
                 r = run_subprocess(agent, str(m), "1024", "512,512,512", "3" if args.quick else "8", *flags)
-                if before is None:
+                if before is None and agent not in REFERENCE_PEAK_FRACTION:
+                    ref = math.nan  # HIQL, GCBC: never timed beside JAX on the reference machine; pass --jax-python
+                elif before is None:
                     ref = REFERENCE_PEAK_FRACTION[agent] * reference_rate / (r["gflops_per_s"] / r["steps_per_s"])
                 else:
                     ref = (before + jax_reference(args, agent, 1024, "512,512,512")) / 2
                 goal = GOAL_VS_REFERENCE.get((precision, mode))
                 ratio = r["steps_per_s"] / ref
-                verdict = "" if goal is None else (" ok" if ratio >= goal else " BELOW")
+                verdict = "" if goal is None or math.isnan(ratio) else (" ok" if ratio >= goal else " BELOW")
                 print(
                     f"{agent:6} {precision:9} {mode:8} {m:>3} {r['steps_per_s']:8.2f} {ref:6.2f} {ratio:6.2f} "
                     f"{goal if goal is not None else '—':>5} {r['gflops_per_s']:8.1f} {r['gflops_per_s'] / peak:9.1%} "

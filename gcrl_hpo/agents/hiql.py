@@ -131,12 +131,15 @@ class HIQL(Agent):
         targets = batch["high_actor_targets"]
         b = obs.shape[1]
         with torch.no_grad():
-            # One pass of V over the four (state, goal) pairs both advantages need: [s; s'; s; t] × [w; w; g_h; g_h].
-            v = self._v(params, torch.cat([obs, batch["next_observations"], obs, targets], 1),
-                        torch.cat([low_goals, low_goals, high_goals, high_goals], 1))  # fmt: skip
+            # One pass of φ over the five (state, goal) pairs the actors need, [s; s'; s; t; s] × [w; w; g_h; g_h; t],
+            # and one of V over the first four (both advantages); φ([s; w]) is also the low actor's input and
+            # φ([s; t]) the high actor's target.
+            states = torch.cat([obs, batch["next_observations"], obs, targets], 1)
+            reps = self.goal_rep(params, torch.cat([states, obs], 1),
+                                 torch.cat([low_goals, low_goals, high_goals, high_goals, targets], 1))  # fmt: skip
+            v = self.value_of_rep(params, states, reps[:, : 4 * b]).mean(dim=1)
             low_adv, high_adv = v[:, b : 2 * b] - v[:, :b], v[:, 3 * b :] - v[:, 2 * b : 3 * b]
-            reps = self.goal_rep(params, torch.cat([obs, obs], 1), torch.cat([low_goals, targets], 1))
-            low_reps, high_targets = reps[:, :b], reps[:, b:]
+            low_reps, high_targets = reps[:, :b], reps[:, 4 * b :]
         low_weights = awr_weights(low_adv, self.level_temperature("low_alpha", temperature, hyper), w_max)
         low_log_prob = gaussian_log_prob(self.low_mean(params, obs, low_reps), actions)
         low_loss = -(low_weights * low_log_prob).mean(dim=1)
