@@ -310,7 +310,7 @@ def test_direct_construction_is_validated_too():
 
 def test_every_study_file_validates():
     files = sorted(STUDIES.rglob("*.toml"))
-    assert len(files) == 19  # 16 paper files, quickstart, quickstart-3axis and quickstart-tune
+    assert len(files) == 27  # 24 paper files (6 agents × 4 datasets), quickstart, quickstart-3axis and quickstart-tune
     names = [load_spec(path).name for path in files]
     assert len(set(names)) == len(names), "landscape names must be unique across the shipped studies"
 
