@@ -202,5 +202,10 @@ def structure_key(config: AgentConfig) -> tuple:
 
 def member_hyper(config: AgentConfig) -> tuple[tuple[str, float], ...]:
     """``((name, value), ...)`` of every :data:`~gcrl_hpo.agents.hyper.MEMBER_HYPER_FIELDS` field of ``config``, in
-    that tuple's order (not sorted): what a batched member carries besides η and α."""
-    return tuple((name, float(axis_value(config, name))) for name in MEMBER_HYPER_FIELDS)
+    that tuple's order (not sorted): what a batched member carries besides η and α. HIQL's ``high_alpha`` /
+    ``low_alpha`` only where the configuration sets one (``None``: the level takes the member's α)."""
+    return tuple(
+        (name, float(axis_value(config, name)))
+        for name in MEMBER_HYPER_FIELDS
+        if name not in HIQL_FIELDS or getattr(config, name) is not None
+    )

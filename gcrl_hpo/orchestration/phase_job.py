@@ -99,7 +99,7 @@ def phase_members(spec: LandscapeSpec, phase: int, points: Sequence[DesignPoint]
     members = []
     for point in points:
         own = member_hyper(point_config(spec, point))
-        hyper = tuple((name, value) for name, value in own if value != shared[name])
+        hyper = tuple((name, value) for name, value in own if value != shared.get(name))
         members.extend(
             Member(
                 init_seed=seed,

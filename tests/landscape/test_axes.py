@@ -27,7 +27,8 @@ BASE = AgentConfig()  # sampling: value 0.2 / 0.5 / 0.3, actor 0 / 1 / 0
 
 
 def test_the_searchable_fields_and_their_classes():
-    assert SEARCHABLE_FIELDS[:2] == ("learning_rate", "awr_temperature") and len(SEARCHABLE_FIELDS) == 17
+    assert SEARCHABLE_FIELDS[:2] == ("learning_rate", "awr_temperature") and len(SEARCHABLE_FIELDS) == 19
+    assert SEARCHABLE_FIELDS[-2:] == ("high_alpha", "low_alpha")  # HIQL's, appended: the older order is kept
     assert SHAPE_FIELDS == ("actor_width", "value_width", "latent_dim")
     assert set(STRUCTURAL_FIELDS) == {"batch_size", "actor_width", "value_width", "latent_dim"}
     assert set(PER_MEMBER_FIELDS) | set(STRUCTURAL_FIELDS) == set(SEARCHABLE_FIELDS)
@@ -138,8 +139,16 @@ def test_structure_key_tells_which_configurations_share_a_batch():
 def test_member_hyper_lists_every_member_field_in_the_tuples_order():
     config = apply_point(BASE, {"expectile": 0.7, "sampling.value_p_randomgoal": 0.5})
     hyper = member_hyper(config)
-    assert [name for name, _ in hyper] == list(MEMBER_HYPER_FIELDS)
+    assert [name for name, _ in hyper] == [n for n in MEMBER_HYPER_FIELDS if n not in ("high_alpha", "low_alpha")]
     values = dict(hyper)
     assert values["expectile"] == 0.7 and values["discount"] == 0.99 and values["tau"] == 0.005
     assert values["sampling.value_p_randomgoal"] == 0.5 and values["sampling.actor_p_trajgoal"] == 1.0
     assert all(isinstance(v, float) for v in values.values())
+
+
+def test_a_member_carries_hiql_s_level_temperatures_only_where_the_configuration_sets_them():
+    base = AgentConfig(expectile=0.8)
+    assert "high_alpha" not in dict(member_hyper(base)) and "low_alpha" not in dict(member_hyper(base))
+    hyper = dict(member_hyper(apply_point(base, {"high_alpha": 7.0})))
+    assert hyper["high_alpha"] == 7.0 and "low_alpha" not in hyper and hyper["expectile"] == 0.8
+    assert axis_value(base.replace(awr_temperature=4.0), "low_alpha") == 4.0  # a level left unset takes α
