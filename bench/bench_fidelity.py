@@ -7,7 +7,9 @@ default η and α, trained on the same ``pointmaze-medium-navigate-v0`` files (g
 episodes if ``--dataset-dir`` holds none) and evaluated at each of ``--eval-steps`` on OGBench's 5 tasks,
 ``--eval-episodes`` episodes each, deterministic actions. Prints, per agent and step, the seed mean ± std of the
 success rate and of the final goal distance (xy, last state to goal) of both, their differences, and whether they
-are within the issue's tolerances (success 0.1, final distance 1.5).
+are within the issue's tolerances (success 0.1, final distance 1.5); then each training loss of the agent
+(:data:`LOSSES`), averaged over the ``--loss-window`` updates up to that step, with the relative difference of the
+seed means: a far less noisy comparison of the two learning curves than the evaluations.
 
     .venv/bin/python bench/bench_fidelity.py --jax-python /tmp/jaxvenv/bin/python --ogbench-impls /tmp/ogbench/impls
 """
@@ -24,11 +26,22 @@ import numpy as np
 
 NAME = "pointmaze-medium-navigate-v0"
 TOLERANCE = {"success": 0.1, "final_distance": 1.5}
+# Our logged loss → OGBench's name for the same quantity (``agent.update``'s info).
+LOSSES = {
+    "gcbc": {"actor/loss": "actor/actor_loss"},
+    "gcivl": {"value/loss": "value/value_loss", "actor/loss": "actor/actor_loss"},
+    "hiql": {
+        "value/loss": "value/value_loss",
+        "low_actor/loss": "low_actor/actor_loss",
+        "high_actor/loss": "high_actor/actor_loss",
+    },  # fmt: skip
+}
 
 
 def ours(agent_name: str, dataset_dir: Path, seeds: list[int], batch: int, hidden: tuple[int, ...],
-         eval_steps: list[int], episodes: int) -> dict[int, dict[str, list[float]]]:  # fmt: skip
-    """Our agent's ``{step: {"success": [per seed], "final_distance": [per seed]}}``."""
+         eval_steps: list[int], episodes: int, window: int, compile: bool) -> dict[int, dict[str, list]]:  # fmt: skip
+    """Our agent's ``{step: {"success": [per seed], "final_distance": [per seed], <OGBench's loss name>: [per
+    seed]}}``, the losses averaged over the ``window`` steps up to each step."""
     from gcrl_hpo.agents.registry import agent_class, make_agent
     from gcrl_hpo.data.loading import load_offline_data
     from gcrl_hpo.evaluation.rollout import evaluate_members
@@ -39,10 +52,17 @@ def ours(agent_name: str, dataset_dir: Path, seeds: list[int], batch: int, hidde
     config = config.replace(actor_hidden=hidden, value_hidden=hidden, batch_size=batch)
     agent = make_agent(agent_name, config, data.train.obs_dim, data.train.action_dim)
     members = [Member(s, s, config.learning_rate, config.awr_temperature) for s in seeds]
-    trainer = MemberTrainer(agent, data.train, members)
+    trainer = MemberTrainer(agent, data.train, members, compile=compile)
+    names = LOSSES.get(agent_name, {})
     out, done = {}, 0
     for step in eval_steps:
-        trainer.train(step - done, log_every=10**9)
+        logged: list[dict[str, list[float]]] = []
+
+        def record(i: int, info: dict, start: int = done, end: int = step, logged: list = logged) -> None:
+            if start + i > end - window:
+                logged.append({name: info[name].tolist() for name in names})
+
+        trainer.train(step - done, log_every=1, callback=record)
         done = step
         result = evaluate_members(agent, trainer.state.params, NAME, episodes_per_task=episodes, seed=0,
                                   active=trainer.state.active)  # fmt: skip
@@ -50,6 +70,7 @@ def ours(agent_name: str, dataset_dir: Path, seeds: list[int], batch: int, hidde
         out[step] = {
             "success": [float(v) for v in np.asarray(result.success).reshape(len(seeds), -1).mean(axis=1)],
             "final_distance": [float(v) for v in final.reshape(len(seeds), -1).mean(axis=1)],
+            **{theirs: np.mean([entry[name] for entry in logged], axis=0).tolist() for name, theirs in names.items()},
         }
     return out
 
@@ -58,7 +79,8 @@ def jax(args: argparse.Namespace, agent: str, dataset_dir: Path) -> dict[int, di
     script = str(Path(__file__).with_name("jax_fidelity.py"))
     command = [args.jax_python, script, "--impls", args.ogbench_impls, "--agent", agent, "--dataset-dir",
                str(dataset_dir), "--seeds", args.seeds, "--batch", str(args.batch), "--hidden", args.hidden,
-               "--eval-steps", args.eval_steps, "--episodes", str(args.eval_episodes)]  # fmt: skip
+               "--eval-steps", args.eval_steps, "--episodes", str(args.eval_episodes),
+               "--loss-window", str(args.loss_window)]  # fmt: skip
     result = subprocess.run(command, capture_output=True, text=True, env={"MUJOCO_GL": "egl", **_env()})
     if result.returncode != 0:
         raise RuntimeError(f"the JAX run failed:\n{result.stderr[-3000:]}")
@@ -82,7 +104,9 @@ def main() -> None:
     parser.add_argument("--batch", type=int, default=256)
     parser.add_argument("--hidden", default="256,256")
     parser.add_argument("--eval-steps", default="2000,10000")
-    parser.add_argument("--eval-episodes", type=int, default=2)
+    parser.add_argument("--eval-episodes", type=int, default=5, help="evaluation episodes per task")
+    parser.add_argument("--loss-window", type=int, default=200, help="steps each training loss is averaged over")
+    parser.add_argument("--compile", action="store_true", help="torch.compile our step (float32 either way)")
     args = parser.parse_args()
     dataset_dir = Path(args.dataset_dir)
     if not (dataset_dir / f"{NAME}.npz").exists():
@@ -102,7 +126,8 @@ def main() -> None:
         reference = jax(args, agent, dataset_dir)
         jax_seconds = time.perf_counter() - start
         start = time.perf_counter()
-        mine = ours(agent, dataset_dir, seeds, args.batch, hidden, steps, args.eval_episodes)
+        mine = ours(agent, dataset_dir, seeds, args.batch, hidden, steps, args.eval_episodes, args.loss_window,
+                    args.compile)  # fmt: skip
         our_seconds = time.perf_counter() - start
         for step in steps:
             for measure, tolerance in TOLERANCE.items():
@@ -111,6 +136,11 @@ def main() -> None:
                 print(f"{agent:5} {step:>6} {measure:14} {a.mean():6.3f} ± {a.std():4.2f} {b.mean():6.3f} ± "
                       f"{b.std():4.2f} {diff:7.3f} {'yes' if diff <= tolerance else 'NO':>3}  "
                       f"{jax_seconds:.0f}/{our_seconds:.0f} s", flush=True)  # fmt: skip
+            for name in LOSSES.get(agent, {}).values():
+                a, b = np.asarray(reference[step][name]), np.asarray(mine[step][name])
+                relative = abs(a.mean() - b.mean()) / max(abs(a.mean()), 1e-12)
+                print(f"{agent:5} {step:>6} {name:22} {a.mean():8.4f} ± {a.std():6.4f} {b.mean():8.4f} ± "
+                      f"{b.std():6.4f}  relative diff {relative:.3f}", flush=True)  # fmt: skip
 
 
 if __name__ == "__main__":

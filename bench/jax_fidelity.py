@@ -6,8 +6,10 @@ and imports OGBench's ``impls/`` from ``--impls``; imports neither torch nor gcr
 default config of the agent with ``--hidden`` widths and ``--batch``, its dataset class (``GCDataset`` or
 ``HGCDataset``) on the dataset files in ``--dataset-dir`` (loaded offline), ``agent.update`` on sampled batches, and
 at every ``--eval-steps`` step OGBench's ``evaluate`` on the 5 tasks (temperature 0). Prints one JSON line:
-``{step: {"success": [per seed], "final_distance": [per seed]}}``, the means over tasks and episodes; the final
-distance is the xy distance of the episode's last state to its goal.
+``{step: {"success": [per seed], "final_distance": [per seed], "<loss name>": [per seed]}}``, the means over tasks
+and episodes; the final distance is the xy distance of the episode's last state to its goal; each of the agent's
+logged losses (``agent.update``'s info keys ending in ``loss``, e.g. ``value/value_loss``) is its mean over the
+``--loss-window`` updates up to that step.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ def main() -> None:
     parser.add_argument("--hidden", default="256,256")
     parser.add_argument("--eval-steps", default="2000,10000")
     parser.add_argument("--episodes", type=int, default=2, help="evaluation episodes per task")
+    parser.add_argument("--loss-window", type=int, default=200, help="updates each logged loss is averaged over")
     args = parser.parse_args()
     sys.path.insert(0, args.impls)
     import importlib
@@ -44,7 +47,7 @@ def main() -> None:
     hidden = tuple(int(h) for h in args.hidden.split(","))
     eval_steps = [int(s) for s in args.eval_steps.split(",")]
     env, train, _ = ogbench.make_env_and_datasets(args.dataset, dataset_dir=args.dataset_dir, compact_dataset=False)
-    out: dict[int, dict[str, list[float]]] = {s: {"success": [], "final_distance": []} for s in eval_steps}
+    out: dict[int, dict[str, list[float]]] = {s: {} for s in eval_steps}
     for seed in (int(s) for s in args.seeds.split(",")):
         np.random.seed(seed)
         config = module.get_config()
@@ -56,9 +59,15 @@ def main() -> None:
         dataset = dataset_class(Dataset.create(**train), config)
         example = dataset.sample(1)
         agent = agent_class.create(seed, example["observations"], example["actions"], config)
+        window: list[dict[str, float]] = []
         for step in range(1, eval_steps[-1] + 1):
-            agent, _ = agent.update(dataset.sample(config["batch_size"]))
+            agent, info = agent.update(dataset.sample(config["batch_size"]))
+            if any(step + args.loss_window > s >= step for s in eval_steps):
+                window.append({k: float(v) for k, v in info.items() if k.endswith("loss")})
             if step in out:
+                for name in window[0]:
+                    out[step].setdefault(name, []).append(float(np.mean([w[name] for w in window])))
+                window = []
                 successes, distances = [], []
                 for task_id in range(1, 6):
                     stats, trajs, _ = evaluate(agent, env, task_id=task_id, config=config,
@@ -67,8 +76,8 @@ def main() -> None:
                     for traj in trajs:
                         goal = np.asarray(traj["info"][-1].get("goal", env.unwrapped.cur_goal_xy))[:2]
                         distances.append(float(np.linalg.norm(np.asarray(traj["next_observation"][-1])[:2] - goal)))
-                out[step]["success"].append(float(np.mean(successes)))
-                out[step]["final_distance"].append(float(np.mean(distances)))
+                out[step].setdefault("success", []).append(float(np.mean(successes)))
+                out[step].setdefault("final_distance", []).append(float(np.mean(distances)))
         jax.clear_caches()
     print(json.dumps(out))
 
