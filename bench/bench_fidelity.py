@@ -2,14 +2,16 @@
 
 For each agent (``--agents``, default ``hiql,gcbc``): OGBench's JAX agent (``bench/jax_fidelity.py`` under
 ``--jax-python``, one process, the seeds one after another) and ours (the seeds as members of one batched model,
-float32 eager), both at ``--hidden`` widths and batch ``--batch`` with OGBench's other defaults and the agent's
-default η and α, trained on the same ``pointmaze-medium-navigate-v0`` files (generated here with ``--episodes``
-episodes if ``--dataset-dir`` holds none) and evaluated at each of ``--eval-steps`` on OGBench's 5 tasks,
-``--eval-episodes`` episodes each, deterministic actions. Prints, per agent and step, the seed mean ± std of the
-success rate and of the final goal distance (xy, last state to goal) of both, their differences, and whether they
-are within the issue's tolerances (success 0.1, final distance 1.5); then each training loss of the agent
-(:data:`LOSSES`), averaged over the ``--loss-window`` updates up to that step, with the relative difference of the
-seed means: a far less noisy comparison of the two learning curves than the evaluations.
+float32, eager or ``--compile``), both at ``--hidden`` widths and batch ``--batch`` with OGBench's other defaults and
+the agent's default η and α, trained on the same ``--dataset`` files (``pointmaze-medium-navigate-v0`` by default;
+generated here with ``--episodes`` episodes and ``--generation-seed`` if ``--dataset-dir`` holds none) and evaluated
+at each of ``--eval-steps`` on OGBench's 5 tasks, ``--eval-episodes`` episodes each, deterministic actions.
+
+Prints, per agent and step, the seed mean ± std of the success rate and of the final goal distance (xy, last state
+to goal) of both, their differences, and whether they are within the issue's tolerances (success 0.1, final distance
+1.5); then each training loss of the agent (:data:`LOSSES`), averaged over the ``--loss-window`` updates up to that
+step, with the relative difference of the seed means: a far less noisy comparison of the two learning curves than
+the evaluations.
 
     .venv/bin/python bench/bench_fidelity.py --jax-python /tmp/jaxvenv/bin/python --ogbench-impls /tmp/ogbench/impls
 """
@@ -24,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-NAME = "pointmaze-medium-navigate-v0"
+DEFAULT_DATASET = "pointmaze-medium-navigate-v0"
 TOLERANCE = {"success": 0.1, "final_distance": 1.5}
 # Our logged loss → OGBench's name for the same quantity (``agent.update``'s info).
 LOSSES = {
@@ -38,7 +40,7 @@ LOSSES = {
 }
 
 
-def ours(agent_name: str, dataset_dir: Path, seeds: list[int], batch: int, hidden: tuple[int, ...],
+def ours(agent_name: str, name: str, dataset_dir: Path, seeds: list[int], batch: int, hidden: tuple[int, ...],
          eval_steps: list[int], episodes: int, window: int, compile: bool) -> dict[int, dict[str, list]]:  # fmt: skip
     """Our agent's ``{step: {"success": [per seed], "final_distance": [per seed], <OGBench's loss name>: [per
     seed]}}``, the losses averaged over the ``window`` steps up to each step."""
@@ -47,7 +49,7 @@ def ours(agent_name: str, dataset_dir: Path, seeds: list[int], batch: int, hidde
     from gcrl_hpo.evaluation.rollout import evaluate_members
     from gcrl_hpo.training.train import Member, MemberTrainer
 
-    data = load_offline_data(NAME, str(dataset_dir), download=False)
+    data = load_offline_data(name, str(dataset_dir), download=False)
     config = agent_class(agent_name).default_config()
     config = config.replace(actor_hidden=hidden, value_hidden=hidden, batch_size=batch)
     agent = make_agent(agent_name, config, data.train.obs_dim, data.train.action_dim)
@@ -64,7 +66,7 @@ def ours(agent_name: str, dataset_dir: Path, seeds: list[int], batch: int, hidde
 
         trainer.train(step - done, log_every=1, callback=record)
         done = step
-        result = evaluate_members(agent, trainer.state.params, NAME, episodes_per_task=episodes, seed=0,
+        result = evaluate_members(agent, trainer.state.params, name, episodes_per_task=episodes, seed=0,
                                   active=trainer.state.active)  # fmt: skip
         final = np.asarray(result.final_distance, dtype=float)  # [M, tasks, episodes]
         out[step] = {
@@ -77,7 +79,8 @@ def ours(agent_name: str, dataset_dir: Path, seeds: list[int], batch: int, hidde
 
 def jax(args: argparse.Namespace, agent: str, dataset_dir: Path) -> dict[int, dict[str, list[float]]]:
     script = str(Path(__file__).with_name("jax_fidelity.py"))
-    command = [args.jax_python, script, "--impls", args.ogbench_impls, "--agent", agent, "--dataset-dir",
+    command = [args.jax_python, script, "--impls", args.ogbench_impls, "--agent", agent, "--dataset", args.dataset,
+               "--dataset-dir",
                str(dataset_dir), "--seeds", args.seeds, "--batch", str(args.batch), "--hidden", args.hidden,
                "--eval-steps", args.eval_steps, "--episodes", str(args.eval_episodes),
                "--loss-window", str(args.loss_window)]  # fmt: skip
@@ -98,8 +101,10 @@ def main() -> None:
     parser.add_argument("--jax-python", required=True)
     parser.add_argument("--ogbench-impls", required=True)
     parser.add_argument("--agents", default="hiql,gcbc")
+    parser.add_argument("--dataset", default=DEFAULT_DATASET, help="an OGBench dataset name (navigate, generated)")
     parser.add_argument("--dataset-dir", default="/tmp/fidelity-data")
     parser.add_argument("--episodes", type=int, default=200, help="episodes of the generated dataset")
+    parser.add_argument("--generation-seed", type=int, default=0, help="seed of the generated dataset")
     parser.add_argument("--seeds", default="0,1,2,3,4,5,6,7")
     parser.add_argument("--batch", type=int, default=256)
     parser.add_argument("--hidden", default="256,256")
@@ -109,12 +114,14 @@ def main() -> None:
     parser.add_argument("--compile", action="store_true", help="torch.compile our step (float32 either way)")
     args = parser.parse_args()
     dataset_dir = Path(args.dataset_dir)
-    if not (dataset_dir / f"{NAME}.npz").exists():
+    name = args.dataset
+    if not (dataset_dir / f"{name}.npz").exists():
         from gcrl_hpo.data.generation import generate_dataset
 
         start = time.perf_counter()
-        generate_dataset(NAME, episodes=args.episodes, dataset_dir=dataset_dir)
-        print(f"generated {NAME} ({args.episodes} episodes) in {time.perf_counter() - start:.0f} s", flush=True)
+        generate_dataset(name, episodes=args.episodes, dataset_dir=dataset_dir, seed=args.generation_seed)
+        seconds = time.perf_counter() - start
+        print(f"generated {name} ({args.episodes} episodes, seed {args.generation_seed}) in {seconds:.0f} s")
     seeds = [int(s) for s in args.seeds.split(",")]
     hidden = tuple(int(h) for h in args.hidden.split(","))
     steps = [int(s) for s in args.eval_steps.split(",")]
@@ -126,7 +133,7 @@ def main() -> None:
         reference = jax(args, agent, dataset_dir)
         jax_seconds = time.perf_counter() - start
         start = time.perf_counter()
-        mine = ours(agent, dataset_dir, seeds, args.batch, hidden, steps, args.eval_episodes, args.loss_window,
+        mine = ours(agent, name, dataset_dir, seeds, args.batch, hidden, steps, args.eval_episodes, args.loss_window,
                     args.compile)  # fmt: skip
         our_seconds = time.perf_counter() - start
         for step in steps:

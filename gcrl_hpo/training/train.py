@@ -190,10 +190,14 @@ class MemberTrainer:
         return self.compute_agent.losses(views, target_views, batch, temperatures, hyper=hyper)
 
     def _update(self, grads: torch.Tensor, loss: torch.Tensor) -> None:
-        """Divergence check, target EMA on the pre-step parameters, Adam step, step counters (all in place)."""
+        """Divergence check, target EMA on the pre-step parameters, Adam step, step counters (all in place).
+
+        A member diverges at a step whose loss or gradient is not finite. The gradient is checked through its sum,
+        one pass over ``[M, P]`` (a NaN or ±∞ anywhere makes the sum non-finite; finite gradients whose sum overflows
+        float32, entries near 10³⁸, count as diverged too) instead of the four passes of ``isfinite(grads).all()``."""
         state = self.state
         active = state.active
-        finite = torch.isfinite(loss) & torch.isfinite(grads).all(dim=1)
+        finite = torch.isfinite(loss) & torch.isfinite(grads.sum(dim=1))
         state.diverged_at.copy_(torch.where(active & ~finite, state.steps, state.diverged_at))
         active = active & finite
         if state.target is not None:

@@ -1,11 +1,11 @@
-"""Real learning, end to end: GCIVL on a generated pointmaze-medium dataset beats the same policy untrained."""
+"""Real learning, end to end: GCIVL, HIQL and GCBC on a generated pointmaze-medium dataset beat the same policy
+untrained."""
 
 from __future__ import annotations
 
 import pytest
 
-from gcrl_hpo.agents.gcivl import GCIVL
-from gcrl_hpo.agents.registry import make_agent
+from gcrl_hpo.agents.registry import agent_class, make_agent
 from gcrl_hpo.data.generation import generate_dataset
 from gcrl_hpo.data.loading import load_offline_data
 from gcrl_hpo.evaluation import evaluate_members
@@ -14,12 +14,21 @@ from gcrl_hpo.training.train import Member, MemberTrainer
 NAME = "pointmaze-medium-navigate-v0"
 
 
+@pytest.fixture(scope="module")
+def pointmaze(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("pointmaze")
+    generate_dataset(NAME, episodes=40, dataset_dir=folder, seed=0)
+    return load_offline_data(NAME, dataset_dir=folder, download=False)
+
+
 @pytest.mark.slow
-def test_trained_gcivl_clearly_beats_untrained(tmp_path):
-    generate_dataset(NAME, episodes=40, dataset_dir=tmp_path, seed=0)
-    data = load_offline_data(NAME, dataset_dir=tmp_path, download=False)
-    config = GCIVL.default_config().replace(actor_hidden=(64, 64), value_hidden=(64, 64), batch_size=256)
-    agent = make_agent("gcivl", config, data.train.obs_dim, data.train.action_dim)
+@pytest.mark.parametrize("name", ["gcivl", "hiql", "gcbc"])
+def test_trained_agent_clearly_beats_untrained(pointmaze, name):
+    data = pointmaze
+    config = agent_class(name).default_config()
+    config = config.replace(actor_hidden=(64, 64), value_hidden=(64, 64), batch_size=256)
+    agent = make_agent(name, config, data.train.obs_dim, data.train.action_dim)
+    # Two members apart in seed and α (GCBC ignores α).
     members = [
         Member(init_seed=s, data_seed=s, learning_rate=1e-3, awr_temperature=a) for s, a in [(0, 3.0), (1, 10.0)]
     ]
