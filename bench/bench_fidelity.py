@@ -77,17 +77,23 @@ def ours(agent_name: str, name: str, dataset_dir: Path, seeds: list[int], batch:
     return out
 
 
-def jax(args: argparse.Namespace, agent: str, dataset_dir: Path) -> dict[int, dict[str, list[float]]]:
+def start_jax(args: argparse.Namespace, agent: str, dataset_dir: Path) -> subprocess.Popen:
+    """OGBench's JAX run of ``agent``, started (``bench/jax_fidelity.py`` under ``--jax-python``)."""
     script = str(Path(__file__).with_name("jax_fidelity.py"))
     command = [args.jax_python, script, "--impls", args.ogbench_impls, "--agent", agent, "--dataset", args.dataset,
-               "--dataset-dir",
-               str(dataset_dir), "--seeds", args.seeds, "--batch", str(args.batch), "--hidden", args.hidden,
-               "--eval-steps", args.eval_steps, "--episodes", str(args.eval_episodes),
+               "--dataset-dir", str(dataset_dir), "--seeds", args.seeds, "--batch", str(args.batch),
+               "--hidden", args.hidden, "--eval-steps", args.eval_steps, "--episodes", str(args.eval_episodes),
                "--loss-window", str(args.loss_window)]  # fmt: skip
-    result = subprocess.run(command, capture_output=True, text=True, env={"MUJOCO_GL": "egl", **_env()})
-    if result.returncode != 0:
-        raise RuntimeError(f"the JAX run failed:\n{result.stderr[-3000:]}")
-    return {int(k): v for k, v in json.loads(result.stdout.strip().splitlines()[-1]).items()}
+    env = {"MUJOCO_GL": "egl", **_env()}
+    return subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+
+
+def jax_result(process: subprocess.Popen) -> dict[int, dict[str, list[float]]]:
+    """The JAX run's ``{step: {measure: [per seed]}}`` once it ends."""
+    stdout, stderr = process.communicate()
+    if process.returncode != 0:
+        raise RuntimeError(f"the JAX run failed:\n{stderr[-3000:]}")
+    return {int(k): v for k, v in json.loads(stdout.strip().splitlines()[-1]).items()}
 
 
 def _env() -> dict[str, str]:
@@ -112,6 +118,12 @@ def main() -> None:
     parser.add_argument("--eval-episodes", type=int, default=5, help="evaluation episodes per task")
     parser.add_argument("--loss-window", type=int, default=200, help="steps each training loss is averaged over")
     parser.add_argument("--compile", action="store_true", help="torch.compile our step (float32 either way)")
+    parser.add_argument(
+        "--side-by-side",
+        action="store_true",
+        help="run JAX's and ours at the same time (faster on two cores; their times then say nothing)",
+    )
+    parser.add_argument("--json", help="write every per-seed number to this file")
     args = parser.parse_args()
     dataset_dir = Path(args.dataset_dir)
     name = args.dataset
@@ -128,26 +140,39 @@ def main() -> None:
     print(f"B {args.batch}, {args.hidden}, {len(seeds)} seeds, {args.eval_episodes} episodes per task; "
           "mean ± std over seeds", flush=True)  # fmt: skip
     print(f"{'agent':5} {'step':>6} {'measure':14} {'JAX':>13} {'ours':>13} {'|diff|':>7} {'ok':>3}  time JAX/ours")
+    records = {}
     for agent in args.agents.split(","):
         start = time.perf_counter()
-        reference = jax(args, agent, dataset_dir)
+        process = start_jax(args, agent, dataset_dir)
+        if not args.side_by_side:
+            reference = jax_result(process)
         jax_seconds = time.perf_counter() - start
         start = time.perf_counter()
         mine = ours(agent, name, dataset_dir, seeds, args.batch, hidden, steps, args.eval_episodes, args.loss_window,
                     args.compile)  # fmt: skip
         our_seconds = time.perf_counter() - start
+        if args.side_by_side:
+            reference = jax_result(process)
+            jax_seconds = time.perf_counter() - start
+        records[agent] = {"jax": reference, "ours": mine}
         for step in steps:
-            for measure, tolerance in TOLERANCE.items():
-                a, b = np.asarray(reference[step][measure]), np.asarray(mine[step][measure])
-                diff = abs(a.mean() - b.mean())
-                print(f"{agent:5} {step:>6} {measure:14} {a.mean():6.3f} ± {a.std():4.2f} {b.mean():6.3f} ± "
-                      f"{b.std():4.2f} {diff:7.3f} {'yes' if diff <= tolerance else 'NO':>3}  "
-                      f"{jax_seconds:.0f}/{our_seconds:.0f} s", flush=True)  # fmt: skip
-            for name in LOSSES.get(agent, {}).values():
-                a, b = np.asarray(reference[step][name]), np.asarray(mine[step][name])
-                relative = abs(a.mean() - b.mean()) / max(abs(a.mean()), 1e-12)
-                print(f"{agent:5} {step:>6} {name:22} {a.mean():8.4f} ± {a.std():6.4f} {b.mean():8.4f} ± "
-                      f"{b.std():6.4f}  relative diff {relative:.3f}", flush=True)  # fmt: skip
+            print_step(agent, step, reference[step], mine[step], f"{jax_seconds:.0f}/{our_seconds:.0f} s")
+    if args.json:
+        Path(args.json).write_text(json.dumps(records, indent=1))
+
+
+def print_step(agent: str, step: int, reference: dict, mine: dict, seconds: str) -> None:
+    """One agent's rows at one step: the evaluations against the tolerances, then the training losses."""
+    for measure, tolerance in TOLERANCE.items():
+        a, b = np.asarray(reference[measure]), np.asarray(mine[measure])
+        diff = abs(a.mean() - b.mean())
+        print(f"{agent:5} {step:>6} {measure:14} {a.mean():6.3f} ± {a.std():4.2f} {b.mean():6.3f} ± "
+              f"{b.std():4.2f} {diff:7.3f} {'yes' if diff <= tolerance else 'NO':>3}  {seconds}")  # fmt: skip
+    for loss in LOSSES.get(agent, {}).values():
+        a, b = np.asarray(reference[loss]), np.asarray(mine[loss])
+        relative = abs(a.mean() - b.mean()) / max(abs(a.mean()), 1e-12)
+        print(f"{agent:5} {step:>6} {loss:22} {a.mean():8.4f} ± {a.std():6.4f} {b.mean():8.4f} ± "
+              f"{b.std():6.4f}  relative diff {relative:.3f}", flush=True)  # fmt: skip
 
 
 if __name__ == "__main__":
