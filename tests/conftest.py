@@ -1,4 +1,4 @@
-"""Shared test fixtures: synthetic compact datasets (fast, no simulator); SIGINT as in a terminal."""
+"""Shared test fixtures: synthetic compact datasets (no simulator); SIGINT as in a terminal; one intra-op thread."""
 
 from __future__ import annotations
 
@@ -22,6 +22,20 @@ if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
     signal.signal(signal.SIGINT, signal.default_int_handler)
 if signal.getsignal(signal.SIGHUP) == signal.SIG_IGN:
     signal.signal(signal.SIGHUP, signal.SIG_DFL)
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _one_intra_op_thread():
+    """The test process computes with one intra-op thread. Its networks are tiny, and the suite often runs beside
+    processes of its own (workers, servers) or others: two OpenMP threads on two busy cores stall on every hand-off
+    (a 64-wide GCIVL step measured 86 ms with two threads and 31 ms with one, beside a benchmark). The processes the
+    tests start choose their own threads, as in use."""
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
 
 
 def _load_bench(name: str):

@@ -1,21 +1,11 @@
-"""Fixtures of the agent tests: one intra-op thread, and a compact random-walk dataset for the training smoke tests."""
+"""Fixtures of the agent tests: a compact random-walk dataset for the training smoke tests."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-import torch
 
 from gcrl_hpo.data.dataset import GoalDataset
-
-
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    """Tiny tensors: one intra-op thread (two stall on thread hand-offs when the machine is busy)."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
 
 
 def random_walk_dataset(obs_dim, act_dim, episodes=8, length=40, seed=0):
