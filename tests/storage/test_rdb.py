@@ -28,6 +28,7 @@ from gcrl_hpo.storage.rdb import (
     claim_waiting_trials,
     fail_stale,
     open_storage,
+    record_heartbeats,
     release_trials,
 )
 from gcrl_hpo.storage.trial_ids import storage_trial_id
@@ -331,21 +332,23 @@ def test_a_grouped_claim_takes_only_trials_of_the_first_claimed_trials_group(sto
 
 
 def test_stale_trial_is_failed_and_retried_while_a_beating_one_is_not(storage_url):
-    storage = open_storage(storage_url, heartbeat_interval=1, grace_period=2)
+    storage = open_storage(storage_url, heartbeat_interval=1, grace_period=4)
     study = _study(storage)
     _enqueue(study, 2)
     study_id = storage.get_study_id_from_name(study.study_name)
     dead, alive = claim_waiting_trials(storage, study_id, 2)
     storage.set_trial_user_attr(dead, "worker", "host:1")  # a partial result of the dead worker
-    no_retry = open_storage(storage_url, heartbeat_interval=1, grace_period=2, max_retry=0)
+    no_retry = open_storage(storage_url, heartbeat_interval=1, grace_period=4, max_retry=0)
     other = _study(no_retry, "land/phase-2")
     _enqueue(other, 1)
     (doomed,) = claim_waiting_trials(no_retry, no_retry.get_study_id_from_name("land/phase-2"), 1)
 
+    # Beat once more just before the check, so a slow (contended) set-up above cannot age the claims past the grace.
+    record_heartbeats(storage, [dead, alive, doomed])
     assert fail_stale(storage, study) == []  # fresh heartbeats
     with HeartbeatThread(storage, [alive]) as beating:
         assert beating.interval == 1
-        time.sleep(3.6)  # SQLite's now() has 1 s resolution: comfortably past the 2 s grace period
+        time.sleep(5.6)  # SQLite's now() has 1 s resolution: comfortably past the 4 s grace period
         assert fail_stale(storage, study) == [0]
         assert fail_stale(storage, study) == []  # a trial is failed (and retried) once
         assert fail_stale(no_retry, other) == [0]
