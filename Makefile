@@ -34,8 +34,11 @@ demo: $(STAMP)
 		END { printf "demo time split: %stotal %.0f s\n", line, total }' .demo-times
 	@rm -f .demo-times
 
+# Two test processes (pytest-xdist): most tests wait on servers, subprocesses and sleeps, so one process leaves a core
+# idle. Tests marked xdist_group("...") share one process. TEST_WORKERS=0 runs them all in this process.
+TEST_WORKERS ?= 2
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadgroup
 
 # lint-imports checks the layers of pyproject.toml on a staged copy of the package with cli/ and storage/ inside it.
 lint: $(STAMP)

@@ -20,7 +20,8 @@ from slurm_cluster import SlurmCluster
 from gcrl_hpo.storage.rdb import StorageMissingError, open_storage
 from gcrl_hpo.storage.schema import TrialAttr
 
-pytestmark = pytest.mark.filterwarnings("ignore:Heartbeat of storage")
+# One cluster on the machine at a time: under pytest-xdist these tests all run in one worker (--dist loadgroup).
+pytestmark = [pytest.mark.filterwarnings("ignore:Heartbeat of storage"), pytest.mark.xdist_group("slurm")]
 
 
 @pytest.fixture(scope="module")
