@@ -7,7 +7,9 @@ default config of the agent with ``--hidden`` widths and ``--batch``, its datase
 ``HGCDataset``) on the dataset files in ``--dataset-dir`` (loaded offline), ``agent.update`` on sampled batches, and
 at every ``--eval-steps`` step OGBench's ``evaluate`` on the 5 tasks (temperature 0). Prints one JSON line:
 ``{step: {"success": [per seed], "final_distance": [per seed], "<loss name>": [per seed]}}``, the means over tasks
-and episodes; the final distance is the xy distance of the episode's last state to its goal; each of the agent's
+and episodes; the final distance is the xy distance of the episode's last state to that episode's goal (OGBench's
+step infos carry no goal, so a wrapper adds the env's ``cur_goal_xy`` to each; the goal is drawn with noise at every
+reset, so the last episode's goal would be wrong for the others); each of the agent's
 logged losses (``agent.update``'s info keys ending in ``loss``, e.g. ``value/value_loss``) is its mean over the
 ``--loss-window`` updates up to that step.
 """
@@ -19,6 +21,24 @@ import json
 import sys
 
 import numpy as np
+
+
+def with_goal_in_info(env):
+    """``env`` with the episode's goal xy (``info["goal_xy"]``) in every step's info."""
+    import gymnasium
+
+    class GoalInInfo(gymnasium.Wrapper):
+        def step(self, action):
+            observation, reward, terminated, truncated, info = self.env.step(action)
+            return (
+                observation,
+                reward,
+                terminated,
+                truncated,
+                {**info, "goal_xy": np.array(self.env.unwrapped.cur_goal_xy)},
+            )
+
+    return GoalInInfo(env)
 
 
 def main() -> None:
@@ -47,6 +67,7 @@ def main() -> None:
     hidden = tuple(int(h) for h in args.hidden.split(","))
     eval_steps = [int(s) for s in args.eval_steps.split(",")]
     env, train, _ = ogbench.make_env_and_datasets(args.dataset, dataset_dir=args.dataset_dir, compact_dataset=False)
+    env = with_goal_in_info(env)
     out: dict[int, dict[str, list[float]]] = {s: {} for s in eval_steps}
     for seed in (int(s) for s in args.seeds.split(",")):
         np.random.seed(seed)
@@ -74,7 +95,7 @@ def main() -> None:
                                                num_eval_episodes=args.episodes)  # fmt: skip
                     successes.append(float(np.mean(stats["success"])))
                     for traj in trajs:
-                        goal = np.asarray(traj["info"][-1].get("goal", env.unwrapped.cur_goal_xy))[:2]
+                        goal = traj["info"][-1]["goal_xy"][:2]
                         distances.append(float(np.linalg.norm(np.asarray(traj["next_observation"][-1])[:2] - goal)))
                 out[step].setdefault("success", []).append(float(np.mean(successes)))
                 out[step].setdefault("final_distance", []).append(float(np.mean(distances)))

@@ -7,8 +7,10 @@ Everything a later command or another machine needs lives in the storage (``stor
   ``gcrl-hpo-data/artifacts``; ``storage/gcrl_hpo.db`` / ``storage/artifacts`` where only they exist),
   ``mask_password``, ``storage_kind``.
 * :mod:`gcrl_hpo.storage.rdb`: ``open_storage`` (a checked, heartbeat-enabled ``optuna.storages.RDBStorage``;
-  ``StorageUnreachableError``), and the multi-worker trial queue: ``claim_waiting_trials``, ``HeartbeatThread``,
-  ``record_heartbeats``, ``fail_stale``, ``release_trials``.
+  ``StorageUnreachableError``).
+* :mod:`gcrl_hpo.storage.trial_queue`: the multi-worker trial queue, ``claim_waiting_trials``, ``release_trials``.
+* :mod:`gcrl_hpo.storage.heartbeats`: ``HeartbeatThread``, ``record_heartbeats``, ``fail_stale`` (and the retry of a
+  stale trial, ``RetryStaleTrial``); :mod:`gcrl_hpo.storage.trial_copies`: what a retry or release copy carries.
 * :mod:`gcrl_hpo.storage.artifacts`: ``open_artifact_store`` (a folder or ``s3://``), ``upload_bytes`` and
   ``download_bytes`` (sha256-verified; ``ArtifactError``).
 * :mod:`gcrl_hpo.storage.schema`: the study and trial attribute keys, typed records and writers, and the readers

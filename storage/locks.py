@@ -31,9 +31,10 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
+from gcrl_hpo.storage.schema.names import parse_study_name
 from gcrl_hpo.storage.urls import StorageError, mask_password, sqlite_path, storage_kind
 
-__all__ = ["DEFAULT_LOCK_WAIT", "LandscapeLockTimeout", "landscape_lock", "lock_key"]
+__all__ = ["DEFAULT_LOCK_WAIT", "LandscapeLockTimeout", "landscape_lock", "lock_key", "study_lock"]
 
 DEFAULT_LOCK_WAIT = 600.0
 """Seconds a manager waits for another manager's phase transition before giving up."""
@@ -153,3 +154,10 @@ def _advisory_lock(engine: Any, landscape: str, url: str, wait: float) -> Iterat
                 connection.invalidate()
     finally:
         connection.close()
+
+
+def study_lock(storage: Any, study_name: str) -> Any:
+    """The manager lock of the landscape ``study_name`` belongs to (:func:`landscape_lock`); no lock for a study of
+    no landscape. Workers take it to release a trial or fail a stale one."""
+    parsed = parse_study_name(study_name)
+    return landscape_lock(storage, parsed[0]) if parsed is not None else contextlib.nullcontext()

@@ -1,26 +1,13 @@
-"""The Optuna RDB: opening it (fast, with a clear error), heartbeats, and the multi-worker trial queue.
+"""The Optuna RDB: opening it (fast, with a clear error), SQLite's transaction hooks, and riding out outages.
 
-Workers never call ``study.ask()``: the design's points are enqueued as WAITING trials and a worker *claims* them
-(:func:`claim_waiting_trials`), so no worker ever invents a point (QMCSampler would) and each configuration is trained
-by exactly one worker at a time. A claimed trial is kept alive by heartbeats (:class:`HeartbeatThread`); a worker that
-dies stops beating, and the next :func:`fail_stale` (any worker's, any machine's) fails its trials after the grace
-period and enqueues a WAITING copy of each (:class:`RetryStaleTrial`), up to ``max_retry`` times per configuration. A
-worker stopped with Ctrl-C gives its trials back at once (:func:`release_trials`). The details, and what the trials
-look like afterwards, are in ``storage/SCHEMA.md``.
-
-Why a claim is exclusive: Optuna's ``RDBStorage.set_trial_state_values(trial_id, RUNNING)`` reads the trial with
-``SELECT … FOR UPDATE`` and returns ``False`` unless the trial is still WAITING (and raises
-``UpdateFinishedTrialError`` when it is already finished), all inside one transaction. On PostgreSQL the row lock makes
-every concurrent claimant wait for the winner's commit and then see RUNNING, so exactly one gets ``True``. SQLite
-ignores ``FOR UPDATE``, and Python's sqlite3 driver opens its transaction only at the first write, so two processes
-could both read WAITING and both "win"; :func:`open_storage` therefore makes every SQLite transaction
-``BEGIN IMMEDIATE`` (the write lock is taken before the read), which gives SQLite the same read-check-write atomicity.
+:func:`open_storage` returns a checked ``optuna.storages.RDBStorage`` with heartbeats enabled and the stale-trial retry
+of :mod:`gcrl_hpo.storage.heartbeats` installed; the trial queue on top of it is :mod:`gcrl_hpo.storage.trial_queue`.
+Every SQLite transaction is ``BEGIN IMMEDIATE`` (the write lock is taken before the read), which gives a claim on
+SQLite the read-check-write atomicity PostgreSQL's row lock gives it (see the queue's docstring).
 """
 
 from __future__ import annotations
 
-import contextlib
-import copy
 import functools
 import logging
 import os
@@ -29,77 +16,51 @@ import threading
 import time
 import urllib.parse
 import warnings
-from collections.abc import Callable, Hashable, Iterable, Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from types import TracebackType
 from typing import Any
 
 import optuna
 import sqlalchemy
 import sqlalchemy.exc
-from optuna.exceptions import ExperimentalWarning, UpdateFinishedTrialError
-from optuna.storages import BaseStorage, RDBStorage, RetryHeartbeatStaleTrialCallback
+from optuna.exceptions import ExperimentalWarning
+from optuna.storages import RDBStorage
 from optuna.study import StudyDirection
-from optuna.trial import FrozenTrial, TrialState
+from optuna.trial import TrialState
 
+from gcrl_hpo.storage.heartbeats import (
+    DEFAULT_GRACE_FACTOR,
+    DEFAULT_HEARTBEAT_INTERVAL,
+    DEFAULT_MAX_RETRY,
+    RetryStaleTrial,
+)
 from gcrl_hpo.storage.interruption import interrupt_point, storage_call
-from gcrl_hpo.storage.locks import landscape_lock
 from gcrl_hpo.storage.outages import DEFAULT_OUTAGE_SECONDS, cause_text, ride_out
-from gcrl_hpo.storage.schema.attributes import RELEASED_FROM_ATTR, RESULT_ATTRS, TrialAttr
+from gcrl_hpo.storage.schema.attributes import TrialAttr
 from gcrl_hpo.storage.schema.best import pick_best
-from gcrl_hpo.storage.schema.names import parse_study_name
 from gcrl_hpo.storage.trial_ids import storage_trial_id
 from gcrl_hpo.storage.urls import StorageError, mask_password, resolve_storage_url, sqlite_path, storage_kind
 
 __all__ = [
-    "DEFAULT_GRACE_FACTOR",
-    "DEFAULT_HEARTBEAT_INTERVAL",
-    "DEFAULT_MAX_RETRY",
     "POSTGRES_CONNECT_TIMEOUT",
-    "RELEASED_ATTR",
-    "RELEASED_FROM_ATTR",
     "SQLITE_BUSY_TIMEOUT",
-    "HeartbeatThread",
-    "RetryStaleTrial",
     "StorageMissingError",
     "StorageUnreachableError",
-    "claim_waiting_trials",
-    "fail_stale",
     "open_storage",
-    "record_heartbeats",
-    "release_trials",
+    "storage_fail_fast",
     "storage_kind",
 ]
 
 _logger = logging.getLogger(__name__)
 
-#: Seconds between heartbeats of a claimed trial.
-DEFAULT_HEARTBEAT_INTERVAL = 10
-#: The default grace period is this many heartbeat intervals (60 s at the default interval): five beats may be missed
-#: (a stalled GPU step, a slow checkpoint upload, a database hiccup) before a trial counts as dead, and a dead worker's
-#: trials are back in the queue within a minute, which is short next to a phase's training time. Optuna's own default
-#: (2 intervals) fails live trials on the first hiccup, and a live trial failed as stale is trained twice.
-DEFAULT_GRACE_FACTOR = 6
-#: How many times a configuration whose worker died is re-enqueued (per phase) before it stays FAIL.
-DEFAULT_MAX_RETRY = 3
 #: Seconds a PostgreSQL connection attempt may take before the storage counts as unreachable.
 POSTGRES_CONNECT_TIMEOUT = 5
 #: Tries to open a new storage whose tables another process is creating at the same moment.
 _CREATE_ATTEMPTS = 3
 #: Seconds a SQLite connection waits for another process's write lock (several local workers share one file).
 SQLITE_BUSY_TIMEOUT = 60
-#: Trial user attribute set on a trial given back by :func:`release_trials` (then FAIL).
-RELEASED_ATTR = TrialAttr.RELEASED
-
-# System attributes of a trial that belong to that trial only and are never copied to its retry or release copy:
-# Optuna's artifact records (``artifacts:<id>``, see optuna.artifacts.upload_artifact).
-_TRIAL_ONLY_SYSTEM_PREFIXES = ("artifacts:",)
-# User attributes a trial gains while it runs (results, the worker, where it resumed from); a copy starts without
-# them. Everything else is carried over: the configuration (config_index, seeds) and the latest training snapshot
-# (``snapshot``, schema.CARRIED_ATTRS), which the copy resumes from.
-_RESULT_USER_ATTRS = RESULT_ATTRS
 
 
 class StorageUnreachableError(StorageError):
@@ -360,59 +321,6 @@ for _name in _RIDDEN_OUT:
     setattr(_Storage, _name, _ridden_out(_name))
 
 
-class RetryStaleTrial(RetryHeartbeatStaleTrialCallback):
-    """Optuna's :class:`~optuna.storages.RetryHeartbeatStaleTrialCallback` for gcrl-hpo trials.
-
-    When :func:`fail_stale` fails a trial whose heartbeats stopped, a WAITING copy with the same params, distributions
-    and configuration attributes (``config_index``, ``seeds``) is enqueued, up to ``max_retry`` times per original
-    trial (Optuna's ``failed_trial`` / ``retry_history`` system attributes count them). Unlike Optuna's callback, the
-    copy does not inherit the dead trial's partial results, worker, artifact records or intermediate values; it does
-    inherit its latest training snapshot (user attribute ``snapshot``), which its next worker resumes from.
-    """
-
-    def __init__(self, max_retry: int | None = DEFAULT_MAX_RETRY) -> None:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", ExperimentalWarning)
-            super().__init__(max_retry=max_retry, inherit_intermediate_values=False)
-        self.max_retry = max_retry
-        self._local = threading.local()
-
-    def __call__(self, study: optuna.Study, trial: FrozenTrial) -> None:
-        clean = copy.deepcopy(trial)
-        clean.user_attrs = _config_user_attrs(trial.user_attrs)
-        clean.system_attrs = _copyable_system_attrs(trial.system_attrs)
-        super().__call__(study, clean)
-        failed = getattr(self._local, "failed", None)
-        if failed is not None:
-            failed.append(trial.number)
-
-    def __getstate__(self) -> dict[str, Any]:  # the storage (and so this callback) may be pickled to a subprocess
-        state = self.__dict__.copy()
-        del state["_local"]
-        return state
-
-    def __setstate__(self, state: dict[str, Any]) -> None:
-        self.__dict__.update(state)
-        self._local = threading.local()
-
-    @contextmanager
-    def collect(self) -> Iterator[list[int]]:
-        """Within the block, the numbers of the trials this thread's :func:`fail_stale` failed are collected."""
-        self._local.failed = numbers = []
-        try:
-            yield numbers
-        finally:
-            self._local.failed = None
-
-
-def _config_user_attrs(user_attrs: dict[str, Any]) -> dict[str, Any]:
-    return {key: value for key, value in user_attrs.items() if key not in _RESULT_USER_ATTRS}
-
-
-def _copyable_system_attrs(system_attrs: dict[str, Any]) -> dict[str, Any]:
-    return {key: value for key, value in system_attrs.items() if not key.startswith(_TRIAL_ONLY_SYSTEM_PREFIXES)}
-
-
 def _setup_collision(err: BaseException | None) -> bool:
     """Whether ``err`` is one process's table set-up colliding with another's on a new storage."""
     if isinstance(err, sqlalchemy.exc.IntegrityError):
@@ -523,240 +431,3 @@ def open_storage(
         _install_sqlite_hooks(storage.engine)
     storage.outage_seconds = outage_seconds
     return storage
-
-
-# ---------------------------------------------------------------------------------------------------------------------
-# Heartbeats
-
-
-def _heartbeat_enabled(storage: BaseStorage) -> bool:
-    get_interval = getattr(storage, "get_heartbeat_interval", None)
-    return get_interval is not None and get_interval() is not None
-
-
-def record_heartbeats(storage: BaseStorage, trial_ids: Iterable[int]) -> None:
-    """Record one heartbeat now for each trial (a no-op on a storage without heartbeats)."""
-    if not _heartbeat_enabled(storage):
-        return
-    for trial_id in trial_ids:
-        storage.record_heartbeat(trial_id)  # type: ignore[attr-defined]
-
-
-class HeartbeatThread:
-    """Record heartbeats for ``trial_ids`` every ``interval`` seconds in a background thread until stopped.
-
-    Use as a context manager around the training of claimed trials::
-
-        with HeartbeatThread(storage, trial_ids):
-            train(...)
-
-    The first heartbeat is recorded before ``start()`` returns. A failed heartbeat (a database hiccup) is logged and
-    retried at the next beat; the thread never raises into training. ``interval`` defaults to the storage's heartbeat
-    interval. :meth:`discard` stops beating for one trial (e.g. once it is complete).
-    """
-
-    def __init__(self, storage: BaseStorage, trial_ids: Iterable[int], interval: float | None = None) -> None:
-        self._storage = storage
-        self._trial_ids = list(dict.fromkeys(trial_ids))
-        if interval is None:
-            interval = storage.get_heartbeat_interval() if _heartbeat_enabled(storage) else None  # type: ignore[attr-defined]
-        if interval is not None and interval <= 0:
-            raise ValueError(f"interval={interval!r}: must be positive (seconds)")
-        self.interval = interval
-        self._lock = threading.Lock()
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-        self.last_error: BaseException | None = None
-
-    @property
-    def trial_ids(self) -> list[int]:
-        with self._lock:
-            return list(self._trial_ids)
-
-    def discard(self, trial_id: int) -> None:
-        """Stop recording heartbeats for ``trial_id``."""
-        with self._lock:
-            if trial_id in self._trial_ids:
-                self._trial_ids.remove(trial_id)
-
-    def _beat(self) -> None:
-        try:
-            record_heartbeats(self._storage, self.trial_ids)
-            self.last_error = None
-        except Exception as err:  # noqa: BLE001 - a heartbeat must never kill training
-            self.last_error = err
-            _logger.warning("heartbeat failed (retrying in %s s): %s", self.interval, cause_text(err))
-
-    def _run(self) -> None:
-        assert self.interval is not None
-        try:
-            while not self._stop.wait(self.interval):
-                self._beat()
-        finally:
-            remove_session = getattr(self._storage, "remove_session", None)
-            if remove_session is not None:
-                remove_session()
-
-    def start(self) -> None:
-        """Record a heartbeat now, then keep recording in the background (nothing happens without heartbeats)."""
-        if self.interval is None or self._thread is not None:
-            return
-        self._beat()
-        self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name="gcrl-hpo-heartbeat", daemon=True)
-        self._thread.start()
-
-    def stop(self) -> None:
-        """Stop the background thread and wait for it."""
-        if self._thread is None:
-            return
-        self._stop.set()
-        self._thread.join()
-        self._thread = None
-
-    def __enter__(self) -> HeartbeatThread:
-        self.start()
-        return self
-
-    def __exit__(
-        self, exc_type: type[BaseException] | None, exc: BaseException | None, traceback: TracebackType | None
-    ) -> None:
-        self.stop()
-
-
-def fail_stale(storage: BaseStorage, study: optuna.Study) -> list[int]:
-    """Fail the RUNNING trials of ``study`` (loaded from ``storage``) whose heartbeats stopped more than the grace
-    period ago.
-
-    Wraps :func:`optuna.storages.fail_stale_trials`: each trial failed here gets a WAITING retry copy from the
-    storage's :class:`RetryStaleTrial` (up to ``max_retry`` times). Safe to call from many workers at once: a trial is
-    failed (and copied) by exactly one of them. Returns the numbers of the trials this call failed.
-    """
-    callback = storage.get_heartbeat_stale_trial_callback() if _heartbeat_enabled(storage) else None
-    # Under the landscape's lock: between failing a trial and enqueuing its copy, a manager must not see the
-    # configuration without a live trial (and enqueue it a second time).
-    with _study_lock(storage, study.study_name), warnings.catch_warnings():
-        warnings.simplefilter("ignore", ExperimentalWarning)
-        if isinstance(callback, RetryStaleTrial):
-            with callback.collect() as numbers:
-                optuna.storages.fail_stale_trials(study)
-            return sorted(numbers)
-        optuna.storages.fail_stale_trials(study)
-    return []
-
-
-def _study_lock(storage: BaseStorage, study_name: str) -> Any:
-    """The manager lock of the landscape ``study_name`` belongs to (:func:`~gcrl_hpo.storage.locks.landscape_lock`);
-    no lock for a study of no landscape."""
-    parsed = parse_study_name(study_name)
-    return landscape_lock(storage, parsed[0]) if parsed is not None else contextlib.nullcontext()
-
-
-# ---------------------------------------------------------------------------------------------------------------------
-# The trial queue
-
-
-def claim_waiting_trials(
-    storage: BaseStorage,
-    study_id: int,
-    max_trials: int,
-    group: Callable[[FrozenTrial], Hashable] | None = None,
-) -> list[int]:
-    """Move up to ``max_trials`` WAITING trials of the study to RUNNING for this worker; return their trial ids.
-
-    Trials are tried in trial-number order. Each claim goes through ``storage.set_trial_state_values(trial_id,
-    RUNNING)``, which succeeds for exactly one of any number of concurrent claimants (see the module docstring); a lost
-    race (``False``, or ``UpdateFinishedTrialError`` when the trial finished meanwhile) moves on to the next WAITING
-    trial. No trial is ever created: an empty list means nothing waits.
-
-    A heartbeat is recorded for a trial just *before* the claim as well as after it, so a worker killed between the
-    two still leaves a trial that :func:`fail_stale` will return to the queue (Optuna never fails a RUNNING trial
-    that has no heartbeat at all). If the claim is interrupted (Ctrl-C), the trials already claimed are released.
-
-    With ``group`` (a function of a WAITING trial), only trials whose ``group(trial)`` equals the first claimed
-    trial's are claimed: a worker's batch then holds only configurations that can train as one model (e.g. of one
-    network shape); the others stay WAITING for the next claim.
-    """
-    if max_trials < 1:
-        return []
-    heartbeat = _heartbeat_enabled(storage)
-    claimed: list[int] = []
-    first_key: Hashable = None
-    try:
-        for trial in storage.get_all_trials(study_id, deepcopy=False, states=(TrialState.WAITING,)):
-            if len(claimed) >= max_trials:
-                break
-            key = group(trial) if group is not None else None
-            if claimed and key != first_key:
-                continue
-            trial_id = storage_trial_id(trial)
-            if heartbeat:
-                storage.record_heartbeat(trial_id)  # type: ignore[attr-defined]
-            try:
-                if not storage.set_trial_state_values(trial_id, TrialState.RUNNING):
-                    continue
-            except UpdateFinishedTrialError:
-                continue
-            if not claimed:
-                first_key = key
-            claimed.append(trial_id)
-            if heartbeat:
-                storage.record_heartbeat(trial_id)  # type: ignore[attr-defined]
-    except BaseException:
-        if claimed:
-            try:
-                release_trials(storage, study_id, claimed, reason="claim interrupted")
-            except Exception as err:  # noqa: BLE001 - the original error matters more; fail_stale recovers them
-                _logger.warning("could not release %d claimed trials: %s", len(claimed), cause_text(err))
-        raise
-    return claimed
-
-
-def release_trials(
-    storage: BaseStorage, study_id: int, trial_ids: Iterable[int], reason: str = "released by its worker"
-) -> list[int]:
-    """Give claimed RUNNING trials back to the queue (e.g. on Ctrl-C); return the trial ids of the WAITING copies.
-
-    Optuna has no RUNNING → WAITING transition, so each trial is marked (user attribute ``released`` =
-    ``{"reason": ...}``), set to FAIL, and a WAITING copy is enqueued with the same params, distributions,
-    configuration attributes and latest training snapshot (``snapshot``, read after the worker wrote its last one),
-    and the system attribute ``gcrl_hpo.released_from`` = the released trial's number
-    (Optuna's retry history is carried over, a release does not count as a retry). A trial that is no longer RUNNING
-    (it completed, or another worker already failed it as stale and enqueued its copy) is left alone, so a
-    configuration is never queued twice.
-    """
-    trial_ids = list(trial_ids)
-    if not trial_ids:
-        return []
-    copies: list[int] = []
-    # Under the landscape's lock, as in fail_stale: no manager sees a released configuration before its copy exists.
-    with _study_lock(storage, storage.get_study_name_from_id(study_id)):
-        for trial_id in trial_ids:
-            copy = _release_one(storage, study_id, trial_id, reason)
-            if copy is not None:
-                copies.append(copy)
-    return copies
-
-
-def _release_one(storage: BaseStorage, study_id: int, trial_id: int, reason: str) -> int | None:
-    """Release one trial (see :func:`release_trials`); the WAITING copy's trial id, or ``None`` when it was no
-    longer RUNNING."""
-    trial = storage.get_trial(trial_id)
-    if trial.state != TrialState.RUNNING:
-        return None
-    try:
-        storage.set_trial_user_attr(trial_id, RELEASED_ATTR, {"reason": reason})
-        if not storage.set_trial_state_values(trial_id, TrialState.FAIL):
-            return None
-    except UpdateFinishedTrialError:
-        return None
-    system_attrs = _copyable_system_attrs(trial.system_attrs)
-    system_attrs[RELEASED_FROM_ATTR] = trial.number
-    template = optuna.trial.create_trial(
-        state=TrialState.WAITING,
-        params=trial.params,
-        distributions=trial.distributions,
-        user_attrs=_config_user_attrs(trial.user_attrs),
-        system_attrs=system_attrs,
-    )
-    return storage.create_new_trial(study_id, template_trial=template)

@@ -1,4 +1,5 @@
-"""Shared test fixtures: synthetic compact datasets (no simulator); SIGINT as in a terminal; one intra-op thread."""
+"""Shared test fixtures: synthetic compact datasets (no simulator); SIGINT as in a terminal; one intra-op thread;
+the terminal width of a test process that pytest-xdist started, as in one it did not."""
 
 from __future__ import annotations
 
@@ -13,6 +14,10 @@ import pytest
 from gcrl_hpo.data.dataset import GoalDataset
 
 os.environ.setdefault("MUJOCO_GL", "egl")
+# pytest-xdist starts its test processes with COLUMNS=80. Rich fixes a console's width when COLUMNS is set as the
+# console is made (at import), so the CLI tests' own COLUMNS would be ignored and their tables folded at 80 columns.
+if "PYTEST_XDIST_WORKER" in os.environ:
+    os.environ.pop("COLUMNS", None)
 
 # A test run started in the background (`make test &`) ignores SIGINT, one under `nohup` SIGHUP, and every process it
 # starts inherits that (gcrl-hpo leaves an ignored signal ignored): the Ctrl-C and SIGHUP tests and submitit's local

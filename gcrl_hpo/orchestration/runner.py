@@ -34,7 +34,8 @@ from gcrl_hpo.orchestration.manager import (
 from gcrl_hpo.orchestration.stopping import STOP, WorkerStopped, exit_at_once, stop_on_signals
 from gcrl_hpo.orchestration.worker import WorkerContext, run_worker, work_once
 from gcrl_hpo.storage.artifacts import check_artifact_uri, open_artifact_store
-from gcrl_hpo.storage.rdb import StorageMissingError, fail_stale, open_storage
+from gcrl_hpo.storage.heartbeats import fail_stale
+from gcrl_hpo.storage.rdb import StorageMissingError, open_storage
 from gcrl_hpo.storage.schema import StudyAttr, TrialAttr
 from gcrl_hpo.storage.urls import resolve_storage_url
 

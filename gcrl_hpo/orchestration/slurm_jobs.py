@@ -48,7 +48,8 @@ from gcrl_hpo.orchestration.manager import PhaseCompleted, advance
 from gcrl_hpo.orchestration.runner import phase_status
 from gcrl_hpo.orchestration.stopping import STOP, WorkerStopped, exit_at_once, stop_on_signals
 from gcrl_hpo.storage.artifacts import open_artifact_store
-from gcrl_hpo.storage.rdb import fail_stale, open_storage
+from gcrl_hpo.storage.heartbeats import fail_stale
+from gcrl_hpo.storage.rdb import open_storage
 
 __all__ = ["ManagerJob", "WorkerJob", "manage_landscape"]
 

@@ -2,8 +2,9 @@
 
 A batch scheduler stops a job with a signal (SLURM sends SIGTERM at preemption and at the time limit, or earlier with
 ``#SBATCH --signal=TERM@120``; a closed terminal sends SIGHUP). A worker that is stopped gives its claimed trials back
-at once (``storage.rdb.release_trials``) instead of leaving them to go stale, and during training it first writes a
-snapshot of their training state, so the trials' next worker resumes from there (:mod:`gcrl_hpo.orchestration.worker`).
+at once (``storage.trial_queue.release_trials``) instead of leaving them to go stale, and during training it first
+writes a snapshot of their training state, so the trials' next worker resumes from there
+(:mod:`gcrl_hpo.orchestration.worker`).
 
 - :data:`STOP` is the process's :class:`StopRequest`. Anything may call ``STOP.request(reason)`` (a signal handler,
   a launcher thread that sees the time limit coming): the request is recorded once, with the time it was made.

@@ -47,8 +47,8 @@ from gcrl_hpo.orchestration.manager import (
     write_phase_attrs,
 )
 from gcrl_hpo.orchestration.worker import WorkerContext, train_held, work_once
+from gcrl_hpo.storage.heartbeats import HeartbeatThread, fail_stale
 from gcrl_hpo.storage.locks import landscape_lock
-from gcrl_hpo.storage.rdb import HeartbeatThread, fail_stale
 from gcrl_hpo.storage.schema import StudyAttr, TrialAttr, enqueue_config, write_trial_attrs
 from gcrl_hpo.storage.trial_ids import storage_trial_id
 

@@ -2,8 +2,8 @@
 
 A worker needs only the storage URL, the artifact store and the landscape's name: the spec, the design, the phase
 boundaries and the start checkpoints are all read from the storage. While it trains, a heartbeat thread keeps its
-trials alive; a worker that dies stops beating and :func:`~gcrl_hpo.storage.rdb.fail_stale` (called by every worker
-and the manager) returns its trials to the queue. Ctrl-C releases the claimed trials at once; nothing half-written is
+trials alive; a worker that dies stops beating and :func:`~gcrl_hpo.storage.heartbeats.fail_stale` (called by every
+worker and the manager) returns its trials to the queue. Ctrl-C releases the claimed trials at once; nothing half-written is
 ever COMPLETE, because a trial is completed only after its checkpoints are uploaded and its results written.
 
 **Snapshots.** Every ``[worker] snapshot_seconds`` of training (0: never) the worker uploads a training snapshot of
@@ -56,8 +56,9 @@ from gcrl_hpo.orchestration.phase_job import build_agent, point_config, run_phas
 from gcrl_hpo.orchestration.snapshots import SnapshotWriter, load_snapshot, start_record, trained_before
 from gcrl_hpo.orchestration.stopping import STOP, StopRequest, WorkerStopped
 from gcrl_hpo.storage.artifacts import download_bytes, upload_bytes
+from gcrl_hpo.storage.heartbeats import HeartbeatThread, fail_stale
 from gcrl_hpo.storage.outages import StorageBrokenError, StorageOutageError, cause_text
-from gcrl_hpo.storage.rdb import HeartbeatThread, claim_waiting_trials, fail_stale, release_trials, storage_fail_fast
+from gcrl_hpo.storage.rdb import storage_fail_fast
 from gcrl_hpo.storage.schema import (
     StudyAttr,
     TrialAttr,
@@ -69,6 +70,7 @@ from gcrl_hpo.storage.schema import (
     write_trial_attrs,
 )
 from gcrl_hpo.storage.trial_ids import storage_trial_id
+from gcrl_hpo.storage.trial_queue import claim_waiting_trials, release_trials
 from gcrl_hpo.training.checkpoint import (
     TrainingSnapshot,
     read_member_checkpoint,
@@ -163,7 +165,7 @@ def work_once(ctx: WorkerContext, landscape: str, on_event: EventCallback | None
     """Claim up to one batch of waiting trials of ``landscape``'s open phase, train and complete them.
 
     Returns the number of trials completed (0 when nothing was waiting). Whatever stops it (a stop request, Ctrl-C,
-    an error) releases the trials it still holds first (:func:`~gcrl_hpo.storage.rdb.release_trials`).
+    an error) releases the trials it still holds first (:func:`~gcrl_hpo.storage.trial_queue.release_trials`).
     """
     ctx.stop.check()
     found = open_phase(ctx.storage, landscape)
@@ -203,7 +205,7 @@ def train_held(
     whose ``heartbeat`` thread was started (within ``ctx.stop.deferred()``) as soon as they became RUNNING.
 
     Whatever stops the training (a stop request, Ctrl-C, an error) releases the trials still held first
-    (:func:`~gcrl_hpo.storage.rdb.release_trials`). Returns the number of trials completed.
+    (:func:`~gcrl_hpo.storage.trial_queue.release_trials`). Returns the number of trials completed.
     """
     try:
         ctx.stop.check()

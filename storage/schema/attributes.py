@@ -65,8 +65,8 @@ STATUSES: tuple[str, ...] = (STATUS_RUNNING, STATUS_COMPLETE)
 #: The name of the phase studies' one objective (the seed-mean success S̄_t(λ)).
 OBJECTIVE_NAMES: list[str] = ["success"]
 
-#: Trial system attribute on the WAITING copy that :func:`~gcrl_hpo.storage.rdb.release_trials` makes of a released
-#: trial: the released trial's number.
+#: Trial system attribute on the WAITING copy that :func:`~gcrl_hpo.storage.trial_queue.release_trials` makes of a
+#: released trial: the released trial's number.
 RELEASED_FROM_ATTR = "gcrl_hpo.released_from"
 
 
@@ -380,7 +380,7 @@ def enqueue_config(
 
     Unlike ``study.enqueue_trial`` (which keeps the params in a ``fixed_params`` system attribute until a sampler
     suggests them), the WAITING trial already has its params and distributions, so a worker that claims it directly
-    (:func:`~gcrl_hpo.storage.rdb.claim_waiting_trials`) and analysis see them without ``ask()``.
+    (:func:`~gcrl_hpo.storage.trial_queue.claim_waiting_trials`) and analysis see them without ``ask()``.
     """
     user_attrs: dict[str, Any] = {TrialAttr.CONFIG_INDEX: config_index, TrialAttr.SEEDS: [int(s) for s in seeds]}
     if start_from is not None:

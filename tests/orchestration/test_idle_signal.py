@@ -18,7 +18,8 @@ from gcrl_hpo.orchestration.manager import advance
 from gcrl_hpo.orchestration.stopping import StopRequest, WorkerStopped, stop_on_signals
 from gcrl_hpo.orchestration.worker import WorkerContext, run_worker
 from gcrl_hpo.storage.artifacts import open_artifact_store
-from gcrl_hpo.storage.rdb import claim_waiting_trials, open_storage
+from gcrl_hpo.storage.rdb import open_storage
+from gcrl_hpo.storage.trial_queue import claim_waiting_trials
 
 REPEATS = 50
 

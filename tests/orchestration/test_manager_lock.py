@@ -139,7 +139,7 @@ def test_a_second_manager_waits_and_times_out_with_a_clear_error_and_a_dead_hold
 
 def _releaser(url: str, names: list[str], barrier) -> None:
     """A worker giving back every trial it holds, in each landscape, as a manager looks."""
-    from gcrl_hpo.storage.rdb import release_trials
+    from gcrl_hpo.storage.trial_queue import release_trials
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     storage = open_storage(url)
@@ -162,7 +162,7 @@ def _looker(url: str, dataset_dir: str, names: list[str], barrier) -> None:
 
 def test_a_release_beside_a_manager_leaves_each_configuration_queued_once(fresh_postgres_url, dataset_dir):
     # Without the lock around the release (FAIL, then the copy), 13 of 30 such races queued a configuration twice.
-    from gcrl_hpo.storage.rdb import claim_waiting_trials
+    from gcrl_hpo.storage.trial_queue import claim_waiting_trials
 
     race_url = fresh_postgres_url
     storage = open_storage(race_url)

@@ -205,7 +205,7 @@ def test_cli_prints_the_tables_and_writes_nothing(tmp_path, dataset_dir, monkeyp
     assert result.exit_code == 0, result.output
     for text in ("member-steps/s", "env steps/s", "projected wall time", "largest members_per_worker", "total"):
         assert text in result.stdout, text
-    assert "0 → 20" in result.stdout and "20 → 40" in result.stdout
+    assert "0 → 20" in result.stdout and "20 → 40" in result.stdout, result.stdout
     assert sorted(os.listdir(tmp_path)) == ["spec.toml"]  # no storage/ folder, no database, no artifacts
     assert sorted(os.listdir(dataset_dir)) == data_before
 

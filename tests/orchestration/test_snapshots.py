@@ -500,8 +500,9 @@ def test_run_with_workers_killed_by_sigkill_leaves_no_worker_alive(tmp_path, dat
 
 
 def test_retry_and_release_copies_carry_the_snapshot_but_not_the_results(tmp_path):
-    from gcrl_hpo.storage.rdb import RetryStaleTrial, claim_waiting_trials, release_trials
+    from gcrl_hpo.storage.heartbeats import RetryStaleTrial
     from gcrl_hpo.storage.schema import enqueue_config, param_distributions, write_trial_attrs
+    from gcrl_hpo.storage.trial_queue import claim_waiting_trials, release_trials
 
     storage = open_storage(f"sqlite:///{tmp_path / 's.db'}")
     study = optuna.create_study(storage=storage, study_name="copies/phase-1")

@@ -32,14 +32,9 @@ from gcrl_hpo.orchestration.slurm import (
     submit_landscape,
     worker_parameters,
 )
-from gcrl_hpo.storage.rdb import (
-    RELEASED_ATTR,
-    RELEASED_FROM_ATTR,
-    StorageMissingError,
-    StorageUnreachableError,
-    open_storage,
-)
+from gcrl_hpo.storage.rdb import StorageMissingError, StorageUnreachableError, open_storage
 from gcrl_hpo.storage.schema import TrialAttr
+from gcrl_hpo.storage.trial_queue import RELEASED_ATTR, RELEASED_FROM_ATTR
 
 NAME = "pointmaze-medium-navigate-v0"
 

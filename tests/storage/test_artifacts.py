@@ -19,7 +19,8 @@ from gcrl_hpo.storage.artifacts import (
     sha256_hex,
     upload_bytes,
 )
-from gcrl_hpo.storage.rdb import claim_waiting_trials, open_storage
+from gcrl_hpo.storage.rdb import open_storage
+from gcrl_hpo.storage.trial_queue import claim_waiting_trials
 
 optuna.logging.set_verbosity(optuna.logging.WARNING)
 

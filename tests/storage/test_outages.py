@@ -11,8 +11,9 @@ import optuna
 import pytest
 import sqlalchemy.exc
 
+from gcrl_hpo.storage.heartbeats import HeartbeatThread
 from gcrl_hpo.storage.outages import StorageOutageError, cause_text, is_outage
-from gcrl_hpo.storage.rdb import HeartbeatThread, open_storage
+from gcrl_hpo.storage.rdb import open_storage
 from gcrl_hpo.storage.trial_ids import storage_trial_id
 
 

@@ -19,19 +19,11 @@ from optuna.distributions import FloatDistribution
 from optuna.trial import TrialState
 
 from gcrl_hpo.errors import GcrlHpoError
-from gcrl_hpo.storage import rdb, schema
-from gcrl_hpo.storage.rdb import (
-    RELEASED_ATTR,
-    RELEASED_FROM_ATTR,
-    HeartbeatThread,
-    StorageUnreachableError,
-    claim_waiting_trials,
-    fail_stale,
-    open_storage,
-    record_heartbeats,
-    release_trials,
-)
+from gcrl_hpo.storage import heartbeats, rdb, schema, trial_copies
+from gcrl_hpo.storage.heartbeats import HeartbeatThread, fail_stale, record_heartbeats
+from gcrl_hpo.storage.rdb import StorageUnreachableError, open_storage
 from gcrl_hpo.storage.trial_ids import storage_trial_id
+from gcrl_hpo.storage.trial_queue import RELEASED_ATTR, RELEASED_FROM_ATTR, claim_waiting_trials, release_trials
 from gcrl_hpo.storage.urls import (
     StorageUrlError,
     mask_password,
@@ -138,8 +130,8 @@ def test_without_password_gives_a_url_that_can_be_pasted():
 def test_open_storage_round_trip(storage_url):
     storage = open_storage(storage_url)
     assert isinstance(storage, optuna.storages.RDBStorage)
-    assert storage.heartbeat_interval == rdb.DEFAULT_HEARTBEAT_INTERVAL
-    assert storage.grace_period == rdb.DEFAULT_GRACE_FACTOR * rdb.DEFAULT_HEARTBEAT_INTERVAL
+    assert storage.heartbeat_interval == heartbeats.DEFAULT_HEARTBEAT_INTERVAL
+    assert storage.grace_period == heartbeats.DEFAULT_GRACE_FACTOR * heartbeats.DEFAULT_HEARTBEAT_INTERVAL
     _study(storage).set_user_attr("k", [1, 2])
     again = open_storage(storage_url)
     assert optuna.load_study(study_name="land/phase-1", storage=again).user_attrs == {"k": [1, 2]}
@@ -404,7 +396,7 @@ def test_release_puts_the_configuration_back(storage_url, tmp_path):
 
 
 def test_copies_drop_exactly_the_schema_result_attrs():
-    assert set(rdb._RESULT_USER_ATTRS) == set(schema.RESULT_ATTRS)
+    assert set(trial_copies._RESULT_USER_ATTRS) == set(schema.RESULT_ATTRS)
     assert not set(schema.CONFIG_ATTRS) & set(schema.RESULT_ATTRS)
 
 

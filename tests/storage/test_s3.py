@@ -32,8 +32,9 @@ from gcrl_hpo.storage.artifacts import (
     sha256_hex,
     upload_bytes,
 )
-from gcrl_hpo.storage.rdb import claim_waiting_trials, open_storage
+from gcrl_hpo.storage.rdb import open_storage
 from gcrl_hpo.storage.schema import TrialAttr
+from gcrl_hpo.storage.trial_queue import claim_waiting_trials
 from gcrl_hpo.training.checkpoint import CheckpointError, member_checkpoint_bytes, read_member_checkpoint
 from gcrl_hpo.training.train import Member, MemberTrainer
 

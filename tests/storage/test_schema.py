@@ -13,7 +13,7 @@ from optuna.trial import TrialState
 from gcrl_hpo.landscape.design import landscape_design
 from gcrl_hpo.landscape.spec import spec_from_dict
 from gcrl_hpo.storage import frames, schema
-from gcrl_hpo.storage.rdb import claim_waiting_trials, open_storage, release_trials
+from gcrl_hpo.storage.rdb import open_storage
 from gcrl_hpo.storage.schema import (
     BestTrial,
     CheckpointRef,
@@ -24,6 +24,7 @@ from gcrl_hpo.storage.schema import (
     StudyAttr,
     TrialAttr,
 )
+from gcrl_hpo.storage.trial_queue import claim_waiting_trials, release_trials
 
 optuna.logging.set_verbosity(optuna.logging.WARNING)
 
