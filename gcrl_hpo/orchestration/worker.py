@@ -4,7 +4,8 @@ A worker needs only the storage URL, the artifact store and the landscape's name
 boundaries and the start checkpoints are all read from the storage. While it trains, a heartbeat thread keeps its
 trials alive; a worker that dies stops beating and :func:`~gcrl_hpo.storage.heartbeats.fail_stale` (called by every
 worker and the manager) returns its trials to the queue. Ctrl-C releases the claimed trials at once; nothing
-half-written is ever COMPLETE, because a trial is completed only after its checkpoints are uploaded and its results written.
+half-written is ever COMPLETE, because a trial is completed only after its checkpoints are uploaded and its results
+written.
 
 **Snapshots.** Every ``[worker] snapshot_seconds`` of training (0: never) the worker uploads a training snapshot of
 each trial it trains (:func:`~gcrl_hpo.training.checkpoint.snapshot_bytes`: that trial's members' whole training state
