@@ -1,6 +1,7 @@
 """The tiny landscape specs the orchestration, storage and CLI tests train: GCIVL with 8×8 networks on the shared
 tiny ``pointmaze-medium-navigate-v0`` dataset (``dataset_dir`` of ``tests/conftest.py``), a few configurations and
-steps. Import it as ``from factories import tiny_spec`` (``tests/`` is on the import path of every test module)."""
+steps; and a phase study with enqueued configurations, for the storage tests of the trial queue. Import it as
+``from factories import tiny_spec`` (``tests/`` is on the import path of every test module)."""
 
 from __future__ import annotations
 
@@ -8,7 +9,11 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+import optuna
+from optuna.distributions import FloatDistribution
+
 from gcrl_hpo.landscape.spec import LandscapeSpec, spec_from_dict
+from gcrl_hpo.storage import schema
 
 NAME = "pointmaze-medium-navigate-v0"
 
@@ -48,3 +53,22 @@ def tiny_spec_dict(
 def tiny_spec(dataset_dir: Path | str, name: str = "tiny", **fields: Any) -> LandscapeSpec:
     """:func:`tiny_spec_dict` validated into a :class:`~gcrl_hpo.landscape.spec.LandscapeSpec`."""
     return spec_from_dict(tiny_spec_dict(dataset_dir, name, **fields))
+
+
+#: The distributions of the trials :func:`enqueue_configs` enqueues.
+QUEUE_DISTRIBUTIONS = {
+    "learning_rate": FloatDistribution(1e-6, 1e-2, log=True),
+    "awr_temperature": FloatDistribution(0.0, 30.0),
+}
+
+
+def enqueue_configs(study: optuna.Study, count: int, seeds: tuple[int, ...] = (0, 1)) -> None:
+    """Enqueue configurations 0 … count − 1 (distinct η and α) as WAITING trials of ``study``, as a manager does."""
+    for k in range(count):
+        params = {"learning_rate": 10 ** (-6 + 4 * (k + 0.5) / count), "awr_temperature": 30.0 * k / count}
+        schema.enqueue_config(study, k, params, QUEUE_DISTRIBUTIONS, seeds)
+
+
+def phase_study(storage: optuna.storages.BaseStorage, name: str = "land/phase-1") -> optuna.Study:
+    """A new maximising study named ``name`` (a phase study of landscape ``land`` by default) in ``storage``."""
+    return optuna.create_study(storage=storage, study_name=name, direction="maximize")

@@ -1,8 +1,7 @@
-"""Opening the RDB and the multi-worker trial queue (claims, heartbeats, stale retries, release), on both backends."""
+"""Storage URLs and opening the RDB (fast, clear errors, nothing modified by a failed open), on both backends."""
 
 from __future__ import annotations
 
-import collections
 import hashlib
 import multiprocessing
 import pickle
@@ -15,15 +14,11 @@ from pathlib import Path
 import optuna
 import pytest
 import sqlalchemy
-from optuna.distributions import FloatDistribution
-from optuna.trial import TrialState
+from factories import phase_study
 
 from gcrl_hpo.errors import GcrlHpoError
-from gcrl_hpo.storage import heartbeats, rdb, schema, trial_copies
-from gcrl_hpo.storage.heartbeats import HeartbeatThread, fail_stale, record_heartbeats
+from gcrl_hpo.storage import heartbeats, rdb
 from gcrl_hpo.storage.rdb import StorageUnreachableError, open_storage
-from gcrl_hpo.storage.trial_ids import storage_trial_id
-from gcrl_hpo.storage.trial_queue import RELEASED_ATTR, RELEASED_FROM_ATTR, claim_waiting_trials, release_trials
 from gcrl_hpo.storage.urls import (
     StorageUrlError,
     mask_password,
@@ -34,21 +29,6 @@ from gcrl_hpo.storage.urls import (
 )
 
 optuna.logging.set_verbosity(optuna.logging.WARNING)
-
-DISTRIBUTIONS = {
-    "learning_rate": FloatDistribution(1e-6, 1e-2, log=True),
-    "awr_temperature": FloatDistribution(0.0, 30.0),
-}
-
-
-def _enqueue(study: optuna.Study, count: int, seeds: tuple[int, ...] = (0, 1)) -> None:
-    for k in range(count):
-        params = {"learning_rate": 10 ** (-6 + 4 * (k + 0.5) / count), "awr_temperature": 30.0 * k / count}
-        schema.enqueue_config(study, k, params, DISTRIBUTIONS, seeds)
-
-
-def _study(storage: optuna.storages.BaseStorage, name: str = "land/phase-1") -> optuna.Study:
-    return optuna.create_study(storage=storage, study_name=name, direction="maximize")
 
 
 def _closed_port() -> int:
@@ -132,7 +112,7 @@ def test_open_storage_round_trip(storage_url):
     assert isinstance(storage, optuna.storages.RDBStorage)
     assert storage.heartbeat_interval == heartbeats.DEFAULT_HEARTBEAT_INTERVAL
     assert storage.grace_period == heartbeats.DEFAULT_GRACE_FACTOR * heartbeats.DEFAULT_HEARTBEAT_INTERVAL
-    _study(storage).set_user_attr("k", [1, 2])
+    phase_study(storage).set_user_attr("k", [1, 2])
     again = open_storage(storage_url)
     assert optuna.load_study(study_name="land/phase-1", storage=again).user_attrs == {"k": [1, 2]}
     assert storage_kind(storage_url) == ("sqlite" if storage_url.startswith("sqlite") else "postgresql")
@@ -206,7 +186,7 @@ def test_failed_open_modifies_nothing(tmp_path):
 def test_sqlite_storage_uses_wal_and_survives_pickling(tmp_path):
     path = tmp_path / "gcrl_hpo.db"
     storage = open_storage(str(path))
-    _study(storage)
+    phase_study(storage)
     assert sqlite3.connect(path).execute("PRAGMA journal_mode").fetchone()[0] == "wal"
     clone = pickle.loads(pickle.dumps(storage))
     assert sqlalchemy.event.contains(clone.engine, "begin", rdb._sqlite_on_begin)
@@ -231,7 +211,7 @@ def test_reopening_a_sqlite_storage_in_use_keeps_it_readable(tmp_path):
 
     url = f"sqlite:///{tmp_path / 'gcrl_hpo.db'}"
     storage = open_storage(url)
-    _study(storage)
+    phase_study(storage)
     assert optuna.load_study(study_name="land/phase-1", storage=storage).user_attrs == {}  # a pooled connection
     for _ in range(2):
         open_storage(url)  # checks the file again while the connections above are open
@@ -240,164 +220,6 @@ def test_reopening_a_sqlite_storage_in_use_keeps_it_readable(tmp_path):
         attrs = optuna.load_study(study_name="land/phase-1", storage=again).user_attrs
         assert attrs["attr-59"] == "x" * 4000
     assert sqlite3.connect(tmp_path / "gcrl_hpo.db").execute("PRAGMA integrity_check").fetchone()[0] == "ok"
-
-
-# ---------------------------------------------------------------------------------------------------------------------
-# Claiming
-
-
-def _claim_worker(url: str, barrier, results) -> None:
-    storage = open_storage(url)
-    study_id = storage.get_study_id_from_name("land/phase-1")
-    barrier.wait(timeout=60)
-    claimed: list[int] = []
-    batches = 0
-    while True:
-        batch = claim_waiting_trials(storage, study_id, 3)
-        if not batch:
-            break
-        assert len(batch) <= 3
-        claimed.extend(batch)
-        batches += 1
-    results.put((claimed, batches))
-
-
-def test_concurrent_workers_claim_each_trial_exactly_once(storage_url):
-    storage = open_storage(storage_url)
-    study = _study(storage)
-    _enqueue(study, 20)
-    context = multiprocessing.get_context("spawn")
-    barrier, results = context.Barrier(4), context.Queue()
-    workers = [context.Process(target=_claim_worker, args=(storage_url, barrier, results)) for _ in range(4)]
-    for worker in workers:
-        worker.start()
-    outcomes = [results.get(timeout=120) for _ in workers]
-    for worker in workers:
-        worker.join(timeout=60)
-        assert worker.exitcode == 0
-    claimed = [trial_id for ids, _ in outcomes for trial_id in ids]
-    counts = collections.Counter(claimed)
-    trials = study.get_trials(deepcopy=False)
-    assert len(trials) == 20  # nothing was created
-    assert sorted(counts) == sorted(storage_trial_id(t) for t in trials)
-    assert set(counts.values()) == {1}
-    assert all(t.state == TrialState.RUNNING for t in trials)
-
-
-def test_claim_never_creates_trials(storage_url):
-    storage = open_storage(storage_url)
-    study = _study(storage)
-    study_id = storage.get_study_id_from_name(study.study_name)
-    assert claim_waiting_trials(storage, study_id, 5) == []
-    _enqueue(study, 4)
-    first = claim_waiting_trials(storage, study_id, 3)
-    assert [storage.get_trial(t).number for t in first] == [0, 1, 2]
-    assert len(claim_waiting_trials(storage, study_id, 3)) == 1
-    assert claim_waiting_trials(storage, study_id, 3) == []
-    assert claim_waiting_trials(storage, study_id, 0) == []
-    assert len(study.trials) == 4
-    claimed = storage.get_trial(first[0])
-    assert claimed.params == pytest.approx(study.trials[0].params)  # the enqueued params are on the trial
-    assert claimed.user_attrs == {"config_index": 0, "seeds": [0, 1]}
-
-
-def test_a_grouped_claim_takes_only_trials_of_the_first_claimed_trials_group(storage_url):
-    storage = open_storage(storage_url)
-    study = _study(storage)
-    study_id = storage.get_study_id_from_name(study.study_name)
-    _enqueue(study, 6)
-
-    def parity(trial):  # configurations 0, 2, 4 share a shape; 1, 3, 5 another
-        return trial.user_attrs["config_index"] % 2
-
-    first = claim_waiting_trials(storage, study_id, 5, group=parity)
-    assert [storage.get_trial(t).user_attrs["config_index"] for t in first] == [0, 2, 4]
-    second = claim_waiting_trials(storage, study_id, 2, group=parity)
-    assert [storage.get_trial(t).user_attrs["config_index"] for t in second] == [1, 3]
-    third = claim_waiting_trials(storage, study_id, 2, group=parity)
-    assert [storage.get_trial(t).user_attrs["config_index"] for t in third] == [5]
-    assert claim_waiting_trials(storage, study_id, 2, group=parity) == []
-
-
-# ---------------------------------------------------------------------------------------------------------------------
-# Heartbeats, stale trials, release
-
-
-def test_stale_trial_is_failed_and_retried_while_a_beating_one_is_not(storage_url):
-    storage = open_storage(storage_url, heartbeat_interval=1, grace_period=4)
-    study = _study(storage)
-    _enqueue(study, 2)
-    study_id = storage.get_study_id_from_name(study.study_name)
-    dead, alive = claim_waiting_trials(storage, study_id, 2)
-    storage.set_trial_user_attr(dead, "worker", "host:1")  # a partial result of the dead worker
-    no_retry = open_storage(storage_url, heartbeat_interval=1, grace_period=4, max_retry=0)
-    other = _study(no_retry, "land/phase-2")
-    _enqueue(other, 1)
-    (doomed,) = claim_waiting_trials(no_retry, no_retry.get_study_id_from_name("land/phase-2"), 1)
-
-    # Beat once more just before the check, so a slow (contended) set-up above cannot age the claims past the grace.
-    record_heartbeats(storage, [dead, alive, doomed])
-    assert fail_stale(storage, study) == []  # fresh heartbeats
-    with HeartbeatThread(storage, [alive]) as beating:
-        assert beating.interval == 1
-        time.sleep(5.6)  # SQLite's now() has 1 s resolution: comfortably past the 4 s grace period
-        assert fail_stale(storage, study) == [0]
-        assert fail_stale(storage, study) == []  # a trial is failed (and retried) once
-        assert fail_stale(no_retry, other) == [0]
-    assert beating.last_error is None
-
-    trials = study.get_trials(deepcopy=False)
-    assert [t.state for t in trials] == [TrialState.FAIL, TrialState.RUNNING, TrialState.WAITING]
-    original, retry = trials[0], trials[2]
-    assert retry.params == original.params and retry.distributions == original.distributions
-    assert retry.user_attrs == {"config_index": 0, "seeds": [0, 1]}  # the configuration, not the dead results
-    assert retry.system_attrs["failed_trial"] == 0  # Optuna's retry record (RetryHeartbeatStaleTrialCallback)
-    assert schema.trial_record(retry).retried_from == 0
-    other_trials = other.get_trials(deepcopy=False)
-    assert [t.state for t in other_trials] == [TrialState.FAIL]  # max_retry=0: no copy
-    assert storage.get_trial(doomed).state == TrialState.FAIL
-
-    (retried,) = claim_waiting_trials(storage, study_id, 5)
-    assert storage.get_trial(retried).number == 2
-
-
-def test_release_puts_the_configuration_back(storage_url, tmp_path):
-    storage = open_storage(storage_url)
-    study = _study(storage)
-    _enqueue(study, 3)
-    study_id = storage.get_study_id_from_name(study.study_name)
-    first, second, third = claim_waiting_trials(storage, study_id, 3)
-    storage.set_trial_user_attr(first, "worker", "host:42")
-    storage.set_trial_system_attr(first, "artifacts:abc", '{"artifact_id": "abc"}')
-    storage.set_trial_state_values(third, TrialState.COMPLETE, [0.5])
-
-    copies = release_trials(storage, study_id, [first, third], reason="Ctrl-C")
-    assert len(copies) == 1  # the COMPLETE trial stays as it is
-    released, copy = storage.get_trial(first), storage.get_trial(copies[0])
-    assert released.state == TrialState.FAIL
-    assert released.user_attrs[RELEASED_ATTR] == {"reason": "Ctrl-C"}
-    assert schema.trial_record(released).released
-    assert copy.state == TrialState.WAITING and copy.number == 3
-    assert copy.params == released.params and copy.distributions == released.distributions
-    assert copy.user_attrs == {"config_index": 0, "seeds": [0, 1]}
-    assert copy.system_attrs[RELEASED_FROM_ATTR] == 0 and "artifacts:abc" not in copy.system_attrs
-    assert schema.trial_record(copy).released_from == 0
-    assert storage.get_trial(third).state == TrialState.COMPLETE
-
-    assert release_trials(storage, study_id, [first]) == []  # already given back: not queued twice
-    assert claim_waiting_trials(storage, study_id, 5) == [copies[0]]
-    assert [t.state for t in study.get_trials(deepcopy=False)] == [
-        TrialState.FAIL,
-        TrialState.RUNNING,
-        TrialState.COMPLETE,
-        TrialState.RUNNING,
-    ]
-    assert storage.get_trial(second).state == TrialState.RUNNING
-
-
-def test_copies_drop_exactly_the_schema_result_attrs():
-    assert set(trial_copies._RESULT_USER_ATTRS) == set(schema.RESULT_ATTRS)
-    assert not set(schema.CONFIG_ATTRS) & set(schema.RESULT_ATTRS)
 
 
 def _open_at_once(urls: list[str], barrier, create: bool, results) -> None:
