@@ -62,7 +62,8 @@ def run_one(agent_name: str, precision: str, args: argparse.Namespace) -> dict:
     from gcrl_hpo.agents.registry import agent_class, make_agent
     from gcrl_hpo.data.loading import load_offline_data
     from gcrl_hpo.evaluation import evaluate_members
-    from gcrl_hpo.training.diagnostics import DiagnosticBatches, compute_diagnostics, maze_xy_dims
+    from gcrl_hpo.training.diagnostic_probe import DiagnosticBatches, maze_xy_dims
+    from gcrl_hpo.training.diagnostics import compute_diagnostics
     from gcrl_hpo.training.train import Member, MemberTrainer
 
     if args.emulate and precision != "bfloat16":

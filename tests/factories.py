@@ -9,9 +9,11 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import optuna
 from optuna.distributions import FloatDistribution
 
+from gcrl_hpo.data.dataset import GoalDataset
 from gcrl_hpo.landscape.spec import LandscapeSpec, spec_from_dict
 from gcrl_hpo.storage import schema
 
@@ -72,3 +74,18 @@ def enqueue_configs(study: optuna.Study, count: int, seeds: tuple[int, ...] = (0
 def phase_study(storage: optuna.storages.BaseStorage, name: str = "land/phase-1") -> optuna.Study:
     """A new maximising study named ``name`` (a phase study of landscape ``land`` by default) in ``storage``."""
     return optuna.create_study(storage=storage, study_name=name, direction="maximize")
+
+
+def separated_dataset(episodes: int = 10, length: int = 100, obs_dim: int = 3, seed: int = 0) -> GoalDataset:
+    """Compact random walks (OGBench's terminals/valids), each shifted far from the others: a random goal is almost
+    always off the anchor's trajectory."""
+    rng = np.random.default_rng(seed)
+    walks = np.cumsum(rng.normal(scale=0.1, size=(episodes, length, obs_dim)), axis=1)
+    walks += 100.0 * np.arange(episodes)[:, None, None]
+    actions = np.clip(rng.normal(size=(episodes * length, 2)), -1, 1).astype(np.float32)
+    last = np.zeros((episodes, length), dtype=np.float32)
+    last[:, -1] = 1
+    last = last.reshape(-1)
+    terminals = np.minimum(last + np.concatenate([last[1:], [1.0]]), 1.0).astype(np.float32)
+    observations = walks.reshape(-1, obs_dim).astype(np.float32)
+    return GoalDataset(observations, actions, terminals, 1.0 - last, source="separated")

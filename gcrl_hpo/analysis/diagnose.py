@@ -60,6 +60,7 @@ from gcrl_hpo.orchestration.manager import check_fingerprint, pick_best, stored_
 from gcrl_hpo.orchestration.phase_job import build_agent, point_config
 from gcrl_hpo.orchestration.worker import trial_point
 from gcrl_hpo.storage.artifacts import ArtifactError, download_bytes, upload_bytes
+from gcrl_hpo.storage.raw_arrays import diagnostics_npz_bytes, json_diagnostics
 from gcrl_hpo.storage.schema import (
     StudyAttr,
     completed_configs,
@@ -68,13 +69,8 @@ from gcrl_hpo.storage.schema import (
     write_study_attrs,
 )
 from gcrl_hpo.training.checkpoint import CheckpointError, MemberCheckpoint, read_member_checkpoint, stack_checkpoints
-from gcrl_hpo.training.diagnostics import (
-    DiagnosticBatches,
-    compute_diagnostics,
-    diagnostics_npz_bytes,
-    json_diagnostics,
-    maze_xy_dims,
-)
+from gcrl_hpo.training.diagnostic_probe import DiagnosticBatches, maze_xy_dims
+from gcrl_hpo.training.diagnostics import compute_diagnostics
 
 __all__ = [
     "DiagnoseSettings",

@@ -18,7 +18,7 @@ import torch
 
 from gcrl_hpo.agents.base import Agent
 from gcrl_hpo.errors import GcrlHpoError
-from gcrl_hpo.training.diagnostics import DiagnosticBatches
+from gcrl_hpo.training.diagnostic_probe import DiagnosticBatches
 
 __all__ = [
     "SCORE_GEOMETRY_FORMAT",

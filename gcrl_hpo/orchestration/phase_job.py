@@ -60,7 +60,8 @@ from gcrl_hpo.training.checkpoint import (
     stack_checkpoints,
 )
 from gcrl_hpo.training.curves import curve_every
-from gcrl_hpo.training.diagnostics import DiagnosticBatches, compute_diagnostics, maze_xy_dims
+from gcrl_hpo.training.diagnostic_probe import DiagnosticBatches, maze_xy_dims
+from gcrl_hpo.training.diagnostics import compute_diagnostics
 from gcrl_hpo.training.train import Member, MemberTrainer
 
 
@@ -187,7 +188,7 @@ def _train(
 class ConfigResult:
     """Results of one configuration (one trial) over its seeds, and its members' checkpoints (bytes).
 
-    ``diagnostics`` is ``{name: [value per seed]}`` of :data:`gcrl_hpo.training.diagnostics.DIAGNOSTIC_NAMES` (NaN for a
+    ``diagnostics`` is ``{name: [value per seed]}`` of :data:`gcrl_hpo.metrics.extraction.DIAGNOSTIC_NAMES` (NaN for a
     diverged seed), ``diagnostic_arrays`` the raw per-seed arrays (:meth:`MemberDiagnostics.arrays`) and ``curves``
     each seed's learning curve of the phase (:meth:`~gcrl_hpo.training.curves.TrainingCurves.member`).
     """

@@ -59,6 +59,7 @@ from gcrl_hpo.orchestration.stopping import STOP, StopRequest, WorkerStopped
 from gcrl_hpo.storage.artifacts import download_bytes, upload_bytes
 from gcrl_hpo.storage.heartbeats import HeartbeatThread, fail_stale
 from gcrl_hpo.storage.outages import StorageBrokenError, StorageOutageError, cause_text
+from gcrl_hpo.storage.raw_arrays import diagnostics_npz_bytes, json_diagnostics
 from gcrl_hpo.storage.rdb import storage_fail_fast
 from gcrl_hpo.storage.schema import (
     StudyAttr,
@@ -77,7 +78,6 @@ from gcrl_hpo.training.checkpoint import (
     read_member_checkpoint,
 )
 from gcrl_hpo.training.curves import curves_json_bytes, intermediate_values
-from gcrl_hpo.training.diagnostics import diagnostics_npz_bytes, json_diagnostics
 
 _logger = logging.getLogger(__name__)
 

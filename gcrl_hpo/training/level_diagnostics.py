@@ -1,7 +1,7 @@
 """HIQL's per-level AWR-weight diagnostics on the probe (:data:`~gcrl_hpo.metrics.extraction.LEVEL_DIAGNOSTIC_NAMES`).
 
 HIQL weighs samples twice, so its concentration diagnostics come per level, on the probe's anchors ``i`` and matched
-goals ``g⁺ = s_{j⁺}`` (:class:`~gcrl_hpo.training.diagnostics.DiagnosticBatches`), with ``k`` the agent's
+goals ``g⁺ = s_{j⁺}`` (:class:`~gcrl_hpo.training.diagnostic_probe.DiagnosticBatches`), with ``k`` the agent's
 ``subgoal_steps`` and ``f(i)`` the anchor's last valid state, as the sampler draws them for training:
 
 * low level: ``A_l = V(s', w) − V(s, w)``, ``w = s_{min(i + k, f(i))}``, weights ``min{exp(α_l A_l), w_max}``;

@@ -409,7 +409,8 @@ def test_bfloat16_keeps_the_actor_loss_scores_and_gradients_float32(name, goal_d
 
 
 def test_diagnostics_of_a_ddpgbc_member_leave_the_awr_only_ones_out(goal_dataset_factory):
-    from gcrl_hpo.training.diagnostics import DiagnosticBatches, compute_diagnostics
+    from gcrl_hpo.training.diagnostic_probe import DiagnosticBatches
+    from gcrl_hpo.training.diagnostics import compute_diagnostics
 
     dataset = goal_dataset_factory()
     results = {}

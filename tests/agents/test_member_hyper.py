@@ -21,7 +21,8 @@ from gcrl_hpo.agents.awr import awr_weights
 from gcrl_hpo.agents.hyper import MEMBER_HYPER_FIELDS, config_value, member_config, normalise_hyper
 from gcrl_hpo.agents.registry import AGENTS, make_agent
 from gcrl_hpo.data.goal_sampling import GoalSamplingConfig
-from gcrl_hpo.training.diagnostics import DiagnosticBatches, compute_diagnostics
+from gcrl_hpo.training.diagnostic_probe import DiagnosticBatches
+from gcrl_hpo.training.diagnostics import compute_diagnostics
 from gcrl_hpo.training.train import Member, MemberTrainer
 
 RTOL, ATOL = 1e-4, 1e-5

@@ -22,14 +22,14 @@ from gcrl_hpo.data.loading import load_offline_data
 from gcrl_hpo.data.sampler import validation_batches
 from gcrl_hpo.errors import GcrlHpoError
 from gcrl_hpo.landscape.spec import spec_from_dict
-from gcrl_hpo.metrics.extraction import TRAINING_DIAGNOSTIC_NAMES
+from gcrl_hpo.metrics.extraction import DIAGNOSTIC_NAMES, TRAINING_DIAGNOSTIC_NAMES
 from gcrl_hpo.orchestration.phase_job import build_agent
 from gcrl_hpo.orchestration.runner import run_landscape
 from gcrl_hpo.storage.artifacts import download_bytes, open_artifact_store
+from gcrl_hpo.storage.raw_arrays import read_diagnostics_npz
 from gcrl_hpo.storage.rdb import open_storage
 from gcrl_hpo.storage.schema import StudyAttr, TrialAttr
 from gcrl_hpo.training.checkpoint import read_member_checkpoint
-from gcrl_hpo.training.diagnostics import DIAGNOSTIC_NAMES, read_diagnostics_npz
 
 NAME = "pointmaze-medium-navigate-v0"
 PROBE = {"batches": 2, "batch_size": 32, "negatives": 15}

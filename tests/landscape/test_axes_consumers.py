@@ -21,7 +21,7 @@ from gcrl_hpo.cli.plan import render_plan
 from gcrl_hpo.data.generation import generate_dataset
 from gcrl_hpo.landscape.design import landscape_design
 from gcrl_hpo.landscape.spec import spec_from_dict
-from gcrl_hpo.metrics.extraction import awr_concentration
+from gcrl_hpo.metrics.extraction import DIAGNOSTIC_NAMES, awr_concentration
 from gcrl_hpo.orchestration.phase_job import point_config
 from gcrl_hpo.orchestration.plan import (
     MeasurementCache,
@@ -33,10 +33,10 @@ from gcrl_hpo.orchestration.plan import (
 from gcrl_hpo.orchestration.runner import run_landscape
 from gcrl_hpo.orchestration.tuning import tune
 from gcrl_hpo.storage.artifacts import download_bytes, open_artifact_store
+from gcrl_hpo.storage.raw_arrays import read_diagnostics_npz
 from gcrl_hpo.storage.rdb import open_storage
 from gcrl_hpo.storage.schema import StudyAttr, TrialAttr
 from gcrl_hpo.training.checkpoint import read_member_checkpoint
-from gcrl_hpo.training.diagnostics import DIAGNOSTIC_NAMES, read_diagnostics_npz
 
 NAME = "pointmaze-medium-navigate-v0"
 PROBE = {"batches": 2, "batch_size": 16, "negatives": 7}

@@ -21,7 +21,7 @@ from gcrl_hpo.orchestration.plan.machine import synchronize
 from gcrl_hpo.orchestration.plan.results import DiagnosticsCost
 
 if TYPE_CHECKING:
-    from gcrl_hpo.training.diagnostics import DiagnosticBatches
+    from gcrl_hpo.training.diagnostic_probe import DiagnosticBatches
 
 __all__ = ["DIAGNOSTICS_MEASURE_ANCHORS", "DIAGNOSTICS_MEASURE_MEMBERS", "measure_diagnostics"]
 
@@ -40,7 +40,7 @@ def _probe(
     num_batches: int,
 ) -> DiagnosticBatches:
     """A diagnostics probe of the spec's negatives over ``num_batches`` batches of ``batch_size`` anchors."""
-    from gcrl_hpo.training.diagnostics import DiagnosticBatches, maze_xy_dims
+    from gcrl_hpo.training.diagnostic_probe import DiagnosticBatches, maze_xy_dims
 
     probe_spec = spec.diagnostics
     return DiagnosticBatches.build(
