@@ -150,20 +150,11 @@ def submit_command(
     Example: gcrl-hpo submit studies/paper/antmaze-medium-navigate-v0/gcivl.toml --workers 8 --storage
     postgresql://user@db/gcrl --artifacts s3://bucket/gcrl --slurm-partition gpu --time 240"""
     from gcrl_hpo.analysis.publish import PhasePublisher
-    from gcrl_hpo.errors import GcrlHpoError
     from gcrl_hpo.landscape.spec import load_spec
     from gcrl_hpo.orchestration.slurm import Resources, submit_landscape
-    from gcrl_hpo.storage.rdb import open_storage
-    from gcrl_hpo.storage.urls import mask_password
 
     with user_errors():
-        chosen = [name for name, given in (("--workers", workers), ("--manager-only", manager_only),
-                                           ("--workers-only", workers_only)) if given]  # fmt: skip
-        if len(chosen) != 1:
-            raise GcrlHpoError(
-                f"pass exactly one of --workers N (manager and workers), --manager-only or --workers-only N"
-                f"{' (got ' + ', '.join(chosen) + ')' if chosen else ''}"
-            )
+        _check_one_mode(workers, manager_only, workers_only)
         spec = load_spec(spec_path)
         resources = Resources(
             partition=slurm_partition,
@@ -190,20 +181,40 @@ def submit_command(
             on_phase_complete=PhasePublisher(artifacts),
             manager=not workers_only,
         )
-        where = mask_password(submission.storage_url)
-        if dry_run:
-            _line(f"dry run: landscape {spec.name} checked (spec, data, storage {where}, artifacts); nothing submitted")
-            for role, script in submission.scripts.items():
-                _line(f"\n# ---- {role} sbatch script ----")
-                _line(script)
-            return
-        if submission.finished:
-            _line(f"landscape {spec.name} is already complete in {where}: nothing submitted")
-            console.print(landscape_table(open_storage(submission.storage_url, create=False), spec.name))
-            return
-        _print_submission(submission, where)
-        if wait:
+        _report(submission, spec.name, dry_run)
+        if wait and not dry_run and not submission.finished:
             _wait(submission, spec.name)
+
+
+def _check_one_mode(workers: int | None, manager_only: bool, workers_only: int | None) -> None:
+    """Refuse anything but exactly one of ``--workers``, ``--manager-only`` and ``--workers-only``."""
+    from gcrl_hpo.errors import GcrlHpoError
+
+    chosen = [name for name, given in (("--workers", workers), ("--manager-only", manager_only),
+                                       ("--workers-only", workers_only)) if given]  # fmt: skip
+    if len(chosen) != 1:
+        raise GcrlHpoError(
+            f"pass exactly one of --workers N (manager and workers), --manager-only or --workers-only N"
+            f"{' (got ' + ', '.join(chosen) + ')' if chosen else ''}"
+        )
+
+
+def _report(submission: Any, name: str, dry_run: bool) -> None:
+    """What was submitted: the sbatch scripts of a dry run, the table of a landscape already complete, or the jobs."""
+    from gcrl_hpo.storage.rdb import open_storage
+    from gcrl_hpo.storage.urls import mask_password
+
+    where = mask_password(submission.storage_url)
+    if dry_run:
+        _line(f"dry run: landscape {name} checked (spec, data, storage {where}, artifacts); nothing submitted")
+        for role, script in submission.scripts.items():
+            _line(f"\n# ---- {role} sbatch script ----")
+            _line(script)
+    elif submission.finished:
+        _line(f"landscape {name} is already complete in {where}: nothing submitted")
+        console.print(landscape_table(open_storage(submission.storage_url, create=False), name))
+    else:
+        _print_submission(submission, where)
 
 
 def _wait(submission: Any, name: str) -> None:
