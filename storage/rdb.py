@@ -363,63 +363,23 @@ def open_storage(
         ValueError: invalid heartbeat settings.
     """
     resolved = resolve_storage_url(url)
-    if not isinstance(heartbeat_interval, int) or heartbeat_interval < 1:
-        raise ValueError(f"heartbeat_interval={heartbeat_interval!r}: must be a positive integer (seconds)")
-    if grace_period is None:
-        grace_period = DEFAULT_GRACE_FACTOR * heartbeat_interval
-    if not isinstance(grace_period, int) or grace_period <= heartbeat_interval:
-        raise ValueError(
-            f"grace_period={grace_period!r}: must be an integer > heartbeat_interval={heartbeat_interval} (seconds)"
-        )
+    grace_period = _checked_grace_period(heartbeat_interval, grace_period)
     kind = storage_kind(resolved)
-    password: str | None = None
-    if kind == "sqlite":
-        path = sqlite_path(resolved)
-        # isolation_level=None: the driver opens no transactions of its own; _sqlite_on_begin opens them.
-        engine_kwargs: dict[str, Any] = {"connect_args": {"timeout": SQLITE_BUSY_TIMEOUT, "isolation_level": None}}
-        if path is not None:
-            _check_sqlite_file(resolved, path, create)
-            if not path.exists():
-                sqlite3.connect(path).close()  # the new, empty file; from here on it is only ever opened, not created
-            engine_kwargs = {"creator": _OpenExistingSqlite(str(path.resolve()))}
-        fix = _FIX_SQLITE
-    else:
-        password = sqlalchemy.engine.make_url(resolved).password
-        engine_kwargs = {
-            "connect_args": {"connect_timeout": POSTGRES_CONNECT_TIMEOUT, "application_name": "gcrl-hpo"},
-            # Workers train for a long time between storage calls; a dropped connection is replaced, not an error.
-            "pool_pre_ping": True,
-        }
-        fix = _FIX_POSTGRES
+    engine_kwargs, fix = _engine_kwargs(resolved, kind, create)
+    password = sqlalchemy.engine.make_url(resolved).password if kind != "sqlite" else None
     try:
         if not create and kind != "sqlite":
             _check_postgres_tables(resolved, engine_kwargs, password)
-        for attempt in range(_CREATE_ATTEMPTS):
-            try:
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore", ExperimentalWarning)
-                    storage = _Storage(
-                        resolved,
-                        engine_kwargs=engine_kwargs,
-                        heartbeat_interval=heartbeat_interval,
-                        grace_period=grace_period,
-                        heartbeat_stale_trial_callback=RetryStaleTrial(max_retry=max_retry),
-                        skip_table_creation=not create,
-                    )
-                break
-            except (
-                sqlalchemy.exc.IntegrityError,
-                sqlalchemy.exc.ProgrammingError,
-                optuna.exceptions.StorageInternalError,
-            ) as err:
-                # Two processes opening one new storage at once (two creators, or a reader while the creator is still
-                # at it): Optuna's table set-up and alembic stamp in one collide with the other's (alembic_version's
-                # unique row, its table's type, or a table the other created first: "relation ... already exists").
-                # The tables exist now; open it again.
-                collided = _setup_collision(err) or _setup_collision(err.__cause__)
-                if not collided or attempt == _CREATE_ATTEMPTS - 1:
-                    raise
-                time.sleep(0.2 * (attempt + 1))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ExperimentalWarning)
+            storage = _open_racing_creators(
+                resolved,
+                engine_kwargs=engine_kwargs,
+                heartbeat_interval=heartbeat_interval,
+                grace_period=grace_period,
+                heartbeat_stale_trial_callback=RetryStaleTrial(max_retry=max_retry),
+                skip_table_creation=not create,
+            )
     except RuntimeError as err:  # Optuna's table-schema version check
         raise StorageError(f"the Optuna storage {mask_password(resolved)} cannot be used: {cause_text(err)}") from None
     except ImportError as err:
@@ -431,3 +391,57 @@ def open_storage(
         _install_sqlite_hooks(storage.engine)
     storage.outage_seconds = outage_seconds
     return storage
+
+
+def _checked_grace_period(heartbeat_interval: int, grace_period: int | None) -> int:
+    """The grace period (default ``DEFAULT_GRACE_FACTOR × heartbeat_interval``), both settings checked."""
+    if not isinstance(heartbeat_interval, int) or heartbeat_interval < 1:
+        raise ValueError(f"heartbeat_interval={heartbeat_interval!r}: must be a positive integer (seconds)")
+    if grace_period is None:
+        grace_period = DEFAULT_GRACE_FACTOR * heartbeat_interval
+    if not isinstance(grace_period, int) or grace_period <= heartbeat_interval:
+        raise ValueError(
+            f"grace_period={grace_period!r}: must be an integer > heartbeat_interval={heartbeat_interval} (seconds)"
+        )
+    return grace_period
+
+
+def _engine_kwargs(resolved: str, kind: str, create: bool) -> tuple[dict[str, Any], str]:
+    """SQLAlchemy's engine arguments for the storage, and the fix an unreachable one's error names.
+
+    A SQLite file is checked (and made, empty, with ``create``) here: from then on it is only ever opened."""
+    if kind != "sqlite":
+        engine_kwargs = {
+            "connect_args": {"connect_timeout": POSTGRES_CONNECT_TIMEOUT, "application_name": "gcrl-hpo"},
+            # Workers train for a long time between storage calls; a dropped connection is replaced, not an error.
+            "pool_pre_ping": True,
+        }
+        return engine_kwargs, _FIX_POSTGRES
+    path = sqlite_path(resolved)
+    if path is None:  # in memory
+        # isolation_level=None: the driver opens no transactions of its own; _sqlite_on_begin opens them.
+        return {"connect_args": {"timeout": SQLITE_BUSY_TIMEOUT, "isolation_level": None}}, _FIX_SQLITE
+    _check_sqlite_file(resolved, path, create)
+    if not path.exists():
+        sqlite3.connect(path).close()
+    return {"creator": _OpenExistingSqlite(str(path.resolve()))}, _FIX_SQLITE
+
+
+def _open_racing_creators(url: str, **kwargs: Any) -> RDBStorage:
+    """``_Storage(url, **kwargs)``, opened again where another process was creating the same new storage at once.
+
+    Two creators, or a reader while the creator is still at it: Optuna's table set-up and alembic stamp in one
+    collide with the other's (alembic_version's unique row, its table's type, or a table the other created first:
+    "relation ... already exists"). The tables exist then; the next attempt opens them."""
+    for attempt in range(_CREATE_ATTEMPTS - 1):
+        try:
+            return _Storage(url, **kwargs)
+        except (
+            sqlalchemy.exc.IntegrityError,
+            sqlalchemy.exc.ProgrammingError,
+            optuna.exceptions.StorageInternalError,
+        ) as err:
+            if not (_setup_collision(err) or _setup_collision(err.__cause__)):
+                raise
+            time.sleep(0.2 * (attempt + 1))
+    return _Storage(url, **kwargs)
