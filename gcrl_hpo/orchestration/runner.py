@@ -182,25 +182,22 @@ def run_landscape(
     storage, local, fingerprint = prepare_landscape(spec, storage_url, execution, grace_period, heartbeat_interval)
     storage.outage_seconds = local.worker.storage_outage_seconds
     execution = Execution.of(local)
-    heartbeat = {"grace_period": grace_period}
-    if heartbeat_interval is not None:
-        heartbeat["heartbeat_interval"] = heartbeat_interval
     store = open_artifact_store(artifact_uri)
+
+    def emit(event: Event) -> None:
+        if on_event is not None:
+            on_event(event)
+
     if spec.phases.calibrate:
         from gcrl_hpo.orchestration.calibration import calibrate
 
-        def calibration_progress(step: int, total: int, success: float) -> None:
-            if on_event is not None:
-                on_event(CalibrationProgress(step, total, success))
-
-        calibrate(local, storage, calibration_progress)
+        calibrate(local, storage, lambda step, total, success: emit(CalibrationProgress(step, total, success)))
     phase, finished = advance(storage, spec, store, fingerprint, on_phase_complete)
     phase_started = {phase: time.time()}
 
     def report() -> None:
-        if on_event is not None:
-            status = phase_status(storage, spec, phase, phase_started[phase])
-            on_event(StatusChanged(status, finished))
+        if on_event is not None:  # the status costs a few storage reads
+            on_event(StatusChanged(phase_status(storage, spec, phase, phase_started[phase]), finished))
 
     report()
     processes: list[multiprocessing.Process] = []
@@ -208,21 +205,12 @@ def run_landscape(
     stop = ctx.stop if ctx is not None else STOP
     try:
         if workers > 1:
-            mp = multiprocessing.get_context("spawn")
-            threads = max(1, (os.cpu_count() or 1) // workers)
-            args = (spec.name, storage_url, artifact_uri, execution, heartbeat, threads, os.getpid())
-            processes = [mp.Process(target=_worker_process, args=args, daemon=True) for _ in range(workers)]
-            for process in processes:
-                process.start()
+            heartbeat = {"grace_period": grace_period}
+            if heartbeat_interval is not None:
+                heartbeat["heartbeat_interval"] = heartbeat_interval
+            processes = _start_worker_processes(workers, spec.name, storage_url, artifact_uri, execution, heartbeat)
         while not finished:
-            completed = 0
-            if ctx is not None:
-
-                def forward(event: Event) -> None:
-                    if on_event is not None:
-                        on_event(event)
-
-                completed = work_once(ctx, spec.name, forward)
+            completed = work_once(ctx, spec.name, emit) if ctx is not None else 0
             # A stop (SIGTERM / SIGHUP within stop_on_signals) waits for the manager's writes, then ends the loop.
             with stop.deferred():
                 if ctx is None:
@@ -239,14 +227,31 @@ def run_landscape(
                 if stop.wait(poll_seconds):
                     raise stop.error()
     finally:
-        # Workers snapshot and release their claimed trials on SIGTERM (and on SIGINT: Ctrl-C reaches them too);
-        # give them time, then stop them.
-        for process in processes:
-            if process.is_alive():
-                os.kill(process.pid, signal.SIGTERM)
-        for process in processes:
-            process.join(timeout=30)
-            if process.is_alive():
-                process.terminate()
+        _stop_worker_processes(processes)
         if ctx is not None:
             ctx.close()
+
+
+def _start_worker_processes(
+    workers: int, name: str, storage_url: str, artifact_uri: str, execution: Execution, heartbeat: dict
+) -> list[multiprocessing.Process]:
+    """``workers`` local worker processes (spawned), the machine's CPU threads shared out among them."""
+    mp = multiprocessing.get_context("spawn")
+    threads = max(1, (os.cpu_count() or 1) // workers)
+    args = (name, storage_url, artifact_uri, execution, heartbeat, threads, os.getpid())
+    processes = [mp.Process(target=_worker_process, args=args, daemon=True) for _ in range(workers)]
+    for process in processes:
+        process.start()
+    return processes
+
+
+def _stop_worker_processes(processes: list[multiprocessing.Process]) -> None:
+    """Stop the local workers: SIGTERM (they snapshot and release their claimed trials; Ctrl-C reaches them too),
+    30 s each to do so, then terminate."""
+    for process in processes:
+        if process.is_alive():
+            os.kill(process.pid, signal.SIGTERM)
+    for process in processes:
+        process.join(timeout=30)
+        if process.is_alive():
+            process.terminate()
