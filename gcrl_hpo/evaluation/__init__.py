@@ -58,7 +58,9 @@ members share the batch, on the lane that runs it, on ``max_envs`` or on ``num_w
 
 Layout: :mod:`~gcrl_hpo.evaluation.distances` (R_dist, goal distances), :mod:`~gcrl_hpo.evaluation.lanes` (env
 instances and per-episode seeding), :mod:`~gcrl_hpo.evaluation.pool` (worker processes),
-:mod:`~gcrl_hpo.evaluation.rollout` (the evaluator), :mod:`~gcrl_hpo.evaluation.result` (its result).
+:mod:`~gcrl_hpo.evaluation.rollout` (the evaluator), :mod:`~gcrl_hpo.evaluation.rollout_schedule` (which lane runs
+which episode, serial or overlapped), :mod:`~gcrl_hpo.evaluation.batched_policy` (the batched actor call),
+:mod:`~gcrl_hpo.evaluation.result` (its result).
 """
 
 from __future__ import annotations

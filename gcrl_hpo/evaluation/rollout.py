@@ -3,22 +3,20 @@ policy call per round (optionally two halves overlapping policy and env steps), 
 
 from __future__ import annotations
 
-import concurrent.futures
 import contextlib
 import os
 import time
-from collections import deque
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
 import numpy as np
 import torch
 
-from gcrl_hpo.agents.params import ParamLayout
 from gcrl_hpo.data.names import parse_dataset_name
 from gcrl_hpo.evaluation.lanes import LaneGroup, Reply, Starts, episode_seeds
 from gcrl_hpo.evaluation.pool import WorkerPool
 from gcrl_hpo.evaluation.result import EvaluationResult
+from gcrl_hpo.evaluation.rollout_schedule import RolloutSchedule
 
 __all__ = [
     "DEFAULT_MAX_ENVS_MANIPULATION",
@@ -261,21 +259,18 @@ class RolloutEvaluator:
             )
 
         shape = (members, num_tasks, num_eps)
-        ep_success = np.zeros(shape)
-        ep_r_dist = np.zeros(shape)
-        ep_length = np.zeros(shape, np.int64)
-        ep_d0 = np.full(shape, np.nan)
-        ep_dT = np.full(shape, np.nan)
-
+        # Per episode: success, R_dist, length, initial and final goal distance.
+        outcomes = (np.zeros(shape), np.zeros(shape), np.zeros(shape, np.int64), np.full(shape, np.nan),
+                    np.full(shape, np.nan))  # fmt: skip
         seeds = {(ti, e): episode_seeds(seed, tasks[ti], e) for ti in range(num_tasks) for e in range(num_eps)}
-        run = _Rollout(
-            evaluator=self,
+        run = RolloutSchedule(
+            advance=self._advance,
             episodes=episodes,
             tasks=tasks,
             seeds=seeds,
             num_lanes=num_lanes,
             obs_dim=self._obs_dim,
-            results=(ep_success, ep_r_dist, ep_length, ep_d0, ep_dT),
+            results=outcomes,
             progress=progress,
         )
         np.add.at(run.unfinished, member_ids, num_tasks * num_eps)
@@ -291,249 +286,47 @@ class RolloutEvaluator:
             if self._pool is not None:  # an interrupted round may leave replies in the pipes
                 self.close()
             raise
-        env_steps, policy_calls = run.env_steps, run.policy_calls
-        policy_seconds, env_seconds, policy_wait = run.policy_seconds, run.env_seconds, run.policy_wait_seconds
-
-        task_success = ep_success.mean(axis=2)
-        task_r_dist = ep_r_dist.mean(axis=2)
-        return EvaluationResult(
-            success=task_success.mean(axis=1),
-            r_dist=task_r_dist.mean(axis=1),
-            task_success=task_success,
-            task_r_dist=task_r_dist,
-            episode_success=ep_success,
-            episode_r_dist=ep_r_dist,
-            episode_length=ep_length,
-            initial_distance=ep_d0,
-            final_distance=ep_dT,
-            diverged=~active_np,
-            task_ids=tasks,
-            task_names=tuple(self._task_names[k - 1] for k in tasks),
-            episodes_per_task=num_eps,
-            env_steps=env_steps,
-            policy_calls=policy_calls,
-            policy_seconds=policy_seconds,
-            env_seconds=env_seconds,
-            setup_seconds=setup_seconds,
-            total_seconds=time.perf_counter() - wall_start,
-            policy_wait_seconds=policy_wait,
-            overlapped=len(groups) > 1,
-        )
+        return _result(run, active_np, tasks, tuple(self._task_names[k - 1] for k in tasks), num_eps, len(groups) > 1,
+                       setup_seconds, time.perf_counter() - wall_start)  # fmt: skip
 
 
-class _EpisodeGroup:
-    """Some members' episodes on some lanes, with their own pending queue and batched policy."""
-
-    def __init__(self, lanes: np.ndarray, episode_ids: list[int], member_mask: np.ndarray, policy: _BatchedPolicy):
-        self.lanes = lanes
-        self.pending = deque(episode_ids)
-        self.total = len(episode_ids)
-        self.done = 0
-        self.member_mask = member_mask
-        self.policy = policy
-
-    @property
-    def finished(self) -> bool:
-        return self.done >= self.total
-
-
-class _Rollout:
-    """The lane bookkeeping of one :meth:`RolloutEvaluator.evaluate` call, run serially or pipelined.
-
-    Per round a group (1) assigns pending episodes to its free lanes, (2) computes the actions of its ready lanes
-    (:meth:`act`, the only step that may run in a background thread: it reads only the group's own lanes and members)
-    and (3) resets and steps its lanes (:meth:`step`, in this thread). Groups touch disjoint lanes and members.
-    """
-
-    def __init__(self, evaluator, episodes, tasks, seeds, num_lanes, obs_dim, results, progress) -> None:
-        self.evaluator = evaluator
-        self.episodes, self.tasks, self.seeds = episodes, tasks, seeds
-        self.results, self.progress = results, progress
-        self.num_lanes = num_lanes
-        self.total = len(episodes)
-        self.unfinished = np.zeros(results[0].shape[0], np.int64)
-        self.lane_episode = np.full(num_lanes, -1)  # episode index the lane runs, -1 when free
-        self.lane_ready = np.zeros(num_lanes, bool)  # observation of the running episode is available
-        self.lane_member = np.zeros(num_lanes, np.int64)
-        self.lane_obs = np.zeros((num_lanes, obs_dim))
-        self.lane_goal = np.zeros((num_lanes, obs_dim))
-        self.done = self.env_steps = self.policy_calls = 0
-        self.policy_seconds = self.env_seconds = self.policy_wait_seconds = 0.0
-
-    def split(self, agent, params, member_ids: np.ndarray, dtype: torch.dtype, overlap: bool) -> list[_EpisodeGroup]:
-        """One group with everything, or two halves (by member when there are ≥ 2, else by episode)."""
-        members = params.shape[0]
-
-        def group(lanes: np.ndarray, ids: list[int]) -> _EpisodeGroup:
-            mask = np.zeros(members, bool)
-            mask[sorted({self.episodes[i][0] for i in ids})] = True
-            return _EpisodeGroup(lanes, ids, mask, _BatchedPolicy(agent, params, np.flatnonzero(mask), dtype))
-
-        all_lanes = np.arange(self.num_lanes)
-        if not overlap:
-            return [group(all_lanes, list(range(self.total)))]
-        if member_ids.size >= 2:
-            first = set(member_ids[0::2].tolist())
-            halves = [
-                [i for i, (m, _, _) in enumerate(self.episodes) if m in first],
-                [i for i, (m, _, _) in enumerate(self.episodes) if m not in first],
-            ]
-        else:
-            halves = [list(range(0, self.total, 2)), list(range(1, self.total, 2))]
-        # Contiguous halves of the lanes (with worker processes, each half spans every worker).
-        cut = max(1, min(self.num_lanes - 1, round(self.num_lanes * len(halves[0]) / self.total)))
-        return [group(all_lanes[:cut], halves[0]), group(all_lanes[cut:], halves[1])]
-
-    def prepare(self, g: _EpisodeGroup) -> Starts:
-        starts: Starts = []
-        for lane in g.lanes[self.lane_episode[g.lanes] < 0]:
-            if not g.pending:
-                break
-            index = g.pending.popleft()
-            m, ti, e = self.episodes[index]
-            self.lane_episode[lane], self.lane_member[lane] = index, m
-            starts.append((int(lane), self.tasks[ti], self.seeds[(ti, e)]))
-        return starts
-
-    def act(self, g: _EpisodeGroup) -> tuple[np.ndarray, np.ndarray | None, float]:
-        start = time.perf_counter()
-        step_lanes = g.lanes[self.lane_ready[g.lanes]]
-        actions = None
-        if step_lanes.size:
-            actions = g.policy(
-                self.lane_member[step_lanes],
-                self.lane_obs[step_lanes],
-                self.lane_goal[step_lanes],
-                (self.unfinished > 0) & g.member_mask,
-            )
-        return step_lanes, actions, time.perf_counter() - start
-
-    def _count(self, acted: tuple[np.ndarray, np.ndarray | None, float]) -> None:
-        if acted[1] is not None:
-            self.policy_calls += 1
-        self.policy_seconds += acted[2]
-
-    def step(self, g: _EpisodeGroup, starts: Starts, step_lanes: np.ndarray, actions: np.ndarray | None) -> None:
-        start = time.perf_counter()
-        started, stepped = self.evaluator._advance(starts, step_lanes, actions)
-        self.env_seconds += time.perf_counter() - start
-        self.env_steps += len(stepped)
-        for lane, obs, goal in started:
-            self.lane_obs[lane], self.lane_goal[lane], self.lane_ready[lane] = obs, goal, True
-        ep_success, ep_r_dist, ep_length, ep_d0, ep_dT = self.results
-        finished = 0
-        for lane, obs, outcome in stepped:
-            self.lane_obs[lane] = obs
-            if outcome is None:
-                continue
-            m, ti, e = self.episodes[self.lane_episode[lane]]
-            ep_success[m, ti, e] = outcome.success
-            ep_r_dist[m, ti, e] = outcome.r_dist
-            ep_length[m, ti, e] = outcome.length
-            ep_d0[m, ti, e] = outcome.initial_distance
-            ep_dT[m, ti, e] = outcome.final_distance
-            self.unfinished[m] -= 1
-            self.lane_episode[lane], self.lane_ready[lane] = -1, False
-            finished += 1
-        g.done += finished
-        self.done += finished
-        if self.progress is not None and finished:
-            self.progress(self.done, self.total)
-
-    def _act_here(self, g: _EpisodeGroup) -> tuple[np.ndarray, np.ndarray | None, float]:
-        """:meth:`act` in this thread: the rollout waits for all of it."""
-        acted = self.act(g)
-        self._count(acted)
-        self.policy_wait_seconds += acted[2]
-        return acted
-
-    def serial(self, g: _EpisodeGroup) -> None:
-        while not g.finished:
-            starts = self.prepare(g)
-            step_lanes, actions, _ = self._act_here(g)
-            self.step(g, starts, step_lanes, actions)
-
-    def pipelined(self, groups: list[_EpisodeGroup], threads: int) -> None:
-        """Alternate the two groups: while one steps its envs here, the other's actions are computed meanwhile."""
-        with concurrent.futures.ThreadPoolExecutor(
-            max_workers=1, thread_name_prefix="gcrl-hpo-policy", initializer=torch.set_num_threads, initargs=(threads,)
-        ) as executor:
-            acted: list[tuple[np.ndarray, np.ndarray | None, float] | None] = [None, None]
-            turn = 0
-            while not all(g.finished for g in groups):
-                g, other = groups[turn], groups[1 - turn]
-                if g.finished:  # one half is left: run it serially
-                    self.serial(other)
-                    break
-                future = executor.submit(self.act, other) if not other.finished else None
-                step_lanes, actions, _ = acted[turn] or self._act_here(g)
-                acted[turn] = None
-                self.step(g, self.prepare(g), step_lanes, actions)
-                if future is not None:
-                    start = time.perf_counter()
-                    acted[1 - turn] = future.result()
-                    self.policy_wait_seconds += time.perf_counter() - start
-                    self._count(acted[1 - turn])
-                turn = 1 - turn
-
-
-class _BatchedPolicy:
-    """clip(μ(s, g), −1, 1) of live episodes grouped by member into ``[U, B, obs]``, rounded to float32."""
-
-    def __init__(self, agent: Any, params: torch.Tensor, member_ids: np.ndarray, dtype: torch.dtype):
-        self.agent = agent
-        self.device = params.device
-        self.dtype = dtype
-        layout: ParamLayout = agent.layout
-        if "actor" in layout.groups:
-            self.layout = layout.sub_layout("actor")
-            rows = params[:, layout.group_slice("actor")]
-        else:
-            self.layout, rows = layout, params
-        self.rows = rows.detach().to(dtype=dtype)
-        self._key: tuple[int, ...] | None = None
-        self._slot_members = np.zeros(0, np.int64)
-        self._views: dict[str, torch.Tensor] = {}
-        self._slot = np.full(params.shape[0], -1)
-
-    def _views_for(self, members: np.ndarray) -> dict[str, torch.Tensor]:
-        key = tuple(members.tolist())
-        if key != self._key:
-            index = torch.as_tensor(members, device=self.device)
-            self._views = self.layout.unpack(self.rows.index_select(0, index))
-            self._key = key
-            self._slot_members = members
-            self._slot[:] = -1
-            self._slot[members] = np.arange(members.size)
-        return self._views
-
-    @torch.no_grad()
-    def __call__(
-        self, lane_members: np.ndarray, obs: np.ndarray, goals: np.ndarray, unfinished: np.ndarray
-    ) -> np.ndarray:
-        """Actions ``[L, act]`` float32 for L live lanes of members ``lane_members`` ``[L]``.
-
-        The batch holds every member with unfinished episodes (a fixed set between members finishing, so the
-        member-subset views are rebuilt at most M times), each padded to the largest live count B.
-        """
-        views = self._views_for(np.flatnonzero(unfinished))
-        slots = self._slot[lane_members]
-        order = np.argsort(slots, kind="stable")
-        sorted_slots = slots[order]
-        group_start = np.searchsorted(sorted_slots, sorted_slots, side="left")
-        rows = np.empty_like(slots)
-        rows[order] = np.arange(slots.size) - group_start
-        batch = int(rows.max()) + 1
-        obs_buf = np.zeros((len(self._slot_members), batch, obs.shape[1]))
-        goal_buf = np.zeros_like(obs_buf)
-        obs_buf[slots, rows] = obs
-        goal_buf[slots, rows] = goals
-        obs_t = torch.from_numpy(obs_buf).to(self.device, self.dtype)
-        goal_t = torch.from_numpy(goal_buf).to(self.device, self.dtype)
-        mean = self.agent.actor_mean(views, obs_t, goal_t)
-        index_s = torch.as_tensor(slots, device=self.device)
-        index_r = torch.as_tensor(rows, device=self.device)
-        return mean[index_s, index_r].clamp(-1.0, 1.0).to(torch.float32).cpu().numpy()
+def _result(
+    run: RolloutSchedule,
+    active: np.ndarray,
+    tasks: tuple[int, ...],
+    task_names: tuple[str, ...],
+    episodes_per_task: int,
+    overlapped: bool,
+    setup_seconds: float,
+    total_seconds: float,
+) -> EvaluationResult:
+    """The evaluation's result from its finished schedule: per-episode outcomes averaged per task and member."""
+    ep_success, ep_r_dist, ep_length, ep_d0, ep_dT = run.results
+    task_success = ep_success.mean(axis=2)
+    task_r_dist = ep_r_dist.mean(axis=2)
+    return EvaluationResult(
+        success=task_success.mean(axis=1),
+        r_dist=task_r_dist.mean(axis=1),
+        task_success=task_success,
+        task_r_dist=task_r_dist,
+        episode_success=ep_success,
+        episode_r_dist=ep_r_dist,
+        episode_length=ep_length,
+        initial_distance=ep_d0,
+        final_distance=ep_dT,
+        diverged=~active,
+        task_ids=tasks,
+        task_names=task_names,
+        episodes_per_task=episodes_per_task,
+        env_steps=run.env_steps,
+        policy_calls=run.policy_calls,
+        policy_seconds=run.policy_seconds,
+        env_seconds=run.env_seconds,
+        setup_seconds=setup_seconds,
+        total_seconds=total_seconds,
+        policy_wait_seconds=run.policy_wait_seconds,
+        overlapped=overlapped,
+    )
 
 
 def evaluate_members(
