@@ -68,7 +68,7 @@ def _run_analysis(
     artifacts: str | None,
     diagnostics: str = "auto",
 ) -> Any:
-    from gcrl_hpo.analysis.loading import DIAGNOSTIC_SOURCES
+    from gcrl_hpo.analysis.diagnostic_sources import DIAGNOSTIC_SOURCES
     from gcrl_hpo.analysis.tables import AnalysisOptions, analyze
     from gcrl_hpo.errors import GcrlHpoError
     from gcrl_hpo.storage.rdb import open_storage
@@ -262,7 +262,7 @@ def _tuning_report(
 ) -> None:
     """Write the tuning report of ``spec``'s study into ``out`` (with ``compare``: a landscape to compare it with),
     attach its figure to the study with ``publish``, and print its summary."""
-    from gcrl_hpo.analysis.loading import axis_label
+    from gcrl_hpo.analysis.labels import axis_label
     from gcrl_hpo.analysis.tuning import tuning_results
     from gcrl_hpo.analysis.tuning_report import comparison_sentence, format_number, format_param, write_tuning_report
     from gcrl_hpo.storage.rdb import open_storage

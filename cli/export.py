@@ -33,8 +33,8 @@ def export_command(
 
     Example: gcrl-hpo export quickstart --out quickstart.csv
     """
+    from gcrl_hpo.analysis.diagnostic_sources import DIAGNOSTIC_SOURCES
     from gcrl_hpo.analysis.export import load_results, write_results
-    from gcrl_hpo.analysis.loading import DIAGNOSTIC_SOURCES
     from gcrl_hpo.errors import GcrlHpoError
 
     with user_errors():

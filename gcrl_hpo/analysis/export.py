@@ -26,7 +26,8 @@ from typing import Any
 
 import pandas as pd
 
-from gcrl_hpo.analysis.loading import Axis, LandscapeData, load_landscape
+from gcrl_hpo.analysis.axes import Axis
+from gcrl_hpo.analysis.loading import LandscapeData, load_landscape
 from gcrl_hpo.errors import GcrlHpoError
 from gcrl_hpo.metrics.extraction import DIAGNOSTIC_NAMES, LEVEL_DIAGNOSTIC_NAMES, TRAINING_DIAGNOSTIC_NAMES
 

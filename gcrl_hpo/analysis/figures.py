@@ -34,8 +34,9 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
+from gcrl_hpo.analysis.axes import Axis
 from gcrl_hpo.analysis.gp_fits import fit_gp_curve, fit_gp_slice, fit_gp_surface
-from gcrl_hpo.analysis.loading import Axis, LandscapeData, best_config, diagnostic_matrix
+from gcrl_hpo.analysis.loading import LandscapeData, best_config, diagnostic_matrix
 from gcrl_hpo.analysis.tables import DIAGNOSTIC_LABELS
 from gcrl_hpo.errors import GcrlHpoError
 from gcrl_hpo.metrics.extraction import AWR_ONLY_DIAGNOSTICS

@@ -1,19 +1,19 @@
-"""Reading a landscape out of the storage for the analysis: the one module of :mod:`gcrl_hpo.analysis` that touches it.
+"""Reading a landscape out of the storage for the analysis.
 
 :func:`load_landscape` reads a landscape through the schema readers (:func:`~gcrl_hpo.storage.schema.read_landscape`,
 :func:`~gcrl_hpo.storage.frames.phase_table`) into a :class:`LandscapeData`: its record, one row per (phase,
 COMPLETE configuration) with the per-seed results and diagnostics (those recomputed by ``gcrl-hpo diagnose`` in
-place of the trial-time ones where asked), where each phase stands, and which probe produced the diagnostics.
-:class:`StoredRawArrays` finds a trial's raw-array artifact and decodes it with
-:func:`~gcrl_hpo.storage.raw_arrays.decode_raw_arrays`. The tables (:mod:`gcrl_hpo.analysis.tables`) and figures
-are computed from these objects alone.
+place of the trial-time ones where asked, :mod:`gcrl_hpo.analysis.diagnostic_sources`), where each phase stands,
+and which probe produced the diagnostics. With :class:`~gcrl_hpo.analysis.stored_raw_arrays.StoredRawArrays` (a
+trial's raw-array artifact), it is the analysis's only reader of the storage: the tables
+(:mod:`gcrl_hpo.analysis.tables`) and figures are computed from these objects alone.
 """
 
 from __future__ import annotations
 
 import math
 import warnings
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -22,130 +22,14 @@ import pandas as pd
 from optuna.storages import BaseStorage
 
 from gcrl_hpo.agents.config import HIERARCHICAL_AGENTS, VALUE_FREE_AGENTS
+from gcrl_hpo.analysis.axes import Axis, axes_from_spec
+from gcrl_hpo.analysis.diagnostic_sources import Probe, overlay_recomputed, spec_probe
+from gcrl_hpo.analysis.labels import AGENT_LABELS, EXTRACTOR_LABELS
 from gcrl_hpo.errors import GcrlHpoError
-from gcrl_hpo.metrics.extraction import TRAINING_DIAGNOSTIC_NAMES
 from gcrl_hpo.storage.frames import phase_table
-from gcrl_hpo.storage.raw_arrays import RawArrays, RawArraysError, decode_raw_arrays
-from gcrl_hpo.storage.schema import (
-    PARAM_NAMES,
-    LandscapeRecord,
-    SchemaError,
-    StudyAttr,
-    TrialAttr,
-    diagnostics_filename,
-    read_landscape,
-    recomputed_diagnostics,
-)
+from gcrl_hpo.storage.schema import PARAM_NAMES, LandscapeRecord, SchemaError, read_landscape
 
-__all__ = [
-    "AGENT_LABELS",
-    "AXIS_LABELS",
-    "DIAGNOSTIC_SOURCES",
-    "EXTRACTOR_LABELS",
-    "Axis",
-    "LandscapeData",
-    "PhaseStatus",
-    "Probe",
-    "RawArraySource",
-    "StoredRawArrays",
-    "axis_label",
-    "best_config",
-    "diagnostic_matrix",
-    "load_landscape",
-    "per_seed_matrix",
-    "spec_probe",
-]
-
-#: Display names of the agents.
-AGENT_LABELS: dict[str, str] = {
-    "gciql": "GCIQL",
-    "gcivl": "GCIVL",
-    "qrl": "QRL",
-    "crl": "CRL",
-    "gcbc": "GCBC",
-    "hiql": "HIQL",
-}
-#: Display names of the policy extractors (``AgentConfig.extractor``).
-EXTRACTOR_LABELS: dict[str, str] = {"awr": "AWR", "ddpgbc": "DDPG+BC"}
-#: Short display names of the axes (any other axis is shown by its name).
-AXIS_LABELS: dict[str, str] = {"learning_rate": "η", "awr_temperature": "α", "high_alpha": "α_h", "low_alpha": "α_l"}
-
-
-def axis_label(name: str) -> str:
-    """An axis as the tables show it: η, α, HIQL's α_h and α_l, or its own name (``expectile``,
-    ``sampling.value_p_randomgoal``)."""
-    return AXIS_LABELS.get(name, name)
-
-
-@dataclass(frozen=True)
-class Axis:
-    """One axis of a landscape's search space, as stored in the spec's ``search_space`` (η and α first).
-
-    Attributes:
-        name: the trial param's name (an :class:`~gcrl_hpo.agents.config.AgentConfig` field, dotted for a nested one).
-        low, high: the range (``low == high``: a pinned axis, :attr:`pinned`). log: sampled on a log scale.
-        integer: an ``IntDistribution`` (``type = "int"``). step: the grid step of an integer or stepped axis, if
-        stored.
-    """
-
-    name: str
-    low: float
-    high: float
-    log: bool = False
-    integer: bool = False
-    step: float | None = None
-
-    @property
-    def label(self) -> str:
-        return axis_label(self.name)
-
-    @property
-    def pinned(self) -> bool:
-        """``low == high``: every configuration takes this one value; not an axis of the analysis."""
-        return self.low == self.high
-
-    @property
-    def pinned_text(self) -> str:
-        """``α pinned at 10``: how tables and figures name a pinned axis (four significant digits)."""
-        value = int(round(self.low)) if self.integer else self.low
-        return f"{self.label} pinned at {value:.4g}"
-
-    def scaled(self, values: object) -> np.ndarray:
-        """The values on the axis's own scale: log₁₀ where the axis is log, else as they are."""
-        array = np.asarray(values, dtype=float)
-        if not self.log:
-            return array
-        with np.errstate(divide="ignore", invalid="ignore"):
-            return np.log10(array)
-
-
-def _axes_from_spec(spec: Mapping[str, Any] | None) -> tuple[Axis, ...]:
-    """The axes of a stored spec's ``search_space`` (``{name: {low, high, log[, type][, step]}}``), η and α first
-    whatever the stored order; the paper's defaults for η and α when the spec holds none."""
-    space = dict((spec or {}).get("search_space") or {})
-    defaults = {
-        "learning_rate": {"low": 1e-6, "high": 1e-2, "log": True},
-        "awr_temperature": {"low": 0.0, "high": 30.0},
-    }
-    names = list(PARAM_NAMES) + [name for name in space if name not in PARAM_NAMES]
-    axes = []
-    for name in names:
-        entry = space.get(name) or defaults.get(name) or {}
-        try:
-            step = entry.get("step")
-            axes.append(
-                Axis(
-                    name=str(name),
-                    low=float(entry["low"]),
-                    high=float(entry["high"]),
-                    log=bool(entry.get("log", False)),
-                    integer=str(entry.get("type", "float")) == "int",
-                    step=None if step is None else float(step),
-                )
-            )
-        except (KeyError, TypeError, ValueError) as err:
-            raise SchemaError(f"search_space.{name}: {err!s} (expected {{low, high, log}})") from None
-    return tuple(axes)
+__all__ = ["LandscapeData", "PhaseStatus", "best_config", "diagnostic_matrix", "load_landscape", "per_seed_matrix"]
 
 
 @dataclass(frozen=True)
@@ -254,7 +138,7 @@ class LandscapeData:
     def space_axes(self) -> tuple[Axis, ...]:
         """Every axis of the stored search space, pinned ones included (η and α first, then the spec's extra axes in
         their stored order); each is a column of :attr:`results`."""
-        return _axes_from_spec(self.record.spec)
+        return axes_from_spec(self.record.spec)
 
     @property
     def axes(self) -> tuple[Axis, ...]:
@@ -352,107 +236,6 @@ class LandscapeData:
         return None, [f"{self.name}: no configuration has a result yet"]
 
 
-DIAGNOSTIC_SOURCES = ("auto", "trial", "recomputed")
-
-
-@dataclass(frozen=True)
-class Probe:
-    """The probe that produced a row's extraction diagnostics.
-
-    Attributes:
-        negatives: ``"cross"`` (the other anchors' matched goals of the batch, the paper's B × B cross-goal matrix)
-            or ``"random"`` (uniformly random validation states). num_negatives: K.
-        num_batches, batch_size: M_b and B of the anchors.
-        source: ``"spec"`` (the landscape's ``[diagnostics]``, what the workers used) or ``"recomputed"``
-            (``gcrl-hpo diagnose``'s settings).
-    """
-
-    negatives: str
-    num_negatives: int
-    num_batches: int
-    batch_size: int
-    source: str
-
-    def describe(self) -> str:
-        """E.g. ``cross-goal negatives (K = 255: the other anchors' matched goals; 10 batches × 256 anchors)``."""
-        anchors = f"{self.num_batches} batches × {self.batch_size} anchors"
-        if self.negatives == "cross":
-            return f"cross-goal negatives (K = {self.num_negatives}: the other anchors' matched goals; {anchors})"
-        return f"random negatives (K = {self.num_negatives} uniformly random validation states; {anchors})"
-
-
-def spec_probe(spec: Mapping[str, Any] | None) -> Probe:
-    """The probe of a stored spec's ``diagnostics`` section, read by the rule of
-    :class:`~gcrl_hpo.landscape.spec.DiagnosticsSpec`: ``negative_goals`` when stored; a section without it that
-    carries ``negatives`` = K is random negatives; none at all is the default, cross-goal."""
-    section = dict((spec or {}).get("diagnostics") or {})
-    batch_size = int(section.get("batch_size", 256))
-    kind = section.get("negative_goals") or ("random" if section.get("negatives") is not None else "cross")
-    k = section.get("negatives")
-    k = batch_size - 1 if kind == "cross" else int(255 if k is None else k)
-    return Probe(str(kind), int(k), int(section.get("batches", 10)), batch_size, "spec")
-
-
-def _recomputed_probe(settings: Mapping[str, Any]) -> Probe:
-    return Probe(
-        negatives=str(settings.get("negatives", "random")),
-        num_negatives=int(settings.get("num_negatives", 0)),
-        num_batches=int(settings.get("num_batches", 0)),
-        batch_size=int(settings.get("batch_size", 0)),
-        source="recomputed",
-    )
-
-
-def _overlay_recomputed(results: pd.DataFrame, record: LandscapeRecord, source: str) -> tuple[pd.DataFrame, list[str]]:
-    """Put the diagnostics recomputed by ``gcrl-hpo diagnose`` (phase attribute ``diagnostics_recomputed``) in the
-    ``diagnostics`` column where ``source`` asks for them; add ``diagnostics_source``, ``diagnostics_artifact`` and
-    ``probe`` (the :class:`Probe` behind the row's diagnostics).
-
-    A recomputed entry counts only for the trial it was computed from (same trial number). Recomputed values replace
-    the trial's of the same name; the trial-time-only ``train_ess`` and ``train_ess_256`` are kept.
-    """
-    if source not in DIAGNOSTIC_SOURCES:
-        raise GcrlHpoError(f"diagnostics source {source!r}: use one of {', '.join(DIAGNOSTIC_SOURCES)}")
-    results = results.copy()
-    sources, artifacts, diagnostics, probes, notes = [], [], [], [], []
-    own_probe = spec_probe(record.spec)
-    recomputed, settings = {}, {}
-    for phase in record.phases:
-        value = phase.user_attrs.get(StudyAttr.RECOMPUTED_DIAGNOSTICS)
-        if value and source != "trial":
-            recomputed[phase.phase], settings[phase.phase] = recomputed_diagnostics(value), value.get("settings", {})
-    used: dict[int, int] = {}
-    for _, row in results.iterrows():
-        own = row["diagnostics"] or {}
-        trial_only = {k: v for k, v in own.items() if k in TRAINING_DIAGNOSTIC_NAMES}
-        entry = recomputed.get(int(row["phase"]), {}).get(int(row["config_index"]))
-        if entry is not None and int(entry["trial_number"]) == int(row["trial_number"]):
-            diagnostics.append({**trial_only, **entry["diagnostics"]})
-            sources.append("recomputed")
-            artifacts.append(entry.get("artifact"))
-            probes.append(_recomputed_probe(settings[int(row["phase"])]))
-            used[int(row["phase"])] = used.get(int(row["phase"]), 0) + 1
-        else:
-            # --diagnostics recomputed and this configuration has none: only the trial-time-only values remain
-            diagnostics.append(trial_only if source == "recomputed" else row["diagnostics"])
-            sources.append("none" if source == "recomputed" else ("trial" if own else None))
-            artifacts.append(None)
-            probes.append(own_probe)
-    results["diagnostics"] = diagnostics
-    results["probe"] = probes
-    results["diagnostics_source"] = sources
-    results["diagnostics_artifact"] = artifacts
-    for phase, count in sorted(used.items()):
-        s = settings[phase]
-        total = int((results["phase"] == phase).sum())
-        notes.append(
-            f"phase {phase}: diagnostics of {count}/{total} configurations recomputed by gcrl-hpo diagnose "
-            f"({s.get('num_batches')} × {s.get('batch_size')} anchors, K = {s.get('num_negatives')} "
-            f"{s.get('negatives')} negatives)"
-        )
-    return results, notes
-
-
 def load_landscape(storage: BaseStorage, name: str, diagnostics: str = "auto") -> LandscapeData:
     """Read landscape ``name`` from the storage (:class:`LandscapeNotFoundError` if there is none).
 
@@ -462,7 +245,7 @@ def load_landscape(storage: BaseStorage, name: str, diagnostics: str = "auto") -
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         results = phase_table(storage, name, strict=False)
-    results, overlay_notes = _overlay_recomputed(results, record, diagnostics)
+    results, overlay_notes = overlay_recomputed(results, record, diagnostics)
     results = _with_axis_columns(storage, record, results)
     spec = record.spec or {}
     num_phases = record.num_phases or max(p.phase for p in record.phases)
@@ -501,7 +284,7 @@ def _with_axis_columns(storage: BaseStorage, record: LandscapeRecord, results: p
     """``results`` with one float column per axis beyond η and α, named after the axis: the schema's
     :func:`~gcrl_hpo.storage.frames.phase_table` gives them; a column it does not give is read from the rows'
     ``params`` (``{axis: value}``) where present, else from the COMPLETE trials' Optuna params."""
-    extra = [axis.name for axis in _axes_from_spec(record.spec) if axis.name not in PARAM_NAMES]
+    extra = [axis.name for axis in axes_from_spec(record.spec) if axis.name not in PARAM_NAMES]
     extra = [name for name in extra if name not in results.columns]
     if not extra:
         return results
@@ -573,64 +356,3 @@ def diagnostic_matrix(rows: pd.DataFrame, name: str) -> tuple[np.ndarray, np.nda
             values[i] = series
             has[i] = bool(np.any(np.isfinite(series)))
     return values, has
-
-
-#: What the analysis calls to get a trial's raw arrays: ``(landscape, phase, result row) -> RawArrays | None``.
-RawArraySource = Callable[[LandscapeData, int, pd.Series], "RawArrays | None"]
-
-
-class StoredRawArrays:
-    """Finds a trial's raw-array artifact in the storage and artifact store, and decodes it.
-
-    The artifact is located by (1) the trial attribute ``TrialAttr.DIAGNOSTICS_ARTIFACT`` = ``{artifact_id,
-    sha256}`` when the schema defines it and the trial has it (downloaded and sha256-checked), else (2) the trial's
-    Optuna artifact record named :func:`~gcrl_hpo.storage.schema.diagnostics_filename` or, failing that, any
-    ``*diagnostic*.npz`` of the trial (read without a digest to check). ``problems`` collects what went wrong (an
-    unreadable or malformed artifact).
-    """
-
-    def __init__(self, storage: BaseStorage, artifact_store: Any | None) -> None:
-        self.storage = storage
-        self.artifact_store = artifact_store
-        self.problems: list[str] = []
-        self._study_ids: dict[str, int] = {}
-
-    def __call__(self, landscape: LandscapeData, phase: int, row: pd.Series) -> RawArrays | None:
-        if self.artifact_store is None:
-            return None
-        from optuna.artifacts import get_all_artifact_meta
-
-        from gcrl_hpo.storage.artifacts import ArtifactError, download_bytes
-
-        name = str(row["study_name"])
-        where = f"{landscape.name} phase {phase} config {int(row['config_index'])}"
-        try:
-            if name not in self._study_ids:
-                self._study_ids[name] = self.storage.get_study_id_from_name(name)
-            trial_id = self.storage.get_trial_id_from_study_id_trial_number(
-                self._study_ids[name], int(row["trial_number"])
-            )
-            trial = self.storage.get_trial(trial_id)
-            key = getattr(TrialAttr, "DIAGNOSTICS_ARTIFACT", None)  # the key, where the schema defines it
-            ref = trial.user_attrs.get(key) if key else None
-            recomputed = row.get("diagnostics_artifact")
-            if row.get("diagnostics_source") == "recomputed" and isinstance(recomputed, Mapping):
-                ref = recomputed  # a study artifact written by gcrl-hpo diagnose
-            elif row.get("diagnostics_source") == "none":
-                return None
-            if isinstance(ref, Mapping) and "artifact_id" in ref and "sha256" in ref:
-                data = download_bytes(self.artifact_store, str(ref["artifact_id"]), str(ref["sha256"]))
-                return decode_raw_arrays(data, where)
-            filename = diagnostics_filename(landscape.name, phase, int(row["config_index"]))
-            metas = get_all_artifact_meta(trial, storage=self.storage)
-            exact = [m for m in metas if m.filename == filename]
-            loose = [m for m in metas if m.filename.endswith(".npz") and "diagnostic" in m.filename]
-            metas = exact or loose
-            if not metas:
-                return None
-            with self.artifact_store.open_reader(metas[-1].artifact_id) as reader:
-                data = reader.read()
-            return decode_raw_arrays(data, where)
-        except (ArtifactError, RawArraysError, OSError, KeyError) as err:
-            self.problems.append(f"{where}: {err}")
-            return None

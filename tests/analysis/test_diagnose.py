@@ -15,7 +15,8 @@ import torch
 from optuna.artifacts import get_all_artifact_meta
 
 from gcrl_hpo.analysis.diagnose import DiagnoseSettings, diagnose_landscape, read_score_geometry
-from gcrl_hpo.analysis.loading import StoredRawArrays, load_landscape
+from gcrl_hpo.analysis.loading import load_landscape
+from gcrl_hpo.analysis.stored_raw_arrays import StoredRawArrays
 from gcrl_hpo.analysis.tables import AnalysisOptions, analyze
 from gcrl_hpo.data.generation import generate_dataset
 from gcrl_hpo.data.loading import load_offline_data

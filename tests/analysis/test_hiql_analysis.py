@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from gcrl_hpo.analysis.export import results_frame
-from gcrl_hpo.analysis.loading import axis_label
+from gcrl_hpo.analysis.labels import axis_label
 from gcrl_hpo.analysis.synthetic import build_synthetic_landscape
 from gcrl_hpo.analysis.tables import NOT_APPLICABLE, analyze
 from gcrl_hpo.analysis.tables.core import LEVELS_FOOTNOTE

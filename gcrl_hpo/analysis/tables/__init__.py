@@ -57,8 +57,8 @@ A DDPG+BC landscape (``extractor = "ddpgbc"`` in its agent config) has no AWR we
 
 Per-seed scalar diagnostics come from the trial attribute ``diagnostics`` (:data:`TrialAttr.DIAGNOSTICS`, keys
 :data:`~gcrl_hpo.metrics.extraction.DIAGNOSTIC_NAMES`); the raw arrays (tables 4, 8, 9) from a per-trial artifact
-found by :class:`~gcrl_hpo.analysis.loading.StoredRawArrays` and decoded by :mod:`gcrl_hpo.storage.raw_arrays`
-(or any :data:`~gcrl_hpo.analysis.loading.RawArraySource`).
+found by :class:`~gcrl_hpo.analysis.stored_raw_arrays.StoredRawArrays` and decoded by :mod:`gcrl_hpo.storage.raw_arrays`
+(or any :data:`~gcrl_hpo.analysis.stored_raw_arrays.RawArraySource`).
 """
 
 from __future__ import annotations

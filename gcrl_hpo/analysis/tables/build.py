@@ -9,7 +9,8 @@ from typing import Any
 
 from optuna.storages import BaseStorage
 
-from gcrl_hpo.analysis.loading import LandscapeData, RawArraySource, StoredRawArrays, load_landscape
+from gcrl_hpo.analysis.loading import LandscapeData, load_landscape
+from gcrl_hpo.analysis.stored_raw_arrays import RawArraySource, StoredRawArrays
 from gcrl_hpo.analysis.tables.advantages import advantage_rank_table, normalization_table, wmax_table
 from gcrl_hpo.analysis.tables.breadth import final_landscape_table
 from gcrl_hpo.analysis.tables.core import TABLE_KEYS, Analysis, AnalysisOptions, Table, TableContext

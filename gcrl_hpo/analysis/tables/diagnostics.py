@@ -14,7 +14,8 @@ from typing import Any
 
 import numpy as np
 
-from gcrl_hpo.analysis.loading import LandscapeData, Probe, best_config, diagnostic_matrix, per_seed_matrix
+from gcrl_hpo.analysis.diagnostic_sources import Probe
+from gcrl_hpo.analysis.loading import LandscapeData, best_config, diagnostic_matrix, per_seed_matrix
 from gcrl_hpo.analysis.tables.core import (
     DIAGNOSTIC_LABELS,
     LEVELS_FOOTNOTE,

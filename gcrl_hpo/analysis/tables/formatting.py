@@ -9,7 +9,8 @@ import math
 from collections.abc import Iterable, Sequence
 from typing import Any
 
-from gcrl_hpo.analysis.loading import Axis, LandscapeData
+from gcrl_hpo.analysis.axes import Axis
+from gcrl_hpo.analysis.loading import LandscapeData
 from gcrl_hpo.analysis.tables.core import AWR_ONLY_FOOTNOTE, VALUE_FREE_FOOTNOTE
 from gcrl_hpo.metrics.extraction import AWR_ONLY_DIAGNOSTICS
 
