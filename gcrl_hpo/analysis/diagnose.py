@@ -45,7 +45,6 @@ from gcrl_hpo.agents.base import Agent, AgentConfig
 from gcrl_hpo.agents.config import VALUE_FREE_AGENTS
 from gcrl_hpo.analysis.score_geometry import (
     ScoreGeometry,
-    read_score_geometry,
     score_geometry,
     score_geometry_filename,
 )
@@ -76,12 +75,8 @@ __all__ = [
     "DiagnoseSettings",
     "DiagnoseSummary",
     "PhaseDiagnoseSummary",
-    "ScoreGeometry",
     "diagnose_landscape",
-    "read_score_geometry",
     "recomputed_diagnostics_filename",
-    "score_geometry",
-    "score_geometry_filename",
 ]
 
 
@@ -579,32 +574,3 @@ def _phase_geometry(
         **{k: (v if math.isfinite(v) else None) for k, v in geometry.correlations().items()},
         "artifact": {"artifact_id": artifact_id, "sha256": digest},
     }
-
-
-def stored_score_geometries(record: Any, store: Any) -> tuple[dict[int, ScoreGeometry], list[str]]:
-    """The score geometries ``gcrl-hpo diagnose`` stored for a landscape (``record``: its
-    :class:`~gcrl_hpo.storage.schema.LandscapeRecord`), by phase, and the problems met reading them."""
-    out, problems = {}, []
-    for phase in record.phases:
-        entry = (phase.user_attrs.get(StudyAttr.RECOMPUTED_DIAGNOSTICS) or {}).get("score_geometry")
-        ref = (entry or {}).get("artifact")
-        if not ref:
-            continue
-        try:
-            out[phase.phase] = read_score_geometry(download_bytes(store, ref["artifact_id"], ref["sha256"]))
-        except (ArtifactError, GcrlHpoError, OSError, KeyError, ValueError) as err:
-            problems.append(f"phase {phase.phase}: score geometry unreadable ({err})")
-    return out, problems
-
-
-def score_geometry_plot(landscape: str, agent: str, dataset: str, geometries: dict[int, ScoreGeometry]) -> Any:
-    """The hexbin figure (:func:`~gcrl_hpo.analysis.figures.score_geometry_figure`) of ``geometries``, one panel per
-    phase."""
-    from gcrl_hpo.analysis.figures import score_geometry_figure
-
-    kinds = {g.distance_kind for g in geometries.values()}
-    label = "xy distance ‖p(s) − p(g)‖" if kinds == {"xy"} else "‖s − g‖₂"
-    panels = [(f"phase {p}: config {g.config_index}", g.distance, g.score) for p, g in sorted(geometries.items())]
-    n = max(int(math.isqrt(g.distance.shape[0])) for g in geometries.values())
-    title = f"{landscape}: {agent.upper()} on {dataset}\nbest configuration per phase, {n} × {n} states × goals"
-    return score_geometry_figure(panels, label, title)

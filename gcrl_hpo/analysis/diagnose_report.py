@@ -3,8 +3,9 @@
 A :class:`DiagnoseRequest` holds what the command was asked; :func:`diagnose_settings` resolves its probe against the
 landscape's stored spec (:meth:`DiagnoseSettings.from_spec`), :func:`run_diagnose` recomputes the diagnostics
 (:func:`~gcrl_hpo.analysis.diagnose.diagnose_landscape`, which writes them into the phase studies), and
-:func:`draw_score_geometry` draws the phases' score geometry (:func:`~gcrl_hpo.analysis.diagnose.score_geometry_plot`)
-as PNG and PDF and attaches the PNG to the phase studies. Nothing here prints.
+:func:`draw_score_geometry` draws the phases' score geometry
+(:func:`~gcrl_hpo.analysis.score_geometry.score_geometry_plot`) as PNG and PDF and attaches the PNG to the phase
+studies. Nothing here prints.
 """
 
 from __future__ import annotations
@@ -14,8 +15,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from gcrl_hpo.analysis.diagnose import DiagnoseSettings, DiagnoseSummary, diagnose_landscape, score_geometry_plot
+from gcrl_hpo.analysis.diagnose import DiagnoseSettings, DiagnoseSummary, diagnose_landscape
 from gcrl_hpo.analysis.publish import publish_landscape
+from gcrl_hpo.analysis.score_geometry import score_geometry_plot
 from gcrl_hpo.orchestration.manager import load_landscape_spec
 
 __all__ = [

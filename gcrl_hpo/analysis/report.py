@@ -429,7 +429,7 @@ def _score_geometry(
     land: LandscapeData, folder: Path, report: Report, formats: Sequence[str], store: Any | None
 ) -> list[tuple[str, str, Path]]:
     """The hexbin of the score geometry ``gcrl-hpo diagnose`` stored for ``land`` (none: say how to get it)."""
-    from gcrl_hpo.analysis.diagnose import score_geometry_plot, stored_score_geometries
+    from gcrl_hpo.analysis.score_geometry import score_geometry_plot, stored_score_geometries
 
     key = f"figure score_geometry_{land.name}"
     if store is None:

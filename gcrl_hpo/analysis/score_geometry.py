@@ -4,7 +4,8 @@ goals of one validation batch against their distance, and the study artifact tha
 :func:`score_geometry` computes it for stacked members (:meth:`Agent.goal_score`); a :class:`ScoreGeometry` holds one
 trial's seeds, with their correlations of score against distance, and round-trips through its NPZ artifact
 (:meth:`ScoreGeometry.npz_bytes`, :func:`read_score_geometry`; the file name: :func:`score_geometry_filename`).
-``gcrl-hpo diagnose`` (:mod:`gcrl_hpo.analysis.diagnose`) computes and stores it for each phase's best configuration.
+``gcrl-hpo diagnose`` (:mod:`gcrl_hpo.analysis.diagnose`) computes and stores it for each phase's best configuration;
+:func:`stored_score_geometries` reads a landscape's back and :func:`score_geometry_plot` draws them.
 """
 
 from __future__ import annotations
@@ -12,12 +13,15 @@ from __future__ import annotations
 import io
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import torch
 
 from gcrl_hpo.agents.base import Agent
 from gcrl_hpo.errors import GcrlHpoError
+from gcrl_hpo.storage.artifacts import ArtifactError, download_bytes
+from gcrl_hpo.storage.schema import StudyAttr
 from gcrl_hpo.training.diagnostic_probe import DiagnosticBatches
 
 __all__ = [
@@ -26,6 +30,8 @@ __all__ = [
     "read_score_geometry",
     "score_geometry",
     "score_geometry_filename",
+    "score_geometry_plot",
+    "stored_score_geometries",
 ]
 
 #: Format tag of the score-geometry artifact.
@@ -122,3 +128,32 @@ def score_geometry(
     dims = slice(0, xy_dims) if xy_dims is not None else slice(None)
     distance = torch.linalg.vector_norm(s[:, dims] - g[:, dims], dim=-1).cpu().numpy()
     return distance, score, "xy" if xy_dims is not None else "l2"
+
+
+def stored_score_geometries(record: Any, store: Any) -> tuple[dict[int, ScoreGeometry], list[str]]:
+    """The score geometries ``gcrl-hpo diagnose`` stored for a landscape (``record``: its
+    :class:`~gcrl_hpo.storage.schema.LandscapeRecord`), by phase, and the problems met reading them."""
+    out, problems = {}, []
+    for phase in record.phases:
+        entry = (phase.user_attrs.get(StudyAttr.RECOMPUTED_DIAGNOSTICS) or {}).get("score_geometry")
+        ref = (entry or {}).get("artifact")
+        if not ref:
+            continue
+        try:
+            out[phase.phase] = read_score_geometry(download_bytes(store, ref["artifact_id"], ref["sha256"]))
+        except (ArtifactError, GcrlHpoError, OSError, KeyError, ValueError) as err:
+            problems.append(f"phase {phase.phase}: score geometry unreadable ({err})")
+    return out, problems
+
+
+def score_geometry_plot(landscape: str, agent: str, dataset: str, geometries: dict[int, ScoreGeometry]) -> Any:
+    """The hexbin figure (:func:`~gcrl_hpo.analysis.figures.score_geometry_figure`) of ``geometries``, one panel per
+    phase."""
+    from gcrl_hpo.analysis.figures import score_geometry_figure
+
+    kinds = {g.distance_kind for g in geometries.values()}
+    label = "xy distance ‖p(s) − p(g)‖" if kinds == {"xy"} else "‖s − g‖₂"
+    panels = [(f"phase {p}: config {g.config_index}", g.distance, g.score) for p, g in sorted(geometries.items())]
+    n = max(int(math.isqrt(g.distance.shape[0])) for g in geometries.values())
+    title = f"{landscape}: {agent.upper()} on {dataset}\nbest configuration per phase, {n} × {n} states × goals"
+    return score_geometry_figure(panels, label, title)

@@ -14,8 +14,9 @@ import pytest
 import torch
 from optuna.artifacts import get_all_artifact_meta
 
-from gcrl_hpo.analysis.diagnose import DiagnoseSettings, diagnose_landscape, read_score_geometry
+from gcrl_hpo.analysis.diagnose import DiagnoseSettings, diagnose_landscape
 from gcrl_hpo.analysis.loading import load_landscape
+from gcrl_hpo.analysis.score_geometry import read_score_geometry
 from gcrl_hpo.analysis.stored_raw_arrays import StoredRawArrays
 from gcrl_hpo.analysis.tables import AnalysisOptions, analyze
 from gcrl_hpo.data.generation import generate_dataset
