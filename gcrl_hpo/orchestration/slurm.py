@@ -427,12 +427,8 @@ def submit_landscape(
     """
     resources = resources or Resources()
     execution = execution or Execution()
-    resources.check(executor)
-    if not isinstance(workers, int) or workers < 0 or (workers == 0 and not manager):
-        raise SubmitError(f"--workers {workers!r}: must be ≥ 1 (or 0 with the manager only: --manager-only)")
-    storage_url, artifact_uri = check_submit_urls(storage_url, artifact_uri, executor)
-    wanted = execution.over(Execution.of(spec))
-    _check_device_name(str(wanted.device), resources.gpus_per_worker, executor)
+    storage_url, artifact_uri = _check_request(spec, workers, resources, storage_url, artifact_uri, execution,
+                                               executor, manager)  # fmt: skip
     # The submitting machine (a login node) need not have the workers' device: its device is checked by each worker.
     here = execution if executor == "local" else dataclasses.replace(execution, device="cpu")
     check_artifact_uri(artifact_uri)  # before the storage is created; the store is probed once it is
@@ -467,10 +463,7 @@ def submit_landscape(
         finished=False,
     )
     if executor == "slurm":
-        if manager:
-            submission.scripts["manager"] = preview_sbatch_script(folder, manager_params)
-        if workers:
-            submission.scripts["workers"] = preview_sbatch_script(folder, worker_params, array_size=workers)
+        submission.scripts = _previews(folder, manager_params if manager else None, worker_params, workers)
     if dry_run:
         return submission
     if not calibrates:
@@ -486,6 +479,38 @@ def submit_landscape(
         worker_executor = make_executor(executor, folder, worker_params, resources)
         submission.workers = list(worker_executor.submit_array(worker_jobs))
     return submission
+
+
+def _check_request(
+    spec: LandscapeSpec,
+    workers: int,
+    resources: Resources,
+    storage_url: str | None,
+    artifact_uri: str | None,
+    execution: Execution,
+    executor: str,
+    manager: bool,
+) -> tuple[str, str]:
+    """Check what a submission asks for before anything is opened: the resources, the worker count, the URLs
+    (returned resolved) and the workers' device name."""
+    resources.check(executor)
+    if not isinstance(workers, int) or workers < 0 or (workers == 0 and not manager):
+        raise SubmitError(f"--workers {workers!r}: must be ≥ 1 (or 0 with the manager only: --manager-only)")
+    storage_url, artifact_uri = check_submit_urls(storage_url, artifact_uri, executor)
+    wanted = execution.over(Execution.of(spec))
+    _check_device_name(str(wanted.device), resources.gpus_per_worker, executor)
+    return storage_url, artifact_uri
+
+
+def _previews(folder: Path, manager_params: dict | None, worker_params: dict, workers: int) -> dict[str, str]:
+    """The sbatch scripts SLURM would get: the manager's (unless ``manager_params`` is ``None``) and the worker
+    array's (``workers`` > 0)."""
+    scripts = {}
+    if manager_params is not None:
+        scripts["manager"] = preview_sbatch_script(folder, manager_params)
+    if workers:
+        scripts["workers"] = preview_sbatch_script(folder, worker_params, array_size=workers)
+    return scripts
 
 
 def wait_for_submission(
