@@ -281,14 +281,7 @@ def diagnose_landscape(
         on_progress: ``(members done, members total, phase label)``.
     """
     record = read_landscape(storage, landscape)
-    if record.spec is None:
-        raise GcrlHpoError(f"landscape {landscape!r} carries no spec in its phase studies; nothing to diagnose")
-    spec = spec_from_dict(record.spec)
-    if spec.agent in VALUE_FREE_AGENTS:
-        raise GcrlHpoError(
-            f"landscape {landscape!r} is of {spec.agent}, which learns no value: it has no advantage and no goal "
-            "score, so there is nothing to diagnose (its tables show the diagnostics as n/a)"
-        )
+    spec = _diagnosable_spec(record, landscape)
     settings = settings or DiagnoseSettings.from_spec(spec)
     settings.validate()
     if isinstance(members_per_call, bool) or int(members_per_call) < 1:
@@ -298,12 +291,7 @@ def diagnose_landscape(
     absent = [p for p in wanted if p not in available]
     if absent:
         raise GcrlHpoError(f"landscape {landscape!r} has no phase {absent} in the storage (phases: {available})")
-    if data is None:
-        data = load_offline_data(spec.dataset, dataset_dir or spec.dataset_dir, download=False)
-        _, fingerprint = stored_fingerprint(storage, landscape)
-        if fingerprint is not None:  # the probe must come from the landscape's own validation data
-            found = dataset_fingerprint(data.train_path, data.val_path)
-            check_fingerprint(fingerprint, found, str(data.train_path.parent))
+    data = data if data is not None else _landscape_data(storage, landscape, spec, dataset_dir)
     base = spec.agent_config()
     configurations = _Configurations(spec, data)
     xy_dims = maze_xy_dims(data.name)
@@ -337,6 +325,30 @@ def diagnose_landscape(
     for plan in plans:
         _diagnose_phase(run, plan, progress)
     return summary
+
+
+def _diagnosable_spec(record: Any, landscape: str) -> LandscapeSpec:
+    """The landscape's stored spec, refused where there is nothing to diagnose (no spec, an agent without a value)."""
+    if record.spec is None:
+        raise GcrlHpoError(f"landscape {landscape!r} carries no spec in its phase studies; nothing to diagnose")
+    spec = spec_from_dict(record.spec)
+    if spec.agent in VALUE_FREE_AGENTS:
+        raise GcrlHpoError(
+            f"landscape {landscape!r} is of {spec.agent}, which learns no value: it has no advantage and no goal "
+            "score, so there is nothing to diagnose (its tables show the diagnostics as n/a)"
+        )
+    return spec
+
+
+def _landscape_data(storage: Any, landscape: str, spec: LandscapeSpec, dataset_dir: str | None) -> OfflineData:
+    """The landscape's dataset on this machine, checked against the stored fingerprint where there is one: the probe
+    must come from the landscape's own validation data."""
+    data = load_offline_data(spec.dataset, dataset_dir or spec.dataset_dir, download=False)
+    _, fingerprint = stored_fingerprint(storage, landscape)
+    if fingerprint is not None:
+        found = dataset_fingerprint(data.train_path, data.val_path)
+        check_fingerprint(fingerprint, found, str(data.train_path.parent))
+    return data
 
 
 @dataclass
