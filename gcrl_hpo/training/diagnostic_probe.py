@@ -194,15 +194,10 @@ class DiagnosticBatches:
         drawn = [sampler.sample_indices(batch_size) for _ in range(int(num_batches))]
         anchors = np.concatenate([i[0] for i, _, _ in drawn]).astype(np.int64)
         matched = np.concatenate([j_pi[0] for _, _, j_pi in drawn]).astype(np.int64)
-        n = anchors.shape[0]
         if negatives == "random":
-            rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed, spawn_key=(_NEGATIVE_STREAM_TAG,))))
-            valid = np.asarray(val_dataset.valid_indices, dtype=np.int64)
-            negative = valid[rng.integers(0, valid.shape[0], size=(n, int(num_negatives)))]
+            negative = _random_negatives(val_dataset, anchors.shape[0], int(num_negatives), seed)
         else:
-            b = batch_size
-            others = np.broadcast_to(np.arange(b), (b, b))[~np.eye(b, dtype=bool)].reshape(b, b - 1)
-            negative = matched[(np.arange(num_batches)[:, None, None] * b + others[None]).reshape(n, b - 1)]
+            negative = _cross_negatives(matched, int(num_batches), batch_size)
         goal_index = np.concatenate([matched[:, None], negative], axis=1)
         states_np = np.ascontiguousarray(val_dataset.observations, dtype=np.float32)
         actions_np = np.ascontiguousarray(val_dataset.actions, dtype=np.float32)
@@ -233,3 +228,18 @@ class DiagnosticBatches:
             fingerprint=fingerprint,
             trajectory_end=np.asarray(val_dataset.trajectory_end, dtype=np.int64)[anchors],
         )
+
+
+def _random_negatives(val_dataset: GoalDataset, anchors: int, k: int, seed: int) -> np.ndarray:
+    """``[N, K]`` state indices: K uniformly random valid states of the split per anchor, from the probe's own
+    stream of ``seed``."""
+    rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed, spawn_key=(_NEGATIVE_STREAM_TAG,))))
+    valid = np.asarray(val_dataset.valid_indices, dtype=np.int64)
+    return valid[rng.integers(0, valid.shape[0], size=(anchors, k))]
+
+
+def _cross_negatives(matched: np.ndarray, num_batches: int, b: int) -> np.ndarray:
+    """``[N, B − 1]`` state indices: for anchor i of batch m, the matched goals of the batch's other anchors, in
+    order (the B × B cross-goal matrix without its diagonal)."""
+    others = np.broadcast_to(np.arange(b), (b, b))[~np.eye(b, dtype=bool)].reshape(b, b - 1)
+    return matched[(np.arange(num_batches)[:, None, None] * b + others[None]).reshape(num_batches * b, b - 1)]
