@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import typer
 from rich.table import Table
@@ -12,6 +13,9 @@ from gcrl_hpo.cli.console import console, user_errors
 from gcrl_hpo.cli.progress import rate_progress
 from gcrl_hpo.data.folder import DATASET_DIR_ENV
 from gcrl_hpo.errors import GcrlHpoError
+
+if TYPE_CHECKING:
+    from gcrl_hpo.training.single_run import TrainingRequest, TrainingResult
 
 
 def _dims(text: str | None, option: str) -> tuple[int, ...] | None:
@@ -52,7 +56,7 @@ def train(
     """Train K seeds of one configuration as batched members, evaluate them and write checkpoints."""
     from gcrl_hpo.agents.config import check_precision
     from gcrl_hpo.agents.registry import agent_class
-    from gcrl_hpo.training.single_run import TrainingRequest, run_training
+    from gcrl_hpo.training.single_run import TrainingRequest
 
     with user_errors():
         overrides: dict = {}
@@ -84,41 +88,54 @@ def train(
             precision=check_precision(precision),
             log_every=max(1, min(50, steps // 20)),
         )
-        with rate_progress("steps") as progress:
-            task = progress.add_task(f"train {agent} × {seeds} seeds", total=steps, rate=0.0, extra="")
-            eval_task = None
-            start = time.perf_counter()
-
-            def on_train(step: int, total: int, info: dict[str, float]) -> None:
-                losses = "  ".join(f"{k} {v:.3g}" for k, v in info.items() if k.endswith("loss"))
-                rate = step / max(time.perf_counter() - start, 1e-9)
-                progress.update(task, completed=step, rate=rate, extra=losses)
-
-            def on_eval(done: int, total: int) -> None:
-                nonlocal eval_task
-                if eval_task is None:
-                    eval_task = progress.add_task("evaluate", total=total, rate=0.0, extra="episodes")
-                progress.update(eval_task, completed=done)
-
-            result = run_training(request, on_train, on_eval)
+        result = _train_with_progress(request, f"train {agent} × {seeds} seeds")
         point = f"η={learning_rate:g}" + (f", α={alpha:g}" if agent_class(agent).uses_temperature else "")
-        table = Table(title=f"{agent} on {dataset}: {point}, {steps} steps")
-        for column in ("seed", "success", "R_dist", "diverged", "steps", "checkpoint"):
-            table.add_column(column, justify="right" if column != "checkpoint" else "left")
-        evaluation = result.evaluation
-        for index, member in enumerate(result.members):
-            diverged = result.diverged_at[index]
-            table.add_row(
-                str(member.init_seed),
-                f"{evaluation.success[index]:.3f}",
-                f"{evaluation.r_dist[index]:.3f}",
-                f"at step {diverged}" if diverged >= 0 else "no",
-                str(result.steps[index]),
-                str(result.checkpoints[index]) if result.checkpoints else "",
-            )
-        console.print(table)
-        console.print(
-            f"mean success {float(evaluation.success.mean()):.3f}, mean R_dist {float(evaluation.r_dist.mean()):.3f}; "
-            f"training {result.train_seconds:.1f} s ({steps * seeds / max(result.train_seconds, 1e-9):.1f} "
-            "member-steps/s)"
+        _print_result(result, f"{agent} on {dataset}: {point}, {steps} steps", steps * seeds)
+
+
+def _train_with_progress(request: TrainingRequest, label: str) -> TrainingResult:
+    """:func:`~gcrl_hpo.training.single_run.run_training` under a progress bar: the steps (rate, losses), then the
+    evaluation's episodes."""
+    from gcrl_hpo.training.single_run import run_training
+
+    with rate_progress("steps") as progress:
+        task = progress.add_task(label, total=request.steps, rate=0.0, extra="")
+        eval_task = None
+        start = time.perf_counter()
+
+        def on_train(step: int, total: int, info: dict[str, float]) -> None:
+            losses = "  ".join(f"{k} {v:.3g}" for k, v in info.items() if k.endswith("loss"))
+            rate = step / max(time.perf_counter() - start, 1e-9)
+            progress.update(task, completed=step, rate=rate, extra=losses)
+
+        def on_eval(done: int, total: int) -> None:
+            nonlocal eval_task
+            if eval_task is None:
+                eval_task = progress.add_task("evaluate", total=total, rate=0.0, extra="episodes")
+            progress.update(eval_task, completed=done)
+
+        return run_training(request, on_train, on_eval)
+
+
+def _print_result(result: TrainingResult, title: str, member_steps: int) -> None:
+    """The members' table (seed, success, R_dist, divergence, steps, checkpoint) and the means."""
+    table = Table(title=title)
+    for column in ("seed", "success", "R_dist", "diverged", "steps", "checkpoint"):
+        table.add_column(column, justify="right" if column != "checkpoint" else "left")
+    evaluation = result.evaluation
+    for index, member in enumerate(result.members):
+        diverged = result.diverged_at[index]
+        table.add_row(
+            str(member.init_seed),
+            f"{evaluation.success[index]:.3f}",
+            f"{evaluation.r_dist[index]:.3f}",
+            f"at step {diverged}" if diverged >= 0 else "no",
+            str(result.steps[index]),
+            str(result.checkpoints[index]) if result.checkpoints else "",
         )
+    console.print(table)
+    console.print(
+        f"mean success {float(evaluation.success.mean()):.3f}, mean R_dist {float(evaluation.r_dist.mean()):.3f}; "
+        f"training {result.train_seconds:.1f} s ({member_steps / max(result.train_seconds, 1e-9):.1f} "
+        "member-steps/s)"
+    )
