@@ -20,6 +20,7 @@ if TYPE_CHECKING:
     import numpy as np
 
     from gcrl_hpo.data.summary import DatasetSummary
+    from gcrl_hpo.expert_training.train_online import OnlineResult
 
 # The commands import numpy, the loader and the expert's module when they run: `gcrl-hpo status` loads this module too.
 
@@ -236,20 +237,11 @@ def train_expert(
     import torch
 
     from gcrl_hpo.agents.sac import SACConfig
-    from gcrl_hpo.expert.policy import ExpertError
     from gcrl_hpo.expert_training.train_online import OnlineConfig, OnlineProgress, train_ant_experts
     from gcrl_hpo.landscape.execution import check_device_available
 
     with user_errors():
-        if robot != "ant":
-            reasons = {
-                "humanoid": "OGBench's humanoid expert takes 40M env steps with another reward and critic",
-                "antball": "OGBench's ant-ball expert (antsoccer) takes 12M env steps on online-antball-v0",
-            }
-            raise ExpertError(
-                f"robot {robot!r} is not supported: only ant can be trained here"
-                + (f" ({reasons[robot]})" if robot in reasons else "")
-            )
+        _check_robot(robot)
         check_device_available(device)
         widths = _widths(hidden)
         config = OnlineConfig(
@@ -286,22 +278,42 @@ def train_expert(
                 command=shlex.join(["gcrl-hpo", *sys.argv[1:]]),
                 progress=report,
             )
-        table = Table(title="final evaluation (temperature 0)")
-        table.add_column("seed", justify="right")
-        table.add_column("return mean", justify="right")
-        table.add_column("return std", justify="right")
-        table.add_column("diverged", justify="center")
-        best = result.best_index
-        for m, member_seed in enumerate(result.seeds):
-            returns = result.final_eval_returns[m]
-            mark = " ★" if m == best else ""
-            diverged = "✗" if result.diverged[m] else ""
-            table.add_row(f"{member_seed}{mark}", f"{returns.mean():.2f}", f"{returns.std():.2f}", diverged)
-        console.print(table)
-        console.print(
-            f"wrote [bold]{written}[/] and [bold]{written.with_suffix('.json')}[/] (seed {result.seeds[best]}, "
-            f"{result.updates:,} updates, {result.seconds / 60:.1f} min)"
+        _print_experts(result, written)
+
+
+def _check_robot(robot: str) -> None:
+    """Refuse a robot whose expert cannot be trained here, saying why."""
+    from gcrl_hpo.expert.policy import ExpertError
+
+    if robot != "ant":
+        reasons = {
+            "humanoid": "OGBench's humanoid expert takes 40M env steps with another reward and critic",
+            "antball": "OGBench's ant-ball expert (antsoccer) takes 12M env steps on online-antball-v0",
+        }
+        raise ExpertError(
+            f"robot {robot!r} is not supported: only ant can be trained here"
+            + (f" ({reasons[robot]})" if robot in reasons else "")
         )
+
+
+def _print_experts(result: OnlineResult, written: Path) -> None:
+    """The seeds' final evaluation (the kept one starred) and where the expert was written."""
+    table = Table(title="final evaluation (temperature 0)")
+    table.add_column("seed", justify="right")
+    table.add_column("return mean", justify="right")
+    table.add_column("return std", justify="right")
+    table.add_column("diverged", justify="center")
+    best = result.best_index
+    for m, member_seed in enumerate(result.seeds):
+        returns = result.final_eval_returns[m]
+        mark = " ★" if m == best else ""
+        diverged = "✗" if result.diverged[m] else ""
+        table.add_row(f"{member_seed}{mark}", f"{returns.mean():.2f}", f"{returns.std():.2f}", diverged)
+    console.print(table)
+    console.print(
+        f"wrote [bold]{written}[/] and [bold]{written.with_suffix('.json')}[/] (seed {result.seeds[best]}, "
+        f"{result.updates:,} updates, {result.seconds / 60:.1f} min)"
+    )
 
 
 @expert_app.command("evaluate")
