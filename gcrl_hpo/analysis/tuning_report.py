@@ -99,7 +99,7 @@ def format_param(value: Any) -> str:
 
 
 def best_table(best: pd.DataFrame, axes: list[str]) -> pd.DataFrame:
-    """The display of :func:`~gcrl_hpo.analysis.tuning.best_per_phase`: one text row per phase."""
+    """The display of :func:`~gcrl_hpo.analysis.tuning_trajectory.best_per_phase`: one text row per phase."""
     rows = []
     for _, row in best.iterrows():
         rows.append(
@@ -120,7 +120,7 @@ def best_table(best: pd.DataFrame, axes: list[str]) -> pd.DataFrame:
 
 
 def trajectory_table(highlights: pd.DataFrame, axes: list[str]) -> pd.DataFrame:
-    """The display of :func:`~gcrl_hpo.analysis.tuning.trajectory_highlights`: the trial, the cumulative
+    """The display of :func:`~gcrl_hpo.analysis.tuning_trajectory.trajectory_highlights`: the trial, the cumulative
     member-steps and seconds, and the incumbent after it (★: it changed)."""
     rows = []
     for _, row in highlights.iterrows():

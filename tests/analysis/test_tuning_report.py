@@ -17,13 +17,12 @@ import pytest
 from optuna.trial import TrialState
 
 from gcrl_hpo.analysis.synthetic import build_synthetic_landscape
-from gcrl_hpo.analysis.tuning import (
-    TRIAL_COLUMNS,
+from gcrl_hpo.analysis.tuning import TRIAL_COLUMNS, tuning_trials
+from gcrl_hpo.analysis.tuning_trajectory import (
     best_per_phase,
     compare_with_landscape,
     incumbent_trajectory,
     trajectory_highlights,
-    tuning_trials,
 )
 from gcrl_hpo.data.generation import generate_dataset
 from gcrl_hpo.storage.rdb import open_storage
