@@ -283,14 +283,7 @@ class OnlineSACTrainer:
 
         for step in range(1, cfg.total_steps + 1):
             actions = self.random_actions() if step < cfg.seed_steps else self.policy_actions(obs, False)
-            next_obs = np.empty_like(obs)
-            rewards = np.zeros(members)
-            masks = np.ones(members)
-            ended = np.zeros(members, dtype=bool)
-            for m, env in enumerate(self.envs):
-                next_obs[m], rewards[m], terminated, truncated = env.step(actions[m])
-                masks[m] = 0.0 if terminated else 1.0
-                ended[m] = terminated or truncated
+            next_obs, rewards, masks, ended = self._step_envs(obs, actions)
             self.replay.add(observations=obs, actions=actions, rewards=rewards, masks=masks, next_observations=next_obs)
             episode_returns += rewards
             obs = next_obs
@@ -314,15 +307,7 @@ class OnlineSACTrainer:
                         }
                     )
             if step % cfg.log_every == 0 or final:
-                logged = {k: v.detach().cpu().numpy() for k, v in info.items()} if info is not None else {}
-                for m, curve in enumerate(curves):
-                    point = {
-                        "env_steps": step,
-                        "updates": int(self.updates[m]),
-                        "recent_return": float(np.mean(recent[m])) if recent[m] else None,
-                    }
-                    point.update({key: float(values[m]) for key, values in logged.items()})
-                    curve["log"].append(point)
+                self._log_curves(curves, step, info, recent)
             if progress is not None and (step % report_every == 0 or final):
                 now = time.perf_counter()
                 seconds = max(now - last_report[0], 1e-9)
@@ -349,6 +334,32 @@ class OnlineSACTrainer:
             updates=updates,
             seconds=time.perf_counter() - started,
         )
+
+    def _step_envs(self, obs: np.ndarray, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """One step of every member's env from ``obs``: next observations (``obs``'s shape and dtype), rewards, masks
+        (0 where it terminated) and whether each episode ended (terminated or truncated)."""
+        members = self.num_members
+        next_obs = np.empty_like(obs)
+        rewards, masks, ended = np.zeros(members), np.ones(members), np.zeros(members, dtype=bool)
+        for m, env in enumerate(self.envs):
+            next_obs[m], rewards[m], terminated, truncated = env.step(actions[m])
+            masks[m] = 0.0 if terminated else 1.0
+            ended[m] = terminated or truncated
+        return next_obs, rewards, masks, ended
+
+    def _log_curves(
+        self, curves: list[dict[str, Any]], step: int, info: dict[str, torch.Tensor] | None, recent: list[deque]
+    ) -> None:
+        """Append every member's logged point at ``step``: its updates, recent return and the update's scalars."""
+        logged = {k: v.detach().cpu().numpy() for k, v in info.items()} if info is not None else {}
+        for m, curve in enumerate(curves):
+            point = {
+                "env_steps": step,
+                "updates": int(self.updates[m]),
+                "recent_return": float(np.mean(recent[m])) if recent[m] else None,
+            }
+            point.update({key: float(values[m]) for key, values in logged.items()})
+            curve["log"].append(point)
 
     def actor_tensors(self, index: int) -> dict[str, np.ndarray]:
         """Member ``index``'s actor as named float32 arrays (the expert file's tensors)."""
