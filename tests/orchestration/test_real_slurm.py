@@ -153,7 +153,10 @@ def test_faults_on_a_real_slurm_leave_each_configuration_trained_once(
     try:
         ids = _job_ids(_read_until(first, "follow it:", 180))
         (manager,), (worker_a, worker_b) = ids["manager"], ids["workers"]
-        _wait_for(lambda: [t for t in _trials(url, "onslurm", 1) if t.state == TrialState.RUNNING], 180, "a claim")
+        # Both workers hold a claim (two configurations of two seeds each: members = 4), so the signalled one has
+        # trials to give back whichever of the two array tasks started first.
+        running = lambda: [t for t in _trials(url, "onslurm", 1) if t.state == TrialState.RUNNING]  # noqa: E731
+        _wait_for(lambda: len(running()) >= 4, 180, "a claim by each worker")
         time.sleep(1.0)
         pid = _wait_for(lambda: _job_pid(worker_a), 10, "the process of the first worker job")
         # The time-limit signal: the worker snapshots, gives its trials back and submitit requeues the job.
