@@ -3,7 +3,8 @@ side of ``bench_lockstep.py``.
 
 Runs under a scratch Python with ``jax flax optax distrax ml_collections ogbench`` (never gcrl-hpo's dependencies)
 and imports OGBench's ``impls/`` from ``--impls``; imports neither torch nor gcrl_hpo. For one ``--seed``: OGBench's
-default config of ``--agent`` with ``--hidden`` widths and ``--batch``, its dataset class on the files in
+default config of ``--agent`` with ``--hidden`` widths, ``--batch`` and any ``--set key=value`` (e.g. ``--set
+actor_loss=awr --set alpha=3.0``), its dataset class on the files in
 ``--dataset-dir``, ``agent.create(seed, …)``, then ``--steps`` calls of ``agent.update`` on batches drawn by that
 dataset class. Writes one ``.npz`` (``--out``):
 
@@ -19,6 +20,7 @@ dataset class. Writes one ``.npz`` (``--out``):
 from __future__ import annotations
 
 import argparse
+import ast
 import sys
 
 import numpy as np
@@ -53,6 +55,7 @@ def main() -> None:
     parser.add_argument("--batch", type=int, default=256)
     parser.add_argument("--hidden", default="256,256")
     parser.add_argument("--eval-episodes", type=int, default=0, help="evaluation episodes per task (0: none)")
+    parser.add_argument("--set", action="append", default=[], help="key=value: a config entry (a Python literal)")
     parser.add_argument("--out", required=True)
     args = parser.parse_args()
     sys.path.insert(0, args.impls)
@@ -73,6 +76,15 @@ def main() -> None:
     for key in ("actor_hidden_dims", "value_hidden_dims"):
         if key in config:
             setattr(config, key, hidden)
+    for entry in args.set:
+        key, _, text = entry.partition("=")
+        if key not in config:
+            raise SystemExit(f"--set {entry}: {args.agent}'s config has no {key!r}")
+        try:
+            value = ast.literal_eval(text)
+        except (ValueError, SyntaxError):
+            value = text
+        setattr(config, key, value)
     dataset_class = {"GCDataset": GCDataset, "HGCDataset": HGCDataset}[config["dataset_class"]]
     dataset = dataset_class(Dataset.create(**train), config)
     example = dataset.sample(1)
