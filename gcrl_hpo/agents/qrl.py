@@ -6,8 +6,8 @@ DDPG+BC actor only, the latent dynamics model f = MLP(value_hidden, latent) with
 ``[φ(s), a]`` (group ``dynamics``, last in the layout, so the other groups' offsets and initial values are the same
 for both extractors). No target network.
 
-IQE (spec §3): split φ(s), φ(g) ∈ R^latent into K = latent / 8 components of 8. For component k with x = φ(s)_k and
-y = φ(g)_k, ``d_k`` is the Lebesgue length of ``∪_{j: x_j < y_j} [x_j, y_j]``, and
+IQE (spec §3, :mod:`gcrl_hpo.agents.iqe`): split φ(s), φ(g) ∈ R^latent into K = latent / 8 components of 8. For
+component k with x = φ(s)_k and y = φ(g)_k, ``d_k`` is the Lebesgue length of ``∪_{j: x_j < y_j} [x_j, y_j]``, and
 ``d(s, g) = α_m · mean_k d_k + (1 − α_m) · max_k d_k``.
 
 Value loss with ``d⁻ = d(s, g_v)`` (random goals) and ``d⁺ = d(s, s')``:
@@ -40,6 +40,7 @@ import torch.nn.functional as F
 from gcrl_hpo.agents.awr import actor_specs, awr_actor_loss
 from gcrl_hpo.agents.base import Agent, AgentConfig, Batch, Params
 from gcrl_hpo.agents.ddpgbc import ddpgbc_actor_loss, frozen
+from gcrl_hpo.agents.iqe import DIM_PER_COMPONENT, iqe_distance
 from gcrl_hpo.agents.nn import mlp, mlp_specs
 from gcrl_hpo.agents.params import ParamSpec
 
@@ -47,98 +48,6 @@ PHI = "value/phi"
 ALPHA_LOGIT = "value/iqe/alpha_logit"
 LOG_LAMBDA = "dual/lambda/log"
 DYNAMICS = "dynamics/f"
-DIM_PER_COMPONENT = 8
-
-
-def _union_endpoints(x: torch.Tensor, y: torch.Tensor) -> tuple[torch.Tensor, ...]:
-    """Which endpoints bound the union of the intervals ``[x_j, y_j]`` (those with ``x_j < y_j``), in sorted order.
-
-    Sweep over the intervals sorted by their start ``x`` keeping the running maximum ``R`` of the ends seen so far:
-    an interval *starts* a connected piece of the union when it is non-empty and ``x_j ≥ R`` (no earlier interval
-    reaches it; touching pieces are counted as two, which gives the same length); it *raises* ``R`` when
-    ``y_j > R``. A piece ends at the last interval that raises ``R`` before the next start. Empty intervals need no
-    masking: their end ``y_j ≤ x_j`` is at most the start of every later interval, so they never block a start or a
-    raise.
-
-    Args:
-        x, y: ``[..., n]`` interval starts and ends.
-    Returns:
-        ``xs``, ``ys`` ``[..., n]``: the intervals in order of ``x``; ``order`` ``[..., n]`` int64, their positions
-        in the input; ``starts``, ``ends`` ``[..., n]`` (dtype of ``x``): 1 where ``xs`` is a piece's left end,
-        resp. ``ys`` its right end, so the union length is ``Σ ends · ys − Σ starts · xs``.
-    """
-    xs, order = x.sort(dim=-1)
-    ys = y.gather(-1, order)
-    n = x.shape[-1]
-    starts = torch.ones_like(xs, dtype=torch.bool)  # column 0 always passes the reach test
-    raises = torch.ones_like(starts)
-    reach = ys[..., 0]
-    for j in range(1, n):
-        torch.ge(xs[..., j], reach, out=starts[..., j])
-        torch.gt(ys[..., j], reach, out=raises[..., j])
-        reach = torch.maximum(reach, ys[..., j])
-    nonempty = xs < ys
-    starts &= nonempty
-    raises &= nonempty
-    # Right to left: ``closes`` = the next interval that raises R starts a new piece (or there is none).
-    stays = ~raises
-    ends = torch.empty_like(starts)
-    closes = torch.ones_like(starts[..., 0])
-    for j in range(n - 1, -1, -1):
-        torch.logical_and(raises[..., j], closes, out=ends[..., j])
-        closes = starts[..., j] | (closes & stays[..., j])
-    return xs, ys, order, starts.to(x.dtype), ends.to(x.dtype)
-
-
-class _IntervalUnionLength(torch.autograd.Function):
-    """Union length with its exact gradient: +1 on the ``y`` that end a piece, −1 on the ``x`` that start one."""
-
-    @staticmethod
-    def forward(ctx, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
-        xs, ys, order, starts, ends = _union_endpoints(x, y)
-        ctx.save_for_backward(order, starts, ends)
-        return (ends * ys).sum(-1) - (starts * xs).sum(-1)
-
-    @staticmethod
-    def backward(ctx, grad: torch.Tensor) -> tuple[torch.Tensor | None, torch.Tensor | None]:
-        order, starts, ends = ctx.saved_tensors
-        grad = grad.unsqueeze(-1)
-        grad_x = grad_y = None
-        if ctx.needs_input_grad[0]:
-            grad_x = torch.zeros_like(starts).scatter_(-1, order, -grad * starts)
-        if ctx.needs_input_grad[1]:
-            grad_y = torch.zeros_like(ends).scatter_(-1, order, grad * ends)
-        return grad_x, grad_y
-
-
-def interval_union_length(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
-    """Lebesgue length of ``∪_{j: x_j < y_j} [x_j, y_j]`` over the last axis: ``[..., n]`` × 2 → ``[...]``.
-
-    One sort of the ``n`` starts per row and a sweep; the gradient is exact almost everywhere (∂/∂y_j = 1 where
-    ``y_j`` ends a connected piece of the union, ∂/∂x_j = −1 where ``x_j`` starts one, 0 otherwise).
-    """
-    x, y = torch.broadcast_tensors(x, y)
-    return _IntervalUnionLength.apply(x, y)
-
-
-def iqe_distance(
-    latent_x: torch.Tensor,
-    latent_y: torch.Tensor,
-    alpha_logit: torch.Tensor,
-    dim_per_component: int = DIM_PER_COMPONENT,
-) -> torch.Tensor:
-    """IQE quasimetric ``d(x → y) = α_m · mean_k d_k + (1 − α_m) · max_k d_k`` with ``α_m = sigmoid(p)``.
-
-    Args:
-        latent_x, latent_y: ``[M, N, latent]`` (φ of the sources and of the targets).
-        alpha_logit: p, ``[M, 1]`` (or ``[M]``).
-    Returns:
-        ``[M, N]``.
-    """
-    shape = (latent_x.shape[-1] // dim_per_component, dim_per_component)
-    components = interval_union_length(latent_x.unflatten(-1, shape), latent_y.unflatten(-1, shape))  # [M, N, K]
-    alpha = torch.sigmoid(alpha_logit.reshape(-1, 1))
-    return alpha * components.mean(-1) + (1 - alpha) * components.amax(-1)
 
 
 class QRL(Agent):
@@ -191,16 +100,29 @@ class QRL(Agent):
         temperature: torch.Tensor,
         hyper: dict[str, torch.Tensor] | None = None,
     ):
-        cfg = self.config
-        obs, next_obs = batch["observations"], batch["next_observations"]
-        goals, actor_goals = batch["value_goals"], batch["actor_goals"]
-        batch_size = obs.shape[1]
-        alpha_logit = params[ALPHA_LOGIT]
-
+        obs, next_obs, goals = batch["observations"], batch["next_observations"], batch["value_goals"]
+        b = obs.shape[1]
         z = self.phi(params, torch.cat([obs, next_obs, goals], 1))  # [M, 3B, latent]
-        z_obs, z_next, z_goal = z[:, :batch_size], z[:, batch_size : 2 * batch_size], z[:, 2 * batch_size :]
+        z_obs, z_next, z_goal = z[:, :b], z[:, b : 2 * b], z[:, 2 * b :]
+        value_loss, dual_loss, info = self._value_losses(params, z_obs, z_next, z_goal, hyper)
+        if self.config.extractor == "awr":
+            actor_loss, actor_info = self._awr_actor_loss(params, batch, z_obs, z_next, temperature, hyper)
+            total = value_loss + dual_loss + actor_loss
+        else:
+            dynamics_loss = self._dynamics_loss(params, z_obs, z_next, batch["actions"])
+            actor_loss, actor_info = self._ddpgbc_actor_loss(params, batch, z_obs, temperature)
+            info["dynamics/loss"] = dynamics_loss.detach()
+            total = value_loss + dual_loss + dynamics_loss + actor_loss
+        info["actor/loss"] = actor_loss.detach()
+        info.update(actor_info)
+        return total, info
+
+    def _value_losses(self, params: Params, z_obs, z_next, z_goal, hyper) -> tuple[torch.Tensor, torch.Tensor, dict]:
+        """``L_val`` and ``L_λ`` ``[M]`` from the latents of s, s' and g_v, and their logged values."""
+        b = z_obs.shape[1]
+        alpha_logit = params[ALPHA_LOGIT]
         d = iqe_distance(torch.cat([z_obs, z_obs], 1), torch.cat([z_goal, z_next], 1), alpha_logit)
-        d_neg, d_pos = d[:, :batch_size], d[:, batch_size:]  # d(s, g_v), d(s, s')  [M, B]
+        d_neg, d_pos = d[:, :b], d[:, b:]  # d(s, g_v), d(s, s')  [M, B]
         neg_loss = (100.0 * F.softplus(5.0 - d_neg / 100.0)).mean(dim=1)
         pos_loss = F.relu(d_pos - 1.0).square().mean(dim=1)
         lam = params[LOG_LAMBDA][:, 0].exp()  # [M]
@@ -209,54 +131,6 @@ class QRL(Agent):
         if isinstance(dual_margin, torch.Tensor):
             dual_margin = dual_margin[:, 0]
         dual_loss = lam * (dual_margin - pos_loss.detach())
-
-        info = {}
-        if cfg.extractor == "awr":
-            with torch.no_grad():  # A = d(s, g) − d(s', g), reusing φ(s) and φ(s') of the value pass.
-                z_actor_goal = self.phi(params, actor_goals)
-                d_actor = iqe_distance(
-                    torch.cat([z_obs, z_next], 1), torch.cat([z_actor_goal, z_actor_goal], 1), alpha_logit
-                )
-                advantages = d_actor[:, :batch_size] - d_actor[:, batch_size:]
-            actor_loss, actor_info = awr_actor_loss(
-                params,
-                obs,
-                actor_goals,
-                batch["actions"],
-                advantages,
-                temperature,
-                len(cfg.actor_hidden),
-                self.member_value("w_max", hyper),
-                self.compute_dtype,
-            )
-            total = value_loss + dual_loss + actor_loss
-        else:
-            # L_dyn trains f, φ and p: z, z' of the value pass, ẑ' = z + f([z, a]).
-            z_pred = self.predict_next_latent(params, z_obs, batch["actions"])
-            d_dyn = iqe_distance(torch.cat([z_next, z_pred], 1), torch.cat([z_pred, z_next], 1), alpha_logit)
-            dynamics_loss = 0.5 * (d_dyn[:, :batch_size] + d_dyn[:, batch_size:]).mean(dim=1)
-            # The actor: φ, p and f frozen; only â carries a gradient.
-            model = frozen(params)
-            z_frozen = z_obs.detach()
-            with torch.no_grad():
-                z_actor_goal = self.phi(model, actor_goals)  # z_g = φ(g_π)
-
-            def q_of_action(pi_actions: torch.Tensor) -> torch.Tensor:  # Q̂ = −d(z + f([z, â]), z_g)
-                z_next_pi = self.predict_next_latent(model, z_frozen, pi_actions)
-                return -iqe_distance(z_next_pi, z_actor_goal, model[ALPHA_LOGIT])
-
-            actor_loss, actor_info = ddpgbc_actor_loss(
-                params,
-                obs,
-                actor_goals,
-                batch["actions"],
-                q_of_action,
-                temperature,
-                len(cfg.actor_hidden),
-                self.compute_dtype,
-            )
-            info = {"dynamics/loss": dynamics_loss.detach()}
-            total = value_loss + dual_loss + dynamics_loss + actor_loss
         info = {
             "value/loss": value_loss.detach(),
             "value/d_neg_loss": neg_loss.detach(),
@@ -266,11 +140,58 @@ class QRL(Agent):
             "value/alpha": torch.sigmoid(alpha_logit.detach()[:, 0]),
             "dual/loss": dual_loss.detach(),
             "dual/lambda": lam.detach(),
-            **info,
-            "actor/loss": actor_loss.detach(),
         }
-        info.update(actor_info)
-        return total, info
+        return value_loss, dual_loss, info
+
+    def _awr_actor_loss(self, params: Params, batch: Batch, z_obs, z_next, temperature, hyper):
+        """AWR with ``A = d(s, g_π) − d(s', g_π)``, reusing φ(s) and φ(s') of the value pass."""
+        b = z_obs.shape[1]
+        with torch.no_grad():
+            z_actor_goal = self.phi(params, batch["actor_goals"])
+            d_actor = iqe_distance(
+                torch.cat([z_obs, z_next], 1), torch.cat([z_actor_goal, z_actor_goal], 1), params[ALPHA_LOGIT]
+            )
+            advantages = d_actor[:, :b] - d_actor[:, b:]
+        return awr_actor_loss(
+            params,
+            batch["observations"],
+            batch["actor_goals"],
+            batch["actions"],
+            advantages,
+            temperature,
+            len(self.config.actor_hidden),
+            self.member_value("w_max", hyper),
+            self.compute_dtype,
+        )
+
+    def _dynamics_loss(self, params: Params, z_obs, z_next, actions) -> torch.Tensor:
+        """``L_dyn`` ``[M]`` (trains f, φ and p): z, z' of the value pass, ẑ' = z + f([z, a])."""
+        b = z_obs.shape[1]
+        z_pred = self.predict_next_latent(params, z_obs, actions)
+        d_dyn = iqe_distance(torch.cat([z_next, z_pred], 1), torch.cat([z_pred, z_next], 1), params[ALPHA_LOGIT])
+        return 0.5 * (d_dyn[:, :b] + d_dyn[:, b:]).mean(dim=1)
+
+    def _ddpgbc_actor_loss(self, params: Params, batch: Batch, z_obs, temperature):
+        """DDPG+BC with ``Q̂ = −d(z + f([z, â]), φ(g_π))``: φ, p and f frozen, only â carries a gradient."""
+        model = frozen(params)
+        z_frozen = z_obs.detach()
+        with torch.no_grad():
+            z_actor_goal = self.phi(model, batch["actor_goals"])  # z_g = φ(g_π)
+
+        def q_of_action(pi_actions: torch.Tensor) -> torch.Tensor:  # Q̂ = −d(z + f([z, â]), z_g)
+            z_next_pi = self.predict_next_latent(model, z_frozen, pi_actions)
+            return -iqe_distance(z_next_pi, z_actor_goal, model[ALPHA_LOGIT])
+
+        return ddpgbc_actor_loss(
+            params,
+            batch["observations"],
+            batch["actor_goals"],
+            batch["actions"],
+            q_of_action,
+            temperature,
+            len(self.config.actor_hidden),
+            self.compute_dtype,
+        )
 
     @torch.no_grad()
     def advantage(self, params, observations, actions, next_observations, goals) -> torch.Tensor:

@@ -11,7 +11,8 @@ import torch
 import torch.nn.functional as F
 from agent_reference import agent_grad, assert_member_independence, random_batch, ref_actor_loss, ref_mlp, train_smoke
 
-from gcrl_hpo.agents.qrl import QRL, interval_union_length, iqe_distance
+from gcrl_hpo.agents.iqe import interval_union_length, iqe_distance
+from gcrl_hpo.agents.qrl import QRL
 from gcrl_hpo.agents.registry import AGENTS, make_agent
 
 OBS, ACT, BATCH, LATENT = 5, 3, 10, 16
