@@ -135,69 +135,75 @@ class CRL(Agent):
         temperature: torch.Tensor,
         hyper: dict[str, torch.Tensor] | None = None,
     ):
-        cfg = self.config
-        obs, actions, goals, actor_goals = (
-            batch["observations"],
-            batch["actions"],
-            batch["value_goals"],
-            batch["actor_goals"],
-        )
-        members, batch_size = obs.shape[:2]
-        d = cfg.latent_dim
+        critic_loss, critic_phi, info = self._critic_loss(params, batch)
+        if self.config.extractor == "awr":
+            value_loss, actor_loss, actor_info, value_info = self._awr_losses(
+                params, batch, critic_phi, temperature, hyper
+            )
+            info.update(value_info)
+            total = critic_loss + value_loss + actor_loss
+        else:
+            actor_loss, actor_info = self._ddpgbc_actor_loss(params, batch, temperature)
+            total = critic_loss + actor_loss
+        info["actor/loss"] = actor_loss.detach()
+        info.update(actor_info)
+        return total, info
 
-        critic_phi = self.critic_phi(params, obs, actions)  # [M, 2, B, d]
-        critic_psi = self.critic_psi(params, goals)
+    def _critic_loss(self, params: Params, batch: Batch) -> tuple[torch.Tensor, torch.Tensor, dict]:
+        """The ensemble's mean contrastive loss ``[M]``, φ_e(s, a) ``[M, 2, B, d]`` and the logged critic values."""
+        obs = batch["observations"]
+        members, batch_size = obs.shape[:2]
+        d = self.config.latent_dim
+        critic_phi = self.critic_phi(params, obs, batch["actions"])  # [M, 2, B, d]
+        critic_psi = self.critic_psi(params, batch["value_goals"])
         critic_loss, critic_logits = contrastive_loss(
             critic_phi.reshape(2 * members, batch_size, d), critic_psi.reshape(2 * members, batch_size, d)
         )
         critic_loss = critic_loss.view(members, 2).mean(dim=1)
-
-        info = {}
-        if cfg.extractor == "awr":
-            value_phi = self.value_phi(params, obs)  # [M, B, d]
-            value_loss, value_logits = contrastive_loss(value_phi, self.value_psi(params, goals))
-            with torch.no_grad():  # reuses φ_e(s, a) and φ_V(s) of the contrastive terms
-                advantages = self._advantage(critic_phi, value_phi, params, actor_goals)
-                value_pos, value_neg = _logit_stats(value_logits)
-            actor_loss, actor_info = awr_actor_loss(
-                params,
-                obs,
-                actor_goals,
-                actions,
-                advantages,
-                temperature,
-                len(cfg.actor_hidden),
-                self.member_value("w_max", hyper),
-                self.compute_dtype,
-            )
-            info = {"value/loss": value_loss.detach(), "value/logits_pos": value_pos, "value/logits_neg": value_neg}
-            total = critic_loss + value_loss + actor_loss
-        else:
-            critic_params = frozen(params)
-            with torch.no_grad():
-                actor_psi = self.critic_psi(critic_params, actor_goals)  # ψ_e(g_π)  [M, 2, B, d]
-            actor_loss, actor_info = ddpgbc_actor_loss(
-                params,
-                obs,
-                actor_goals,
-                actions,
-                lambda pi_actions: self._q(self.critic_phi(critic_params, obs, pi_actions), actor_psi),
-                temperature,
-                len(cfg.actor_hidden),
-                self.compute_dtype,
-            )
-            total = critic_loss + actor_loss
         with torch.no_grad():
             critic_pos, critic_neg = _logit_stats(critic_logits.view(members, 2, batch_size, batch_size).mean(1))
-        info = {
-            "critic/loss": critic_loss.detach(),
-            "critic/logits_pos": critic_pos,
-            "critic/logits_neg": critic_neg,
-            **info,
-            "actor/loss": actor_loss.detach(),
-        }
-        info.update(actor_info)
-        return total, info
+        info = {"critic/loss": critic_loss.detach(), "critic/logits_pos": critic_pos, "critic/logits_neg": critic_neg}
+        return critic_loss, critic_phi, info
+
+    def _awr_losses(self, params: Params, batch: Batch, critic_phi, temperature, hyper):
+        """The value's contrastive loss and the AWR actor's, reusing φ_e(s, a) and φ_V(s) for the advantages:
+        ``(value loss, actor loss, actor info, value info)``."""
+        obs, actor_goals = batch["observations"], batch["actor_goals"]
+        value_phi = self.value_phi(params, obs)  # [M, B, d]
+        value_loss, value_logits = contrastive_loss(value_phi, self.value_psi(params, batch["value_goals"]))
+        with torch.no_grad():
+            advantages = self._advantage(critic_phi, value_phi, params, actor_goals)
+            value_pos, value_neg = _logit_stats(value_logits)
+        actor_loss, actor_info = awr_actor_loss(
+            params,
+            obs,
+            actor_goals,
+            batch["actions"],
+            advantages,
+            temperature,
+            len(self.config.actor_hidden),
+            self.member_value("w_max", hyper),
+            self.compute_dtype,
+        )
+        value_info = {"value/loss": value_loss.detach(), "value/logits_pos": value_pos, "value/logits_neg": value_neg}
+        return value_loss, actor_loss, actor_info, value_info
+
+    def _ddpgbc_actor_loss(self, params: Params, batch: Batch, temperature):
+        """DDPG+BC with the frozen critic's ``Q(s, â, g_π)``."""
+        obs, actor_goals = batch["observations"], batch["actor_goals"]
+        critic_params = frozen(params)
+        with torch.no_grad():
+            actor_psi = self.critic_psi(critic_params, actor_goals)  # ψ_e(g_π)  [M, 2, B, d]
+        return ddpgbc_actor_loss(
+            params,
+            obs,
+            actor_goals,
+            batch["actions"],
+            lambda pi_actions: self._q(self.critic_phi(critic_params, obs, pi_actions), actor_psi),
+            temperature,
+            len(self.config.actor_hidden),
+            self.compute_dtype,
+        )
 
     @torch.no_grad()
     def advantage(self, params, observations, actions, next_observations, goals) -> torch.Tensor:

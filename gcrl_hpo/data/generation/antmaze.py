@@ -291,6 +291,12 @@ def collect_antmaze_episodes(
             dataset, blocks[0], episode_steps, seed, expert_path, lambda arrays: count(len(arrays["terminals"]))
         )
 
+    return _collect_in_processes(dataset, blocks, episode_steps, seed, expert_path, count)
+
+
+def _collect_in_processes(dataset, blocks, episode_steps, seed, expert_path, count) -> list[EpisodeArrays]:
+    """The blocks' episodes, each block in a spawned process; ``count(steps)`` after every episode. Any failure, a
+    process that dies or an interrupt stops them all (and nothing is returned)."""
     context = multiprocessing.get_context("spawn")
     results = context.Queue()
     workers = [
@@ -309,16 +315,7 @@ def collect_antmaze_episodes(
             try:
                 kind, block, payload = results.get(timeout=1.0)
             except queue_module.Empty:
-                dead = [
-                    (index, worker.exitcode)
-                    for index, worker in enumerate(workers)
-                    if index not in collected and worker.exitcode not in (None, 0)
-                ]
-                if dead:
-                    raise RuntimeError(
-                        f"{dataset.name}: generation process {dead[0][0]} died (exit code {dead[0][1]}); "
-                        f"nothing was written"
-                    ) from None
+                _raise_if_one_died(dataset, workers, collected)
                 continue
             if kind == "episode":
                 count(payload)
@@ -329,11 +326,29 @@ def collect_antmaze_episodes(
                     f"{dataset.name}: generation process {block} failed; nothing was written:\n{payload}"
                 )
     finally:
-        for worker in workers:
-            if worker.pid is None:  # never started
-                continue
-            if worker.is_alive():
-                worker.terminate()
-            worker.join()
-        results.close()
+        _stop(workers, results)
     return [episode for index in range(len(blocks)) for episode in collected[index]]
+
+
+def _raise_if_one_died(dataset, workers, collected) -> None:
+    """``RuntimeError`` naming the first process that exited with an error before handing in its block."""
+    dead = [
+        (index, worker.exitcode)
+        for index, worker in enumerate(workers)
+        if index not in collected and worker.exitcode not in (None, 0)
+    ]
+    if dead:
+        raise RuntimeError(
+            f"{dataset.name}: generation process {dead[0][0]} died (exit code {dead[0][1]}); nothing was written"
+        ) from None
+
+
+def _stop(workers, results) -> None:
+    """Terminate the processes still running, join all that started, close the queue."""
+    for worker in workers:
+        if worker.pid is None:  # never started
+            continue
+        if worker.is_alive():
+            worker.terminate()
+        worker.join()
+    results.close()
