@@ -281,51 +281,10 @@ def trial_record(trial: FrozenTrial) -> TrialRecord:
     attrs = trial.user_attrs
     complete = trial.state == TrialState.COMPLETE
     where = f"trial {trial.number} ({trial.state.name})"
-    fixed = trial.system_attrs.get("fixed_params") or {}
-    merged = {**fixed, **trial.params}
-    names = [*(n for n in PARAM_NAMES if n in merged), *(n for n in merged if n not in PARAM_NAMES)]
-    all_params = {name: _param_value(merged[name]) for name in names}
-    params = {name: all_params.get(name) for name in PARAM_NAMES}
-    config_index = attrs.get(TrialAttr.CONFIG_INDEX)
-    seeds = attrs.get(TrialAttr.SEEDS)
-    if complete:
-        required = (TrialAttr.CONFIG_INDEX, TrialAttr.SEEDS, *PER_SEED_ATTRS)
-        missing = [key for key in required if key not in attrs and key not in OPTIONAL_PER_SEED_ATTRS]
-        if missing:
-            raise SchemaError(f"{where} lacks the user attribute(s) {missing}")
-    if config_index is not None and (not is_int(config_index) or config_index < 0):
-        raise SchemaError(f"{where}: config_index={config_index!r} must be an integer ≥ 0")
-    if seeds is not None and (not isinstance(seeds, list) or not all(is_int(s) for s in seeds)):
-        raise SchemaError(f"{where}: seeds={seeds!r} must be a list of integers")
-    per_seed: dict[str, tuple[Any, ...]] = {}
-    converters = {
-        TrialAttr.SUCCESS: float_or_nan,
-        TrialAttr.R_DIST: float_or_nan,
-        TrialAttr.DIVERGED: bool,
-        TrialAttr.DIVERGED_AT: _diverged_at,
-        TrialAttr.STEPS: int,
-        TrialAttr.TRAIN_SECONDS: float_or_nan,
-        TrialAttr.EVAL_SECONDS: float_or_nan,
-        TrialAttr.DIAGNOSTICS_SECONDS: float_or_nan,
-    }
-    for key, convert in converters.items():
-        value = attrs.get(key)
-        if value is None:
-            per_seed[key] = ()
-            continue
-        if not isinstance(value, list) or (seeds is not None and len(value) != len(seeds)):
-            raise SchemaError(f"{where}: {key}={value!r} must be a list with one value per seed (seeds {seeds})")
-        try:
-            per_seed[key] = tuple(convert(v) for v in value)
-        except (TypeError, ValueError) as err:
-            raise SchemaError(f"{where}: {key}={value!r}: {err}") from None
-    diagnostics_raw = attrs.get(TrialAttr.DIAGNOSTICS) or {}
-    if not isinstance(diagnostics_raw, Mapping):
-        raise SchemaError(f"{where}: diagnostics={diagnostics_raw!r} must be a dict of per-seed lists")
-    try:
-        diagnostics = {str(k): tuple(float_or_nan(v) for v in values) for k, values in diagnostics_raw.items()}
-    except (TypeError, ValueError) as err:
-        raise SchemaError(f"{where}: diagnostics: {err}") from None
+    all_params, params = _trial_params(trial)
+    config_index, seeds = _checked_identity(attrs, complete, where)
+    per_seed = _per_seed_values(attrs, seeds, where)
+    diagnostics = _diagnostics(attrs, where)
     released_from = trial.system_attrs.get(RELEASED_FROM_ATTR)
     return TrialRecord(
         number=trial.number,
@@ -348,6 +307,72 @@ def trial_record(trial: FrozenTrial) -> TrialRecord:
         params=all_params,
         **per_seed,
     )
+
+
+_PER_SEED_CONVERTERS = {
+    TrialAttr.SUCCESS: float_or_nan,
+    TrialAttr.R_DIST: float_or_nan,
+    TrialAttr.DIVERGED: bool,
+    TrialAttr.DIVERGED_AT: _diverged_at,
+    TrialAttr.STEPS: int,
+    TrialAttr.TRAIN_SECONDS: float_or_nan,
+    TrialAttr.EVAL_SECONDS: float_or_nan,
+    TrialAttr.DIAGNOSTICS_SECONDS: float_or_nan,
+}
+
+
+def _trial_params(trial: FrozenTrial) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Every param of the trial (or of its ``fixed_params``, enqueued and not yet suggested), the plane's first,
+    and the plane's alone (``None`` where absent)."""
+    fixed = trial.system_attrs.get("fixed_params") or {}
+    merged = {**fixed, **trial.params}
+    names = [*(n for n in PARAM_NAMES if n in merged), *(n for n in merged if n not in PARAM_NAMES)]
+    all_params = {name: _param_value(merged[name]) for name in names}
+    return all_params, {name: all_params.get(name) for name in PARAM_NAMES}
+
+
+def _checked_identity(attrs: Mapping[str, Any], complete: bool, where: str) -> tuple[Any, Any]:
+    """``(config_index, seeds)``, checked; a COMPLETE trial must carry them and every required per-seed list."""
+    config_index = attrs.get(TrialAttr.CONFIG_INDEX)
+    seeds = attrs.get(TrialAttr.SEEDS)
+    if complete:
+        required = (TrialAttr.CONFIG_INDEX, TrialAttr.SEEDS, *PER_SEED_ATTRS)
+        missing = [key for key in required if key not in attrs and key not in OPTIONAL_PER_SEED_ATTRS]
+        if missing:
+            raise SchemaError(f"{where} lacks the user attribute(s) {missing}")
+    if config_index is not None and (not is_int(config_index) or config_index < 0):
+        raise SchemaError(f"{where}: config_index={config_index!r} must be an integer ≥ 0")
+    if seeds is not None and (not isinstance(seeds, list) or not all(is_int(s) for s in seeds)):
+        raise SchemaError(f"{where}: seeds={seeds!r} must be a list of integers")
+    return config_index, seeds
+
+
+def _per_seed_values(attrs: Mapping[str, Any], seeds: list | None, where: str) -> dict[str, tuple[Any, ...]]:
+    """Each per-seed list, converted (``()`` where absent); one value per seed, else :class:`SchemaError`."""
+    per_seed: dict[str, tuple[Any, ...]] = {}
+    for key, convert in _PER_SEED_CONVERTERS.items():
+        value = attrs.get(key)
+        if value is None:
+            per_seed[key] = ()
+            continue
+        if not isinstance(value, list) or (seeds is not None and len(value) != len(seeds)):
+            raise SchemaError(f"{where}: {key}={value!r} must be a list with one value per seed (seeds {seeds})")
+        try:
+            per_seed[key] = tuple(convert(v) for v in value)
+        except (TypeError, ValueError) as err:
+            raise SchemaError(f"{where}: {key}={value!r}: {err}") from None
+    return per_seed
+
+
+def _diagnostics(attrs: Mapping[str, Any], where: str) -> dict[str, tuple[float, ...]]:
+    """The ``diagnostics`` attribute as ``{name: per-seed floats}``."""
+    raw = attrs.get(TrialAttr.DIAGNOSTICS) or {}
+    if not isinstance(raw, Mapping):
+        raise SchemaError(f"{where}: diagnostics={raw!r} must be a dict of per-seed lists")
+    try:
+        return {str(k): tuple(float_or_nan(v) for v in values) for k, values in raw.items()}
+    except (TypeError, ValueError) as err:
+        raise SchemaError(f"{where}: diagnostics: {err}") from None
 
 
 def completed_trials_by_config(trials: Iterable[FrozenTrial], where: str, strict: bool) -> dict[int, FrozenTrial]:
