@@ -54,7 +54,7 @@ from gcrl_hpo.errors import GcrlHpoError
 from gcrl_hpo.landscape.axes import structure_key
 from gcrl_hpo.landscape.design import DesignPoint, design_from_dicts
 from gcrl_hpo.landscape.spec import LandscapeSpec, spec_from_dict
-from gcrl_hpo.metrics.extraction import PAPER_K
+from gcrl_hpo.metrics.goal_discrimination import PAPER_K
 from gcrl_hpo.orchestration.manager import check_fingerprint, pick_best, stored_fingerprint
 from gcrl_hpo.orchestration.phase_job import build_agent, point_config
 from gcrl_hpo.orchestration.worker import trial_point

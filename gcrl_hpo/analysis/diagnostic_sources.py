@@ -10,7 +10,7 @@ from typing import Any
 import pandas as pd
 
 from gcrl_hpo.errors import GcrlHpoError
-from gcrl_hpo.metrics.extraction import TRAINING_DIAGNOSTIC_NAMES
+from gcrl_hpo.metrics.diagnostic_names import TRAINING_DIAGNOSTIC_NAMES
 from gcrl_hpo.storage.schema import LandscapeRecord, StudyAttr, recomputed_diagnostics
 
 __all__ = ["DIAGNOSTIC_SOURCES", "Probe", "overlay_recomputed", "spec_probe"]

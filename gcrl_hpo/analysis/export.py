@@ -29,7 +29,7 @@ import pandas as pd
 from gcrl_hpo.analysis.axes import Axis
 from gcrl_hpo.analysis.loading import LandscapeData, load_landscape
 from gcrl_hpo.errors import GcrlHpoError
-from gcrl_hpo.metrics.extraction import DIAGNOSTIC_NAMES, LEVEL_DIAGNOSTIC_NAMES, TRAINING_DIAGNOSTIC_NAMES
+from gcrl_hpo.metrics.diagnostic_names import DIAGNOSTIC_NAMES, LEVEL_DIAGNOSTIC_NAMES, TRAINING_DIAGNOSTIC_NAMES
 
 __all__ = ["EXPORT_FORMATS", "RESULT_COLUMNS", "load_results", "results_frame", "write_results"]
 

@@ -39,7 +39,7 @@ from gcrl_hpo.analysis.gp_fits import fit_gp_curve, fit_gp_slice, fit_gp_surface
 from gcrl_hpo.analysis.loading import LandscapeData, best_config, diagnostic_matrix
 from gcrl_hpo.analysis.tables import DIAGNOSTIC_LABELS
 from gcrl_hpo.errors import GcrlHpoError
-from gcrl_hpo.metrics.extraction import AWR_ONLY_DIAGNOSTICS
+from gcrl_hpo.metrics.diagnostic_names import AWR_ONLY_DIAGNOSTICS
 from gcrl_hpo.metrics.robustness import pearson
 from gcrl_hpo.storage.schema import PARAM_NAMES
 

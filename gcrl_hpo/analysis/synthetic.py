@@ -35,7 +35,7 @@ import optuna
 from optuna.storages import BaseStorage
 from optuna.trial import TrialState
 
-from gcrl_hpo.metrics.extraction import DIAGNOSTIC_NAMES
+from gcrl_hpo.metrics.diagnostic_names import DIAGNOSTIC_NAMES
 from gcrl_hpo.storage.artifacts import ArtifactStore, upload_bytes
 from gcrl_hpo.storage.raw_arrays import RawArrays, encode_raw_arrays
 from gcrl_hpo.storage.rdb import open_storage

@@ -48,7 +48,7 @@ from gcrl_hpo.evaluation import RolloutEvaluator
 from gcrl_hpo.landscape.axes import PER_MEMBER_FIELDS, apply_point, member_hyper, structure_key
 from gcrl_hpo.landscape.design import DesignPoint
 from gcrl_hpo.landscape.spec import LandscapeSpec
-from gcrl_hpo.metrics.extraction import awr_concentration
+from gcrl_hpo.metrics.awr_concentration import awr_concentration
 from gcrl_hpo.orchestration.stopping import StopRequest, WorkerStopped
 from gcrl_hpo.storage.schema import trial_value
 from gcrl_hpo.training.checkpoint import (
@@ -188,9 +188,9 @@ def _train(
 class ConfigResult:
     """Results of one configuration (one trial) over its seeds, and its members' checkpoints (bytes).
 
-    ``diagnostics`` is ``{name: [value per seed]}`` of :data:`gcrl_hpo.metrics.extraction.DIAGNOSTIC_NAMES` (NaN for a
-    diverged seed), ``diagnostic_arrays`` the raw per-seed arrays (:meth:`MemberDiagnostics.arrays`) and ``curves``
-    each seed's learning curve of the phase (:meth:`~gcrl_hpo.training.curves.TrainingCurves.member`).
+    ``diagnostics`` is ``{name: [value per seed]}`` of :data:`gcrl_hpo.metrics.diagnostic_names.DIAGNOSTIC_NAMES`
+    (NaN for a diverged seed), ``diagnostic_arrays`` the raw per-seed arrays (:meth:`MemberDiagnostics.arrays`) and
+    ``curves`` each seed's learning curve of the phase (:meth:`~gcrl_hpo.training.curves.TrainingCurves.member`).
     """
 
     config_index: int

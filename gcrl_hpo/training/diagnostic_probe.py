@@ -9,12 +9,12 @@ matched goals and negatives for every member and configuration of a landscape.
   (OGBench's defaults already use ``actor_p_trajgoal = 1`` for every agent);
 * the **negatives** ``g_ij⁻``, ``j = 1 … K``: by default (``negatives="cross"``) the paper's implementation, the
   ``B × B`` cross-goal matrix of the batch, whose negatives are the *other anchors'* matched goals (K = B − 1 = 255;
-  :func:`~gcrl_hpo.metrics.extraction.split_cross_goal_matrix`'s layout); with ``negatives="random"``, K uniformly
-  random valid states of the ``-val`` split, drawn independently for every anchor from a fixed seed. A landscape's
-  spec names the kind (``[diagnostics] negative_goals``; a stored spec without it that carries ``negatives`` is
-  ``"random"``), and the raw-array artifact records it (``negatives``, ``num_negatives``);
+  :func:`~gcrl_hpo.metrics.goal_discrimination.split_cross_goal_matrix`'s layout); with ``negatives="random"``, K
+  uniformly random valid states of the ``-val`` split, drawn independently for every anchor from a fixed seed. A
+  landscape's spec names the kind (``[diagnostics] negative_goals``; a stored spec without it that carries
+  ``negatives`` is ``"random"``), and the raw-array artifact records it (``negatives``, ``num_negatives``);
 * for mazes only, the Euclidean oracle advantage A*(s, s', g⁺) = ‖p(s) − p(g⁺)‖ − ‖p(s') − p(g⁺)‖ on the anchors
-  (:func:`~gcrl_hpo.metrics.extraction.euclidean_progress_oracle`). ``p`` is the agent's xy position, ``obs[:2]``:
+  (:func:`~gcrl_hpo.metrics.rank_stability.euclidean_progress_oracle`). ``p`` is the agent's xy position, ``obs[:2]``:
   a pointmaze observation *is* the xy, an antmaze / humanoidmaze observation starts with the torso's xy (qpos[:2]).
   Other datasets (manipulation, antsoccer, pixels) have no oracle.
 
@@ -34,7 +34,8 @@ import torch
 from gcrl_hpo.data.dataset import GoalDataset
 from gcrl_hpo.data.names import DatasetName, parse_dataset_name
 from gcrl_hpo.data.sampler import GoalSamplingConfig, MemberBatchSampler
-from gcrl_hpo.metrics.extraction import PAPER_K, euclidean_progress_oracle
+from gcrl_hpo.metrics.goal_discrimination import PAPER_K
+from gcrl_hpo.metrics.rank_stability import euclidean_progress_oracle
 
 __all__ = ["DiagnosticBatches", "Negatives", "maze_xy_dims"]
 

@@ -6,14 +6,15 @@ agent's AWR advantage ``A_alg(s, a, s', g)`` (:meth:`~gcrl_hpo.agents.base.Agent
 :mod:`gcrl_hpo.training.diagnostic_probe` (N = M_b · B anchors, each with its matched goal g⁺ and K negatives).
 
 For every member and batch m this gives ``A⁺ [B]`` and ``A⁻ [B, K]``, reduced by the pure functions of
-:mod:`gcrl_hpo.metrics.extraction` to the per-batch diagnostics D(λ, k, T, m):
+:mod:`gcrl_hpo.metrics.goal_discrimination` and :mod:`gcrl_hpo.metrics.awr_concentration` to the per-batch
+diagnostics D(λ, k, T, m):
 
 * ``fr_auc`` = Pr(ΔA^FR > 0) and ``gap`` = E[ΔA^FR], ΔA^FR_ij = A(s_i, a_i, g_i⁺) − A(s_i, a_i, g_ij⁻)
-  (:func:`~gcrl_hpo.metrics.extraction.future_random_separation`);
+  (:func:`~gcrl_hpo.metrics.goal_discrimination.future_random_separation`);
 * ``mrr`` = B⁻¹ Σ_i 1/r_i, r_i the rank of g_i⁺ among the K + 1 candidates (fractional ranks for ties;
-  :func:`~gcrl_hpo.metrics.extraction.mean_reciprocal_rank`); a random ranking gives H_256/256 ≈ 0.024;
+  :func:`~gcrl_hpo.metrics.goal_discrimination.mean_reciprocal_rank`); a random ranking gives H_256/256 ≈ 0.024;
 * ``ess``, ``top5``, ``saturation`` of w_i = min{exp(α A⁺_i), w_max} with the member's α and w_max = 100
-  (:func:`~gcrl_hpo.metrics.extraction.awr_concentration`); AWR-only: NaN for an agent whose ``extractor`` is not
+  (:func:`~gcrl_hpo.metrics.awr_concentration.awr_concentration`); AWR-only: NaN for an agent whose ``extractor`` is not
   ``"awr"`` (DDPG+BC weighs no samples); HIQL's per-level ones come from
   :mod:`gcrl_hpo.training.level_diagnostics`.
 
@@ -48,15 +49,9 @@ import numpy as np
 import torch
 
 from gcrl_hpo.agents.base import Agent
-from gcrl_hpo.metrics.extraction import (
-    DIAGNOSTIC_NAMES,
-    LEVEL_DIAGNOSTIC_NAMES,
-    PAPER_W_MAX,
-    awr_concentration,
-    future_random_separation,
-    matched_ranks,
-    mean_reciprocal_rank,
-)
+from gcrl_hpo.metrics.awr_concentration import PAPER_W_MAX, awr_concentration
+from gcrl_hpo.metrics.diagnostic_names import DIAGNOSTIC_NAMES, LEVEL_DIAGNOSTIC_NAMES
+from gcrl_hpo.metrics.goal_discrimination import future_random_separation, matched_ranks, mean_reciprocal_rank
 from gcrl_hpo.storage.raw_arrays import ARTIFACT_FORMAT
 from gcrl_hpo.training.diagnostic_probe import DiagnosticBatches
 from gcrl_hpo.training.level_diagnostics import level_concentrations
@@ -73,7 +68,7 @@ class MemberDiagnostics:
 
     Attributes:
         scalars: ``{name: [M] float64}`` for :data:`DIAGNOSTIC_NAMES` (and for HIQL
-            :data:`~gcrl_hpo.metrics.extraction.LEVEL_DIAGNOSTIC_NAMES`), the mean over the M_b batches.
+            :data:`~gcrl_hpo.metrics.diagnostic_names.LEVEL_DIAGNOSTIC_NAMES`), the mean over the M_b batches.
         per_batch: ``{name: [M, M_b] float64}``, D(λ, k, T, m).
         adv_matched: A⁺ ``[M, N]`` float32 (anchor n = m · B + i).
         matched_rank: r_n ``[M, N]`` float32, rank of g_n⁺ among its K + 1 candidates (1 = best, ties averaged).
@@ -237,7 +232,8 @@ def compute_diagnostics(
 
     All active members are evaluated together: one batched forward per chunk of the probe's distinct (anchor, goal)
     pairs (≤ N · (K + 1)), scattered back to ``[M, B, K + 1]`` per batch and reduced per member by the functions of
-    :mod:`gcrl_hpo.metrics.extraction`. A member's numbers depend only on its own parameter row and α.
+    :mod:`gcrl_hpo.metrics.goal_discrimination` and :mod:`gcrl_hpo.metrics.awr_concentration`. A member's numbers
+    depend only on its own parameter row and α.
 
     Args:
         agent: the members' agent (its :meth:`~gcrl_hpo.agents.base.Agent.advantage` is A_alg).
@@ -248,7 +244,8 @@ def compute_diagnostics(
             tensor) for members trained with their own w_max (e.g. ``trainer.hyper["w_max"]``).
         level_temperatures: HIQL only, ``{"low": [M], "high": [M]}`` the levels' temperatures α_l, α_h (default:
             ``temperatures`` for both); with them the result also holds
-            :data:`~gcrl_hpo.metrics.extraction.LEVEL_DIAGNOSTIC_NAMES` (:mod:`gcrl_hpo.training.level_diagnostics`).
+            :data:`~gcrl_hpo.metrics.diagnostic_names.LEVEL_DIAGNOSTIC_NAMES`
+            (:mod:`gcrl_hpo.training.level_diagnostics`).
         active: ``[M]`` bool, False for diverged members (NaN diagnostics, not evaluated); default all.
         chunk: (anchor, goal) pairs per forward call (per member); default from a memory budget (~32 MiB per
             activation tensor).

@@ -1,4 +1,5 @@
-"""HIQL's per-level AWR-weight diagnostics on the probe (:data:`~gcrl_hpo.metrics.extraction.LEVEL_DIAGNOSTIC_NAMES`).
+"""HIQL's per-level AWR-weight diagnostics on the probe
+(:data:`~gcrl_hpo.metrics.diagnostic_names.LEVEL_DIAGNOSTIC_NAMES`).
 
 HIQL weighs samples twice, so its concentration diagnostics come per level, on the probe's anchors ``i`` and matched
 goals ``g⁺ = s_{j⁺}`` (:class:`~gcrl_hpo.training.diagnostic_probe.DiagnosticBatches`), with ``k`` the agent's
@@ -7,7 +8,7 @@ goals ``g⁺ = s_{j⁺}`` (:class:`~gcrl_hpo.training.diagnostic_probe.Diagnosti
 * low level: ``A_l = V(s', w) − V(s, w)``, ``w = s_{min(i + k, f(i))}``, weights ``min{exp(α_l A_l), w_max}``;
 * high level: ``A_h = V(t, g⁺) − V(s, g⁺)``, ``t = s_{min(i + k, j⁺)}``, weights ``min{exp(α_h A_h), w_max}``;
 
-each reduced per validation batch to ESS, Top-5 and Sat (:func:`~gcrl_hpo.metrics.extraction.awr_concentration`),
+each reduced per validation batch to ESS, Top-5 and Sat (:func:`~gcrl_hpo.metrics.awr_concentration.awr_concentration`),
 named ``low_ess``, ``low_top5``, ``low_saturation``, ``high_ess``, ``high_top5``, ``high_saturation``.
 """
 
@@ -20,7 +21,8 @@ import numpy as np
 import torch
 
 from gcrl_hpo.agents.base import Agent
-from gcrl_hpo.metrics.extraction import LEVEL_DIAGNOSTIC_NAMES, awr_concentration
+from gcrl_hpo.metrics.awr_concentration import awr_concentration
+from gcrl_hpo.metrics.diagnostic_names import LEVEL_DIAGNOSTIC_NAMES
 
 __all__ = ["level_goal_indices", "level_concentrations"]
 

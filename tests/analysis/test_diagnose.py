@@ -24,7 +24,7 @@ from gcrl_hpo.data.loading import load_offline_data
 from gcrl_hpo.data.sampler import validation_batches
 from gcrl_hpo.errors import GcrlHpoError
 from gcrl_hpo.landscape.spec import spec_from_dict
-from gcrl_hpo.metrics.extraction import DIAGNOSTIC_NAMES, TRAINING_DIAGNOSTIC_NAMES
+from gcrl_hpo.metrics.diagnostic_names import DIAGNOSTIC_NAMES, TRAINING_DIAGNOSTIC_NAMES
 from gcrl_hpo.orchestration.phase_job import build_agent
 from gcrl_hpo.orchestration.runner import run_landscape
 from gcrl_hpo.storage.artifacts import download_bytes, open_artifact_store

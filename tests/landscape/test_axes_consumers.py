@@ -21,7 +21,8 @@ from gcrl_hpo.cli.plan import render_plan
 from gcrl_hpo.data.generation import generate_dataset
 from gcrl_hpo.landscape.design import landscape_design
 from gcrl_hpo.landscape.spec import spec_from_dict
-from gcrl_hpo.metrics.extraction import DIAGNOSTIC_NAMES, awr_concentration
+from gcrl_hpo.metrics.awr_concentration import awr_concentration
+from gcrl_hpo.metrics.diagnostic_names import DIAGNOSTIC_NAMES
 from gcrl_hpo.orchestration.phase_job import point_config
 from gcrl_hpo.orchestration.plan import (
     MeasurementCache,

@@ -9,7 +9,7 @@ import numpy as np
 import torch
 
 from gcrl_hpo.data.sampler import GoalSamplingConfig, validation_batches
-from gcrl_hpo.metrics.extraction import euclidean_progress_oracle
+from gcrl_hpo.metrics.rank_stability import euclidean_progress_oracle
 from gcrl_hpo.training.diagnostic_probe import DiagnosticBatches, maze_xy_dims
 
 SAMPLING = GoalSamplingConfig()

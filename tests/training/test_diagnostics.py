@@ -18,13 +18,9 @@ from gcrl_hpo.agents.base import Agent, AgentConfig
 from gcrl_hpo.agents.params import ParamSpec
 from gcrl_hpo.agents.registry import make_agent
 from gcrl_hpo.data.sampler import GoalSamplingConfig
-from gcrl_hpo.metrics.extraction import (
-    DIAGNOSTIC_NAMES,
-    awr_concentration,
-    future_random_separation,
-    mean_reciprocal_rank,
-    random_mrr,
-)
+from gcrl_hpo.metrics.awr_concentration import awr_concentration
+from gcrl_hpo.metrics.diagnostic_names import DIAGNOSTIC_NAMES
+from gcrl_hpo.metrics.goal_discrimination import future_random_separation, mean_reciprocal_rank, random_mrr
 from gcrl_hpo.storage.raw_arrays import diagnostics_npz_bytes, json_diagnostics, read_diagnostics_npz
 from gcrl_hpo.training.checkpoint import read_member_checkpoint
 from gcrl_hpo.training.diagnostic_probe import DiagnosticBatches, maze_xy_dims

@@ -56,7 +56,7 @@ A DDPG+BC landscape (``extractor = "ddpgbc"`` in its agent config) has no AWR we
 (:data:`AWR_ONLY_FOOTNOTE`); FR-AUC, Gap and MRR print as usual.
 
 Per-seed scalar diagnostics come from the trial attribute ``diagnostics`` (:data:`TrialAttr.DIAGNOSTICS`, keys
-:data:`~gcrl_hpo.metrics.extraction.DIAGNOSTIC_NAMES`); the raw arrays (tables 4, 8, 9) from a per-trial artifact
+:data:`~gcrl_hpo.metrics.diagnostic_names.DIAGNOSTIC_NAMES`); the raw arrays (tables 4, 8, 9) from a per-trial artifact
 found by :class:`~gcrl_hpo.analysis.stored_raw_arrays.StoredRawArrays` and decoded by :mod:`gcrl_hpo.storage.raw_arrays`
 (or any :data:`~gcrl_hpo.analysis.stored_raw_arrays.RawArraySource`).
 """

@@ -27,14 +27,9 @@ from gcrl_hpo.analysis.tables.formatting import (
     sorted_targets,
     value_footnote,
 )
-from gcrl_hpo.metrics.extraction import (
-    NORMALIZATIONS,
-    PAPER_W_MAX,
-    normalization_sensitivity,
-    oracle_rank_alignment,
-    seed_rank_stability,
-    wmax_sensitivity,
-)
+from gcrl_hpo.metrics.awr_concentration import PAPER_W_MAX
+from gcrl_hpo.metrics.rank_stability import oracle_rank_alignment, seed_rank_stability
+from gcrl_hpo.metrics.sensitivity import NORMALIZATIONS, normalization_sensitivity, wmax_sensitivity
 
 __all__ = ["advantage_rank_table", "normalization_table", "wmax_table"]
 

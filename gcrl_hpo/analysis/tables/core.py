@@ -19,8 +19,9 @@ import pandas as pd
 
 from gcrl_hpo.analysis.loading import LandscapeData
 from gcrl_hpo.analysis.stored_raw_arrays import RawArraySource
-from gcrl_hpo.metrics.extraction import PAPER_W_MAX_GRID, TRAIN_ESS
+from gcrl_hpo.metrics.diagnostic_names import TRAIN_ESS
 from gcrl_hpo.metrics.robustness import PAPER_SUBSAMPLE_SIZES
+from gcrl_hpo.metrics.sensitivity import PAPER_W_MAX_GRID
 from gcrl_hpo.storage.raw_arrays import RawArrays
 
 __all__ = [

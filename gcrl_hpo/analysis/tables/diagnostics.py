@@ -38,13 +38,8 @@ from gcrl_hpo.analysis.tables.formatting import (
     sorted_landscapes,
     sorted_targets,
 )
-from gcrl_hpo.metrics.extraction import (
-    DIAGNOSTIC_NAMES,
-    LEVEL_DIAGNOSTIC_NAMES,
-    TRAIN_ESS,
-    TRAIN_ESS_256,
-    random_mrr,
-)
+from gcrl_hpo.metrics.diagnostic_names import DIAGNOSTIC_NAMES, LEVEL_DIAGNOSTIC_NAMES, TRAIN_ESS, TRAIN_ESS_256
+from gcrl_hpo.metrics.goal_discrimination import random_mrr
 from gcrl_hpo.metrics.robustness import phase_resolved_correlation
 from gcrl_hpo.storage.schema import TrialAttr
 

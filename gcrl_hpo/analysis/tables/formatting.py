@@ -12,7 +12,7 @@ from typing import Any
 from gcrl_hpo.analysis.axes import Axis
 from gcrl_hpo.analysis.loading import LandscapeData
 from gcrl_hpo.analysis.tables.core import AWR_ONLY_FOOTNOTE, VALUE_FREE_FOOTNOTE
-from gcrl_hpo.metrics.extraction import AWR_ONLY_DIAGNOSTICS
+from gcrl_hpo.metrics.diagnostic_names import AWR_ONLY_DIAGNOSTICS
 
 __all__ = [
     "awr_footnote",

@@ -1,0 +1,24 @@
+"""Aggregation of a per-batch diagnostic to one value per configuration: D̃(λ) = K⁻¹ Σ_k M⁻¹ Σ_m D(λ, k, T, m)
+(:func:`aggregate_diagnostic`), the per-configuration mean used by the diagnostic-success scatter plots.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["aggregate_diagnostic"]
+
+
+def aggregate_diagnostic(values: object) -> np.ndarray:
+    """``D̃(λ) = K⁻¹ Σ_k M⁻¹ Σ_m D(λ, k, T, m)``: per-configuration mean of a per-batch diagnostic.
+
+    Args:
+        values: ``[N_configs, N_seeds, M]`` (or ``[N_configs, N_seeds]`` for one batch per seed).
+
+    Returns:
+        ``[N_configs]``. With equal M per seed the nested mean equals the plain mean over the trailing axes.
+    """
+    array = np.asarray(values, dtype=float)
+    if array.ndim not in (2, 3):
+        raise ValueError(f"values must be [N_configs, N_seeds(, M)], got {array.shape}")
+    return array.reshape(array.shape[0], -1).mean(axis=1)
