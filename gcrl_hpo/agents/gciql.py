@@ -84,34 +84,51 @@ class GCIQL(Agent):
         temperature: torch.Tensor,
         hyper: dict[str, torch.Tensor] | None = None,
     ):
-        cfg = self.config
+        value_loss, critic_loss, v, q, v_actor = self._value_and_critic_losses(params, target, batch, hyper)
+        actor_loss, actor_info = self._actor_loss(params, batch, v_actor, temperature, hyper)
+        info = {
+            "value/loss": value_loss.detach(),
+            "value/v_mean": v.detach().mean(dim=1),
+            "critic/loss": critic_loss.detach(),
+            "critic/q_mean": q.detach().mean(dim=(1, 2)),
+            "actor/loss": actor_loss.detach(),
+        }
+        info.update(actor_info)
+        return value_loss + critic_loss + actor_loss, info
+
+    def _value_and_critic_losses(self, params: Params, target: Params, batch: Batch, hyper):
+        """``(L_V, L_Q, V(s, g_v), Q_e(s, g_v, a), V(s, g_π))``; the last only for the AWR actor (else ``None``),
+        computed in the same pass as V(s', g_v)."""
         discount = self.member_value("discount", hyper)  # float, or [M, 1] per member
-        expectile = self.member_value("expectile", hyper)
         obs, next_obs, actions = batch["observations"], batch["next_observations"], batch["actions"]
         goals, actor_goals = batch["value_goals"], batch["actor_goals"]
         batch_size = obs.shape[1]
-        awr = cfg.extractor == "awr"
+        v_actor = None
         with torch.no_grad():
             target_q = self.critic(target, obs, goals, actions).min(dim=1).values  # Q̄(s, g_v, a)  [M, B]
-            if awr:  # one pass over both
+            if self.config.extractor == "awr":  # one pass over both
                 v_rest = self.value(params, torch.cat([next_obs, obs], 1), torch.cat([goals, actor_goals], 1))
                 next_v, v_actor = v_rest[:, :batch_size], v_rest[:, batch_size:]  # V(s', g_v), V(s, g_π)
             else:
                 next_v = self.value(params, next_obs, goals)  # V(s', g_v)
             q_target = batch["rewards"] + discount * batch["masks"] * next_v  # y  [M, B]
-
         v = self.value(params, obs, goals)
         diff = target_q - v
-        value_loss = (expectile_weight(diff.detach(), expectile) * diff.square()).mean(dim=1)
-
+        value_loss = (expectile_weight(diff.detach(), self.member_value("expectile", hyper)) * diff.square()).mean(
+            dim=1
+        )
         q = self.critic(params, obs, goals, actions)  # [M, 2, B]
         critic_loss = (q - q_target.unsqueeze(1)).square().mean(dim=2).sum(dim=1)
+        return value_loss, critic_loss, v, q, v_actor
 
-        num_hidden = len(cfg.actor_hidden)
-        if awr:
+    def _actor_loss(self, params: Params, batch: Batch, v_actor, temperature, hyper):
+        """AWR with ``A = min_e Q_e(s, g_π, a) − V(s, g_π)``, or DDPG+BC through the frozen critic."""
+        obs, actions, actor_goals = batch["observations"], batch["actions"], batch["actor_goals"]
+        num_hidden = len(self.config.actor_hidden)
+        if self.config.extractor == "awr":
             with torch.no_grad():
                 advantages = self.critic(params, obs, actor_goals, actions).min(dim=1).values - v_actor
-            actor_loss, actor_info = awr_actor_loss(
+            return awr_actor_loss(
                 params,
                 obs,
                 actor_goals,
@@ -122,27 +139,17 @@ class GCIQL(Agent):
                 self.member_value("w_max", hyper),
                 self.compute_dtype,
             )
-        else:
-            critic_params = frozen(params)
-            actor_loss, actor_info = ddpgbc_actor_loss(
-                params,
-                obs,
-                actor_goals,
-                actions,
-                lambda pi_actions: self.critic(critic_params, obs, actor_goals, pi_actions).min(dim=1).values,
-                temperature,
-                num_hidden,
-                self.compute_dtype,
-            )
-        info = {
-            "value/loss": value_loss.detach(),
-            "value/v_mean": v.detach().mean(dim=1),
-            "critic/loss": critic_loss.detach(),
-            "critic/q_mean": q.detach().mean(dim=(1, 2)),
-            "actor/loss": actor_loss.detach(),
-        }
-        info.update(actor_info)
-        return value_loss + critic_loss + actor_loss, info
+        critic_params = frozen(params)
+        return ddpgbc_actor_loss(
+            params,
+            obs,
+            actor_goals,
+            actions,
+            lambda pi_actions: self.critic(critic_params, obs, actor_goals, pi_actions).min(dim=1).values,
+            temperature,
+            num_hidden,
+            self.compute_dtype,
+        )
 
     @torch.no_grad()
     def advantage(self, params, observations, actions, next_observations, goals) -> torch.Tensor:
