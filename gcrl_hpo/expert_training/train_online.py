@@ -276,53 +276,20 @@ class OnlineSACTrainer:
         updates = 0
         eval_returns: np.ndarray | None = None
         last_report = (time.perf_counter(), 0, 0)
-
-        def recent_return() -> float | None:
-            means = [float(np.mean(r)) for r in recent if r]
-            return float(np.mean(means)) if means else None
-
         for step in range(1, cfg.total_steps + 1):
             actions = self.random_actions() if step < cfg.seed_steps else self.policy_actions(obs, False)
-            next_obs, rewards, masks, ended = self._step_envs(obs, actions)
-            self.replay.add(observations=obs, actions=actions, rewards=rewards, masks=masks, next_observations=next_obs)
-            episode_returns += rewards
-            obs = next_obs
-            for m in np.flatnonzero(ended):
-                recent[m].append(float(episode_returns[m]))
-                episode_returns[m] = 0.0
-                obs[m] = self.envs[m].reset()
+            obs = self._collect(obs, actions, episode_returns, recent)
             if self.replay.size >= cfg.seed_steps:
                 info = self.update()
                 updates += 1
-
             final = step == cfg.total_steps
             if step % cfg.eval_every == 0 or final:
                 eval_returns = self.evaluate(cfg.eval_episodes)
-                for m, curve in enumerate(curves):
-                    curve["eval"].append(
-                        {
-                            "env_steps": step,
-                            "return_mean": float(eval_returns[m].mean()),
-                            "return_std": float(eval_returns[m].std()),
-                        }
-                    )
+                _record_evaluation(curves, step, eval_returns)
             if step % cfg.log_every == 0 or final:
                 self._log_curves(curves, step, info, recent)
             if progress is not None and (step % report_every == 0 or final):
-                now = time.perf_counter()
-                seconds = max(now - last_report[0], 1e-9)
-                progress(
-                    OnlineProgress(
-                        env_steps=step,
-                        total_steps=cfg.total_steps,
-                        updates=updates,
-                        env_steps_per_second=(step - last_report[1]) / seconds,
-                        updates_per_second=(updates - last_report[2]) / seconds,
-                        recent_return=recent_return(),
-                        eval_returns=None if eval_returns is None else [float(r) for r in eval_returns.mean(axis=1)],
-                    )
-                )
-                last_report = (now, step, updates)
+                last_report = _report(progress, cfg.total_steps, step, updates, last_report, recent, eval_returns)
 
         assert eval_returns is not None
         return OnlineResult(
@@ -334,6 +301,18 @@ class OnlineSACTrainer:
             updates=updates,
             seconds=time.perf_counter() - started,
         )
+
+    def _collect(self, obs: np.ndarray, actions: np.ndarray, episode_returns: np.ndarray, recent: list) -> np.ndarray:
+        """One env step per member into the replay buffer; ended episodes' returns go to ``recent`` and their envs
+        reset. Returns the next observations."""
+        next_obs, rewards, masks, ended = self._step_envs(obs, actions)
+        self.replay.add(observations=obs, actions=actions, rewards=rewards, masks=masks, next_observations=next_obs)
+        episode_returns += rewards
+        for m in np.flatnonzero(ended):
+            recent[m].append(float(episode_returns[m]))
+            episode_returns[m] = 0.0
+            next_obs[m] = self.envs[m].reset()
+        return next_obs
 
     def _step_envs(self, obs: np.ndarray, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """One step of every member's env from ``obs``: next observations (``obs``'s shape and dtype), rewards, masks
@@ -458,3 +437,34 @@ def train_ant_experts(
     ]
     save_expert(path, trainer.actor_tensors(best), metadata, sidecar={"selected_member": best, "members": members})
     return result, path
+
+
+def _record_evaluation(curves: list[dict[str, Any]], step: int, eval_returns: np.ndarray) -> None:
+    """Each member's evaluation returns at ``step``, appended to its curve."""
+    for m, curve in enumerate(curves):
+        curve["eval"].append(
+            {
+                "env_steps": step,
+                "return_mean": float(eval_returns[m].mean()),
+                "return_std": float(eval_returns[m].std()),
+            }
+        )
+
+
+def _report(progress, total_steps: int, step: int, updates: int, last_report: tuple, recent: list, eval_returns):
+    """Call ``progress`` with the rates since ``last_report`` (time, step, updates); returns the new one."""
+    now = time.perf_counter()
+    seconds = max(now - last_report[0], 1e-9)
+    means = [float(np.mean(r)) for r in recent if r]
+    progress(
+        OnlineProgress(
+            env_steps=step,
+            total_steps=total_steps,
+            updates=updates,
+            env_steps_per_second=(step - last_report[1]) / seconds,
+            updates_per_second=(updates - last_report[2]) / seconds,
+            recent_return=float(np.mean(means)) if means else None,
+            eval_returns=None if eval_returns is None else [float(r) for r in eval_returns.mean(axis=1)],
+        )
+    )
+    return now, step, updates
