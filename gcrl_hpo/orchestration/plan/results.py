@@ -315,16 +315,16 @@ class LandscapePlan:
 
     def rows(self) -> list[tuple[str, str]]:
         """``(label, value)`` lines summarising the plan, in reading order (the CLI's tables hold the same)."""
-        t, mem, ev = self.training, self.memory, self.evaluation
-        batch = self.batch_members
-        rows = [
+        return [*self._measured_rows(), *self._memory_rows(), *self._phase_rows()]
+
+    def _measured_rows(self) -> list[tuple[str, str]]:
+        """The landscape, the device and what was measured on it: a step's speed and the evaluation's."""
+        t, ev, batch = self.training, self.evaluation, self.batch_members
+        structure = f"{structure_text(self.structure)} (measured; cheaper ones cost less)" if self.structure else None
+        return [
             ("landscape", f"{self.name}: {self.agent} on {self.dataset}"),
             ("device", f"{self.device} ({self.device_name})"),
-            *(
-                [("costliest structure", f"{structure_text(self.structure)} (measured; cheaper ones cost less)")]
-                if self.structure
-                else []
-            ),
+            *([("costliest structure", structure)] if structure else []),
             (
                 "training",
                 f"{t.member_steps_per_s:,.1f} member-steps/s measured at M = {t.members} "
@@ -332,33 +332,40 @@ class LandscapePlan:
             ),
             (
                 "evaluation",
-                f"{self.evaluation.env_steps_per_s(batch):,.0f} env steps/s for a batch of {batch} "
+                f"{ev.env_steps_per_s(batch):,.0f} env steps/s for a batch of {batch} "
                 f"({ev.lanes(batch)} lanes, episodes of {ev.episode_steps} steps)",
             ),
+        ]
+
+    def _memory_rows(self) -> list[tuple[str, str]]:
+        """Memory per member and per worker batch, the largest batch that fits, and the batches per phase."""
+        mem, batch = self.memory, self.batch_members
+        largest = (
+            "unknown"
+            if mem.max_members_per_worker is None
+            else f"{mem.max_members_per_worker:,} (whole configurations: {mem.max_members_per_worker_whole:,}) in "
+            f"{format_bytes(mem.device_memory_bytes)} {mem.device_memory_source}"
+        )
+        members = f"{self.members_per_phase:,} ({self.design_size} configurations × {self.seeds} seeds)"
+        return [
             ("memory: one member", f"{format_bytes(mem.one_member_bytes)} (state + one step; {mem.method})"),
             (
                 "memory: worker batch",
                 f"{format_bytes(mem.worker_bytes)} for {mem.worker_members} members"
                 + ("" if mem.worker_measured else " (extrapolated)"),
             ),
-            (
-                "largest members_per_worker",
-                "unknown"
-                if mem.max_members_per_worker is None
-                else f"{mem.max_members_per_worker:,} "
-                f"(whole configurations: {mem.max_members_per_worker_whole:,}) in "
-                f"{format_bytes(mem.device_memory_bytes)} {mem.device_memory_source}",
-            ),
-            (
-                "members per phase",
-                f"{self.members_per_phase:,} ({self.design_size} configurations × {self.seeds} seeds)",
-            ),
+            ("largest members_per_worker", largest),
+            ("members per phase", members),
             (
                 "worker batches per phase",
                 f"{self.batches_per_phase} of ≤ {batch} members; {self.rounds_per_phase} rounds with "
                 f"{self.workers} worker(s)",
             ),
         ]
+
+    def _phase_rows(self) -> list[tuple[str, str]]:
+        """Each phase's time (calibration first), the total and, where known, the GPU-hours."""
+        rows = []
         for p in self._all_phases():
             label = "calibration" if p.phase == 0 else f"phase {p.phase}"
             rows.append(
@@ -369,13 +376,12 @@ class LandscapePlan:
                     f"{format_seconds(p.diagnostics_seconds)}, checkpoints {format_seconds(p.checkpoint_seconds)})",
                 )
             )
+        startup = f", worker start-up {format_seconds(self.startup_seconds)}" if self.startup_seconds else ""
         rows.append(
             (
                 "total",
                 f"{format_seconds(self.total_seconds)} (training {format_seconds(self.train_seconds)}, evaluation "
-                f"{format_seconds(self.eval_seconds)}"
-                + (f", worker start-up {format_seconds(self.startup_seconds)}" if self.startup_seconds else "")
-                + f"); {self.member_steps:,} member-steps",
+                f"{format_seconds(self.eval_seconds)}{startup}); {self.member_steps:,} member-steps",
             )
         )
         if self.gpu_hours is not None:
