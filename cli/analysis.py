@@ -16,8 +16,8 @@ from gcrl_hpo.cli.console import console, user_errors
 from gcrl_hpo.cli.landscape import ArtifactsOption, StorageOption
 
 if TYPE_CHECKING:
-    from gcrl_hpo.analysis.diagnose import DiagnoseSettings, DiagnoseSummary
     from gcrl_hpo.analysis.diagnose_report import DiagnoseRequest
+    from gcrl_hpo.analysis.diagnose_settings import DiagnoseSettings, DiagnoseSummary
     from gcrl_hpo.landscape.spec import LandscapeSpec
 
 LandscapesArgument = typer.Argument(

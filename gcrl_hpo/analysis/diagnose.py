@@ -7,7 +7,10 @@ with other probe settings (batches, batch size, K, the negatives' kind, the prob
 the ``n × n`` cross-product of the states and goals of one validation batch (the paper: 256 × 256), against their
 distance — the agent's xy distance for mazes, ``‖s − g‖₂`` of the full observation otherwise (the paper's appendix
 figures; :mod:`gcrl_hpo.analysis.score_geometry`). A distance-aligned score gives a falling trend. What the command
-runs around this (the probe from the stored spec, the figure files) is :mod:`gcrl_hpo.analysis.diagnose_report`.
+runs around this (the probe from the stored spec, the figure files) is :mod:`gcrl_hpo.analysis.diagnose_report`; its
+settings and summaries are :mod:`~gcrl_hpo.analysis.diagnose_settings`, the trials' configurations and checkpoints
+:mod:`~gcrl_hpo.analysis.diagnose_trials`, the batched recomputation and its writes
+:mod:`~gcrl_hpo.analysis.diagnose_writer`.
 
 Every trial is recomputed with its own configuration, as its worker trained and diagnosed it: the spec's agent config
 with the trial's design point (a tuning study, which has no design, with its params). Trials of one network structure
@@ -21,7 +24,8 @@ Where the results go (a COMPLETE trial's attributes cannot change in Optuna, so 
   ``{"settings", "fingerprint", "updated", "configs": {config_index: {"trial_number", "diagnostics",
   "artifact"}}, "skipped": {config_index: why}, "score_geometry": {...}}``;
 * per configuration, the raw arrays as a study artifact in the trial-time layout
-  (:func:`recomputed_diagnostics_filename`), and per phase the score-geometry arrays (:func:`score_geometry_filename`).
+  (:func:`~gcrl_hpo.analysis.diagnose_settings.recomputed_diagnostics_filename`), and per phase the score-geometry
+  arrays (:func:`~gcrl_hpo.analysis.score_geometry.score_geometry_filename`).
 
 The analysis (``gcrl-hpo analyze/report``) reads recomputed diagnostics in place of the trial-time ones wherever they
 exist (``--diagnostics auto``, the default). A run that stops part-way keeps what it wrote; running again with the
@@ -31,11 +35,10 @@ retained (``[checkpoints] keep = "best"`` or ``"none"``) are listed as skipped.
 
 from __future__ import annotations
 
-import datetime as _dt
 import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -43,6 +46,9 @@ import optuna
 
 from gcrl_hpo.agents.base import Agent, AgentConfig
 from gcrl_hpo.agents.config import VALUE_FREE_AGENTS
+from gcrl_hpo.analysis.diagnose_settings import DiagnoseSettings, DiagnoseSummary, PhaseDiagnoseSummary
+from gcrl_hpo.analysis.diagnose_trials import TrialConfigurations, load_trial_checkpoints
+from gcrl_hpo.analysis.diagnose_writer import PhaseWriter, now
 from gcrl_hpo.analysis.score_geometry import (
     ScoreGeometry,
     score_geometry,
@@ -51,15 +57,9 @@ from gcrl_hpo.analysis.score_geometry import (
 from gcrl_hpo.data.fingerprint import dataset_fingerprint
 from gcrl_hpo.data.loading import OfflineData, load_offline_data
 from gcrl_hpo.errors import GcrlHpoError
-from gcrl_hpo.landscape.axes import structure_key
-from gcrl_hpo.landscape.design import DesignPoint, design_from_dicts
 from gcrl_hpo.landscape.spec import LandscapeSpec, spec_from_dict
-from gcrl_hpo.metrics.goal_discrimination import PAPER_K
 from gcrl_hpo.orchestration.manager import check_fingerprint, pick_best, stored_fingerprint
-from gcrl_hpo.orchestration.phase_job import build_agent, point_config
-from gcrl_hpo.orchestration.worker import trial_point
-from gcrl_hpo.storage.artifacts import ArtifactError, download_bytes, upload_bytes
-from gcrl_hpo.storage.raw_arrays import diagnostics_npz_bytes, json_diagnostics
+from gcrl_hpo.storage.artifacts import upload_bytes
 from gcrl_hpo.storage.schema import (
     StudyAttr,
     completed_configs,
@@ -67,189 +67,10 @@ from gcrl_hpo.storage.schema import (
     trial_record,
     write_study_attrs,
 )
-from gcrl_hpo.training.checkpoint import CheckpointError, MemberCheckpoint, read_member_checkpoint, stack_checkpoints
+from gcrl_hpo.training.checkpoint import MemberCheckpoint, stack_checkpoints
 from gcrl_hpo.training.diagnostic_probe import DiagnosticBatches, maze_xy_dims
-from gcrl_hpo.training.diagnostics import compute_diagnostics
 
-__all__ = [
-    "DiagnoseSettings",
-    "DiagnoseSummary",
-    "PhaseDiagnoseSummary",
-    "diagnose_landscape",
-    "recomputed_diagnostics_filename",
-]
-
-
-def recomputed_diagnostics_filename(landscape: str, phase: int, config_index: int) -> str:
-    return f"{landscape}_phase-{phase}_config-{config_index}_diagnostics-recomputed.npz"
-
-
-@dataclass(frozen=True)
-class DiagnoseSettings:
-    """The probe of a recomputation (defaults: the paper's M_b = 10 batches of B = 256 anchors, each ranked against
-    the B × B cross-goal matrix of its batch, ``negatives="cross"``, K = B − 1; ``"random"`` draws ``num_negatives``
-    uniformly random valid states instead).
-
-    ``geometry_size`` is n of the n × n score-geometry cross-product (256 in the paper; at most ``batch_size``).
-    """
-
-    num_batches: int = 10
-    batch_size: int = 256
-    num_negatives: int = PAPER_K
-    negatives: str = "cross"
-    seed: int = 0
-    geometry_size: int = 256
-
-    @classmethod
-    def from_spec(cls, spec: LandscapeSpec, **overrides: Any) -> DiagnoseSettings:
-        """The landscape's own ``[diagnostics]`` probe (batches, batch size, the kind of negatives and K: what its
-        workers used), with ``overrides`` (``None`` values ignored). ``gcrl-hpo diagnose`` overrides the kind with
-        the paper's ``"cross"`` unless told otherwise."""
-        base = {
-            "num_batches": spec.diagnostics.batches,
-            "batch_size": spec.diagnostics.batch_size,
-            "num_negatives": spec.diagnostics.negatives,
-            "negatives": spec.diagnostics.negative_goals,
-        }
-        base.update({k: v for k, v in overrides.items() if v is not None})
-        settings = cls(**base)
-        settings.validate()
-        return settings
-
-    def validate(self) -> None:
-        for name in ("num_batches", "batch_size", "num_negatives", "geometry_size"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise GcrlHpoError(f"diagnose: {name} = {value!r} must be a positive integer")
-        if self.negatives not in ("random", "cross"):
-            raise GcrlHpoError(f"diagnose: negatives = {self.negatives!r} must be 'random' or 'cross'")
-        if self.negatives == "cross" and self.batch_size < 2:
-            raise GcrlHpoError("diagnose: 'cross' negatives need a batch size of at least 2")
-
-    def to_dict(self, w_max: float) -> dict[str, Any]:
-        """The settings as stored; ``w_max``: the spec's base w_max (a w_max axis clips each member at its own)."""
-        return {
-            "num_batches": self.num_batches,
-            "batch_size": self.batch_size,
-            "num_negatives": self.batch_size - 1 if self.negatives == "cross" else self.num_negatives,
-            "negatives": self.negatives,
-            "seed": self.seed,
-            "w_max": float(w_max),
-        }
-
-
-@dataclass
-class PhaseDiagnoseSummary:
-    phase: int
-    recomputed: int = 0
-    reused: int = 0
-    skipped: dict[int, str] = field(default_factory=dict)
-    geometry: dict[str, Any] | None = None
-    seconds: float = 0.0
-
-
-@dataclass
-class DiagnoseSummary:
-    landscape: str
-    settings: dict[str, Any]
-    fingerprint: str
-    phases: list[PhaseDiagnoseSummary]
-    geometries: dict[int, ScoreGeometry]
-    agent: str = ""
-    dataset: str = ""
-
-
-def _now() -> str:
-    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
-
-
-class _Configurations:
-    """Every trial's own configuration and one agent per network structure (what its worker trained with).
-
-    A trial's configuration is the spec's agent config with its design point's values (a tuning study has no design:
-    its params), exactly as the worker resolved it (:func:`~gcrl_hpo.orchestration.worker.trial_point`,
-    :func:`~gcrl_hpo.orchestration.phase_job.point_config`); trials of one :func:`structure_key` share one agent, the
-    batch agent their worker built (:func:`~gcrl_hpo.orchestration.phase_job.build_agent`)."""
-
-    def __init__(self, spec: LandscapeSpec, data: OfflineData) -> None:
-        self.spec, self.data = spec, data
-        self.agents: dict[Any, Agent] = {}
-        self.resolved: dict[tuple[str, int], tuple[AgentConfig, Any]] = {}
-        self.designs: dict[str, dict[int, DesignPoint]] = {}
-
-    def add_design(self, study: optuna.Study) -> None:
-        records = study.user_attrs.get(StudyAttr.DESIGN) or []
-        self.designs[study.study_name] = {point.index: point for point in design_from_dicts(records)}
-
-    def of(self, study: optuna.Study, trial: optuna.trial.FrozenTrial) -> tuple[AgentConfig, Any, Agent]:
-        """``(the trial's configuration, its structure key, the agent of its structure)``; :class:`GcrlHpoError`
-        when its configuration cannot be read."""
-        key = (study.study_name, trial.number)
-        if key not in self.resolved:
-            try:
-                point = trial_point(self.spec, trial, self.designs.get(study.study_name, {}))
-                config = point_config(self.spec, point)
-            except (KeyError, ValueError, TypeError) as err:
-                raise GcrlHpoError(f"trial {trial.number}: its configuration cannot be read ({err})") from None
-            structure = structure_key(config)
-            if structure not in self.agents:
-                self.agents[structure] = build_agent(self.spec, self.data, [point])
-            self.resolved[key] = (config, structure)
-        config, structure = self.resolved[key]
-        return config, structure, self.agents[structure]
-
-
-def _close(a: float, b: float) -> bool:
-    return math.isclose(float(a), float(b), rel_tol=1e-9, abs_tol=0.0)
-
-
-def _load_checkpoints(
-    store: Any, trial: optuna.trial.FrozenTrial, agent: Agent, config: AgentConfig | None = None
-) -> tuple[list[MemberCheckpoint], str]:
-    """The trial's checkpoints in seed order, or ``([], why)`` when they cannot be read.
-
-    Each must be of ``agent`` (its name, dimensions and parameter count: a configuration of another width is refused)
-    and, with ``config`` (the trial's configuration), have been trained with its w_max (the member's own ``hyper``
-    value, else its batch's ``agent_config``)."""
-    record = trial_record(trial)
-    if not record.checkpoints:
-        return [], "no checkpoints recorded"
-    out = []
-    for seed in record.seeds:
-        source = f"checkpoint of trial {trial.number} seed {seed}"
-        try:
-            ref = record.checkpoint(seed)
-            data = download_bytes(store, ref.artifact_id, ref.sha256)
-            checkpoint = read_member_checkpoint(
-                data,
-                source=source,
-                agent=agent.name,
-                obs_dim=agent.obs_dim,
-                action_dim=agent.action_dim,
-                num_params=agent.layout.total,
-            )
-            if config is not None:
-                trained = _trained_w_max(checkpoint)
-                if trained is not None and not _close(trained, config.w_max):
-                    return [], (
-                        f"{source} was trained with w_max = {trained:g}, but the trial's configuration has "
-                        f"w_max = {config.w_max:g}"
-                    )
-            out.append(checkpoint)
-        except ArtifactError as err:
-            return [], f"checkpoint of seed {seed} not in the artifact store (not retained?): {err}"
-        except (CheckpointError, GcrlHpoError) as err:
-            return [], str(err)
-    return out, ""
-
-
-def _trained_w_max(checkpoint: MemberCheckpoint) -> float | None:
-    """The w_max a checkpoint's member trained with: its own (``Member.hyper``), else its batch's agent config."""
-    own = dict(checkpoint.metadata.get("member", {}).get("hyper") or [])
-    if "w_max" in own:
-        return float(own["w_max"])
-    stored = checkpoint.metadata.get("agent_config") or {}
-    return float(stored["w_max"]) if "w_max" in stored else None
+__all__ = ["diagnose_landscape"]
 
 
 def diagnose_landscape(
@@ -293,7 +114,7 @@ def diagnose_landscape(
         raise GcrlHpoError(f"landscape {landscape!r} has no phase {absent} in the storage (phases: {available})")
     data = data if data is not None else _landscape_data(storage, landscape, spec, dataset_dir)
     base = spec.agent_config()
-    configurations = _Configurations(spec, data)
+    configurations = TrialConfigurations(spec, data)
     xy_dims = maze_xy_dims(data.name)
     # One probe for every configuration: its goals follow the spec's base sampling, as every phase job's did.
     probe = DiagnosticBatches.build(
@@ -359,7 +180,7 @@ class _Run:
     storage: Any
     store: Any
     landscape: str
-    configurations: _Configurations
+    configurations: TrialConfigurations
     probe: DiagnosticBatches
     settings: DiagnoseSettings
     xy_dims: int | None
@@ -383,7 +204,7 @@ class _PhasePlan:
 def _plan_phase(
     study: optuna.Study,
     phase: int,
-    configurations: _Configurations,
+    configurations: TrialConfigurations,
     settings_dict: dict[str, Any],
     fingerprint: str,
     force: bool,
@@ -436,11 +257,11 @@ def _diagnose_phase(run: _Run, plan: _PhasePlan, progress: _Progress) -> None:
         groups.setdefault(structure, []).append((trial, config, agent))
     for group in groups.values():
         agent = group[0][2]
-        writer = _PhaseWriter(
+        writer = PhaseWriter(
             run.storage, run.store, study, run.landscape, phase, agent, run.probe, run.device, state, phase_summary
         )
         for trial, config, _ in group:
-            checkpoints, why = _load_checkpoints(run.store, trial, agent, config)
+            checkpoints, why = load_trial_checkpoints(run.store, trial, agent, config)
             if trial.number == best:
                 loaded[best] = checkpoints
             if not checkpoints:
@@ -454,7 +275,7 @@ def _diagnose_phase(run: _Run, plan: _PhasePlan, progress: _Progress) -> None:
     phase_summary.geometry = _phase_geometry(run, study, phase, plan.completed, loaded)
     if phase_summary.geometry is not None:
         state["score_geometry"] = phase_summary.geometry
-    state["updated"] = _now()
+    state["updated"] = now()
     write_study_attrs(study, **{StudyAttr.RECOMPUTED_DIAGNOSTICS: state})
     phase_summary.seconds = time.perf_counter() - start
 
@@ -473,72 +294,6 @@ class _Progress:
         self.done += members
         if self.callback and members:
             self.callback(self.done, self.total, f"phase {phase}")
-
-
-class _PhaseWriter:
-    """Collects trials' checkpoints up to a member budget, diagnoses them together and writes the results."""
-
-    def __init__(self, storage, store, study, landscape, phase, agent, probe, device, state, summary) -> None:
-        self.storage, self.store, self.study = storage, store, study
-        self.landscape, self.phase, self.agent, self.probe, self.device = landscape, phase, agent, probe, device
-        self.state, self.summary = state, summary
-        self.batch: list[tuple[optuna.trial.FrozenTrial, list[MemberCheckpoint], float]] = []
-
-    @property
-    def members(self) -> int:
-        return sum(len(checkpoints) for _, checkpoints, _ in self.batch)
-
-    def add(self, trial: optuna.trial.FrozenTrial, checkpoints: list[MemberCheckpoint], w_max: float) -> None:
-        """Collect ``trial``'s checkpoints (one per seed); ``w_max``: its configuration's AWR weight ceiling."""
-        self.batch.append((trial, checkpoints, float(w_max)))
-
-    def _level_temperatures(self) -> dict[str, list[float]]:
-        """HIQL's α_l and α_h per member: the trial's axis value, else the agent config's, else the trial's α."""
-        out: dict[str, list[float]] = {"low": [], "high": []}
-        for trial, checkpoints, _ in self.batch:
-            alpha = float(trial_record(trial).awr_temperature)
-            for level in out:
-                name = f"{level}_alpha"
-                configured = getattr(self.agent.config, name)
-                value = trial.params.get(name, configured if configured is not None else alpha)
-                out[level].extend([float(value)] * len(checkpoints))
-        return out
-
-    def flush(self) -> int:
-        """Diagnose the collected members, upload and record their results; return how many members that was."""
-        if not self.batch:
-            return 0
-        members = self.members
-        stacked = stack_checkpoints([c for _, cs, _ in self.batch for c in cs], self.device)
-        alphas = [float(trial_record(t).awr_temperature) for t, cs, _ in self.batch for _ in cs]
-        w_max = np.array([clip for _, cs, clip in self.batch for _ in cs], dtype=np.float64)
-        result = compute_diagnostics(
-            self.agent,
-            stacked.params,
-            self.probe,
-            alphas,
-            w_max=float(w_max[0]) if (w_max == w_max[0]).all() else w_max,  # one ceiling for all: a scalar
-            active=stacked.diverged_at < 0,
-            level_temperatures=self._level_temperatures() if self.agent.hierarchical else None,
-        )
-        row = 0
-        for trial, checkpoints, _ in self.batch:
-            rec = trial_record(trial)
-            part = result.select(range(row, row + len(checkpoints)))
-            row += len(checkpoints)
-            blob = diagnostics_npz_bytes(part.arrays(list(rec.seeds)))
-            filename = recomputed_diagnostics_filename(self.landscape, self.phase, int(rec.config_index))
-            artifact_id, digest = upload_bytes(self.study, self.store, blob, filename, self.storage)
-            self.state["configs"][str(rec.config_index)] = {
-                "trial_number": trial.number,
-                "diagnostics": json_diagnostics(part.per_member()),
-                "artifact": {"artifact_id": artifact_id, "sha256": digest},
-            }
-            self.summary.recomputed += 1
-        self.state["updated"] = _now()
-        write_study_attrs(self.study, **{StudyAttr.RECOMPUTED_DIAGNOSTICS: self.state})  # per batch: a stop keeps it
-        self.batch.clear()
-        return members
 
 
 def _phase_geometry(
@@ -563,7 +318,7 @@ def _phase_geometry(
         if best.number in loaded:
             checkpoints = loaded[best.number]
         else:
-            checkpoints = _load_checkpoints(run.store, best, agent, config)[0]
+            checkpoints = load_trial_checkpoints(run.store, best, agent, config)[0]
         if checkpoints:
             break
         trials.remove(best)

@@ -15,7 +15,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from gcrl_hpo.analysis.diagnose import DiagnoseSettings, DiagnoseSummary, diagnose_landscape
+from gcrl_hpo.analysis.diagnose import diagnose_landscape
+from gcrl_hpo.analysis.diagnose_settings import DiagnoseSettings, DiagnoseSummary
 from gcrl_hpo.analysis.publish import publish_landscape
 from gcrl_hpo.analysis.score_geometry import score_geometry_plot
 from gcrl_hpo.orchestration.manager import load_landscape_spec

@@ -10,7 +10,7 @@ for that module only):
 * :mod:`gcrl_hpo.metrics.awr_concentration` — AWR-weight concentration: ESS, Top-5 mass, saturation mass;
 * :mod:`gcrl_hpo.metrics.sensitivity` — w_max and advantage-normalisation sensitivity of the AWR concentration;
 * :mod:`gcrl_hpo.metrics.rank_stability` — advantage-rank stability across seeds and alignment with an oracle;
-* :mod:`gcrl_hpo.metrics.aggregation` — the per-configuration mean D̃(λ) of a per-batch diagnostic;
+* :mod:`gcrl_hpo.metrics.aggregation` — the paper's per-configuration mean D̃(λ) of a per-batch diagnostic;
 * :mod:`gcrl_hpo.metrics.arrays` — the input validation the diagnostics' modules share;
 * :mod:`gcrl_hpo.metrics.robustness` — phase-resolved correlation, phase mobility, subsampling stability,
   sampled-space sensitivity (R², partial dependence), fANOVA importances and their cosine distances, and their

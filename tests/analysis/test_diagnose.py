@@ -14,7 +14,8 @@ import pytest
 import torch
 from optuna.artifacts import get_all_artifact_meta
 
-from gcrl_hpo.analysis.diagnose import DiagnoseSettings, diagnose_landscape
+from gcrl_hpo.analysis.diagnose import diagnose_landscape
+from gcrl_hpo.analysis.diagnose_settings import DiagnoseSettings
 from gcrl_hpo.analysis.loading import load_landscape
 from gcrl_hpo.analysis.score_geometry import read_score_geometry
 from gcrl_hpo.analysis.stored_raw_arrays import StoredRawArrays

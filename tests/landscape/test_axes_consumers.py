@@ -15,7 +15,8 @@ import pytest
 from optuna.trial import TrialState
 
 from gcrl_hpo.agents.registry import make_agent
-from gcrl_hpo.analysis.diagnose import DiagnoseSettings, diagnose_landscape
+from gcrl_hpo.analysis.diagnose import diagnose_landscape
+from gcrl_hpo.analysis.diagnose_settings import DiagnoseSettings
 from gcrl_hpo.cli.console import console
 from gcrl_hpo.cli.plan import render_plan
 from gcrl_hpo.data.generation import generate_dataset

@@ -52,27 +52,14 @@ __all__ = ["compact_diagnostics_table", "phase_ess_table"]
 def compact_diagnostics_table(ctx: TableContext) -> Table:
     """Table 2: the seed means of the best configuration's diagnostics, one row per landscape."""
     rows, display, missing, inputs = [], [], no_target(ctx), []
-    described: list[str] = []
     probes: list[Probe] = []
     # HIQL's two levels get columns of their own where one of the landscapes is HIQL's (n/a for the others).
     levels = LEVEL_DIAGNOSTIC_NAMES if any(land.hierarchical for land, _ in ctx.with_target()) else ()
     for land, phase in sorted_targets(ctx.with_target()):
-        results = land.phase_results(phase)
-        best = best_config(land, phase, results)
+        best = best_config(land, phase, land.phase_results(phase))
         if best is None:  # no finite result (target_phase rules this out)
             continue
-        diag = best["diagnostics"] or {}
-        values = {}
-        absent = []
-        for name in DIAGNOSTIC_NAMES + levels:
-            if awr_only(name, land) or (name in LEVEL_DIAGNOSTIC_NAMES and not land.hierarchical):
-                values[name] = math.nan
-                continue
-            series = diag.get(name)
-            finite = [v for v in (series or ()) if math.isfinite(v)]
-            values[name] = float(np.mean(finite)) if finite else math.nan
-            if not finite:
-                absent.append(name)
+        values, absent = _seed_means(land, best["diagnostics"] or {}, levels)
         if absent:
             missing.append(
                 f"{land.name}: diagnostics {', '.join(absent)} of trial {int(best['trial_number'])} (config "
@@ -82,7 +69,6 @@ def compact_diagnostics_table(ctx: TableContext) -> Table:
         probe = best["probe"]
         probes.append(probe)
         inputs.append(_probe_input(land, probe))
-        described.append(probe.describe())
         rows.append(
             {
                 **ident(land, phase),
@@ -94,18 +80,43 @@ def compact_diagnostics_table(ctx: TableContext) -> Table:
                 "probe_source": probe.source,
             }
         )
-        display.append(
-            {
-                **ident_display(land, phase),
-                **{
-                    DIAGNOSTIC_LABELS[n]: NOT_APPLICABLE if awr_only(n, land) else fmt(values[n], 3)
-                    for n in DIAGNOSTIC_NAMES
-                },
-                **{DIAGNOSTIC_LABELS[n]: fmt(values[n], 3) if land.hierarchical else NOT_APPLICABLE for n in levels},
-                "Max success": fmt(best["value"]),
-                "Negatives": f"{probe.negatives} (K = {probe.num_negatives})",
-            }
-        )
+        display.append(_display_row(land, phase, values, best["value"], probe, levels))
+    extra = _negatives_caption(display, probes)
+    extra = join_text(extra, awr_footnote(land for land, _ in ctx.with_target()))
+    if levels:
+        extra = join_text(extra, LEVELS_FOOTNOTE)
+    return make_table("compact_diagnostics", rows, display, missing=missing, inputs=inputs, caption_extra=extra)
+
+
+def _seed_means(land, diag: dict, levels: tuple[str, ...]) -> tuple[dict[str, float], list[str]]:
+    """Each diagnostic's mean over the finite seeds (NaN where it does not apply to the landscape), and the names
+    that apply but have no finite value stored."""
+    values, absent = {}, []
+    for name in DIAGNOSTIC_NAMES + levels:
+        if awr_only(name, land) or (name in LEVEL_DIAGNOSTIC_NAMES and not land.hierarchical):
+            values[name] = math.nan
+            continue
+        finite = [v for v in (diag.get(name) or ()) if math.isfinite(v)]
+        values[name] = float(np.mean(finite)) if finite else math.nan
+        if not finite:
+            absent.append(name)
+    return values, absent
+
+
+def _display_row(land, phase: int, values: dict[str, float], success: float, probe: Probe, levels) -> dict[str, str]:
+    """One landscape's row as shown: n/a where a diagnostic does not apply."""
+    return {
+        **ident_display(land, phase),
+        **{DIAGNOSTIC_LABELS[n]: NOT_APPLICABLE if awr_only(n, land) else fmt(values[n], 3) for n in DIAGNOSTIC_NAMES},
+        **{DIAGNOSTIC_LABELS[n]: fmt(values[n], 3) if land.hierarchical else NOT_APPLICABLE for n in levels},
+        "Max success": fmt(success),
+        "Negatives": f"{probe.negatives} (K = {probe.num_negatives})",
+    }
+
+
+def _negatives_caption(display: list[dict[str, str]], probes: list[Probe]) -> str:
+    """What FR-AUC, Gap and MRR ranked against, and random MRR; one probe for all drops the Negatives column."""
+    described = [probe.describe() for probe in probes]
     if len(set(described)) == 1:
         for shown in display:
             del shown["Negatives"]
@@ -114,11 +125,7 @@ def compact_diagnostics_table(ctx: TableContext) -> Table:
         extra = "FR-AUC, Gap and MRR rank each matched goal against the negatives named in the column Negatives."
     else:
         extra = ""
-    extra = join_text(extra, _random_mrr_text(sorted({probe.num_negatives for probe in probes})))
-    extra = join_text(extra, awr_footnote(land for land, _ in ctx.with_target()))
-    if levels:
-        extra = join_text(extra, LEVELS_FOOTNOTE)
-    return make_table("compact_diagnostics", rows, display, missing=missing, inputs=inputs, caption_extra=extra)
+    return join_text(extra, _random_mrr_text(sorted({probe.num_negatives for probe in probes})))
 
 
 def _random_mrr_text(negatives: list[int]) -> str:
