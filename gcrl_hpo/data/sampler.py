@@ -135,6 +135,27 @@ def _device_table(array: np.ndarray, device: torch.device) -> torch.Tensor:
     return torch.from_numpy(host).to(device)
 
 
+def _checked_member_configs(
+    config: GoalSamplingConfig, member_configs: Sequence[GoalSamplingConfig] | None, members: int
+) -> tuple[GoalSamplingConfig, ...] | None:
+    """``member_configs`` as a tuple, one per member, each with ``config``'s geometric-sampling and ``gc_negative``
+    choices (members of one batch may differ only in the goal probabilities and the discount); ``None`` stays."""
+    if member_configs is None:
+        return None
+    configs = tuple(member_configs)
+    if len(configs) != members:
+        raise ValueError(f"{len(configs)} member sampling configs for {members} member seeds")
+    for pos, c in enumerate(configs):
+        for name in ("value_geom_sample", "actor_geom_sample", "gc_negative"):
+            if getattr(c, name) != getattr(config, name):
+                raise ValueError(
+                    f"member {pos}'s sampling config has {name}={getattr(c, name)!r} but the batch has "
+                    f"{getattr(config, name)!r}: members of one batch may differ only in the goal "
+                    "probabilities and the discount"
+                )
+    return configs
+
+
 class MemberBatchSampler:
     """Draws goal-conditioned batches ``[M, B, ·]`` for ``M`` members, each from its own generator.
 
@@ -184,8 +205,14 @@ class MemberBatchSampler:
         self._valid = np.ascontiguousarray(dataset.valid_indices, dtype=np.int64)
         self._traj_end = np.ascontiguousarray(dataset.trajectory_end, dtype=np.int64)
         self._num_valid = float(self._valid.shape[0])
-        self.member_configs: tuple[GoalSamplingConfig, ...] | None = None
-        if member_configs is None:
+        self.member_configs = _checked_member_configs(config, member_configs, len(seeds))
+        self._set_goal_rules(config, self.member_configs)
+        self._observations = _device_table(dataset.observations, self.device)
+        self._actions = _device_table(dataset.actions, self.device)
+
+    def _set_goal_rules(self, config: GoalSamplingConfig, configs: tuple[GoalSamplingConfig, ...] | None) -> None:
+        """The value and actor goal rules and 1 / log γ: the batch's, or each member's from ``configs``."""
+        if configs is None:
             self._inv_log_discount: float | np.ndarray = 1.0 / math.log(config.discount)
             self._value_rule = _GoalRule.make(
                 config.value_p_curgoal, config.value_p_trajgoal, config.value_geom_sample, _VALUE_ROWS
@@ -193,34 +220,20 @@ class MemberBatchSampler:
             self._actor_rule = _GoalRule.make(
                 config.actor_p_curgoal, config.actor_p_trajgoal, config.actor_geom_sample, _ACTOR_ROWS
             )
-        else:
-            configs = tuple(member_configs)
-            if len(configs) != len(seeds):
-                raise ValueError(f"{len(configs)} member sampling configs for {len(seeds)} member seeds")
-            for pos, c in enumerate(configs):
-                for name in ("value_geom_sample", "actor_geom_sample", "gc_negative"):
-                    if getattr(c, name) != getattr(config, name):
-                        raise ValueError(
-                            f"member {pos}'s sampling config has {name}={getattr(c, name)!r} but the batch has "
-                            f"{getattr(config, name)!r}: members of one batch may differ only in the goal "
-                            "probabilities and the discount"
-                        )
-            self.member_configs = configs
-            self._inv_log_discount = np.asarray([1.0 / math.log(c.discount) for c in configs], dtype=np.float64)
-            self._value_rule = _GoalRule.per_member(
-                [c.value_p_curgoal for c in configs],
-                [c.value_p_trajgoal for c in configs],
-                config.value_geom_sample,
-                _VALUE_ROWS,
-            )
-            self._actor_rule = _GoalRule.per_member(
-                [c.actor_p_curgoal for c in configs],
-                [c.actor_p_trajgoal for c in configs],
-                config.actor_geom_sample,
-                _ACTOR_ROWS,
-            )
-        self._observations = _device_table(dataset.observations, self.device)
-        self._actions = _device_table(dataset.actions, self.device)
+            return
+        self._inv_log_discount = np.asarray([1.0 / math.log(c.discount) for c in configs], dtype=np.float64)
+        self._value_rule = _GoalRule.per_member(
+            [c.value_p_curgoal for c in configs],
+            [c.value_p_trajgoal for c in configs],
+            config.value_geom_sample,
+            _VALUE_ROWS,
+        )
+        self._actor_rule = _GoalRule.per_member(
+            [c.actor_p_curgoal for c in configs],
+            [c.actor_p_trajgoal for c in configs],
+            config.actor_geom_sample,
+            _ACTOR_ROWS,
+        )
 
     @property
     def num_members(self) -> int:
