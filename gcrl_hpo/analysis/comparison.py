@@ -19,7 +19,7 @@ from collections.abc import Sequence
 import numpy as np
 from matplotlib.lines import Line2D
 
-from gcrl_hpo.analysis.figures import FigureResult, new_figure
+from gcrl_hpo.analysis.figure_common import FigureResult, new_figure
 from gcrl_hpo.analysis.loading import LandscapeData
 from gcrl_hpo.metrics.breadth import epsilon_mass
 

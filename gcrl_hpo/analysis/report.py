@@ -310,7 +310,8 @@ def _figures(
     store: Any | None = None,
     landscape_axes: Sequence[str] | None = None,
 ) -> list[tuple[str, str, Path]]:
-    from gcrl_hpo.analysis.figures import diagnostic_scatter_figure, landscape_figure
+    from gcrl_hpo.analysis.diagnostic_figures import diagnostic_scatter_figure
+    from gcrl_hpo.analysis.landscape_figures import landscape_figure
 
     drawn: list[tuple[str, str, Path]] = []
     for land in analysis.landscapes:
@@ -521,8 +522,8 @@ def write_report(
     """Write the report folder ``out`` (created; existing files of the same names are replaced). See the layout in
     the module docstring. ``artifact_store`` is where the stored score geometry (``gcrl-hpo diagnose``) is read from.
     ``landscape_axes``: the two axes of the landscape figures' 2-D slice (see
-    :func:`~gcrl_hpo.analysis.figures.landscape_figure`; a landscape without them is drawn on its default axes and
-    the index says so).
+    :func:`~gcrl_hpo.analysis.landscape_figures.landscape_figure`; a landscape without them is drawn on its default
+    axes and the index says so).
     Raises :class:`ReportError` when the folder cannot be written."""
     out = Path(out)
     report = Report(out=out)

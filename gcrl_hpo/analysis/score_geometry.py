@@ -147,9 +147,9 @@ def stored_score_geometries(record: Any, store: Any) -> tuple[dict[int, ScoreGeo
 
 
 def score_geometry_plot(landscape: str, agent: str, dataset: str, geometries: dict[int, ScoreGeometry]) -> Any:
-    """The hexbin figure (:func:`~gcrl_hpo.analysis.figures.score_geometry_figure`) of ``geometries``, one panel per
-    phase."""
-    from gcrl_hpo.analysis.figures import score_geometry_figure
+    """The hexbin figure (:func:`~gcrl_hpo.analysis.diagnostic_figures.score_geometry_figure`) of ``geometries``,
+    one panel per phase."""
+    from gcrl_hpo.analysis.diagnostic_figures import score_geometry_figure
 
     kinds = {g.distance_kind for g in geometries.values()}
     label = "xy distance ‖p(s) − p(g)‖" if kinds == {"xy"} else "‖s − g‖₂"

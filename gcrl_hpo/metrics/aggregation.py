@@ -1,7 +1,7 @@
 """Aggregation of a per-batch diagnostic to one value per configuration: the paper's D̃(λ) = K⁻¹ Σ_k M⁻¹ Σ_m
 D(λ, k, T, m) (:func:`aggregate_diagnostic`). The diagnostic-success scatter plots
-(``gcrl_hpo.analysis.figures.diagnostic_scatter_figure``) take the same mean over the evaluated seeds only, skipping a
-diverged seed's NaN, so they do not call this.
+(``gcrl_hpo.analysis.diagnostic_figures.diagnostic_scatter_figure``) take the same mean over the evaluated seeds
+only, skipping a diverged seed's NaN, so they do not call this.
 """
 
 from __future__ import annotations

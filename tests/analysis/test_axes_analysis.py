@@ -13,8 +13,8 @@ import pandas as pd
 import pytest
 
 from gcrl_hpo.analysis.export import RESULT_COLUMNS, results_frame
-from gcrl_hpo.analysis.figures import default_slice_axes, landscape_figure
 from gcrl_hpo.analysis.gp_fits import fit_gp_slice
+from gcrl_hpo.analysis.landscape_figures import default_slice_axes, landscape_figure
 from gcrl_hpo.analysis.loading import load_landscape
 from gcrl_hpo.analysis.publish import phase_note
 from gcrl_hpo.analysis.synthetic import build_synthetic_landscape

@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from gcrl_hpo.analysis.figures import diagnostic_scatter_figure
+from gcrl_hpo.analysis.diagnostic_figures import diagnostic_scatter_figure
 from gcrl_hpo.analysis.report import write_report
 from gcrl_hpo.analysis.synthetic import build_synthetic_landscape
 from gcrl_hpo.analysis.tables import AWR_ONLY_FOOTNOTE, NOT_APPLICABLE, VALUE_FREE_FOOTNOTE, analyze

@@ -12,8 +12,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from gcrl_hpo.analysis.figures import diagnostic_scatter_figure, landscape_figure
+from gcrl_hpo.analysis.diagnostic_figures import diagnostic_scatter_figure
 from gcrl_hpo.analysis.gp_fits import fit_gp_surface
+from gcrl_hpo.analysis.landscape_figures import landscape_figure
 from gcrl_hpo.analysis.loading import load_landscape
 from gcrl_hpo.analysis.report import latex_table, latex_text, markdown_table, write_report
 from gcrl_hpo.analysis.synthetic import build_synthetic_landscape

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from gcrl_hpo.analysis.figures import REGION_LEVELS, landscape_figure
+from gcrl_hpo.analysis.landscape_figures import REGION_LEVELS, landscape_figure
 from gcrl_hpo.analysis.loading import load_landscape
 from gcrl_hpo.analysis.synthetic import build_synthetic_landscape
 from gcrl_hpo.analysis.tables import AnalysisOptions, analyze

@@ -310,7 +310,7 @@ def tiny(dataset_dir: Path, name: str, **extra) -> dict:
 
 
 def test_a_landscape_sweeping_only_the_expectile_trains_and_is_analysed(tmp_path, dataset_dir):
-    from gcrl_hpo.analysis.figures import landscape_figure
+    from gcrl_hpo.analysis.landscape_figures import landscape_figure
     from gcrl_hpo.analysis.report import write_report
     from gcrl_hpo.analysis.tables import analyze
     from gcrl_hpo.cli.analysis import _slice_axes

@@ -1,58 +1,37 @@
-"""The paper's figures as matplotlib :class:`~matplotlib.figure.Figure` objects (Agg canvas; nothing is shown).
+"""The landscape figure: one landscape's response surfaces, a row of phases (the row shows mobility).
 
-* :func:`landscape_figure` — one landscape's response surfaces, a row of phases (the row shows mobility): a Gaussian
-  process regressor over (log₁₀ η, α) fitted to the seed-mean R_dist of the evaluated configurations, drawn as a
-  filled contour, with the configurations on top, the best one by that same R_dist starred, and the regions reaching
-  80 %, 90 % and 95 % of the best observed R_dist outlined (``value="value"`` draws all of it on the seed-mean
-  success, the star then the phase's best trial). The outlines are thresholds on the value; "top-10 %" elsewhere
-  (table 6) is a count of configurations, so the figure never uses those words. The surface is for the eye only:
-  every number in the tables comes from the raw evaluations. A landscape with more axes is drawn as the 2-D slice of
-  two of them (``axes=``; by default the two most important by fANOVA): the GP is fitted over every axis and drawn
-  with the others held at each phase's best configuration by the measure drawn, as the title and the caption say.
-  Pinned axes (``low == high``) are no axes of the figure (the caption names their values); a landscape with one
-  swept axis is drawn as a curve per phase: the GP mean ± one standard deviation over that axis, with the
-  configurations as dots.
-* :func:`score_geometry_figure` — hexbin density of the state–goal score against the goal distance over the
-  n × n state–goal cross-product of a validation batch, one panel per phase (``gcrl-hpo diagnose`` computes it).
-* :func:`diagnostic_scatter_figure` — per environment, one panel per diagnostic: the per-configuration diagnostic
-  D̃(λ) (seed mean) against the seed-mean success S̄_T(λ), coloured by algorithm, with the pooled linear trend and the
-  pooled Pearson r.
-
-Figures are built on :class:`~matplotlib.backends.backend_agg.FigureCanvasAgg` directly (no pyplot, no global
-backend switch); ``figure.savefig(path)`` writes PNG or PDF by the file's extension.
+:func:`landscape_figure` fits a Gaussian process regressor over (log₁₀ η, α) to the seed-mean R_dist of the evaluated
+configurations, drawn as a filled contour, with the configurations on top, the best one by that same R_dist starred,
+and the regions reaching 80 %, 90 % and 95 % of the best observed R_dist outlined (:data:`REGION_LEVELS`;
+``value="value"`` draws all of it on the seed-mean success, the star then the phase's best trial). The outlines are
+thresholds on the value; "top-10 %" elsewhere (table 6) is a count of configurations, so the figure never uses those
+words. The surface is for the eye only: every number in the tables comes from the raw evaluations. A landscape with
+more axes is drawn as the 2-D slice of two of them (``axes=``; by default the two most important by fANOVA,
+:func:`default_slice_axes`): the GP is fitted over every axis and drawn with the others held at each phase's best
+configuration by the measure drawn, as the title and the caption say. Pinned axes (``low == high``) are no axes of the
+figure (the caption names their values); a landscape with one swept axis is drawn as a curve per phase: the GP mean ±
+one standard deviation over that axis, with the configurations as dots. The GP fits are
+:mod:`gcrl_hpo.analysis.gp_fits`.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
 from gcrl_hpo.analysis.axes import Axis
+from gcrl_hpo.analysis.figure_common import FigureResult, new_figure
 from gcrl_hpo.analysis.gp_fits import fit_gp_curve, fit_gp_slice, fit_gp_surface
-from gcrl_hpo.analysis.loading import LandscapeData, best_config, diagnostic_matrix
-from gcrl_hpo.analysis.tables import DIAGNOSTIC_LABELS
+from gcrl_hpo.analysis.loading import LandscapeData, best_config
 from gcrl_hpo.errors import GcrlHpoError
-from gcrl_hpo.metrics.diagnostic_names import AWR_ONLY_DIAGNOSTICS
-from gcrl_hpo.metrics.robustness import pearson
 from gcrl_hpo.storage.schema import PARAM_NAMES
 
-__all__ = [
-    "REGION_LEVELS",
-    "SCATTER_DIAGNOSTICS",
-    "FigureResult",
-    "new_figure",
-    "default_slice_axes",
-    "diagnostic_scatter_figure",
-    "landscape_figure",
-    "score_geometry_figure",
-]
+__all__ = ["REGION_LEVELS", "default_slice_axes", "landscape_figure"]
 
 #: Fractions of the best observed value outlined on the surfaces, with their colours and line widths.
 REGION_LEVELS: tuple[tuple[float, str, float], ...] = (
@@ -60,19 +39,6 @@ REGION_LEVELS: tuple[tuple[float, str, float], ...] = (
     (0.90, "orange", 1.4),
     (0.95, "red", 1.8),
 )
-#: The diagnostics of the scatter figure (the five columns of the compact diagnostic table).
-SCATTER_DIAGNOSTICS: tuple[str, ...] = ("fr_auc", "gap", "mrr", "ess", "top5")
-
-
-@dataclass
-class FigureResult:
-    """A figure (``None`` if there was nothing to draw), the notes about what was left out, pooled statistics, and
-    a caption sentence saying what the figure shows where that is not obvious (e.g. a slice of a d-D landscape)."""
-
-    figure: Figure | None
-    missing: list[str] = field(default_factory=list)
-    stats: dict[str, float] = field(default_factory=dict)
-    caption: str = ""
 
 
 def _drawable_phases(
@@ -139,12 +105,6 @@ def _phase_title(ax: Any, landscape: LandscapeData, phase: int) -> None:
     ax.set_title(f"phase {phase}{done}", fontsize=10)
 
 
-def new_figure(width: float, height: float) -> Figure:
-    figure = Figure(figsize=(width, height), layout="constrained")
-    FigureCanvasAgg(figure)
-    return figure
-
-
 def _axis_title(axis: Axis, landscape: LandscapeData) -> str:
     if axis.name == "awr_temperature":
         return "α (AWR temperature)" if landscape.awr else f"α ({landscape.extractor_label} coefficient)"
@@ -208,9 +168,9 @@ def landscape_figure(
             (η, α) landscape; for one with more axes, the two most important by fANOVA
             (:func:`default_slice_axes`, on the last drawn phase). With more than two axes the GP is fitted over all
             of them and drawn with the others held at each phase's best configuration (the star), which the title and
-            :attr:`FigureResult.caption` say. Only swept axes can be named: an unknown or pinned axis raises
-            :class:`~gcrl_hpo.errors.GcrlHpoError` naming the swept ones. A landscape with one swept axis is drawn
-            as a curve per phase (``axes`` must then be left out).
+            :attr:`~gcrl_hpo.analysis.figure_common.FigureResult.caption` say. Only swept axes can be named: an
+            unknown or pinned axis raises :class:`~gcrl_hpo.errors.GcrlHpoError` naming the swept ones. A landscape
+            with one swept axis is drawn as a curve per phase (``axes`` must then be left out).
     """
     if axes is not None:
         names = tuple(axes)
@@ -257,117 +217,6 @@ def landscape_figure(
     figure.suptitle(f"{landscape.name}: {landscape.algorithm} on {landscape.environment}", fontsize=11)
     caption = f"Axes (η, α); {landscape.pinned_text}." if landscape.pinned_axes else ""
     return FigureResult(figure, missing, caption=caption)
-
-
-def diagnostic_scatter_figure(
-    members: Sequence[tuple[LandscapeData, int]], diagnostics: Sequence[str] = SCATTER_DIAGNOSTICS
-) -> FigureResult:
-    """Success against each diagnostic per configuration, pooled over the landscapes of ``members``.
-
-    Args:
-        members: ``(landscape, phase T)`` pairs, normally every algorithm of one environment.
-        diagnostics: the per-seed diagnostics to plot (default the compact table's five).
-
-    Returns:
-        :class:`FigureResult` with ``stats = {f"r_{name}": pooled Pearson r, f"p_{name}": its p}``.
-    """
-    missing: list[str] = []
-    points: dict[str, list[tuple[str, np.ndarray, np.ndarray]]] = {name: [] for name in diagnostics}
-    for land, phase in members:
-        rows = land.phase_results(phase)
-        for name in diagnostics:
-            if not land.has_value:
-                continue  # GCBC: no value, no diagnostic (the caption says so)
-            if name in AWR_ONLY_DIAGNOSTICS and not land.awr:
-                continue  # ESS, Top-5, Sat: not applicable to a DDPG+BC landscape (the caption says so)
-            values, has = diagnostic_matrix(rows, name)
-            if not has.any():
-                missing.append(f"{land.name} phase {phase}: no per-seed diagnostic {name!r}")
-                continue
-            per_config = np.nanmean(values[has], axis=1)  # D̃(λ): mean over the evaluated seeds
-            points[name].append((land.algorithm, per_config, rows["value"].to_numpy(float)[has]))
-    drawable = [name for name in diagnostics if points[name]]
-    if not drawable:
-        return FigureResult(None, missing)
-    # A grid of at most three columns (two rows for the default five diagnostics: it fits a paper's column).
-    columns = min(3, len(drawable))
-    rows_count = math.ceil(len(drawable) / columns)
-    figure = new_figure(2.3 * columns, 2.2 * rows_count + 0.6)
-    grid_axes = figure.subplots(rows_count, columns, squeeze=False, sharey=True)
-    axes = list(grid_axes.reshape(-1)[: len(drawable)])
-    for spare in grid_axes.reshape(-1)[len(drawable) :]:
-        spare.set_axis_off()
-    colors = {}
-    palette = ["tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink", "tab:gray"]
-    stats: dict[str, float] = {}
-    for ax, name in zip(axes, drawable, strict=True):
-        xs, ys = [], []
-        for label, x, y in points[name]:
-            color = colors.setdefault(label, palette[len(colors) % len(palette)])
-            ax.scatter(x, y, s=12, c=color, alpha=0.75, linewidths=0, label=label)
-            xs.append(x)
-            ys.append(y)
-        x_all, y_all = np.concatenate(xs), np.concatenate(ys)
-        r, p = pearson(x_all, y_all)
-        stats[f"r_{name}"], stats[f"p_{name}"] = r, p
-        if math.isfinite(r):
-            slope, intercept = np.polyfit(x_all, y_all, 1)
-            grid = np.linspace(x_all.min(), x_all.max(), 20)
-            ax.plot(grid, slope * grid + intercept, linestyle="--", color="black", linewidth=1)
-        ax.set_title(f"pooled r = {r:.2f}" if math.isfinite(r) else "pooled r: n/a", fontsize=8)
-        ax.set_xlabel(DIAGNOSTIC_LABELS[name], fontsize=8)
-        ax.tick_params(labelsize=7)
-    for row in grid_axes:
-        row[0].set_ylabel("success S̄_T(λ)", fontsize=8)
-    handles = [Line2D([], [], marker="o", color=c, linestyle="", label=label) for label, c in colors.items()]
-    figure.legend(handles=handles, loc="outside lower center", ncol=max(1, len(handles)), fontsize=8, frameon=False)
-    environments = sorted({land.environment for land, _ in members})
-    figure.suptitle(f"{', '.join(environments)}: success vs. diagnostics per configuration", fontsize=10)
-    skipped = sorted({land.algorithm for land, _ in members if land.has_value and not land.awr})
-    captions = []
-    if skipped and any(name in AWR_ONLY_DIAGNOSTICS for name in drawable):
-        captions.append(
-            f"The ESS and Top-5 panels leave out {', '.join(skipped)}: they apply only to AWR (n/a for DDPG+BC)."
-        )
-    value_free = sorted({land.algorithm for land, _ in members if not land.has_value})
-    if value_free:
-        captions.append(
-            f"Every panel leaves out {', '.join(value_free)}: it learns no value (its diagnostics are n/a)."
-        )
-    return FigureResult(figure, missing, stats, " ".join(captions))
-
-
-def score_geometry_figure(
-    panels: Sequence[tuple[str, np.ndarray, np.ndarray]], distance_label: str, title: str, gridsize: int = 40
-) -> FigureResult:
-    """Hexbin density of score against distance, one panel per ``(label, distance [n], score [S, n])``.
-
-    The seeds' scores are pooled (each seed against the shared distances); the panel title gives the pooled Pearson r
-    (a distance-aligned score has r < 0). Non-finite scores (diverged seeds) are left out.
-    """
-    drawable, missing, stats = [], [], {}
-    for label, distance, score in panels:
-        x = np.tile(np.asarray(distance, dtype=float), np.atleast_2d(score).shape[0])
-        y = np.asarray(score, dtype=float).reshape(-1)
-        keep = np.isfinite(x) & np.isfinite(y)
-        if keep.sum() < 2:
-            missing.append(f"{label}: no finite scores to draw")
-            continue
-        drawable.append((label, x[keep], y[keep]))
-    if not drawable:
-        return FigureResult(None, missing)
-    figure = new_figure(3.2 * len(drawable), 3.2)
-    axes = figure.subplots(1, len(drawable), squeeze=False)[0]
-    for ax, (label, x, y) in zip(axes, drawable, strict=True):
-        image = ax.hexbin(x, y, gridsize=gridsize, bins="log", cmap="viridis", mincnt=1, linewidths=0)
-        r, p = pearson(x, y)
-        stats[f"r_{label}"], stats[f"p_{label}"] = r, p
-        ax.set_title(f"{label} (r = {r:.2f})" if math.isfinite(r) else label, fontsize=9)
-        ax.set_xlabel(distance_label)
-        figure.colorbar(image, ax=ax, label="count (log)")
-    axes[0].set_ylabel("state–goal score")
-    figure.suptitle(title, fontsize=10)
-    return FigureResult(figure, missing, stats)
 
 
 def _slice_figure(
