@@ -159,21 +159,29 @@ def run_jax(args: argparse.Namespace, out: Path) -> float:
 
 
 def run_ours(args: argparse.Namespace, saved, float64: bool = False):
-    """Our trainer from JAX's initial parameters on JAX's batches: ``(trainer, {loss: [steps]}, our own sampler)``.
+    """Our agent (the default config at ``--hidden`` and ``--batch``) on the dataset, in :func:`lockstep` with the
+    saved JAX run."""
+    from gcrl_hpo.agents.registry import make_agent
+    from gcrl_hpo.data.loading import load_offline_data
+
+    data = load_offline_data(args.dataset, args.dataset_dir, download=False)
+    agent = make_agent(args.agent, our_config(args), data.train.obs_dim, data.train.action_dim)
+    return lockstep(agent, data.train, saved, args.steps, float64)
+
+
+def lockstep(agent, dataset, saved, steps: int, float64: bool = False):
+    """Our trainer (one member) from JAX's initial parameters on JAX's batches: ``(trainer, {our loss name: [steps]},
+    our own sampler of ``dataset``)``; ``dataset`` only builds the trainer (its sampler is set aside).
 
     ``float64``: parameters, moments, target and batches in float64 (the losses compute in the parameters' dtype),
     the control run: the float32 runs' distance from it is what their rounding alone grows into."""
     import torch
 
     from gcrl_hpo.agents.optim import AdamState
-    from gcrl_hpo.agents.registry import make_agent
-    from gcrl_hpo.data.loading import load_offline_data
     from gcrl_hpo.training.train import Member, MemberTrainer, TrainState
 
-    data = load_offline_data(args.dataset, args.dataset_dir, download=False)
-    config = our_config(args)
-    agent = make_agent(args.agent, config, data.train.obs_dim, data.train.action_dim)
-    trainer = MemberTrainer(agent, data.train, [Member(0, 0, config.learning_rate, config.awr_temperature)])
+    config = agent.config
+    trainer = MemberTrainer(agent, dataset, [Member(0, 0, config.learning_rate, config.awr_temperature)])
     state = trainer.state
     state.params.copy_(flat_row(agent, saved, "init"))
     if state.target is not None:
@@ -184,10 +192,10 @@ def run_ours(args: argparse.Namespace, saved, float64: bool = False):
         target = state.target.double() if state.target is not None else None
         trainer.state = TrainState(params, target, AdamState.zeros_like(params), state.steps, state.diverged_at)
     own = trainer.sampler
-    keys = list(own.sample(args.batch))
-    trainer.sampler = RecordedBatches(args.agent, saved, keys, dtype)
-    losses: dict[str, list[float]] = {name: [] for name in LOCKSTEP_LOSSES[args.agent]}
-    for _ in range(args.steps):
+    keys = list(own.sample(config.batch_size))
+    trainer.sampler = RecordedBatches(agent.name, saved, keys, dtype)
+    losses: dict[str, list[float]] = {name: [] for name in LOCKSTEP_LOSSES[agent.name]}
+    for _ in range(steps):
         info = trainer.step()
         for name in losses:
             losses[name].append(float(info[name][0]))

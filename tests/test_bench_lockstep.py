@@ -83,3 +83,33 @@ def test_sampler_statistics_of_a_hand_made_batch(load_bench):
     assert stats["‖next_observations − s‖"].tolist() == [1.0, 0.0]
     assert "next_observations = s" not in stats
     assert stats["masks"].tolist() == [1.0, 0.0]
+
+
+# The configs of the recorded OGBench runs (tests/fixtures/ogbench_lockstep/README.md), as our configs.
+RECORDED = Path(__file__).parent / "fixtures" / "ogbench_lockstep"
+
+
+def _recorded_config(name: str):
+    config = agent_class(name).default_config().replace(actor_hidden=(8, 8), value_hidden=(8, 8), batch_size=16)
+    return config.replace(latent_dim=16) if name in ("qrl", "crl") else config
+
+
+@pytest.mark.parametrize("name", AGENT_NAMES)
+def test_five_steps_reproduce_ogbench_recorded_losses_and_parameters(load_bench, goal_dataset_factory, name):
+    bench = load_bench("bench_lockstep")
+    saved = dict(np.load(RECORDED / f"{name}.npz"))
+    agent = make_agent(name, _recorded_config(name), 2, 2)
+    trainer, losses, _ = bench.lockstep(agent, goal_dataset_factory(obs_dim=2, action_dim=2), saved, steps=5)
+    for ours, theirs in bench.LOCKSTEP_LOSSES[name].items():
+        np.testing.assert_allclose(losses[ours], saved[f"info/{theirs}"], rtol=1e-4, atol=1e-6, err_msg=ours)
+    init, final = (agent.layout.unpack(bench.flat_row(agent, saved, stage)) for stage in ("init", "final"))
+    ours = agent.layout.unpack(trainer.state.params)
+    # QRL's latent bias: the IQE distance of φ(s), φ(g) does not change when both shift alike, so its exact gradient
+    # is 0. OGBench's sums cancel to exactly 0 (φ(s) and φ(g) are separate passes); ours, one pass over [s; s'; g],
+    # leave a float32 residue near Adam's ε, which moves it by a fraction of η per step, and nothing else.
+    invariant = {f"value/phi/{len(agent.config.value_hidden)}/b"} if name == "qrl" else set()
+    moved = sum(float((final[n] - init[n]).square().sum()) for n in final) ** 0.5
+    apart = sum(float((ours[n] - final[n]).square().sum()) for n in final if n not in invariant) ** 0.5
+    assert moved > 0 and apart < 1e-3 * moved
+    for n in invariant:
+        assert float((ours[n] - final[n]).abs().max()) < 5 * agent.config.learning_rate  # at most η per step
