@@ -90,12 +90,27 @@ def phase_note(study: optuna.Study, figures: list[str] | None = None) -> str:
     record = PhaseRecord.from_study(study.study_name, study.user_attrs)
     spec = record.spec or {}
     trials = [trial_record(t) for t in completed_configs(study, strict=False).values()]
-    design_size = len(record.design or []) or len(trials)
+    lines = [*_note_heading(record, spec, len(trials)), *_note_metrics(study)]
+    if trials:
+        lines += _note_trial_table(study, record, spec, trials)
+    if figures is None:
+        metas = get_all_artifact_meta(study)
+        figures = sorted({m.filename for m in metas if m.filename.endswith((".png", ".pdf"))})
+    if figures:
+        lines.append("Figures attached to this study (Artifacts): " + ", ".join(f"`{name}`" for name in figures) + ".")
+    else:
+        lines.append(f"No figures attached yet: `gcrl-hpo report {record.landscape} --out DIR` draws and attaches.")
+    return "\n".join(lines) + "\n"
+
+
+def _note_heading(record: PhaseRecord, spec: dict[str, Any], done: int) -> list[str]:
+    """The note's title, the phase's progress line and its lineage."""
+    design_size = len(record.design or []) or done
     phases = f" of {record.num_phases}" if record.num_phases else ""
     lines = [f"## {record.landscape}: phase {record.phase}{phases}", ""]
     lines.append(
         f"{str(spec.get('agent', '?')).upper()} on {spec.get('dataset', '?')}; steps {record.start_step} → "
-        f"{record.end_step}; {len(trials)}/{design_size} configurations complete"
+        f"{record.end_step}; {done}/{design_size} configurations complete"
         + (" (phase complete)." if record.complete else " (phase running).")
     )
     lines.append("")
@@ -108,39 +123,41 @@ def phase_note(study: optuna.Study, figures: list[str] | None = None) -> str:
             f"{lineage.config_index}) of phase {lineage.from_phase}, the best of that phase."
         )
     lines.append("")
+    return lines
+
+
+def _note_metrics(study: optuna.Study) -> list[str]:
+    """Breadth and success of the phase so far (nothing before any configuration is done)."""
     metrics = phase_metrics(study)
-    if metrics is not None:
-        lines.append(
-            f"ρ0.9 = {_cell(metrics['rho_0.9'], 3)}, ρ0.8 = {_cell(metrics['rho_0.8'], 3)}, max success = "
-            f"{_cell(metrics['max_success'], 3)}, mean success = {_cell(metrics['mean_success'], 3)} (over the "
-            f"{metrics['configs_done']} configurations' seed-mean success)."
-        )
-        lines.append("")
+    if metrics is None:
+        return []
+    return [
+        f"ρ0.9 = {_cell(metrics['rho_0.9'], 3)}, ρ0.8 = {_cell(metrics['rho_0.8'], 3)}, max success = "
+        f"{_cell(metrics['max_success'], 3)}, mean success = {_cell(metrics['mean_success'], 3)} (over the "
+        f"{metrics['configs_done']} configurations' seed-mean success).",
+        "",
+    ]
+
+
+def _note_trial_table(study: optuna.Study, record: PhaseRecord, spec: dict[str, Any], trials: list) -> list[str]:
+    """One row per complete configuration (η, α, any other axis, success, R_dist, trial), the best starred."""
     best = record.best.config_index if record.best is not None else None
     extra = [name for name in (spec.get("search_space") or {}) if name not in PARAM_NAMES]
-    if trials:
-        head = "".join(f" {name} |" for name in extra)
-        lines += [
-            f"| config | η | α |{head} success | R_dist | trial | |",
-            "|---:|---:|---:|" + "---:|" * len(extra) + "---:|---:|---:|:---|",
-        ]
-        params = {t.number: t.params for t in completed_configs(study, strict=False).values()}
-        for trial in sorted(trials, key=lambda t: t.config_index or 0):
-            star = "★ best" if trial.config_index == best else ""
-            cells = "".join(f" {_param(params.get(trial.number, {}).get(name))} |" for name in extra)
-            lines.append(
-                f"| {trial.config_index} | {trial.learning_rate:.2e} | {trial.awr_temperature:.2f} |{cells} "
-                f"{_cell(trial.value)} | {_cell(trial.mean_r_dist)} | {trial.number} | {star} |"
-            )
-        lines.append("")
-    if figures is None:
-        metas = get_all_artifact_meta(study)
-        figures = sorted({m.filename for m in metas if m.filename.endswith((".png", ".pdf"))})
-    if figures:
-        lines.append("Figures attached to this study (Artifacts): " + ", ".join(f"`{name}`" for name in figures) + ".")
-    else:
-        lines.append(f"No figures attached yet: `gcrl-hpo report {record.landscape} --out DIR` draws and attaches.")
-    return "\n".join(lines) + "\n"
+    head = "".join(f" {name} |" for name in extra)
+    lines = [
+        f"| config | η | α |{head} success | R_dist | trial | |",
+        "|---:|---:|---:|" + "---:|" * len(extra) + "---:|---:|---:|:---|",
+    ]
+    params = {t.number: t.params for t in completed_configs(study, strict=False).values()}
+    for trial in sorted(trials, key=lambda t: t.config_index or 0):
+        star = "★ best" if trial.config_index == best else ""
+        cells = "".join(f" {_param(params.get(trial.number, {}).get(name))} |" for name in extra)
+        lines.append(
+            f"| {trial.config_index} | {trial.learning_rate:.2e} | {trial.awr_temperature:.2f} |{cells} "
+            f"{_cell(trial.value)} | {_cell(trial.mean_r_dist)} | {trial.number} | {star} |"
+        )
+    lines.append("")
+    return lines
 
 
 def write_phase_note(study: optuna.Study, figures: list[str] | None = None) -> bool:

@@ -110,6 +110,22 @@ def seed_variance_table(ctx: TableContext) -> Table:
 # -- 6 -----------------------------------------------------------------------------------------------------------------
 
 
+def _transition_mobility(land, a: int, b: int, fraction: float) -> tuple[int, float, float]:
+    """Phases a → b over the configurations both hold: the top set's size, its Jaccard overlap and its centroid
+    drift in u(λ) (every axis min–max scaled after log where the axis is log: (log η, α) for the paper's plane)."""
+    ra, rb = land.phase_results(a), land.phase_results(b)
+    common = sorted(set(ra["config_index"]) & set(rb["config_index"]))
+    ra = ra.set_index("config_index").loc[common]
+    rb = rb.set_index("config_index").loc[common]
+    coords = axis_unit_coordinates(
+        {axis.name: ra[axis.name].to_numpy(float) for axis in land.axes},
+        log=[axis.name for axis in land.axes if axis.log],
+    )
+    top_a = top_set(ra["value"].to_numpy(float), fraction)
+    top_b = top_set(rb["value"].to_numpy(float), fraction)
+    return int(len(top_a)), jaccard(top_a, top_b), centroid_drift(coords, top_a, top_b)
+
+
 def phase_mobility_table(ctx: TableContext) -> Table:
     """Table 6: one row per landscape with two adjacent complete phases, and the per-environment summary."""
     rows, display, missing = [], [], []
@@ -126,20 +142,8 @@ def phase_mobility_table(ctx: TableContext) -> Table:
         shown: dict[str, Any] = ident_display(land)
         js, ds = [], []
         for a, b in pairs:
-            ra, rb = land.phase_results(a), land.phase_results(b)
-            common = sorted(set(ra["config_index"]) & set(rb["config_index"]))
-            ra = ra.set_index("config_index").loc[common]
-            rb = rb.set_index("config_index").loc[common]
-            # u(λ) over every axis, min–max scaled after log where the axis is log: (log η, α) for the paper's plane
-            coords = axis_unit_coordinates(
-                {axis.name: ra[axis.name].to_numpy(float) for axis in land.axes},
-                log=[axis.name for axis in land.axes if axis.log],
-            )
-            top_a = top_set(ra["value"].to_numpy(float), fraction)
-            top_b = top_set(rb["value"].to_numpy(float), fraction)
-            j = jaccard(top_a, top_b)
-            d = centroid_drift(coords, top_a, top_b)
-            row["top_q"] = int(len(top_a))
+            top_q, j, d = _transition_mobility(land, a, b, fraction)
+            row["top_q"] = top_q
             row[f"jaccard_{a}_{b}"] = j
             row[f"drift_{a}_{b}"] = d
             shown[f"J {a}→{b}"] = fmt(j, 3)
