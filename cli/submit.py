@@ -151,7 +151,8 @@ def submit_command(
     postgresql://user@db/gcrl --artifacts s3://bucket/gcrl --slurm-partition gpu --time 240"""
     from gcrl_hpo.analysis.publish import PhasePublisher
     from gcrl_hpo.landscape.spec import load_spec
-    from gcrl_hpo.orchestration.slurm import Resources, submit_landscape
+    from gcrl_hpo.orchestration.slurm import submit_landscape
+    from gcrl_hpo.orchestration.slurm_resources import Resources
 
     with user_errors():
         _check_one_mode(workers, manager_only, workers_only)

@@ -4,7 +4,8 @@
 * :mod:`gcrl_hpo.analysis.tables` — the eleven tables of the paper from loaded landscapes (``analyze``), one module per
   table family;
 * :mod:`gcrl_hpo.analysis.landscape_figures`, :mod:`gcrl_hpo.analysis.diagnostic_figures` — matplotlib figures
-  (:mod:`~gcrl_hpo.analysis.figure_common` what they share); :mod:`gcrl_hpo.analysis.report` — the report folder;
+  (:mod:`~gcrl_hpo.analysis.figure_common` what they share); :mod:`gcrl_hpo.analysis.report` — the report folder
+  (:mod:`~gcrl_hpo.analysis.report_markdown` and :mod:`~gcrl_hpo.analysis.report_latex` render its tables);
 * :mod:`gcrl_hpo.analysis.publish` — metrics, notes and figures into the phase studies for optuna-dashboard;
 * :mod:`gcrl_hpo.analysis.export` — the tidy per-member results frame (``gcrl_hpo.load_results``, ``gcrl-hpo export``);
 * :mod:`gcrl_hpo.analysis.diagnose` — the extraction diagnostics recomputed from stored checkpoints;

@@ -24,7 +24,8 @@ from typing import Any
 import pandas as pd
 
 from gcrl_hpo.analysis.labels import axis_label
-from gcrl_hpo.analysis.report import ReportError, json_safe, markdown_table
+from gcrl_hpo.analysis.report import ReportError, json_safe
+from gcrl_hpo.analysis.report_markdown import markdown_table
 from gcrl_hpo.analysis.tuning import PhaseProgress, TuningResults
 
 __all__ = [

@@ -10,7 +10,8 @@ import pytest
 
 from gcrl_hpo.analysis.diagnostic_figures import diagnostic_scatter_figure
 from gcrl_hpo.analysis.export import results_frame
-from gcrl_hpo.analysis.report import table_markdown, write_report
+from gcrl_hpo.analysis.report import write_report
+from gcrl_hpo.analysis.report_markdown import table_markdown
 from gcrl_hpo.analysis.synthetic import build_synthetic_landscape
 from gcrl_hpo.analysis.tables import AWR_ONLY_FOOTNOTE, NOT_APPLICABLE, analyze
 from gcrl_hpo.storage.rdb import open_storage

@@ -16,7 +16,9 @@ from gcrl_hpo.analysis.diagnostic_figures import diagnostic_scatter_figure
 from gcrl_hpo.analysis.gp_fits import fit_gp_surface
 from gcrl_hpo.analysis.landscape_figures import landscape_figure
 from gcrl_hpo.analysis.loading import load_landscape
-from gcrl_hpo.analysis.report import latex_table, latex_text, markdown_table, write_report
+from gcrl_hpo.analysis.report import write_report
+from gcrl_hpo.analysis.report_latex import latex_table, latex_text
+from gcrl_hpo.analysis.report_markdown import markdown_table
 from gcrl_hpo.analysis.synthetic import build_synthetic_landscape
 from gcrl_hpo.analysis.tables import TABLE_KEYS, AnalysisOptions, analyze
 from gcrl_hpo.storage.rdb import open_storage

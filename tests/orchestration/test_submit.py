@@ -21,17 +21,17 @@ from typer.testing import CliRunner
 from gcrl_hpo.cli.app import app
 from gcrl_hpo.orchestration import slurm
 from gcrl_hpo.orchestration.manager import advance
-from gcrl_hpo.orchestration.slurm import (
+from gcrl_hpo.orchestration.slurm import submit_landscape
+from gcrl_hpo.orchestration.slurm_jobs import WorkerJob
+from gcrl_hpo.orchestration.slurm_resources import (
     Resources,
-    SubmitError,
-    WorkerJob,
     make_executor,
     manager_parameters,
     preview_sbatch_script,
     sbatch_script,
-    submit_landscape,
     worker_parameters,
 )
+from gcrl_hpo.orchestration.submit_checks import SubmitError
 from gcrl_hpo.storage.rdb import StorageMissingError, StorageUnreachableError, open_storage
 from gcrl_hpo.storage.schema import TrialAttr
 from gcrl_hpo.storage.trial_queue import RELEASED_ATTR, RELEASED_FROM_ATTR
@@ -348,7 +348,7 @@ def test_the_time_limit_signal_releases_the_claimed_trials_and_requeues_the_work
 
 
 def test_sigterm_ends_the_manager_job_at_once(tmp_path, dataset_dir, fresh_postgres_url):
-    from gcrl_hpo.orchestration.slurm import ManagerJob
+    from gcrl_hpo.orchestration.slurm_jobs import ManagerJob
 
     spec = tiny_spec(dataset_dir, name="submanager")  # no worker: the manager waits on phase 1 until stopped
     storage = open_storage(fresh_postgres_url)
