@@ -7,7 +7,8 @@ twice. :func:`landscape_lock` makes that read-then-write exclusive:
 
 * **PostgreSQL**: a session-level advisory lock (``pg_try_advisory_lock``) on a dedicated connection, keyed by the
   landscape's name. The server releases it when that connection ends, so a manager that dies (SIGKILL, a lost node)
-  never leaves it held.
+  never leaves it held. Taking it rides out a database restart (up to the storage's ``outage_seconds``), as every
+  other storage call does.
 * **SQLite**: an exclusive ``flock`` on a sidecar file ``<database>.lock`` beside the database (the kernel releases it
   when the process dies). It is not taken on the database file itself: closing any descriptor of that file would drop
   the process's SQLite (POSIX) locks on it. An in-memory database needs no lock (one process).
@@ -31,6 +32,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
+from gcrl_hpo.storage.outages import ride_out
 from gcrl_hpo.storage.schema.names import parse_study_name
 from gcrl_hpo.storage.urls import StorageError, mask_password, sqlite_path, storage_kind
 
@@ -78,7 +80,7 @@ def landscape_lock(storage: Any, landscape: str, wait: float = DEFAULT_LOCK_WAIT
             with _file_lock(path.with_name(path.name + ".lock"), landscape, url, wait):
                 yield
         else:
-            with _advisory_lock(engine, landscape, url, wait):
+            with _advisory_lock(engine, landscape, url, wait, getattr(storage, "outage_seconds", 0.0)):
                 yield
     finally:
         held.discard(key)
@@ -130,19 +132,32 @@ def _file_lock(lock_path: Path, landscape: str, url: str, wait: float) -> Iterat
 
 
 @contextlib.contextmanager
-def _advisory_lock(engine: Any, landscape: str, url: str, wait: float) -> Iterator[None]:
+def _advisory_lock(engine: Any, landscape: str, url: str, wait: float, outage_seconds: float) -> Iterator[None]:
+    """The advisory lock on a connection of its own. Taking it rides out a lost or refused connection (a database
+    restart) for up to ``outage_seconds``, as every other storage call does, on a fresh connection each try."""
     import sqlalchemy
 
     key = lock_key(landscape)
-    connection = engine.connect()
+
+    def take() -> Any:
+        connection = engine.connect()
+        try:
+
+            def try_take() -> bool:
+                taken = connection.execute(sqlalchemy.text("SELECT pg_try_advisory_lock(:key)"), {"key": key}).scalar()
+                connection.commit()
+                return bool(taken)
+
+            _until_taken(try_take, landscape, url, wait)
+        except BaseException:
+            with contextlib.suppress(Exception):
+                connection.invalidate()  # a broken session, or one that may hold the lock: never back to the pool
+                connection.close()
+            raise
+        return connection
+
+    connection = ride_out(take, url, outage_seconds, f"taking landscape {landscape!r}'s lock")
     try:
-
-        def try_take() -> bool:
-            taken = connection.execute(sqlalchemy.text("SELECT pg_try_advisory_lock(:key)"), {"key": key}).scalar()
-            connection.commit()
-            return bool(taken)
-
-        _until_taken(try_take, landscape, url, wait)
         try:
             yield
         finally:

@@ -41,6 +41,36 @@ def diagnostic_scatter_figure(
         :class:`~gcrl_hpo.analysis.figure_common.FigureResult` with
         ``stats = {f"r_{name}": pooled Pearson r, f"p_{name}": its p}``.
     """
+    points, missing = _scatter_points(members, diagnostics)
+    drawable = [name for name in diagnostics if points[name]]
+    if not drawable:
+        return FigureResult(None, missing)
+    # A grid of at most three columns (two rows for the default five diagnostics: it fits a paper's column).
+    columns = min(3, len(drawable))
+    rows_count = math.ceil(len(drawable) / columns)
+    figure = new_figure(2.3 * columns, 2.2 * rows_count + 0.6)
+    grid_axes = figure.subplots(rows_count, columns, squeeze=False, sharey=True)
+    axes = list(grid_axes.reshape(-1)[: len(drawable)])
+    for spare in grid_axes.reshape(-1)[len(drawable) :]:
+        spare.set_axis_off()
+    colors: dict[str, str] = {}
+    stats: dict[str, float] = {}
+    for ax, name in zip(axes, drawable, strict=True):
+        stats[f"r_{name}"], stats[f"p_{name}"] = _scatter_panel(ax, name, points[name], colors)
+    for row in grid_axes:
+        row[0].set_ylabel("success S̄_T(λ)", fontsize=8)
+    handles = [Line2D([], [], marker="o", color=c, linestyle="", label=label) for label, c in colors.items()]
+    figure.legend(handles=handles, loc="outside lower center", ncol=max(1, len(handles)), fontsize=8, frameon=False)
+    environments = sorted({land.environment for land, _ in members})
+    figure.suptitle(f"{', '.join(environments)}: success vs. diagnostics per configuration", fontsize=10)
+    return FigureResult(figure, missing, stats, _scatter_caption(members, drawable))
+
+
+_PALETTE = ["tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink", "tab:gray"]
+
+
+def _scatter_points(members, diagnostics: Sequence[str]) -> tuple[dict[str, list], list[str]]:
+    """Per diagnostic, ``(algorithm, D̃(λ), success)`` per landscape where it applies and is stored; what is not."""
     missing: list[str] = []
     points: dict[str, list[tuple[str, np.ndarray, np.ndarray]]] = {name: [] for name in diagnostics}
     for land, phase in members:
@@ -56,43 +86,32 @@ def diagnostic_scatter_figure(
                 continue
             per_config = np.nanmean(values[has], axis=1)  # D̃(λ): mean over the evaluated seeds
             points[name].append((land.algorithm, per_config, rows["value"].to_numpy(float)[has]))
-    drawable = [name for name in diagnostics if points[name]]
-    if not drawable:
-        return FigureResult(None, missing)
-    # A grid of at most three columns (two rows for the default five diagnostics: it fits a paper's column).
-    columns = min(3, len(drawable))
-    rows_count = math.ceil(len(drawable) / columns)
-    figure = new_figure(2.3 * columns, 2.2 * rows_count + 0.6)
-    grid_axes = figure.subplots(rows_count, columns, squeeze=False, sharey=True)
-    axes = list(grid_axes.reshape(-1)[: len(drawable)])
-    for spare in grid_axes.reshape(-1)[len(drawable) :]:
-        spare.set_axis_off()
-    colors = {}
-    palette = ["tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink", "tab:gray"]
-    stats: dict[str, float] = {}
-    for ax, name in zip(axes, drawable, strict=True):
-        xs, ys = [], []
-        for label, x, y in points[name]:
-            color = colors.setdefault(label, palette[len(colors) % len(palette)])
-            ax.scatter(x, y, s=12, c=color, alpha=0.75, linewidths=0, label=label)
-            xs.append(x)
-            ys.append(y)
-        x_all, y_all = np.concatenate(xs), np.concatenate(ys)
-        r, p = pearson(x_all, y_all)
-        stats[f"r_{name}"], stats[f"p_{name}"] = r, p
-        if math.isfinite(r):
-            slope, intercept = np.polyfit(x_all, y_all, 1)
-            grid = np.linspace(x_all.min(), x_all.max(), 20)
-            ax.plot(grid, slope * grid + intercept, linestyle="--", color="black", linewidth=1)
-        ax.set_title(f"pooled r = {r:.2f}" if math.isfinite(r) else "pooled r: n/a", fontsize=8)
-        ax.set_xlabel(DIAGNOSTIC_LABELS[name], fontsize=8)
-        ax.tick_params(labelsize=7)
-    for row in grid_axes:
-        row[0].set_ylabel("success S̄_T(λ)", fontsize=8)
-    handles = [Line2D([], [], marker="o", color=c, linestyle="", label=label) for label, c in colors.items()]
-    figure.legend(handles=handles, loc="outside lower center", ncol=max(1, len(handles)), fontsize=8, frameon=False)
-    environments = sorted({land.environment for land, _ in members})
-    figure.suptitle(f"{', '.join(environments)}: success vs. diagnostics per configuration", fontsize=10)
+    return points, missing
+
+
+def _scatter_panel(ax, name: str, points: list, colors: dict[str, str]) -> tuple[float, float]:
+    """One diagnostic's panel: every landscape's configurations (a colour per algorithm, kept in ``colors``), the
+    pooled least-squares line; returns the pooled Pearson r and its p."""
+    xs, ys = [], []
+    for label, x, y in points:
+        color = colors.setdefault(label, _PALETTE[len(colors) % len(_PALETTE)])
+        ax.scatter(x, y, s=12, c=color, alpha=0.75, linewidths=0, label=label)
+        xs.append(x)
+        ys.append(y)
+    x_all, y_all = np.concatenate(xs), np.concatenate(ys)
+    r, p = pearson(x_all, y_all)
+    if math.isfinite(r):
+        slope, intercept = np.polyfit(x_all, y_all, 1)
+        grid = np.linspace(x_all.min(), x_all.max(), 20)
+        ax.plot(grid, slope * grid + intercept, linestyle="--", color="black", linewidth=1)
+    ax.set_title(f"pooled r = {r:.2f}" if math.isfinite(r) else "pooled r: n/a", fontsize=8)
+    ax.set_xlabel(DIAGNOSTIC_LABELS[name], fontsize=8)
+    ax.tick_params(labelsize=7)
+    return r, p
+
+
+def _scatter_caption(members, drawable: list[str]) -> str:
+    """Which algorithms the panels leave out, and why."""
     skipped = sorted({land.algorithm for land, _ in members if land.has_value and not land.awr})
     captions = []
     if skipped and any(name in AWR_ONLY_DIAGNOSTICS for name in drawable):
@@ -104,7 +123,7 @@ def diagnostic_scatter_figure(
         captions.append(
             f"Every panel leaves out {', '.join(value_free)}: it learns no value (its diagnostics are n/a)."
         )
-    return FigureResult(figure, missing, stats, " ".join(captions))
+    return " ".join(captions)
 
 
 def score_geometry_figure(

@@ -246,53 +246,70 @@ def _slice_figure(
     levels = _contour_levels(results[value].to_numpy(float))
     contour = None
     for ax, phase in zip(panels, drawable, strict=True):
-        rows = landscape.phase_results(phase)
-        rows = rows[np.isfinite(rows[value].to_numpy(float))]
-        points = np.column_stack([axes[k].scaled(rows[names[k]].to_numpy(float)) for k in range(len(axes))])
-        z = rows[value].to_numpy(float)
-        best = _best_row(landscape, phase, rows, value)
-        fixed = (
-            np.array([axes[k].scaled(float(best[names[k]])) for k in range(len(axes))])
-            if best is not None
-            else bounds.mean(axis=1)
-        )
-        surface = fit_gp_slice(points, z, bounds, (i, j), fixed, grid=grid, seed=seed)
-        contour, inside = _draw_regions(ax, surface, z, levels)
-        x, y = points[:, i], points[:, j]
-        ax.scatter(x[~inside], y[~inside], s=10, c="black", alpha=0.6, linewidths=0)
-        ax.scatter(x[inside], y[inside], s=16, facecolors="white", edgecolors="black", linewidths=0.6)
-        if best is not None:
-            ax.scatter([fixed[i]], [fixed[j]], marker="*", s=140, c="red", edgecolors="black", linewidths=0.6, zorder=5)
-        status = landscape.status(phase)
-        done = "" if status.complete else f" ({status.configs_done}/{status.design_size})"
-        title = f"phase {phase}{done}"
-        if held and best is not None:
-            title += "\n" + ", ".join(f"{axes[k].label} = {_held_text(axes[k], best[names[k]])}" for k in held)
-        ax.set_title(title, fontsize=10 if not held else 8)
-        ax.set_xlabel(_axis_title(axes[i], landscape))
-        ax.set_xlim(*bounds[i])
-        ax.set_ylim(*bounds[j])
+        contour = _slice_panel(ax, landscape, phase, value, (i, j), bounds, levels, grid, seed)
     panels[0].set_ylabel(_axis_title(axes[j], landscape))
     label = _measure_label(value)
     colorbar = f"GP mean of {label} (visualisation only)"
     figure.colorbar(contour, ax=list(panels), label=colorbar, shrink=0.9, format="%.2f")
     _surface_legend(figure, value)
-    pair = f"({axes[i].label}, {axes[j].label})"
+    suptitle, caption = _slice_texts(landscape, (i, j), held, defaulted)
+    figure.suptitle(suptitle, fontsize=10)
+    return FigureResult(figure, missing, caption=caption)
+
+
+def _slice_panel(ax, landscape: LandscapeData, phase: int, value: str, pair, bounds, levels, grid: int, seed: int):
+    """One phase's panel of :func:`_slice_figure`: the GP slice through axes ``pair`` with the others held at the
+    phase's best configuration (★), and every configuration projected onto it; returns the contour set."""
+    axes, (i, j) = landscape.axes, pair
+    names = [axis.name for axis in axes]
+    held = [k for k in range(len(axes)) if k not in (i, j)]
+    rows = landscape.phase_results(phase)
+    rows = rows[np.isfinite(rows[value].to_numpy(float))]
+    points = np.column_stack([axes[k].scaled(rows[names[k]].to_numpy(float)) for k in range(len(axes))])
+    z = rows[value].to_numpy(float)
+    best = _best_row(landscape, phase, rows, value)
+    fixed = (
+        np.array([axes[k].scaled(float(best[names[k]])) for k in range(len(axes))])
+        if best is not None
+        else bounds.mean(axis=1)
+    )
+    surface = fit_gp_slice(points, z, bounds, (i, j), fixed, grid=grid, seed=seed)
+    contour, inside = _draw_regions(ax, surface, z, levels)
+    x, y = points[:, i], points[:, j]
+    ax.scatter(x[~inside], y[~inside], s=10, c="black", alpha=0.6, linewidths=0)
+    ax.scatter(x[inside], y[inside], s=16, facecolors="white", edgecolors="black", linewidths=0.6)
+    if best is not None:
+        ax.scatter([fixed[i]], [fixed[j]], marker="*", s=140, c="red", edgecolors="black", linewidths=0.6, zorder=5)
+    status = landscape.status(phase)
+    done = "" if status.complete else f" ({status.configs_done}/{status.design_size})"
+    title = f"phase {phase}{done}"
+    if held and best is not None:
+        title += "\n" + ", ".join(f"{axes[k].label} = {_held_text(axes[k], best[names[k]])}" for k in held)
+    ax.set_title(title, fontsize=10 if not held else 8)
+    ax.set_xlabel(_axis_title(axes[i], landscape))
+    ax.set_xlim(*bounds[i])
+    ax.set_ylim(*bounds[j])
+    return contour
+
+
+def _slice_texts(landscape: LandscapeData, pair, held: list[int], defaulted: bool) -> tuple[str, str]:
+    """The slice figure's title and caption: which axes it cuts through and where the others are held."""
+    axes, (i, j) = landscape.axes, pair
+    pair_text = f"({axes[i].label}, {axes[j].label})"
     suptitle = f"{landscape.name}: {landscape.algorithm} on {landscape.environment}"
     if held:
-        suptitle += f"; slice {pair}, other axes at the best configuration"
+        suptitle += f"; slice {pair_text}, other axes at the best configuration"
         why = " (the two most important by fANOVA)" if defaulted else ""
         caption = (
-            f"2-D slice through {pair}{why} of the {len(axes)}-axis landscape: the GP is fitted over all axes and "
+            f"2-D slice through {pair_text}{why} of the {len(axes)}-axis landscape: the GP is fitted over all axes and "
             f"drawn with {', '.join(axes[k].label for k in held)} held at each phase's best configuration (★; values "
             "in the panel titles); the dots are every configuration projected onto the slice."
         )
     else:
-        caption = f"Axes {pair}."
+        caption = f"Axes {pair_text}."
     if landscape.pinned_axes:
         caption += f" Not axes of the landscape: {landscape.pinned_text}."
-    figure.suptitle(suptitle, fontsize=10)
-    return FigureResult(figure, missing, caption=caption)
+    return suptitle, caption
 
 
 def _curve_figure(

@@ -116,62 +116,75 @@ def _figures(
     store: Any | None = None,
     landscape_axes: Sequence[str] | None = None,
 ) -> list[tuple[str, str, Path]]:
-    from gcrl_hpo.analysis.diagnostic_figures import diagnostic_scatter_figure
-    from gcrl_hpo.analysis.landscape_figures import landscape_figure
-
     drawn: list[tuple[str, str, Path]] = []
     for land in analysis.landscapes:
-        start = time.perf_counter()
-        axes = landscape_axes
-        if axes is not None and not set(axes) <= set(land.axis_names):
-            pinned = {axis.name for axis in land.pinned_axes}
-            absent = [a for a in axes if a not in land.axis_names]
-            why = ", ".join(f"{a} (pinned)" if a in pinned else a for a in absent)
-            report.missing.append(
-                f"figure landscape_{land.name}: has no swept axis {why} (its swept axes: "
-                f"{', '.join(land.axis_names)}); drawn on its default axes"
-            )
-            axes = None
-        result = landscape_figure(land, seed=analysis.options.seed, axes=axes)
-        stem = folder / f"landscape_{_safe(land.name)}"
-        if result.figure is not None:
-            for fmt in formats:
-                result.figure.savefig(stem.with_suffix(f".{fmt}"), dpi=150)
-                report.files.append(stem.with_suffix(f".{fmt}"))
-            title = f"Landscape surfaces: {land.name} ({land.algorithm}, {land.environment})"
-            drawn.append((title, result.caption, stem))
-        else:
-            report.missing.append(f"figure landscape_{land.name}: nothing to draw")
-        report.missing.extend(f"figure landscape_{land.name}: {line}" for line in result.missing)
-        report.timings[f"figure landscape {land.name}"] = time.perf_counter() - start
+        drawn.extend(_landscape_surfaces(land, analysis, folder, report, formats, landscape_axes))
     by_env: dict[str, list[tuple[LandscapeData, int]]] = {}
     for land in analysis.landscapes:
         target = analysis.targets.get(land.name)
         if target is not None:
             by_env.setdefault(land.environment, []).append((land, target))
     for env, members in sorted(by_env.items()):
-        start = time.perf_counter()
-        result = diagnostic_scatter_figure(members)
-        stem = folder / f"scatter_{_safe(env)}"
-        if result.figure is not None:
-            for fmt in formats:
-                result.figure.savefig(stem.with_suffix(f".{fmt}"), dpi=150)
-                report.files.append(stem.with_suffix(f".{fmt}"))
-            pooled = ", ".join(
-                f"{key[2:]} r = {value:.2f}" for key, value in result.stats.items() if key.startswith("r_")
-            )
-            caption = f"Pooled Pearson {pooled}." + (f" {result.caption}" if result.caption else "")
-            drawn.append((f"Diagnostics vs. success per configuration: {env}", caption, stem))
-        else:
-            report.missing.append(f"figure scatter_{env}: nothing to draw (no per-seed diagnostics)")
-        report.missing.extend(f"figure scatter_{env}: {line}" for line in result.missing)
-        report.timings[f"figure scatter {env}"] = time.perf_counter() - start
+        drawn.extend(_diagnostic_scatter(env, members, folder, report, formats))
     for env, members in sorted(by_env.items()):
         if len(members) >= 2:
             drawn.extend(_agents_comparison(env, members, folder, report, formats))
     for land in analysis.landscapes:
         drawn.extend(_score_geometry(land, folder, report, formats, store))
         drawn.extend(_learning_curves(land, folder, report, formats, store))
+    return drawn
+
+
+def _landscape_surfaces(land, analysis: Analysis, folder: Path, report: Report, formats, landscape_axes):
+    """One landscape's surface figure, on ``landscape_axes`` where it sweeps them (else its default axes)."""
+    from gcrl_hpo.analysis.landscape_figures import landscape_figure
+
+    start = time.perf_counter()
+    axes = landscape_axes
+    if axes is not None and not set(axes) <= set(land.axis_names):
+        pinned = {axis.name for axis in land.pinned_axes}
+        absent = [a for a in axes if a not in land.axis_names]
+        why = ", ".join(f"{a} (pinned)" if a in pinned else a for a in absent)
+        report.missing.append(
+            f"figure landscape_{land.name}: has no swept axis {why} (its swept axes: "
+            f"{', '.join(land.axis_names)}); drawn on its default axes"
+        )
+        axes = None
+    result = landscape_figure(land, seed=analysis.options.seed, axes=axes)
+    stem = folder / f"landscape_{_safe(land.name)}"
+    drawn = []
+    if result.figure is not None:
+        for fmt in formats:
+            result.figure.savefig(stem.with_suffix(f".{fmt}"), dpi=150)
+            report.files.append(stem.with_suffix(f".{fmt}"))
+        title = f"Landscape surfaces: {land.name} ({land.algorithm}, {land.environment})"
+        drawn.append((title, result.caption, stem))
+    else:
+        report.missing.append(f"figure landscape_{land.name}: nothing to draw")
+    report.missing.extend(f"figure landscape_{land.name}: {line}" for line in result.missing)
+    report.timings[f"figure landscape {land.name}"] = time.perf_counter() - start
+    return drawn
+
+
+def _diagnostic_scatter(env: str, members, folder: Path, report: Report, formats):
+    """One environment's success-against-diagnostics scatter, pooled over its landscapes."""
+    from gcrl_hpo.analysis.diagnostic_figures import diagnostic_scatter_figure
+
+    start = time.perf_counter()
+    result = diagnostic_scatter_figure(members)
+    stem = folder / f"scatter_{_safe(env)}"
+    drawn = []
+    if result.figure is not None:
+        for fmt in formats:
+            result.figure.savefig(stem.with_suffix(f".{fmt}"), dpi=150)
+            report.files.append(stem.with_suffix(f".{fmt}"))
+        pooled = ", ".join(f"{key[2:]} r = {value:.2f}" for key, value in result.stats.items() if key.startswith("r_"))
+        caption = f"Pooled Pearson {pooled}." + (f" {result.caption}" if result.caption else "")
+        drawn.append((f"Diagnostics vs. success per configuration: {env}", caption, stem))
+    else:
+        report.missing.append(f"figure scatter_{env}: nothing to draw (no per-seed diagnostics)")
+    report.missing.extend(f"figure scatter_{env}: {line}" for line in result.missing)
+    report.timings[f"figure scatter {env}"] = time.perf_counter() - start
     return drawn
 
 

@@ -1,5 +1,6 @@
-"""Storage outages: a storage call rides out a real PostgreSQL restart, gives up past its bound with the driver's own
-error and the masked URL, and never retries a real error; a deleted SQLite file is an error, never a new storage."""
+"""Storage outages: a storage call (and taking a landscape's lock) rides out a real PostgreSQL restart, gives up past
+its bound with the driver's own error and the masked URL, and never retries a real error; a deleted SQLite file is an
+error, never a new storage."""
 
 from __future__ import annotations
 
@@ -9,9 +10,11 @@ import time
 
 import optuna
 import pytest
+import sqlalchemy
 import sqlalchemy.exc
 
 from gcrl_hpo.storage.heartbeats import HeartbeatThread
+from gcrl_hpo.storage.locks import landscape_lock
 from gcrl_hpo.storage.outages import StorageOutageError, cause_text, is_outage
 from gcrl_hpo.storage.rdb import open_storage
 from gcrl_hpo.storage.trial_ids import storage_trial_id
@@ -90,3 +93,30 @@ def test_a_heartbeat_failure_names_the_real_cause(restartable_postgres, caplog):
     assert "heartbeat failed" in caplog.text
     assert "An exception is raised during the commit" not in caplog.text
     assert "connection" in caplog.text.lower()
+
+
+def test_taking_a_landscape_lock_rides_out_a_database_restart(restartable_postgres, caplog):
+    cluster, url = restartable_postgres
+    storage = open_storage(url)
+    cluster.stop()
+    restart = threading.Timer(4.0, cluster.start)
+    restart.start()
+    start = time.monotonic()
+    with caplog.at_level(logging.WARNING, logger="gcrl_hpo.storage"):
+        with landscape_lock(storage, "tiny"):
+            waited = time.monotonic() - start
+            with storage.engine.connect() as other:  # the lock is held by a session of this process
+                held = other.execute(sqlalchemy.text("SELECT count(*) FROM pg_locks WHERE locktype = 'advisory'"))
+                assert held.scalar() == 1
+    restart.join()
+    assert waited >= 3.0
+    assert "taking landscape 'tiny'" in caplog.text and "is back after" in caplog.text
+
+
+def test_past_its_bound_taking_the_lock_fails_with_an_outage_error(restartable_postgres):
+    cluster, url = restartable_postgres
+    storage = open_storage(url, outage_seconds=2)
+    cluster.stop()
+    with pytest.raises(StorageOutageError, match="taking landscape 'tiny'"):
+        with landscape_lock(storage, "tiny"):
+            pass
