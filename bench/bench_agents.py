@@ -36,7 +36,17 @@ import resource
 import subprocess
 import sys
 import time
+from functools import partial
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+sys.path.insert(0, str(Path(__file__).parent))
+from matmul_peak import matmul_peak_gflops, report_peaks  # noqa: E402
+
+if TYPE_CHECKING:
+    from gcrl_hpo.agents.base import Agent
+    from gcrl_hpo.data.dataset import GoalDataset
+    from gcrl_hpo.training.train import Member, MemberTrainer
 
 #: OGBench's JAX agents (JAX 0.10.2 jit, AWR actor, B 1024, 512×3, M = 1) timed on this machine kind beside ours:
 #: GCIQL 6.4, GCIVL 8.2, QRL 2.7, CRL 2.3 update steps/s at a measured float32 matmul peak of 330 GFLOP/s. As the
@@ -46,40 +56,6 @@ REFERENCE_PEAK_FRACTION = {"gciql": 0.3934, "gcivl": 0.4757, "qrl": 0.1611, "crl
 #: Goals as multiples of the JAX reference (issue 11): bfloat16 ≥ 2.5× compiled and ≥ 1.5× eager.
 GOAL_VS_REFERENCE = {("bfloat16", "compiled"): 2.5, ("bfloat16", "eager"): 1.5}
 PRECISIONS = ("float32", "bfloat16", "tf32")
-
-
-#: The products the peak is timed on, (m, k, n): the classic 2048² square and the networks' own hidden layer at
-#: OGBench's default size (a 1024 × 512 minibatch times a 512 × 512 weight).
-PEAK_SHAPES: tuple[tuple[int, int, int], ...] = ((2048, 2048, 2048), (1024, 512, 512))
-
-
-def matmul_rates(device: str, dtype: str = "float32", repeats: int = 7) -> dict[tuple[int, int, int], float]:
-    """GFLOP/s of each :data:`PEAK_SHAPES` product in ``dtype``: the best of ``repeats`` timings of 4 products (a
-    machine's speed drifts, and the best is the least disturbed)."""
-    import torch
-
-    rates = {}
-    for m, k, n in PEAK_SHAPES:
-        a = torch.randn(m, k, device=device, dtype=getattr(torch, dtype))
-        b = torch.randn(k, n, device=device, dtype=getattr(torch, dtype))
-        a @ b  # warm-up
-        best = float("inf")
-        for _ in range(repeats):
-            if device.startswith("cuda"):
-                torch.cuda.synchronize()
-            start = time.perf_counter()
-            for _ in range(4):
-                a @ b
-            if device.startswith("cuda"):
-                torch.cuda.synchronize()
-            best = min(best, (time.perf_counter() - start) / 4)
-        rates[(m, k, n)] = 2 * m * k * n / best / 1e9
-    return rates
-
-
-def matmul_peak_gflops(device: str, dtype: str = "float32") -> float:
-    """This machine's matmul peak in ``dtype``: the fastest of :func:`matmul_rates`' shapes."""
-    return max(matmul_rates(device, dtype).values())
 
 
 def matmul_flops_by_dtype(fn) -> dict[str, int]:
@@ -122,75 +98,23 @@ def measure(
 ) -> dict:
     """One configuration, in this process: steps/s, FLOPs per step, memory; with ``profile``, the step's time by
     category (:func:`step_profile.profile_step`) and torch.compile's graph breaks."""
-    import numpy as np
     import torch
-    from torch.utils.flop_counter import FlopCounterMode
 
     from gcrl_hpo.agents.registry import agent_class, make_agent
-    from gcrl_hpo.data.dataset import GoalDataset
     from gcrl_hpo.training.train import Member, MemberTrainer
 
-    rng = np.random.default_rng(0)
-    length, episodes = 1001, 100
-    n = length * episodes
-    last = np.zeros(n, np.float32)
-    last[length - 1 :: length] = 1
-    terminals = np.minimum(last + np.concatenate([last[1:], [1.0]]), 1).astype(np.float32)
-    dataset = GoalDataset(
-        rng.normal(size=(n, 29)).astype(np.float32),
-        rng.uniform(-1, 1, (n, 8)).astype(np.float32),
-        terminals,
-        1 - last,
-    )
+    dataset = _synthetic_dataset()
     config = (
         agent_class(agent_name).default_config().replace(actor_hidden=hidden, value_hidden=hidden, batch_size=batch)
     )
     agent = make_agent(agent_name, config, 29, 8)
     rss_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    trainer = MemberTrainer(
-        agent,
-        dataset,
-        [Member(m, m, 3e-4, 3.0) for m in range(members)],
-        device=device,
-        compile=compile,
-        precision=precision,
-    )
-    # Eager, in the run's precision: the counters see every matmul, and which dtype it runs in.
-    counted = MemberTrainer(agent, dataset, trainer.members, device=device, precision=precision)
-    with FlopCounterMode(display=False) as counter:
-        by_dtype = matmul_flops_by_dtype(counted.step)
-    flops = counter.get_total_flops()
-    bf16_share = by_dtype.get("bfloat16", 0) / sum(by_dtype.values())
-    del counted
-
-    def sync() -> None:
-        if device.startswith("cuda"):
-            torch.cuda.synchronize()
-
-    for _ in range(2):
-        trainer.step()
-    sync()
-    times = []
-    for _ in range(3):
-        start = time.perf_counter()
-        for _ in range(steps):
-            trainer.step()
-        sync()
-        times.append((time.perf_counter() - start) / steps)
-    step_time = sorted(times)[1]
+    population = [Member(m, m, 3e-4, 3.0) for m in range(members)]
+    trainer = MemberTrainer(agent, dataset, population, device=device, compile=compile, precision=precision)
+    flops, bf16_share = _flops_per_step(agent, dataset, trainer.members, device, precision)
+    step_time = _seconds_per_step(trainer, steps, device)
     rss_after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    extra = {}
-    if profile:
-        from step_profile import profile_step
-
-        extra["profile"] = profile_step(trainer.step, steps=max(3, min(steps, 5)), sync=sync)
-        if compile:
-            from torch._dynamo.utils import counters
-
-            extra["graph_breaks"] = sum(counters["graph_break"].values())
-    state_floats = trainer.state.params.numel() * 3 + (
-        trainer.state.target.numel() if trainer.state.target is not None else 0
-    )
+    extra = _profile(trainer, steps, device, compile) if profile else {}
     return {
         "steps_per_s": 1 / step_time,
         "member_chunk": trainer.member_chunk,
@@ -198,13 +122,91 @@ def measure(
         "gflops_per_s": flops / step_time / 1e9,
         "bf16_flop_share": bf16_share,
         "params_per_member": agent.layout.total,
-        "state_mb_per_member": state_floats * 4 / members / 2**20,
+        "state_mb_per_member": _state_floats(trainer) * 4 / members / 2**20,
         "peak_rss_mb_per_member": (rss_after - rss_before) / 1024 / members,
         "peak_gpu_mb_per_member": torch.cuda.max_memory_allocated() / 2**20 / members
         if device.startswith("cuda")
         else None,
         **extra,
     }
+
+
+def _synthetic_dataset() -> GoalDataset:
+    """100 episodes of 1001 steps with random observations (29) and actions (8), generator seed 0, in OGBench's
+    terminals/valids form."""
+    import numpy as np
+
+    from gcrl_hpo.data.dataset import GoalDataset
+
+    rng = np.random.default_rng(0)
+    length, episodes = 1001, 100
+    n = length * episodes
+    last = np.zeros(n, np.float32)
+    last[length - 1 :: length] = 1
+    terminals = np.minimum(last + np.concatenate([last[1:], [1.0]]), 1).astype(np.float32)
+    return GoalDataset(
+        rng.normal(size=(n, 29)).astype(np.float32),
+        rng.uniform(-1, 1, (n, 8)).astype(np.float32),
+        terminals,
+        1 - last,
+    )
+
+
+def _flops_per_step(
+    agent: Agent, dataset: GoalDataset, members: list[Member], device: str, precision: str
+) -> tuple[int, float]:
+    """FLOPs of one update step (torch's FlopCounterMode) and the share of its matrix-product FLOPs run in bfloat16,
+    counted on an eager trainer in the run's precision: the counters see every matmul, and which dtype it runs in."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    from gcrl_hpo.training.train import MemberTrainer
+
+    counted = MemberTrainer(agent, dataset, members, device=device, precision=precision)
+    with FlopCounterMode(display=False) as counter:
+        by_dtype = matmul_flops_by_dtype(counted.step)
+    return counter.get_total_flops(), by_dtype.get("bfloat16", 0) / sum(by_dtype.values())
+
+
+def _sync(device: str) -> None:
+    """Waits for the work queued on a CUDA ``device``; nothing on any other."""
+    import torch
+
+    if device.startswith("cuda"):
+        torch.cuda.synchronize()
+
+
+def _seconds_per_step(trainer: MemberTrainer, steps: int, device: str) -> float:
+    """Seconds per update step: after 2 warm-up steps, the median of 3 timings of ``steps`` steps."""
+    for _ in range(2):
+        trainer.step()
+    _sync(device)
+    times = []
+    for _ in range(3):
+        start = time.perf_counter()
+        for _ in range(steps):
+            trainer.step()
+        _sync(device)
+        times.append((time.perf_counter() - start) / steps)
+    return sorted(times)[1]
+
+
+def _profile(trainer: MemberTrainer, steps: int, device: str, compile: bool) -> dict:
+    """``{"profile": the step's time by category}`` (:func:`step_profile.profile_step`), with ``compile`` also
+    ``"graph_breaks"``: the graph breaks torch.compile reported."""
+    from step_profile import profile_step
+
+    extra = {"profile": profile_step(trainer.step, steps=max(3, min(steps, 5)), sync=partial(_sync, device))}
+    if compile:
+        from torch._dynamo.utils import counters
+
+        extra["graph_breaks"] = sum(counters["graph_break"].values())
+    return extra
+
+
+def _state_floats(trainer: MemberTrainer) -> int:
+    """The floats of the training state as counted here: 3 per parameter, plus the target parameters if any."""
+    state = trainer.state
+    return state.params.numel() * 3 + (state.target.numel() if state.target is not None else 0)
 
 
 def run_subprocess(*args: str) -> dict:
@@ -233,6 +235,34 @@ def child_flags(device: str, mode: str, precision: str, profile: bool = False) -
 
 
 def main() -> None:
+    parser = _parser()
+    args = parser.parse_args()
+    if (args.jax_python is None) != (args.ogbench_impls is None):
+        parser.error("--jax-python and --ogbench-impls go together: the scratch Python and OGBench's impls/ folder")
+    precisions, modes = _checked_choices(parser, args)
+    if args.child:
+        print(json.dumps(_measure_child(args, precisions[0])))
+        return
+
+    from gcrl_hpo.agents.registry import AGENTS
+
+    agents = [a for a in args.agents.split(",") if a in AGENTS]
+    parts = set((args.sizes or "default,small").split(","))
+    peak, peak_bf16, reference_rate = report_peaks(args.device)
+    if args.profile:
+        profile_table(agents, args, precisions, modes)
+        return
+    if "default" in parts:
+        default_size(agents, peak, peak_bf16, args, precisions, modes, reference_rate)
+    if "small" in parts:
+        small_size(agents, peak, args, precisions, modes[0])
+    # A shared machine's speed drifts: the peak again at the end, so a fraction above can be read against both.
+    after = matmul_peak_gflops(args.device)
+    print(f"matmul peak again at the end: {after:.1f} GFLOP/s (fractions above use {peak:.1f}; × {peak / after:.2f})")
+
+
+def _parser() -> argparse.ArgumentParser:
+    """The command line: the benchmark's options and ``--child``, one measurement (:func:`measure`)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--agents", default="gciql,gcivl,qrl,crl")
     parser.add_argument("--device", default="cpu")
@@ -248,46 +278,27 @@ def main() -> None:
     parser.add_argument("--jax-python", default=None, help="a scratch venv's python with jax, flax, optax, distrax")
     parser.add_argument("--ogbench-impls", default=None, help="OGBench's impls/ folder (with --jax-python)")
     parser.add_argument("--child", nargs=5, metavar=("AGENT", "M", "B", "HIDDEN", "STEPS"))
-    args = parser.parse_args()
-    if (args.jax_python is None) != (args.ogbench_impls is None):
-        parser.error("--jax-python and --ogbench-impls go together: the scratch Python and OGBench's impls/ folder")
+    return parser
+
+
+def _checked_choices(parser: argparse.ArgumentParser, args: argparse.Namespace) -> tuple[list[str], list[str]]:
+    """The ``--precision`` and ``--modes`` lists (``--compile``: compiled only); a parser error for an empty list or
+    a value not offered."""
     precisions = [p.strip() for p in args.precision.split(",") if p.strip()]
     modes = ["compiled"] if args.compile else [m.strip() for m in args.modes.split(",") if m.strip()]
     for name, values, allowed in (("--precision", precisions, PRECISIONS), ("--modes", modes, ("eager", "compiled"))):
         if not values or any(v not in allowed for v in values):
             parser.error(f"{name} takes a comma-separated list of {', '.join(allowed)}; got {values}")
-    if args.child:
-        agent, members, batch, hidden, steps = args.child
-        dims = tuple(int(d) for d in hidden.split(","))
-        result = measure(
-            agent, int(members), int(batch), dims, int(steps), args.device, args.compile, precisions[0], args.profile
-        )
-        print(json.dumps(result))
-        return
+    return precisions, modes
 
-    from gcrl_hpo.agents.registry import AGENTS
 
-    agents = [a for a in args.agents.split(",") if a in AGENTS]
-    parts = set((args.sizes or "default,small").split(","))
-    rates = {dtype: matmul_rates(args.device, dtype) for dtype in ("float32", "bfloat16")}
-    peak, peak_bf16 = (max(rates[dtype].values()) for dtype in ("float32", "bfloat16"))
-    shapes = "; ".join(
-        f"{m}×{k}·{k}×{n}: float32 {rates['float32'][(m, k, n)]:.0f}, bfloat16 {rates['bfloat16'][(m, k, n)]:.0f}"
-        for m, k, n in PEAK_SHAPES
+def _measure_child(args: argparse.Namespace, precision: str) -> dict:
+    """:func:`measure` of the configuration ``--child AGENT M B HIDDEN STEPS`` names, in ``precision``."""
+    agent, members, batch, hidden, steps = args.child
+    dims = tuple(int(d) for d in hidden.split(","))
+    return measure(
+        agent, int(members), int(batch), dims, int(steps), args.device, args.compile, precision, args.profile
     )
-    print(f"matmul GFLOP/s on {args.device}, best of 7: {shapes}")
-    print(f"peak (the faster shape): float32 {peak:.1f}, bfloat16 {peak_bf16:.1f} GFLOP/s ({peak_bf16 / peak:.2f}×)")
-    reference_rate = rates["float32"][PEAK_SHAPES[0]]
-    if args.profile:
-        profile_table(agents, args, precisions, modes)
-        return
-    if "default" in parts:
-        default_size(agents, peak, peak_bf16, args, precisions, modes, reference_rate)
-    if "small" in parts:
-        small_size(agents, peak, args, precisions, modes[0])
-    # A shared machine's speed drifts: the peak again at the end, so a fraction above can be read against both.
-    after = matmul_peak_gflops(args.device)
-    print(f"matmul peak again at the end: {after:.1f} GFLOP/s (fractions above use {peak:.1f}; × {peak / after:.2f})")
 
 
 def default_size(

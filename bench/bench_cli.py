@@ -63,7 +63,8 @@ def commands(root: Path, url: str, missing: str, cli: str) -> dict[str, list[str
     }
 
 
-def main() -> None:
+def _parse_args() -> tuple[argparse.Namespace, dict[str, str]]:
+    """The options, and the CLIs to measure (``{"this": …, "baseline": …}``; an error when ``--baseline`` has none)."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--repeats", type=int, default=5, help="runs of each command (the median is printed)")
     parser.add_argument("--baseline", type=Path, help="another checkout whose .venv/bin/gcrl-hpo to measure beside")
@@ -74,24 +75,41 @@ def main() -> None:
         if not baseline.exists():
             parser.error(f"--baseline {args.baseline}: no {baseline} (run `make install` there first)")
         clis["baseline"] = str(baseline)
+    return args, clis
+
+
+def _runs(root: Path, url: str, missing: str, clis: dict[str, str]) -> dict[tuple[str, str], list[str]]:
+    """The bare interpreter, then each command with every CLI in turn, keyed by (CLI, command name)."""
+    runs = {("bare", "python -c pass"): [sys.executable, "-c", "pass"]}
+    listed = {who: commands(root, url, missing, cli) for who, cli in clis.items()}
+    for name in listed["this"]:  # each command with every CLI in turn
+        runs.update({(who, name): listed[who][name] for who in clis})
+    return runs
+
+
+def _measure_all(clis: dict[str, str], repeats: int) -> tuple[dict, dict, dict]:
+    """(wall seconds, peak MiB, exit codes) of every run, ``repeats`` times in turns, on a freshly built quickstart."""
     with tempfile.TemporaryDirectory(prefix="bench-cli-") as folder:
         root = Path(folder)
         url = f"sqlite:///{root / 'gcrl_hpo.db'}"
         subprocess.run([sys.executable, "-c", BUILD, url], check=True)
         missing = f"sqlite:///{root / 'missing' / 'gcrl_hpo.db'}"
-        runs = {("bare", "python -c pass"): [sys.executable, "-c", "pass"]}
-        listed = {who: commands(root, url, missing, cli) for who, cli in clis.items()}
-        for name in listed["this"]:  # each command with every CLI in turn
-            runs.update({(who, name): listed[who][name] for who in clis})
+        runs = _runs(root, url, missing, clis)
         walls: dict[tuple[str, str], list[float]] = {key: [] for key in runs}
         peaks: dict[tuple[str, str], list[float]] = {key: [] for key in runs}
         codes: dict[tuple[str, str], set[int]] = {key: set() for key in runs}
-        for _ in range(args.repeats):
+        for _ in range(repeats):
             for key, command in runs.items():
                 wall, peak, code = measure(command, root)
                 walls[key].append(wall)
                 peaks[key].append(peak)
                 codes[key].add(code)
+    return walls, peaks, codes
+
+
+def _print_table(clis: dict[str, str], walls: dict, peaks: dict, codes: dict) -> None:
+    """Each command's median excess over the bare interpreter (and the baseline's, with their ratio), exit codes and
+    goal."""
     wall = {key: statistics.median(values) for key, values in walls.items()}
     peak = {key: statistics.median(values) for key, values in peaks.items()}
     base_wall, base_peak = wall[("bare", "python -c pass")], peak[("bare", "python -c pass")]
@@ -112,6 +130,12 @@ def main() -> None:
             base_s, base_mib = wall[base] - base_wall, peak[base] - base_peak
             line += f" {base_s:>+8.2f} {base_mib:>+9.0f} {wall[this] / wall[base]:>7.2f}"
         print(f"{line}  {exits:>4}  {verdict}")
+
+
+def main() -> None:
+    args, clis = _parse_args()
+    walls, peaks, codes = _measure_all(clis, args.repeats)
+    _print_table(clis, walls, peaks, codes)
     print(f"median of {args.repeats} runs each, in turns; machine: {os.cpu_count()} CPUs")
 
 

@@ -102,7 +102,7 @@ def row(label: str, stats: dict, plain_rate: float | None) -> str:
     return text
 
 
-def main() -> None:
+def _parse_args() -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--members", type=int, default=8)
     parser.add_argument("--episodes", type=int, default=2, help="episodes per task and member (2: the paper's 10)")
@@ -111,53 +111,85 @@ def main() -> None:
     parser.add_argument(
         "--threads", type=int, default=1, help="torch threads (1: small policy batches; 0 keeps torch's default)"
     )
-    args = parser.parse_args()
+    return parser.parse_args()
+
+
+def _env_sizes(dataset: str) -> tuple[int, int]:
+    """(observation size, action size) of the dataset's env."""
+    probe = make_env(dataset)
+    obs_dim = int(np.prod(probe.observation_space.shape))
+    act_dim = int(np.prod(probe.action_space.shape))
+    probe.close()
+    return obs_dim, act_dim
+
+
+def _evaluators(dataset: str, spec: dict, workers: int) -> dict[str, RolloutEvaluator]:
+    """The batched evaluators by row label: f64 and f32, each without and with overlap, and f64 with ``workers``
+    env worker processes when ``workers`` > 0."""
+    variants = [
+        ("batched f64", torch.float64, 0, False),
+        ("f64 overlap", torch.float64, 0, True),
+        ("batched f32", torch.float32, 0, False),
+        ("f32 overlap", torch.float32, 0, True),
+    ]
+    if workers:
+        variants.append((f"f64 {workers} wkrs", torch.float64, workers, None))
+    evaluators = {}
+    for label, dtype, num_workers, overlap in variants:
+        evaluators[label] = RolloutEvaluator(
+            dataset,
+            num_workers=num_workers,
+            max_envs=spec["max_envs"],
+            max_episode_steps=spec["steps"],
+            policy_dtype=dtype,
+            overlap=overlap,
+        )
+    return evaluators
+
+
+def _time_actor(
+    dataset: str,
+    spec: dict,
+    hidden: tuple[int, ...],
+    evaluators: dict[str, RolloutEvaluator],
+    sizes: tuple[int, int],
+    members: int,
+    episodes: int,
+    seed: int,
+) -> None:
+    """Print the plain loop's row and every evaluator's row for randomly initialised members of actor ``hidden``
+    (the first actor size also warms each evaluator up, building its lanes)."""
+    config = GCIVL.default_config().replace(actor_hidden=hidden, value_hidden=(16, 16))
+    agent = make_agent("gcivl", config, *sizes)
+    params = agent.layout.init(list(range(members)))
+    print(f" actor {hidden}:")
+    plain = plain_loop(agent, params, dataset, episodes, spec["steps"], seed)
+    plain_rate = plain["steps"] / plain["seconds"]
+    print(row("plain", plain, None))
+    for label, evaluator in evaluators.items():
+        if hidden == SIZES[0]:
+            warm = evaluator.evaluate(agent, params, episodes, seed + 1)
+            print(f"  ({label}: warm-up built lanes in {warm.setup_seconds:.2f} s)")
+        stats = batched(evaluator, agent, params, episodes, seed)
+        print(row(label, stats, plain_rate) + f"   {stats['calls']} policy calls")
+
+
+def main() -> None:
+    args = _parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, {os.cpu_count()} CPUs")
     seed = 0
     for dataset in args.envs:
         spec = ENVS[dataset]
-        probe = make_env(dataset)
-        obs_dim = int(np.prod(probe.observation_space.shape))
-        act_dim = int(np.prod(probe.action_space.shape))
-        probe.close()
-        variants = [
-            ("batched f64", torch.float64, 0, False),
-            ("f64 overlap", torch.float64, 0, True),
-            ("batched f32", torch.float32, 0, False),
-            ("f32 overlap", torch.float32, 0, True),
-        ]
-        if args.workers:
-            variants.append((f"f64 {args.workers} wkrs", torch.float64, args.workers, None))
-        evaluators = {}
-        for label, dtype, workers, overlap in variants:
-            evaluators[label] = RolloutEvaluator(
-                dataset,
-                num_workers=workers,
-                max_envs=spec["max_envs"],
-                max_episode_steps=spec["steps"],
-                policy_dtype=dtype,
-                overlap=overlap,
-            )
+        sizes = _env_sizes(dataset)
+        evaluators = _evaluators(dataset, spec, args.workers)
         print(
             f"\n{dataset}: M={args.members} x 5 tasks x {args.episodes} episode(s), time limit {spec['steps']}, "
             f"lanes {spec['max_envs'] or 'all'}"
         )
         for hidden in SIZES:
-            config = GCIVL.default_config().replace(actor_hidden=hidden, value_hidden=(16, 16))
-            agent = make_agent("gcivl", config, obs_dim, act_dim)
-            params = agent.layout.init(list(range(args.members)))
-            print(f" actor {hidden}:")
-            plain = plain_loop(agent, params, dataset, args.episodes, spec["steps"], seed)
-            plain_rate = plain["steps"] / plain["seconds"]
-            print(row("plain", plain, None))
-            for label, evaluator in evaluators.items():
-                if hidden == SIZES[0]:
-                    warm = evaluator.evaluate(agent, params, args.episodes, seed + 1)
-                    print(f"  ({label}: warm-up built lanes in {warm.setup_seconds:.2f} s)")
-                stats = batched(evaluator, agent, params, args.episodes, seed)
-                print(row(label, stats, plain_rate) + f"   {stats['calls']} policy calls")
+            _time_actor(dataset, spec, hidden, evaluators, sizes, args.members, args.episodes, seed)
         for evaluator in evaluators.values():
             evaluator.close()
 

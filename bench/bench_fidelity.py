@@ -102,7 +102,7 @@ def _env() -> dict[str, str]:
     return dict(os.environ)
 
 
-def main() -> None:
+def _parse_args() -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--jax-python", required=True)
     parser.add_argument("--ogbench-impls", required=True)
@@ -124,8 +124,11 @@ def main() -> None:
         help="run JAX's and ours at the same time (faster on two cores; their times then say nothing)",
     )
     parser.add_argument("--json", help="write every per-seed number to this file")
-    args = parser.parse_args()
-    dataset_dir = Path(args.dataset_dir)
+    return parser.parse_args()
+
+
+def _ensure_dataset(args: argparse.Namespace, dataset_dir: Path) -> None:
+    """Generate ``--dataset`` into ``dataset_dir`` (``--episodes``, ``--generation-seed``) unless it is there."""
     name = args.dataset
     if not (dataset_dir / f"{name}.npz").exists():
         from gcrl_hpo.data.generation import generate_dataset
@@ -134,6 +137,32 @@ def main() -> None:
         generate_dataset(name, episodes=args.episodes, dataset_dir=dataset_dir, seed=args.generation_seed)
         seconds = time.perf_counter() - start
         print(f"generated {name} ({args.episodes} episodes, seed {args.generation_seed}) in {seconds:.0f} s")
+
+
+def _run_agent(
+    args: argparse.Namespace, agent: str, dataset_dir: Path, seeds: list[int], hidden: tuple[int, ...], steps: list[int]
+) -> tuple[dict, dict, float, float]:
+    """(JAX's results, ours, JAX's seconds, our seconds) of ``agent``: JAX's run first, or beside ours with
+    ``--side-by-side`` (its seconds then counted from our start)."""
+    start = time.perf_counter()
+    process = start_jax(args, agent, dataset_dir)
+    if not args.side_by_side:
+        reference = jax_result(process)
+    jax_seconds = time.perf_counter() - start
+    start = time.perf_counter()
+    mine = ours(agent, args.dataset, dataset_dir, seeds, args.batch, hidden, steps, args.eval_episodes,
+                args.loss_window, args.compile)  # fmt: skip
+    our_seconds = time.perf_counter() - start
+    if args.side_by_side:
+        reference = jax_result(process)
+        jax_seconds = time.perf_counter() - start
+    return reference, mine, jax_seconds, our_seconds
+
+
+def main() -> None:
+    args = _parse_args()
+    dataset_dir = Path(args.dataset_dir)
+    _ensure_dataset(args, dataset_dir)
     seeds = [int(s) for s in args.seeds.split(",")]
     hidden = tuple(int(h) for h in args.hidden.split(","))
     steps = [int(s) for s in args.eval_steps.split(",")]
@@ -142,18 +171,7 @@ def main() -> None:
     print(f"{'agent':5} {'step':>6} {'measure':14} {'JAX':>13} {'ours':>13} {'|diff|':>7} {'ok':>3}  time JAX/ours")
     records = {}
     for agent in args.agents.split(","):
-        start = time.perf_counter()
-        process = start_jax(args, agent, dataset_dir)
-        if not args.side_by_side:
-            reference = jax_result(process)
-        jax_seconds = time.perf_counter() - start
-        start = time.perf_counter()
-        mine = ours(agent, name, dataset_dir, seeds, args.batch, hidden, steps, args.eval_episodes, args.loss_window,
-                    args.compile)  # fmt: skip
-        our_seconds = time.perf_counter() - start
-        if args.side_by_side:
-            reference = jax_result(process)
-            jax_seconds = time.perf_counter() - start
+        reference, mine, jax_seconds, our_seconds = _run_agent(args, agent, dataset_dir, seeds, hidden, steps)
         records[agent] = {"jax": reference, "ours": mine}
         for step in steps:
             print_step(agent, step, reference[step], mine[step], f"{jax_seconds:.0f}/{our_seconds:.0f} s")

@@ -136,64 +136,125 @@ def cpu_load(processes: int) -> Iterator[None]:
             hog.wait()
 
 
-def real_landscape(shape: str, steps: tuple[int, ...], episodes: int, load: int = 0) -> None:
+def _small_spec(shape: str, steps: tuple[int, ...], episodes: int, root: Path):
+    """The small landscape of ``shape`` on a dataset generated into ``root / "data"``; both printed."""
     from gcrl_hpo.data.generation import generate_dataset
     from gcrl_hpo.landscape.spec import spec_from_dict
-    from gcrl_hpo.orchestration.plan import format_seconds, plan_landscape
+
+    overrides, _, what = SHAPES[shape]
+    start = time.perf_counter()
+    generate_dataset(SPEC["dataset"], episodes=episodes, dataset_dir=root / "data")
+    print(f"\nshape {shape}: generated {SPEC['dataset']} ({episodes} episodes) in {time.perf_counter() - start:.0f} s")
+    spec = spec_from_dict({**SPEC, **overrides, "dataset_dir": str(root / "data"), "phases": {"steps": list(steps)}})
+    hidden = spec.agent_config().actor_hidden
+    print(
+        f"shape {shape}: {spec.agent}, {hidden[0]}×{len(hidden)}, {spec.design.size} configs × {spec.seeds} seeds, "
+        f"phases {list(steps)}, {what}, episodes of {spec.evaluation.max_episode_steps} steps"
+    )
+    return spec
+
+
+def _plan_and_run(shape: str, spec, workers: int, root: Path, load: int) -> tuple:
+    """(plan, storage URL, run wall seconds, run start time) of planning, then running, ``spec`` beside ``load`` busy
+    processes."""
+    from gcrl_hpo.orchestration.plan import plan_landscape
     from gcrl_hpo.orchestration.runner import run_landscape
 
-    overrides, workers, what = SHAPES[shape]
+    with cpu_load(load):
+        if load:
+            print(f"shape {shape}: {load} busy processes beside the plan and the run")
+        start = time.perf_counter()
+        plan = plan_landscape(spec, workers=workers, measure_seconds=2.0)
+        planned = time.perf_counter() - start
+        print(
+            f"plan took {planned:.1f} s (measured {plan.measure_seconds:.1f} s): "
+            f"{plan.training.member_steps_per_s:,.0f} member-steps/s at M = {plan.training.members}, "
+            f"{plan.evaluation.env_steps_per_s(plan.batch_members):,.0f} env steps/s for a batch of "
+            f"{plan.batch_members}"
+        )
+        url = f"sqlite:///{root / 'storage' / 'gcrl_hpo.db'}"
+        start, started_at = time.perf_counter(), time.time()
+        run_landscape(spec, url, str(root / "storage" / "artifacts"), workers=workers)
+        wall = time.perf_counter() - start
+    return plan, url, wall, started_at
+
+
+def _print_comparison(shape: str, plan, url: str, spec, wall: float) -> None:
+    """Projected against measured training, evaluation and total wall time, and their ratio."""
+    from gcrl_hpo.orchestration.plan import format_seconds
+
+    train, evaluation = measured_times(url, spec)
+    projected_train, projected_eval = projected_sums(plan)
+    print(f"\n{'shape ' + shape:30} {'projected':>10} {'measured':>10} {'proj÷meas':>10}")
+    for label, projected, measured in (
+        ("training (Σ batches)", projected_train, train),
+        ("evaluation (Σ batches)", projected_eval, evaluation),
+        ("total (run_landscape wall)", plan.total_seconds, wall),
+    ):
+        ratio = projected / measured
+        print(f"{label:30} {format_seconds(projected):>10} {format_seconds(measured):>10} {ratio:10.2f}")
+
+
+def real_landscape(shape: str, steps: tuple[int, ...], episodes: int, load: int = 0) -> None:
+    """Plan, then run, the small landscape of ``shape`` in a temporary folder; print the projection against the run."""
+    _, workers, _ = SHAPES[shape]
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
-        start = time.perf_counter()
-        generate_dataset(SPEC["dataset"], episodes=episodes, dataset_dir=root / "data")
-        print(
-            f"\nshape {shape}: generated {SPEC['dataset']} ({episodes} episodes) in {time.perf_counter() - start:.0f} s"
-        )
-        spec = spec_from_dict(
-            {**SPEC, **overrides, "dataset_dir": str(root / "data"), "phases": {"steps": list(steps)}}
-        )
-        hidden = spec.agent_config().actor_hidden
-        print(
-            f"shape {shape}: {spec.agent}, {hidden[0]}×{len(hidden)}, {spec.design.size} configs × {spec.seeds} seeds, "
-            f"phases {list(steps)}, {what}, episodes of {spec.evaluation.max_episode_steps} steps"
-        )
-        with cpu_load(load):
-            if load:
-                print(f"shape {shape}: {load} busy processes beside the plan and the run")
-            start = time.perf_counter()
-            plan = plan_landscape(spec, workers=workers, measure_seconds=2.0)
-            planned = time.perf_counter() - start
-            print(
-                f"plan took {planned:.1f} s (measured {plan.measure_seconds:.1f} s): "
-                f"{plan.training.member_steps_per_s:,.0f} member-steps/s at M = {plan.training.members}, "
-                f"{plan.evaluation.env_steps_per_s(plan.batch_members):,.0f} env steps/s for a batch of "
-                f"{plan.batch_members}"
-            )
-            url = f"sqlite:///{root / 'storage' / 'gcrl_hpo.db'}"
-            start, started_at = time.perf_counter(), time.time()
-            run_landscape(spec, url, str(root / "storage" / "artifacts"), workers=workers)
-            wall = time.perf_counter() - start
+        spec = _small_spec(shape, steps, episodes, root)
+        plan, url, wall, started_at = _plan_and_run(shape, spec, workers, root, load)
         to_first_claim, rest_per_batch, n_batches = where_the_rest_goes(url, spec, started_at)
         print(
             f"measured: {to_first_claim:.1f} s from the run's start to the first claim; {rest_per_batch:.2f} s per "
             f"batch (of {n_batches}) outside training and evaluation"
         )
-        train, evaluation = measured_times(url, spec)
-        projected_train, projected_eval = projected_sums(plan)
-        print(f"\n{'shape ' + shape:30} {'projected':>10} {'measured':>10} {'proj÷meas':>10}")
-        for label, projected, measured in (
-            ("training (Σ batches)", projected_train, train),
-            ("evaluation (Σ batches)", projected_eval, evaluation),
-            ("total (run_landscape wall)", plan.total_seconds, wall),
-        ):
-            ratio = projected / measured
-            print(f"{label:30} {format_seconds(projected):>10} {format_seconds(measured):>10} {ratio:10.2f}")
+        _print_comparison(shape, plan, url, spec, wall)
+
+
+def _paper_plan(path: Path, cache):
+    """The plan of the paper spec at ``path`` for one CPU worker: synthetic data, eager, 4 members for 2 steps."""
+    from gcrl_hpo.landscape.spec import load_spec
+    from gcrl_hpo.orchestration.plan import plan_landscape
+
+    return plan_landscape(
+        load_spec(path),
+        device="cpu",
+        workers=1,
+        compile=False,
+        synthetic_data=True,
+        measure_steps=2,
+        measure_seconds=0.0,
+        measure_members=4,
+        cache=cache,
+    )
+
+
+def _paper_row(plan, hours: list[float]) -> str:
+    """One paper landscape's row: its member-steps, rates, hours (training, evaluation, diagnostics, total) and
+    worker memory."""
+    from gcrl_hpo.orchestration.plan import format_bytes
+
+    return (
+        f"{plan.agent:6} {plan.dataset:28} {plan.member_steps:14,} {plan.training.member_steps_per_s:9.2f} "
+        f"{plan.evaluation.env_steps_per_s(plan.batch_members):8,.0f} {hours[0]:10,.0f} {hours[1]:10,.0f} "
+        f"{hours[2]:10,.0f} {hours[3]:11,.0f} {format_bytes(plan.memory.worker_bytes):>10}"
+    )
+
+
+def _print_paper_totals(member_steps: int, totals: list[float], seconds: float) -> None:
+    """The paper landscapes' summed member-steps and hours, and the total in years of this machine."""
+    print(
+        f"{'total':35} {member_steps:14,} {'':9} {'':8} {totals[0]:10,.0f} {totals[1]:10,.0f} {totals[2]:10,.0f} "
+        f"{totals[3]:11,.0f}"
+    )
+    print(
+        f"= {totals[3]:,.0f} CPU-hours ≈ {totals[3] / 24 / 365:,.1f} years of this {os.cpu_count()}-CPU machine for "
+        f"all 16 (a CPU projection: the specs are meant for a GPU); planned in {seconds:.0f} s"
+    )
 
 
 def paper_landscapes() -> None:
-    from gcrl_hpo.landscape.spec import load_spec
-    from gcrl_hpo.orchestration.plan import MeasurementCache, format_bytes, plan_landscape
+    """Plan every paper spec for one worker on this CPU; print a row each and the totals."""
+    from gcrl_hpo.orchestration.plan import MeasurementCache
 
     paths = sorted((ROOT / "studies" / "paper").glob("*/*.toml"))
     print(
@@ -211,36 +272,14 @@ def paper_landscapes() -> None:
     member_steps = 0
     start = time.perf_counter()
     for path in paths:
-        spec = load_spec(path)
-        plan = plan_landscape(
-            spec,
-            device="cpu",
-            workers=1,
-            compile=False,
-            synthetic_data=True,
-            measure_steps=2,
-            measure_seconds=0.0,
-            measure_members=4,
-            cache=cache,
-        )
+        plan = _paper_plan(path, cache)
         hours = [plan.train_seconds / 3600, plan.eval_seconds / 3600, plan.diagnostics_seconds / 3600]
-        total = plan.total_seconds / 3600
-        totals = [a + b for a, b in zip(totals, [*hours, total], strict=True)]
+        hours.append(plan.total_seconds / 3600)
+        totals = [a + b for a, b in zip(totals, hours, strict=True)]
         member_steps += plan.member_steps
-        print(
-            f"{plan.agent:6} {plan.dataset:28} {plan.member_steps:14,} {plan.training.member_steps_per_s:9.2f} "
-            f"{plan.evaluation.env_steps_per_s(plan.batch_members):8,.0f} {hours[0]:10,.0f} {hours[1]:10,.0f} "
-            f"{hours[2]:10,.0f} {total:11,.0f} {format_bytes(plan.memory.worker_bytes):>10}"
-        )
+        print(_paper_row(plan, hours))
         sys.stdout.flush()
-    print(
-        f"{'total':35} {member_steps:14,} {'':9} {'':8} {totals[0]:10,.0f} {totals[1]:10,.0f} {totals[2]:10,.0f} "
-        f"{totals[3]:11,.0f}"
-    )
-    print(
-        f"= {totals[3]:,.0f} CPU-hours ≈ {totals[3] / 24 / 365:,.1f} years of this {os.cpu_count()}-CPU machine for "
-        f"all 16 (a CPU projection: the specs are meant for a GPU); planned in {time.perf_counter() - start:.0f} s"
-    )
+    _print_paper_totals(member_steps, totals, time.perf_counter() - start)
 
 
 def main() -> None:

@@ -29,8 +29,19 @@ import contextlib
 import itertools
 import json
 import statistics
+import sys
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+sys.path.insert(0, str(Path(__file__).parent))
+from precision_spread import mean, report_spread  # noqa: E402
+
+if TYPE_CHECKING:
+    from gcrl_hpo.agents.base import Agent
+    from gcrl_hpo.agents.config import AgentConfig
+    from gcrl_hpo.data.dataset import GoalDataset
+    from gcrl_hpo.training.train import MemberTrainer
 
 DATASET = "pointmaze-medium-navigate-v0"
 AGENTS = {"gcivl": 10.0, "gciql": 3.0}
@@ -58,50 +69,17 @@ def run_one(agent_name: str, precision: str, args: argparse.Namespace) -> dict:
     """Train, evaluate and diagnose ``args.seeds`` members of one agent in one precision."""
     import torch
 
-    from gcrl_hpo.agents.nn import emulated_bfloat16
-    from gcrl_hpo.agents.registry import agent_class, make_agent
     from gcrl_hpo.data.loading import load_offline_data
-    from gcrl_hpo.evaluation import evaluate_members
-    from gcrl_hpo.training.diagnostic_probe import DiagnosticBatches, maze_xy_dims
-    from gcrl_hpo.training.diagnostics import compute_diagnostics
-    from gcrl_hpo.training.train import Member, MemberTrainer
 
     if args.emulate and precision != "bfloat16":
         raise SystemExit("--emulate emulates bfloat16: use it with `--run AGENT bfloat16`")
     alpha = AGENTS[agent_name]
     data = load_offline_data(DATASET, str(args.dataset_dir))
     hidden = tuple(int(d) for d in args.hidden.split(","))
-    config = (
-        agent_class(agent_name)
-        .default_config()
-        .replace(actor_hidden=hidden, value_hidden=hidden, batch_size=args.batch_size, awr_temperature=alpha)
-    )
-    agent = make_agent(agent_name, config, data.train.obs_dim, data.train.action_dim)
-    members = [Member(seed, seed, args.learning_rate, alpha) for seed in range(args.seeds)]
-    trainer = MemberTrainer(agent, data.train, members, precision=precision, compile=args.compile)
-    if args.perturb:  # the control: initial (float32 master) parameters moved by a relative args.perturb
-        generator = torch.Generator().manual_seed(args.perturb_seed)
-        noise = torch.randn(trainer.state.params.shape, generator=generator)
-        trainer.state.params.mul_(1 + args.perturb * noise)
+    agent, config, trainer = _make_trainer(agent_name, precision, alpha, hidden, data.train, args)
     tag = precision_tag(precision, args)
-    emulation = emulated_bfloat16 if args.emulate else contextlib.nullcontext
-    start = time.perf_counter()
-    report_every = max(1, args.steps // 10)
-    for step in range(1, args.steps + 1):
-        with emulation():
-            info = trainer.step()
-        if step % report_every == 0:
-            rate = step / (time.perf_counter() - start)
-            loss = ", ".join(f"{v:.3g}" for v in info["loss"].tolist())
-            print(f"  {agent_name} {tag}: step {step}/{args.steps} ({rate:.1f} steps/s), loss {loss}", flush=True)
-    train_seconds = time.perf_counter() - start
-    evaluation = evaluate_members(
-        agent, trainer.state.params, DATASET, episodes_per_task=args.episodes, seed=0, active=trainer.state.active
-    )
-    probe = DiagnosticBatches.build(data.val, config.sampling, seed=0, xy_dims=maze_xy_dims(DATASET))
-    diagnostics = compute_diagnostics(
-        agent, trainer.state.params, probe, torch.tensor([alpha] * args.seeds), w_max=config.w_max
-    )
+    train_seconds = _train(trainer, f"{agent_name} {tag}", args.steps, args.emulate)
+    scores = _evaluate(agent, config, trainer, data.val, alpha, args)
     return {
         "agent": agent_name,
         "precision": tag,
@@ -116,15 +94,83 @@ def run_one(agent_name: str, precision: str, args: argparse.Namespace) -> dict:
         "steps": args.steps,
         "train_seconds": train_seconds,
         "diverged_at": trainer.state.diverged_at.tolist(),
+        **scores,
+    }
+
+
+def _make_trainer(
+    agent_name: str,
+    precision: str,
+    alpha: float,
+    hidden: tuple[int, ...],
+    train: GoalDataset,
+    args: argparse.Namespace,
+) -> tuple[Agent, AgentConfig, MemberTrainer]:
+    """The agent (AWR temperature ``alpha``), its config and a trainer of ``args.seeds`` members on ``train`` in
+    ``precision``; with ``args.perturb``, the initial (float32 master) parameters moved by a relative
+    ``args.perturb`` (the control)."""
+    import torch
+
+    from gcrl_hpo.agents.registry import agent_class, make_agent
+    from gcrl_hpo.training.train import Member, MemberTrainer
+
+    config = (
+        agent_class(agent_name)
+        .default_config()
+        .replace(actor_hidden=hidden, value_hidden=hidden, batch_size=args.batch_size, awr_temperature=alpha)
+    )
+    agent = make_agent(agent_name, config, train.obs_dim, train.action_dim)
+    members = [Member(seed, seed, args.learning_rate, alpha) for seed in range(args.seeds)]
+    trainer = MemberTrainer(agent, train, members, precision=precision, compile=args.compile)
+    if args.perturb:
+        generator = torch.Generator().manual_seed(args.perturb_seed)
+        noise = torch.randn(trainer.state.params.shape, generator=generator)
+        trainer.state.params.mul_(1 + args.perturb * noise)
+    return agent, config, trainer
+
+
+def _train(trainer: MemberTrainer, label: str, steps: int, emulate: bool) -> float:
+    """Runs ``steps`` update steps (with ``emulate``, under bfloat16 emulation), printing the rate and the members'
+    losses every ``max(1, steps // 10)`` steps; returns the seconds they took."""
+    from gcrl_hpo.agents.nn import emulated_bfloat16
+
+    emulation = emulated_bfloat16 if emulate else contextlib.nullcontext
+    start = time.perf_counter()
+    report_every = max(1, steps // 10)
+    for step in range(1, steps + 1):
+        with emulation():
+            info = trainer.step()
+        if step % report_every == 0:
+            rate = step / (time.perf_counter() - start)
+            loss = ", ".join(f"{v:.3g}" for v in info["loss"].tolist())
+            print(f"  {label}: step {step}/{steps} ({rate:.1f} steps/s), loss {loss}", flush=True)
+    return time.perf_counter() - start
+
+
+def _evaluate(
+    agent: Agent, config: AgentConfig, trainer: MemberTrainer, val: GoalDataset, alpha: float, args: argparse.Namespace
+) -> dict:
+    """Every member evaluated on the tasks (``args.episodes`` per task) and diagnosed on the validation split ``val``
+    at AWR temperature ``alpha``: the run's ``success``, ``final_distance`` (per member), ``r_dist`` and
+    ``diagnostics`` fields."""
+    import torch
+
+    from gcrl_hpo.evaluation import evaluate_members
+    from gcrl_hpo.training.diagnostic_probe import DiagnosticBatches, maze_xy_dims
+    from gcrl_hpo.training.diagnostics import compute_diagnostics
+
+    params = trainer.state.params
+    evaluation = evaluate_members(
+        agent, params, DATASET, episodes_per_task=args.episodes, seed=0, active=trainer.state.active
+    )
+    probe = DiagnosticBatches.build(val, config.sampling, seed=0, xy_dims=maze_xy_dims(DATASET))
+    diagnostics = compute_diagnostics(agent, params, probe, torch.tensor([alpha] * args.seeds), w_max=config.w_max)
+    return {
         "success": evaluation.success.tolist(),
         "final_distance": evaluation.final_distance.reshape(args.seeds, -1).mean(axis=1).tolist(),
         "r_dist": evaluation.r_dist.tolist(),
         "diagnostics": {name: [float(v) for v in diagnostics.scalars[name]] for name in (*TABLE2, *TABLE3)},
     }
-
-
-def _mean(values: list[float]) -> float:
-    return sum(values) / len(values)
 
 
 def _order(tag: str) -> tuple:
@@ -148,22 +194,11 @@ def _bfloat16_tag(agent: str, tags: list[str], runs: dict) -> str | None:
     return None
 
 
-def _control_seed(run: dict) -> str:
-    seed = run.get("perturb_seed")
-    return str(seed if seed is not None else 12345)  # runs before --perturb-seed used generator seed 12345
-
-
-def _rank(value: float, spread: list[float]) -> str:
-    below = sum(v < value for v in spread)
-    return f"larger than {below} of {len(spread)} controls" if spread else "no controls"
-
-
 def report(out: Path) -> bool:
     """Print the per-seed table, the checks and the chance spread from the JSONs in ``out``; True if every check
     passes."""
     runs = {(r["agent"], r["precision"]): r for r in (json.loads(p.read_text()) for p in sorted(out.glob("*.json")))}
     passed = True
-    columns = ("success", "final_distance", *TABLE2, *TABLE3)
     for agent in AGENTS:
         tags = sorted((t for a, t in runs if a == agent), key=_order)
         low = _bfloat16_tag(agent, tags, runs)
@@ -174,41 +209,54 @@ def report(out: Path) -> bool:
             if "float32" not in tags:
                 continue
         width = max(17, *(len(t) for t in tags))
-        f32 = runs[agent, "float32"]
-        setting = f", η {f32['learning_rate']:g}" if "learning_rate" in f32 else ""  # older runs: η 3e-4
-        print(f"\n{agent} (α {AGENTS[agent]:g}{setting}), {f32['steps']} steps")
-        print(f"{'precision':{width}} {'seed':>4} " + " ".join(f"{c[:10]:>10}" for c in columns))
-        for tag in tags:
-            run = runs[agent, tag]
-            values = {c: run[c] if c in run else run["diagnostics"][c] for c in columns}
-            for seed in range(len(run["success"])):
-                print(f"{tag:{width}} {seed:>4} " + " ".join(f"{values[c][seed]:10.3f}" for c in columns))
-            print(f"{tag:{width}} {'mean':>4} " + " ".join(f"{_mean(values[c]):10.3f}" for c in columns))
-            print(f"{'':{width}} {'':>4} training {run['train_seconds']:.0f} s, diverged {run['diverged_at']}")
+        _report_table(agent, tags, runs, width)
         if low:
-            b16 = runs[agent, low]
-            print(f"  the issue's checks, float32 vs {low}:")
-            d_success = abs(_mean(b16["success"]) - _mean(f32["success"]))
-            d_dist = abs(_mean(b16["final_distance"]) - _mean(f32["final_distance"]))
-            checks = [
-                (f"|Δ mean success| {d_success:.3f} ≤ 0.1", d_success <= 0.1),
-                (f"|Δ mean final distance| {d_dist:.2f} ≤ 1.0", d_dist <= 1.0),
-            ]
-            for name in TABLE2:
-                a, b = f32["diagnostics"][name], b16["diagnostics"][name]
-                overlap = min(a) <= max(b) and min(b) <= max(a)
-                checks.append(
-                    (
-                        f"{name}: float32 seeds [{min(a):.3f}, {max(a):.3f}], bfloat16 [{min(b):.3f}, {max(b):.3f}]"
-                        " overlap",
-                        overlap,
-                    )
-                )
-            for text, ok in checks:
-                print(f"  {'PASS' if ok else 'FAIL'}  {text}")
-                passed &= ok
-        _report_spread(agent, tags, runs, width)
+            passed &= _report_checks(runs[agent, "float32"], runs[agent, low], low)
+        report_spread(agent, tags, runs, width)
         _report_seeds(agent, tags, runs, width)
+    return passed
+
+
+def _report_table(agent: str, tags: list[str], runs: dict, width: int) -> None:
+    """The per-seed table of ``agent``'s runs: success, final distance and the table-2 and table-3 diagnostics, each
+    run's mean, training time and divergences."""
+    columns = ("success", "final_distance", *TABLE2, *TABLE3)
+    f32 = runs[agent, "float32"]
+    setting = f", η {f32['learning_rate']:g}" if "learning_rate" in f32 else ""  # older runs: η 3e-4
+    print(f"\n{agent} (α {AGENTS[agent]:g}{setting}), {f32['steps']} steps")
+    print(f"{'precision':{width}} {'seed':>4} " + " ".join(f"{c[:10]:>10}" for c in columns))
+    for tag in tags:
+        run = runs[agent, tag]
+        values = {c: run[c] if c in run else run["diagnostics"][c] for c in columns}
+        for seed in range(len(run["success"])):
+            print(f"{tag:{width}} {seed:>4} " + " ".join(f"{values[c][seed]:10.3f}" for c in columns))
+        print(f"{tag:{width}} {'mean':>4} " + " ".join(f"{mean(values[c]):10.3f}" for c in columns))
+        print(f"{'':{width}} {'':>4} training {run['train_seconds']:.0f} s, diverged {run['diverged_at']}")
+
+
+def _report_checks(f32: dict, b16: dict, low: str) -> bool:
+    """Prints the issue's checks of the bfloat16 run ``b16`` (stored as ``low``) against ``f32``: the Δ of mean
+    success and mean final distance, and every table-2 diagnostic's seed ranges overlapping; True if all pass."""
+    print(f"  the issue's checks, float32 vs {low}:")
+    d_success = abs(mean(b16["success"]) - mean(f32["success"]))
+    d_dist = abs(mean(b16["final_distance"]) - mean(f32["final_distance"]))
+    checks = [
+        (f"|Δ mean success| {d_success:.3f} ≤ 0.1", d_success <= 0.1),
+        (f"|Δ mean final distance| {d_dist:.2f} ≤ 1.0", d_dist <= 1.0),
+    ]
+    for name in TABLE2:
+        a, b = f32["diagnostics"][name], b16["diagnostics"][name]
+        overlap = min(a) <= max(b) and min(b) <= max(a)
+        checks.append(
+            (
+                f"{name}: float32 seeds [{min(a):.3f}, {max(a):.3f}], bfloat16 [{min(b):.3f}, {max(b):.3f}] overlap",
+                overlap,
+            )
+        )
+    passed = True
+    for text, ok in checks:
+        print(f"  {'PASS' if ok else 'FAIL'}  {text}")
+        passed &= ok
     return passed
 
 
@@ -221,7 +269,7 @@ def permutation_p(a: list[float], b: list[float]) -> float:
     """Two-sided exact permutation p-value of ``mean(b) − mean(a)``: the share of all relabellings of the pooled values
     into groups of the same sizes whose |difference of means| is at least the observed one."""
     pooled, n = [*a, *b], len(a)
-    observed = abs(_mean(b) - _mean(a))
+    observed = abs(mean(b) - mean(a))
     total = sum(pooled)
     count = splits = 0
     for group in itertools.combinations(range(len(pooled)), n):
@@ -240,7 +288,7 @@ def within_split_spread(values: list[float], k: int = CHECK_SEEDS) -> list[float
         rest = [i for i in range(len(values)) if i not in first]
         for second in itertools.combinations(rest, k):
             if first < second:  # each unordered pair of groups once
-                out.append(abs(_mean([values[i] for i in first]) - _mean([values[i] for i in second])))
+                out.append(abs(mean([values[i] for i in first]) - mean([values[i] for i in second])))
     return out
 
 
@@ -267,92 +315,15 @@ def _report_seeds(agent: str, tags: list[str], runs: dict, width: int) -> None:
             a, b = f32[column], run[column]
             blocks = []
             for start in range(0, seeds - CHECK_SEEDS + 1, CHECK_SEEDS):
-                d = _mean(b[start : start + CHECK_SEEDS]) - _mean(a[start : start + CHECK_SEEDS])
+                d = mean(b[start : start + CHECK_SEEDS]) - mean(a[start : start + CHECK_SEEDS])
                 verdict = "pass" if abs(d) <= tolerance else "FAIL"
                 blocks.append(f"seeds {start}–{start + CHECK_SEEDS - 1} {d:+.3f} ({verdict})")
-            difference = _mean(b) - _mean(a)
+            difference = mean(b) - mean(a)
             se = (statistics.variance(a) / len(a) + statistics.variance(b) / len(b)) ** 0.5
             correlation = statistics.correlation(a, b) if statistics.pstdev(a) and statistics.pstdev(b) else 0.0
             print(
                 f"    {tag:{width}} {column}: {'; '.join(blocks)}; all {seeds}: Δ {difference:+.3f} ± {se:.3f} (se), "
                 f"permutation p {permutation_p(a, b):.3f}; per-seed correlation with float32 {correlation:+.2f}"
-            )
-
-
-def _report_spread(agent: str, tags: list[str], runs: dict, width: int) -> None:
-    """Every run's Δ from the unperturbed float32 run; the float32 controls' |Δ| (the chance spread: same code, same
-    seeds, initial parameters moved by ~1e-6) and where each bfloat16 run falls among them."""
-    f32 = runs[agent, "float32"]
-    base_s, base_d = _mean(f32["success"]), _mean(f32["final_distance"])
-
-    def deltas(run: dict) -> tuple[float, float]:
-        return _mean(run["success"]) - base_s, _mean(run["final_distance"]) - base_d
-
-    print(f"\n  {agent}: every run vs float32 (mean success {base_s:.3f}, mean final distance {base_d:.2f})")
-    print(f"  {'run':{width}} {'success':>8} {'distance':>8} {'Δ succ':>8} {'Δ dist':>8} {'train s':>8}")
-    for tag in tags:
-        run = runs[agent, tag]
-        ds, dd = deltas(run)
-        print(
-            f"  {tag:{width}} {_mean(run['success']):8.3f} {_mean(run['final_distance']):8.2f} {ds:+8.3f} {dd:+8.2f}"
-            f" {run['train_seconds']:8.0f}"
-        )
-    controls = [t for t in tags if t.startswith("float32-perturbed")]
-    if not controls:
-        print("  no float32 controls (--perturb): no chance spread")
-        return
-    spread_s = [abs(deltas(runs[agent, t])[0]) for t in controls]
-    spread_d = [abs(deltas(runs[agent, t])[1]) for t in controls]
-    perturb = runs[agent, controls[0]]["perturb"]
-    print(f"  chance spread: float32 controls, initial parameters × (1 + {perturb:g}·N(0, 1)), vs float32")
-    for tag, ds, dd in zip(controls, spread_s, spread_d, strict=True):
-        print(
-            f"    {tag:{width}} (generator seed {_control_seed(runs[agent, tag]):>5}): |Δ mean success| {ds:.3f}, "
-            f"|Δ mean final distance| {dd:.2f}"
-        )
-    print(
-        f"    {len(controls)} controls: |Δ mean success| mean {_mean(spread_s):.3f}, max {max(spread_s):.3f}; "
-        f"|Δ mean final distance| mean {_mean(spread_d):.2f}, max {max(spread_d):.2f}"
-    )
-    seeds = len(f32["final_distance"])
-    f32_runs = ["float32", *controls]  # every float32 run is one draw of the seed mean
-    dists = [_mean(runs[agent, t]["final_distance"]) for t in f32_runs]
-    sd_d = (sum((d - _mean(dists)) ** 2 for d in dists) / (len(dists) - 1)) ** 0.5
-    print(
-        f"    float32 {seeds}-seed means over {len(dists)} runs: final distance {_mean(dists):.2f} ± {sd_d:.2f} "
-        f"(sd); a difference of two runs by chance has sd {sd_d * 2**0.5:.2f}"
-    )
-    # Per seed: each member trains on its own seed, so every seed of a control is one draw of a member's chance
-    # difference; their RMS over all controls, ÷ √seeds, is the sd of a seed mean's chance difference.
-    per_seed = [
-        c - f for t in controls for c, f in zip(runs[agent, t]["final_distance"], f32["final_distance"], strict=True)
-    ]
-    sd_seed = (sum(d * d for d in per_seed) / len(per_seed)) ** 0.5 / seeds**0.5
-    print(
-        f"    per seed, control − float32 final distance: {' '.join(f'{d:+.2f}' for d in per_seed)}; RMS "
-        f"{sd_seed * seeds**0.5:.2f} over {len(per_seed)} member draws → a {seeds}-seed mean's chance difference has "
-        f"sd ≈ {sd_seed:.2f}"
-    )
-    for tag in tags:
-        if tag.startswith("float32"):
-            continue
-        ds, dd = deltas(runs[agent, tag])
-        units = [f"{abs(dd) / (sd_d * 2**0.5):.1f} sd of the run means" if sd_d > 0 else ""]
-        units.append(f"{abs(dd) / sd_seed:.1f} per-seed sd" if sd_seed > 0 else "")
-        print(
-            f"    {tag:{width}}: |Δ mean success| {abs(ds):.3f} ({_rank(abs(ds), spread_s)}), |Δ mean final distance| "
-            f"{abs(dd):.2f} ({', '.join([_rank(abs(dd), spread_d), *(u for u in units if u)])})"
-        )
-        diffs = [b - f for b, f in zip(runs[agent, tag]["final_distance"], f32["final_distance"], strict=True)]
-        print(f"    {'':{width}}  per seed − float32 final distance: {' '.join(f'{d:+.2f}' for d in diffs)}")
-        base = tag.split("-perturbed")[0]
-        if base != tag and (agent, base) in runs:  # a perturbed bfloat16 run: chance within that variant
-            other = runs[agent, base]
-            print(
-                f"    {'':{width}}  vs {base}: |Δ mean success| "
-                f"{abs(_mean(runs[agent, tag]['success']) - _mean(other['success'])):.3f}, |Δ mean final distance| "
-                f"{abs(_mean(runs[agent, tag]['final_distance']) - _mean(other['final_distance'])):.2f} (chance "
-                "within the variant)"
             )
 
 
@@ -396,8 +367,8 @@ def main() -> None:
         result = run_one(agent, precision, args)
         (args.out / f"{agent}-{result['precision']}.json").write_text(json.dumps(result, indent=1))
         print(
-            f"{agent} {result['precision']}: mean success {_mean(result['success']):.3f}, "
-            f"final distance {_mean(result['final_distance']):.2f}, {result['train_seconds']:.0f} s",
+            f"{agent} {result['precision']}: mean success {mean(result['success']):.3f}, "
+            f"final distance {mean(result['final_distance']):.2f}, {result['train_seconds']:.0f} s",
             flush=True,
         )
     if not args.run:

@@ -65,8 +65,21 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
+import sys
 import time
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).parent))
+from tuning_results import (  # noqa: E402
+    METRICS,
+    grid_summary,
+    is_complete,
+    load_wall,
+    score,
+    storage_urls,
+    tuner_stem,
+    tuner_summary,
+)
 
 DATASET = "pointmaze-medium-navigate-v0"
 SHARED_DATA = Path("bench/.precision/data")
@@ -127,16 +140,6 @@ def tuner_dict(args: argparse.Namespace, dataset_dir: Path, seed: int) -> dict:
     return data
 
 
-def tuner_stem(args: argparse.Namespace, seed: int) -> str:
-    """The tuner's storage file stem: its settings (sampler, trials, reduction, batch) and seed, so runs with other
-    tuner settings never reuse each other's storage."""
-    return f"tune-{args.sampler}-t{args.trials}-r{args.reduction}-b{args.batch_configs}-s{seed}"
-
-
-def _urls(folder: Path, stem: str) -> tuple[str, str]:
-    return f"sqlite:///{(folder / f'{stem}.db').resolve()}", str((folder / f"{stem}-artifacts").resolve())
-
-
 def _progress(label: str):
     from gcrl_hpo.orchestration.events import PhaseOpened, StatusChanged, TrialsProposed
 
@@ -154,38 +157,23 @@ def _progress(label: str):
     return on_event
 
 
-def _load_wall(folder: Path) -> dict:
-    path = folder / "wall.json"
-    return json.loads(path.read_text()) if path.exists() else {}
-
-
 def _record_wall(folder: Path, key: str, seconds: float) -> None:
     """Add ``key`` to ``wall.json`` under a file lock (tuners of other seeds may run in parallel processes)."""
     import fcntl
 
     with open(folder / "wall.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
-        wall = _load_wall(folder)
+        wall = load_wall(folder)
         wall[key] = seconds
         (folder / "wall.json").write_text(json.dumps(wall, indent=1))
-
-
-def _complete(storage: str, landscape: str) -> bool:
-    from gcrl_hpo.orchestration.manager import landscape_complete
-    from gcrl_hpo.storage.rdb import StorageMissingError, open_storage
-
-    try:
-        return landscape_complete(open_storage(storage, create=False), landscape)
-    except (StorageMissingError, KeyError):
-        return False
 
 
 def run_grid(args: argparse.Namespace, dataset_dir: Path, folder: Path) -> None:
     from gcrl_hpo.landscape.spec import spec_from_dict
     from gcrl_hpo.orchestration.runner import run_landscape
 
-    storage, artifacts = _urls(folder, "grid")
-    if _complete(storage, "bench-grid"):
+    storage, artifacts = storage_urls(folder, "grid")
+    if is_complete(storage, "bench-grid"):
         print(f"grid: stored in {folder}/grid.db (reused)", flush=True)
         return
     spec = spec_from_dict(spec_dict(args, dataset_dir, "bench-grid"))
@@ -200,8 +188,8 @@ def run_tuner(args: argparse.Namespace, dataset_dir: Path, folder: Path, seed: i
     from gcrl_hpo.orchestration.tuning import tune
 
     stem = tuner_stem(args, seed)
-    storage, artifacts = _urls(folder, stem)
-    if _complete(storage, f"bench-tune-s{seed}"):
+    storage, artifacts = storage_urls(folder, stem)
+    if is_complete(storage, f"bench-tune-s{seed}"):
         print(f"tuner s{seed}: stored in {folder}/{stem}.db (reused)", flush=True)
         return
     spec = spec_from_dict(tuner_dict(args, dataset_dir, seed))
@@ -215,121 +203,6 @@ def run_tuner(args: argparse.Namespace, dataset_dir: Path, folder: Path, seed: i
     _record_wall(folder, stem, time.perf_counter() - start)
 
 
-# --- the metric -------------------------------------------------------------------------------------------------
-
-
-def _phases(storage: str, landscape: str) -> list:
-    import optuna
-
-    from gcrl_hpo.storage.rdb import open_storage
-
-    rdb = open_storage(storage, create=False)
-    studies = []
-    phase = 1
-    while True:
-        try:
-            studies.append(optuna.load_study(study_name=f"{landscape}/phase-{phase}", storage=rdb))
-        except KeyError:
-            return studies
-        phase += 1
-
-
-#: The two criteria: seed-mean success (the trial value) and seed-mean R_dist (the ranking's tie-breaker).
-METRICS = ("success", "r_dist")
-
-
-def _seeds_of(trial, metric: str) -> list[float]:
-    return [float(v) for v in trial.user_attrs[metric]]
-
-
-def _score(trial, metric: str) -> float:
-    return statistics.fmean(_seeds_of(trial, metric))
-
-
-def _seed_sd(trial, metric: str) -> float:
-    values = _seeds_of(trial, metric)
-    return statistics.stdev(values) if len(values) > 1 else 0.0
-
-
-def _best(trials: list, metric: str):
-    """The landscape's own best (``pick_best``: success, ties by R_dist, config index) for success; for R_dist the
-    highest mean R_dist (ties by success, then config index)."""
-    from gcrl_hpo.orchestration.manager import pick_best
-    from gcrl_hpo.storage.schema import TrialAttr
-
-    if metric == "success":
-        return pick_best(trials)
-    return min(trials, key=lambda t: (-_score(t, "r_dist"), -float(t.value), int(t.user_attrs[TrialAttr.CONFIG_INDEX])))
-
-
-def _complete_trials(study) -> list:
-    from optuna.trial import TrialState
-
-    return [t for t in study.get_trials(deepcopy=False) if t.state == TrialState.COMPLETE]
-
-
-def grid_summary(folder: Path) -> dict:
-    from gcrl_hpo.storage.schema import StudyAttr, TrialAttr
-
-    studies = _phases(_urls(folder, "grid")[0], "bench-grid")
-    last = studies[-1]
-    trials = _complete_trials(last)
-    seeds = len(trials[0].user_attrs[TrialAttr.SEEDS])
-    out = {
-        "total_member_steps": 16 * seeds * int(last.user_attrs[StudyAttr.END_STEP]),
-        "phases": [
-            sorted((int(t.user_attrs[TrialAttr.CONFIG_INDEX]), t) for t in _complete_trials(s)) for s in studies
-        ],
-    }
-    for metric in METRICS:
-        best = _best(trials, metric)
-        out[metric] = {
-            "value": _score(best, metric),
-            "sd": _seed_sd(best, metric),
-            "config": int(best.user_attrs[TrialAttr.CONFIG_INDEX]),
-            "params": dict(best.params),
-        }
-    return out
-
-
-def tuner_summary(
-    args: argparse.Namespace, folder: Path, seed: int, metric: str, target: float, grid_total: int
-) -> dict | None:
-    """Walk the tuner's COMPLETE trials in completion order, adding their member-steps; the fraction of the grid's
-    member-steps at the first last-phase trial whose ``metric`` reaches ``target``."""
-    from gcrl_hpo.orchestration.manager import pick_best
-    from gcrl_hpo.storage.schema import StudyAttr, TrialAttr
-
-    stem = tuner_stem(args, seed)
-    storage = _urls(folder, stem)[0]
-    if not (folder / f"{stem}.db").exists() or not _complete(storage, f"bench-tune-s{seed}"):
-        return None
-    studies = _phases(storage, f"bench-tune-s{seed}")
-    rows = []  # (datetime_complete, phase, trial, member-steps)
-    for phase, study in enumerate(studies, start=1):
-        length = int(study.user_attrs[StudyAttr.END_STEP]) - int(study.user_attrs[StudyAttr.START_STEP])
-        for trial in _complete_trials(study):
-            rows.append((trial.datetime_complete, phase, trial, len(trial.user_attrs[TrialAttr.SEEDS]) * length))
-    rows.sort(key=lambda row: (row[0], row[1], row[2].number))
-    used = 0
-    reach = None
-    for _, phase, trial, cost in rows:
-        used += cost
-        if reach is None and phase == len(studies) and _score(trial, metric) >= target - 1e-12:
-            reach = used / grid_total
-    incumbent = pick_best(_complete_trials(studies[-1]))  # the tuner's own answer, whatever the criterion
-    return {
-        "seed": seed,
-        "reached": reach is not None,
-        "fraction_at_reach": reach,
-        "total_fraction": used / grid_total,
-        "incumbent_value": _score(incumbent, metric),
-        "incumbent_sd": _seed_sd(incumbent, metric),
-        "incumbent_params": dict(incumbent.params),
-        "trials_per_phase": [len(_complete_trials(s)) for s in studies],
-    }
-
-
 def _spread(values: list[float]) -> str:
     if not values:
         return "—"
@@ -340,13 +213,11 @@ def _config(params: dict) -> str:
     return f"η {params['learning_rate']:.2e}, α {params['awr_temperature']:.2f}"
 
 
-def report(args: argparse.Namespace, folder: Path) -> None:
-    grid = grid_summary(folder)
-    wall = _load_wall(folder)
-    print(f"\nsettings {folder.name}")
+def _print_grid(grid: dict, wall: dict) -> None:
+    """The grid's per-phase values by config index, its best per criterion with the target, and its cost."""
     for metric in METRICS:
         for phase, rows in enumerate(grid["phases"], start=1):
-            values = [_score(t, metric) for _, t in rows]
+            values = [score(t, metric) for _, t in rows]
             print(
                 f"grid phase {phase} {metric:>7} by config index: {' '.join(f'{v:.2f}' for v in values)} "
                 f"(min {min(values):.2f}, median {statistics.median(values):.2f}, max {max(values):.2f}"
@@ -359,42 +230,54 @@ def report(args: argparse.Namespace, folder: Path) -> None:
             f"{best['config']} ({_config(best['params'])}); target ≥ {best['value'] - best['sd']:.3f}"
         )
     print(f"grid: {grid['total_member_steps']:,} member-steps; wall {wall.get('grid', float('nan')):.0f} s")
-    if args.pilot:
-        return
-    for metric in METRICS:
-        target = grid[metric]["value"] - grid[metric]["sd"]
-        print(
-            f"\ntuner: {args.sampler} + halving, {args.trials} trials in batches of "
-            f"{args.batch_configs or args.trials}, reduction {args.reduction}; criterion {metric} ≥ "
-            f"{target:.3f}; fractions of the grid's {grid['total_member_steps']:,} member-steps"
-        )
-        print(
-            f"{'seed':>4} {'reached':>7} {'frac@reach':>10} {'total frac':>10} {'incumbent':>15} {'trials':>9} "
-            f"{'wall s':>7}"
-        )
-        results = []
-        for seed in args.tuner_seeds:
-            result = tuner_summary(args, folder, seed, metric, target, grid["total_member_steps"])
-            if result is None:
-                print(f"{seed:>4} {'(not run / incomplete)':>40}")
-                continue
-            results.append(result)
-            at = f"{result['fraction_at_reach']:.3f}" if result["reached"] else "—"
-            print(
-                f"{seed:>4} {'yes' if result['reached'] else 'no':>7} {at:>10} {result['total_fraction']:>10.3f} "
-                f"{result['incumbent_value']:>7.3f} ± {result['incumbent_sd']:.3f} "
-                f"{'/'.join(map(str, result['trials_per_phase'])):>9} "
-                f"{wall.get(tuner_stem(args, seed), float('nan')):>7.0f}"
-            )
-        if not results:
+
+
+def _tuner_row(args: argparse.Namespace, result: dict, wall: dict) -> str:
+    """One tuner seed's row of the table: reached, fractions, incumbent, trials per phase, wall seconds."""
+    seed = result["seed"]
+    at = f"{result['fraction_at_reach']:.3f}" if result["reached"] else "—"
+    return (
+        f"{seed:>4} {'yes' if result['reached'] else 'no':>7} {at:>10} {result['total_fraction']:>10.3f} "
+        f"{result['incumbent_value']:>7.3f} ± {result['incumbent_sd']:.3f} "
+        f"{'/'.join(map(str, result['trials_per_phase'])):>9} "
+        f"{wall.get(tuner_stem(args, seed), float('nan')):>7.0f}"
+    )
+
+
+def _tuner_table(args: argparse.Namespace, folder: Path, grid: dict, metric: str, wall: dict) -> list[dict]:
+    """Print the tuners' table for ``metric`` (one row per tuner seed); the summaries of the tuners that ran."""
+    target = grid[metric]["value"] - grid[metric]["sd"]
+    print(
+        f"\ntuner: {args.sampler} + halving, {args.trials} trials in batches of "
+        f"{args.batch_configs or args.trials}, reduction {args.reduction}; criterion {metric} ≥ "
+        f"{target:.3f}; fractions of the grid's {grid['total_member_steps']:,} member-steps"
+    )
+    print(
+        f"{'seed':>4} {'reached':>7} {'frac@reach':>10} {'total frac':>10} {'incumbent':>15} {'trials':>9} "
+        f"{'wall s':>7}"
+    )
+    results = []
+    for seed in args.tuner_seeds:
+        result = tuner_summary(args, folder, seed, metric, target, grid["total_member_steps"])
+        if result is None:
+            print(f"{seed:>4} {'(not run / incomplete)':>40}")
             continue
-        reached = [r["fraction_at_reach"] for r in results if r["reached"]]
-        print(f"  reached in {len(reached)}/{len(results)} tuner seeds")
-        print(f"  fraction at reach (reached seeds): median [min, max] {_spread(reached)}")
-        print(
-            f"  total fraction:                    median [min, max] {_spread([r['total_fraction'] for r in results])}"
-        )
-        print(f"  final incumbent {metric}: median [min, max] {_spread([r['incumbent_value'] for r in results])}")
+        results.append(result)
+        print(_tuner_row(args, result, wall))
+    return results
+
+
+def _print_spread(results: list[dict], metric: str) -> None:
+    """How many tuner seeds reached the target, and the median [min, max] of their fractions and incumbents."""
+    reached = [r["fraction_at_reach"] for r in results if r["reached"]]
+    print(f"  reached in {len(reached)}/{len(results)} tuner seeds")
+    print(f"  fraction at reach (reached seeds): median [min, max] {_spread(reached)}")
+    print(f"  total fraction:                    median [min, max] {_spread([r['total_fraction'] for r in results])}")
+    print(f"  final incumbent {metric}: median [min, max] {_spread([r['incumbent_value'] for r in results])}")
+
+
+def _print_walls(args: argparse.Namespace, wall: dict, results: list[dict]) -> None:
+    """The tuners' wall seconds against the grid's, then each tuner's incumbent configuration."""
     tuner_walls = [wall[tuner_stem(args, s)] for s in args.tuner_seeds if tuner_stem(args, s) in wall]
     if tuner_walls and "grid" in wall:
         print(
@@ -404,6 +287,23 @@ def report(args: argparse.Namespace, folder: Path) -> None:
         )
     for result in results:
         print(f"  s{result['seed']} incumbent: {_config(result['incumbent_params'])}")
+
+
+def report(args: argparse.Namespace, folder: Path) -> None:
+    """Print the grid's values and best, then (unless ``--pilot``) each criterion's tuner table and the walls; the
+    incumbents listed last are those of the last criterion's table."""
+    grid = grid_summary(folder)
+    wall = load_wall(folder)
+    print(f"\nsettings {folder.name}")
+    _print_grid(grid, wall)
+    if args.pilot:
+        return
+    results: list[dict] = []
+    for metric in METRICS:
+        results = _tuner_table(args, folder, grid, metric, wall)
+        if results:
+            _print_spread(results, metric)
+    _print_walls(args, wall, results)
 
 
 def main() -> None:
@@ -440,7 +340,7 @@ def main() -> None:
         if not args.pilot:
             for seed in args.tuner_seeds:
                 run_tuner(args, dataset_dir, folder, seed)
-    if _complete(_urls(folder, "grid")[0], "bench-grid"):
+    if is_complete(storage_urls(folder, "grid")[0], "bench-grid"):
         report(args, folder)
     else:
         print(f"the grid in {folder} is not complete yet: no report (run --report once it is)")

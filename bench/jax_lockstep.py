@@ -44,7 +44,7 @@ def final_distance(trajectory) -> float:
     return float(np.linalg.norm(last - trajectory["info"][-1]["goal_xy"][:2]))
 
 
-def main() -> None:
+def _parse_args() -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--impls", required=True)
     parser.add_argument("--agent", required=True)
@@ -57,20 +57,12 @@ def main() -> None:
     parser.add_argument("--eval-episodes", type=int, default=0, help="evaluation episodes per task (0: none)")
     parser.add_argument("--set", action="append", default=[], help="key=value: a config entry (a Python literal)")
     parser.add_argument("--out", required=True)
-    args = parser.parse_args()
-    sys.path.insert(0, args.impls)
-    import importlib
+    return parser.parse_args()
 
-    import ogbench
-    from jax_fidelity import with_goal_in_info
-    from utils.datasets import Dataset, GCDataset, HGCDataset
-    from utils.evaluation import evaluate
 
-    module = importlib.import_module(f"agents.{args.agent}")
-    agent_class = importlib.import_module("agents").agents[args.agent]
+def _config(module, args: argparse.Namespace):
+    """OGBench's default config of the agent ``module`` with ``--batch``, ``--hidden`` widths and every ``--set``."""
     hidden = tuple(int(h) for h in args.hidden.split(","))
-    env, train, _ = ogbench.make_env_and_datasets(args.dataset, dataset_dir=args.dataset_dir, compact_dataset=False)
-    np.random.seed(args.seed)
     config = module.get_config()
     config.batch_size = args.batch
     for key in ("actor_hidden_dims", "value_hidden_dims"):
@@ -85,32 +77,62 @@ def main() -> None:
         except (ValueError, SyntaxError):
             value = text
         setattr(config, key, value)
-    dataset_class = {"GCDataset": GCDataset, "HGCDataset": HGCDataset}[config["dataset_class"]]
-    dataset = dataset_class(Dataset.create(**train), config)
-    example = dataset.sample(1)
-    agent = agent_class.create(args.seed, example["observations"], example["actions"], config)
-    out = flat(agent.network.params, "init")
+    return config
+
+
+def _train(agent, dataset, config, steps: int) -> tuple[object, dict[str, np.ndarray]]:
+    """``agent`` after ``steps`` updates on batches drawn from ``dataset``; the stacked batches and logged infos."""
     batches: dict[str, list[np.ndarray]] = {}
     infos: dict[str, list[float]] = {}
-    for _ in range(args.steps):
+    for _ in range(steps):
         batch = dataset.sample(config["batch_size"])
         for key, value in batch.items():
             batches.setdefault(key, []).append(np.asarray(value, dtype=np.float32))
         agent, info = agent.update(batch)
         for key, value in info.items():
             infos.setdefault(key, []).append(float(value))
-    out.update(flat(agent.network.params, "final"))
-    out.update({f"batch/{key}": np.stack(values) for key, values in batches.items()})
+    out = {f"batch/{key}": np.stack(values) for key, values in batches.items()}
     out.update({f"info/{key}": np.asarray(values) for key, values in infos.items()})
+    return agent, out
+
+
+def _evaluate(agent, env, config, episodes: int) -> dict[str, np.ndarray]:
+    """``eval/success`` and ``eval/final_distance`` ``[5, episodes]``: OGBench's ``evaluate`` on the 5 tasks."""
+    from jax_fidelity import with_goal_in_info
+    from utils.evaluation import evaluate
+
+    env = with_goal_in_info(env)
+    successes, distances = [], []
+    for task_id in range(1, 6):
+        _, trajs, _ = evaluate(agent, env, task_id=task_id, config=config, num_eval_episodes=episodes)
+        successes.append([float(t["info"][-1]["success"]) for t in trajs])
+        distances.append([final_distance(t) for t in trajs])
+    return {"eval/success": np.asarray(successes), "eval/final_distance": np.asarray(distances)}
+
+
+def main() -> None:
+    args = _parse_args()
+    sys.path.insert(0, args.impls)
+    import importlib
+
+    import ogbench
+    from utils.datasets import Dataset, GCDataset, HGCDataset
+
+    module = importlib.import_module(f"agents.{args.agent}")
+    agent_class = importlib.import_module("agents").agents[args.agent]
+    env, train, _ = ogbench.make_env_and_datasets(args.dataset, dataset_dir=args.dataset_dir, compact_dataset=False)
+    np.random.seed(args.seed)
+    config = _config(module, args)
+    dataset_class = {"GCDataset": GCDataset, "HGCDataset": HGCDataset}[config["dataset_class"]]
+    dataset = dataset_class(Dataset.create(**train), config)
+    example = dataset.sample(1)
+    agent = agent_class.create(args.seed, example["observations"], example["actions"], config)
+    out = flat(agent.network.params, "init")
+    agent, recorded = _train(agent, dataset, config, args.steps)
+    out.update(flat(agent.network.params, "final"))
+    out.update(recorded)
     if args.eval_episodes:
-        env = with_goal_in_info(env)
-        successes, distances = [], []
-        for task_id in range(1, 6):
-            _, trajs, _ = evaluate(agent, env, task_id=task_id, config=config, num_eval_episodes=args.eval_episodes)
-            successes.append([float(t["info"][-1]["success"]) for t in trajs])
-            distances.append([final_distance(t) for t in trajs])
-        out["eval/success"] = np.asarray(successes)
-        out["eval/final_distance"] = np.asarray(distances)
+        out.update(_evaluate(agent, env, config, args.eval_episodes))
     np.savez(args.out, **out)
 
 

@@ -237,7 +237,8 @@ def train_expert(
     import torch
 
     from gcrl_hpo.agents.sac import SACConfig
-    from gcrl_hpo.expert_training.train_online import OnlineConfig, OnlineProgress, train_ant_experts
+    from gcrl_hpo.expert_training.ant_expert import train_ant_experts
+    from gcrl_hpo.expert_training.train_online import OnlineConfig, OnlineProgress
     from gcrl_hpo.landscape.execution import check_device_available
 
     with user_errors():

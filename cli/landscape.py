@@ -192,57 +192,63 @@ def worker(
     The dataset files are checked against the landscape's fingerprint before anything is claimed.
 
     Example: gcrl-hpo worker quickstart --storage postgresql://user@db/gcrl --artifacts s3://bucket/gcrl"""
-    from gcrl_hpo.landscape.execution import check_device_available
-    from gcrl_hpo.orchestration.manager import load_landscape_spec
     from gcrl_hpo.orchestration.stopping import WorkerStopped, exit_at_once, stop_on_signals
-    from gcrl_hpo.orchestration.worker import WorkerContext, run_worker
-    from gcrl_hpo.storage.artifacts import open_artifact_store
-    from gcrl_hpo.storage.rdb import open_storage
+    from gcrl_hpo.orchestration.worker import run_worker
 
     with user_errors():
         execution = execution_from_options(dataset_dir, device, members_per_worker, compile)
-        if execution.device is not None:  # checked first: also on a landscape with nothing left to train
-            check_device_available(execution.device)
-        rdb = open_storage(storage, create=False)
-        load_landscape_spec(rdb, landscape)  # a clear error for an unknown name
-        ctx = WorkerContext(rdb, open_artifact_store(artifacts), execution=execution)
-
-        def on_event(event: Event) -> None:
-            match event:
-                case TrialsClaimed(phase=phase, trials=trials):
-                    console.print(f"phase {phase}: claimed trials {trials}")
-                case TrialsCompleted(phase=phase, trials=trials):
-                    console.print(f"phase {phase}: completed trials {trials}")
-                case TrialResumed():
-                    console.print(
-                        f"phase {event.phase}: trial {event.trial} resumes from step {event.step} "
-                        f"(snapshot of trial {event.trial_number})",
-                        soft_wrap=True,
-                    )
-                case SnapshotRefused():
-                    error_console.print(
-                        f"[yellow]snapshot refused[/] (trial {event.trial} trains from the phase start): "
-                        f"{event.reason}",
-                        highlight=False,
-                        soft_wrap=True,
-                    )
-                case TrialsReleased():
-                    console.print(
-                        f"phase {event.phase}: released trials {event.trials} ({event.reason})", soft_wrap=True
-                    )
-
+        ctx = _worker_context(landscape, storage, artifacts, execution)
         # SIGTERM / SIGHUP (SLURM's preemption or time limit, a closed terminal): the claimed trials are snapshotted
         # and released, and the worker exits with 128 + the signal (143 / 129), so a scheduler sees it was stopped.
         try:
             with stop_on_signals():
                 try:
-                    done = run_worker(ctx, landscape, on_event=on_event)
+                    done = run_worker(ctx, landscape, on_event=_print_worker_event)
                 finally:
                     ctx.close()
         except WorkerStopped as stopped:
             _report_stopped(stopped)
             exit_at_once(stopped.exit_code)
         console.print(f"worker done: {done} trials completed")
+
+
+def _worker_context(landscape: str, storage: str | None, artifacts: str | None, execution: Any) -> Any:
+    """The worker's context on this machine, after the checks: the device (first: also on a landscape with nothing
+    left to train), then the storage and the landscape's name (a clear error for an unknown one)."""
+    from gcrl_hpo.landscape.execution import check_device_available
+    from gcrl_hpo.orchestration.manager import load_landscape_spec
+    from gcrl_hpo.orchestration.worker import WorkerContext
+    from gcrl_hpo.storage.artifacts import open_artifact_store
+    from gcrl_hpo.storage.rdb import open_storage
+
+    if execution.device is not None:
+        check_device_available(execution.device)
+    rdb = open_storage(storage, create=False)
+    load_landscape_spec(rdb, landscape)
+    return WorkerContext(rdb, open_artifact_store(artifacts), execution=execution)
+
+
+def _print_worker_event(event: Event) -> None:
+    """One line for the worker's claims, completions, resumptions, refused snapshots and releases."""
+    match event:
+        case TrialsClaimed(phase=phase, trials=trials):
+            console.print(f"phase {phase}: claimed trials {trials}")
+        case TrialsCompleted(phase=phase, trials=trials):
+            console.print(f"phase {phase}: completed trials {trials}")
+        case TrialResumed():
+            console.print(
+                f"phase {event.phase}: trial {event.trial} resumes from step {event.step} "
+                f"(snapshot of trial {event.trial_number})",
+                soft_wrap=True,
+            )
+        case SnapshotRefused():
+            error_console.print(
+                f"[yellow]snapshot refused[/] (trial {event.trial} trains from the phase start): {event.reason}",
+                highlight=False,
+                soft_wrap=True,
+            )
+        case TrialsReleased():
+            console.print(f"phase {event.phase}: released trials {event.trials} ({event.reason})", soft_wrap=True)
 
 
 JsonOption = typer.Option(False, "--json", help="Print JSON (one object per landscape) instead of tables.")

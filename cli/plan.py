@@ -93,10 +93,7 @@ def render_plan(plan: Any) -> None:
 
 
 def _measured_table(plan: Any) -> Table:
-    from gcrl_hpo.orchestration.plan import format_bytes
-
-    t, mem, ev, diag = plan.training, plan.memory, plan.evaluation, plan.diagnostics
-    batch = plan.batch_members
+    """What was measured and how: the costliest structure, the step, evaluation, diagnostics, checkpoints, memory."""
     measured = Table(
         title=f"{plan.name}: {plan.agent} on {plan.dataset}, measured on {plan.device} ({plan.device_name}) "
         f"in {plan.measure_seconds:.0f} s"
@@ -109,34 +106,51 @@ def _measured_table(plan: Any) -> Table:
             ", ".join(f"{name} = {value:,}" for name, value in plan.structure),
             "every measurement below is of this structure: an upper bound for the cheaper ones",
         )
-    measured.add_row(
+    for row in _cost_rows(plan) + _memory_rows(plan):
+        measured.add_row(*row)
+    return measured
+
+
+def _cost_rows(plan: Any) -> list[tuple[str, str, str]]:
+    """The measured rows of training, evaluation, diagnostics and checkpoints: ``(what, measured, how)``."""
+    from gcrl_hpo.orchestration.plan import format_bytes
+
+    t, ev, diag, batch = plan.training, plan.evaluation, plan.diagnostics, plan.batch_members
+    training = (
         "training",
         f"{t.member_steps_per_s:,.1f} member-steps/s",
         f"M = {t.members}: {t.steps} {'compiled' if t.compiled else 'eager'} steps in {t.seconds:.2f} s after a "
         f"{t.warmup_seconds:.1f} s warm-up step; scaled per member",
     )
-    ev_rate = ev.env_steps_per_s(batch)
-    measured.add_row(
+    evaluation = (
         "evaluation",
-        f"{ev_rate:,.0f} env steps/s",
+        f"{ev.env_steps_per_s(batch):,.0f} env steps/s",
         f"batch of {batch}: {ev.lanes(batch)} lanes, episodes of {ev.episode_steps} steps; per lane step "
         f"{ev.env_seconds_per_step * 1e3:.3f} ms, reset {ev.env_seconds_per_episode * 1e3:.2f} ms, policy call "
         f"{ev.policy_seconds_fixed * 1e3:.2f} + {ev.policy_seconds_per_member * 1e3:.3f}·U ms"
         + (", overlapped" if ev.overlap else ""),
     )
-    measured.add_row(
+    diagnostics = (
         "diagnostics",
         f"{diag.seconds_per_member:.3g} s per member",
         f"{diag.pairs:,} (anchor, goal) pairs; {diag.build_seconds:.2f} s to build the probe per job",
     )
-    measured.add_row(
+    checkpoints = (
         "checkpoints",
         f"{format_bytes(plan.checkpoint.bytes_per_member)} per member",
         f"{plan.checkpoint.seconds_per_member * 1e3:.1f} ms to serialise; "
         f"{format_bytes(plan.checkpoint_bytes_per_phase)} per phase with keep = all",
     )
-    measured.add_row("memory: one member", format_bytes(mem.one_member_bytes), f"state + one step; {mem.method}")
-    measured.add_row(
+    return [training, evaluation, diagnostics, checkpoints]
+
+
+def _memory_rows(plan: Any) -> list[tuple[str, str, str]]:
+    """The measured memory of one member and of a worker's batch: ``(what, measured, how)``."""
+    from gcrl_hpo.orchestration.plan import format_bytes
+
+    mem = plan.memory
+    one_member = ("memory: one member", format_bytes(mem.one_member_bytes), f"state + one step; {mem.method}")
+    worker_batch = (
         "memory: worker batch",
         format_bytes(mem.worker_bytes),
         f"{mem.worker_members} members ({'measured' if mem.worker_measured else 'extrapolated'}): state "
@@ -144,7 +158,7 @@ def _measured_table(plan: Any) -> Table:
         f"{format_bytes(mem.dataset_device_bytes or mem.dataset_host_bytes)}, eval envs "
         f"{format_bytes(mem.eval_env_host_bytes)} (host)",
     )
-    return measured
+    return [one_member, worker_batch]
 
 
 def _layout_table(plan: Any) -> Table:

@@ -1,16 +1,16 @@
-"""The Optuna RDB: opening it (fast, with a clear error), SQLite's transaction hooks, and riding out outages.
+"""The Optuna RDB: opening it (fast, with a clear error), and riding out outages.
 
 :func:`open_storage` returns a checked ``optuna.storages.RDBStorage`` with heartbeats enabled and the stale-trial retry
 of :mod:`gcrl_hpo.storage.heartbeats` installed; the trial queue on top of it is :mod:`gcrl_hpo.storage.trial_queue`.
-Every SQLite transaction is ``BEGIN IMMEDIATE`` (the write lock is taken before the read), which gives a claim on
-SQLite the read-check-write atomicity PostgreSQL's row lock gives it (see the queue's docstring).
+Every SQLite transaction is ``BEGIN IMMEDIATE`` (the write lock is taken before the read; the hooks are
+:mod:`gcrl_hpo.storage.sqlite_hooks`), which gives a claim on SQLite the read-check-write atomicity PostgreSQL's row
+lock gives it (see the queue's docstring).
 """
 
 from __future__ import annotations
 
 import functools
 import logging
-import os
 import sqlite3
 import threading
 import time
@@ -40,6 +40,7 @@ from gcrl_hpo.storage.interruption import interrupt_point, storage_call
 from gcrl_hpo.storage.outages import DEFAULT_OUTAGE_SECONDS, cause_text, ride_out
 from gcrl_hpo.storage.schema.attributes import TrialAttr
 from gcrl_hpo.storage.schema.best import pick_best
+from gcrl_hpo.storage.sqlite_hooks import install_sqlite_hooks
 from gcrl_hpo.storage.trial_ids import storage_trial_id
 from gcrl_hpo.storage.urls import StorageError, mask_password, resolve_storage_url, sqlite_path, storage_kind
 
@@ -97,6 +98,23 @@ _FIX_MISSING = (
 def _check_sqlite_file(url: str, path: Path, create: bool = True) -> None:
     """Refuse, without touching anything, a SQLite path that cannot become or is not an Optuna SQLite storage
     (``create=False``: that is not already one)."""
+    _check_sqlite_folder(url, path, create)
+    if not path.exists() or _is_empty_file(url, path, create):
+        return
+    tables = _sqlite_tables(url, path)
+    if tables and not {"studies", "version_info"} & tables:
+        raise _unreachable(
+            url,
+            f"{path} is a SQLite database of another application (tables: {', '.join(sorted(tables)[:5])})",
+            "point --storage at a new file or an Optuna storage",
+        )
+    if not tables and not create:
+        raise _unreachable(url, f"{path} is an empty SQLite database, not an Optuna storage", _FIX_MISSING)
+
+
+def _check_sqlite_folder(url: str, path: Path, create: bool) -> None:
+    """Refuse a missing file (``create=False``), a folder that cannot be made or is not one, or a folder at ``path``;
+    with ``create``, make the folder."""
     parent = path.parent
     if not create and not path.exists():
         where = f"the folder {parent} does not exist" if not parent.is_dir() else f"{path} does not exist"
@@ -109,15 +127,22 @@ def _check_sqlite_file(url: str, path: Path, create: bool = True) -> None:
         raise _unreachable(url, f"{parent} is not a folder", _FIX_SQLITE)
     if path.is_dir():
         raise _unreachable(url, f"{path} is a folder, not a SQLite file", _FIX_SQLITE)
-    if not path.exists():
-        return
+
+
+def _is_empty_file(url: str, path: Path, create: bool) -> bool:
+    """Whether the existing file at ``path`` is empty (SQLite makes it a database); refused with ``create=False``."""
     try:
-        if path.stat().st_size == 0:  # an empty file: SQLite makes it a database
+        if path.stat().st_size == 0:
             if not create:
                 raise _unreachable(url, f"{path} is an empty file, not an Optuna storage", _FIX_MISSING)
-            return
+            return True
     except OSError as err:
         raise _unreachable(url, f"cannot read {path} ({cause_text(err)})", _FIX_SQLITE) from None
+    return False
+
+
+def _sqlite_tables(url: str, path: Path) -> set[str]:
+    """The table names of the SQLite database at ``path``; refused if it is not a readable SQLite database."""
     # Only SQLite itself touches the file. Opening and closing it with plain file I/O (e.g. to read the magic header)
     # would drop this process's POSIX locks on it while its own SQLite connections are open: another process could
     # then take itself for the last user of the WAL and delete it under those connections, and the next connection
@@ -126,7 +151,7 @@ def _check_sqlite_file(url: str, path: Path, create: bool = True) -> None:
     try:
         connection = sqlite3.connect(path, timeout=5)
         try:
-            tables = {row[0] for row in connection.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+            return {row[0] for row in connection.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
         finally:
             connection.close()
     except sqlite3.DatabaseError as err:
@@ -137,14 +162,6 @@ def _check_sqlite_file(url: str, path: Path, create: bool = True) -> None:
         raise _unreachable(url, f"{path} is not a readable SQLite database ({cause_text(err)})", _FIX_SQLITE) from None
     except sqlite3.Error as err:
         raise _unreachable(url, f"{path} is not a readable SQLite database ({cause_text(err)})", _FIX_SQLITE) from None
-    if tables and not {"studies", "version_info"} & tables:
-        raise _unreachable(
-            url,
-            f"{path} is a SQLite database of another application (tables: {', '.join(sorted(tables)[:5])})",
-            "point --storage at a new file or an Optuna storage",
-        )
-    if not tables and not create:
-        raise _unreachable(url, f"{path} is an empty SQLite database, not an Optuna storage", _FIX_MISSING)
 
 
 def _check_postgres_tables(url: str, engine_kwargs: dict[str, Any], password: str | None) -> None:
@@ -160,17 +177,6 @@ def _check_postgres_tables(url: str, engine_kwargs: dict[str, Any], password: st
         raise _unreachable(url, "the database holds no Optuna storage (no Optuna tables)", _FIX_MISSING, password)
 
 
-def _sqlite_on_connect(dbapi_connection: Any, connection_record: Any) -> None:
-    # WAL: readers (optuna-dashboard, analysis) never block a writer and are never blocked by one. The mode is a
-    # property of the file; asking again on every connection is a no-op. (WAL needs a local filesystem, which a
-    # SQLite storage needs anyway.)
-    cursor = dbapi_connection.cursor()
-    try:
-        cursor.execute("PRAGMA journal_mode=WAL")
-    finally:
-        cursor.close()
-
-
 @dataclass(frozen=True)
 class _OpenExistingSqlite:
     """Connect to the SQLite file at ``path`` without ever creating it (URI ``mode=rw``): a storage file deleted
@@ -180,7 +186,7 @@ class _OpenExistingSqlite:
     path: str
 
     def __call__(self) -> sqlite3.Connection:
-        # isolation_level=None: the driver opens no transactions of its own; _sqlite_on_begin opens them.
+        # isolation_level=None: the driver opens no transactions of its own; sqlite_on_begin opens them.
         # check_same_thread=False: pooled connections serve the heartbeat thread too (SQLAlchemy's default for files).
         return sqlite3.connect(
             f"file:{urllib.parse.quote(self.path)}?mode=rw",
@@ -189,52 +195,6 @@ class _OpenExistingSqlite:
             isolation_level=None,
             check_same_thread=False,
         )
-
-
-def _sqlite_on_begin(connection: sqlalchemy.Connection) -> None:
-    # Take the write lock before the first read, so Optuna's read-check-write steps (claiming a WAITING trial, failing
-    # a stale one) are atomic across processes, as SELECT … FOR UPDATE makes them on PostgreSQL.
-    connection.exec_driver_sql("BEGIN IMMEDIATE")
-
-
-def _file_identity(path: str) -> tuple[int, int] | None:
-    try:
-        stat = os.stat(path)
-    except OSError:
-        return None
-    return stat.st_dev, stat.st_ino
-
-
-def _sqlite_on_connect_record(dbapi_connection: Any, connection_record: Any) -> None:
-    path = connection_record.info.get("gcrl_hpo_path")
-    if path is not None:
-        connection_record.info["gcrl_hpo_file"] = _file_identity(path)
-
-
-def _sqlite_on_checkout(dbapi_connection: Any, connection_record: Any, connection_proxy: Any) -> None:
-    # A pooled connection keeps a deleted (or replaced) file's inode open, and would go on writing into it unseen:
-    # hand out a connection only while its file is still the one at the path. Otherwise the pool opens a new one,
-    # which fails (the file is opened mode=rw, never created), and the caller gets the error.
-    path = connection_record.info.get("gcrl_hpo_path")
-    if path is not None and _file_identity(path) != connection_record.info.get("gcrl_hpo_file"):
-        raise sqlalchemy.exc.DisconnectionError(f"the SQLite file {path} was deleted or replaced")
-
-
-def _install_sqlite_hooks(engine: sqlalchemy.Engine) -> None:
-    if not sqlalchemy.event.contains(engine, "begin", _sqlite_on_begin):
-        path = engine.url.database
-        if path and path != ":memory:":
-
-            def remember_path(dbapi_connection: Any, connection_record: Any) -> None:
-                connection_record.info["gcrl_hpo_path"] = os.path.abspath(path)
-                _sqlite_on_connect_record(dbapi_connection, connection_record)
-
-            sqlalchemy.event.listen(engine, "connect", remember_path)
-            sqlalchemy.event.listen(engine, "checkout", _sqlite_on_checkout)
-        sqlalchemy.event.listen(engine, "connect", _sqlite_on_connect)
-        sqlalchemy.event.listen(engine, "begin", _sqlite_on_begin)
-    # Connections opened while Optuna set the tables up lack the hooks: start over with fresh ones.
-    engine.dispose()
 
 
 class _Storage(RDBStorage):
@@ -251,7 +211,7 @@ class _Storage(RDBStorage):
     def __setstate__(self, state: dict[Any, Any]) -> None:
         super().__setstate__(state)
         if self.engine.dialect.name == "sqlite":
-            _install_sqlite_hooks(self.engine)
+            install_sqlite_hooks(self.engine)
 
     def _get_best_trial_id(self, study_id: int, direction: StudyDirection) -> int:
         """What ``study.best_trial`` (and optuna-dashboard) asks for: in a study of gcrl-hpo's trials, the best by
@@ -388,7 +348,7 @@ def open_storage(
         cause = err.__cause__ if isinstance(err, optuna.exceptions.StorageInternalError) and err.__cause__ else err
         raise _unreachable(resolved, cause_text(cause), fix, password) from None
     if kind == "sqlite":
-        _install_sqlite_hooks(storage.engine)
+        install_sqlite_hooks(storage.engine)
     storage.outage_seconds = outage_seconds
     return storage
 
@@ -419,7 +379,7 @@ def _engine_kwargs(resolved: str, kind: str, create: bool) -> tuple[dict[str, An
         return engine_kwargs, _FIX_POSTGRES
     path = sqlite_path(resolved)
     if path is None:  # in memory
-        # isolation_level=None: the driver opens no transactions of its own; _sqlite_on_begin opens them.
+        # isolation_level=None: the driver opens no transactions of its own; sqlite_on_begin opens them.
         return {"connect_args": {"timeout": SQLITE_BUSY_TIMEOUT, "isolation_level": None}}, _FIX_SQLITE
     _check_sqlite_file(resolved, path, create)
     if not path.exists():

@@ -77,47 +77,41 @@ def _extra_space_axes(land: LandscapeData) -> list[Axis]:
     return [axis for axis in land.space_axes if axis.name not in ("learning_rate", "awr_temperature")]
 
 
-def results_frame(landscapes: Sequence[LandscapeData]) -> pd.DataFrame:
-    """The tidy frame (see the module docstring) of landscapes already loaded."""
-    rows: list[dict[str, Any]] = []
-    names: set[str] = set()
-    # Every axis beyond η and α, pinned ones included (a row is the whole configuration).
-    axes = list(dict.fromkeys(axis.name for land in landscapes for axis in _extra_space_axes(land)))
-    for land in landscapes:
-        own = [axis.name for axis in _extra_space_axes(land)]
-        for _, result in land.results.iterrows():
-            diagnostics = result["diagnostics"] or {}
-            names.update(diagnostics)
-            for k, seed in enumerate(result["seeds"]):
-                at = result["diverged_at"][k] if k < len(result["diverged_at"]) else None
-                row = {
-                    "landscape": land.name,
-                    "agent": land.agent,
-                    "extractor": land.extractor,
-                    "dataset": land.dataset,
-                    "phase": int(result["phase"]),
-                    "config_index": int(result["config_index"]),
-                    "seed": int(seed),
-                    "learning_rate": float(result["learning_rate"]),
-                    "awr_temperature": float(result["awr_temperature"]),
-                    "success": float(result["success"][k]),
-                    "r_dist": float(result["r_dist"][k]),
-                    "diverged": bool(result["diverged"][k]),
-                    "steps": int(result["steps"][k]),
-                    "trial_number": int(result["trial_number"]),
-                    "diverged_at": at,
-                    "start_step": result["start_step"],
-                    "end_step": result["end_step"],
-                    "train_seconds": float(result["train_seconds"][k]),
-                    "member_train_seconds": _member_share(result["train_seconds"][k], result.get("batch_members")),
-                    "eval_seconds": float(result["eval_seconds"][k]),
-                    "diagnostics_source": result.get("diagnostics_source") or "",
-                    **{name: float(result[name]) for name in own},
-                }
-                for name, values in diagnostics.items():
-                    row[name] = float(values[k]) if k < len(values) else math.nan
-                rows.append(row)
-    columns = [*RESULT_COLUMNS, *axes, *_diagnostic_columns(names)]
+def _member_row(land: LandscapeData, result: pd.Series, k: int, seed: Any, own: list[str]) -> dict[str, Any]:
+    """The tidy row of seed ``k`` (``seed``) of one stored result of ``land``: the leading columns, the landscape's
+    own extra axes ``own`` and the member's diagnostics (NaN where it has none)."""
+    at = result["diverged_at"][k] if k < len(result["diverged_at"]) else None
+    row = {
+        "landscape": land.name,
+        "agent": land.agent,
+        "extractor": land.extractor,
+        "dataset": land.dataset,
+        "phase": int(result["phase"]),
+        "config_index": int(result["config_index"]),
+        "seed": int(seed),
+        "learning_rate": float(result["learning_rate"]),
+        "awr_temperature": float(result["awr_temperature"]),
+        "success": float(result["success"][k]),
+        "r_dist": float(result["r_dist"][k]),
+        "diverged": bool(result["diverged"][k]),
+        "steps": int(result["steps"][k]),
+        "trial_number": int(result["trial_number"]),
+        "diverged_at": at,
+        "start_step": result["start_step"],
+        "end_step": result["end_step"],
+        "train_seconds": float(result["train_seconds"][k]),
+        "member_train_seconds": _member_share(result["train_seconds"][k], result.get("batch_members")),
+        "eval_seconds": float(result["eval_seconds"][k]),
+        "diagnostics_source": result.get("diagnostics_source") or "",
+        **{name: float(result[name]) for name in own},
+    }
+    for name, values in (result["diagnostics"] or {}).items():
+        row[name] = float(values[k]) if k < len(values) else math.nan
+    return row
+
+
+def _typed_frame(rows: list[dict[str, Any]], columns: list[str]) -> pd.DataFrame:
+    """``rows`` as a frame of ``columns`` with the tidy dtypes, sorted by landscape, phase, configuration and seed."""
     frame = pd.DataFrame(rows, columns=columns)
     for name in ("phase", "config_index", "seed", "steps", "trial_number"):
         frame[name] = frame[name].astype("int64")
@@ -128,6 +122,20 @@ def results_frame(landscapes: Sequence[LandscapeData]) -> pd.DataFrame:
         frame[name] = frame[name].astype(float)
     frame = frame.sort_values(["landscape", "phase", "config_index", "seed"], kind="stable")
     return frame.reset_index(drop=True)
+
+
+def results_frame(landscapes: Sequence[LandscapeData]) -> pd.DataFrame:
+    """The tidy frame (see the module docstring) of landscapes already loaded."""
+    rows: list[dict[str, Any]] = []
+    names: set[str] = set()
+    # Every axis beyond η and α, pinned ones included (a row is the whole configuration).
+    axes = list(dict.fromkeys(axis.name for land in landscapes for axis in _extra_space_axes(land)))
+    for land in landscapes:
+        own = [axis.name for axis in _extra_space_axes(land)]
+        for _, result in land.results.iterrows():
+            names.update(result["diagnostics"] or {})
+            rows.extend(_member_row(land, result, k, seed, own) for k, seed in enumerate(result["seeds"]))
+    return _typed_frame(rows, [*RESULT_COLUMNS, *axes, *_diagnostic_columns(names)])
 
 
 def load_results(storage: Any, landscape: str | Sequence[str], diagnostics: str = "auto") -> pd.DataFrame:

@@ -277,14 +277,9 @@ def _score_geometry(
     return [(f"Score geometry across goal distance: {land.name} ({land.algorithm}, {land.environment})", caption, stem)]
 
 
-def _index(analysis: Analysis, report: Report, figures: list[tuple[str, str, Path]], out: Path) -> str:
-    names = ", ".join(land.name for land in analysis.landscapes)
-    lines = [f"# gcrl-hpo report: {names}\n"]
-    lines.append(
-        "Generated from the storage alone. All numbers come from the raw configuration evaluations; the "
-        "landscape surfaces are Gaussian-process fits for visualisation only.\n"
-    )
-    status = pd.DataFrame(
+def _status_frame(analysis: Analysis) -> pd.DataFrame:
+    """The index's landscape table: per landscape its algorithm, environment, phases done, completeness and T."""
+    return pd.DataFrame(
         [
             {
                 "Landscape": land.name,
@@ -299,34 +294,63 @@ def _index(analysis: Analysis, report: Report, figures: list[tuple[str, str, Pat
             for land in analysis.landscapes
         ]
     )
-    lines += ["## Landscapes\n", markdown_table(status)]
-    recorded = [(land.name, land.provenance) for land in analysis.landscapes if land.provenance]
-    if recorded:
-        lines.append("## Provenance\n")
-        for name, where in recorded:
-            libraries = ", ".join(f"{k} {v}" for k, v in (where.get("libraries") or {}).items() if v)
-            revision = where.get("git_revision") or "not a checkout"
-            device = where.get("device_name") or where.get("device") or "?"
-            lines.append(
-                f"- {name}: gcrl-hpo {where.get('gcrl_hpo')} ({revision}), Python {where.get('python')}, {libraries}; "
-                f"{where.get('cpu')} × {where.get('cpu_count')}, device {device}\n"
-            )
-    missing = analysis.missing + report.missing
-    lines.append("## Missing\n")
-    lines.append("".join(f"- {line}\n" for line in missing) if missing else "Nothing: every table is complete.\n")
-    if analysis.notes:
-        lines += ["## Notes\n", "".join(f"- {line}\n" for line in analysis.notes)]
-    lines.append("## Tables\n")
-    for table in analysis.tables.values():
+
+
+def _provenance_lines(landscapes: Sequence[LandscapeData]) -> list[str]:
+    """The index's provenance section: one line per landscape with a recorded provenance (none: no section)."""
+    recorded = [(land.name, land.provenance) for land in landscapes if land.provenance]
+    if not recorded:
+        return []
+    lines = ["## Provenance\n"]
+    for name, where in recorded:
+        libraries = ", ".join(f"{k} {v}" for k, v in (where.get("libraries") or {}).items() if v)
+        revision = where.get("git_revision") or "not a checkout"
+        device = where.get("device_name") or where.get("device") or "?"
+        lines.append(
+            f"- {name}: gcrl-hpo {where.get('gcrl_hpo')} ({revision}), Python {where.get('python')}, {libraries}; "
+            f"{where.get('cpu')} × {where.get('cpu_count')}, device {device}\n"
+        )
+    return lines
+
+
+def _table_lines(tables: Sequence[Table]) -> list[str]:
+    """The index's tables section: every table inline with links to its files."""
+    lines = ["## Tables\n"]
+    for table in tables:
         stem = _stem(table)
         links = f"[CSV](tables/{stem}.csv) · [LaTeX](tables/{stem}.tex) · [Markdown](tables/{stem}.md)"
         lines.append(table_markdown(table, heading_level=3) + f"\n{links}\n")
-    lines.append("## Figures\n")
+    return lines
+
+
+def _figure_lines(figures: list[tuple[str, str, Path]], out: Path) -> list[str]:
+    """The index's figures section: each drawn figure's title, PNG, caption and PDF link (relative to ``out``)."""
+    lines = ["## Figures\n"]
     if not figures:
         lines.append("No figures.\n")
     for title, caption, stem in figures:
         rel = stem.relative_to(out).as_posix()
         lines.append(f"### {title}\n\n![{title}]({rel}.png)\n\n{caption} [PDF]({rel}.pdf)\n")
+    return lines
+
+
+def _index(analysis: Analysis, report: Report, figures: list[tuple[str, str, Path]], out: Path) -> str:
+    """The Markdown of ``index.md``: landscapes, provenance, missing items, notes, every table and every figure."""
+    names = ", ".join(land.name for land in analysis.landscapes)
+    lines = [f"# gcrl-hpo report: {names}\n"]
+    lines.append(
+        "Generated from the storage alone. All numbers come from the raw configuration evaluations; the "
+        "landscape surfaces are Gaussian-process fits for visualisation only.\n"
+    )
+    lines += ["## Landscapes\n", markdown_table(_status_frame(analysis))]
+    lines += _provenance_lines(analysis.landscapes)
+    missing = analysis.missing + report.missing
+    lines.append("## Missing\n")
+    lines.append("".join(f"- {line}\n" for line in missing) if missing else "Nothing: every table is complete.\n")
+    if analysis.notes:
+        lines += ["## Notes\n", "".join(f"- {line}\n" for line in analysis.notes)]
+    lines += _table_lines(list(analysis.tables.values()))
+    lines += _figure_lines(figures, out)
     return "\n".join(lines)
 
 

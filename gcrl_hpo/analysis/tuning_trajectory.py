@@ -171,6 +171,36 @@ def _completion_order(trials: pd.DataFrame) -> pd.DataFrame:
     return trials.loc[order]
 
 
+def _trial_columns(row: pd.Series, steps: int, batch: tuple[int, str, float], added: float) -> dict[str, Any]:
+    """A trajectory row's columns of the trial ``row`` itself: its identity, success, member-steps and batch."""
+    return {
+        "datetime_complete": row["datetime_complete"],
+        "phase": int(row["phase"]),
+        "trial_number": int(row["trial_number"]),
+        "config_index": int(row["config_index"]),
+        "value": float(row["value"]),
+        "seed_std": seed_std(row["success"]),
+        "r_dist_mean": float(row["r_dist_mean"]),
+        "member_steps": steps,
+        "batch": f"{batch[0]}|{batch[1]}|{batch[2]!r}",
+        "batch_seconds": added,
+    }
+
+
+def _incumbent_columns(incumbent: pd.Series, changed: bool, axes: Sequence[str]) -> dict[str, Any]:
+    """A trajectory row's columns of the incumbent so far (``changed``: this trial became it)."""
+    return {
+        "incumbent_changed": bool(changed),
+        "incumbent_phase": int(incumbent["phase"]),
+        "incumbent_trial": int(incumbent["trial_number"]),
+        "incumbent_config": int(incumbent["config_index"]),
+        "incumbent_value": float(incumbent["value"]),
+        "incumbent_seed_std": seed_std(incumbent["success"]),
+        "incumbent_r_dist": float(incumbent["r_dist_mean"]),
+        **{f"incumbent_{axis}": incumbent[axis] for axis in axes},
+    }
+
+
 def incumbent_trajectory(trials: pd.DataFrame, axes: Sequence[str] = ()) -> pd.DataFrame:
     """After each COMPLETE trial, in completion order over all phases: the cumulative trials, member-steps and
     device-seconds, and the incumbent so far.
@@ -202,27 +232,11 @@ def incumbent_trajectory(trials: pd.DataFrame, axes: Sequence[str] = ()) -> pd.D
         rows.append(
             {
                 "order": k,
-                "datetime_complete": row["datetime_complete"],
-                "phase": int(row["phase"]),
-                "trial_number": int(row["trial_number"]),
-                "config_index": int(row["config_index"]),
-                "value": float(row["value"]),
-                "seed_std": seed_std(row["success"]),
-                "r_dist_mean": float(row["r_dist_mean"]),
-                "member_steps": int(steps.loc[index]),
-                "batch": f"{batch[0]}|{batch[1]}|{batch[2]!r}",
-                "batch_seconds": added,
+                **_trial_columns(row, int(steps.loc[index]), batch, added),
                 "cum_trials": k,
                 "cum_member_steps": cum_steps,
                 "cum_seconds": cum_seconds,
-                "incumbent_changed": bool(changed),
-                "incumbent_phase": int(incumbent["phase"]),
-                "incumbent_trial": int(incumbent["trial_number"]),
-                "incumbent_config": int(incumbent["config_index"]),
-                "incumbent_value": float(incumbent["value"]),
-                "incumbent_seed_std": seed_std(incumbent["success"]),
-                "incumbent_r_dist": float(incumbent["r_dist_mean"]),
-                **{f"incumbent_{axis}": incumbent[axis] for axis in axes},
+                **_incumbent_columns(incumbent, changed, axes),
             }
         )
     return pd.DataFrame(rows, columns=[*TRAJECTORY_COLUMNS, *(f"incumbent_{axis}" for axis in axes)])

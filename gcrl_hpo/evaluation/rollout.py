@@ -16,7 +16,7 @@ from gcrl_hpo.data.names import parse_dataset_name
 from gcrl_hpo.evaluation.lanes import LaneGroup, Reply, Starts, episode_seeds
 from gcrl_hpo.evaluation.pool import WorkerPool
 from gcrl_hpo.evaluation.result import EvaluationResult
-from gcrl_hpo.evaluation.rollout_schedule import RolloutSchedule
+from gcrl_hpo.evaluation.rollout_schedule import EpisodeGroup, RolloutSchedule
 
 __all__ = [
     "DEFAULT_MAX_ENVS_MANIPULATION",
@@ -252,13 +252,34 @@ class RolloutEvaluator:
         num_lanes = min(total, self.max_envs or self._default_max_envs())
         self._ensure_lanes(max(num_lanes, 1))
         setup_seconds = time.perf_counter() - setup_start
+        self._check_dims(agent)
+        run = self._schedule(episodes, tasks, seed, (members, num_tasks, num_eps), member_ids, num_lanes, progress)
+        groups = run.split(agent, params, member_ids, self.policy_dtype, self._overlaps(total, num_lanes))
+        self._run(run, groups)
+        return _result(run, active_np, tasks, tuple(self._task_names[k - 1] for k in tasks), num_eps, len(groups) > 1,
+                       setup_seconds, time.perf_counter() - wall_start)  # fmt: skip
+
+    def _check_dims(self, agent: Any) -> None:
+        """Refuse an agent whose observation or action size is not the environment's."""
         if agent.obs_dim != self._obs_dim or agent.action_dim != self._action_dim:
             raise ValueError(
                 f"agent has obs/action size {agent.obs_dim}/{agent.action_dim}, the {self.dataset.env_name} env "
                 f"{self._obs_dim}/{self._action_dim}"
             )
 
-        shape = (members, num_tasks, num_eps)
+    def _schedule(
+        self,
+        episodes: list[tuple[int, int, int]],
+        tasks: tuple[int, ...],
+        seed: int,
+        shape: tuple[int, int, int],
+        member_ids: np.ndarray,
+        num_lanes: int,
+        progress: ProgressFn | None,
+    ) -> RolloutSchedule:
+        """The schedule of ``episodes`` on ``num_lanes`` lanes, its outcome arrays ``shape`` = (members, tasks,
+        episodes per task) empty and every active member's episodes counted as unfinished."""
+        _, num_tasks, num_eps = shape
         # Per episode: success, R_dist, length, initial and final goal distance.
         outcomes = (np.zeros(shape), np.zeros(shape), np.zeros(shape, np.int64), np.full(shape, np.nan),
                     np.full(shape, np.nan))  # fmt: skip
@@ -274,7 +295,10 @@ class RolloutEvaluator:
             progress=progress,
         )
         np.add.at(run.unfinished, member_ids, num_tasks * num_eps)
-        groups = run.split(agent, params, member_ids, self.policy_dtype, self._overlaps(total, num_lanes))
+        return run
+
+    def _run(self, run: RolloutSchedule, groups: list[EpisodeGroup]) -> None:
+        """Run the schedule's episodes: one group serially, two pipelined (closing the workers if interrupted)."""
         rng_guard = _preserved_global_rng() if self._pool is None else contextlib.nullcontext()
         try:
             with rng_guard, _torch_threads(self.policy_threads if len(groups) == 1 else torch.get_num_threads()):
@@ -286,8 +310,6 @@ class RolloutEvaluator:
             if self._pool is not None:  # an interrupted round may leave replies in the pipes
                 self.close()
             raise
-        return _result(run, active_np, tasks, tuple(self._task_names[k - 1] for k in tasks), num_eps, len(groups) > 1,
-                       setup_seconds, time.perf_counter() - wall_start)  # fmt: skip
 
 
 def _result(

@@ -15,28 +15,23 @@ trained with (up to float rounding of the batched matrix products). All members 
 4. every ``eval_every`` steps and at the end: ``eval_episodes`` episodes per member at temperature 0 (``tanh(μ)``)
    in separate evaluation environments; the return is the summed xy displacement along the direction.
 
-:func:`train_ant_experts` keeps the member with the highest final evaluation return and writes it with
-:func:`gcrl_hpo.expert.policy.save_expert`.
+:func:`gcrl_hpo.expert_training.ant_expert.train_ant_experts` runs it and writes the best member as the expert.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import datetime
-import platform
 import time
 from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
 from gcrl_hpo.agents.optim import AdamState, BatchedAdam
-from gcrl_hpo.agents.sac import SAC, SACConfig
-from gcrl_hpo.expert.policy import ExpertError, default_expert_path, save_expert, sidecar_path
+from gcrl_hpo.agents.sac import SAC
 from gcrl_hpo.expert_training.envs import MAX_EPISODE_STEPS, RESAMPLE_INTERVAL, AntDirectionEnv
 from gcrl_hpo.expert_training.replay import MemberReplayBuffer
 
@@ -344,99 +339,6 @@ class OnlineSACTrainer:
         """Member ``index``'s actor as named float32 arrays (the expert file's tensors)."""
         views = self.agent.actor_layout.unpack(self.params[index : index + 1, self._actor].detach().cpu())
         return {name: view[0].numpy().astype(np.float32) for name, view in views.items()}
-
-
-def software_versions() -> dict[str, str]:
-    """Versions of what produced an expert (written into its metadata)."""
-    from importlib.metadata import version
-
-    import gymnasium
-    import mujoco
-
-    return {
-        "gcrl_hpo": version("gcrl-hpo"),
-        "torch": torch.__version__,
-        "numpy": np.__version__,
-        "ogbench": version("ogbench"),
-        "mujoco": mujoco.__version__,
-        "gymnasium": gymnasium.__version__,
-        "python": platform.python_version(),
-    }
-
-
-def expert_paths(out_dir: str | Path | None, robot: str = "ant") -> tuple[Path, Path]:
-    """``(<out>/<robot>.safetensors, <out>/<robot>.json)``; default folder: the shipped assets."""
-    path = default_expert_path(robot) if out_dir is None else Path(out_dir).expanduser() / f"{robot}.safetensors"
-    return path, sidecar_path(path)
-
-
-def train_ant_experts(
-    seeds: Sequence[int],
-    config: OnlineConfig,
-    sac_config: SACConfig | None = None,
-    out_dir: str | Path | None = None,
-    device: torch.device | str = "cpu",
-    force: bool = False,
-    command: str = "",
-    progress: ProgressCallback | None = None,
-) -> tuple[OnlineResult, Path]:
-    """Train one SAC ant expert per seed as batched members and write the best (by final evaluation return).
-
-    Returns the run and the written ``ant.safetensors`` (its ``ant.json`` beside it). Existing files are refused
-    before anything is trained unless ``force``.
-    """
-    path, sidecar = expert_paths(out_dir)
-    existing = [str(p) for p in (path, sidecar) if p.exists()]
-    if existing and not force:
-        raise ExpertError(f"expert file(s) already exist: {', '.join(existing)}; pass --force to replace them")
-    sac_config = sac_config or SACConfig()
-    agent = SAC(sac_config, AntDirectionEnv.observation_dim, AntDirectionEnv.action_dim)
-    trainer = OnlineSACTrainer(agent, seeds, config, device=device)
-    result = trainer.train(progress)
-    if all(result.diverged):
-        raise ExpertError(f"every member diverged (seeds {result.seeds}); nothing was written")
-    best = result.best_index
-    returns = result.final_eval_returns[best]
-    metadata = {
-        "robot": "ant",
-        "obs_dim": agent.obs_dim,
-        "action_dim": agent.action_dim,
-        "sac_config": sac_config.to_dict(),
-        "task": {
-            "env": "online-ant-v0",
-            "wrapper": f"ogbench.online_locomotion.wrappers.GymXYWrapper(resample_interval={config.resample_interval})",
-            "observation": "ant qpos[2:] and qvel (27) + unit direction (2)",
-            "reward": "xy displacement along the direction",
-            "action": "tanh(mean) at temperature 0",
-        },
-        "training": {
-            "command": command,
-            "online_config": dataclasses.asdict(config),
-            "steps": result.env_steps,
-            "updates": result.updates,
-            "seed": result.seeds[best],
-            "seeds": result.seeds,
-            "member_index": best,
-            "eval_episodes": config.eval_episodes,
-            "eval_return_mean": float(returns.mean()),
-            "eval_return_std": float(returns.std()),
-            "seconds": result.seconds,
-            "device": str(torch.device(device)),
-            "finished_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-        },
-        "versions": software_versions(),
-    }
-    members = [
-        {
-            "seed": seed,
-            "diverged": result.diverged[m],
-            "final_eval_return_mean": float(result.final_eval_returns[m].mean()),
-            "curve": result.curves[m],
-        }
-        for m, seed in enumerate(result.seeds)
-    ]
-    save_expert(path, trainer.actor_tensors(best), metadata, sidecar={"selected_member": best, "members": members})
-    return result, path
 
 
 def _record_evaluation(curves: list[dict[str, Any]], step: int, eval_returns: np.ndarray) -> None:

@@ -20,7 +20,7 @@ itself as ``train_advantage`` in the raw-array artifact. Its length is the train
 **Snapshots and stopping.** With ``on_snapshot`` and ``snapshot_seconds > 0``, the training loop hands the trainer to
 ``on_snapshot(trainer, step)`` every ``snapshot_seconds`` of wall time, at step boundaries only (so a snapshot is
 always a consistent state; the step after the last one counts too). ``resume`` continues training from snapshots
-(:class:`~gcrl_hpo.training.checkpoint.TrainingSnapshot`, one per point, all of one step) instead of the phase start:
+(:class:`~gcrl_hpo.training.snapshot.TrainingSnapshot`, one per point, all of one step) instead of the phase start:
 the
 parameters, targets, Adam moments and counters, step counters, divergence steps, every member's minibatch generator
 and the last step's actor advantages are restored, so the job's result is the one of an uninterrupted run with the
@@ -31,7 +31,6 @@ one's duration fits in what is left of :attr:`StopRequest.release_within`) and :
 
 from __future__ import annotations
 
-import contextlib
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -49,19 +48,13 @@ from gcrl_hpo.landscape.axes import PER_MEMBER_FIELDS, apply_point, member_hyper
 from gcrl_hpo.landscape.design import DesignPoint
 from gcrl_hpo.landscape.spec import LandscapeSpec
 from gcrl_hpo.metrics.awr_concentration import awr_concentration
+from gcrl_hpo.orchestration.phase_training import SnapshotClock, train_steps
 from gcrl_hpo.orchestration.stopping import StopRequest, WorkerStopped
 from gcrl_hpo.storage.schema import trial_value
-from gcrl_hpo.training.checkpoint import (
-    MemberCheckpoint,
-    TrainingSnapshot,
-    member_checkpoint_bytes,
-    resume_from_snapshots,
-    snapshot_state,
-    stack_checkpoints,
-)
-from gcrl_hpo.training.curves import curve_every
+from gcrl_hpo.training.checkpoint import MemberCheckpoint, member_checkpoint_bytes, stack_checkpoints
 from gcrl_hpo.training.diagnostic_probe import DiagnosticBatches, maze_xy_dims
 from gcrl_hpo.training.diagnostics import compute_diagnostics
+from gcrl_hpo.training.snapshot import TrainingSnapshot, resume_from_snapshots, snapshot_state
 from gcrl_hpo.training.train import Member, MemberTrainer
 
 
@@ -117,71 +110,6 @@ def phase_members(spec: LandscapeSpec, phase: int, points: Sequence[DesignPoint]
 def config_rows(position: int, seeds: int) -> list[int]:
     """The member rows of the ``position``-th point of a job (its seeds, in order)."""
     return [position * seeds + k for k in range(seeds)]
-
-
-#: Seconds kept free for the release itself when deciding whether a last snapshot fits after a stop request.
-RELEASE_MARGIN_SECONDS = 1.5
-
-
-@dataclass
-class _SnapshotClock:
-    """When the training loop snapshots: every ``seconds`` of wall time, and once more on a stop if there is time."""
-
-    write: Callable[[MemberTrainer, int], None]
-    seconds: float
-    last_time: float = field(default_factory=time.monotonic)
-    last_step: int | None = None
-    duration: float | None = None
-
-    def due(self) -> bool:
-        return time.monotonic() - self.last_time >= self.seconds
-
-    def fits(self, stop: StopRequest) -> bool:
-        return self.duration is None or self.duration <= stop.seconds_left - RELEASE_MARGIN_SECONDS
-
-    def take(self, trainer: MemberTrainer, step: int) -> None:
-        if step == self.last_step:
-            return
-        start = time.monotonic()
-        self.write(trainer, step)
-        self.last_time = time.monotonic()
-        self.duration = self.last_time - start
-        self.last_step = step
-
-
-def _train(
-    trainer: MemberTrainer,
-    first_step: int,
-    end_step: int,
-    start_step: int,
-    on_progress: Callable[[int, int], None] | None,
-    clock: _SnapshotClock | None,
-    stop: StopRequest | None,
-) -> None:
-    """Steps ``first_step`` + 1 … ``end_step``, with progress, snapshots and stop checks at step boundaries."""
-    total = end_step - start_step
-    steps = end_step - first_step
-    if steps <= 0:
-        return
-    log_every = max(1, min(100, total // 50))
-    every = curve_every(total)
-    with stop.deferred() if stop is not None else contextlib.nullcontext():
-        if stop is not None:
-            stop.check()
-        for k in range(1, steps + 1):
-            info = trainer.step()
-            step = first_step + k
-            done = step - start_step
-            if done % every == 0 or step == end_step:
-                trainer.curves.record(step, info)
-            if on_progress is not None and (done % log_every == 0 or step == end_step):
-                on_progress(done, total)
-            if stop is not None and stop.requested:
-                if clock is not None and clock.fits(stop):
-                    clock.take(trainer, step)
-                raise stop.error()
-            if clock is not None and clock.due():
-                clock.take(trainer, step)
 
 
 @dataclass
@@ -300,8 +228,45 @@ def run_phase_job(
         snapshot_seconds: wall seconds between snapshots (0: none).
         stop: the worker's stop request (checked at every step boundary during training).
     """
+    agent, trainer, first_step = _build_trainer(
+        spec, data, phase, points, start_step, end_step, start_checkpoints, compile, resume
+    )
+    clock = SnapshotClock(on_snapshot, snapshot_seconds) if on_snapshot is not None and snapshot_seconds > 0 else None
+    start = time.perf_counter()
+    train_steps(trainer, first_step, end_step, start_step, on_progress, clock, stop)
+    if spec.device.startswith("cuda"):
+        torch.cuda.synchronize()
+    train_seconds = time.perf_counter() - start
+    evaluation, eval_seconds, diagnostics, training_ess, diagnostics_seconds = _evaluate_and_diagnose(
+        spec, data, agent, trainer, evaluator, end_step, clock, stop
+    )
+    configs = [
+        _config_result(
+            spec, phase, point, config_rows(position, spec.seeds), trainer, evaluation, diagnostics, training_ess
+        )
+        for position, point in enumerate(points)
+    ]
+    return PhaseJobResult(
+        configs=configs,
+        train_seconds=train_seconds,
+        eval_seconds=eval_seconds,
+        diagnostics_seconds=diagnostics_seconds,
+    )
+
+
+def _build_trainer(
+    spec: LandscapeSpec,
+    data: OfflineData,
+    phase: int,
+    points: Sequence[DesignPoint],
+    start_step: int,
+    end_step: int,
+    start_checkpoints: dict[int, MemberCheckpoint] | Sequence[dict[int, MemberCheckpoint] | None] | None,
+    compile: bool,
+    resume: Sequence[TrainingSnapshot] | None,
+) -> tuple[Agent, MemberTrainer, int]:
+    """The batch's agent, its trainer (at the start state, or restored from ``resume``) and the first step."""
     agent = build_agent(spec, data, points)
-    seeds = list(range(spec.seeds))
     members = phase_members(spec, phase, points)
     state, first_step = _start_state(spec, points, members, start_step, end_step, start_checkpoints, resume)
     trainer = MemberTrainer(
@@ -309,12 +274,24 @@ def run_phase_job(
     )
     if resume:
         resume_from_snapshots(trainer, list(resume))
-    clock = _SnapshotClock(on_snapshot, snapshot_seconds) if on_snapshot is not None and snapshot_seconds > 0 else None
-    start = time.perf_counter()
-    _train(trainer, first_step, end_step, start_step, on_progress, clock, stop)
-    if spec.device.startswith("cuda"):
-        torch.cuda.synchronize()
-    train_seconds = time.perf_counter() - start
+    return agent, trainer, first_step
+
+
+def _evaluate_and_diagnose(
+    spec: LandscapeSpec,
+    data: OfflineData,
+    agent: Agent,
+    trainer: MemberTrainer,
+    evaluator: RolloutEvaluator,
+    end_step: int,
+    clock: SnapshotClock | None,
+    stop: StopRequest | None,
+) -> tuple[Any, float, Any, tuple, float]:
+    """Evaluate the trained members and compute their diagnostics: ``(evaluation, eval seconds, diagnostics,
+    training-time ESS, diagnostics seconds)``.
+
+    Stopped here, after training, the finished training is kept (a snapshot at the end step, when it fits in the
+    release budget), so the trial's next worker only evaluates."""
     try:
         start = time.perf_counter()
         evaluation = evaluator.evaluate(
@@ -329,24 +306,11 @@ def run_phase_job(
         diagnostics, training_ess = _diagnose(spec, data, agent, trainer)
         diagnostics_seconds = time.perf_counter() - start
     except WorkerStopped:
-        # Stopped after training: keep the finished training (a snapshot at the end step, when it fits in the
-        # release budget), so the trial's next worker only evaluates.
         if clock is not None and stop is not None and clock.fits(stop):
             with stop.deferred():
                 clock.take(trainer, end_step)
         raise
-    configs = [
-        _config_result(
-            spec, phase, point, config_rows(position, len(seeds)), trainer, evaluation, diagnostics, training_ess
-        )
-        for position, point in enumerate(points)
-    ]
-    return PhaseJobResult(
-        configs=configs,
-        train_seconds=train_seconds,
-        eval_seconds=eval_seconds,
-        diagnostics_seconds=diagnostics_seconds,
-    )
+    return evaluation, eval_seconds, diagnostics, training_ess, diagnostics_seconds
 
 
 def _start_state(spec, points, members, start_step, end_step, start_checkpoints, resume) -> tuple[Any, int]:

@@ -31,7 +31,7 @@ from gcrl_hpo.orchestration.manager import (
     stored_fingerprint,
     stored_spec_dict,
 )
-from gcrl_hpo.orchestration.stopping import STOP, WorkerStopped, exit_at_once, stop_on_signals
+from gcrl_hpo.orchestration.stopping import STOP, StopRequest, WorkerStopped, exit_at_once, stop_on_signals
 from gcrl_hpo.orchestration.worker import WorkerContext, run_worker, work_once
 from gcrl_hpo.storage.artifacts import check_artifact_uri, open_artifact_store
 from gcrl_hpo.storage.heartbeats import fail_stale
@@ -137,9 +137,7 @@ def prepare_landscape(
     check_device_available(local.device)
     data = load_offline_data(local.dataset, local.dataset_dir)
     fingerprint = dataset_fingerprint(data.train_path, data.val_path)
-    heartbeat: dict[str, Any] = {"grace_period": grace_period}
-    if heartbeat_interval is not None:
-        heartbeat["heartbeat_interval"] = heartbeat_interval
+    heartbeat = heartbeat_settings(grace_period, heartbeat_interval)
     url = resolve_storage_url(storage_url)
     try:
         storage = open_storage(url, create=False, **heartbeat)
@@ -172,64 +170,99 @@ def run_landscape(
     has not beaten for ``grace_period`` is failed and its configuration queued again. ``on_phase_complete(study)``
     runs whenever this run completes a phase (the CLI writes optuna-dashboard's note there).
     """
-    if spec.tuning is not None:
-        raise GcrlHpoError(
-            f"spec {spec.name!r} has a [tuning] table: it is a tuning study, which `gcrl-hpo tune` drives (its "
-            "sampler proposes the configurations); `run` trains a landscape's fixed design. Fix: gcrl-hpo tune SPEC"
-        )
+    _check_not_tuning(spec)
     storage_url = resolve_storage_url(storage_url)
     artifact_uri = check_artifact_uri(artifact_uri)  # before the storage is created
     storage, local, fingerprint = prepare_landscape(spec, storage_url, execution, grace_period, heartbeat_interval)
     storage.outage_seconds = local.worker.storage_outage_seconds
     execution = Execution.of(local)
     store = open_artifact_store(artifact_uri)
-
-    def emit(event: Event) -> None:
-        if on_event is not None:
-            on_event(event)
-
+    emit = on_event if on_event is not None else _ignore_event
     if spec.phases.calibrate:
         from gcrl_hpo.orchestration.calibration import calibrate
 
         calibrate(local, storage, lambda step, total, success: emit(CalibrationProgress(step, total, success)))
     phase, finished = advance(storage, spec, store, fingerprint, on_phase_complete)
-    phase_started = {phase: time.time()}
-
-    def report() -> None:
-        if on_event is not None:  # the status costs a few storage reads
-            on_event(StatusChanged(phase_status(storage, spec, phase, phase_started[phase]), finished))
-
-    report()
+    started = time.time()
+    _report(on_event, storage, spec, phase, started, finished)
     processes: list[multiprocessing.Process] = []
     ctx = WorkerContext(storage, store, execution=execution) if workers <= 1 else None
     stop = ctx.stop if ctx is not None else STOP
     try:
         if workers > 1:
-            heartbeat = {"grace_period": grace_period}
-            if heartbeat_interval is not None:
-                heartbeat["heartbeat_interval"] = heartbeat_interval
+            heartbeat = heartbeat_settings(grace_period, heartbeat_interval)
             processes = _start_worker_processes(workers, spec.name, storage_url, artifact_uri, execution, heartbeat)
         while not finished:
             completed = work_once(ctx, spec.name, emit) if ctx is not None else 0
-            # A stop (SIGTERM / SIGHUP within stop_on_signals) waits for the manager's writes, then ends the loop.
-            with stop.deferred():
-                if ctx is None:
-                    fail_stale(storage, optuna.load_study(study_name=spec.study_name(phase), storage=storage))
-                new_phase, finished = advance(storage, spec, store, on_phase_complete=on_phase_complete)
-            stop.check()
+            new_phase, finished = _manage_once(storage, spec, store, phase, ctx is None, stop, on_phase_complete)
             if new_phase != phase:
-                phase = new_phase
-                phase_started[phase] = time.time()
-            report()
+                phase, started = new_phase, time.time()
+            _report(on_event, storage, spec, phase, started, finished)
             if not completed and not finished:
-                if processes and not any(p.is_alive() for p in processes):
-                    raise RuntimeError("every local worker process exited before the landscape was complete")
-                if stop.wait(poll_seconds):
-                    raise stop.error()
+                _wait_for_work(processes, stop, poll_seconds)
     finally:
         _stop_worker_processes(processes)
         if ctx is not None:
             ctx.close()
+
+
+def heartbeat_settings(grace_period: int | None, heartbeat_interval: int | None) -> dict[str, Any]:
+    """The storage's heartbeat keyword arguments: ``grace_period`` always, ``heartbeat_interval`` when given."""
+    heartbeat: dict[str, Any] = {"grace_period": grace_period}
+    if heartbeat_interval is not None:
+        heartbeat["heartbeat_interval"] = heartbeat_interval
+    return heartbeat
+
+
+def _check_not_tuning(spec: LandscapeSpec) -> None:
+    """Refuse a tuning study's spec: ``gcrl-hpo tune`` drives those."""
+    if spec.tuning is not None:
+        raise GcrlHpoError(
+            f"spec {spec.name!r} has a [tuning] table: it is a tuning study, which `gcrl-hpo tune` drives (its "
+            "sampler proposes the configurations); `run` trains a landscape's fixed design. Fix: gcrl-hpo tune SPEC"
+        )
+
+
+def _ignore_event(event: Event) -> None:
+    """The event callback when the caller gave none."""
+
+
+def _report(
+    on_event: EventCallback | None, storage: Any, spec: LandscapeSpec, phase: int, started: float, finished: bool
+) -> None:
+    """Send ``phase``'s status (begun at ``started``) to ``on_event``, if there is one (the status costs a few
+    storage reads)."""
+    if on_event is not None:
+        on_event(StatusChanged(phase_status(storage, spec, phase, started), finished))
+
+
+def _manage_once(
+    storage: Any,
+    spec: LandscapeSpec,
+    store: Any,
+    phase: int,
+    fail_stale_trials: bool,
+    stop: StopRequest,
+    on_phase_complete: PhaseCompleted | None,
+) -> tuple[int, bool]:
+    """One round of managing: fail ``phase``'s stale trials (with ``fail_stale_trials``), complete phases and chain
+    the next; returns :func:`advance`'s ``(open phase, finished)``. A stop (SIGTERM / SIGHUP within
+    stop_on_signals) waits for the manager's writes, then raises."""
+    with stop.deferred():
+        if fail_stale_trials:
+            fail_stale(storage, optuna.load_study(study_name=spec.study_name(phase), storage=storage))
+        new_phase, finished = advance(storage, spec, store, on_phase_complete=on_phase_complete)
+    stop.check()
+    return new_phase, finished
+
+
+def _wait_for_work(processes: list[multiprocessing.Process], stop: StopRequest, poll_seconds: float) -> None:
+    """Wait ``poll_seconds`` before the next round; raises when every local worker process has exited or on a
+    stop."""
+    if processes and not any(p.is_alive() for p in processes):
+        raise RuntimeError("every local worker process exited before the landscape was complete")
+    if stop.wait(poll_seconds):
+        raise stop.error()
 
 
 def _start_worker_processes(

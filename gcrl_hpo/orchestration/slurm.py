@@ -37,7 +37,7 @@ from gcrl_hpo.orchestration.events import (
     StatusChanged,
 )
 from gcrl_hpo.orchestration.manager import PhaseCompleted, advance, landscape_complete, stored_fingerprint
-from gcrl_hpo.orchestration.runner import phase_status, prepare_landscape
+from gcrl_hpo.orchestration.runner import heartbeat_settings, phase_status, prepare_landscape
 from gcrl_hpo.orchestration.slurm_jobs import ManagerJob, WorkerJob
 from gcrl_hpo.orchestration.slurm_queue import job_ended
 from gcrl_hpo.orchestration.slurm_resources import (
@@ -185,27 +185,11 @@ def submit_landscape(
     execution = execution or Execution()
     storage_url, artifact_uri = _check_request(spec, workers, resources, storage_url, artifact_uri, execution,
                                                executor, manager)  # fmt: skip
-    # The submitting machine (a login node) need not have the workers' device: its device is checked by each worker.
-    here = execution if executor == "local" else dataclasses.replace(execution, device="cpu")
-    check_artifact_uri(artifact_uri)  # before the storage is created; the store is probed once it is
-    storage, _, fingerprint = prepare_landscape(
-        spec, storage_url, here, grace_period, heartbeat_interval, create=not dry_run and manager
+    storage, fingerprint, store = _open_landscape(
+        spec, storage_url, artifact_uri, execution, executor, grace_period, heartbeat_interval, dry_run, manager
     )
-    if not manager and (storage is None or not stored_fingerprint(storage, spec.name)[0]):
-        raise SubmitError(
-            f"--workers-only: landscape {spec.name!r} is not in the storage {mask_password(storage_url)} yet, so "
-            "there is nothing to join. Fix: submit its manager first (gcrl-hpo submit SPEC --manager-only), or the "
-            "whole landscape (gcrl-hpo submit SPEC --workers N)"
-        )
-    store = check_artifact_store(artifact_uri)
-
     folder = Path(folder).expanduser().absolute()
-    heartbeat: dict[str, Any] = {"grace_period": grace_period}
-    if heartbeat_interval is not None:
-        heartbeat["heartbeat_interval"] = heartbeat_interval
-    from gcrl_hpo.orchestration.calibration import stored_phase_steps
-
-    calibrates = spec.phases.calibrate and (storage is None or stored_phase_steps(storage, spec.name) is None)
+    calibrates = _calibrates(spec, storage)
     manager_params = manager_parameters(resources, spec.name, calibrates)
     worker_params = worker_parameters(resources, spec.name)
     submission = Submission(
@@ -227,14 +211,70 @@ def submit_landscape(
         if submission.finished:
             return submission
 
+    heartbeat = heartbeat_settings(grace_period, heartbeat_interval)
     jobs = _Jobs(spec, storage_url, artifact_uri, execution, heartbeat, fingerprint, poll_seconds, on_event)
     manager_job, worker_jobs = jobs.build(resources, executor, workers, on_phase_complete)
-    if manager:
-        submission.manager = make_executor(executor, folder, manager_params, resources).submit(manager_job)
+    submission.manager, submission.workers = _submit_jobs(
+        executor, folder, resources, manager_job if manager else None, manager_params, worker_jobs, worker_params
+    )
+    return submission
+
+
+def _open_landscape(
+    spec: LandscapeSpec,
+    storage_url: str,
+    artifact_uri: str,
+    execution: Execution,
+    executor: str,
+    grace_period: int | None,
+    heartbeat_interval: int | None,
+    dry_run: bool,
+    manager: bool,
+) -> tuple[Any, dict[str, Any], Any]:
+    """Check the landscape on this machine and open what the submission works on: returns ``(storage, fingerprint,
+    artifact store)`` (the storage is ``None`` for a dry run of a new landscape; it is created only when the manager
+    is submitted for real). Without the manager, the storage must hold the landscape already."""
+    # The submitting machine (a login node) need not have the workers' device: its device is checked by each worker.
+    here = execution if executor == "local" else dataclasses.replace(execution, device="cpu")
+    check_artifact_uri(artifact_uri)  # before the storage is created; the store is probed once it is
+    storage, _, fingerprint = prepare_landscape(
+        spec, storage_url, here, grace_period, heartbeat_interval, create=not dry_run and manager
+    )
+    if not manager and (storage is None or not stored_fingerprint(storage, spec.name)[0]):
+        raise SubmitError(
+            f"--workers-only: landscape {spec.name!r} is not in the storage {mask_password(storage_url)} yet, so "
+            "there is nothing to join. Fix: submit its manager first (gcrl-hpo submit SPEC --manager-only), or the "
+            "whole landscape (gcrl-hpo submit SPEC --workers N)"
+        )
+    return storage, fingerprint, check_artifact_store(artifact_uri)
+
+
+def _calibrates(spec: LandscapeSpec, storage: Any) -> bool:
+    """Whether the manager job calibrates the phases: the spec asks for it and the storage holds no phase steps."""
+    from gcrl_hpo.orchestration.calibration import stored_phase_steps
+
+    return spec.phases.calibrate and (storage is None or stored_phase_steps(storage, spec.name) is None)
+
+
+def _submit_jobs(
+    executor: str,
+    folder: Path,
+    resources: Resources,
+    manager_job: ManagerJob | None,
+    manager_params: dict,
+    worker_jobs: list[WorkerJob],
+    worker_params: dict,
+) -> tuple[Any, list[Any]]:
+    """Submit the manager job (unless ``None``) and the worker jobs as one array (if any); returns the submitit
+    ``(manager job or None, worker jobs)``."""
+    manager = None
+    workers: list[Any] = []
+    if manager_job is not None:
+        manager = make_executor(executor, folder, manager_params, resources).submit(manager_job)
     if worker_jobs:
         worker_executor = make_executor(executor, folder, worker_params, resources)
-        submission.workers = list(worker_executor.submit_array(worker_jobs))
-    return submission
+        workers = list(worker_executor.submit_array(worker_jobs))
+    return manager, workers
 
 
 def _check_request(

@@ -1,7 +1,7 @@
 """A trial's snapshots: what identifies them, verifying one to resume from, and writing them while training.
 
 A worker uploads a snapshot of every trial it trains every ``[worker] snapshot_seconds``
-(:func:`~gcrl_hpo.training.checkpoint.snapshot_bytes`) and records it in the trial's ``snapshot`` attribute, so a
+(:func:`~gcrl_hpo.training.snapshot.snapshot_bytes`) and records it in the trial's ``snapshot`` attribute, so a
 preempted or released trial resumes from there. Writing one never waits through a storage outage: the snapshot is
 kept in :data:`PENDING_DIR` and training goes on; the next snapshot that reaches the storage replaces it. A storage
 that is broken (a deleted or damaged SQLite file) stops training at that step boundary, the snapshot kept on disk.
@@ -26,7 +26,8 @@ from gcrl_hpo.storage.rdb import storage_fail_fast
 from gcrl_hpo.storage.schema import StudyAttr, TrialAttr, snapshot_artifact_id, write_trial_attrs
 from gcrl_hpo.storage.trial_ids import storage_trial_id
 from gcrl_hpo.storage.urls import mask_password
-from gcrl_hpo.training.checkpoint import CheckpointError, TrainingSnapshot, read_snapshot, snapshot_bytes
+from gcrl_hpo.training.checkpoint import CheckpointError
+from gcrl_hpo.training.snapshot import TrainingSnapshot, read_snapshot, snapshot_bytes
 
 __all__ = [
     "PENDING_DIR",

@@ -8,7 +8,7 @@ half-written is ever COMPLETE, because a trial is completed only after its check
 written.
 
 **Snapshots.** Every ``[worker] snapshot_seconds`` of training (0: never) the worker uploads a training snapshot of
-each trial it trains (:func:`~gcrl_hpo.training.checkpoint.snapshot_bytes`: that trial's members' whole training state
+each trial it trains (:func:`~gcrl_hpo.training.snapshot.snapshot_bytes`: that trial's members' whole training state
 at one
 step), records it as the trial's ``snapshot`` attribute and removes the trial's previous one. Release and retry
 copies carry ``snapshot`` over, so whoever claims the copy resumes from that step (``resumed_from`` records where)
@@ -73,11 +73,9 @@ from gcrl_hpo.storage.schema import (
 )
 from gcrl_hpo.storage.trial_ids import storage_trial_id
 from gcrl_hpo.storage.trial_queue import claim_waiting_trials, release_trials
-from gcrl_hpo.training.checkpoint import (
-    TrainingSnapshot,
-    read_member_checkpoint,
-)
+from gcrl_hpo.training.checkpoint import read_member_checkpoint
 from gcrl_hpo.training.curves import curves_json_bytes, intermediate_values
+from gcrl_hpo.training.snapshot import TrainingSnapshot
 
 _logger = logging.getLogger(__name__)
 

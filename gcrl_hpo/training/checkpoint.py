@@ -19,13 +19,7 @@ and action dimensions, agent config, dataset, the member (seeds, η, α, and its
 caller extras, and ``sha256``: the digest of the tensors' bytes (in name order) and of the metadata JSON without that
 field. Loading recomputes it and refuses a mismatch, a different agent or different dimensions. Nothing is pickled.
 
-A **training snapshot** (:func:`snapshot_bytes`, :func:`read_snapshot`) is the member checkpoints of several
-members at one step of a phase in one file: member ``k``'s tensors under ``member-<k>/`` plus
-``member-<k>/last_actor_advantages`` (the AWR advantages of the last step's actor minibatch, which the phase's
-training-time ESS reads), and metadata with ``kind = "snapshot"``, the phase ``step``, every member's checkpoint
-metadata (its sampler state included) and the caller's identity fields (``extra``), under the same sha256 rule. A
-worker writes one per trial during a phase, so a released or retried trial continues from there with the result of
-an uninterrupted run.
+The training snapshots, several members' checkpoints in one file, are :mod:`gcrl_hpo.training.snapshot`.
 """
 
 from __future__ import annotations
@@ -50,8 +44,6 @@ from gcrl_hpo.training.train import Member, MemberTrainer, TrainState
 
 FORMAT_VERSION = 1
 METADATA_KEY = "gcrl_hpo"
-#: ``kind`` in the metadata of a training snapshot (a member checkpoint has no ``kind``).
-SNAPSHOT_KIND = "snapshot"
 MEMBER_KIND = "member"
 
 
@@ -89,7 +81,7 @@ def _digest(tensors: dict[str, torch.Tensor], metadata: dict[str, Any]) -> str:
     return hasher.hexdigest()
 
 
-def _member_tensors(trainer: MemberTrainer, index: int) -> dict[str, torch.Tensor]:
+def member_tensors(trainer: MemberTrainer, index: int) -> dict[str, torch.Tensor]:
     """Member ``index``'s rows of the training state, on the CPU (the tensors of the module docstring)."""
     state = trainer.state
     tensors = {
@@ -105,9 +97,10 @@ def _member_tensors(trainer: MemberTrainer, index: int) -> dict[str, torch.Tenso
     return tensors
 
 
-def _member_metadata(
+def member_metadata(
     trainer: MemberTrainer, index: int, extra: dict[str, Any] | None, sampler_states: list[dict[str, Any]]
 ) -> dict[str, Any]:
+    """Member ``index``'s checkpoint metadata (module docstring), with the sampler state ``sampler_states[index]``."""
     state, agent = trainer.state, trainer.agent
     member = trainer.members[index]
     return {
@@ -132,26 +125,16 @@ def _member_metadata(
     }
 
 
-def _normalised_config(stored: dict[str, Any]) -> dict[str, Any] | None:
-    """A stored ``agent_config`` read back through :class:`AgentConfig` (defaults for the fields it lacks); ``None``
-    if it is not a valid config."""
-    from gcrl_hpo.agents.config import AgentConfig
-
-    try:
-        return AgentConfig.from_dict(stored).to_dict()
-    except (TypeError, ValueError):
-        return None
-
-
-def _serialise(tensors: dict[str, torch.Tensor], metadata: dict[str, Any]) -> bytes:
+def serialise_with_digest(tensors: dict[str, torch.Tensor], metadata: dict[str, Any]) -> bytes:
+    """Safetensors bytes of ``tensors`` with ``metadata`` (its ``sha256`` set here) as JSON under the metadata key."""
     metadata["sha256"] = _digest(tensors, metadata)
     return save_safetensors_bytes(tensors, metadata={METADATA_KEY: json.dumps(metadata, sort_keys=True)})
 
 
 def member_checkpoint_bytes(trainer: MemberTrainer, index: int, extra: dict[str, Any] | None = None) -> bytes:
     """Serialise member ``index`` of ``trainer`` to safetensors bytes (see the module docstring)."""
-    metadata = _member_metadata(trainer, index, extra, trainer.sampler.get_state())
-    return _serialise(_member_tensors(trainer, index), metadata)
+    metadata = member_metadata(trainer, index, extra, trainer.sampler.get_state())
+    return serialise_with_digest(member_tensors(trainer, index), metadata)
 
 
 def save_member_checkpoint(
@@ -167,7 +150,7 @@ def save_member_checkpoint(
     return hashlib.sha256(data).hexdigest()
 
 
-def _verified(data: bytes, source: str) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
+def read_verified(data: bytes, source: str) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
     """Tensors and metadata of gcrl-hpo safetensors bytes whose format and sha256 check out."""
     try:
         tensors = load_safetensors_bytes(data)
@@ -205,7 +188,7 @@ def read_member_checkpoint(
     num_params: int | None = None,
 ) -> MemberCheckpoint:
     """Parse and verify checkpoint bytes; refuse another agent or other dimensions with a clear error."""
-    tensors, metadata = _verified(data, source)
+    tensors, metadata = read_verified(data, source)
     if metadata.get("kind", MEMBER_KIND) != MEMBER_KIND:
         raise CheckpointError(f"{source} is a {metadata.get('kind')}, not a member checkpoint")
     expected = {"agent": agent, "obs_dim": obs_dim, "action_dim": action_dim, "num_params": num_params}
@@ -274,160 +257,3 @@ def restore_trainer(
     if continue_exactly:
         trainer.sampler.set_state([c.metadata["sampler_state"] for c in checkpoints])
     return trainer
-
-
-# ---------------------------------------------------------------------------------------------------------------------
-# Training snapshots: the member checkpoints of several members at one step of a phase, in one file.
-
-
-class SnapshotError(CheckpointError):
-    """A training snapshot is unreadable, fails its checksum, or belongs to another landscape, phase, trial or
-    agent than the one it should continue."""
-
-
-@dataclass
-class TrainingSnapshot:
-    """Members' training state at one step of a phase (tensors on the CPU), as read from a snapshot.
-
-    Attributes:
-        step: the phase step the state was taken at (every member took that many :meth:`MemberTrainer.step` calls;
-            a diverged member's own counter stopped earlier).
-        checkpoints: one :class:`MemberCheckpoint` per member, in order (its sampler state included).
-        last_actor_advantages: ``[S, B]`` the members' actor advantages of the snapshot's step (``None`` if the
-            trainer had taken no step).
-        metadata: the snapshot's metadata (``extra`` holds the caller's identity fields).
-    """
-
-    step: int
-    checkpoints: list[MemberCheckpoint]
-    last_actor_advantages: torch.Tensor | None
-    metadata: dict[str, Any]
-
-    @property
-    def extra(self) -> dict[str, Any]:
-        return self.metadata.get("extra", {})
-
-    @property
-    def members(self) -> list[Member]:
-        return [c.member for c in self.checkpoints]
-
-
-def snapshot_bytes(trainer: MemberTrainer, rows: list[int], step: int, extra: dict[str, Any] | None = None) -> bytes:
-    """Serialise members ``rows`` of ``trainer`` at phase step ``step`` (safetensors + JSON metadata + sha256).
-
-    Member ``k`` (the ``k``-th of ``rows``) is stored as the tensors of its member checkpoint under ``member-<k>/``
-    (``params``, ``target``, ``adam/exp_avg``, ``adam/exp_avg_sq``, ``counters``) plus
-    ``member-<k>/last_actor_advantages`` ``[B]``; the metadata holds ``kind = "snapshot"``, the ``step``, one member
-    checkpoint metadata per member (``members``, with its sampler state and its learning curve so far, ``curve``) and
-    ``extra``. Nothing is pickled.
-    """
-    if not rows:
-        raise ValueError("a snapshot needs at least one member row")
-    sampler_states = trainer.sampler.get_state()
-    tensors: dict[str, torch.Tensor] = {}
-    members = []
-    advantages = trainer.last_actor_advantages
-    for k, row in enumerate(rows):
-        for name, tensor in _member_tensors(trainer, row).items():
-            tensors[f"member-{k}/{name}"] = tensor
-        if advantages is not None:
-            tensors[f"member-{k}/last_actor_advantages"] = advantages[row].detach().cpu().clone()
-        members.append(_member_metadata(trainer, row, None, sampler_states))
-        members[-1]["curve"] = trainer.curves.member(row)
-    metadata: dict[str, Any] = {
-        "format": FORMAT_VERSION,
-        "kind": SNAPSHOT_KIND,
-        "step": int(step),
-        "members": members,
-        "extra": extra or {},
-    }
-    return _serialise(tensors, metadata)
-
-
-def read_snapshot(
-    data: bytes,
-    source: str = "snapshot",
-    expected: dict[str, Any] | None = None,
-    members: list[Member] | None = None,
-    agent: Agent | None = None,
-) -> TrainingSnapshot:
-    """Parse and verify snapshot bytes (checksum; with ``expected``, ``agent`` and ``members``, its identity).
-
-    ``expected`` is compared with the snapshot's ``extra`` key by key (e.g. landscape, phase, config index, seeds);
-    ``members`` with its members (seeds, η, α, hyper); ``agent`` with its agent name, dimensions, parameter count and
-    agent config. Any difference is a :class:`SnapshotError` naming the field, the snapshot's value and the expected
-    one.
-    """
-    try:
-        tensors, metadata = _verified(data, source)
-    except CheckpointError as err:
-        raise SnapshotError(str(err).replace("checkpoint", "snapshot")) from None
-    if metadata.get("kind") != SNAPSHOT_KIND:
-        raise SnapshotError(f"{source} is not a training snapshot (a member checkpoint?)")
-    extra = metadata.get("extra") or {}
-    for key, value in (expected or {}).items():
-        if extra.get(key) != value:
-            raise SnapshotError(
-                f"{source} is a snapshot of {key}={extra.get(key)!r}, but {value!r} was expected "
-                f"(snapshot of landscape {extra.get('landscape')!r} phase {extra.get('phase')!r} config "
-                f"{extra.get('config_index')!r}); it cannot continue this trial"
-            )
-    checkpoints = []
-    advantages = []
-    for k, member_metadata in enumerate(metadata["members"]):
-        prefix = f"member-{k}/"
-        member_tensors = {
-            name[len(prefix) :]: tensor
-            for name, tensor in tensors.items()
-            if name.startswith(prefix) and name != f"{prefix}last_actor_advantages"
-        }
-        checkpoints.append(MemberCheckpoint(tensors=member_tensors, metadata=member_metadata))
-        advantages.append(tensors.get(f"{prefix}last_actor_advantages"))
-    if agent is not None:
-        wanted = {
-            "agent": agent.name,
-            "obs_dim": agent.obs_dim,
-            "action_dim": agent.action_dim,
-            "num_params": agent.layout.total,
-            "agent_config": agent.config.to_dict(),
-        }
-        for checkpoint in checkpoints:
-            for key, value in wanted.items():
-                stored = checkpoint.metadata.get(key)
-                if key == "agent_config" and isinstance(stored, dict):
-                    stored = _normalised_config(stored)  # a field the file lacks takes its default
-                if stored != value:
-                    raise SnapshotError(
-                        f"{source} holds members of {key}={checkpoint.metadata.get(key)!r}, but {value!r} was "
-                        f"expected (agent {checkpoint.metadata.get('agent')!r}); it cannot continue this trial"
-                    )
-    if members is not None:
-        found = [c.member for c in checkpoints]
-        if found != list(members):
-            raise SnapshotError(f"{source} holds the members {found}, but {list(members)} were expected")
-    last = torch.stack(advantages) if advantages and all(a is not None for a in advantages) else None
-    return TrainingSnapshot(
-        step=int(metadata["step"]), checkpoints=checkpoints, last_actor_advantages=last, metadata=metadata
-    )
-
-
-def snapshot_state(snapshots: list[TrainingSnapshot], device: torch.device | str = "cpu") -> TrainState:
-    """The :class:`TrainState` of the snapshots' members, in order (all snapshots must be of one step)."""
-    steps = {snapshot.step for snapshot in snapshots}
-    if len(steps) != 1:
-        raise SnapshotError(f"snapshots of different steps {sorted(steps)} cannot continue as one batch")
-    return stack_checkpoints([c for snapshot in snapshots for c in snapshot.checkpoints], device)
-
-
-def resume_from_snapshots(trainer: MemberTrainer, snapshots: list[TrainingSnapshot]) -> None:
-    """Give ``trainer`` (built with ``state=snapshot_state(snapshots)`` and the snapshots' members) the rest of the
-    snapshots' state: every member's sampler generator, the last step's actor advantages and the learning curves
-    (a snapshot written before curves were recorded continues with an empty curve)."""
-    members = [m for snapshot in snapshots for m in snapshot.members]
-    if members != trainer.members:
-        raise SnapshotError(f"the snapshots hold the members {members}, but the trainer trains {trainer.members}")
-    trainer.sampler.set_state([c.metadata["sampler_state"] for s in snapshots for c in s.checkpoints])
-    if all(s.last_actor_advantages is not None for s in snapshots):
-        trainer.last_actor_advantages = torch.cat([s.last_actor_advantages for s in snapshots]).to(trainer.device)
-    empty = {"steps": [], "scalars": {}}
-    trainer.curves.resume([c.metadata.get("curve", empty) for s in snapshots for c in s.checkpoints])

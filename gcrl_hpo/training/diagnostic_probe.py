@@ -181,20 +181,8 @@ class DiagnosticBatches:
             xy_dims: leading observation entries that are the xy position (:func:`maze_xy_dims`), ``None``: no oracle.
             device: where the tables live (the members' device).
         """
-        if negatives not in ("random", "cross"):
-            raise ValueError(f"negatives must be 'random' or 'cross', got {negatives!r}")
-        if negatives == "random" and (isinstance(num_negatives, bool) or int(num_negatives) < 1):
-            raise ValueError(f"num_negatives = {num_negatives!r}: must be a positive integer")
-        if negatives == "cross" and batch_size < 2:
-            raise ValueError("negatives='cross' needs batch_size ≥ 2")
-        if isinstance(num_batches, bool) or int(num_batches) < 1:
-            raise ValueError(f"num_batches = {num_batches!r}: must be a positive integer")
-        future = dataclasses.replace(config, actor_p_curgoal=0.0, actor_p_trajgoal=1.0, actor_p_randomgoal=0.0)
-        # validation_batches' sampler, drawn the same way, but as indices (i, j_v, j_π) [1, B] per batch.
-        sampler = MemberBatchSampler(val_dataset, future, [seed])
-        drawn = [sampler.sample_indices(batch_size) for _ in range(int(num_batches))]
-        anchors = np.concatenate([i[0] for i, _, _ in drawn]).astype(np.int64)
-        matched = np.concatenate([j_pi[0] for _, _, j_pi in drawn]).astype(np.int64)
+        _check_build_args(batch_size, num_batches, num_negatives, negatives)
+        anchors, matched = _anchors_and_matched_goals(val_dataset, config, batch_size, int(num_batches), seed)
         if negatives == "random":
             negative = _random_negatives(val_dataset, anchors.shape[0], int(num_negatives), seed)
         else:
@@ -202,9 +190,7 @@ class DiagnosticBatches:
         goal_index = np.concatenate([matched[:, None], negative], axis=1)
         states_np = np.ascontiguousarray(val_dataset.observations, dtype=np.float32)
         actions_np = np.ascontiguousarray(val_dataset.actions, dtype=np.float32)
-        # Distinct (anchor transition, goal state) pairs: key = i · S + j.
-        keys = anchors[:, None] * np.int64(states_np.shape[0]) + goal_index
-        unique, inverse = np.unique(keys.reshape(-1), return_inverse=True)
+        pair_anchor, pair_goal, pair_inverse = _distinct_pairs(anchors, goal_index, states_np.shape[0])
         oracle = None
         if xy_dims is not None:
             xy = states_np[:, :xy_dims]
@@ -218,9 +204,9 @@ class DiagnosticBatches:
             actions_table=_table(actions_np, target),
             anchor_index=anchors,
             goal_index=goal_index,
-            pair_anchor=(unique // states_np.shape[0]).astype(np.int64),
-            pair_goal=(unique % states_np.shape[0]).astype(np.int64),
-            pair_inverse=inverse.reshape(goal_index.shape).astype(np.int64),
+            pair_anchor=pair_anchor,
+            pair_goal=pair_goal,
+            pair_inverse=pair_inverse,
             num_batches=int(num_batches),
             batch_size=int(batch_size),
             negatives=negatives,
@@ -229,6 +215,45 @@ class DiagnosticBatches:
             fingerprint=fingerprint,
             trajectory_end=np.asarray(val_dataset.trajectory_end, dtype=np.int64)[anchors],
         )
+
+
+def _check_build_args(batch_size: int, num_batches: int, num_negatives: int, negatives: str) -> None:
+    """Refuse an unknown negatives kind, a non-positive K (random) or M_b, and B < 2 for cross negatives."""
+    if negatives not in ("random", "cross"):
+        raise ValueError(f"negatives must be 'random' or 'cross', got {negatives!r}")
+    if negatives == "random" and (isinstance(num_negatives, bool) or int(num_negatives) < 1):
+        raise ValueError(f"num_negatives = {num_negatives!r}: must be a positive integer")
+    if negatives == "cross" and batch_size < 2:
+        raise ValueError("negatives='cross' needs batch_size ≥ 2")
+    if isinstance(num_batches, bool) or int(num_batches) < 1:
+        raise ValueError(f"num_batches = {num_batches!r}: must be a positive integer")
+
+
+def _anchors_and_matched_goals(
+    val_dataset: GoalDataset, config: GoalSamplingConfig, batch_size: int, num_batches: int, seed: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """``[N]`` anchor transition indices and ``[N]`` matched-goal state indices: validation_batches' one-member
+    sampler with actor goals forced to future states, drawn the same way but read as indices."""
+    future = dataclasses.replace(config, actor_p_curgoal=0.0, actor_p_trajgoal=1.0, actor_p_randomgoal=0.0)
+    # validation_batches' sampler, drawn the same way, but as indices (i, j_v, j_π) [1, B] per batch.
+    sampler = MemberBatchSampler(val_dataset, future, [seed])
+    drawn = [sampler.sample_indices(batch_size) for _ in range(num_batches)]
+    anchors = np.concatenate([i[0] for i, _, _ in drawn]).astype(np.int64)
+    matched = np.concatenate([j_pi[0] for _, _, j_pi in drawn]).astype(np.int64)
+    return anchors, matched
+
+
+def _distinct_pairs(
+    anchors: np.ndarray, goal_index: np.ndarray, num_states: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The distinct (anchor transition, goal state) pairs ``[U]`` (anchors, goals) and each (anchor, candidate)'s pair
+    ``[N, K + 1]``."""
+    # Distinct (anchor transition, goal state) pairs: key = i · S + j.
+    keys = anchors[:, None] * np.int64(num_states) + goal_index
+    unique, inverse = np.unique(keys.reshape(-1), return_inverse=True)
+    pair_anchor = (unique // num_states).astype(np.int64)
+    pair_goal = (unique % num_states).astype(np.int64)
+    return pair_anchor, pair_goal, inverse.reshape(goal_index.shape).astype(np.int64)
 
 
 def _random_negatives(val_dataset: GoalDataset, anchors: int, k: int, seed: int) -> np.ndarray:

@@ -79,25 +79,11 @@ def run_training(
     data = load_offline_data(request.dataset, request.dataset_dir)
     config = agent_class(request.agent).default_config().replace(**request.config_overrides)
     agent = make_agent(request.agent, config, data.train.obs_dim, data.train.action_dim)
-    members = [
-        Member(
-            init_seed=seed, data_seed=seed, learning_rate=request.learning_rate, awr_temperature=request.awr_temperature
-        )
-        for seed in range(request.first_seed, request.first_seed + request.seeds)
-    ]
+    members = _request_members(request)
     trainer = MemberTrainer(
         agent, data.train, members, device=request.device, compile=request.compile, precision=request.precision
     )
-    last_info: dict[str, torch.Tensor] = {}
-
-    def log(step: int, info: dict[str, torch.Tensor]) -> None:
-        last_info.update(info)
-        if on_train_progress is not None:
-            on_train_progress(step, request.steps, {key: finite_mean(value) for key, value in info.items()})
-
-    start = time.perf_counter()
-    trainer.train(request.steps, log_every=request.log_every, callback=log)
-    train_seconds = time.perf_counter() - start
+    last_info, train_seconds = _train(trainer, request, on_train_progress)
     evaluation = evaluate_members(
         agent,
         trainer.state.params,
@@ -108,13 +94,7 @@ def run_training(
         num_workers=request.eval_workers,
         progress=on_eval_progress,
     )
-    checkpoints: list[Path] = []
-    if request.out_dir is not None:
-        out = Path(request.out_dir)
-        for index, member in enumerate(members):
-            path = out / f"{request.agent}-seed{member.init_seed}-step{int(trainer.state.steps[index])}.safetensors"
-            save_member_checkpoint(trainer, index, path, extra={"dataset": request.dataset})
-            checkpoints.append(path)
+    checkpoints = [] if request.out_dir is None else _save_checkpoints(trainer, request, Path(request.out_dir))
     return TrainingResult(
         members=members,
         evaluation=evaluation,
@@ -124,3 +104,42 @@ def run_training(
         checkpoints=checkpoints,
         final_info={key: np.asarray(value.float().cpu()).tolist() for key, value in last_info.items()},
     )
+
+
+def _request_members(request: TrainingRequest) -> list[Member]:
+    """One member per seed, its init and data seed both the seed, all at the request's (η, α)."""
+    return [
+        Member(
+            init_seed=seed, data_seed=seed, learning_rate=request.learning_rate, awr_temperature=request.awr_temperature
+        )
+        for seed in range(request.first_seed, request.first_seed + request.seeds)
+    ]
+
+
+def _train(
+    trainer: MemberTrainer,
+    request: TrainingRequest,
+    on_train_progress: Callable[[int, int, dict[str, float]], None] | None,
+) -> tuple[dict[str, torch.Tensor], float]:
+    """Train ``request.steps`` steps, reporting member-mean scalars every ``log_every`` steps; returns the last logged
+    scalars and the seconds it took."""
+    last_info: dict[str, torch.Tensor] = {}
+
+    def log(step: int, info: dict[str, torch.Tensor]) -> None:
+        last_info.update(info)
+        if on_train_progress is not None:
+            on_train_progress(step, request.steps, {key: finite_mean(value) for key, value in info.items()})
+
+    start = time.perf_counter()
+    trainer.train(request.steps, log_every=request.log_every, callback=log)
+    return last_info, time.perf_counter() - start
+
+
+def _save_checkpoints(trainer: MemberTrainer, request: TrainingRequest, out: Path) -> list[Path]:
+    """Write every member's checkpoint into the folder ``out``; returns their paths."""
+    checkpoints: list[Path] = []
+    for index, member in enumerate(trainer.members):
+        path = out / f"{request.agent}-seed{member.init_seed}-step{int(trainer.state.steps[index])}.safetensors"
+        save_member_checkpoint(trainer, index, path, extra={"dataset": request.dataset})
+        checkpoints.append(path)
+    return checkpoints

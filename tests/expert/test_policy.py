@@ -23,7 +23,8 @@ from gcrl_hpo.expert.policy import (
     save_expert,
     sidecar_path,
 )
-from gcrl_hpo.expert_training.train_online import OnlineConfig, train_ant_experts
+from gcrl_hpo.expert_training.ant_expert import train_ant_experts
+from gcrl_hpo.expert_training.train_online import OnlineConfig
 
 CONFIG = SACConfig(actor_hidden=(16, 12), critic_hidden=(8,))
 

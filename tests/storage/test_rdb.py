@@ -17,7 +17,7 @@ import sqlalchemy
 from factories import phase_study
 
 from gcrl_hpo.errors import GcrlHpoError
-from gcrl_hpo.storage import heartbeats, rdb
+from gcrl_hpo.storage import heartbeats, sqlite_hooks
 from gcrl_hpo.storage.rdb import StorageUnreachableError, open_storage
 from gcrl_hpo.storage.urls import (
     StorageUrlError,
@@ -189,7 +189,7 @@ def test_sqlite_storage_uses_wal_and_survives_pickling(tmp_path):
     phase_study(storage)
     assert sqlite3.connect(path).execute("PRAGMA journal_mode").fetchone()[0] == "wal"
     clone = pickle.loads(pickle.dumps(storage))
-    assert sqlalchemy.event.contains(clone.engine, "begin", rdb._sqlite_on_begin)
+    assert sqlalchemy.event.contains(clone.engine, "begin", sqlite_hooks.sqlite_on_begin)
     assert clone.get_study_id_from_name("land/phase-1") == storage.get_study_id_from_name("land/phase-1")
 
 

@@ -12,14 +12,16 @@ from gcrl_hpo.agents.gcivl import GCIVL
 from gcrl_hpo.agents.registry import make_agent
 from gcrl_hpo.training.checkpoint import (
     CheckpointError,
-    SnapshotError,
     load_member_checkpoint,
     member_checkpoint_bytes,
     read_member_checkpoint,
-    read_snapshot,
     restore_trainer,
-    resume_from_snapshots,
     save_member_checkpoint,
+)
+from gcrl_hpo.training.snapshot import (
+    SnapshotError,
+    read_snapshot,
+    resume_from_snapshots,
     snapshot_bytes,
     snapshot_state,
 )
@@ -241,13 +243,13 @@ def test_snapshots_check_member_hyper(goal_dataset_factory):
 
 
 def test_a_checkpoint_written_before_member_hyper_existed_reads_as_no_hyper(goal_dataset_factory):
-    from gcrl_hpo.training.checkpoint import _member_metadata, _member_tensors, _serialise
+    from gcrl_hpo.training.checkpoint import member_metadata, member_tensors, serialise_with_digest
 
     dataset = goal_dataset_factory()
     trainer = MemberTrainer(make(dataset), dataset, MEMBERS)
     trainer.train(1)
-    metadata = _member_metadata(trainer, 1, None, trainer.sampler.get_state())
+    metadata = member_metadata(trainer, 1, None, trainer.sampler.get_state())
     del metadata["member"]["hyper"]
-    checkpoint = read_member_checkpoint(_serialise(_member_tensors(trainer, 1), metadata))
+    checkpoint = read_member_checkpoint(serialise_with_digest(member_tensors(trainer, 1), metadata))
     assert "hyper" not in checkpoint.metadata["member"]
     assert checkpoint.member == MEMBERS[1] and checkpoint.member.hyper == ()

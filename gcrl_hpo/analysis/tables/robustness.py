@@ -54,57 +54,87 @@ _Row = tuple[dict[str, Any], dict[str, Any]]
 # -- 7 -----------------------------------------------------------------------------------------------------------------
 
 
-def subsampling_table(ctx: TableContext) -> Table:
-    """Table 7: one row per close algorithm pair of an environment (below 100 % agreement at some q)."""
-    rows, display, missing, notes = [], [], no_target(ctx), []
+def _targets_by_environment(ctx: TableContext) -> dict[str, list[tuple[LandscapeData, int]]]:
+    """The landscapes with a target phase, with it, grouped by environment (in the targets' order)."""
     by_env: dict[str, list[tuple[LandscapeData, int]]] = {}
     for land, phase in sorted_targets(ctx.with_target()):
         by_env.setdefault(land.environment, []).append((land, phase))
+    return by_env
+
+
+def _labelled_series(members: list[tuple[LandscapeData, int]]) -> dict[str, pd.Series]:
+    """Each member's success per configuration at its phase, by its algorithm (by its landscape name where the
+    environment has that algorithm more than once)."""
+    series = {}
+    for land, phase in members:
+        label = land.algorithm if sum(m[0].algorithm == land.algorithm for m in members) == 1 else land.name
+        series[label] = land.phase_results(phase).set_index("config_index")["value"]
+    return series
+
+
+def _close_pair_rows(env: str, result: pd.DataFrame, sizes: list[int], n_configs: int) -> list[_Row]:
+    """Table 7's rows of ``env``: one per close pair of ``result`` with its agreement at each subsample size."""
+    built: list[_Row] = []
+    for (better, worse), group in result.groupby(["better", "worse"], sort=False):
+        agreement = dict(zip(group["q"], group["agreement"], strict=True))
+        row = {
+            "environment": env,
+            "better": better,
+            "worse": worse,
+            "full_gap": float(group["full_gap"].iloc[0]),
+            "n_configs": n_configs,
+            **{f"agreement_q{q}": agreement.get(q, math.nan) for q in sizes},
+        }
+        shown = {
+            "Environment": env,
+            "Close pair": f"{better} > {worse}",
+            **{f"Agreement at {q} configs": f"{agreement[q]:.1f}%" for q in sizes},
+        }
+        built.append((row, shown))
+    return built
+
+
+def _subsampling_environment(
+    ctx: TableContext, env: str, members: list[tuple[LandscapeData, int]]
+) -> tuple[list[_Row], list[str], list[str]]:
+    """Table 7's rows of one environment with ≥ 2 algorithms, its missing items and its notes."""
+    missing, notes = [], []
+    series = _labelled_series(members)
+    common = sorted(set.intersection(*(set(s.index) for s in series.values())))
+    phases = {phase for _, phase in members}
+    if len(phases) > 1:
+        notes.append(f"{env}: the algorithms are compared at different phases {sorted(phases)}")
+    sizes = [q for q in ctx.options.subsample_sizes if q <= len(common)]
+    skipped = [q for q in ctx.options.subsample_sizes if q > len(common)]
+    if skipped:
+        missing.append(f"{env}: subsample sizes {skipped} exceed the {len(common)} shared configurations")
+    if not sizes or len(common) < 2:
+        return [], missing, notes
+    matched = {name: s.loc[common].to_numpy(float) for name, s in series.items()}
+    result = subsampling_stability(
+        matched, sizes=sizes, n_boot=ctx.options.subsample_boot, seed=ctx.options.subsample_seed, close_only=True
+    )
+    if result.empty:
+        notes.append(f"{env}: every pair agrees in 100 % of subsamples at every q (no close pair)")
+        return [], missing, notes
+    return _close_pair_rows(env, result, sizes, len(common)), missing, notes
+
+
+def subsampling_table(ctx: TableContext) -> Table:
+    """Table 7: one row per close algorithm pair of an environment (below 100 % agreement at some q)."""
+    rows, display, missing, notes = [], [], no_target(ctx), []
+    by_env = _targets_by_environment(ctx)
     if not by_env:
         return make_table("subsampling", rows, display, missing=missing)
     for env, members in by_env.items():
         if len(members) < 2:
             missing.append(f"{env}: subsampling stability compares ≥ 2 algorithms on one environment (has 1)")
             continue
-        series = {}
-        for land, phase in members:
-            label = land.algorithm if sum(m[0].algorithm == land.algorithm for m in members) == 1 else land.name
-            series[label] = land.phase_results(phase).set_index("config_index")["value"]
-        common = sorted(set.intersection(*(set(s.index) for s in series.values())))
-        phases = {phase for _, phase in members}
-        if len(phases) > 1:
-            notes.append(f"{env}: the algorithms are compared at different phases {sorted(phases)}")
-        sizes = [q for q in ctx.options.subsample_sizes if q <= len(common)]
-        skipped = [q for q in ctx.options.subsample_sizes if q > len(common)]
-        if skipped:
-            missing.append(f"{env}: subsample sizes {skipped} exceed the {len(common)} shared configurations")
-        if not sizes or len(common) < 2:
-            continue
-        matched = {name: s.loc[common].to_numpy(float) for name, s in series.items()}
-        result = subsampling_stability(
-            matched, sizes=sizes, n_boot=ctx.options.subsample_boot, seed=ctx.options.subsample_seed, close_only=True
-        )
-        if result.empty:
-            notes.append(f"{env}: every pair agrees in 100 % of subsamples at every q (no close pair)")
-            continue
-        for (better, worse), group in result.groupby(["better", "worse"], sort=False):
-            agreement = dict(zip(group["q"], group["agreement"], strict=True))
-            row = {
-                "environment": env,
-                "better": better,
-                "worse": worse,
-                "full_gap": float(group["full_gap"].iloc[0]),
-                "n_configs": len(common),
-                **{f"agreement_q{q}": agreement.get(q, math.nan) for q in sizes},
-            }
-            rows.append(row)
-            display.append(
-                {
-                    "Environment": env,
-                    "Close pair": f"{better} > {worse}",
-                    **{f"Agreement at {q} configs": f"{agreement[q]:.1f}%" for q in sizes},
-                }
-            )
+        built, env_missing, env_notes = _subsampling_environment(ctx, env, members)
+        rows.extend(row for row, _ in built)
+        display.extend(shown for _, shown in built)
+        missing.extend(env_missing)
+        notes.extend(env_notes)
     return make_table("subsampling", rows, display, missing=missing, notes=notes)
 
 
@@ -208,49 +238,64 @@ def _sampled_space_axes(ctx: TableContext, land: LandscapeData, phase: int, rows
 # -- 11 ----------------------------------------------------------------------------------------------------------------
 
 
+def _fanova_landscape(ctx: TableContext, land: LandscapeData) -> tuple[list[_Row], list[str], list[str], list[float]]:
+    """Table 11's rows of one landscape (one per phase with differing success), its missing items, its partial-phase
+    notes and the finite cosine distances between adjacent phases."""
+    built: list[_Row] = []
+    missing, partial, distances = [], [], []
+    previous: dict[str, float] | None = None
+    for phase in land.phases_with_results():
+        results = land.phase_results(phase)
+        values = results["value"].to_numpy(float)
+        if len(results) < 2 or np.ptp(values) == 0:
+            missing.append(f"{land.name} phase {phase}: fANOVA needs ≥ 2 configurations with differing success")
+            previous = None
+            continue
+        build = _fanova_plane if land.plane else _fanova_axes
+        try:
+            row, shown, vector = build(ctx, land, phase, results, values, previous)
+        except (ValueError, RuntimeError, ZeroDivisionError) as err:
+            missing.append(f"{land.name} phase {phase}: fANOVA failed ({err})")
+            previous = None
+            continue
+        if math.isfinite(row["cosine_to_previous"]):
+            distances.append(row["cosine_to_previous"])
+        partial.extend(partial_note(land, phase, len(results)))
+        built.append((row, shown))
+        previous = vector
+    return built, missing, partial, distances
+
+
+def _adjacent_cosine_summary(land: LandscapeData, distances: list[float]) -> _Row:
+    """Table 11's summary row of one landscape: the mean and max cosine distance between adjacent phases."""
+    row = {
+        **ident(land),
+        "mean_adjacent_cosine": float(np.mean(distances)),
+        "max_adjacent_cosine": max(distances),
+    }
+    shown = {
+        **ident_display(land),
+        "Mean adjacent cos. dist.": fmt(np.mean(distances), 3),
+        "Max adjacent cos. dist.": fmt(max(distances), 3),
+    }
+    return row, shown
+
+
 def fanova_table(ctx: TableContext) -> Table:
     """Table 11: one row per landscape and phase with differing success; the summary has each landscape's mean and
     max cosine distance between adjacent phases."""
     rows, display, missing, partial = [], [], [], []
     summary_rows, summary_display = [], []
     for land in sorted_landscapes(ctx.landscapes):
-        previous: dict[str, float] | None = None
-        distances = []
-        for phase in land.phases_with_results():
-            results = land.phase_results(phase)
-            values = results["value"].to_numpy(float)
-            if len(results) < 2 or np.ptp(values) == 0:
-                missing.append(f"{land.name} phase {phase}: fANOVA needs ≥ 2 configurations with differing success")
-                previous = None
-                continue
-            build = _fanova_plane if land.plane else _fanova_axes
-            try:
-                row, shown, vector = build(ctx, land, phase, results, values, previous)
-            except (ValueError, RuntimeError, ZeroDivisionError) as err:
-                missing.append(f"{land.name} phase {phase}: fANOVA failed ({err})")
-                previous = None
-                continue
-            if math.isfinite(row["cosine_to_previous"]):
-                distances.append(row["cosine_to_previous"])
-            partial.extend(partial_note(land, phase, len(results)))
-            rows.append(row)
-            display.append(shown)
-            previous = vector
+        built, land_missing, land_partial, distances = _fanova_landscape(ctx, land)
+        rows.extend(row for row, _ in built)
+        display.extend(shown for _, shown in built)
+        missing.extend(land_missing)
+        partial.extend(land_partial)
         if distances:
-            summary_rows.append(
-                {
-                    **ident(land),
-                    "mean_adjacent_cosine": float(np.mean(distances)),
-                    "max_adjacent_cosine": max(distances),
-                }
-            )
-            summary_display.append(
-                {
-                    **ident_display(land),
-                    "Mean adjacent cos. dist.": fmt(np.mean(distances), 3),
-                    "Max adjacent cos. dist.": fmt(max(distances), 3),
-                }
-            )
+            summary_row, summary_shown = _adjacent_cosine_summary(land, distances)
+            summary_rows.append(summary_row)
+            summary_display.append(summary_shown)
     return make_table(
         "fanova",
         rows,

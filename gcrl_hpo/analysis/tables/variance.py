@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from gcrl_hpo.analysis.loading import per_seed_matrix
+from gcrl_hpo.analysis.loading import LandscapeData, per_seed_matrix
 from gcrl_hpo.analysis.tables.core import Table, TableContext, make_table, no_target, partial_note
 from gcrl_hpo.analysis.tables.formatting import (
     axes_caption,
@@ -126,34 +126,60 @@ def _transition_mobility(land, a: int, b: int, fraction: float) -> tuple[int, fl
     return int(len(top_a)), jaccard(top_a, top_b), centroid_drift(coords, top_a, top_b)
 
 
+def _adjacent_complete_pairs(land: LandscapeData) -> tuple[list[tuple[int, int]], list[str]]:
+    """The adjacent phase pairs ``(t, t + 1)`` of ``land`` with both phases complete, and the transitions ``"t→t+1"``
+    that lack one."""
+    complete = [p.phase for p in land.phases if p.complete]
+    pairs = [(t, t + 1) for t in complete if t + 1 in complete]
+    absent = [f"{t}→{t + 1}" for t in range(1, land.num_phases) if (t, t + 1) not in pairs]
+    return pairs, absent
+
+
+def _mobility_row(
+    land: LandscapeData, pairs: list[tuple[int, int]], fraction: float
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Table 6's row of ``land`` (frame row, display row): per transition of ``pairs`` the Jaccard overlap and the
+    centroid drift, then their means."""
+    row: dict[str, Any] = {**ident(land), "top_q": 0}
+    shown: dict[str, Any] = ident_display(land)
+    js, ds = [], []
+    for a, b in pairs:
+        top_q, j, d = _transition_mobility(land, a, b, fraction)
+        row["top_q"] = top_q
+        row[f"jaccard_{a}_{b}"] = j
+        row[f"drift_{a}_{b}"] = d
+        shown[f"J {a}→{b}"] = fmt(j, 3)
+        shown[f"d {a}→{b}"] = fmt(d, 3)
+        js.append(j)
+        ds.append(d)
+    row["mean_jaccard"] = float(np.mean(js))
+    row["mean_drift"] = float(np.mean(ds))
+    shown["Mean Jaccard"] = fmt(row["mean_jaccard"], 3)
+    shown["Mean drift"] = fmt(row["mean_drift"], 3)
+    return row, shown
+
+
+def _mobility_caption(landscapes: Sequence[LandscapeData]) -> str:
+    """What table 6's caption adds: how u(λ) scales a landscape with more axes, and the pinned axes."""
+    extra = axes_caption(
+        "For a landscape with more axes, u(λ) min–max scales every axis (log where it is sampled on a log scale): ",
+        landscapes,
+        scaled=True,
+    )
+    return join_text(extra, pinned_caption(landscapes))
+
+
 def phase_mobility_table(ctx: TableContext) -> Table:
     """Table 6: one row per landscape with two adjacent complete phases, and the per-environment summary."""
     rows, display, missing = [], [], []
     fraction = ctx.options.top_fraction
     for land in sorted_landscapes(ctx.landscapes):
-        complete = [p.phase for p in land.phases if p.complete]
-        pairs = [(t, t + 1) for t in complete if t + 1 in complete]
-        absent = [f"{t}→{t + 1}" for t in range(1, land.num_phases) if (t, t + 1) not in pairs]
+        pairs, absent = _adjacent_complete_pairs(land)
         if absent:
             missing.append(f"{land.name}: transitions {', '.join(absent)} need both phases complete")
         if not pairs:
             continue
-        row: dict[str, Any] = {**ident(land), "top_q": 0}
-        shown: dict[str, Any] = ident_display(land)
-        js, ds = [], []
-        for a, b in pairs:
-            top_q, j, d = _transition_mobility(land, a, b, fraction)
-            row["top_q"] = top_q
-            row[f"jaccard_{a}_{b}"] = j
-            row[f"drift_{a}_{b}"] = d
-            shown[f"J {a}→{b}"] = fmt(j, 3)
-            shown[f"d {a}→{b}"] = fmt(d, 3)
-            js.append(j)
-            ds.append(d)
-        row["mean_jaccard"] = float(np.mean(js))
-        row["mean_drift"] = float(np.mean(ds))
-        shown["Mean Jaccard"] = fmt(row["mean_jaccard"], 3)
-        shown["Mean drift"] = fmt(row["mean_drift"], 3)
+        row, shown = _mobility_row(land, pairs, fraction)
         rows.append(row)
         display.append(shown)
     summary, summary_display = _environment_summary(
@@ -164,12 +190,6 @@ def phase_mobility_table(ctx: TableContext) -> Table:
         ],
         digits=3,
     )
-    extra = axes_caption(
-        "For a landscape with more axes, u(λ) min–max scales every axis (log where it is sampled on a log scale): ",
-        ctx.landscapes,
-        scaled=True,
-    )
-    extra = join_text(extra, pinned_caption(ctx.landscapes))
     return make_table(
         "phase_mobility",
         rows,
@@ -177,5 +197,5 @@ def phase_mobility_table(ctx: TableContext) -> Table:
         summary=summary,
         summary_display=summary_display,
         missing=missing,
-        caption_extra=extra,
+        caption_extra=_mobility_caption(ctx.landscapes),
     )
