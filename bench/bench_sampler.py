@@ -19,7 +19,8 @@ import numpy as np
 import torch
 
 from gcrl_hpo.data.dataset import GoalDataset
-from gcrl_hpo.data.sampler import GoalSamplingConfig, MemberBatchSampler
+from gcrl_hpo.data.goal_sampling import GoalSamplingConfig
+from gcrl_hpo.data.sampler import MemberBatchSampler
 
 
 def synthetic_dataset(episodes: int = 1000, states_per_episode: int = 1001, obs_dim: int = 29, act_dim: int = 8):

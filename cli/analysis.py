@@ -1,24 +1,19 @@
-"""``gcrl-hpo analyze / report / diagnose``: the paper's tables and figures for one landscape or a suite, a tuning
-study's report, and the diagnostics recomputed from stored checkpoints; the library computes and writes, this
-renders."""
+"""``gcrl-hpo analyze / report``: the paper's tables and figures for one landscape or a suite (``report`` of a tuning
+study goes to :mod:`gcrl_hpo.cli.tuning_report`); the library computes and writes, this renders."""
 
 from __future__ import annotations
 
 import json
 import os
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import typer
-from rich.table import Table as RichTable
 
+from gcrl_hpo.cli.analysis_tables import print_missing, rich_table
 from gcrl_hpo.cli.console import console, user_errors
 from gcrl_hpo.cli.landscape import ArtifactsOption, StorageOption
-
-if TYPE_CHECKING:
-    from gcrl_hpo.analysis.diagnose_report import DiagnoseRequest
-    from gcrl_hpo.analysis.diagnose_settings import DiagnoseSettings, DiagnoseSummary
-    from gcrl_hpo.landscape.spec import LandscapeSpec
+from gcrl_hpo.cli.tuning_report import write_tuning_study_report
 
 LandscapesArgument = typer.Argument(
     ...,
@@ -95,16 +90,6 @@ def _slice_axes(text: str | None, analysis: Any) -> tuple[str, str] | None:
     return names[0], names[1]
 
 
-def _rich(display: Any, title: str) -> RichTable:
-    table = RichTable(title=title, title_justify="left")
-    text_columns = {"Environment", "Algorithm", "Landscape", "Close pair"}
-    for column in display.columns:
-        table.add_column(str(column), justify="left" if column in text_columns else "right")
-    for _, row in display.iterrows():
-        table.add_row(*(str(row[c]) for c in display.columns))
-    return table
-
-
 def analyze_command(
     landscapes: list[str] = LandscapesArgument,
     phase: int | None = PhaseOption,
@@ -138,9 +123,9 @@ def analyze_command(
             if table.empty:
                 console.print(f"[bold]Table {table.number}: {table.title}[/] — no rows")
             else:
-                console.print(_rich(table.display, f"Table {table.number}: {table.title}"))
+                console.print(rich_table(table.display, f"Table {table.number}: {table.title}"))
             if table.summary_display is not None and not table.summary_display.empty:
-                console.print(_rich(table.summary_display, f"Table {table.number} summary"))
+                console.print(rich_table(table.summary_display, f"Table {table.number} summary"))
             for line in table.inputs:
                 console.print(f"[dim]computed from: {line}[/]", highlight=False)
             for line in table.missing:
@@ -194,7 +179,7 @@ def report_command(
     with user_errors():
         tuning_spec = find_tuning_spec(storage, landscapes)
         if tuning_spec is not None:
-            _tuning_report(tuning_spec, out, compare, figures, publish, storage, artifacts)
+            write_tuning_study_report(tuning_spec, out, compare, figures, publish, storage, artifacts)
             return
         if compare is not None:
             from gcrl_hpo.errors import GcrlHpoError
@@ -233,214 +218,11 @@ def _print_landscape_report(analysis: Any, report: Any, out: Path) -> None:
     missing."""
     main = next(iter(analysis.tables.values()), None)
     if main is not None and not main.empty:
-        console.print(_rich(main.display, f"Table {main.number}: {main.title}"))
+        console.print(rich_table(main.display, f"Table {main.number}: {main.title}"))
     for table in analysis.tables.values():
         for line in table.inputs:
             console.print(f"table {table.number} ({table.key}) computed from: {line}", highlight=False)
     tables = sum(1 for f in report.files if f.parts[0] == "tables")
     drawn = sum(1 for f in report.files if f.parts[0] == "figures")
     console.print(f"report written to {out}: {tables} table files, {drawn} figure files; open {out / 'index.md'}")
-    _print_missing(analysis.missing + report.missing)
-
-
-def _print_missing(missing: list[str]) -> None:
-    """How many items the report misses, and the first five of them."""
-    if missing:
-        console.print(f"[yellow]{len(missing)} missing item(s)[/] (listed in index.md), e.g.:", highlight=False)
-        for line in missing[:5]:
-            console.print(f"  - {line}", highlight=False)
-
-
-def _tuning_report(
-    spec: LandscapeSpec,
-    out: Path,
-    compare: str | None,
-    figures: bool,
-    publish: bool,
-    storage: str | None,
-    artifacts: str | None,
-) -> None:
-    """Write the tuning report of ``spec``'s study into ``out`` (with ``compare``: a landscape to compare it with),
-    attach its figure to the study with ``publish``, and print its summary."""
-    from gcrl_hpo.analysis.labels import axis_label
-    from gcrl_hpo.analysis.tuning import tuning_results
-    from gcrl_hpo.analysis.tuning_report import comparison_sentence, format_number, format_param, write_tuning_report
-    from gcrl_hpo.storage.rdb import open_storage
-
-    rdb = open_storage(storage, create=False)
-    results = tuning_results(rdb, spec, compare)
-    report = write_tuning_report(results, out, figures=figures)
-    if publish:
-        from gcrl_hpo.analysis.publish import publish_landscape
-        from gcrl_hpo.storage.artifacts import open_artifact_store
-
-        publish_landscape(rdb, open_artifact_store(artifacts), results.name, report.pngs)
-    final, totals = results.final, results.totals
-    console.print(_rich(report.tables.best, f"{results.name}: best configuration per phase (σ_seed: ddof 0)"))
-    labels = ", ".join(f"{axis_label(axis)} = {format_param(value)}" for axis, value in final.params.items())
-    console.print(
-        f"final incumbent: trial {final.trial} of phase {final.phase} (config {final.config}; {labels}): "
-        f"S̄ = {format_number(final.value)} ± {format_number(final.seed_std)}, after {totals.trials} trials, "
-        f"{totals.member_steps} member-steps, {totals.seconds:.1f} s; "
-        f"incumbent changed {results.incumbent_changes} times",
-        highlight=False,
-    )
-    if results.comparison is not None:
-        console.print(comparison_sentence(results.comparison), highlight=False)
-    console.print(f"tuning report written to {out}: {len(report.files)} files; open {out / 'index.md'}")
-    _print_missing(results.missing)
-
-
-# ---------------------------------------------------------------------------------------------------------------------
-# gcrl-hpo diagnose
-
-DiagnosePhasesOption = typer.Option(
-    None, "--phase", min=1, help="Only these phases (repeatable); all phases by default.", show_default=False
-)
-BatchesOption = typer.Option(
-    None, "--batches", min=1, help="Validation batches M_b (default: the spec's, paper 10).", show_default=False
-)
-BatchSizeOption = typer.Option(
-    None, "--batch-size", min=1, help="Anchors per batch B (default: the spec's, paper 256).", show_default=False
-)
-NegativesOption = typer.Option(
-    None,
-    "--negatives",
-    min=1,
-    help="Random negatives K per anchor with --negative-kind random (default: the spec's K).",
-    show_default=False,
-)
-NegativeKindOption = typer.Option(
-    "cross",
-    "--negative-kind",
-    help="'cross' (the paper's): the other anchors' matched goals of the batch, K = B − 1; or 'random' valid "
-    "states (K = --negatives).",
-)
-GeometrySizeOption = typer.Option(
-    256, "--geometry-size", min=2, help="n of the n × n state–goal cross-product of the score geometry."
-)
-DatasetDirOption = typer.Option(
-    None,
-    "--dataset-dir",
-    envvar="GCRL_HPO_DATASET_DIR",
-    help="Where the dataset lies on this machine.",
-    show_default=False,
-)
-DiagnoseOutOption = typer.Option(
-    None,
-    "--out",
-    "-o",
-    help="Folder for the score-geometry figure (default reports/<landscape>/diagnose).",
-    show_default=False,
-)
-GeometryOnlyOption = typer.Option(
-    False, "--geometry-only", help="Only compute the score geometry (hexbin); leave the diagnostics as they are."
-)
-
-
-def diagnose_command(
-    landscape: str = typer.Argument(..., metavar="LANDSCAPE", help="The landscape whose checkpoints to diagnose."),
-    phases: list[int] | None = DiagnosePhasesOption,
-    batches: int | None = BatchesOption,
-    batch_size: int | None = BatchSizeOption,
-    negatives: int | None = NegativesOption,
-    negative_kind: str = NegativeKindOption,
-    probe_seed: int = typer.Option(0, "--probe-seed", help="Seed of the validation batches and negatives."),
-    geometry_size: int = GeometrySizeOption,
-    device: str = typer.Option("cpu", "--device", help="Where the members are evaluated: cpu, cuda, cuda:1, …"),
-    members: int = typer.Option(64, "--members", min=1, help="Members evaluated together (bounds the memory)."),
-    dataset_dir: Path | None = DatasetDirOption,
-    out: Path | None = DiagnoseOutOption,
-    force: bool = typer.Option(False, "--force", help="Recompute configurations already done with these settings."),
-    geometry_only: bool = GeometryOnlyOption,
-    storage: str | None = StorageOption,
-    artifacts: str | None = ArtifactsOption,
-) -> None:
-    """Recompute LANDSCAPE's extraction diagnostics from its stored checkpoints and draw the score geometry.
-
-    The results go into the phase studies (attribute diagnostics_recomputed, raw arrays as study artifacts), where
-    analyze and report read them in place of the trial-time diagnostics; the hexbin figure goes into --out and into
-    the studies' artifacts (optuna-dashboard).
-    """
-    from gcrl_hpo.analysis.diagnose_report import (
-        DiagnoseRequest,
-        default_diagnose_folder,
-        diagnose_settings,
-        draw_score_geometry,
-    )
-    from gcrl_hpo.storage.artifacts import open_artifact_store
-    from gcrl_hpo.storage.rdb import open_storage
-
-    with user_errors():
-        rdb, store = open_storage(storage, create=False), open_artifact_store(artifacts)
-        request = DiagnoseRequest(
-            landscape,
-            phases=phases,
-            num_batches=batches,
-            batch_size=batch_size,
-            num_negatives=negatives,
-            negatives=negative_kind,
-            seed=probe_seed,
-            geometry_size=geometry_size,
-            device=device,
-            dataset_dir=str(dataset_dir) if dataset_dir else None,
-            members_per_call=members,
-            force=force,
-            geometry_only=geometry_only,
-        )
-        settings = diagnose_settings(rdb, request)
-        summary = _diagnose_with_progress(rdb, store, request, settings)
-        _print_diagnose_summary(summary)
-        drawn = draw_score_geometry(rdb, store, summary, out or default_diagnose_folder(landscape))
-        if drawn is not None:
-            console.print(f"score geometry drawn to {drawn.png} (and .pdf); attached to the phase studies")
-
-
-def _diagnose_with_progress(
-    rdb: Any, store: Any, request: DiagnoseRequest, settings: DiagnoseSettings
-) -> DiagnoseSummary:
-    """:func:`~gcrl_hpo.analysis.diagnose_report.run_diagnose` under a progress bar of the members diagnosed."""
-    import time
-
-    from gcrl_hpo.analysis.diagnose_report import run_diagnose
-    from gcrl_hpo.cli.progress import rate_progress
-
-    start = time.perf_counter()
-    with rate_progress("members") as progress:
-        task = progress.add_task("diagnostics", total=None, rate=0.0, extra="")
-
-        def on_progress(done: int, total: int, label: str) -> None:
-            elapsed = max(time.perf_counter() - start, 1e-9)
-            progress.update(task, completed=done, total=total, rate=done / elapsed, extra=label)
-
-        return run_diagnose(rdb, store, request, settings, on_progress)
-
-
-def _print_diagnose_summary(summary: DiagnoseSummary) -> None:
-    """The per-phase table of a diagnose run, its probe, and the first skipped configurations of each phase."""
-    table = RichTable(title=f"{summary.landscape}: diagnostics recomputed from checkpoints", title_justify="left")
-    for column in ("phase", "recomputed", "kept", "skipped", "score vs distance r", "seconds"):
-        table.add_column(column, justify="right")
-    for phase in summary.phases:
-        geometry = phase.geometry or {}
-        r = geometry.get("pearson_r")
-        table.add_row(
-            str(phase.phase),
-            str(phase.recomputed),
-            str(phase.reused),
-            str(len(phase.skipped)),
-            f"{r:.2f} (config {geometry['config_index']})" if r is not None else "–",
-            f"{phase.seconds:.1f}",
-        )
-    console.print(table)
-    s = summary.settings
-    console.print(
-        f"probe: {s['num_batches']} × {s['batch_size']} anchors, K = {s['num_negatives']} {s['negatives']} "
-        f"negatives, seed {s['seed']}, w_max {s['w_max']:g}",
-        highlight=False,
-    )
-    for phase in summary.phases:
-        for index, why in sorted(phase.skipped.items())[:3]:
-            console.print(f"[yellow]skipped[/] phase {phase.phase} config {index}: {why}", highlight=False)
-        if len(phase.skipped) > 3:
-            console.print(f"[yellow]skipped[/] phase {phase.phase}: {len(phase.skipped) - 3} more", highlight=False)
+    print_missing(analysis.missing + report.missing)

@@ -7,9 +7,10 @@ import sys
 import typer
 
 from gcrl_hpo import __version__
-from gcrl_hpo.cli.analysis import analyze_command, diagnose_command, report_command
+from gcrl_hpo.cli.analysis import analyze_command, report_command
 from gcrl_hpo.cli.data import data_app
 from gcrl_hpo.cli.delete import delete_command
+from gcrl_hpo.cli.diagnose import diagnose_command
 from gcrl_hpo.cli.export import export_command
 from gcrl_hpo.cli.gc import gc_command
 from gcrl_hpo.cli.landscape import calibrate_command, dashboard, list_command, run, status, worker

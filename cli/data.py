@@ -19,8 +19,9 @@ from gcrl_hpo.data.names import KNOWN_DATASETS, parse_dataset_name
 if TYPE_CHECKING:
     import numpy as np
 
+    from gcrl_hpo.agents.sac import SACConfig
     from gcrl_hpo.data.summary import DatasetSummary
-    from gcrl_hpo.expert_training.train_online import OnlineResult
+    from gcrl_hpo.expert_training.train_online import OnlineConfig, OnlineProgress, OnlineResult
 
 # The commands import numpy, the loader and the expert's module when they run: `gcrl-hpo status` loads this module too.
 
@@ -237,8 +238,7 @@ def train_expert(
     import torch
 
     from gcrl_hpo.agents.sac import SACConfig
-    from gcrl_hpo.expert_training.ant_expert import train_ant_experts
-    from gcrl_hpo.expert_training.train_online import OnlineConfig, OnlineProgress
+    from gcrl_hpo.expert_training.train_online import OnlineConfig
     from gcrl_hpo.landscape.execution import check_device_available
 
     with user_errors():
@@ -259,27 +259,37 @@ def train_expert(
             f"training {seeds} ant expert(s) (seeds {member_seeds[0]}–{member_seeds[-1]}) for {steps:,} env steps "
             f"on {device}"
         )
-        with rate_progress("env steps") as progress:
-            task = progress.add_task("SAC ant", total=steps, rate=0.0, extra="")
-
-            def report(status: OnlineProgress) -> None:
-                recent = "–" if status.recent_return is None else f"{status.recent_return:+.2f}"
-                extra = f"{status.updates_per_second:,.0f} updates/s  return {recent}"
-                if status.eval_returns is not None:
-                    extra += f"  eval best {max(status.eval_returns):+.2f}"
-                progress.update(task, completed=status.env_steps, rate=status.env_steps_per_second, extra=extra)
-
-            result, written = train_ant_experts(
-                member_seeds,
-                config,
-                sac_config,
-                out_dir=out,
-                device=device,
-                force=force,
-                command=shlex.join(["gcrl-hpo", *sys.argv[1:]]),
-                progress=report,
-            )
+        result, written = _train_experts_with_progress(member_seeds, config, sac_config, out, device, force)
         _print_experts(result, written)
+
+
+def _train_experts_with_progress(
+    member_seeds: list[int], config: OnlineConfig, sac_config: SACConfig, out: Path | None, device: str, force: bool
+) -> tuple[OnlineResult, Path]:
+    """:func:`~gcrl_hpo.expert_training.ant_expert.train_ant_experts` under a progress bar of the env steps, with
+    the updates per second, the recent return and the best evaluation return."""
+    from gcrl_hpo.expert_training.ant_expert import train_ant_experts
+
+    with rate_progress("env steps") as progress:
+        task = progress.add_task("SAC ant", total=config.total_steps, rate=0.0, extra="")
+
+        def report(status: OnlineProgress) -> None:
+            recent = "–" if status.recent_return is None else f"{status.recent_return:+.2f}"
+            extra = f"{status.updates_per_second:,.0f} updates/s  return {recent}"
+            if status.eval_returns is not None:
+                extra += f"  eval best {max(status.eval_returns):+.2f}"
+            progress.update(task, completed=status.env_steps, rate=status.env_steps_per_second, extra=extra)
+
+        return train_ant_experts(
+            member_seeds,
+            config,
+            sac_config,
+            out_dir=out,
+            device=device,
+            force=force,
+            command=shlex.join(["gcrl-hpo", *sys.argv[1:]]),
+            progress=report,
+        )
 
 
 def _check_robot(robot: str) -> None:

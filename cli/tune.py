@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import typer
 
@@ -19,6 +20,9 @@ from gcrl_hpo.cli.landscape import (
     landscape_table,
 )
 from gcrl_hpo.orchestration.events import Event, PhaseOpened, TrialsClaimed, TrialsCompleted, TrialsProposed
+
+if TYPE_CHECKING:
+    from gcrl_hpo.landscape.spec import LandscapeSpec
 
 
 def tune_command(
@@ -38,31 +42,12 @@ def tune_command(
     from the best trial's checkpoints. Run the same command on other machines (same --storage) to tune in parallel;
     a killed tuner's trials return to the queue and resume from their snapshots."""
     from gcrl_hpo.analysis.publish import PhasePublisher
-    from gcrl_hpo.landscape.spec import load_spec
     from gcrl_hpo.orchestration.stopping import WorkerStopped, exit_at_once, stop_on_signals
     from gcrl_hpo.orchestration.tuning import tune
-    from gcrl_hpo.storage.rdb import open_storage
 
     with user_errors():
-        spec = load_spec(spec_path)
-        if spec.tuning is None:
-            raise typer.BadParameter(
-                f"{spec_path} has no [tuning] table: it is a landscape spec (run it with `gcrl-hpo run`)",
-                param_hint="SPEC_PATH",
-            )
+        spec = _load_tuning_spec(spec_path)
         start = time.perf_counter()
-
-        def on_event(event: Event) -> None:
-            match event:
-                case TrialsProposed(phase=phase, trials=trials):
-                    console.print(f"phase {phase}: proposed trials {trials}")
-                case TrialsClaimed(phase=phase, trials=trials):
-                    console.print(f"phase {phase}: training trials {trials}")
-                case TrialsCompleted(phase=phase, trials=trials):
-                    console.print(f"phase {phase}: completed trials {trials}")
-                case PhaseOpened(phase=phase):
-                    console.print(f"[bold]phase {phase}[/]")
-
         try:
             with stop_on_signals():
                 execution = execution_from_options(dataset_dir, device, members_per_worker, compile)
@@ -70,16 +55,49 @@ def tune_command(
                     spec,
                     storage,
                     artifacts,
-                    on_event=on_event,
+                    on_event=_print_event,
                     execution=execution,
                     on_phase_complete=PhasePublisher(artifacts),
                 )
         except WorkerStopped as stopped:
             _report_stopped(stopped)
             exit_at_once(stopped.exit_code)
-        console.print()
-        console.print(landscape_table(open_storage(storage, create=False), spec.name))
-        console.print(
-            f"tuning study {spec.name} complete in {time.perf_counter() - start:.0f} s "
-            f"(`gcrl-hpo report {spec.name}` for the incumbent trajectory)"
+        _print_tuned(storage, spec.name, start)
+
+
+def _load_tuning_spec(spec_path: Path) -> LandscapeSpec:
+    """The spec at ``spec_path``, refused (naming `gcrl-hpo run`) if it has no [tuning] table."""
+    from gcrl_hpo.landscape.spec import load_spec
+
+    spec = load_spec(spec_path)
+    if spec.tuning is None:
+        raise typer.BadParameter(
+            f"{spec_path} has no [tuning] table: it is a landscape spec (run it with `gcrl-hpo run`)",
+            param_hint="SPEC_PATH",
         )
+    return spec
+
+
+def _print_event(event: Event) -> None:
+    """One line per proposed, claimed and completed batch of trials, and a heading per phase opened."""
+    match event:
+        case TrialsProposed(phase=phase, trials=trials):
+            console.print(f"phase {phase}: proposed trials {trials}")
+        case TrialsClaimed(phase=phase, trials=trials):
+            console.print(f"phase {phase}: training trials {trials}")
+        case TrialsCompleted(phase=phase, trials=trials):
+            console.print(f"phase {phase}: completed trials {trials}")
+        case PhaseOpened(phase=phase):
+            console.print(f"[bold]phase {phase}[/]")
+
+
+def _print_tuned(storage: str | None, name: str, start: float) -> None:
+    """The finished study's landscape table and how long the tuning took since ``start``."""
+    from gcrl_hpo.storage.rdb import open_storage
+
+    console.print()
+    console.print(landscape_table(open_storage(storage, create=False), name))
+    console.print(
+        f"tuning study {name} complete in {time.perf_counter() - start:.0f} s "
+        f"(`gcrl-hpo report {name}` for the incumbent trajectory)"
+    )

@@ -51,7 +51,6 @@ __all__ = [
     "StorageUnreachableError",
     "open_storage",
     "storage_fail_fast",
-    "storage_kind",
 ]
 
 _logger = logging.getLogger(__name__)

@@ -32,7 +32,7 @@ from gcrl_hpo.storage.schema.attributes import RELEASED_FROM_ATTR, TrialAttr
 from gcrl_hpo.storage.trial_copies import config_user_attrs, copyable_system_attrs
 from gcrl_hpo.storage.trial_ids import storage_trial_id
 
-__all__ = ["RELEASED_ATTR", "RELEASED_FROM_ATTR", "claim_waiting_trials", "release_trials"]
+__all__ = ["RELEASED_ATTR", "claim_waiting_trials", "release_trials"]
 
 _logger = logging.getLogger(__name__)
 

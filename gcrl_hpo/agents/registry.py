@@ -4,7 +4,7 @@ classes (the names alone, without torch: :data:`gcrl_hpo.agents.config.AGENT_NAM
 from __future__ import annotations
 
 from gcrl_hpo.agents.base import Agent
-from gcrl_hpo.agents.config import AgentConfig, UnknownAgentError, check_agent_name
+from gcrl_hpo.agents.config import AgentConfig, check_agent_name
 from gcrl_hpo.agents.crl import CRL
 from gcrl_hpo.agents.gcbc import GCBC
 from gcrl_hpo.agents.gciql import GCIQL
@@ -24,4 +24,4 @@ def make_agent(name: str, config: AgentConfig | None, obs_dim: int, action_dim: 
     return cls(config if config is not None else cls.default_config(), obs_dim, action_dim)
 
 
-__all__ = ["AGENTS", "Agent", "AgentConfig", "UnknownAgentError", "agent_class", "make_agent"]
+__all__ = ["AGENTS", "agent_class", "make_agent"]

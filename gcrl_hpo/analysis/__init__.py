@@ -11,8 +11,10 @@
 * :mod:`gcrl_hpo.analysis.diagnose` — the extraction diagnostics recomputed from stored checkpoints;
   :mod:`~gcrl_hpo.analysis.diagnose_report` runs ``gcrl-hpo diagnose``; :mod:`~gcrl_hpo.analysis.score_geometry` is
   the score-vs-distance artifact;
-* :mod:`gcrl_hpo.analysis.tuning` — a tuning study's results; :mod:`~gcrl_hpo.analysis.tuning_report` writes its report;
-* :mod:`gcrl_hpo.analysis.synthetic` — synthetic stored landscapes for tests and benchmarks.
+* :mod:`gcrl_hpo.analysis.tuning` — a tuning study's results; :mod:`~gcrl_hpo.analysis.tuning_tables` its display
+  tables; :mod:`~gcrl_hpo.analysis.tuning_report` writes its report;
+* :mod:`gcrl_hpo.analysis.synthetic` — synthetic stored landscapes for tests and benchmarks
+  (:mod:`~gcrl_hpo.analysis.synthetic_values` their made-up values).
 
 The formulas they apply are pure functions in :mod:`gcrl_hpo.metrics`.
 """

@@ -7,10 +7,9 @@
   ``tables/landscape_comparison.{csv,md}``;
 * ``figures/incumbent_<name>.{png,pdf}`` (:func:`incumbent_figure`), unless the figures are left out;
 * ``tuning.json`` (every number, the spec's ``[tuning]`` table, what is missing and :data:`TUNING_CONVENTIONS`) and
-  ``index.md``, the entry point.
+  ``index.md`` (:func:`tuning_index`), the entry point.
 
-The display tables (:func:`best_table`, :func:`trajectory_table`, :func:`comparison_table`, :func:`phases_table`)
-are text, formatted by :func:`format_number` and :func:`format_param`; the CLI shows them too.
+The display tables it writes and shows are those of :func:`gcrl_hpo.analysis.tuning_tables.tuning_tables`.
 """
 
 from __future__ import annotations
@@ -23,25 +22,16 @@ from typing import Any
 
 import pandas as pd
 
-from gcrl_hpo.analysis.labels import axis_label
 from gcrl_hpo.analysis.report import ReportError, json_safe
 from gcrl_hpo.analysis.report_markdown import markdown_table
-from gcrl_hpo.analysis.tuning import PhaseProgress, TuningResults
+from gcrl_hpo.analysis.tuning import TuningResults
+from gcrl_hpo.analysis.tuning_tables import TuningTables, comparison_sentence, plain_value, tuning_tables
 
 __all__ = [
     "TUNING_CONVENTIONS",
     "TuningReportFiles",
-    "TuningTables",
-    "best_table",
-    "comparison_sentence",
-    "comparison_table",
-    "format_number",
-    "format_param",
     "incumbent_figure",
-    "phases_table",
-    "trajectory_table",
     "tuning_index",
-    "tuning_tables",
     "write_tuning_report",
 ]
 
@@ -57,170 +47,6 @@ TUNING_CONVENTIONS = (
     "later phase (trained longer) beats any earlier-phase value; ties by mean success, then mean R_dist; an equal "
     "result keeps the earlier incumbent. PRUNED proposals (duplicate_of, surplus) never trained and never count.",
 )
-
-
-# ---------------------------------------------------------------------------------------------------------------------
-# Formatting
-
-
-def _py(value: Any) -> Any:
-    """A numpy / pandas scalar as a plain Python value (for JSON)."""
-    if hasattr(value, "item") and not isinstance(value, (str, bytes)):
-        try:
-            return value.item()
-        except (ValueError, AttributeError):
-            return value
-    return value
-
-
-def format_number(value: Any, digits: int = 3) -> str:
-    """A number of the report: ``digits`` decimals for a float, ``–`` for none or NaN, ``yes``/``no`` for a bool."""
-    value = _py(value)
-    if value is None:
-        return "–"
-    if isinstance(value, bool):
-        return "yes" if value else "no"
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, float):
-        return "–" if value != value else f"{value:.{digits}f}"
-    return str(value)
-
-
-def format_param(value: Any) -> str:
-    """A hyperparameter value: three significant digits for a float, ``–`` for none or NaN."""
-    value = _py(value)
-    if value is None or (isinstance(value, float) and value != value):
-        return "–"
-    if isinstance(value, int) and not isinstance(value, bool):
-        return str(value)
-    if isinstance(value, float):
-        return f"{value:.3g}"
-    return str(value)
-
-
-def best_table(best: pd.DataFrame, axes: list[str]) -> pd.DataFrame:
-    """The display of :func:`~gcrl_hpo.analysis.tuning_trajectory.best_per_phase`: one text row per phase."""
-    rows = []
-    for _, row in best.iterrows():
-        rows.append(
-            {
-                "Phase": str(int(row["phase"])),
-                "Steps": f"{int(row['start_step'])}→{int(row['end_step'])}",
-                "Configs": str(int(row["configurations"])),
-                "Trial": str(int(row["trial_number"])),
-                "Config": str(int(row["config_index"])),
-                **{axis_label(axis): format_param(row[axis]) for axis in axes},
-                "S̄": format_number(row["value"]),
-                "σ_seed": format_number(row["seed_std"]),
-                "R_dist": format_number(row["r_dist_mean"]),
-                "Seeds": str(int(row["seeds"])),
-            }
-        )
-    return pd.DataFrame(rows)
-
-
-def trajectory_table(highlights: pd.DataFrame, axes: list[str]) -> pd.DataFrame:
-    """The display of :func:`~gcrl_hpo.analysis.tuning_trajectory.trajectory_highlights`: the trial, the cumulative
-    member-steps and seconds, and the incumbent after it (★: it changed)."""
-    rows = []
-    for _, row in highlights.iterrows():
-        rows.append(
-            {
-                "#": str(int(row["order"])),
-                "Trial (phase)": f"{int(row['trial_number'])} ({int(row['phase'])})",
-                "S̄ trial": format_number(row["value"]),
-                "Member-steps": str(int(row["cum_member_steps"])),
-                "Seconds": f"{float(row['cum_seconds']):.1f}",
-                "Changed": "★" if bool(row["incumbent_changed"]) else "",
-                "Incumbent (phase)": f"{int(row['incumbent_trial'])} ({int(row['incumbent_phase'])})",
-                "Config": str(int(row["incumbent_config"])),
-                **{axis_label(axis): format_param(row[f"incumbent_{axis}"]) for axis in axes},
-                "S̄": format_number(row["incumbent_value"]),
-                "σ_seed": format_number(row["incumbent_seed_std"]),
-                "R_dist": format_number(row["incumbent_r_dist"]),
-            }
-        )
-    return pd.DataFrame(rows)
-
-
-def comparison_table(name: str, comparison: dict[str, Any]) -> pd.DataFrame:
-    """Two text rows: the landscape's best of its last phase and tuning study ``name``'s final incumbent."""
-
-    def params(values: dict[str, Any]) -> str:
-        return ", ".join(f"{axis_label(k)} = {format_param(v)}" for k, v in values.items())
-
-    c = comparison
-    rows = [
-        {
-            "Study": c["landscape"],
-            "Role": f"landscape, best of phase {c['landscape_phase']}"
-            + ("" if c["landscape_phase_complete"] else " (incomplete)"),
-            "Trial (phase)": f"{c['landscape_trial']} ({c['landscape_phase']})",
-            "S̄": format_number(c["landscape_value"]),
-            "σ_seed": format_number(c["landscape_seed_std"]),
-            "R_dist": format_number(c["landscape_r_dist"]),
-            "Member-steps": str(c["landscape_member_steps"]),
-            "Params": params(c["landscape_params"]),
-        },
-        {
-            "Study": name,
-            "Role": "tuning study, final incumbent",
-            "Trial (phase)": f"{c['tuning_trial']} ({c['tuning_phase']})",
-            "S̄": format_number(c["tuning_value"]),
-            "σ_seed": format_number(c["tuning_seed_std"]),
-            "R_dist": format_number(c["tuning_r_dist"]),
-            "Member-steps": str(c["tuning_member_steps"]),
-            "Params": params(c["tuning_params"]),
-        },
-    ]
-    return pd.DataFrame(rows)
-
-
-def comparison_sentence(comparison: dict[str, Any]) -> str:
-    """The comparison in one sentence: the difference, the verdict and the member-steps ratio."""
-    c = comparison
-    return (
-        f"Tuner's final incumbent {format_number(c['tuning_value'])} vs {c['landscape']}'s best "
-        f"{format_number(c['landscape_value'])} ± {format_number(c['landscape_seed_std'])} (σ_seed): difference "
-        f"{c['difference']:+.3f}, {c['verdict']} (within one seed-std: {'yes' if c['within_one_std'] else 'no'}); "
-        f"member-steps ratio (tuning ÷ landscape, all phases) {c['member_steps_ratio']:.3g} "
-        f"({c['tuning_member_steps']} ÷ {c['landscape_member_steps']})."
-    )
-
-
-def phases_table(phases: list[PhaseProgress]) -> pd.DataFrame:
-    """One text row per phase: its steps, COMPLETE trials of its size, and its state."""
-    rows = [
-        {
-            "Phase": str(p.phase),
-            "Steps": "–" if p.steps is None else f"{p.steps[0]}→{p.steps[1]}",
-            "Trials": f"{p.done}/{p.size}",
-            "Status": p.state,
-        }
-        for p in phases
-    ]
-    return pd.DataFrame(rows)
-
-
-@dataclass
-class TuningTables:
-    """The display tables of a tuning report (``comparison``: ``None`` without a compared landscape)."""
-
-    phases: pd.DataFrame
-    best: pd.DataFrame
-    trajectory: pd.DataFrame
-    comparison: pd.DataFrame | None
-
-
-def tuning_tables(results: TuningResults) -> TuningTables:
-    """The display tables of ``results``."""
-    return TuningTables(
-        phases=phases_table(results.phases),
-        best=best_table(results.best, results.axes),
-        trajectory=trajectory_table(results.highlights, results.axes),
-        comparison=comparison_table(results.name, results.comparison) if results.comparison is not None else None,
-    )
 
 
 # ---------------------------------------------------------------------------------------------------------------------
@@ -250,21 +76,7 @@ def incumbent_figure(name: str, trajectory: pd.DataFrame) -> Any:
         )
         changed = trajectory[trajectory["incumbent_changed"].astype(bool)]
         ax.scatter(changed[column], changed["incumbent_value"], marker="*", s=70, color="black", zorder=3)
-        for phase in range(1, last_phase):
-            ended = trajectory[trajectory["phase"] == phase]
-            if ended.empty:
-                continue
-            x = float(ended[column].max())
-            ax.axvline(x, ls=":", color="grey", lw=1)
-            ax.annotate(
-                f"phase {phase + 1} →",
-                (x, 1.0),
-                xycoords=("data", "axes fraction"),
-                xytext=(3, -12),
-                textcoords="offset points",
-                fontsize=8,
-                color="grey",
-            )
+        _phase_boundaries(ax, trajectory, column, last_phase)
         ax.set_xlabel(label)
         ax.grid(alpha=0.3)
     panels[0].set_ylim(-0.03, 1.03)  # success rates
@@ -274,19 +86,44 @@ def incumbent_figure(name: str, trajectory: pd.DataFrame) -> Any:
     return figure
 
 
-def tuning_index(results: TuningResults, tables: TuningTables, figure_stem: str | None) -> str:
-    """``index.md`` of the report: the study, its phases and totals, what is missing, the tables, the figure
-    (``figure_stem``: its path without suffix, relative to the report folder; ``None``: no figure) and the
-    conventions."""
-    spec, t, totals, comparison = results.spec, results.spec.tuning, results.totals, results.comparison
+def _phase_boundaries(ax: Any, trajectory: pd.DataFrame, column: str, last_phase: int) -> None:
+    """A dotted line on ``ax`` where each phase before ``last_phase`` ended (its last trial's ``column``), labelled
+    with the next phase."""
+    for phase in range(1, last_phase):
+        ended = trajectory[trajectory["phase"] == phase]
+        if ended.empty:
+            continue
+        x = float(ended[column].max())
+        ax.axvline(x, ls=":", color="grey", lw=1)
+        ax.annotate(
+            f"phase {phase + 1} →",
+            (x, 1.0),
+            xycoords=("data", "axes fraction"),
+            xytext=(3, -12),
+            textcoords="offset points",
+            fontsize=8,
+            color="grey",
+        )
+
+
+def _study_paragraph(results: TuningResults) -> str:
+    """The first paragraph of ``index.md``: the tuning study's agent, dataset, sampler, promotion, trials and seeds."""
+    spec, t = results.spec, results.spec.tuning
     assert t is not None
-    lines = [f"# gcrl-hpo tuning report: {spec.name}\n"]
-    lines.append(
+    return (
         f"Tuning study (`gcrl-hpo tune`) of {spec.agent} on {spec.dataset}: sampler {t.sampler}, promotion "
         f"{t.promotion}" + (f" (reduction {t.reduction})" if t.promotion == "halving" else "") + f", {t.trials} "
         f"trials in phase 1, {spec.seeds} seeds, sampler seed {t.sampler_seed}. Generated from the storage alone; "
         "every number is from the COMPLETE trials.\n"
     )
+
+
+def tuning_index(results: TuningResults, tables: TuningTables, figure_stem: str | None) -> str:
+    """``index.md`` of the report: the study, its phases and totals, what is missing, the tables, the figure
+    (``figure_stem``: its path without suffix, relative to the report folder; ``None``: no figure) and the
+    conventions."""
+    spec, totals, comparison = results.spec, results.totals, results.comparison
+    lines = [f"# gcrl-hpo tuning report: {spec.name}\n", _study_paragraph(results)]
     lines += ["## Phases\n", markdown_table(tables.phases)]
     lines.append(
         f"In all: {totals.trials} COMPLETE trials, {totals.member_steps} member-steps, "
@@ -387,12 +224,15 @@ def _tuning_document(results: TuningResults) -> dict[str, Any]:
             "member_steps": results.totals.member_steps,
             "seconds": results.totals.seconds,
         },
-        "best_per_phase": [{k: _py(v) for k, v in row.items()} for row in results.best.to_dict(orient="records")],
+        "best_per_phase": [
+            {k: plain_value(v) for k, v in row.items()} for row in results.best.to_dict(orient="records")
+        ],
         "final_incumbent": {
-            k[len("incumbent_") :]: _py(v) for k, v in final.items() if str(k).startswith("incumbent_")
+            k[len("incumbent_") :]: plain_value(v) for k, v in final.items() if str(k).startswith("incumbent_")
         },
         "comparison": {
-            k: (_py(v) if not isinstance(v, dict) else {a: _py(b) for a, b in v.items()}) for k, v in comparison.items()
+            k: (plain_value(v) if not isinstance(v, dict) else {a: plain_value(b) for a, b in v.items()})
+            for k, v in comparison.items()
         }
         if comparison is not None
         else None,

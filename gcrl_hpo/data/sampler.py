@@ -19,9 +19,13 @@ row   use
 5-8   the same four rows for the actor goal
 ====  ===============================================================================
 
-The index math is vectorised over ``[M, B]`` in NumPy on the host; only the small integer index array ``[4, M, B]``
+The index math is vectorised over ``[M, B]`` in NumPy on the host (the goal indices are computed by
+:mod:`gcrl_hpo.data.goal_rules` from rows 1-8 as laid out here); only the small integer index array ``[4, M, B]``
 (``i``, ``i + 1``, ``j_v``, ``j_π``) crosses to the device, where one ``index_select`` on the resident observation
 table and one on the action table build the batch.
+
+This module holds the sampler (:class:`MemberBatchSampler`: the members' generators, the checks of its arguments, the
+uniform draws, the gather and the generator states), :func:`batch_shapes` and :func:`validation_batches`.
 
 Notation (spec §6): ``i`` transition index, ``f(i)`` the last valid state of ``i``'s trajectory, ``γ`` the discount,
 ``j_v`` / ``j_π`` the value / actor goal indices, ``M`` members, ``B`` batch size.
@@ -31,16 +35,16 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import torch
 
 from gcrl_hpo.data.dataset import GoalDataset
+from gcrl_hpo.data.goal_rules import GoalRule, goal_indices, hierarchical_goals
 from gcrl_hpo.data.goal_sampling import GoalSamplingConfig
 
-__all__ = ["GoalSamplingConfig", "MemberBatchSampler", "batch_shapes", "validation_batches"]
+__all__ = ["MemberBatchSampler", "batch_shapes", "validation_batches"]
 
 #: Spawn key that separates the sampler's streams from any other use of the same member seed.
 _STREAM_TAG = 0x5A3D_0001
@@ -80,46 +84,6 @@ def _check_subgoal_steps(
                 "trajectory or random goals only; set sampling.actor_p_curgoal = 0"
             )
     return int(subgoal_steps)
-
-
-def _traj_given_not_cur(p_cur: float, p_traj: float) -> float:
-    return 1.0 if p_cur >= 1.0 else min(max(p_traj / (1.0 - p_cur), 0.0), 1.0)
-
-
-@dataclass(frozen=True)
-class _GoalRule:
-    """One goal's mixture, pre-digested for the index math: which branches are needed and their thresholds.
-
-    ``p_cur`` and ``p_traj_given_not_cur`` are floats (one mixture for every member) or ``[M]`` float64 arrays (each
-    member's own, computed per member with the same float arithmetic as the float)."""
-
-    p_cur: float | np.ndarray
-    p_traj_given_not_cur: float | np.ndarray
-    geometric: bool
-    rows: tuple[int, int, int, int]
-
-    @classmethod
-    def make(cls, p_cur: float, p_traj: float, geometric: bool, rows: tuple[int, int, int, int]) -> _GoalRule:
-        return cls(p_cur=p_cur, p_traj_given_not_cur=_traj_given_not_cur(p_cur, p_traj), geometric=geometric, rows=rows)
-
-    @classmethod
-    def per_member(
-        cls, p_cur: Sequence[float], p_traj: Sequence[float], geometric: bool, rows: tuple[int, int, int, int]
-    ) -> _GoalRule:
-        p_t = [_traj_given_not_cur(c, t) for c, t in zip(p_cur, p_traj, strict=True)]
-        return cls(
-            p_cur=np.asarray(p_cur, dtype=np.float64),
-            p_traj_given_not_cur=np.asarray(p_t, dtype=np.float64),
-            geometric=geometric,
-            rows=rows,
-        )
-
-
-def _rows_of(value: float | np.ndarray, positions: np.ndarray | None) -> float | np.ndarray:
-    """A float as it is; a per-member ``[M]`` array as the ``[M', 1]`` column of the drawn members."""
-    if isinstance(value, np.ndarray):
-        return (value if positions is None else value[positions])[:, None]
-    return value
 
 
 def _member_generator(seed: int) -> np.random.Generator:
@@ -214,21 +178,21 @@ class MemberBatchSampler:
         """The value and actor goal rules and 1 / log γ: the batch's, or each member's from ``configs``."""
         if configs is None:
             self._inv_log_discount: float | np.ndarray = 1.0 / math.log(config.discount)
-            self._value_rule = _GoalRule.make(
+            self._value_rule = GoalRule.make(
                 config.value_p_curgoal, config.value_p_trajgoal, config.value_geom_sample, _VALUE_ROWS
             )
-            self._actor_rule = _GoalRule.make(
+            self._actor_rule = GoalRule.make(
                 config.actor_p_curgoal, config.actor_p_trajgoal, config.actor_geom_sample, _ACTOR_ROWS
             )
             return
         self._inv_log_discount = np.asarray([1.0 / math.log(c.discount) for c in configs], dtype=np.float64)
-        self._value_rule = _GoalRule.per_member(
+        self._value_rule = GoalRule.per_member(
             [c.value_p_curgoal for c in configs],
             [c.value_p_trajgoal for c in configs],
             config.value_geom_sample,
             _VALUE_ROWS,
         )
-        self._actor_rule = _GoalRule.per_member(
+        self._actor_rule = GoalRule.per_member(
             [c.actor_p_curgoal for c in configs],
             [c.actor_p_trajgoal for c in configs],
             config.actor_geom_sample,
@@ -287,87 +251,14 @@ class MemberBatchSampler:
         np.add(i, 1, out=out[1])
         f_i = np.take(self._traj_end, i, mode="clip")
         rows = None if members is None else np.asarray(positions, dtype=np.int64)
-        self._goal_indices(self._value_rule, u, i, f_i, out[2], rows)
-        self._goal_indices(self._actor_rule, u, i, f_i, out[3], rows)
+        valid, n_valid, inv_log_discount = self._valid, self._num_valid, self._inv_log_discount
+        for rule, goals in ((self._value_rule, out[2]), (self._actor_rule, out[3])):
+            goal_indices(
+                rule, u, i, f_i, goals, rows, valid=valid, num_valid=n_valid, inv_log_discount=inv_log_discount
+            )
         if self.subgoal_steps is not None:
-            self._hierarchical_goals(u, i, f_i, out, rows)
+            hierarchical_goals(self._actor_rule, self.subgoal_steps, u, i, f_i, out, rows)
         return out
-
-    def _hierarchical_goals(
-        self, u: np.ndarray, i: np.ndarray, f_i: np.ndarray, out: np.ndarray, rows: np.ndarray | None
-    ) -> None:
-        """Rows 4 and 5 of ``out``: ``min(i + k, f(i))``, and ``min(i + k, j_π)`` where the actor rule took its
-        trajectory branch (``u < p_traj / (1 − p_cur)`` with ``p_cur = 0``), ``min(i + k, f(i))`` where it took the
-        random one."""
-        np.add(i, self.subgoal_steps, out=out[4])
-        np.minimum(out[4], f_i, out=out[4])
-        np.minimum(i + self.subgoal_steps, out[3], out=out[5])
-        r_choice = self._actor_rule.rows[0]
-        random_goal = u[:, r_choice] >= _rows_of(self._actor_rule.p_traj_given_not_cur, rows)
-        np.copyto(out[5], out[4], where=random_goal)
-
-    def _goal_indices(
-        self,
-        rule: _GoalRule,
-        u: np.ndarray,
-        i: np.ndarray,
-        f_i: np.ndarray,
-        out: np.ndarray,
-        rows: np.ndarray | None = None,
-    ) -> None:
-        """Goal indices ``j`` ``[M', B]`` of one goal kind (spec §6 mixing), written into ``out``.
-
-        With per-member thresholds (``[M', 1]`` columns of the members ``rows``, all members if ``None``), a branch
-        is computed when some member needs it and each member's threshold picks its own: since ``u ∈ [0, 1)``, a
-        threshold of 1 always and one of 0 never selects, so every member gets what the float rule gives it."""
-        r_choice, r_cur, r_offset, r_random = rule.rows
-        p_cur = _rows_of(rule.p_cur, rows)
-        if np.all(p_cur >= 1.0):
-            out[...] = i
-            return
-        p_t = _rows_of(rule.p_traj_given_not_cur, rows)
-        traj = self._trajectory_goals(u[:, r_offset], i, f_i, rule.geometric, rows) if np.any(p_t > 0.0) else None
-        rand = (
-            np.take(self._valid, (u[:, r_random] * self._num_valid).astype(np.int64), mode="clip")
-            if np.any(p_t < 1.0)
-            else None
-        )
-        if traj is None:
-            out[...] = rand
-        elif rand is None:
-            out[...] = traj
-        else:
-            np.copyto(out, rand)
-            np.copyto(out, traj, where=u[:, r_choice] < p_t)
-        if np.any(p_cur > 0.0):
-            np.copyto(out, i, where=u[:, r_cur] < p_cur)
-
-    def _trajectory_goals(
-        self, u: np.ndarray, i: np.ndarray, f_i: np.ndarray, geometric: bool, rows: np.ndarray | None = None
-    ) -> np.ndarray:
-        """Trajectory goals ``[M', B]`` int64 from one uniform row ``u`` ``[M', B]``.
-
-        Geometric (γ the member's own where the sampler has ``member_configs``):
-        ``k = ⌊log(1 − u) / log γ⌋ + 1`` ~ Geom(1 − γ) on {1, 2, …} (``1 − u`` ∈ (0, 1], so ``k`` is finite
-        and ≥ 1), ``j = min(i + k, f(i))``. Uniform: ``j = round(u · min(i + 1, f(i)) + (1 − u) · f(i))``
-        (= ``round(f(i) − u · max(f(i) − i − 1, 0))``; half weight on both endpoints, ``j = i`` when ``i = f(i)``).
-        """
-        if geometric:
-            # log1p(-u) ≤ 0 and 1/log γ < 0, so the product is ≥ 0 and truncation is the floor.
-            k = np.log1p(-u)
-            k *= _rows_of(self._inv_log_discount, rows)  # 1 / log γ: a float, or each member's [M', 1]
-            j = k.astype(np.int64)
-            j += i
-            j += 1
-            np.minimum(j, f_i, out=j)
-            return j
-        span = f_i - i
-        span -= 1
-        np.maximum(span, 0, out=span)
-        x = u * span
-        np.subtract(f_i, x, out=x)
-        np.rint(x, out=x)
-        return x.astype(np.int64)
 
     def _gather(self, idx: np.ndarray) -> dict[str, torch.Tensor]:
         """Batch tensors from ``[4, M', B]`` (or ``[6, M', B]``) indices: one ``index_select`` per data table."""

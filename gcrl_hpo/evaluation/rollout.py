@@ -1,5 +1,6 @@
 """The rollout pipeline: :class:`RolloutEvaluator` runs every member's episodes on a pool of lanes with one batched
-policy call per round (optionally two halves overlapping policy and env steps), and :class:`EvaluationResult`."""
+policy call per round (optionally two halves overlapping policy and env steps) and returns an
+:class:`~gcrl_hpo.evaluation.result.EvaluationResult`."""
 
 from __future__ import annotations
 
@@ -21,7 +22,6 @@ from gcrl_hpo.evaluation.rollout_schedule import EpisodeGroup, RolloutSchedule
 __all__ = [
     "DEFAULT_MAX_ENVS_MANIPULATION",
     "DEFAULT_MAX_ENVS_MAZE",
-    "EvaluationResult",
     "RolloutEvaluator",
     "evaluate_members",
 ]

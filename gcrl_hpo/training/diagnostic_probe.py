@@ -32,8 +32,9 @@ import numpy as np
 import torch
 
 from gcrl_hpo.data.dataset import GoalDataset
+from gcrl_hpo.data.goal_sampling import GoalSamplingConfig
 from gcrl_hpo.data.names import DatasetName, parse_dataset_name
-from gcrl_hpo.data.sampler import GoalSamplingConfig, MemberBatchSampler
+from gcrl_hpo.data.sampler import MemberBatchSampler
 from gcrl_hpo.metrics.goal_discrimination import PAPER_K
 from gcrl_hpo.metrics.rank_stability import euclidean_progress_oracle
 

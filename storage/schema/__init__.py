@@ -10,8 +10,12 @@ here (``from gcrl_hpo.storage.schema import read_landscape``). Its modules, each
 * :mod:`~gcrl_hpo.storage.schema.values`: the structured attribute values :class:`CheckpointRef`, :class:`Lineage`
   and :class:`BestTrial`.
 * :mod:`~gcrl_hpo.storage.schema.attributes`: the attribute keys (:class:`StudyAttr`, :class:`TrialAttr` and their
-  groups), their validation, and the writers that refuse unknown keys and malformed values
-  (:func:`write_study_attrs`, :func:`write_trial_attrs`, :func:`enqueue_config`, :func:`param_distributions`).
+  groups) and the validation of their values (:func:`recomputed_diagnostics` among it).
+* :mod:`~gcrl_hpo.storage.schema.objective`: the trials' Optuna side: their distributions
+  (:func:`param_distributions`), their value (:func:`trial_value`, :data:`VALUE_DIGITS`) and the objective's name
+  (:func:`name_objective`).
+* :mod:`~gcrl_hpo.storage.schema.writers`: the writers that refuse unknown keys and malformed values
+  (:func:`write_study_attrs`, :func:`write_trial_attrs`, :func:`enqueue_config`).
 * :mod:`~gcrl_hpo.storage.schema.best`: the one rule for a phase's best trial (:func:`pick_best`).
 * :mod:`~gcrl_hpo.storage.schema.records`: the typed records and the readers analysis uses (:func:`read_landscape`,
   :func:`list_landscapes`, :func:`trial_record`, :func:`completed_configs`; as pandas frames:
@@ -37,18 +41,10 @@ from gcrl_hpo.storage.schema.attributes import (
     STATUSES,
     STUDY_ATTRS,
     TRIAL_ATTRS,
-    VALUE_DIGITS,
     StudyAttr,
     TrialAttr,
-    enqueue_config,
-    param_distributions,
-    trial_value,
-    write_study_attrs,
-    write_trial_attrs,
 )
-from gcrl_hpo.storage.schema.attributes import OBJECTIVE_NAMES as OBJECTIVE_NAMES
 from gcrl_hpo.storage.schema.attributes import RELEASED_FROM_ATTR as RELEASED_FROM_ATTR
-from gcrl_hpo.storage.schema.attributes import name_objective as name_objective
 from gcrl_hpo.storage.schema.attributes import recomputed_diagnostics as recomputed_diagnostics
 from gcrl_hpo.storage.schema.best import best_key, pick_best
 from gcrl_hpo.storage.schema.errors import DuplicateResultError, LandscapeNotFoundError, SchemaError
@@ -62,6 +58,9 @@ from gcrl_hpo.storage.schema.names import (
     study_name,
     worker_id,
 )
+from gcrl_hpo.storage.schema.objective import OBJECTIVE_NAMES as OBJECTIVE_NAMES
+from gcrl_hpo.storage.schema.objective import VALUE_DIGITS, param_distributions, trial_value
+from gcrl_hpo.storage.schema.objective import name_objective as name_objective
 from gcrl_hpo.storage.schema.records import (
     LandscapeRecord,
     PhaseRecord,
@@ -75,6 +74,7 @@ from gcrl_hpo.storage.schema.records import (
     trial_record,
 )
 from gcrl_hpo.storage.schema.values import BestTrial, CheckpointRef, Lineage
+from gcrl_hpo.storage.schema.writers import enqueue_config, write_study_attrs, write_trial_attrs
 
 __all__ = [
     "CARRIED_ATTRS",

@@ -2,7 +2,7 @@
 
 A phase's best is its COMPLETE trial with the highest mean success S̄_t(λ) (the trial value); ties by the higher mean
 R_dist; then the lower config index. Trial values are means of fractions of episodes, stored rounded to
-:data:`VALUE_DIGITS` decimals (:func:`~gcrl_hpo.storage.schema.attributes.trial_value`), and compared at that
+:data:`VALUE_DIGITS` decimals (:func:`~gcrl_hpo.storage.schema.objective.trial_value`), and compared at that
 rounding, so that two configurations with the same success tie however their seeds' fractions added up in floating
 point (``0.2`` and ``0.4`` average to ``0.30000000000000004``).
 
@@ -18,7 +18,8 @@ from collections.abc import Iterable
 
 from optuna.trial import FrozenTrial
 
-from gcrl_hpo.storage.schema.attributes import VALUE_DIGITS, TrialAttr
+from gcrl_hpo.storage.schema.attributes import TrialAttr
+from gcrl_hpo.storage.schema.objective import VALUE_DIGITS
 
 __all__ = ["best_key", "pick_best"]
 

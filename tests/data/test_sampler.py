@@ -10,7 +10,8 @@ import pytest
 import torch
 
 from gcrl_hpo.data.dataset import GoalDataset
-from gcrl_hpo.data.sampler import GoalSamplingConfig, MemberBatchSampler, validation_batches
+from gcrl_hpo.data.goal_sampling import GoalSamplingConfig
+from gcrl_hpo.data.sampler import MemberBatchSampler, validation_batches
 
 KEYS = ("observations", "actions", "next_observations", "value_goals", "actor_goals", "rewards", "masks")
 

@@ -34,7 +34,8 @@ from gcrl_hpo.orchestration.slurm_resources import (
 from gcrl_hpo.orchestration.submit_checks import SubmitError
 from gcrl_hpo.storage.rdb import StorageMissingError, StorageUnreachableError, open_storage
 from gcrl_hpo.storage.schema import TrialAttr
-from gcrl_hpo.storage.trial_queue import RELEASED_ATTR, RELEASED_FROM_ATTR
+from gcrl_hpo.storage.schema.attributes import RELEASED_FROM_ATTR
+from gcrl_hpo.storage.trial_queue import RELEASED_ATTR
 
 NAME = "pointmaze-medium-navigate-v0"
 

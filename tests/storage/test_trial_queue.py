@@ -12,8 +12,9 @@ from optuna.trial import TrialState
 
 from gcrl_hpo.storage import schema, trial_copies
 from gcrl_hpo.storage.rdb import open_storage
+from gcrl_hpo.storage.schema.attributes import RELEASED_FROM_ATTR
 from gcrl_hpo.storage.trial_ids import storage_trial_id
-from gcrl_hpo.storage.trial_queue import RELEASED_ATTR, RELEASED_FROM_ATTR, claim_waiting_trials, release_trials
+from gcrl_hpo.storage.trial_queue import RELEASED_ATTR, claim_waiting_trials, release_trials
 
 optuna.logging.set_verbosity(optuna.logging.WARNING)
 

@@ -6,7 +6,7 @@ import pytest
 from factories import separated_dataset
 
 from gcrl_hpo.data.dataset import GoalDataset
-from gcrl_hpo.data.sampler import GoalSamplingConfig
+from gcrl_hpo.data.goal_sampling import GoalSamplingConfig
 from gcrl_hpo.training.diagnostic_probe import DiagnosticBatches
 
 

@@ -8,7 +8,8 @@ import dataclasses
 import numpy as np
 import torch
 
-from gcrl_hpo.data.sampler import GoalSamplingConfig, validation_batches
+from gcrl_hpo.data.goal_sampling import GoalSamplingConfig
+from gcrl_hpo.data.sampler import validation_batches
 from gcrl_hpo.metrics.rank_stability import euclidean_progress_oracle
 from gcrl_hpo.training.diagnostic_probe import DiagnosticBatches, maze_xy_dims
 

@@ -17,7 +17,7 @@ from optuna.trial import TrialState
 from gcrl_hpo.agents.base import Agent, AgentConfig
 from gcrl_hpo.agents.params import ParamSpec
 from gcrl_hpo.agents.registry import make_agent
-from gcrl_hpo.data.sampler import GoalSamplingConfig
+from gcrl_hpo.data.goal_sampling import GoalSamplingConfig
 from gcrl_hpo.metrics.awr_concentration import awr_concentration
 from gcrl_hpo.metrics.diagnostic_names import DIAGNOSTIC_NAMES
 from gcrl_hpo.metrics.goal_discrimination import future_random_separation, mean_reciprocal_rank, random_mrr
